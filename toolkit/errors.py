@@ -1,0 +1,115 @@
+"""Exceptions of the toolkit.
+
+Every error the toolkit raises on purpose derives from :class:`ToolkitError`.
+Errors carry the offending values as attributes, and their message says how to
+mend the input.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+
+class ToolkitError(Exception):
+    """Root of every error raised on purpose by the toolkit."""
+
+
+class ScenarioError(ToolkitError, ValueError):
+    """A scenario field is missing, mistyped or out of range.
+
+    Attributes:
+        field: Dotted name of the offending field, e.g. ``"graph.edges[2].delay"``.
+        value: The offending value (may be ``None`` when the field is missing).
+    """
+
+    def __init__(self, field: str, message: str, value: Any = None) -> None:
+        self.field = field
+        self.value = value
+        super().__init__(f"{field}: {message}")
+
+
+class GraphError(ToolkitError, ValueError):
+    """The communication graph is malformed or violates Assumption 1.
+
+    Attributes:
+        unreachable: Follower names no directed path from the leader reaches.
+    """
+
+    def __init__(self, message: str, unreachable: tuple[str, ...] = ()) -> None:
+        self.unreachable = unreachable
+        super().__init__(message)
+
+
+class LeaderError(ToolkitError, ValueError):
+    """The exosystem violates Assumption 3 or has inconsistent shapes.
+
+    Attributes:
+        eigenvalues: Eigenvalues of S, when relevant.
+    """
+
+    def __init__(self, message: str, eigenvalues: Any = None) -> None:
+        self.eigenvalues = eigenvalues
+        super().__init__(message)
+
+
+class ConstraintError(ToolkitError, ValueError):
+    """A BLF envelope is infeasible (non-positive bound or Z1(0) outside).
+
+    Attributes:
+        follower: Index of the offending follower (0-based), if known.
+        joint: Index of the offending joint (0-based), if known.
+        time: Time [s] at which the envelope fails, if known.
+    """
+
+    def __init__(
+        self,
+        message: str,
+        follower: int | None = None,
+        joint: int | None = None,
+        time: float | None = None,
+    ) -> None:
+        self.follower = follower
+        self.joint = joint
+        self.time = time
+        super().__init__(message)
+
+
+class ControllerError(ToolkitError, ValueError):
+    """Unknown controller name or invalid gains."""
+
+
+class RobotModelError(ToolkitError, ValueError):
+    """A robot description cannot be used as a follower.
+
+    Attributes:
+        source: The file path or robot name the model came from.
+    """
+
+    def __init__(self, source: str, message: str) -> None:
+        self.source = source
+        super().__init__(f"{source}: {message}")
+
+
+class RecordError(ToolkitError, ValueError):
+    """A results file is missing, torn, or carries forbidden content."""
+
+
+class SimulationFault(ToolkitError):
+    """A run stopped on a numerical fault.
+
+    Attributes:
+        kind: Fault kind, e.g. ``"barrier"``, ``"non_finite"``, ``"plant"``.
+        time: Simulation time [s] of the fault.
+        follower: Follower index (0-based) or ``None``.
+        joint: Joint index (0-based) or ``None``.
+    """
+
+    def __init__(
+        self, kind: str, time: float, message: str, follower: int | None = None,
+        joint: int | None = None,
+    ) -> None:
+        self.kind = kind
+        self.time = time
+        self.follower = follower
+        self.joint = joint
+        super().__init__(message)
