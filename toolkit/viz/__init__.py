@@ -1,0 +1,1 @@
+"""Visualisation: paper-style PNG figures made from recorded runs."""
