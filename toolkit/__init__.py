@@ -1,0 +1,49 @@
+"""elteam: distributed adaptive control of robot-arm teams on Pinocchio and URDF.
+
+The public API is re-exported here lazily, so that importing a controller-side
+module (``toolkit.control.*``) never pulls in the plant side or Pinocchio.
+
+Example:
+    >>> import toolkit
+    >>> scenario = toolkit.load_scenario()            # the paper scenario
+    >>> record = toolkit.simulate(scenario.with_run(law="algorithm2"))
+    >>> print(toolkit.format_metrics([toolkit.compute_metrics(record)]))
+"""
+
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
+__version__ = "0.1.0"
+
+_EXPORTS = {
+    "ToolkitError": "toolkit.errors",
+    "ScenarioError": "toolkit.errors",
+    "SimulationFault": "toolkit.errors",
+    "Scenario": "toolkit.scenario",
+    "load_scenario": "toolkit.scenario",
+    "parse_scenario": "toolkit.scenario",
+    "simulate": "toolkit.sim.loop",
+    "build": "toolkit.sim.loop",
+    "Record": "toolkit.sim.record",
+    "Metrics": "toolkit.sim.metrics",
+    "compute_metrics": "toolkit.sim.metrics",
+    "format_metrics": "toolkit.sim.metrics",
+    "run_scenario": "toolkit.run",
+    "load_robot": "toolkit.plant.robot",
+    "TeamPlant": "toolkit.plant.team",
+    "validate_robot": "toolkit.plant.validate",
+}
+
+__all__ = sorted(_EXPORTS)
+
+
+def __getattr__(name: str) -> Any:
+    if name in _EXPORTS:
+        return getattr(importlib.import_module(_EXPORTS[name]), name)
+    raise AttributeError(f"module 'toolkit' has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted([*globals(), *_EXPORTS])

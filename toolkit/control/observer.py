@@ -1,0 +1,168 @@
+"""Delayed neutral-type distributed observer, eq. (18) as read in ``paper-notes.md``.
+
+Follower ``i`` estimates the leader state ``v`` with ``eta_i``::
+
+    xi_i(t)   = eta_i(t) - d_i sum_j a_ij P_ij(t)
+    eta_i'(t) = (S - I) xi_i(t) + d_i sum_j a_ij P_ij'(t)
+
+where ``P_ij(t) = eta_j(t - T_ij)`` is the packet received from neighbour ``j``
+(``eta_leader = v``). With *delay compensation*, which the paper lacks, the
+receiver advances each packet by the known exosystem, ``P_ij = e^{S T_ij} eta_j(t - T_ij)``,
+and then ``eta_i -> v`` exactly.
+
+Both lines together say ``xi_i' = (S - I) xi_i``. The observer is therefore run in
+this *innovation form*: its state ``xi`` is propagated exactly with
+``e^{(S - I) dt}``, and ``eta_i`` and its time derivatives are read out
+algebraically from ``xi_i`` and the packets::
+
+    eta_i^(k) = (S - I)^k xi_i + d_i sum_j a_ij P_ij^(k),   k = 0, 1, 2, 3
+
+This is the same trajectory as integrating (18), without integration error and
+without needing delayed derivatives inside an integrator stage. Zero-delay edges
+are solved as one linear system, which Assumption 1 keeps non-singular.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+import scipy.linalg
+
+from toolkit.control.graph import CommunicationGraph
+from toolkit.control.leader import Exosystem
+
+LEVELS = 4
+"""Derivative levels carried in a packet: ``eta, eta', eta'', eta'''``."""
+
+
+class EdgeSet(NamedTuple):
+    """Delayed edges of one kind, as flat arrays.
+
+    Attributes:
+        target: Receiving follower index. Shape (E,).
+        source: Sending follower index (``-1`` for the leader). Shape (E,).
+        delay: Delay [s]. Shape (E,).
+    """
+
+    target: np.ndarray
+    source: np.ndarray
+    delay: np.ndarray
+
+
+class DistributedObserver:
+    """The distributed observer of every follower of a team, vectorised.
+
+    Follower ``i``'s read-out uses only ``xi_i`` and the packets on its own
+    incoming edges.
+
+    Args:
+        graph: Communication graph with per-edge delays.
+        leader: The exosystem; ``S`` is known to every follower (Remark 2).
+        compensate: Advance each packet by ``e^{S T}`` before use.
+    """
+
+    def __init__(self, graph: CommunicationGraph, leader: Exosystem, compensate: bool = False):
+        self.graph = graph
+        self.leader = leader
+        self.compensate = bool(compensate)
+        n, m = graph.n, leader.m
+        self.n, self.m = n, m
+        self.A = leader.S - np.eye(m)
+        self.A_powers = np.stack([np.linalg.matrix_power(self.A, k) for k in range(LEVELS)])
+        self.S_powers = np.stack([np.linalg.matrix_power(leader.S, k) for k in range(LEVELS)])
+
+        tgt, src, dly = [], [], []
+        a0 = np.zeros((n, n))
+        lt, ld = [], []
+        for i in range(n):
+            for j in range(n + 1):
+                if not graph.adjacency[i, j]:
+                    continue
+                T = float(graph.delays[i, j])
+                if j == n:
+                    lt.append(i)
+                    ld.append(T)
+                elif T == 0.0:
+                    a0[i, j] = graph.d[i]
+                else:
+                    tgt.append(i)
+                    src.append(j)
+                    dly.append(T)
+        self.follower_edges = EdgeSet(np.array(tgt, int), np.array(src, int), np.array(dly))
+        self.leader_edges = EdgeSet(np.array(lt, int), np.full(len(lt), -1), np.array(ld))
+        self._a0 = a0
+        self._solve = np.linalg.inv(np.eye(n) - a0)
+        # weights that scatter edge packets onto their targets. Shapes (n, E).
+        self._scatter_f = np.zeros((n, len(tgt)))
+        self._scatter_f[tgt, np.arange(len(tgt))] = graph.d[tgt]
+        self._scatter_l = np.zeros((n, len(lt)))
+        self._scatter_l[lt, np.arange(len(lt))] = graph.d[lt]
+        # receiver-side advance of each packet, identity without compensation. Shape (E, m, m).
+        eye = np.eye(m)
+        self._advance_f = np.stack(
+            [leader.transition(T) if compensate else eye for T in dly]
+        ).reshape(len(dly), m, m)
+        # leader packets v(t - T) = e^{-S T} v(t); compensated, v(t).
+        self._leader_map = np.stack(
+            [eye if compensate else leader.transition(-T) for T in ld]
+        ).reshape(len(ld), m, m)
+
+    def propagator(self, dt: float) -> np.ndarray:
+        """Exact transition of ``xi`` over ``dt`` [s]: ``e^{(S - I) dt}``. Shape (m, m)."""
+        return scipy.linalg.expm(self.A * dt)
+
+    def initial_innovation(self, eta0: np.ndarray) -> np.ndarray:
+        """``xi(0)`` for initial estimates ``eta0``.
+
+        Before ``t = 0`` a follower's history is its initial estimate with zero
+        derivatives; the leader's history is ``v(t)`` itself.
+
+        Args:
+            eta0: Initial estimates ``eta_i(0)``. Shape (n, m).
+
+        Returns:
+            ``xi(0)``. Shape (n, m).
+        """
+        eta0 = np.asarray(eta0, dtype=float)
+        hist = np.zeros((len(self.follower_edges.target), LEVELS, self.m))
+        hist[:, 0] = eta0[self.follower_edges.source]
+        return self._innovation(eta0, hist, self.leader_packets(self.leader.v0))
+
+    def _innovation(self, eta: np.ndarray, fpk: np.ndarray, lpk: np.ndarray) -> np.ndarray:
+        return eta - self._received(fpk, lpk, 0) - self._a0 @ eta
+
+    def leader_packets(self, v: np.ndarray) -> np.ndarray:
+        """Packets the leader's edges deliver when the leader state is ``v(t)``.
+
+        Args:
+            v: Current leader state ``v(t)``. Shape (m,).
+
+        Returns:
+            ``S^k v(t - T_e)`` for each leader edge ``e`` and level ``k``. Shape (E_l, 4, m).
+        """
+        delayed = self._leader_map @ v  # (E_l, m)
+        return np.einsum("kab,eb->eka", self.S_powers, delayed)
+
+    def _received(self, fpk: np.ndarray, lpk: np.ndarray, levels: int | slice) -> np.ndarray:
+        if self.compensate and fpk.shape[0]:
+            fpk = np.einsum("eab,ekb->eka", self._advance_f, fpk)
+        out = np.einsum("ne,eka->nka", self._scatter_f, fpk)
+        out += np.einsum("ne,eka->nka", self._scatter_l, lpk)
+        return out[:, levels]
+
+    def estimate(self, xi: np.ndarray, follower_packets: np.ndarray, leader_packets: np.ndarray) -> np.ndarray:
+        """Read out ``eta_i`` and its derivatives.
+
+        Args:
+            xi: Innovation state. Shape (n, m).
+            follower_packets: ``eta_j^(k)(t - T_e)`` on each delayed follower edge, as
+                sent (not yet advanced). Shape (E_f, 4, m).
+            leader_packets: From :meth:`leader_packets`. Shape (E_l, 4, m).
+
+        Returns:
+            ``eta^(k)`` for ``k = 0..3``. Shape (n, 4, m).
+        """
+        own = np.einsum("kab,nb->nka", self.A_powers, xi)
+        total = own + self._received(follower_packets, leader_packets, slice(None))
+        return np.einsum("ij,jka->ika", self._solve, total)

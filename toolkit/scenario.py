@@ -1,0 +1,630 @@
+"""Scenario files: TOML -> frozen, validated dataclasses.
+
+A scenario describes one experiment: the followers and their initial states,
+the communication graph with per-edge delays, the leader exosystem, the output
+constraints, the controller laws and gains, the observer options, and the time
+grid. :func:`load_scenario` with no argument returns the embedded paper
+scenario (``toolkit/scenarios/paper.toml``).
+
+Numbers may be written as TOML numbers or as short arithmetic strings over
+``pi`` (``"pi/5"``, ``"-2*pi/3"``), which are evaluated safely.
+"""
+
+from __future__ import annotations
+
+import ast
+import dataclasses
+import math
+import operator
+import tomllib
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from toolkit.control.graph import LEADER, CommunicationGraph, Edge
+from toolkit.control.laws import LAWS, PAPER_GAINS, Gains
+from toolkit.control.leader import Exosystem
+from toolkit.errors import ScenarioError, ToolkitError
+
+MAX_STEPS = 50_000_000
+"""Largest accepted number of integrator steps (horizon / step)."""
+MAX_FOLLOWERS = 4096
+"""Largest accepted team size."""
+CONSTRAINT_KEYS = {"envelope": ("ka", "kb"), "bounds": ("lower", "upper")}
+"""TOML keys of the two curves of each constraint kind."""
+
+
+@dataclass(frozen=True)
+class FollowerSpec:
+    """One follower.
+
+    Attributes:
+        name: Unique name, used in the graph.
+        source: Where the model comes from: a URDF path (absolute, or relative to
+            the scenario file), or a built-in name (``"follower_1"`` .. ``"follower_4"``,
+            the Table-2 arms).
+        q0: Initial joint positions [rad]. Shape (p,).
+        qd0: Initial joint velocities [rad/s]. Shape (p,).
+        F: Output map ``q_leader,i = F_i v`` for this follower, or ``None`` for the
+            leader's default ``F``. Shape (p, m).
+        base: Base placement in the world, 4×4 homogeneous transform, or ``None``
+            for the default grid.
+        kind: ``"urdf"`` when ``source`` is a file path, ``"robot"`` for a name.
+    """
+
+    name: str
+    source: str
+    q0: tuple[float, ...]
+    qd0: tuple[float, ...]
+    F: tuple[tuple[float, ...], ...] | None = None
+    base: tuple[tuple[float, ...], ...] | None = None
+    kind: str = "robot"
+
+
+@dataclass(frozen=True)
+class LeaderSpec:
+    """The exosystem ``v' = S v``, ``v(0) = v0`` and the default output map ``F``.
+
+    Attributes:
+        S: Shape (m, m).
+        v0: Shape (m,).
+        F: Shape (p, m).
+    """
+
+    S: tuple[tuple[float, ...], ...]
+    v0: tuple[float, ...]
+    F: tuple[tuple[float, ...], ...]
+
+    def exosystem(self) -> Exosystem:
+        """The validated exosystem (Assumption 3)."""
+        return Exosystem(np.array(self.S), np.array(self.v0))
+
+
+@dataclass(frozen=True)
+class CurveSpec:
+    """``offset + amplitude exp(-rate t)``; each entry is per follower (or scalar).
+
+    Values may be scalars, one per follower, or one list per follower (per joint).
+    """
+
+    offset: Any
+    amplitude: Any
+    rate: Any
+
+
+@dataclass(frozen=True)
+class ConstraintSpec:
+    """Output constraints.
+
+    Attributes:
+        kind: ``"envelope"`` (curves bound ``Z1``: ``-ka < Z1 < kb``) or ``"bounds"``
+            (curves bound ``q``: ``lower < q < upper``, eq. 3).
+        low: ``ka`` curve for an envelope, ``lower`` curve for bounds [rad].
+        high: ``kb`` curve for an envelope, ``upper`` curve for bounds [rad].
+    """
+
+    kind: str
+    low: CurveSpec
+    high: CurveSpec
+
+
+@dataclass(frozen=True)
+class NetworkSpec:
+    """RBF network options.
+
+    Attributes:
+        nodes: Number of nodes ``l``.
+        width: Gaussian width ``sigma``, for ``centers = "paper"``.
+        centers: ``"paper"`` (the paper's box) or ``"scaled"`` (from joint ranges).
+    """
+
+    nodes: int = 6
+    width: float = 2.0
+    centers: str = "paper"
+
+
+@dataclass(frozen=True)
+class ControllerSpec:
+    """Control laws and gains.
+
+    Attributes:
+        law: The law a single run uses.
+        laws: The laws ``elteam run`` runs in turn.
+        gains: Gains per law name.
+        network: RBF network options.
+    """
+
+    law: str
+    laws: tuple[str, ...]
+    gains: Mapping[str, Gains]
+    network: NetworkSpec = NetworkSpec()
+
+
+@dataclass(frozen=True)
+class ObserverSpec:
+    """Observer options.
+
+    Attributes:
+        compensate: Advance each received packet by ``e^{S T}`` (not in the paper).
+        eta0: Initial estimates ``eta_i(0)``. Shape (n, m).
+    """
+
+    compensate: bool = False
+    eta0: tuple[tuple[float, ...], ...] = ()
+
+
+@dataclass(frozen=True)
+class SimSpec:
+    """Time grid and plant options.
+
+    Attributes:
+        horizon: End time [s].
+        step: Fixed RK4 step [s].
+        record_every: Record one sample every this many steps.
+        gravity: Gravity magnitude [m/s²], along -z.
+        disturbance: Fraction ``f`` of the paper's disturbance ``w = f (M q'' + C q' + g)``.
+    """
+
+    horizon: float = 20.0
+    step: float = 1e-3
+    record_every: int = 1
+    gravity: float = 9.8
+    disturbance: float = 0.0
+
+    @property
+    def n_steps(self) -> int:
+        """Number of integrator steps."""
+        return int(round(self.horizon / self.step))
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A validated experiment. Build with :func:`load_scenario` or :func:`parse_scenario`.
+
+    Attributes:
+        name: Short name, used for output files.
+        followers: The team.
+        edges: Graph edges with delays.
+        leader: Exosystem and default output map.
+        constraint: Output constraints.
+        controller: Laws and gains.
+        observer: Observer options.
+        sim: Time grid and plant options.
+        base_dir: Folder relative URDF paths are resolved against.
+    """
+
+    name: str
+    followers: tuple[FollowerSpec, ...]
+    edges: tuple[Edge, ...]
+    leader: LeaderSpec
+    constraint: ConstraintSpec
+    controller: ControllerSpec
+    observer: ObserverSpec
+    sim: SimSpec
+    base_dir: str = field(default=".", compare=False)
+
+    def graph(self) -> CommunicationGraph:
+        """The validated communication graph."""
+        return CommunicationGraph([f.name for f in self.followers], self.edges)
+
+    def output_map(self, i: int) -> np.ndarray:
+        """``F_i`` of follower ``i``. Shape (p_i, m)."""
+        F = self.followers[i].F
+        return np.array(self.leader.F if F is None else F, dtype=float)
+
+    def with_run(self, law: str | None = None, compensate: bool | None = None) -> Scenario:
+        """A copy with another law or observer compensation."""
+        ctrl, obs = self.controller, self.observer
+        if law is not None:
+            if law not in LAWS:
+                raise ScenarioError("controller.law", f"unknown law; choose one of {list(LAWS)}", law)
+            ctrl = dataclasses.replace(ctrl, law=law)
+        if compensate is not None:
+            obs = dataclasses.replace(obs, compensate=bool(compensate))
+        return dataclasses.replace(self, controller=ctrl, observer=obs)
+
+    def to_dict(self) -> dict[str, Any]:
+        """Normalised plain-data form; :func:`parse_scenario` reads it back."""
+        return {
+            "name": self.name,
+            "followers": [
+                {
+                    "name": f.name,
+                    f.kind: f.source,
+                    "q0": list(f.q0),
+                    "qd0": list(f.qd0),
+                    **({"F": [list(r) for r in f.F]} if f.F is not None else {}),
+                    **({"base": [list(r) for r in f.base]} if f.base is not None else {}),
+                }
+                for f in self.followers
+            ],
+            "graph": {"edges": [{"from": e.source, "to": e.target, "delay": e.delay} for e in self.edges]},
+            "leader": {
+                "S": [list(r) for r in self.leader.S],
+                "v0": list(self.leader.v0),
+                "F": [list(r) for r in self.leader.F],
+            },
+            "constraint": {
+                "kind": self.constraint.kind,
+                **dict(zip(CONSTRAINT_KEYS[self.constraint.kind], (
+                    dataclasses.asdict(self.constraint.low),
+                    dataclasses.asdict(self.constraint.high),
+                ), strict=True)),
+            },
+            "controller": {
+                "law": self.controller.law,
+                "laws": list(self.controller.laws),
+                "gains": {
+                    k: {**dataclasses.asdict(g), "K2": _plain(g.K2)}
+                    for k, g in self.controller.gains.items()
+                },
+                "network": dataclasses.asdict(self.controller.network),
+            },
+            "observer": {
+                "compensate": self.observer.compensate,
+                "eta0": [list(r) for r in self.observer.eta0],
+            },
+            "sim": dataclasses.asdict(self.sim),
+        }
+
+
+def _plain(x: Any) -> Any:
+    if isinstance(x, tuple):
+        return [_plain(v) for v in x]
+    return x
+
+
+# ----------------------------------------------------------------------------- loading
+
+
+def load_scenario(path: str | Path | None = None) -> Scenario:
+    """Read and validate a scenario TOML file; ``None`` gives the paper scenario.
+
+    Raises:
+        ScenarioError: naming the offending field.
+    """
+    if path is None:
+        text = resources.files("toolkit.scenarios").joinpath("paper.toml").read_text("utf-8")
+        return parse_scenario(tomllib.loads(text), base_dir=".")
+    path = Path(path)
+    if not path.is_file():
+        raise ScenarioError(str(path), "no such scenario file")
+    try:
+        data = tomllib.loads(path.read_text("utf-8"))
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise ScenarioError(str(path), f"not valid TOML: {exc}") from exc
+    return parse_scenario(data, base_dir=str(path.resolve().parent))
+
+
+def parse_scenario(data: Mapping[str, Any], base_dir: str = ".") -> Scenario:
+    """Validate a scenario given as plain data (the parsed TOML).
+
+    Raises:
+        ScenarioError: naming the offending field; also for errors of the
+            graph, leader, constraint and gains, re-raised with their field.
+    """
+    _known(data, "", {"name", "description", "followers", "graph", "leader", "constraint",
+                      "controller", "observer", "sim"})
+    name = _str(data.get("name", "scenario"), "name")
+    sim = _parse_sim(_table(data, "sim", required=False))
+    followers = _parse_followers(data.get("followers"))
+    edges = _parse_edges(_table(data, "graph"), sim.step)
+    leader = _parse_leader(_table(data, "leader"))
+    m = len(leader.v0)
+    followers = _check_output_maps(followers, leader, m)
+    try:
+        CommunicationGraph([f.name for f in followers], edges)
+    except ToolkitError as exc:
+        raise ScenarioError("graph", str(exc)) from exc
+    constraint = _parse_constraint(_table(data, "constraint"))
+    controller = _parse_controller(_table(data, "controller"))
+    observer = _parse_observer(_table(data, "observer", required=False), len(followers), m)
+    return Scenario(name, followers, edges, leader, constraint, controller, observer, sim, base_dir)
+
+
+def _known(table: Mapping[str, Any], prefix: str, keys: set[str]) -> None:
+    for k in table:
+        if k not in keys:
+            where = f"{prefix}{k}"
+            raise ScenarioError(where, f"unknown field; expected one of {sorted(keys)}", table[k])
+
+
+def _table(data: Mapping[str, Any], key: str, required: bool = True) -> Mapping[str, Any]:
+    if key not in data:
+        if required:
+            raise ScenarioError(key, "missing section", None)
+        return {}
+    value = data[key]
+    if not isinstance(value, Mapping):
+        raise ScenarioError(key, f"must be a table, got {type(value).__name__}", value)
+    return value
+
+
+_BINOPS = {ast.Add: operator.add, ast.Sub: operator.sub, ast.Mult: operator.mul,
+           ast.Div: operator.truediv, ast.Pow: operator.pow}
+
+
+def _eval_expr(node: ast.AST) -> float:
+    if isinstance(node, ast.Constant) and type(node.value) in (int, float):
+        return float(node.value)
+    if isinstance(node, ast.Name) and node.id == "pi":
+        return math.pi
+    if isinstance(node, ast.UnaryOp) and isinstance(node.op, (ast.USub, ast.UAdd)):
+        v = _eval_expr(node.operand)
+        return -v if isinstance(node.op, ast.USub) else v
+    if isinstance(node, ast.BinOp) and type(node.op) in _BINOPS:
+        left, right = _eval_expr(node.left), _eval_expr(node.right)
+        if isinstance(node.op, ast.Pow) and abs(right) > 64:
+            raise ValueError("exponent too large")
+        return _BINOPS[type(node.op)](left, right)
+    raise ValueError("only numbers, pi, + - * / ** are allowed")
+
+
+def _num(value: Any, where: str, *, positive: bool = False, nonneg: bool = False) -> float:
+    if isinstance(value, bool):
+        raise ScenarioError(where, "must be a number, got a boolean", value)
+    if isinstance(value, (int, float)):
+        x = float(value)
+    elif isinstance(value, str) and len(value) <= 100:
+        try:
+            x = _eval_expr(ast.parse(value, mode="eval").body)
+        except (SyntaxError, ValueError, ZeroDivisionError, OverflowError) as exc:
+            raise ScenarioError(where, f"cannot read {value!r} as a number ({exc})", value) from exc
+    else:
+        raise ScenarioError(where, f"must be a number, got {type(value).__name__}", value)
+    if not math.isfinite(x):
+        raise ScenarioError(where, "must be finite (no nan or inf)", value)
+    if positive and x <= 0:
+        raise ScenarioError(where, "must be > 0", value)
+    if nonneg and x < 0:
+        raise ScenarioError(where, "must be >= 0", value)
+    return x
+
+
+def _vec(value: Any, where: str, length: int | None = None) -> tuple[float, ...]:
+    if not isinstance(value, list):
+        raise ScenarioError(where, "must be a list of numbers", value)
+    if length is not None and len(value) != length:
+        raise ScenarioError(where, f"must have {length} entries, got {len(value)}", value)
+    return tuple(_num(v, f"{where}[{i}]") for i, v in enumerate(value))
+
+
+def _mat(value: Any, where: str, shape: tuple[int | None, int | None]) -> tuple[tuple[float, ...], ...]:
+    if not isinstance(value, list) or not value:
+        raise ScenarioError(where, "must be a non-empty list of rows", value)
+    rows, cols = shape
+    if rows is not None and len(value) != rows:
+        raise ScenarioError(where, f"must have {rows} rows, got {len(value)}", value)
+    width = cols if cols is not None else (len(value[0]) if isinstance(value[0], list) else None)
+    return tuple(_vec(r, f"{where}[{i}]", width) for i, r in enumerate(value))
+
+
+def _str(value: Any, where: str) -> str:
+    if not isinstance(value, str) or not value:
+        raise ScenarioError(where, "must be a non-empty string", value)
+    return value
+
+
+def _int(value: Any, where: str, minimum: int = 1) -> int:
+    if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
+        raise ScenarioError(where, f"must be a whole number >= {minimum}", value)
+    return value
+
+
+def _parse_sim(t: Mapping[str, Any]) -> SimSpec:
+    _known(t, "sim.", {"horizon", "step", "record_every", "gravity", "disturbance"})
+    d = SimSpec()
+    horizon = _num(t.get("horizon", d.horizon), "sim.horizon", positive=True)
+    step = _num(t.get("step", d.step), "sim.step", positive=True)
+    if horizon / step > MAX_STEPS:
+        raise ScenarioError(
+            "sim.horizon",
+            f"{horizon} s at step {step} s is {horizon / step:.3g} steps, above the limit "
+            f"{MAX_STEPS:.0e}; shorten the horizon or enlarge the step",
+            horizon,
+        )
+    if abs(horizon / step - round(horizon / step)) > 1e-6:
+        raise ScenarioError("sim.horizon", f"must be a whole number of steps of {step} s", horizon)
+    if step > 0.05:
+        raise ScenarioError("sim.step", "must be at most 0.05 s for a stable RK4 closed loop", step)
+    dist = _num(t.get("disturbance", d.disturbance), "sim.disturbance", nonneg=True)
+    if dist >= 1:
+        raise ScenarioError("sim.disturbance", "must be below 1 (a fraction of the dynamics)", dist)
+    return SimSpec(
+        horizon=horizon,
+        step=step,
+        record_every=_int(t.get("record_every", d.record_every), "sim.record_every"),
+        gravity=_num(t.get("gravity", d.gravity), "sim.gravity", nonneg=True),
+        disturbance=dist,
+    )
+
+
+def _parse_followers(value: Any) -> tuple[FollowerSpec, ...]:
+    if not isinstance(value, list) or not value:
+        raise ScenarioError("followers", "give at least one [[followers]] table", value)
+    if len(value) > MAX_FOLLOWERS:
+        raise ScenarioError("followers", f"at most {MAX_FOLLOWERS} followers are supported", len(value))
+    out, seen = [], set()
+    for i, f in enumerate(value):
+        where = f"followers[{i}]"
+        if not isinstance(f, Mapping):
+            raise ScenarioError(where, "must be a table", f)
+        _known(f, where + ".", {"name", "urdf", "robot", "q0", "qd0", "F", "base"})
+        name = _str(f.get("name", f"f{i + 1}"), where + ".name")
+        if name in seen:
+            raise ScenarioError(where + ".name", "follower names must be unique", name)
+        if name == LEADER:
+            raise ScenarioError(where + ".name", f"{LEADER!r} is reserved for the virtual leader", name)
+        seen.add(name)
+        if ("urdf" in f) == ("robot" in f):
+            raise ScenarioError(where, "give exactly one of 'urdf' (a file) or 'robot' (a name)", f)
+        source = _str(f.get("urdf", f.get("robot")), where + (".urdf" if "urdf" in f else ".robot"))
+        if "q0" not in f:
+            raise ScenarioError(where + ".q0", "missing initial joint positions", None)
+        q0 = _vec(f["q0"], where + ".q0")
+        qd0 = _vec(f.get("qd0", [0.0] * len(q0)), where + ".qd0", len(q0))
+        F = _mat(f["F"], where + ".F", (len(q0), None)) if "F" in f else None
+        base = _mat(f["base"], where + ".base", (4, 4)) if "base" in f else None
+        out.append(FollowerSpec(name, source, q0, qd0, F, base, "urdf" if "urdf" in f else "robot"))
+    return tuple(out)
+
+
+def _parse_edges(t: Mapping[str, Any], step: float) -> tuple[Edge, ...]:
+    _known(t, "graph.", {"edges", "delay"})
+    default = _num(t.get("delay", 0.0), "graph.delay", nonneg=True)
+    raw = t.get("edges")
+    if not isinstance(raw, list) or not raw:
+        raise ScenarioError("graph.edges", "give a non-empty list of edges", raw)
+    edges = []
+    for i, e in enumerate(raw):
+        where = f"graph.edges[{i}]"
+        if isinstance(e, list) and len(e) in (2, 3):
+            src, dst = e[0], e[1]
+            delay = e[2] if len(e) == 3 else default
+        elif isinstance(e, Mapping):
+            _known(e, where + ".", {"from", "to", "delay"})
+            src, dst, delay = e.get("from"), e.get("to"), e.get("delay", default)
+        else:
+            raise ScenarioError(where, 'must be ["from", "to"], ["from", "to", delay] or a table', e)
+        src, dst = _str(src, where + ".from"), _str(dst, where + ".to")
+        delay = _num(delay, where + ".delay", nonneg=True)
+        if 0 < delay < step * (1 - 1e-9):
+            raise ScenarioError(
+                where + ".delay", f"a non-zero delay must be at least one step ({step} s)", delay
+            )
+        try:
+            edges.append(Edge(src, dst, delay))
+        except ToolkitError as exc:
+            raise ScenarioError(where, str(exc), e) from exc
+    return tuple(edges)
+
+
+def _parse_leader(t: Mapping[str, Any]) -> LeaderSpec:
+    _known(t, "leader.", {"S", "v0", "F"})
+    for key in ("S", "v0", "F"):
+        if key not in t:
+            raise ScenarioError(f"leader.{key}", "missing", None)
+    v0 = _vec(t["v0"], "leader.v0")
+    m = len(v0)
+    S = _mat(t["S"], "leader.S", (m, m))
+    F = _mat(t["F"], "leader.F", (None, m))
+    spec = LeaderSpec(S, v0, F)
+    try:
+        spec.exosystem()
+    except ToolkitError as exc:
+        raise ScenarioError("leader.S", str(exc)) from exc
+    return spec
+
+
+def _check_output_maps(followers: tuple[FollowerSpec, ...], leader: LeaderSpec, m: int) -> tuple[FollowerSpec, ...]:
+    for i, f in enumerate(followers):
+        F = leader.F if f.F is None else f.F
+        where = f"followers[{i}].F" if f.F is not None else "leader.F"
+        if len(F) != len(f.q0) or any(len(r) != m for r in F):
+            raise ScenarioError(
+                where,
+                f"F must have shape ({len(f.q0)}, {m}) for follower {f.name!r} "
+                f"({len(f.q0)} joints, leader state of size {m}), got "
+                f"({len(F)}, {len(F[0]) if F else 0}); give this follower its own F",
+                [list(r) for r in F],
+            )
+    return followers
+
+
+def _parse_curve(t: Any, where: str) -> CurveSpec:
+    if not isinstance(t, Mapping):
+        raise ScenarioError(where, "must be a table with offset, amplitude, rate", t)
+    _known(t, where + ".", {"offset", "amplitude", "rate"})
+    vals = []
+    for key in ("offset", "amplitude", "rate"):
+        vals.append(_nested(t.get(key, 0.0), f"{where}.{key}", nonneg=key == "rate"))
+    return CurveSpec(*vals)
+
+
+def _nested(value: Any, where: str, nonneg: bool = False) -> Any:
+    if isinstance(value, list):
+        return [_nested(v, f"{where}[{i}]", nonneg) for i, v in enumerate(value)]
+    return _num(value, where, nonneg=nonneg)
+
+
+def _parse_constraint(t: Mapping[str, Any]) -> ConstraintSpec:
+    kind = t.get("kind", "envelope")
+    if kind in CONSTRAINT_KEYS:
+        keys = CONSTRAINT_KEYS[kind]
+        _known(t, "constraint.", {"kind", *keys})
+    else:
+        raise ScenarioError("constraint.kind", "must be 'envelope' (on Z1) or 'bounds' (on q)", kind)
+    for k in keys:
+        if k not in t:
+            raise ScenarioError(f"constraint.{k}", "missing curve table", None)
+    return ConstraintSpec(kind, _parse_curve(t[keys[0]], f"constraint.{keys[0]}"),
+                          _parse_curve(t[keys[1]], f"constraint.{keys[1]}"))
+
+
+def _parse_controller(t: Mapping[str, Any]) -> ControllerSpec:
+    _known(t, "controller.", {"law", "laws", "gains", "network"})
+    laws = t.get("laws", [t.get("law", "algorithm1")])
+    if not isinstance(laws, list) or not laws:
+        raise ScenarioError("controller.laws", "must be a non-empty list of law names", laws)
+    for i, law in enumerate(laws):
+        if law not in LAWS:
+            raise ScenarioError(f"controller.laws[{i}]", f"unknown controller; choose one of {list(LAWS)}", law)
+    law = t.get("law", laws[0])
+    if law not in LAWS:
+        raise ScenarioError("controller.law", f"unknown controller; choose one of {list(LAWS)}", law)
+    raw_gains = t.get("gains", {})
+    if not isinstance(raw_gains, Mapping):
+        raise ScenarioError("controller.gains", "must be a table of tables, one per law", raw_gains)
+    gains: dict[str, Gains] = {}
+    fields = {f.name for f in dataclasses.fields(Gains)}
+    for name in LAWS:
+        g = raw_gains.get(name, {})
+        where = f"controller.gains.{name}"
+        if not isinstance(g, Mapping):
+            raise ScenarioError(where, "must be a table", g)
+        _known(g, where + ".", fields)
+        kw: dict[str, Any] = {}
+        for key, value in g.items():
+            if key == "K2" and isinstance(value, list):
+                kw[key] = tuple(_num(v, f"{where}.K2[{i}]", positive=True) for i, v in enumerate(value))
+            else:
+                zero_ok = key in ("mu", "iota")
+                kw[key] = _num(value, f"{where}.{key}", positive=not zero_ok, nonneg=zero_ok)
+        gains[name] = dataclasses.replace(PAPER_GAINS[name], **kw)
+    for k in raw_gains:
+        if k not in LAWS:
+            raise ScenarioError(f"controller.gains.{k}", f"unknown controller; choose one of {list(LAWS)}", k)
+    n = t.get("network", {})
+    _known(n, "controller.network.", {"nodes", "width", "centers"})
+    centers = n.get("centers", "paper")
+    if centers not in ("paper", "scaled"):
+        raise ScenarioError("controller.network.centers", "must be 'paper' or 'scaled'", centers)
+    network = NetworkSpec(
+        nodes=_int(n.get("nodes", 6), "controller.network.nodes"),
+        width=_num(n.get("width", 2.0), "controller.network.width", positive=True),
+        centers=centers,
+    )
+    if network.nodes > 10_000:
+        raise ScenarioError("controller.network.nodes", "at most 10000 nodes", network.nodes)
+    return ControllerSpec(law, tuple(laws), gains, network)
+
+
+def _parse_observer(t: Mapping[str, Any], n: int, m: int) -> ObserverSpec:
+    _known(t, "observer.", {"compensate", "eta0"})
+    comp = t.get("compensate", False)
+    if not isinstance(comp, bool):
+        raise ScenarioError("observer.compensate", "must be true or false", comp)
+    raw = t.get("eta0", 0.0)
+    if isinstance(raw, list):
+        if raw and isinstance(raw[0], list):
+            eta0 = _mat(raw, "observer.eta0", (n, m))
+        else:
+            row = _vec(raw, "observer.eta0", m)
+            eta0 = (row,) * n
+    else:
+        eta0 = ((_num(raw, "observer.eta0"),) * m,) * n
+    return ObserverSpec(comp, eta0)

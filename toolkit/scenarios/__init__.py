@@ -1,0 +1,1 @@
+"""Embedded scenario files (``paper.toml`` is the default scenario)."""

@@ -1,0 +1,1 @@
+"""Simulation: delay channel, fixed-step closed loop, records and metrics."""

@@ -1,0 +1,93 @@
+"""The communication channel: delayed packets from history buffers.
+
+Each follower broadcasts ``(eta, eta', eta'', eta''')`` at every step time
+``t_k = k h``. A receiver on an edge with delay ``T`` reads the packet of time
+``t - T``. Integrator stages fall between step times, and delays need not be
+whole numbers of steps, so the channel **interpolates**: a cubic Hermite
+interpolant on each step interval, built from the packet's value and its next
+derivative level, which is fourth-order accurate like the RK4 integrator.
+Before ``t = 0`` a follower's history is its initial estimate with zero
+derivatives.
+
+Delays must be ``0`` (handled by the observer as an algebraic loop) or at least
+one step ``h``; shorter non-zero delays would need a packet from inside the
+current step and are refused by the scenario.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from toolkit.errors import ScenarioError
+
+STAGES = (0.0, 0.5, 1.0)
+"""Fractions of a step at which RK4 evaluates the closed loop."""
+
+
+class DelayLine:
+    """Ring buffer of broadcast packets with interpolated delayed reads.
+
+    Args:
+        source: Sending follower of each edge. Shape (E,).
+        delay: Delay of each edge [s], each >= ``step``. Shape (E,).
+        step: Integrator step ``h`` [s].
+        initial: Packet each follower sends at ``t = 0`` (its history before 0 is
+            level 0 of this, with zero derivatives). Shape (n, L, m).
+    """
+
+    def __init__(self, source: np.ndarray, delay: np.ndarray, step: float, initial: np.ndarray):
+        self.source = np.asarray(source, dtype=int)
+        self.delay = np.asarray(delay, dtype=float)
+        if np.any(self.delay < step * (1 - 1e-9)):
+            bad = float(self.delay[self.delay < step].min())
+            raise ScenarioError(
+                "graph.delay",
+                f"a non-zero delay must be at least one step ({step} s); use 0 or >= {step}",
+                bad,
+            )
+        n, levels, m = initial.shape
+        self.step = step
+        self.levels = levels
+        lag = self.delay / step
+        self.size = int(np.ceil(lag.max(initial=0.0))) + 3
+        self.buffer = np.zeros((self.size, n, levels, m))
+        self.history = np.zeros((len(self.source), levels - 1, m))
+        self.history[:, 0] = initial[self.source, 0]
+        # per stage and edge: integer offset to the left sample and Hermite weights
+        self._plans = []
+        for c in STAGES:
+            s = c - lag
+            off = np.floor(s + 1e-9).astype(int)
+            theta = np.clip(s - off, 0.0, 1.0)
+            theta[np.abs(theta) < 1e-9] = 0.0
+            t2, t3 = theta * theta, theta**3
+            w = np.stack([2 * t3 - 3 * t2 + 1, (t3 - 2 * t2 + theta) * step,
+                          -2 * t3 + 3 * t2, (t3 - t2) * step])
+            self._plans.append((off, theta, w[:, :, None, None]))
+
+    def push(self, k: int, packet: np.ndarray) -> None:
+        """Store every follower's packet of step time ``t_k``. Shape (n, L, m)."""
+        self.buffer[k % self.size] = packet
+
+    def read(self, k: int, stage: int) -> np.ndarray:
+        """Packets received at ``t_k + STAGES[stage] h`` on every edge.
+
+        Returns:
+            ``eta_j^(k)(t - T_e)`` for every level; the top level, which has no
+            derivative to build a Hermite interpolant from, is interpolated
+            linearly. Shape (E, L, m).
+        """
+        off, theta, w = self._plans[stage]
+        left = k + off
+        i0 = left % self.size
+        p0 = self.buffer[i0, self.source]
+        p1 = self.buffer[(left + 1) % self.size, self.source]
+        top = self.levels - 1
+        out = np.zeros_like(p0)
+        out[:, :top] = w[0] * p0[:, :top] + w[1] * p0[:, 1:] + w[2] * p1[:, :top] + w[3] * p1[:, 1:]
+        out[:, top] = (1.0 - theta)[:, None] * p0[:, top] + theta[:, None] * p1[:, top]
+        before = left + theta < 0
+        if before.any():
+            out[before] = 0.0
+            out[before, :top] = self.history[before]
+        return out
