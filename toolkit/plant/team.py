@@ -1,0 +1,455 @@
+"""All followers in one Pinocchio model: forward dynamics, M, C, g, saturation.
+
+:class:`TeamPlant` copies every robot's joints and body inertias into a single
+fixed-base model, each robot's root joints placed at that robot's base placement.
+The robots stay kinematically independent (they share only the universe), so the
+merged mass matrix is block-diagonal and one ``pinocchio.aba`` call advances all
+followers at once. Robot k's joints are contiguous; ``slices[k]`` is its slice of
+the flat q, q', τ vectors.
+
+Disturbance. The paper's plant (60)-(61) is ``M q'' + C q' + g = τ + w`` with
+``w = f·(M q'' + C q' + g)`` (f = 5 %). Since w depends on q'', the plant is the
+same as ``(1 − f)(M q'' + C q' + g) = τ``; :meth:`TeamPlant.acceleration` hence
+returns ``aba(q, q', τ / (1 − f))`` and :meth:`TeamPlant.disturbance_torque`
+gives ``w = f τ / (1 − f)``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+import pinocchio
+
+from toolkit.errors import ScenarioError
+from toolkit.plant.robot import Robot
+
+__all__ = ["TeamPlant", "line_placements"]
+
+#: Separator between robot name and joint/frame name in the merged model.
+NAME_SEPARATOR = "/"
+
+
+def line_placements(n: int, spacing: float = 0.5) -> list[np.ndarray]:
+    """Base placements of n robots on a line along +y.
+
+    Args:
+        n: Number of robots.
+        spacing: Distance between neighbouring bases [m].
+
+    Returns:
+        n homogeneous transforms, each shape (4, 4); robot k at y = k·spacing.
+    """
+    out = []
+    for k in range(n):
+        T = np.eye(4)
+        T[1, 3] = k * spacing
+        out.append(T)
+    return out
+
+
+def _readonly(a: np.ndarray) -> np.ndarray:
+    a = np.array(a, dtype=float)
+    a.setflags(write=False)
+    return a
+
+
+def _check_placement(k: int, T: np.ndarray) -> pinocchio.SE3:
+    field = f"TeamPlant.base_placements[{k}]"
+    try:
+        T = np.asarray(T, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise ScenarioError(field, "must be a 4x4 homogeneous transform", T) from exc
+    if T.shape != (4, 4) or not np.all(np.isfinite(T)):
+        raise ScenarioError(
+            field, f"must be a finite 4x4 homogeneous transform, got shape {T.shape}", T
+        )
+    R = T[:3, :3]
+    if (
+        not np.allclose(T[3], (0.0, 0.0, 0.0, 1.0), atol=1e-12)
+        or not np.allclose(R.T @ R, np.eye(3), atol=1e-9)
+        or np.linalg.det(R) <= 0.0
+    ):
+        raise ScenarioError(
+            field,
+            "the rotation block must be a proper rotation (R^T R = I, "
+            "det R = 1) and the last row [0, 0, 0, 1]",
+            T,
+        )
+    return pinocchio.SE3(R.copy(), T[:3, 3].copy())
+
+
+class TeamPlant:
+    """n fixed-base robots merged into one Pinocchio model.
+
+    The object holds one ``pinocchio.Data``; it is not thread-safe (give each
+    thread or process its own plant; plants pickle by their robots' URDF text).
+
+    Attributes:
+        robots: The robots, in follower order.
+        model: The merged Pinocchio model (do not modify).
+        nq: Configuration dimension (= nv).
+        nv: Velocity dimension, sum of the robots' nv.
+        n_robots: Number of robots.
+        slices: ``slices[k]`` selects robot k's entries of a flat (nv,) vector.
+        joint_names: ``"<robot>/<joint>"`` for each joint. Length nv.
+        gravity: Gravity magnitude along -z [m/s²].
+        disturbance: Relative model disturbance f ∈ [0, 1).
+        base_placements: Base placement of each robot. Each shape (4, 4).
+        lower, upper: Position limits [rad] or [m]. Shape (nq,).
+        velocity_limit: Velocity limits [rad/s] or [m/s]. Shape (nv,).
+        effort_limit: Effort limits [N·m] or [N]. Shape (nv,).
+    """
+
+    def __init__(
+        self,
+        robots: Sequence[Robot],
+        base_placements: Sequence[np.ndarray] | None = None,
+        gravity: float = 9.8,
+        disturbance: float = 0.0,
+    ) -> None:
+        """Merge the robots into one model.
+
+        Args:
+            robots: At least one robot, with distinct names.
+            base_placements: One homogeneous transform (4, 4) per robot, world ←
+                robot base. Default :func:`line_placements` (0.5 m apart along +y).
+            gravity: Gravity magnitude along -z [m/s²], ≥ 0.
+            disturbance: Relative disturbance f ∈ [0, 1) (paper: 0.05).
+
+        Raises:
+            ScenarioError: Empty or non-Robot ``robots``, duplicate names, wrong
+                number or malformed placements, gravity < 0, f outside [0, 1).
+        """
+        robots = tuple(robots)
+        if not robots:
+            raise ScenarioError("TeamPlant.robots", "give at least one robot", robots)
+        names: set[str] = set()
+        for k, r in enumerate(robots):
+            if not isinstance(r, Robot):
+                raise ScenarioError(
+                    f"TeamPlant.robots[{k}]",
+                    f"must be a Robot (use toolkit.plant.load_robot), got {type(r).__name__}",
+                    r,
+                )
+            if r.name in names:
+                raise ScenarioError(
+                    f"TeamPlant.robots[{k}]",
+                    f"duplicate robot name {r.name!r};"
+                    " give each robot its own name (load_robot(..., name=...))",
+                    r.name,
+                )
+            names.add(r.name)
+        if base_placements is None:
+            base_placements = line_placements(len(robots))
+        base_placements = list(base_placements)
+        if len(base_placements) != len(robots):
+            raise ScenarioError(
+                "TeamPlant.base_placements",
+                f"has {len(base_placements)} entries for {len(robots)} robots; give one per robot",
+                base_placements,
+            )
+        placements = [_check_placement(k, T) for k, T in enumerate(base_placements)]
+        try:
+            gravity = float(gravity)
+            disturbance = float(disturbance)
+        except (TypeError, ValueError) as exc:
+            raise ScenarioError(
+                "TeamPlant.gravity",
+                "gravity and disturbance must be numbers",
+                (gravity, disturbance),
+            ) from exc
+        if not (math.isfinite(gravity) and gravity >= 0.0):
+            raise ScenarioError(
+                "TeamPlant.gravity", f"must be finite and ≥ 0 [m/s²], got {gravity!r}", gravity
+            )
+        if not (math.isfinite(disturbance) and 0.0 <= disturbance < 1.0):
+            raise ScenarioError(
+                "TeamPlant.disturbance", f"must be in [0, 1), got {disturbance!r}", disturbance
+            )
+
+        self._robots = robots
+        self._placements = tuple(_readonly(p.homogeneous) for p in placements)
+        self._gravity = gravity
+        self._disturbance = disturbance
+        self._tau_scale = 1.0 / (1.0 - disturbance)
+        self._model, self._slices = _merge(robots, placements, gravity)
+        self._data = self._model.createData()
+        m = self._model
+        self._lower = _readonly(m.lowerPositionLimit)
+        self._upper = _readonly(m.upperPositionLimit)
+        self._velocity = _readonly(m.velocityLimit)
+        self._effort = _readonly(m.effortLimit)
+        self._neg_effort = _readonly(-m.effortLimit)
+        self._joint_names = tuple(str(n) for n in m.names[1:])
+        self._zero_v = np.zeros(m.nv)
+
+    # --- read-only description -------------------------------------------------------
+    @property
+    def robots(self) -> tuple[Robot, ...]:
+        """The robots, in follower order."""
+        return self._robots
+
+    @property
+    def model(self) -> pinocchio.Model:
+        """The merged model (do not modify)."""
+        return self._model
+
+    @property
+    def nq(self) -> int:
+        """Configuration dimension (= nv)."""
+        return int(self._model.nq)
+
+    @property
+    def nv(self) -> int:
+        """Velocity dimension."""
+        return int(self._model.nv)
+
+    @property
+    def n_robots(self) -> int:
+        """Number of robots."""
+        return len(self._robots)
+
+    @property
+    def slices(self) -> tuple[slice, ...]:
+        """Robot k's entries of a flat (nv,) vector: ``x[plant.slices[k]]``."""
+        return self._slices
+
+    @property
+    def joint_names(self) -> tuple[str, ...]:
+        """``"<robot>/<joint>"`` per joint. Length nv."""
+        return self._joint_names
+
+    @property
+    def gravity(self) -> float:
+        """Gravity magnitude along -z [m/s²]."""
+        return self._gravity
+
+    @property
+    def disturbance(self) -> float:
+        """Relative disturbance f ∈ [0, 1)."""
+        return self._disturbance
+
+    @property
+    def base_placements(self) -> tuple[np.ndarray, ...]:
+        """Base placement of each robot (world ← base). Each shape (4, 4)."""
+        return self._placements
+
+    @property
+    def lower(self) -> np.ndarray:
+        """Lower position limits [rad]. Shape (nq,)."""
+        return self._lower
+
+    @property
+    def upper(self) -> np.ndarray:
+        """Upper position limits [rad]. Shape (nq,)."""
+        return self._upper
+
+    @property
+    def velocity_limit(self) -> np.ndarray:
+        """Velocity limits [rad/s]. Shape (nv,)."""
+        return self._velocity
+
+    @property
+    def effort_limit(self) -> np.ndarray:
+        """Effort (torque) limits [N·m]. Shape (nv,)."""
+        return self._effort
+
+    def split(self, x: np.ndarray) -> list[np.ndarray]:
+        """Views of a flat vector per robot.
+
+        Args:
+            x: Flat vector. Shape (nv,).
+
+        Returns:
+            ``[x[slices[0]], x[slices[1]], ...]`` (views, not copies).
+        """
+        return [x[s] for s in self._slices]
+
+    def __repr__(self) -> str:
+        names = ", ".join(r.name for r in self._robots)
+        return (
+            f"TeamPlant([{names}], nv={self.nv}, gravity={self._gravity}, "
+            f"disturbance={self._disturbance})"
+        )
+
+    def __reduce__(self):
+        """Pickle by URDF text (Pinocchio objects are rebuilt on unpickling)."""
+        return (
+            TeamPlant,
+            (self._robots, list(self._placements), self._gravity, self._disturbance),
+        )
+
+    # --- dynamics --------------------------------------------------------------------
+    def saturate(self, tau: np.ndarray) -> np.ndarray:
+        """Clip torques at ±effort_limit.
+
+        Args:
+            tau: Commanded torques [N·m]. Shape (nv,).
+
+        Returns:
+            Saturated torques [N·m]. Shape (nv,), a new array.
+        """
+        return np.clip(tau, self._neg_effort, self._effort)
+
+    def acceleration(self, q: np.ndarray, qd: np.ndarray, tau: np.ndarray) -> np.ndarray:
+        """Forward dynamics of the disturbed plant (no saturation).
+
+        Solves ``(1 − f)(M q'' + C q' + g) = τ`` with one ``pinocchio.aba`` call.
+
+        Args:
+            q: Joint positions [rad]. Shape (nq,), float64.
+            qd: Joint velocities [rad/s]. Shape (nv,), float64.
+            tau: Applied torques [N·m] (already saturated if wanted). Shape (nv,).
+
+        Returns:
+            Joint accelerations q'' [rad/s²]. Shape (nv,), a new array.
+        """
+        if self._tau_scale != 1.0:
+            tau = tau * self._tau_scale
+        return pinocchio.aba(self._model, self._data, q, qd, tau)
+
+    def disturbance_torque(self, tau: np.ndarray) -> np.ndarray:
+        """The paper's disturbance w for an applied torque τ.
+
+        From ``w = f (M q'' + C q' + g)`` and ``M q'' + C q' + g = τ + w``:
+        ``w = f τ / (1 − f)``.
+
+        Args:
+            tau: Applied torques [N·m]. Shape (nv,).
+
+        Returns:
+            w [N·m]. Shape (nv,).
+        """
+        return np.asarray(tau, dtype=float) * (self._disturbance * self._tau_scale)
+
+    def inverse_dynamics(self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> np.ndarray:
+        """Torque that produces q'' on the disturbed plant: ``(1 − f)·rnea(q, q', q'')``.
+
+        Args:
+            q: Joint positions [rad]. Shape (nq,).
+            qd: Joint velocities [rad/s]. Shape (nv,).
+            qdd: Joint accelerations [rad/s²]. Shape (nv,).
+
+        Returns:
+            τ [N·m]. Shape (nv,).
+        """
+        tau = np.array(pinocchio.rnea(self._model, self._data, q, qd, qdd))
+        return tau / self._tau_scale
+
+    def mass_matrix(self, q: np.ndarray) -> np.ndarray:
+        """Joint-space inertia matrix M(q) (CRBA, symmetrised).
+
+        Args:
+            q: Joint positions [rad]. Shape (nq,).
+
+        Returns:
+            M [kg·m²]. Shape (nv, nv), symmetric, block-diagonal over robots.
+        """
+        M = np.array(pinocchio.crba(self._model, self._data, q))
+        upper = np.triu(M)
+        return upper + np.triu(M, 1).T
+
+    def coriolis_matrix(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
+        """Coriolis/centrifugal matrix C(q, q') (Christoffel form, Pinocchio).
+
+        Args:
+            q: Joint positions [rad]. Shape (nq,).
+            qd: Joint velocities [rad/s]. Shape (nv,).
+
+        Returns:
+            C [kg·m²/s]. Shape (nv, nv); ``C q'`` is the velocity-product torque.
+        """
+        return np.array(pinocchio.computeCoriolisMatrix(self._model, self._data, q, qd))
+
+    def gravity_vector(self, q: np.ndarray) -> np.ndarray:
+        """Generalised gravity torque g(q).
+
+        Args:
+            q: Joint positions [rad]. Shape (nq,).
+
+        Returns:
+            g [N·m]. Shape (nv,).
+        """
+        return np.array(pinocchio.computeGeneralizedGravity(self._model, self._data, q))
+
+    def mass_matrix_derivative(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
+        """Time derivative Ṁ = Σ_k ∂M/∂q_k q'_k, exact (RNEA derivatives).
+
+        Column j is ``∂(M e_j)/∂q · q'``, from ``computeRNEADerivatives`` at
+        (q, 0, e_j) minus the gravity derivative. Costs nv + 1 derivative passes;
+        meant for validation, not for the simulation loop.
+
+        Args:
+            q: Joint positions [rad]. Shape (nq,).
+            qd: Joint velocities [rad/s]. Shape (nv,).
+
+        Returns:
+            Ṁ [kg·m²/s]. Shape (nv, nv), symmetric.
+        """
+        model, data = self._model, self._data
+        qd = np.asarray(qd, dtype=float)
+        dg_dq = np.array(pinocchio.computeGeneralizedGravityDerivatives(model, data, q))
+        out = np.empty((model.nv, model.nv))
+        e = np.zeros(model.nv)
+        for j in range(model.nv):
+            e[j] = 1.0
+            dtau_dq = pinocchio.computeRNEADerivatives(model, data, q, self._zero_v, e)[0]
+            out[:, j] = (dtau_dq - dg_dq) @ qd
+            e[j] = 0.0
+        return out
+
+
+def _merge(
+    robots: Sequence[Robot], placements: Sequence[pinocchio.SE3], gravity: float
+) -> tuple[pinocchio.Model, tuple[slice, ...]]:
+    """Copy each robot's joints, bodies and frames into one model."""
+    team = pinocchio.Model()
+    team.name = "team"
+    slices = []
+    armature = []
+    for robot, base in zip(robots, placements, strict=True):
+        src = robot.model
+        prefix = robot.name + NAME_SEPARATOR
+        joint_map = {0: 0}
+        v_start = team.nv
+        for j in range(1, src.njoints):
+            parent = src.parents[j]
+            placement = src.jointPlacements[j]
+            if parent == 0:
+                placement = base * placement
+            iq, nq_j = src.idx_qs[j], src.nqs[j]
+            iv, nv_j = src.idx_vs[j], src.nvs[j]
+            jid = team.addJoint(
+                joint_map[parent],
+                src.joints[j],
+                placement,
+                prefix + src.names[j],
+                src.effortLimit[iv : iv + nv_j],
+                src.velocityLimit[iv : iv + nv_j],
+                src.lowerPositionLimit[iq : iq + nq_j],
+                src.upperPositionLimit[iq : iq + nq_j],
+            )
+            team.appendBodyToJoint(jid, src.inertias[j], pinocchio.SE3.Identity())
+            joint_map[j] = jid
+        frame_map = {0: 0}
+        for f in range(1, src.nframes):
+            frame = src.frames[f]
+            placement = frame.placement
+            if frame.parentJoint == 0:
+                placement = base * placement
+            new = pinocchio.Frame(
+                prefix + frame.name,
+                joint_map[frame.parentJoint],
+                frame_map.get(frame.parentFrame, 0),
+                placement,
+                frame.type,
+                frame.inertia,
+            )
+            frame_map[f] = team.addFrame(new, False)
+        armature.append(np.asarray(src.armature, dtype=float))
+        slices.append(slice(v_start, team.nv))
+    team.armature = np.concatenate(armature)
+    team.gravity = pinocchio.Motion(np.array([0.0, 0.0, -gravity]), np.zeros(3))
+    return team, tuple(slices)
