@@ -1,0 +1,177 @@
+"""``elteam`` command line: a thin layer over the Python API.
+
+Commands:
+    run       simulate a scenario (default: the embedded paper scenario)
+    validate  check robot models against closed forms and Properties 1-2
+    urdf      regenerate the Table-2 follower URDFs
+    replay    turn a results file into a meshcat HTML replay, or serve it live
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+from toolkit.errors import ToolkitError
+
+
+def _cmd_run(args: argparse.Namespace) -> int:
+    from toolkit.run import run_scenario
+    from toolkit.scenario import load_scenario
+    from toolkit.sim.metrics import format_metrics
+
+    scenario = load_scenario(args.scenario)
+    callback = None
+    if args.view:
+        from toolkit.sim.loop import build
+        from toolkit.viz.replay import LiveView
+
+        loop = build(scenario)
+        view = LiveView.from_plant_meta(loop) if hasattr(LiveView, "from_plant_meta") else None
+        callback = view.update if view is not None else None
+        if view is not None:
+            print(f"live view: {view.url}")
+    summary = run_scenario(
+        scenario,
+        args.out,
+        laws=args.law,
+        compensation=args.compensation,
+        figures=not args.no_figures,
+        replay=not args.no_replay,
+        progress=not args.quiet,
+        callback=callback,
+        log=print,
+    )
+    print()
+    print(format_metrics([r.metrics for r in summary.runs]))
+    print()
+    print(f"metrics: {summary.metrics_path}")
+    print(f"report:  {summary.report_path}")
+    faults = [r for r in summary.runs if r.fault]
+    for r in faults:
+        f = r.fault
+        print(f"FAULT in {r.label}: {f['kind']} at t = {f['time']:.3f} s: {f['message']}",
+              file=sys.stderr)
+    interrupted = [r for r in summary.runs if r.metrics.status == "interrupted"]
+    if interrupted:
+        print(f"interrupted: {', '.join(r.label for r in interrupted)} (partial records kept)",
+              file=sys.stderr)
+        return 130
+    return 1 if faults else 0
+
+
+def _cmd_validate(args: argparse.Namespace) -> int:
+    from toolkit.plant.robot import load_robot
+    from toolkit.plant.validate import format_report, validate_robot
+    from toolkit.urdf_gen import TABLE2, arm_urdf_text
+
+    targets: list[tuple[str, object, object]] = []
+    if not args.urdf:
+        for k, params in enumerate(TABLE2):
+            targets.append((f"follower_{k + 1}", arm_urdf_text(params), params))
+    else:
+        for src in args.urdf:
+            targets.append((src, src, None))
+    ok = True
+    for label, source, params in targets:
+        robot = load_robot(source, name=label if params is not None else None)
+        report = validate_robot(robot, params=params, n_samples=args.samples, seed=args.seed)
+        print(f"== {label}")
+        print(format_report(report))
+        print()
+        ok &= report.passed
+    print("all checks passed" if ok else "SOME CHECKS FAILED")
+    return 0 if ok else 1
+
+
+def _cmd_urdf(args: argparse.Namespace) -> int:
+    from toolkit.urdf_gen import write_followers
+
+    for path in write_followers(args.out):
+        print(f"wrote {path}")
+    return 0
+
+
+def _cmd_replay(args: argparse.Namespace) -> int:
+    from toolkit.sim.record import Record
+    from toolkit.viz import replay
+
+    record = Record.load(args.results)
+    if args.html is None and not args.serve:
+        args.html = str(Path(args.results).with_suffix(".html"))
+    if args.html is not None:
+        path = replay.write_replay_html(record, args.html, fps=args.fps,
+                                        package_dirs=args.package_dir)
+        print(f"wrote {path} ({Path(path).stat().st_size / 1e6:.2f} MB)")
+    if args.serve:
+        url = replay.serve_replay(record, fps=args.fps, package_dirs=args.package_dir)
+        print(f"meshcat: {url}  (Ctrl-C to stop)")
+        try:
+            import time
+
+            while True:
+                time.sleep(3600)
+        except KeyboardInterrupt:
+            pass
+    return 0
+
+
+def make_parser() -> argparse.ArgumentParser:
+    """The argument parser of ``elteam``."""
+    p = argparse.ArgumentParser(
+        prog="elteam",
+        description="Distributed adaptive control of robot-arm teams on Pinocchio.",
+    )
+    sub = p.add_subparsers(dest="command", required=True)
+
+    r = sub.add_parser("run", help="simulate a scenario (default: the paper scenario)")
+    r.add_argument("scenario", nargs="?", help="scenario TOML file (default: embedded paper scenario)")
+    r.add_argument("--out", default="results", help="output folder (default: results/)")
+    r.add_argument("--law", action="append", choices=("algorithm1", "algorithm2", "sign"),
+                   help="run only this law (repeatable; default: the scenario's laws)")
+    r.add_argument("--compensation", default="scenario", choices=("scenario", "off", "on", "both"),
+                   help="observer delay compensation (default: as the scenario says)")
+    r.add_argument("--no-figures", action="store_true", help="skip the matplotlib figures")
+    r.add_argument("--no-replay", action="store_true", help="skip the meshcat replay.html")
+    r.add_argument("--view", action="store_true", help="show the team live in meshcat")
+    r.add_argument("--quiet", action="store_true", help="no progress bar")
+    r.set_defaults(func=_cmd_run)
+
+    v = sub.add_parser("validate", help="check robot models (default: the four followers)")
+    v.add_argument("urdf", nargs="*", help="URDF files (default: the Table-2 followers)")
+    v.add_argument("--samples", type=int, default=1000, help="random states per check")
+    v.add_argument("--seed", type=int, default=0)
+    v.set_defaults(func=_cmd_validate)
+
+    u = sub.add_parser("urdf", help="regenerate the Table-2 follower URDFs")
+    u.add_argument("--out", default="urdf", help="folder (default: urdf/)")
+    u.set_defaults(func=_cmd_urdf)
+
+    rp = sub.add_parser("replay", help="meshcat replay of a results file")
+    rp.add_argument("results", help="results file (.npz) written by elteam run")
+    rp.add_argument("--html", help="write a self-contained HTML replay here")
+    rp.add_argument("--serve", action="store_true", help="serve it live on 127.0.0.1")
+    rp.add_argument("--fps", type=float, default=30.0, help="frame rate of the replay")
+    rp.add_argument("--package-dir", action="append", default=[],
+                    help="root for package:// mesh paths (repeatable)")
+    rp.set_defaults(func=_cmd_replay)
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``elteam`` console command."""
+    args = make_parser().parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except ToolkitError as exc:
+        print(f"elteam: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("elteam: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())
