@@ -52,12 +52,16 @@ def _cmd_run(args: argparse.Namespace) -> int:
     faults = [r for r in summary.runs if r.fault]
     for r in faults:
         f = r.fault
-        print(f"FAULT in {r.label}: {f['kind']} at t = {f['time']:.3f} s: {f['message']}",
-              file=sys.stderr)
+        print(
+            f"FAULT in {r.label}: {f['kind']} at t = {f['time']:.3f} s: {f['message']}",
+            file=sys.stderr,
+        )
     interrupted = [r for r in summary.runs if r.metrics.status == "interrupted"]
     if interrupted:
-        print(f"interrupted: {', '.join(r.label for r in interrupted)} (partial records kept)",
-              file=sys.stderr)
+        print(
+            f"interrupted: {', '.join(r.label for r in interrupted)} (partial records kept)",
+            file=sys.stderr,
+        )
         return 130
     return 1 if faults else 0
 
@@ -102,8 +106,9 @@ def _cmd_replay(args: argparse.Namespace) -> int:
     if args.html is None and not args.serve:
         args.html = str(Path(args.results).with_suffix(".html"))
     if args.html is not None:
-        path = replay.write_replay_html(record, args.html, fps=args.fps,
-                                        package_dirs=args.package_dir)
+        path = replay.write_replay_html(
+            record, args.html, fps=args.fps, package_dirs=args.package_dir
+        )
         print(f"wrote {path} ({Path(path).stat().st_size / 1e6:.2f} MB)")
     if args.serve:
         url = replay.serve_replay(record, fps=args.fps, package_dirs=args.package_dir)
@@ -127,12 +132,22 @@ def make_parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True)
 
     r = sub.add_parser("run", help="simulate a scenario (default: the paper scenario)")
-    r.add_argument("scenario", nargs="?", help="scenario TOML file (default: embedded paper scenario)")
+    r.add_argument(
+        "scenario", nargs="?", help="scenario TOML file (default: embedded paper scenario)"
+    )
     r.add_argument("--out", default="results", help="output folder (default: results/)")
-    r.add_argument("--law", action="append", choices=("algorithm1", "algorithm2", "sign"),
-                   help="run only this law (repeatable; default: the scenario's laws)")
-    r.add_argument("--compensation", default="scenario", choices=("scenario", "off", "on", "both"),
-                   help="observer delay compensation (default: as the scenario says)")
+    r.add_argument(
+        "--law",
+        action="append",
+        choices=("algorithm1", "algorithm2", "sign"),
+        help="run only this law (repeatable; default: the scenario's laws)",
+    )
+    r.add_argument(
+        "--compensation",
+        default="scenario",
+        choices=("scenario", "off", "on", "both"),
+        help="observer delay compensation (default: as the scenario says)",
+    )
     r.add_argument("--no-figures", action="store_true", help="skip the matplotlib figures")
     r.add_argument("--no-replay", action="store_true", help="skip the meshcat replay.html")
     r.add_argument("--view", action="store_true", help="show the team live in meshcat")
@@ -154,8 +169,12 @@ def make_parser() -> argparse.ArgumentParser:
     rp.add_argument("--html", help="write a self-contained HTML replay here")
     rp.add_argument("--serve", action="store_true", help="serve it live on 127.0.0.1")
     rp.add_argument("--fps", type=float, default=30.0, help="frame rate of the replay")
-    rp.add_argument("--package-dir", action="append", default=[],
-                    help="root for package:// mesh paths (repeatable)")
+    rp.add_argument(
+        "--package-dir",
+        action="append",
+        default=[],
+        help="root for package:// mesh paths (repeatable)",
+    )
     rp.set_defaults(func=_cmd_replay)
     return p
 

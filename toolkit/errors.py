@@ -25,7 +25,13 @@ class ScenarioError(ToolkitError, ValueError):
     def __init__(self, field: str, message: str, value: Any = None) -> None:
         self.field = field
         self.value = value
-        super().__init__(f"{field}: {message}")
+        shown = "" if value is None else f" (got {_short(value)})"
+        super().__init__(f"{field}: {message}{shown}")
+
+
+def _short(value: Any, limit: int = 80) -> str:
+    text = repr(value)
+    return text if len(text) <= limit else text[: limit - 3] + "..."
 
 
 class GraphError(ToolkitError, ValueError):
@@ -105,7 +111,11 @@ class SimulationFault(ToolkitError):
     """
 
     def __init__(
-        self, kind: str, time: float, message: str, follower: int | None = None,
+        self,
+        kind: str,
+        time: float,
+        message: str,
+        follower: int | None = None,
         joint: int | None = None,
     ) -> None:
         self.kind = kind

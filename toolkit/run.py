@@ -74,10 +74,14 @@ def _write_text(path: Path, text: str) -> None:
     os.replace(tmp, path)
 
 
-def variants(scenario: Scenario, laws: Sequence[str] | None, compensation: str) -> list[tuple[str, bool]]:
+def variants(
+    scenario: Scenario, laws: Sequence[str] | None, compensation: str
+) -> list[tuple[str, bool]]:
     """The (law, compensate) pairs a run covers."""
     if compensation not in COMPENSATION_CHOICES:
-        raise ValueError(f"compensation must be one of {COMPENSATION_CHOICES}, got {compensation!r}")
+        raise ValueError(
+            f"compensation must be one of {COMPENSATION_CHOICES}, got {compensation!r}"
+        )
     comps = {
         "scenario": [scenario.observer.compensate],
         "off": [False],
@@ -132,14 +136,23 @@ def run_scenario(
         if replay:
             files += _write_replay(record, folder / "replay.html")
         metrics = compute_metrics(record)
-        runs.append(RunOutput(label, record_path, folder, metrics, record.meta["fault"], tuple(files)))
+        runs.append(
+            RunOutput(label, record_path, folder, metrics, record.meta["fault"], tuple(files))
+        )
         status = record.meta["status"]
         say(f"{label}: {status} in {record.meta['wall_time']:.1f} s -> {record_path}")
-        if record.meta["fault"]:
-            say(f"  fault: {record.meta['fault']['message']} at t = {record.meta['fault']['time']:.3f} s")
+        fault = record.meta["fault"]
+        if fault:
+            say(f"  fault: {fault['message']} at t = {fault['time']:.3f} s")
     metrics_path = out / "metrics.json"
-    _write_text(metrics_path, json.dumps(
-        {r.label: {**r.metrics.to_dict(), "fault": r.fault} for r in runs}, indent=2, allow_nan=True))
+    _write_text(
+        metrics_path,
+        json.dumps(
+            {r.label: {**r.metrics.to_dict(), "fault": r.fault} for r in runs},
+            indent=2,
+            allow_nan=True,
+        ),
+    )
     report_path = out / "report.md"
     _write_text(report_path, _report(scenario, runs))
     return RunSummary(tuple(runs), metrics_path, report_path)
@@ -169,8 +182,10 @@ def _report(scenario: Scenario, runs: Sequence[RunOutput]) -> str:
         "",
     ]
     for r in runs:
-        lines.append(f"- **{r.label}**: `{r.record_path.name}`, folder `{r.folder.name}/` "
-                     f"({len(r.files) - 1} files)")
+        lines.append(
+            f"- **{r.label}**: `{r.record_path.name}`, folder `{r.folder.name}/` "
+            f"({len(r.files) - 1} files)"
+        )
         if r.fault:
             lines.append(f"  - fault: {r.fault['message']} at t = {r.fault['time']:.3f} s")
     return "\n".join(lines) + "\n"

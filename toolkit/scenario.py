@@ -178,7 +178,7 @@ class SimSpec:
     @property
     def n_steps(self) -> int:
         """Number of integrator steps."""
-        return int(round(self.horizon / self.step))
+        return round(self.horizon / self.step)
 
 
 @dataclass(frozen=True)
@@ -221,7 +221,9 @@ class Scenario:
         ctrl, obs = self.controller, self.observer
         if law is not None:
             if law not in LAWS:
-                raise ScenarioError("controller.law", f"unknown law; choose one of {list(LAWS)}", law)
+                raise ScenarioError(
+                    "controller.law", f"unknown law; choose one of {list(LAWS)}", law
+                )
             ctrl = dataclasses.replace(ctrl, law=law)
         if compensate is not None:
             obs = dataclasses.replace(obs, compensate=bool(compensate))
@@ -242,7 +244,9 @@ class Scenario:
                 }
                 for f in self.followers
             ],
-            "graph": {"edges": [{"from": e.source, "to": e.target, "delay": e.delay} for e in self.edges]},
+            "graph": {
+                "edges": [{"from": e.source, "to": e.target, "delay": e.delay} for e in self.edges]
+            },
             "leader": {
                 "S": [list(r) for r in self.leader.S],
                 "v0": list(self.leader.v0),
@@ -250,10 +254,16 @@ class Scenario:
             },
             "constraint": {
                 "kind": self.constraint.kind,
-                **dict(zip(CONSTRAINT_KEYS[self.constraint.kind], (
-                    dataclasses.asdict(self.constraint.low),
-                    dataclasses.asdict(self.constraint.high),
-                ), strict=True)),
+                **dict(
+                    zip(
+                        CONSTRAINT_KEYS[self.constraint.kind],
+                        (
+                            dataclasses.asdict(self.constraint.low),
+                            dataclasses.asdict(self.constraint.high),
+                        ),
+                        strict=True,
+                    )
+                ),
             },
             "controller": {
                 "law": self.controller.law,
@@ -307,8 +317,21 @@ def parse_scenario(data: Mapping[str, Any], base_dir: str = ".") -> Scenario:
         ScenarioError: naming the offending field; also for errors of the
             graph, leader, constraint and gains, re-raised with their field.
     """
-    _known(data, "", {"name", "description", "followers", "graph", "leader", "constraint",
-                      "controller", "observer", "sim"})
+    _known(
+        data,
+        "",
+        {
+            "name",
+            "description",
+            "followers",
+            "graph",
+            "leader",
+            "constraint",
+            "controller",
+            "observer",
+            "sim",
+        },
+    )
     name = _str(data.get("name", "scenario"), "name")
     sim = _parse_sim(_table(data, "sim", required=False))
     followers = _parse_followers(data.get("followers"))
@@ -344,8 +367,13 @@ def _table(data: Mapping[str, Any], key: str, required: bool = True) -> Mapping[
     return value
 
 
-_BINOPS = {ast.Add: operator.add, ast.Sub: operator.sub, ast.Mult: operator.mul,
-           ast.Div: operator.truediv, ast.Pow: operator.pow}
+_BINOPS = {
+    ast.Add: operator.add,
+    ast.Sub: operator.sub,
+    ast.Mult: operator.mul,
+    ast.Div: operator.truediv,
+    ast.Pow: operator.pow,
+}
 
 
 def _eval_expr(node: ast.AST) -> float:
@@ -393,7 +421,9 @@ def _vec(value: Any, where: str, length: int | None = None) -> tuple[float, ...]
     return tuple(_num(v, f"{where}[{i}]") for i, v in enumerate(value))
 
 
-def _mat(value: Any, where: str, shape: tuple[int | None, int | None]) -> tuple[tuple[float, ...], ...]:
+def _mat(
+    value: Any, where: str, shape: tuple[int | None, int | None]
+) -> tuple[tuple[float, ...], ...]:
     if not isinstance(value, list) or not value:
         raise ScenarioError(where, "must be a non-empty list of rows", value)
     rows, cols = shape
@@ -447,7 +477,9 @@ def _parse_followers(value: Any) -> tuple[FollowerSpec, ...]:
     if not isinstance(value, list) or not value:
         raise ScenarioError("followers", "give at least one [[followers]] table", value)
     if len(value) > MAX_FOLLOWERS:
-        raise ScenarioError("followers", f"at most {MAX_FOLLOWERS} followers are supported", len(value))
+        raise ScenarioError(
+            "followers", f"at most {MAX_FOLLOWERS} followers are supported", len(value)
+        )
     out, seen = [], set()
     for i, f in enumerate(value):
         where = f"followers[{i}]"
@@ -458,7 +490,9 @@ def _parse_followers(value: Any) -> tuple[FollowerSpec, ...]:
         if name in seen:
             raise ScenarioError(where + ".name", "follower names must be unique", name)
         if name == LEADER:
-            raise ScenarioError(where + ".name", f"{LEADER!r} is reserved for the virtual leader", name)
+            raise ScenarioError(
+                where + ".name", f"{LEADER!r} is reserved for the virtual leader", name
+            )
         seen.add(name)
         if ("urdf" in f) == ("robot" in f):
             raise ScenarioError(where, "give exactly one of 'urdf' (a file) or 'robot' (a name)", f)
@@ -489,7 +523,9 @@ def _parse_edges(t: Mapping[str, Any], step: float) -> tuple[Edge, ...]:
             _known(e, where + ".", {"from", "to", "delay"})
             src, dst, delay = e.get("from"), e.get("to"), e.get("delay", default)
         else:
-            raise ScenarioError(where, 'must be ["from", "to"], ["from", "to", delay] or a table', e)
+            raise ScenarioError(
+                where, 'must be ["from", "to"], ["from", "to", delay] or a table', e
+            )
         src, dst = _str(src, where + ".from"), _str(dst, where + ".to")
         delay = _num(delay, where + ".delay", nonneg=True)
         if 0 < delay < step * (1 - 1e-9):
@@ -520,7 +556,9 @@ def _parse_leader(t: Mapping[str, Any]) -> LeaderSpec:
     return spec
 
 
-def _check_output_maps(followers: tuple[FollowerSpec, ...], leader: LeaderSpec, m: int) -> tuple[FollowerSpec, ...]:
+def _check_output_maps(
+    followers: tuple[FollowerSpec, ...], leader: LeaderSpec, m: int
+) -> tuple[FollowerSpec, ...]:
     for i, f in enumerate(followers):
         F = leader.F if f.F is None else f.F
         where = f"followers[{i}].F" if f.F is not None else "leader.F"
@@ -557,12 +595,17 @@ def _parse_constraint(t: Mapping[str, Any]) -> ConstraintSpec:
         keys = CONSTRAINT_KEYS[kind]
         _known(t, "constraint.", {"kind", *keys})
     else:
-        raise ScenarioError("constraint.kind", "must be 'envelope' (on Z1) or 'bounds' (on q)", kind)
+        raise ScenarioError(
+            "constraint.kind", "must be 'envelope' (on Z1) or 'bounds' (on q)", kind
+        )
     for k in keys:
         if k not in t:
             raise ScenarioError(f"constraint.{k}", "missing curve table", None)
-    return ConstraintSpec(kind, _parse_curve(t[keys[0]], f"constraint.{keys[0]}"),
-                          _parse_curve(t[keys[1]], f"constraint.{keys[1]}"))
+    return ConstraintSpec(
+        kind,
+        _parse_curve(t[keys[0]], f"constraint.{keys[0]}"),
+        _parse_curve(t[keys[1]], f"constraint.{keys[1]}"),
+    )
 
 
 def _parse_controller(t: Mapping[str, Any]) -> ControllerSpec:
@@ -572,10 +615,14 @@ def _parse_controller(t: Mapping[str, Any]) -> ControllerSpec:
         raise ScenarioError("controller.laws", "must be a non-empty list of law names", laws)
     for i, law in enumerate(laws):
         if law not in LAWS:
-            raise ScenarioError(f"controller.laws[{i}]", f"unknown controller; choose one of {list(LAWS)}", law)
+            raise ScenarioError(
+                f"controller.laws[{i}]", f"unknown controller; choose one of {list(LAWS)}", law
+            )
     law = t.get("law", laws[0])
     if law not in LAWS:
-        raise ScenarioError("controller.law", f"unknown controller; choose one of {list(LAWS)}", law)
+        raise ScenarioError(
+            "controller.law", f"unknown controller; choose one of {list(LAWS)}", law
+        )
     raw_gains = t.get("gains", {})
     if not isinstance(raw_gains, Mapping):
         raise ScenarioError("controller.gains", "must be a table of tables, one per law", raw_gains)
@@ -590,14 +637,18 @@ def _parse_controller(t: Mapping[str, Any]) -> ControllerSpec:
         kw: dict[str, Any] = {}
         for key, value in g.items():
             if key == "K2" and isinstance(value, list):
-                kw[key] = tuple(_num(v, f"{where}.K2[{i}]", positive=True) for i, v in enumerate(value))
+                kw[key] = tuple(
+                    _num(v, f"{where}.K2[{i}]", positive=True) for i, v in enumerate(value)
+                )
             else:
                 zero_ok = key in ("mu", "iota")
                 kw[key] = _num(value, f"{where}.{key}", positive=not zero_ok, nonneg=zero_ok)
         gains[name] = dataclasses.replace(PAPER_GAINS[name], **kw)
     for k in raw_gains:
         if k not in LAWS:
-            raise ScenarioError(f"controller.gains.{k}", f"unknown controller; choose one of {list(LAWS)}", k)
+            raise ScenarioError(
+                f"controller.gains.{k}", f"unknown controller; choose one of {list(LAWS)}", k
+            )
     n = t.get("network", {})
     _known(n, "controller.network.", {"nodes", "width", "centers"})
     centers = n.get("centers", "paper")

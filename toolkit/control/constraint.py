@@ -116,7 +116,9 @@ class ErrorEnvelope:
         """The envelope of the joints ``index``."""
         return ErrorEnvelope(self.ka.take(index), self.kb.take(index))
 
-    def evaluate(self, t: float, q_r: np.ndarray, dq_r: np.ndarray, ddq_r: np.ndarray) -> EnvelopeValues:
+    def evaluate(
+        self, t: float, q_r: np.ndarray, dq_r: np.ndarray, ddq_r: np.ndarray
+    ) -> EnvelopeValues:
         """Half-widths at ``t`` [s]; the reference is not used by this form."""
         a, b = self.ka(t), self.kb(t)
         return EnvelopeValues(a.value, b.value, a.rate, b.rate, a.accel, b.accel)
@@ -132,8 +134,9 @@ class ErrorEnvelope:
         Raises:
             ConstraintError: naming the joint and the values.
         """
+        z1_0 = np.asarray(z1_0, dtype=float)
         for label, curve in (("ka", self.ka), ("kb", self.kb)):
-            low = curve.minimum(horizon)
+            low = np.broadcast_to(curve.minimum(horizon), z1_0.shape)
             bad = np.flatnonzero(low <= 0)
             if bad.size:
                 j = int(bad[0])
@@ -163,12 +166,18 @@ class OutputBounds:
         """The bounds of the joints ``index``."""
         return OutputBounds(self.lower.take(index), self.upper.take(index))
 
-    def evaluate(self, t: float, q_r: np.ndarray, dq_r: np.ndarray, ddq_r: np.ndarray) -> EnvelopeValues:
+    def evaluate(
+        self, t: float, q_r: np.ndarray, dq_r: np.ndarray, ddq_r: np.ndarray
+    ) -> EnvelopeValues:
         """Half-widths at ``t`` [s] around the reference ``q_r`` and its derivatives."""
         lo, up = self.lower(t), self.upper(t)
         return EnvelopeValues(
-            q_r - lo.value, up.value - q_r, dq_r - lo.rate, up.rate - dq_r,
-            ddq_r - lo.accel, up.accel - ddq_r,
+            q_r - lo.value,
+            up.value - q_r,
+            dq_r - lo.rate,
+            up.rate - dq_r,
+            ddq_r - lo.accel,
+            up.accel - ddq_r,
         )
 
     def check_feasible(
@@ -189,7 +198,9 @@ class OutputBounds:
             names: A label per joint, for the message. Length nv.
         """
         for k, t in enumerate(times):
-            lo, up = self.lower(float(t)).value, self.upper(float(t)).value
+            shape = np.shape(q_ref[k])
+            lo = np.broadcast_to(self.lower(float(t)).value, shape)
+            up = np.broadcast_to(self.upper(float(t)).value, shape)
             bad = np.flatnonzero((q_ref[k] <= lo) | (q_ref[k] >= up))
             if bad.size:
                 j = int(bad[0])
@@ -204,6 +215,9 @@ class OutputBounds:
 
 
 def _check_inside(env: EnvelopeValues, z1: np.ndarray, names: list[str]) -> None:
+    z1 = np.asarray(z1, dtype=float)
+    # scalar curves give 0-d half-widths: broadcast them so the messages can index them
+    env = env._replace(ka=np.broadcast_to(env.ka, z1.shape), kb=np.broadcast_to(env.kb, z1.shape))
     for label, k in (("ka", env.ka), ("kb", env.kb)):
         bad = np.flatnonzero(k <= 0)
         if bad.size:

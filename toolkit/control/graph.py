@@ -100,13 +100,13 @@ class CommunicationGraph:
             delays[i, j] = e.delay
         in_degree = adjacency.sum(axis=1)
         lonely = tuple(followers[i] for i in np.flatnonzero(in_degree == 0))
+        unreachable = _unreachable(adjacency, followers)
         if lonely:
             raise GraphError(
                 f"followers {list(lonely)} receive from nobody; add an edge into each "
                 "(Assumption 1 needs a path from the leader to every follower)",
-                unreachable=lonely,
+                unreachable=unreachable,
             )
-        unreachable = _unreachable(adjacency, followers)
         if unreachable:
             raise GraphError(
                 f"Assumption 1 fails: no directed path from the leader reaches "

@@ -17,6 +17,7 @@ Per joint (notes, eq. 14-17)::
 
 from __future__ import annotations
 
+import numbers
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import NamedTuple
@@ -64,13 +65,20 @@ class Gains:
         }
         for name, (value, zero_ok) in checks.items():
             _check_gain(name, value, zero_ok)
-        for value in np.atleast_1d(np.asarray(self.K2, dtype=float)):
-            _check_gain("K2", float(value), False)
+        try:
+            K2 = np.atleast_1d(np.asarray(self.K2, dtype=float))
+        except (TypeError, ValueError):
+            K2 = [self.K2]
+        for value in K2:
+            _check_gain("K2", value, False)
 
 
 def _check_gain(name: str, value: float, zero_ok: bool) -> None:
-    ok = isinstance(value, (int, float)) and np.isfinite(value) and (
-        value >= 0 if zero_ok else value > 0
+    ok = (
+        isinstance(value, numbers.Real)
+        and not isinstance(value, bool)
+        and np.isfinite(value)
+        and (value >= 0 if zero_ok else value > 0)
     )
     if not ok:
         bound = ">= 0" if zero_ok else "> 0"
@@ -147,7 +155,7 @@ class BarrierCrossing(NamedTuple):
     upper: float
 
 
-class BarrierReached(Exception):  # noqa: N818 - a control-flow signal, not an error
+class BarrierReached(Exception):
     """Raised by a law when ``Z1`` is on or outside its barrier; carries the crossing."""
 
     def __init__(self, crossing: BarrierCrossing) -> None:
@@ -201,7 +209,7 @@ class ControlLaw:
         """
         gn = self.gains
         Z1 = meas.q - ref.q_r
-        outside = (Z1 <= -env.ka) | (Z1 >= env.kb)
+        outside = (-env.ka >= Z1) | (env.kb <= Z1)
         if outside.any():
             f, j = (int(x[0]) for x in np.nonzero(outside))
             raise BarrierReached(

@@ -26,7 +26,9 @@ class RBFNetwork:
         c = np.array(self.centers, dtype=float)
         w = np.broadcast_to(np.asarray(self.widths, dtype=float), (c.shape[0],)).copy()
         if c.ndim != 2 or c.shape[0] < 1:
-            raise ControllerError(f"RBF centres must have shape (l, dim) with l >= 1, got {c.shape}")
+            raise ControllerError(
+                f"RBF centres must have shape (l, dim) with l >= 1, got {c.shape}"
+            )
         if not np.all(np.isfinite(c)):
             raise ControllerError("RBF centres must be finite")
         if not (np.all(np.isfinite(w)) and np.all(w > 0)):

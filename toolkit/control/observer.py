@@ -100,11 +100,11 @@ class DistributedObserver:
         self._scatter_l[lt, np.arange(len(lt))] = graph.d[lt]
         # receiver-side advance of each packet, identity without compensation. Shape (E, m, m).
         eye = np.eye(m)
-        self._advance_f = np.stack(
+        self._advance_f = np.array(
             [leader.transition(T) if compensate else eye for T in dly]
         ).reshape(len(dly), m, m)
         # leader packets v(t - T) = e^{-S T} v(t); compensated, v(t).
-        self._leader_map = np.stack(
+        self._leader_map = np.array(
             [eye if compensate else leader.transition(-T) for T in ld]
         ).reshape(len(ld), m, m)
 
@@ -151,7 +151,9 @@ class DistributedObserver:
         out += np.einsum("ne,eka->nka", self._scatter_l, lpk)
         return out[:, levels]
 
-    def estimate(self, xi: np.ndarray, follower_packets: np.ndarray, leader_packets: np.ndarray) -> np.ndarray:
+    def estimate(
+        self, xi: np.ndarray, follower_packets: np.ndarray, leader_packets: np.ndarray
+    ) -> np.ndarray:
         """Read out ``eta_i`` and its derivatives.
 
         Args:

@@ -61,8 +61,14 @@ class DelayLine:
             theta = np.clip(s - off, 0.0, 1.0)
             theta[np.abs(theta) < 1e-9] = 0.0
             t2, t3 = theta * theta, theta**3
-            w = np.stack([2 * t3 - 3 * t2 + 1, (t3 - 2 * t2 + theta) * step,
-                          -2 * t3 + 3 * t2, (t3 - t2) * step])
+            w = np.stack(
+                [
+                    2 * t3 - 3 * t2 + 1,
+                    (t3 - 2 * t2 + theta) * step,
+                    -2 * t3 + 3 * t2,
+                    (t3 - t2) * step,
+                ]
+            )
             self._plans.append((off, theta, w[:, :, None, None]))
 
     def push(self, k: int, packet: np.ndarray) -> None:

@@ -28,7 +28,13 @@ from pathlib import Path
 import numpy as np
 
 from toolkit.control.constraint import ErrorEnvelope, ExpCurve, OutputBounds
-from toolkit.control.laws import BarrierReached, ControlLaw, Measurement, Reference, group_by_joint_count
+from toolkit.control.laws import (
+    BarrierReached,
+    ControlLaw,
+    Measurement,
+    Reference,
+    group_by_joint_count,
+)
 from toolkit.control.network import RBFNetwork
 from toolkit.control.observer import LEVELS, DistributedObserver
 from toolkit.errors import ScenarioError, SimulationFault
@@ -102,9 +108,9 @@ def _per_joint(value, offsets: np.ndarray, where: str) -> np.ndarray:
         if isinstance(v, list):
             if len(v) != p:
                 raise ScenarioError(f"{where}[{i}]", f"give one entry per joint ({p})", v)
-            out[offsets[i]:offsets[i + 1]] = v
+            out[offsets[i] : offsets[i + 1]] = v
         else:
-            out[offsets[i]:offsets[i + 1]] = float(v)
+            out[offsets[i] : offsets[i + 1]] = float(v)
     return out
 
 
@@ -143,9 +149,7 @@ class ClosedLoop:
     def joint_labels(self) -> list[str]:
         """``"<follower> joint <k>"`` per flat joint."""
         return [
-            f"{f.name} joint {k + 1}"
-            for f in self.scenario.followers
-            for k in range(len(f.q0))
+            f"{f.name} joint {k + 1}" for f in self.scenario.followers for k in range(len(f.q0))
         ]
 
 
@@ -157,13 +161,12 @@ def build(scenario: Scenario) -> ClosedLoop:
     """
     n = len(scenario.followers)
     robots = [load_follower(scenario, i) for i in range(n)]
-    bases = [
-        np.array(f.base) if f.base is not None else None for f in scenario.followers
-    ]
+    bases = [np.array(f.base) if f.base is not None else None for f in scenario.followers]
     grid = default_placements(n)
     placements = [b if b is not None else g for b, g in zip(bases, grid, strict=True)]
-    plant = TeamPlant(robots, placements, gravity=scenario.sim.gravity,
-                      disturbance=scenario.sim.disturbance)
+    plant = TeamPlant(
+        robots, placements, gravity=scenario.sim.gravity, disturbance=scenario.sim.disturbance
+    )
     counts = [r.nv for r in robots]
     offsets = np.concatenate([[0], np.cumsum(counts)]).astype(int)
 
@@ -174,13 +177,18 @@ def build(scenario: Scenario) -> ClosedLoop:
     c = scenario.constraint
     curves = []
     for label, spec in (("low", c.low), ("high", c.high)):
-        where = "constraint." + ("ka" if c.kind == "envelope" else "lower") if label == "low" else (
-            "constraint." + ("kb" if c.kind == "envelope" else "upper"))
-        curves.append(ExpCurve(
-            _per_joint(spec.offset, offsets, where + ".offset"),
-            _per_joint(spec.amplitude, offsets, where + ".amplitude"),
-            _per_joint(spec.rate, offsets, where + ".rate"),
-        ))
+        where = (
+            "constraint." + ("ka" if c.kind == "envelope" else "lower")
+            if label == "low"
+            else ("constraint." + ("kb" if c.kind == "envelope" else "upper"))
+        )
+        curves.append(
+            ExpCurve(
+                _per_joint(spec.offset, offsets, where + ".offset"),
+                _per_joint(spec.amplitude, offsets, where + ".amplitude"),
+                _per_joint(spec.rate, offsets, where + ".rate"),
+            )
+        )
     envelope = ErrorEnvelope(*curves) if c.kind == "envelope" else OutputBounds(*curves)
 
     law_name = scenario.controller.law
@@ -195,8 +203,11 @@ def build(scenario: Scenario) -> ClosedLoop:
             lim = robots[int(members[0])].limits
             network = RBFNetwork.scaled(lim.lower, lim.upper, lim.velocity, nodes=net.nodes)
         F = np.stack([scenario.output_map(int(i)) for i in members])
-        groups.append(_Group(members, joints, F, ControlLaw(law_name, gains, network, p),
-                             envelope.take(joints)))
+        groups.append(
+            _Group(
+                members, joints, F, ControlLaw(law_name, gains, network, p), envelope.take(joints)
+            )
+        )
     loop = ClosedLoop(scenario, plant, observer, groups, envelope, offsets)
     _check_feasible(loop)
     return loop
@@ -222,16 +233,27 @@ def _check_feasible(loop: ClosedLoop) -> None:
         leader = sc.leader.exosystem()
         times = np.linspace(0.0, sc.sim.horizon, 201)
         v = leader.state(times)
-        q_ref = np.concatenate(
-            [v @ sc.output_map(i).T for i in range(len(sc.followers))], axis=1
-        )
+        q_ref = np.concatenate([v @ sc.output_map(i).T for i in range(len(sc.followers))], axis=1)
         loop.envelope.check_feasible(times, q_ref, q0, q_r0[0], names)
 
 
 class _Recorder:
     """Preallocated signal buffers, one sample every ``every`` steps."""
 
-    PER_JOINT = ("q", "qd", "q_leader", "q_r", "Z1", "Z2", "r", "tau_cmd", "tau", "tau_tv", "ka", "kb")
+    PER_JOINT = (
+        "q",
+        "qd",
+        "q_leader",
+        "q_r",
+        "Z1",
+        "Z2",
+        "r",
+        "tau_cmd",
+        "tau",
+        "tau_tv",
+        "ka",
+        "kb",
+    )
 
     def __init__(self, n_samples: int, nv: int, n: int, m: int):
         self.size = 0
@@ -323,8 +345,9 @@ def simulate(
             j = g.joints
             env = g.envelope.evaluate(t, ref[0][j], ref[1][j], ref[2][j])
             try:
-                out = g.law(Measurement(qs[j], qds[j]),
-                            Reference(ref[0][j], ref[1][j], ref[2][j]), env, Wg)
+                out = g.law(
+                    Measurement(qs[j], qds[j]), Reference(ref[0][j], ref[1][j], ref[2][j]), env, Wg
+                )
             except BarrierReached as exc:
                 exc.group = gi
                 raise
@@ -349,15 +372,22 @@ def simulate(
         wn = np.empty(n)
         for g, Wg in zip(loop.groups, Ws, strict=True):
             wn[g.members] = np.sqrt(np.einsum("glp,glp->g", Wg, Wg))
-        rec.add(t=t, q=q, qd=qd, q_leader=q_leader, eta=est[:, 0], v=v, W_norm=wn,
-                tau_tv=tau_tv, **sig)
+        rec.add(
+            t=t, q=q, qd=qd, q_leader=q_leader, eta=est[:, 0], v=v, W_norm=wn, tau_tv=tau_tv, **sig
+        )
 
     bar = None
     if progress:
         from tqdm import tqdm
 
-        bar = tqdm(total=n_steps, unit="step", unit_scale=True, desc=f"{sc.name}:{sc.controller.law}",
-                   mininterval=0.5, leave=False)
+        bar = tqdm(
+            total=n_steps,
+            unit="step",
+            unit_scale=True,
+            desc=f"{sc.name}:{sc.controller.law}",
+            mininterval=0.5,
+            leave=False,
+        )
     stop = _Interrupts()
     est0 = observe(0, 0, xi, v)
     k = 0
@@ -400,12 +430,19 @@ def simulate(
                 s = h / 6.0
                 q = q + s * (qd + 2 * qd2 + 2 * qd3 + qd4)
                 qd = qd + s * (qdd1 + 2 * qdd2 + 2 * qdd3 + qdd4)
-                W = [Wg + s * (d1 + 2 * d2 + 2 * d3 + d4)
-                     for Wg, d1, d2, d3, d4 in zip(W, Wd1, Wd2, Wd3, Wd4, strict=True)]
+                W = [
+                    Wg + s * (d1 + 2 * d2 + 2 * d3 + d4)
+                    for Wg, d1, d2, d3, d4 in zip(W, Wd1, Wd2, Wd3, Wd4, strict=True)
+                ]
                 if not (np.isfinite(q).all() and np.isfinite(qd).all()):
                     bad = int(np.flatnonzero(~(np.isfinite(q) & np.isfinite(qd)))[0])
-                    fault = _joint_fault(loop, "non_finite", t + h, bad,
-                                         "the state became non-finite (diverging gains?)")
+                    fault = _joint_fault(
+                        loop,
+                        "non_finite",
+                        t + h,
+                        bad,
+                        "the state became non-finite (diverging gains?)",
+                    )
                     break
                 xi, v, est0 = xi1, v1, est1
                 if bar is not None and k % 200 == 0:
@@ -413,8 +450,13 @@ def simulate(
         except KeyboardInterrupt:
             stop.requested = "SIGINT"
         except _PlantRaised as exc:
-            fault = {"kind": "plant", "time": t, "follower": None, "joint": None,
-                     "message": f"the plant raised {type(exc.error).__name__}: {exc.error}"}
+            fault = {
+                "kind": "plant",
+                "time": t,
+                "follower": None,
+                "joint": None,
+                "message": f"the plant raised {type(exc.error).__name__}: {exc.error}",
+            }
         finally:
             if bar is not None:
                 bar.close()
@@ -439,9 +481,14 @@ def simulate(
         "edges": [[e.source, e.target, e.delay] for e in sc.edges],
         "urdf": [r.urdf_text for r in plant.robots],
         "robots": [
-            {"name": r.name, "source": r.source,
-             "urdf_dir": str(Path(r.source).resolve().parent) if Path(r.source).is_file() else None,
-             "package_dirs": []}
+            {
+                "name": r.name,
+                "source": r.source,
+                "urdf_dir": str(Path(r.source).resolve().parent)
+                if Path(r.source).is_file()
+                else None,
+                "package_dirs": [],
+            }
             for r in plant.robots
         ],
         "scenario": sc.to_dict(),
@@ -460,8 +507,10 @@ def _barrier_fault(loop: ClosedLoop, exc: BarrierReached, t: float) -> dict:
         "time": t,
         "follower": name,
         "joint": c.joint,
-        "message": (f"Z1 of {name} joint {c.joint + 1} reached its barrier: Z1 = {c.z1:.4g} rad, "
-                    f"envelope ({c.lower:.4g}, {c.upper:.4g})"),
+        "message": (
+            f"Z1 of {name} joint {c.joint + 1} reached its barrier: Z1 = {c.z1:.4g} rad, "
+            f"envelope ({c.lower:.4g}, {c.upper:.4g})"
+        ),
     }
 
 
@@ -469,11 +518,16 @@ def _joint_fault(loop: ClosedLoop, kind: str, t: float, flat_joint: int, what: s
     i = int(np.searchsorted(loop.offsets, flat_joint, side="right") - 1)
     name = loop.scenario.followers[i].name
     joint = flat_joint - int(loop.offsets[i])
-    return {"kind": kind, "time": t, "follower": name, "joint": joint,
-            "message": f"{name} joint {joint + 1}: {what}"}
+    return {
+        "kind": kind,
+        "time": t,
+        "follower": name,
+        "joint": joint,
+        "message": f"{name} joint {joint + 1}: {what}",
+    }
 
 
-class _PlantRaised(Exception):  # noqa: N818
+class _PlantRaised(Exception):
     """Wraps an exception raised by the plant during a stage."""
 
     def __init__(self, error: BaseException) -> None:
@@ -488,7 +542,7 @@ class _Interrupts:
         self.requested: str | None = None
         self._old: dict[int, object] = {}
 
-    def _handler(self, signum, frame):  # noqa: ARG002
+    def _handler(self, signum, frame):
         self.requested = signal.Signals(signum).name
 
     def __enter__(self):
@@ -512,4 +566,11 @@ def raise_on_fault(record: Record) -> None:
         raise SimulationFault(f["kind"], f["time"], f["message"], f.get("follower"), f.get("joint"))
 
 
-__all__ = ["ClosedLoop", "build", "default_placements", "load_follower", "raise_on_fault", "simulate"]
+__all__ = [
+    "ClosedLoop",
+    "build",
+    "default_placements",
+    "load_follower",
+    "raise_on_fault",
+    "simulate",
+]

@@ -145,10 +145,12 @@ def metrics_rows(metrics: Sequence[Metrics]) -> tuple[list[str], list[list[str]]
     rows = []
     for m in metrics:
         d = m.to_dict()
-        rows.append([
-            d[k] if isinstance(d[k], str) else _fmt(d[k], 2 if k == "wall_time" else 3)
-            for k, _ in COLUMNS
-        ])
+        rows.append(
+            [
+                d[k] if isinstance(d[k], str) else _fmt(d[k], 2 if k == "wall_time" else 3)
+                for k, _ in COLUMNS
+            ]
+        )
     return header, rows
 
 
@@ -159,9 +161,13 @@ def format_metrics(metrics: Sequence[Metrics], markdown: bool = False) -> str:
         lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
         lines += ["| " + " | ".join(r) + " |" for r in rows]
         return "\n".join(lines)
-    widths = [max(len(h), *(len(r[i]) for r in rows)) if rows else len(h) for i, h in enumerate(header)]
+    widths = [
+        max(len(h), *(len(r[i]) for r in rows)) if rows else len(h) for i, h in enumerate(header)
+    ]
+
     def line(cells):
         return "  ".join(c.ljust(w) for c, w in zip(cells, widths, strict=True)).rstrip()
+
     out = [line(header), line(["-" * w for w in widths])]
     out += [line(r) for r in rows]
     return "\n".join(out)

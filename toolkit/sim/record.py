@@ -47,6 +47,12 @@ SIGNALS: dict[str, tuple[str, str]] = {
 """Recorded signals: name -> (description, unit). Per-joint unless stated: shape (T, nv)."""
 
 
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
 @dataclass
 class Record:
     """A run's recorded signals and metadata.
@@ -102,6 +108,7 @@ class Record:
                 np.savez_compressed(fh, **arrays)
                 fh.flush()
                 os.fsync(fh.fileno())
+            os.chmod(tmp, 0o666 & ~_umask())
             os.replace(tmp, path)
         except BaseException:
             Path(tmp).unlink(missing_ok=True)
@@ -131,7 +138,9 @@ class Record:
         except RecordError:
             raise
         except ValueError as exc:  # object arrays refused by allow_pickle=False
-            raise RecordError(f"{path}: refused, the file holds a non-numeric object ({exc})") from exc
+            raise RecordError(
+                f"{path}: refused, the file holds a non-numeric object ({exc})"
+            ) from exc
         except (OSError, zipfile.BadZipFile, json.JSONDecodeError, UnicodeDecodeError) as exc:
             raise RecordError(f"{path}: unreadable results file ({exc})") from exc
         if meta.get("format") != FORMAT:

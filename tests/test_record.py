@@ -1,0 +1,91 @@
+"""Results files: round trip, atomic writes, and refusal of pickled content."""
+
+from __future__ import annotations
+
+import io
+import zipfile
+
+import numpy as np
+import pytest
+
+from toolkit.errors import RecordError
+from toolkit.sim.record import Record
+
+
+def _record() -> Record:
+    t = np.linspace(0, 1, 11)
+    sig = {"t": t, "q": np.c_[np.sin(t), np.cos(t)], "W_norm": t[:, None] * 2}
+    meta = {
+        "followers": ["a"],
+        "joint_offsets": [0, 2],
+        "law": "algorithm1",
+        "compensate": False,
+        "status": "complete",
+        "fault": None,
+    }
+    return Record(sig, meta)
+
+
+def test_round_trip_keeps_signals_and_meta(tmp_path):
+    rec = _record()
+    path = rec.save(tmp_path / "r.npz")
+    back = Record.load(path)
+    assert back.meta == rec.meta
+    for k, v in rec.signals.items():
+        np.testing.assert_array_equal(back[k], v)
+    assert back.follower_signal("q", 0).shape == (11, 2)
+    assert back.complete
+
+
+def test_save_leaves_no_temporary_file(tmp_path):
+    _record().save(tmp_path / "r.npz")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["r.npz"]
+
+
+def test_failed_save_keeps_previous_file_intact(tmp_path):
+    path = _record().save(tmp_path / "r.npz")
+    before = path.read_bytes()
+    bad = _record()
+    bad.meta["not_json"] = object()  # json.dumps fails before anything is written
+    with pytest.raises(TypeError):
+        bad.save(path)
+    assert path.read_bytes() == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["r.npz"]
+
+
+def test_pickled_object_is_refused_without_unpickling(tmp_path):
+    path = tmp_path / "evil.npz"
+    marker = tmp_path / "pwned"
+
+    class Boom:
+        def __reduce__(self):
+            return (open, (str(marker), "w"))
+
+    meta = np.frombuffer(b'{"format": "elteam-record/1"}', dtype=np.uint8)
+    np.savez(path, meta_json=meta, signal_q=np.array([Boom()], dtype=object))
+    with pytest.raises(RecordError, match="non-numeric"):
+        Record.load(path)
+    assert not marker.exists()
+
+
+def test_garbage_and_missing_files_are_refused(tmp_path):
+    with pytest.raises(RecordError, match="no such"):
+        Record.load(tmp_path / "missing.npz")
+    junk = tmp_path / "junk.npz"
+    junk.write_bytes(b"not a zip")
+    with pytest.raises(RecordError):
+        Record.load(junk)
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w") as z:
+        z.writestr("other.npy", b"")
+    nometa = tmp_path / "nometa.npz"
+    np.savez(nometa, x=np.zeros(3))
+    with pytest.raises(RecordError, match="metadata"):
+        Record.load(nometa)
+
+
+def test_wrong_format_tag_is_refused(tmp_path):
+    path = tmp_path / "other.npz"
+    np.savez(path, meta_json=np.frombuffer(b'{"format": "x/9"}', dtype=np.uint8))
+    with pytest.raises(RecordError, match="format"):
+        Record.load(path)
