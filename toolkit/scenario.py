@@ -500,6 +500,8 @@ def _parse_followers(value: Any) -> tuple[FollowerSpec, ...]:
         if "q0" not in f:
             raise ScenarioError(where + ".q0", "missing initial joint positions", None)
         q0 = _vec(f["q0"], where + ".q0")
+        if not q0:
+            raise ScenarioError(where + ".q0", "give one initial position per joint", [])
         qd0 = _vec(f.get("qd0", [0.0] * len(q0)), where + ".qd0", len(q0))
         F = _mat(f["F"], where + ".F", (len(q0), None)) if "F" in f else None
         base = _mat(f["base"], where + ".base", (4, 4)) if "base" in f else None
@@ -583,15 +585,19 @@ def _parse_curve(t: Any, where: str) -> CurveSpec:
     return CurveSpec(*vals)
 
 
-def _nested(value: Any, where: str, nonneg: bool = False) -> Any:
+def _nested(value: Any, where: str, nonneg: bool = False, depth: int = 0) -> Any:
     if isinstance(value, list):
-        return [_nested(v, f"{where}[{i}]", nonneg) for i, v in enumerate(value)]
+        if depth >= 2:
+            raise ScenarioError(
+                where, "give a number: a scalar, one per follower, or one list per follower", value
+            )
+        return [_nested(v, f"{where}[{i}]", nonneg, depth + 1) for i, v in enumerate(value)]
     return _num(value, where, nonneg=nonneg)
 
 
 def _parse_constraint(t: Mapping[str, Any]) -> ConstraintSpec:
     kind = t.get("kind", "envelope")
-    if kind in CONSTRAINT_KEYS:
+    if isinstance(kind, str) and kind in CONSTRAINT_KEYS:
         keys = CONSTRAINT_KEYS[kind]
         _known(t, "constraint.", {"kind", *keys})
     else:
@@ -610,6 +616,10 @@ def _parse_constraint(t: Mapping[str, Any]) -> ConstraintSpec:
 
 def _parse_controller(t: Mapping[str, Any]) -> ControllerSpec:
     _known(t, "controller.", {"law", "laws", "gains", "network"})
+    if "law" in t and t["law"] not in LAWS:
+        raise ScenarioError(
+            "controller.law", f"unknown controller; choose one of {list(LAWS)}", t["law"]
+        )
     laws = t.get("laws", [t.get("law", "algorithm1")])
     if not isinstance(laws, list) or not laws:
         raise ScenarioError("controller.laws", "must be a non-empty list of law names", laws)
@@ -650,6 +660,8 @@ def _parse_controller(t: Mapping[str, Any]) -> ControllerSpec:
                 f"controller.gains.{k}", f"unknown controller; choose one of {list(LAWS)}", k
             )
     n = t.get("network", {})
+    if not isinstance(n, Mapping):
+        raise ScenarioError("controller.network", "must be a table", n)
     _known(n, "controller.network.", {"nodes", "width", "centers"})
     centers = n.get("centers", "paper")
     if centers not in ("paper", "scaled"):
