@@ -1,0 +1,250 @@
+"""Safe resolution of URDF mesh references, and loading them as meshcat geometry.
+
+A URDF names its mesh files by URI (``package://pkg/meshes/a.dae``,
+``file:///abs/a.stl``, ``meshes/a.obj``). A replay embeds those files in an HTML
+page that may be shared, so a URI must never reach a file the user did not mean
+to publish. :func:`resolve_mesh_uri` therefore resolves a reference only inside
+the *allowed roots*: the URDF's own folder and the package roots the user named.
+
+* ``package://pkg/rel`` is looked up as ``ROOT/pkg/rel`` for every package root,
+  or as ``ROOT/rel`` when the root itself is named ``pkg``.
+* ``file://`` URIs and plain paths are taken as they are (relative ones from the
+  URDF's folder).
+* Symbolic links are resolved (:meth:`pathlib.Path.resolve`) *before* the
+  containment check, so neither ``..`` nor a symlink can lead outside the roots.
+* Any other scheme (``http://`` …), an empty reference, a NUL byte, a file
+  outside every root, a missing file, or a file that is not a known mesh format
+  (``.dae``, ``.stl``, ``.obj``, ``.ply``) is refused with :class:`MeshPathError`,
+  whose message names the URI and the allowed roots.
+
+:func:`load_mesh_geometry` reads a resolved file as meshcat geometry with its
+content embedded (no file reference survives into the page). COLLADA image
+libraries are stripped, so a page never fetches a texture from anywhere.
+"""
+
+from __future__ import annotations
+
+import os
+import warnings
+from collections.abc import Sequence
+from pathlib import Path
+from urllib.parse import unquote, urlsplit
+
+from toolkit.errors import ToolkitError
+
+__all__ = [
+    "MESH_SUFFIXES",
+    "MeshPathError",
+    "allowed_roots",
+    "import_meshcat",
+    "load_mesh_geometry",
+    "resolve_mesh_uri",
+]
+
+MESH_SUFFIXES: frozenset[str] = frozenset({".dae", ".stl", ".obj", ".ply"})
+"""File suffixes (lower case) accepted as mesh files."""
+
+
+class MeshPathError(ToolkitError, ValueError):
+    """A URDF mesh reference is refused or cannot be found inside the allowed roots.
+
+    Attributes:
+        uri: The mesh reference as written in the URDF.
+        roots: The allowed roots (resolved absolute paths) it was checked against.
+    """
+
+    def __init__(self, uri: str, roots: Sequence[Path], reason: str) -> None:
+        self.uri = uri
+        self.roots = tuple(roots)
+        shown = ", ".join(str(r) for r in self.roots) or "(none)"
+        super().__init__(
+            f"mesh {uri!r} refused: {reason}. Allowed roots: {shown}. Meshes are read only "
+            "inside the URDF's folder and the package roots you name (e.g. --package-dir)"
+        )
+
+
+def allowed_roots(
+    urdf_dir: str | os.PathLike[str] | None, package_dirs: Sequence[str]
+) -> list[Path]:
+    """The resolved folders inside which mesh files may be read.
+
+    Args:
+        urdf_dir: Folder of the URDF file, or ``None`` for a URDF given as text.
+        package_dirs: Package roots named by the user.
+
+    Returns:
+        Absolute, symlink-free paths without duplicates, ``urdf_dir`` first.
+
+    Raises:
+        MeshPathError: A root is the filesystem root (it would allow every file).
+    """
+    roots: list[Path] = []
+    for raw in ([urdf_dir] if urdf_dir is not None else []) + list(package_dirs):
+        if raw is None or str(raw) == "":
+            continue
+        root = Path(raw).expanduser().resolve()
+        if root == Path(root.anchor):
+            raise MeshPathError(
+                str(raw),
+                roots,
+                f"the root {str(raw)!r} is the filesystem root, which would "
+                "allow reading any file; name the package folder itself",
+            )
+        if root not in roots:
+            roots.append(root)
+    return roots
+
+
+def _inside(path: Path, roots: Sequence[Path]) -> bool:
+    return any(path == root or path.is_relative_to(root) for root in roots)
+
+
+def resolve_mesh_uri(
+    uri: str, urdf_dir: str | os.PathLike[str] | None, package_dirs: Sequence[str] = ()
+) -> Path:
+    """Resolve a URDF mesh reference to a file inside the allowed roots.
+
+    Args:
+        uri: ``package://pkg/rel``, ``file://...``, or a relative or absolute path.
+        urdf_dir: Folder of the URDF (base of relative paths); ``None`` when the
+            URDF came as text, in which case only package roots are allowed.
+        package_dirs: Package roots named by the user.
+
+    Returns:
+        The resolved absolute path of an existing mesh file inside a root.
+
+    Raises:
+        MeshPathError: The reference uses another scheme, escapes the roots (by
+            ``..``, an absolute path or a symlink), does not exist, or is not a
+            mesh file. The message names ``uri`` and the allowed roots.
+    """
+    roots = allowed_roots(urdf_dir, package_dirs)
+    if not isinstance(uri, str) or not uri.strip():
+        raise MeshPathError(str(uri), roots, "the mesh filename is empty")
+    if "\x00" in uri:
+        raise MeshPathError(uri, roots, "the mesh filename contains a NUL byte")
+    base = Path(urdf_dir).expanduser().resolve() if urdf_dir is not None else None
+    candidates: list[Path] = []
+    if uri.startswith("package://"):
+        rest = uri[len("package://") :]
+        pkg, _, rel = rest.partition("/")
+        if not pkg or not rel:
+            raise MeshPathError(uri, roots, "a package URI needs the form package://PKG/PATH")
+        package_roots = allowed_roots(None, package_dirs)
+        if not package_roots:
+            raise MeshPathError(
+                uri, roots, f"no package root is named, so package {pkg!r} cannot be found"
+            )
+        for root in package_roots:
+            if (root / pkg).is_dir():
+                candidates.append(root / pkg / rel)
+            if root.name == pkg:
+                candidates.append(root / rel)
+        if not candidates:
+            raise MeshPathError(uri, roots, f"package {pkg!r} is in none of the package roots")
+    else:
+        parts = urlsplit(uri)
+        if parts.scheme == "file":
+            raw = unquote(parts.path)
+            if parts.netloc not in ("", "localhost"):  # file://meshes/a.stl: relative
+                raw = unquote(parts.netloc) + raw
+        elif parts.scheme and len(parts.scheme) > 1:  # a one-letter scheme is a drive
+            raise MeshPathError(
+                uri,
+                roots,
+                f"scheme {parts.scheme!r} is not allowed (only package://, file:// "
+                "and plain paths)",
+            )
+        else:
+            raw = uri
+        path = Path(raw).expanduser()
+        if not path.is_absolute():
+            if base is None:
+                raise MeshPathError(
+                    uri,
+                    roots,
+                    "a relative mesh path needs the URDF's folder, but the URDF was "
+                    "given as text; use package:// or give the URDF as a file",
+                )
+            path = base / path
+        candidates.append(path)
+
+    escaped = None
+    for candidate in candidates:
+        resolved = candidate.resolve()  # follows symlinks and removes '..'
+        if not _inside(resolved, roots):
+            escaped = resolved
+            continue
+        if not resolved.is_file():
+            continue
+        if resolved.suffix.lower() not in MESH_SUFFIXES:
+            raise MeshPathError(
+                uri,
+                roots,
+                f"{resolved.name!r} is not a mesh file (accepted suffixes: "
+                f"{', '.join(sorted(MESH_SUFFIXES))})",
+            )
+        return resolved
+    if escaped is not None:
+        raise MeshPathError(uri, roots, f"it resolves to {escaped}, outside every allowed root")
+    raise MeshPathError(uri, roots, "no such file inside the allowed roots")
+
+
+def _strip_collada_images(data: bytes, path: Path) -> str:
+    """COLLADA text without ``library_images`` (no texture can be fetched)."""
+    from lxml import etree
+
+    parser = etree.XMLParser(
+        resolve_entities=False, no_network=True, load_dtd=False, huge_tree=True
+    )
+    try:
+        root = etree.fromstring(data, parser)
+    except etree.XMLSyntaxError as exc:
+        raise ToolkitError(f"{path}: not a readable COLLADA file ({exc})") from exc
+    for element in list(root.iter("{*}library_images", "library_images")):
+        element.getparent().remove(element)
+    return etree.tostring(root, encoding="unicode")
+
+
+def import_meshcat():
+    """Import meshcat (and its submodules) without pyzmq's deprecation warning."""
+    with warnings.catch_warnings():
+        warnings.filterwarnings(
+            "ignore", message="zmq.eventloop.ioloop is deprecated", category=DeprecationWarning
+        )
+        import meshcat
+        import meshcat.animation
+        import meshcat.servers.zmqserver
+        import meshcat.visualizer
+    return meshcat
+
+
+def load_mesh_geometry(path: Path):
+    """Read a resolved mesh file as meshcat geometry with its content embedded.
+
+    Args:
+        path: A path returned by :func:`resolve_mesh_uri`.
+
+    Returns:
+        A ``meshcat.geometry.MeshGeometry`` (``dae``, ``stl`` or ``obj``); a
+        ``.ply`` file is converted to STL through trimesh.
+    """
+    import numpy as np
+    import umsgpack
+
+    mg = import_meshcat().geometry
+    suffix = path.suffix.lower()
+    data = path.read_bytes()
+    if suffix == ".dae":
+        return mg.MeshGeometry(_strip_collada_images(data, path), "dae")
+    if suffix == ".obj":
+        return mg.MeshGeometry(data.decode("utf-8", errors="replace"), "obj")
+    if suffix == ".ply":
+        import io
+
+        import trimesh
+
+        mesh = trimesh.load(io.BytesIO(data), file_type="ply", force="mesh")
+        data = mesh.export(file_type="stl")
+    _, extcode = mg.threejs_type(np.uint8)
+    return mg.MeshGeometry(umsgpack.Ext(extcode, bytes(data)), "stl")
