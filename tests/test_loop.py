@@ -75,14 +75,15 @@ def test_barrier_reached_is_a_recorded_fault_not_nan(paper):
 def test_sigint_leaves_a_valid_partial_record(paper):
     sc = shortened(paper, 5.0)
 
-    def interrupt(t, q):
+    def interrupt(t, q):  # called once per computed block (0.5 s here)
         if t >= 0.05:
             os.kill(os.getpid(), signal.SIGINT)
 
     rec = simulate(sc, callback=interrupt)
     assert rec.meta["status"] == "interrupted"
     assert rec.meta["interrupted_by"] == "SIGINT"
-    assert 0.05 <= rec.t[-1] < 0.1
+    # the signal lands after the first block; the run stops within one step of it
+    assert 0.5 <= rec.t[-1] <= 0.5 + 2 * sc.sim.step
     assert np.isfinite(rec["q"]).all()
     # the handler was restored
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler

@@ -132,3 +132,223 @@ def sinusoid_leader(
     if has_const:
         v0[m - 1] = 1.0
     return Exosystem(S, v0), F
+
+
+class LeaderLimitError(LeaderError):
+    """A posture leader would leave a follower's joint limits (less the margin).
+
+    Attributes:
+        follower: Follower index (0-based).
+        follower_name: Follower name (or ``"follower <i>"``).
+        joint: Joint index within the follower (0-based).
+        joint_name: Joint name (or ``"joint <k>"``).
+        low: Lowest leader value ``nominal − |amplitude|`` [rad].
+        high: Highest leader value ``nominal + |amplitude|`` [rad].
+        lower: Joint lower limit [rad].
+        upper: Joint upper limit [rad].
+        margin: Required clearance from the limits [rad].
+    """
+
+    def __init__(
+        self,
+        message: str,
+        *,
+        follower: int,
+        follower_name: str,
+        joint: int,
+        joint_name: str,
+        low: float,
+        high: float,
+        lower: float,
+        upper: float,
+        margin: float,
+    ) -> None:
+        self.follower = follower
+        self.follower_name = follower_name
+        self.joint = joint
+        self.joint_name = joint_name
+        self.low = low
+        self.high = high
+        self.lower = lower
+        self.upper = upper
+        self.margin = margin
+        super().__init__(message)
+
+
+def _per_joint_values(value, sizes: Sequence[int], what: str) -> list[np.ndarray]:
+    """Scalar, one per follower, or one list per follower -> one array (p_i,) per follower."""
+    n = len(sizes)
+    if np.isscalar(value):
+        return [np.full(p, float(value)) for p in sizes]
+    value = list(value)
+    if len(value) != n:
+        raise LeaderError(
+            f"{what}: give a number, one per follower ({n}) or one list per follower, "
+            f"got {len(value)} entries"
+        )
+    out = []
+    for i, (v, p) in enumerate(zip(value, sizes, strict=True)):
+        arr = np.full(p, float(v)) if np.isscalar(v) else np.asarray(v, dtype=float)
+        if arr.shape != (p,):
+            raise LeaderError(
+                f"{what}[{i}]: give one value per joint of follower {i} ({p}), got shape "
+                f"{arr.shape}"
+            )
+        if not np.all(np.isfinite(arr)):
+            raise LeaderError(f"{what}[{i}]: values must be finite, got {arr.tolist()}")
+        out.append(arr)
+    return out
+
+
+def posture_leader(
+    nominal: Sequence[Sequence[float]],
+    amplitude: float | Sequence,
+    omega: float | Sequence,
+    lower: Sequence[Sequence[float]] | None = None,
+    upper: Sequence[Sequence[float]] | None = None,
+    margin: float = 0.0,
+    *,
+    phase: float | Sequence = 0.0,
+    velocity: Sequence[Sequence[float]] | None = None,
+    names: Sequence[str] | None = None,
+    joint_names: Sequence[Sequence[str]] | None = None,
+) -> tuple[Exosystem, list[np.ndarray]]:
+    """A leader that moves every joint of every arm sinusoidally around a posture.
+
+    Joint k of follower i follows
+    ``q_leader,ik(t) = nominal_ik + amplitude_ik sin(omega_ik t + phase_ik)``.
+    The leader state is one ``(sin ω t, cos ω t)`` pair per distinct frequency
+    plus one constant state, so ``S`` satisfies Assumption 3, and
+    ``q_leader,i = F_i v``. With ``phase = 0`` the leader starts at the nominal
+    posture (``F_i v0 = nominal_i``), moving.
+
+    Args:
+        nominal: Nominal posture of each follower [rad]. n arrays of shape (p_i,).
+        amplitude: Amplitude [rad]: a number, one per follower, or one list per
+            follower (p_i,).
+        omega: Angular frequency [rad/s] > 0, nested like ``amplitude``.
+        lower: Lower joint limits of each follower [rad], (p_i,) each; ``None``: no check.
+        upper: Upper joint limits of each follower [rad], (p_i,) each; ``None``: no check.
+        margin: Clearance the leader keeps from the limits [rad], >= 0.
+        phase: Phase [rad], nested like ``amplitude``.
+        velocity: Velocity limits [rad/s], (p_i,) each; if given, ``|amplitude| omega``
+            must not exceed them.
+        names: Follower names, for messages.
+        joint_names: Joint names per follower, for messages.
+
+    Returns:
+        The exosystem (state size m = 2·(distinct frequencies) + 1) and the
+        output maps ``F_i``, shape (p_i, m) each.
+
+    Raises:
+        LeaderLimitError: ``nominal ± |amplitude|`` leaves
+            ``[lower + margin, upper − margin]`` (or the speed exceeds
+            ``velocity``); names the follower, the joint and the values.
+        LeaderError: Inconsistent shapes, non-finite values, ``omega <= 0`` or
+            ``margin < 0``.
+    """
+    nominal = [np.asarray(x, dtype=float).reshape(-1) for x in nominal]
+    if not nominal:
+        raise LeaderError("posture leader: give the nominal posture of at least one follower")
+    for i, x in enumerate(nominal):
+        if not np.all(np.isfinite(x)):
+            raise LeaderError(f"nominal[{i}]: values must be finite, got {x.tolist()}")
+    sizes = [x.size for x in nominal]
+    amp = _per_joint_values(amplitude, sizes, "amplitude")
+    om = _per_joint_values(omega, sizes, "omega")
+    ph = _per_joint_values(phase, sizes, "phase")
+    margin = float(margin)
+    if not (np.isfinite(margin) and margin >= 0.0):
+        raise LeaderError(f"margin must be finite and >= 0 [rad], got {margin!r}")
+    for i, w in enumerate(om):
+        if np.any(w <= 0.0):
+            raise LeaderError(f"omega[{i}]: frequencies must be > 0 [rad/s], got {w.tolist()}")
+
+    def label(i: int, k: int) -> tuple[str, str]:
+        fn = names[i] if names is not None else f"follower {i}"
+        jn = joint_names[i][k] if joint_names is not None else f"joint {k + 1}"
+        return fn, jn
+
+    bounds = (lower, upper)
+    if any(b is not None for b in bounds):
+        if lower is None or upper is None:
+            raise LeaderError("give both lower and upper joint limits, or neither")
+        for i, (x, a) in enumerate(zip(nominal, amp, strict=True)):
+            lo = np.asarray(lower[i], dtype=float).reshape(-1)
+            hi = np.asarray(upper[i], dtype=float).reshape(-1)
+            if lo.shape != x.shape or hi.shape != x.shape:
+                raise LeaderError(
+                    f"limits of follower {i} have shapes {lo.shape}, {hi.shape}; the nominal "
+                    f"posture has {x.size} joints"
+                )
+            for k in range(x.size):
+                low, high = x[k] - abs(a[k]), x[k] + abs(a[k])
+                if low < lo[k] + margin or high > hi[k] - margin:
+                    fn, jn = label(i, k)
+                    raise LeaderLimitError(
+                        f"the leader of follower {fn!r} joint {jn!r} spans "
+                        f"[{low:.6g}, {high:.6g}] rad (nominal {x[k]:.6g} ± amplitude "
+                        f"{abs(a[k]):.6g}), outside its limits [{lo[k]:.6g}, {hi[k]:.6g}] "
+                        f"less the margin {margin:.6g}, i.e. [{lo[k] + margin:.6g}, "
+                        f"{hi[k] - margin:.6g}]; move the nominal posture (q0) inward or "
+                        "reduce the amplitude",
+                        follower=i,
+                        follower_name=fn,
+                        joint=k,
+                        joint_name=jn,
+                        low=float(low),
+                        high=float(high),
+                        lower=float(lo[k]),
+                        upper=float(hi[k]),
+                        margin=margin,
+                    )
+    if velocity is not None:
+        for i, (a, w) in enumerate(zip(amp, om, strict=True)):
+            vmax = np.asarray(velocity[i], dtype=float).reshape(-1)
+            for k in range(a.size):
+                speed = abs(a[k]) * w[k]
+                if speed > vmax[k]:
+                    fn, jn = label(i, k)
+                    raise LeaderLimitError(
+                        f"the leader of follower {fn!r} joint {jn!r} moves at up to "
+                        f"{speed:.6g} rad/s (|amplitude| {abs(a[k]):.6g} × omega {w[k]:.6g}), "
+                        f"above its velocity limit {vmax[k]:.6g} rad/s; reduce the "
+                        "amplitude or the frequency",
+                        follower=i,
+                        follower_name=fn,
+                        joint=k,
+                        joint_name=jn,
+                        low=float(-speed),
+                        high=float(speed),
+                        lower=float(-vmax[k]),
+                        upper=float(vmax[k]),
+                        margin=0.0,
+                    )
+
+    freqs: list[float] = []
+    for a, w in zip(amp, om, strict=True):
+        for ak, wk in zip(a, w, strict=True):
+            if ak != 0.0 and not any(abs(wk - f) <= 1e-12 * max(1.0, f) for f in freqs):
+                freqs.append(float(wk))
+    m = 2 * len(freqs) + 1
+    S = np.zeros((m, m))
+    v0 = np.zeros(m)
+    v0[-1] = 1.0
+    for k, w in enumerate(freqs):
+        # state pair (sin wt, cos wt)
+        S[2 * k, 2 * k + 1] = w
+        S[2 * k + 1, 2 * k] = -w
+        v0[2 * k + 1] = 1.0
+    F_list = []
+    for x, a, w, p in zip(nominal, amp, om, ph, strict=True):
+        F = np.zeros((x.size, m))
+        F[:, -1] = x
+        for k in range(x.size):
+            if a[k] == 0.0:
+                continue
+            j = next(i for i, f in enumerate(freqs) if abs(w[k] - f) <= 1e-12 * max(1.0, f))
+            # a sin(wt + phi) = a cos(phi) sin(wt) + a sin(phi) cos(wt)
+            F[k, 2 * j] = a[k] * np.cos(p[k])
+            F[k, 2 * j + 1] = a[k] * np.sin(p[k])
+        F_list.append(F)
+    return Exosystem(S, v0), F_list

@@ -50,6 +50,19 @@ class EdgeSet(NamedTuple):
     delay: np.ndarray
 
 
+def _apply_levels(stack_T: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """``M_k x`` for k = 0..3 with ``stack_T`` = ``[M_0; ..; M_3]^T``. (..., m) -> (..., 4, m)."""
+    m = x.shape[-1]
+    return (x.reshape(-1, m) @ stack_T).reshape(*x.shape[:-1], LEVELS, m)
+
+
+def _scatter(weights: np.ndarray, packets: np.ndarray) -> np.ndarray:
+    """``sum_e weights[n, e] packets[..., e, :, :]``. (..., E, L, m) -> (..., n, L, m)."""
+    lead, (E, L, m) = packets.shape[:-3], packets.shape[-3:]
+    flat = packets.reshape(*lead, E, L * m)
+    return np.matmul(weights, flat).reshape(*lead, weights.shape[0], L, m)
+
+
 class DistributedObserver:
     """The distributed observer of every follower of a team, vectorised.
 
@@ -108,6 +121,13 @@ class DistributedObserver:
             [eye if compensate else leader.transition(-T) for T in ld]
         ).reshape(len(ld), m, m)
 
+        # transposed stacks for batched matmuls
+        self._A_stack_T = np.ascontiguousarray(self.A_powers.reshape(LEVELS * m, m).T)
+        self._S_stack_T = np.ascontiguousarray(self.S_powers.reshape(LEVELS * m, m).T)
+        self._advance_f_T = np.ascontiguousarray(self._advance_f.transpose(0, 2, 1))
+        self._leader_map_T = np.ascontiguousarray(self._leader_map.transpose(0, 2, 1))
+        self._has_zero_delay = bool(np.any(a0))
+
     def propagator(self, dt: float) -> np.ndarray:
         """Exact transition of ``xi`` over ``dt`` [s]: ``e^{(S - I) dt}``. Shape (m, m)."""
         return scipy.linalg.expm(self.A * dt)
@@ -132,39 +152,50 @@ class DistributedObserver:
     def _innovation(self, eta: np.ndarray, fpk: np.ndarray, lpk: np.ndarray) -> np.ndarray:
         return eta - self._received(fpk, lpk, 0) - self._a0 @ eta
 
+    @property
+    def min_delay_steps(self) -> float:
+        """Smallest non-zero follower-edge delay, in seconds; ``inf`` if none."""
+        d = self.follower_edges.delay
+        return float(d.min()) if d.size else float("inf")
+
     def leader_packets(self, v: np.ndarray) -> np.ndarray:
         """Packets the leader's edges deliver when the leader state is ``v(t)``.
 
         Args:
-            v: Current leader state ``v(t)``. Shape (m,).
+            v: Current leader state ``v(t)``. Shape (..., m).
 
         Returns:
-            ``S^k v(t - T_e)`` for each leader edge ``e`` and level ``k``. Shape (E_l, 4, m).
+            ``S^k v(t - T_e)`` for each leader edge ``e`` and level ``k``.
+            Shape (..., E_l, 4, m).
         """
-        delayed = self._leader_map @ v  # (E_l, m)
-        return np.einsum("kab,eb->eka", self.S_powers, delayed)
+        v = np.asarray(v, dtype=float)
+        delayed = np.matmul(v[..., None, None, :], self._leader_map_T)[..., 0, :]  # (..., E_l, m)
+        return _apply_levels(self._S_stack_T, delayed)
 
     def _received(self, fpk: np.ndarray, lpk: np.ndarray, levels: int | slice) -> np.ndarray:
-        if self.compensate and fpk.shape[0]:
-            fpk = np.einsum("eab,ekb->eka", self._advance_f, fpk)
-        out = np.einsum("ne,eka->nka", self._scatter_f, fpk)
-        out += np.einsum("ne,eka->nka", self._scatter_l, lpk)
-        return out[:, levels]
+        if self.compensate and fpk.shape[-3]:
+            fpk = np.matmul(fpk, self._advance_f_T)
+        out = _scatter(self._scatter_f, fpk) + _scatter(self._scatter_l, lpk)
+        return out[..., levels, :]
 
     def estimate(
         self, xi: np.ndarray, follower_packets: np.ndarray, leader_packets: np.ndarray
     ) -> np.ndarray:
         """Read out ``eta_i`` and its derivatives.
 
+        Any leading axes (e.g. time) are carried through.
+
         Args:
-            xi: Innovation state. Shape (n, m).
+            xi: Innovation state. Shape (..., n, m).
             follower_packets: ``eta_j^(k)(t - T_e)`` on each delayed follower edge, as
-                sent (not yet advanced). Shape (E_f, 4, m).
-            leader_packets: From :meth:`leader_packets`. Shape (E_l, 4, m).
+                sent (not yet advanced). Shape (..., E_f, 4, m).
+            leader_packets: From :meth:`leader_packets`. Shape (..., E_l, 4, m).
 
         Returns:
-            ``eta^(k)`` for ``k = 0..3``. Shape (n, 4, m).
+            ``eta^(k)`` for ``k = 0..3``. Shape (..., n, 4, m).
         """
-        own = np.einsum("kab,nb->nka", self.A_powers, xi)
+        own = _apply_levels(self._A_stack_T, np.asarray(xi, dtype=float))
         total = own + self._received(follower_packets, leader_packets, slice(None))
-        return np.einsum("ij,jka->ika", self._solve, total)
+        if self._has_zero_delay:
+            total = _scatter(self._solve, total)
+        return total

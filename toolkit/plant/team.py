@@ -310,6 +310,16 @@ class TeamPlant:
             tau = tau * self._tau_scale
         return pinocchio.aba(self._model, self._data, q, qd, tau)
 
+    def forward_dynamics_call(self):
+        """The bare forward-dynamics call for a hot loop.
+
+        Returns:
+            ``(aba, model, data, tau_scale)``: ``aba(model, data, q, qd, tau_scale * tau)``
+            equals :meth:`acceleration` ``(q, qd, tau)``. The returned array is owned by
+            ``data`` and overwritten by the next call.
+        """
+        return pinocchio.aba, self._model, self._data, self._tau_scale
+
     def disturbance_torque(self, tau: np.ndarray) -> np.ndarray:
         """The paper's disturbance w for an applied torque τ.
 

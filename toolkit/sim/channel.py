@@ -17,6 +17,7 @@ current step and are refused by the scenario.
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 
 from toolkit.errors import ScenarioError
 
@@ -33,9 +34,17 @@ class DelayLine:
         step: Integrator step ``h`` [s].
         initial: Packet each follower sends at ``t = 0`` (its history before 0 is
             level 0 of this, with zero derivatives). Shape (n, L, m).
+        block: Largest number of steps pushed at once with :meth:`push_many`.
     """
 
-    def __init__(self, source: np.ndarray, delay: np.ndarray, step: float, initial: np.ndarray):
+    def __init__(
+        self,
+        source: np.ndarray,
+        delay: np.ndarray,
+        step: float,
+        initial: np.ndarray,
+        block: int = 1,
+    ):
         self.source = np.asarray(source, dtype=int)
         self.delay = np.asarray(delay, dtype=float)
         if np.any(self.delay < step * (1 - 1e-9)):
@@ -49,7 +58,7 @@ class DelayLine:
         self.step = step
         self.levels = levels
         lag = self.delay / step
-        self.size = int(np.ceil(lag.max(initial=0.0))) + 3
+        self.size = int(np.ceil(lag.max(initial=0.0))) + 2 * int(block) + 3
         self.buffer = np.zeros((self.size, n, levels, m))
         self.history = np.zeros((len(self.source), levels - 1, m))
         self.history[:, 0] = initial[self.source, 0]
@@ -75,6 +84,28 @@ class DelayLine:
         """Store every follower's packet of step time ``t_k``. Shape (n, L, m)."""
         self.buffer[k % self.size] = packet
 
+    def read_at(self, u: np.ndarray) -> np.ndarray:
+        """Packets received at times ``u h`` on every edge, for many times at once.
+
+        Args:
+            u: Receive times in steps, e.g. ``k + 0.5``. Every ``u - T_e / h`` must be
+                at most the newest pushed step. Shape (S,).
+
+        Returns:
+            ``eta_j^(k)(u h - T_e)``, levels as in :meth:`read`. Shape (S, E, L, m).
+        """
+        u = np.ascontiguousarray(u, dtype=float)
+        out = np.empty((u.size, self.source.size, self.levels, self.buffer.shape[-1]))
+        _read_many(
+            self.buffer, self.source, self.delay / self.step, u, self.step, self.history, out
+        )
+        return out
+
+    def push_many(self, k0: int, packets: np.ndarray) -> None:
+        """Store packets of steps ``k0, k0 + 1, ...``. Shape (B, n, L, m)."""
+        idx = (k0 + np.arange(packets.shape[0])) % self.size
+        self.buffer[idx] = packets
+
     def read(self, k: int, stage: int) -> np.ndarray:
         """Packets received at ``t_k + STAGES[stage] h`` on every edge.
 
@@ -97,3 +128,47 @@ class DelayLine:
             out[before] = 0.0
             out[before, :top] = self.history[before]
         return out
+
+
+@njit(cache=True)
+def _read_many(buffer, source, lag, u, h, history, out):
+    """Hermite reads of ``buffer`` at steps ``u - lag`` for every edge (see ``read_at``)."""
+    size = buffer.shape[0]
+    levels = buffer.shape[2]
+    m = buffer.shape[3]
+    top = levels - 1
+    for si in range(u.size):
+        for e in range(source.size):
+            s = u[si] - lag[e]
+            left = int(np.floor(s + 1e-9))
+            theta = s - left
+            if theta < 1e-9:
+                theta = 0.0
+            elif theta > 1.0:
+                theta = 1.0
+            if left + theta < 0:
+                for lv in range(levels):
+                    for a in range(m):
+                        out[si, e, lv, a] = history[e, lv, a] if lv < top else 0.0
+                continue
+            t2 = theta * theta
+            t3 = t2 * theta
+            w00 = 2 * t3 - 3 * t2 + 1
+            w10 = (t3 - 2 * t2 + theta) * h
+            w01 = -2 * t3 + 3 * t2
+            w11 = (t3 - t2) * h
+            i0 = left % size
+            i1 = (left + 1) % size
+            j = source[e]
+            for lv in range(top):
+                for a in range(m):
+                    out[si, e, lv, a] = (
+                        w00 * buffer[i0, j, lv, a]
+                        + w10 * buffer[i0, j, lv + 1, a]
+                        + w01 * buffer[i1, j, lv, a]
+                        + w11 * buffer[i1, j, lv + 1, a]
+                    )
+            for a in range(m):
+                out[si, e, top, a] = (1.0 - theta) * buffer[i0, j, top, a] + theta * buffer[
+                    i1, j, top, a
+                ]

@@ -27,23 +27,19 @@ from pathlib import Path
 
 import numpy as np
 
+from toolkit.control import compiled
 from toolkit.control.constraint import ErrorEnvelope, ExpCurve, OutputBounds
-from toolkit.control.laws import (
-    BarrierReached,
-    ControlLaw,
-    Measurement,
-    Reference,
-    group_by_joint_count,
-)
+from toolkit.control.laws import ControlLaw, group_by_joint_count
 from toolkit.control.network import RBFNetwork
 from toolkit.control.observer import LEVELS, DistributedObserver
 from toolkit.errors import ScenarioError, SimulationFault
-from toolkit.plant.robot import Robot, load_robot
+from toolkit.plant.robot import Robot, RobotOptionError, resolve_robot
 from toolkit.plant.team import TeamPlant
 from toolkit.scenario import Scenario
+from toolkit.sim import kernels
 from toolkit.sim.channel import DelayLine
 from toolkit.sim.record import Record
-from toolkit.urdf_gen import TABLE2, arm_urdf_text
+from toolkit.urdf_gen import TABLE2
 
 BUILTIN_ROBOTS = {f"follower_{k + 1}": p for k, p in enumerate(TABLE2)}
 """Built-in robot names: the four Table-2 arms, generated on demand."""
@@ -55,24 +51,30 @@ DEFAULT_SPACING = 4.5
 def load_follower(scenario: Scenario, i: int) -> Robot:
     """Load follower ``i``'s robot model from the scenario.
 
+    The follower's ``robot`` (built-in or example-robot-data name), ``urdf``
+    (path relative to the scenario file) or ``urdf_text``, with its ``joints``,
+    ``lock``, ``package_dirs`` and limit overrides, goes through
+    :func:`toolkit.plant.robot.resolve_robot` (which also checks Properties 1
+    and 2 on a few samples).
+
     Raises:
         RobotModelError: for a missing or unusable model.
-        ScenarioError: for an unknown robot name or a joint-count mismatch.
+        ScenarioError: for a bad robot option (unknown robot name, ``joints`` or
+            ``lock`` entry not in the model, bad override; the field is named) or
+            a joint-count mismatch.
     """
     spec = scenario.followers[i]
-    if spec.kind == "robot":
-        if spec.source not in BUILTIN_ROBOTS:
-            raise ScenarioError(
-                f"followers[{i}].robot",
-                f"unknown robot name; built-in names are {sorted(BUILTIN_ROBOTS)}",
-                spec.source,
-            )
-        robot = load_robot(arm_urdf_text(BUILTIN_ROBOTS[spec.source]), name=spec.name)
-    else:
-        path = Path(spec.source)
-        if not path.is_absolute():
-            path = Path(scenario.base_dir) / path
-        robot = load_robot(path, name=spec.name)
+    try:
+        robot = resolve_robot(
+            spec.source,
+            spec.kind,
+            name=spec.name,
+            base_dir=scenario.base_dir,
+            **spec.robot_options(),
+        )
+    except RobotOptionError as exc:
+        option = spec.kind if exc.option in ("robot", "kind") else exc.option
+        raise ScenarioError(f"followers[{i}].{option}", str(exc), exc.value) from exc
     if robot.nv != len(spec.q0):
         raise ScenarioError(
             f"followers[{i}].q0",
@@ -82,8 +84,54 @@ def load_follower(scenario: Scenario, i: int) -> Robot:
     return robot
 
 
-def default_placements(n: int, spacing: float = DEFAULT_SPACING) -> list[np.ndarray]:
-    """Bases on a square grid in the horizontal plane, ``spacing`` apart. Each (4, 4)."""
+def _check_posture(scenario: Scenario, robots: list[Robot]) -> None:
+    """Refuse a ``[leader.posture]`` leader that leaves a follower's joint limits."""
+    from toolkit.control.leader import LeaderError, posture_leader
+
+    posture = scenario.leader.posture
+    if posture is None:
+        return
+    followers = scenario.followers
+    try:
+        posture_leader(
+            [f.q0 for f in followers] if posture.nominal is None else posture.nominal,
+            posture.amplitude,
+            posture.omega,
+            [r.limits.lower for r in robots],
+            [r.limits.upper for r in robots],
+            posture.margin,
+            phase=posture.phase,
+            velocity=[r.limits.velocity for r in robots],
+            names=[f.name for f in followers],
+            joint_names=[r.joint_names for r in robots],
+        )
+    except LeaderError as exc:
+        raise ScenarioError("leader.posture", str(exc)) from exc
+
+
+def default_placements(
+    n: int,
+    spacing: float | None = None,
+    *,
+    reaches: list[float] | None = None,
+    margin: float = 0.5,
+) -> list[np.ndarray]:
+    """Bases on a square grid in the horizontal plane, ``spacing`` apart.
+
+    Args:
+        n: Number of followers.
+        spacing: Distance between neighbouring bases [m]. Default
+            ``2 max(reaches) + margin`` when ``reaches`` is given (no two arms can
+            touch, see :attr:`toolkit.plant.robot.Robot.reach`), else
+            :data:`DEFAULT_SPACING`.
+        reaches: Reach of each robot [m].
+        margin: Clearance between two fully stretched neighbours [m].
+
+    Returns:
+        n homogeneous transforms, each shape (4, 4).
+    """
+    if spacing is None:
+        spacing = 2.0 * max(reaches) + margin if reaches else DEFAULT_SPACING
     cols = int(np.ceil(np.sqrt(n)))
     out = []
     for k in range(n):
@@ -161,8 +209,9 @@ def build(scenario: Scenario) -> ClosedLoop:
     """
     n = len(scenario.followers)
     robots = [load_follower(scenario, i) for i in range(n)]
+    _check_posture(scenario, robots)
     bases = [np.array(f.base) if f.base is not None else None for f in scenario.followers]
-    grid = default_placements(n)
+    grid = default_placements(n, reaches=[r.reach for r in robots])
     placements = [b if b is not None else g for b, g in zip(bases, grid, strict=True)]
     plant = TeamPlant(
         robots, placements, gravity=scenario.sim.gravity, disturbance=scenario.sim.disturbance
@@ -237,48 +286,104 @@ def _check_feasible(loop: ClosedLoop) -> None:
         loop.envelope.check_feasible(times, q_ref, q0, q_r0[0], names)
 
 
-class _Recorder:
-    """Preallocated signal buffers, one sample every ``every`` steps."""
+def _powers(E: np.ndarray, count: int) -> np.ndarray:
+    """``E^0 .. E^(count-1)``, by repeated products (round-off grows ~linearly). Shape (count, m, m)."""
+    out = np.empty((count, *E.shape))
+    out[0] = np.eye(E.shape[0])
+    for s in range(1, count):
+        out[s] = out[s - 1] @ E
+    return out
 
-    PER_JOINT = (
-        "q",
-        "qd",
-        "q_leader",
-        "q_r",
-        "Z1",
-        "Z2",
-        "r",
-        "tau_cmd",
-        "tau",
-        "tau_tv",
-        "ka",
-        "kb",
-    )
 
-    def __init__(self, n_samples: int, nv: int, n: int, m: int):
-        self.size = 0
-        self.data = {k: np.empty((n_samples, nv)) for k in self.PER_JOINT}
-        self.data["t"] = np.empty(n_samples)
-        self.data["eta"] = np.empty((n_samples, n, m))
-        self.data["v"] = np.empty((n_samples, m))
-        self.data["W_norm"] = np.empty((n_samples, n))
+class _ReferenceStream:
+    """The observers' side of the loop, computed ahead in blocks of steps.
 
-    def add(self, **values: np.ndarray | float) -> None:
-        k = self.size
-        for name, v in values.items():
-            self.data[name][k] = v
-        self.size += 1
+    The observers depend on the leader and on each other's packets only, never on
+    the plant, so a block of ``B`` steps (``B h`` no longer than the shortest
+    follower-edge delay) can be computed at once: every packet it reads was sent
+    before the block starts. For each block this yields, at every half step, the
+    reference ``q_r = F_i eta_i`` with two derivatives and the envelope with two
+    derivatives, packed as rows of the array the compiled laws read.
+    """
 
-    def signals(self) -> dict[str, np.ndarray]:
-        return {k: v[: self.size].copy() for k, v in self.data.items()}
+    def __init__(self, loop: ClosedLoop, max_block: int = 500) -> None:
+        sc = loop.scenario
+        obs = loop.observer
+        self.loop = loop
+        self.obs = obs
+        h = sc.sim.step
+        self.h = h
+        leader = sc.leader.exosystem()
+        min_delay = obs.min_delay_steps
+        by_delay = int(np.floor(min_delay / h + 1e-9)) if np.isfinite(min_delay) else max_block
+        self.block = max(1, min(max_block, by_delay))
+        self.E_obs = _powers(obs.propagator(0.5 * h), 2 * self.block + 1)  # (2B+1, m, m)
+        self.E_leader = _powers(leader.transition(0.5 * h), 2 * self.block + 1)
+        n, m = obs.n, obs.m
+        eta0 = np.array(sc.observer.eta0, dtype=float)
+        self.xi = obs.initial_innovation(eta0)
+        self.v = leader.v0.copy()
+        init = np.zeros((n, LEVELS, m))
+        init[:, 0] = eta0
+        self.channel = DelayLine(
+            obs.follower_edges.source, obs.follower_edges.delay, h, init, block=self.block
+        )
+        # F per flat joint and the follower each joint belongs to
+        nv = int(loop.offsets[-1])
+        self.F_flat = np.zeros((nv, m))
+        self.owner = np.zeros(nv, dtype=int)
+        for i in range(n):
+            sl = slice(loop.offsets[i], loop.offsets[i + 1])
+            self.F_flat[sl] = sc.output_map(i)
+            self.owner[sl] = i
+        # q_r = G eta_flat: block matrix with F_i in the columns of follower i's eta
+        G = np.zeros((nv, n * m))
+        for c in range(nv):
+            i = self.owner[c]
+            G[c, i * m : (i + 1) * m] = self.F_flat[c]
+        self.G_T = np.ascontiguousarray(G.T)
+        self.k0 = 0
+        first = obs.estimate(
+            self.xi, self.channel.read_at(np.zeros(1))[0], obs.leader_packets(self.v)
+        )
+        self.channel.push(0, first)
+
+    def next_block(self, n_steps: int):
+        """Compute the next ``B`` steps (fewer at the end of the horizon).
+
+        Returns:
+            ``(k0, B, RE, eta, v)``: first step, steps in the block, packed rows at the
+            ``2 B + 1`` half steps (shape (2B+1, 9, nv)), estimates ``eta`` and leader
+            states ``v`` at the ``B + 1`` step times (shapes (B+1, n, m), (B+1, m)).
+        """
+        B = min(self.block, n_steps - self.k0)
+        S = 2 * B + 1
+        n, m = self.obs.n, self.obs.m
+        k0 = self.k0
+        u = k0 + 0.5 * np.arange(S)
+        xi = np.matmul(self.E_obs[:S], self.xi.T).transpose(0, 2, 1)
+        v = (self.E_leader[:S].reshape(S * m, m) @ self.v).reshape(S, m)
+        est = self.obs.estimate(xi, self.channel.read_at(u), self.obs.leader_packets(v))
+        self.channel.push_many(k0, est[0::2])
+        ref = est[:, :, :3, :].transpose(0, 2, 1, 3).reshape(S, 3, n * m) @ self.G_T  # (S, 3, nv)
+        t = (u * self.h)[:, None]
+        env = self.loop.envelope.evaluate(t, ref[:, 0], ref[:, 1], ref[:, 2])
+        RE = np.concatenate([ref, np.stack(env, axis=1)], axis=1)
+        self.xi, self.v = xi[-1], v[-1]
+        self.k0 = k0 + B
+        return k0, B, np.ascontiguousarray(RE), est[0::2, :, 0], v[0::2]
 
 
 def _versions() -> dict[str, str]:
     out = {}
-    for dist in ("elteam", "pin", "numpy", "scipy", "yourdfpy", "meshcat"):
+    for dist in ("elteam", "pin", "numpy", "scipy", "numba", "yourdfpy", "meshcat"):
         with contextlib.suppress(importlib.metadata.PackageNotFoundError):
             out[dist] = importlib.metadata.version(dist)
     return out
+
+
+PER_JOINT_SIGNALS = ("q", "qd", "q_r", "Z1", "Z2", "r", "tau_cmd", "tau", "tau_tv", "ka", "kb")
+"""Record columns written by the compiled stage, in order (see ``kernels.N_PER_JOINT``)."""
 
 
 def simulate(
@@ -293,8 +398,9 @@ def simulate(
         scenario: The experiment, with ``controller.law`` and ``observer.compensate``
             chosen (see :meth:`Scenario.with_run`).
         progress: Show a tqdm progress bar.
-        callback: Called as ``callback(t, q)`` at every recorded sample (e.g. a live
-            viewer); ``q`` has shape (nv,).
+        callback: Called as ``callback(t, q)`` once per computed block of steps (at
+            most every 0.5 s of simulated time) with the latest recorded sample,
+            e.g. for a live viewer; ``q`` has shape (nv,).
 
     Returns:
         The record. Its ``meta["status"]`` is ``"complete"``, ``"fault"`` (with
@@ -303,79 +409,39 @@ def simulate(
     """
     loop = build(scenario)
     sc = loop.scenario
-    plant, obs = loop.plant, loop.observer
+    plant = loop.plant
     h = sc.sim.step
     n_steps = sc.sim.n_steps
     every = sc.sim.record_every
-    n, m, nv = obs.n, obs.m, plant.nv
-    leader = sc.leader.exosystem()
+    n, m, nv = loop.observer.n, loop.observer.m, plant.nv
+    laws = [None] * n
+    for g in loop.groups:
+        for i in g.members:
+            laws[int(i)] = g.law
+    packed = compiled.pack(laws, loop.offsets)
+    aba, model, data, scale = plant.forward_dynamics_call()
+    buf = kernels.StageBuffers(packed, plant.effort_limit, h, scale)
+    work, fpar, ipar = buf.work, buf.fparams, buf.iparams
+    buf.q[:] = np.concatenate([f.q0 for f in sc.followers])
+    buf.qd[:] = np.concatenate([f.qd0 for f in sc.followers])
+    Xq, Xqd, Xsq, Xsqd, tau_aba = buf.q, buf.qd, buf.qs, buf.qds, buf.tau_aba
+    n_rows = n_steps // every + 1
+    rec = np.zeros((n_rows, kernels.N_PER_JOINT * nv + n))
+    rec_eta = np.zeros((n_rows, n, m))
+    rec_v = np.zeros((n_rows, m))
+    stage = kernels.stage
+    COMBINE, STAGE2, STAGE3, STAGE4 = (
+        kernels.COMBINE,
+        kernels.STAGE2,
+        kernels.STAGE3,
+        kernels.STAGE4,
+    )
 
-    # exact propagators of the leader and of the observers' innovation state
-    E_leader = [leader.transition(c * h) for c in (0.0, 0.5, 1.0)]
-    E_obs = [obs.propagator(c * h) for c in (0.0, 0.5, 1.0)]
-
-    q = np.concatenate([f.q0 for f in sc.followers]).astype(float)
-    qd = np.concatenate([f.qd0 for f in sc.followers]).astype(float)
-    W = [np.zeros(g.law.weights_shape(len(g.members))) for g in loop.groups]
-    eta0 = np.array(sc.observer.eta0, dtype=float)
-    xi = obs.initial_innovation(eta0)
-    v = leader.v0.copy()
-    init_packet = np.zeros((n, LEVELS, m))
-    init_packet[:, 0] = eta0
-    channel = DelayLine(obs.follower_edges.source, obs.follower_edges.delay, h, init_packet)
-    F_team = [sc.output_map(i) for i in range(n)]
-
-    rec = _Recorder(n_steps // every + 1, nv, n, m)
-    tau_prev = None
-    tau_tv = np.zeros(nv)
+    stream = _ReferenceStream(loop)
     fault = None
     status = "complete"
-
-    def evaluate(t, qs, qds, Ws, est):
-        """Closed-loop derivative at one stage; returns (qdd, W_dots, signals)."""
-        ref = _reference_flat(loop, est)
-        tau_cmd = np.empty(nv)
-        W_dots, sig = [], {}
-        Z1 = np.empty(nv)
-        Z2 = np.empty(nv)
-        r = np.empty(nv)
-        ka = np.empty(nv)
-        kb = np.empty(nv)
-        for gi, (g, Wg) in enumerate(zip(loop.groups, Ws, strict=True)):
-            j = g.joints
-            env = g.envelope.evaluate(t, ref[0][j], ref[1][j], ref[2][j])
-            try:
-                out = g.law(
-                    Measurement(qs[j], qds[j]), Reference(ref[0][j], ref[1][j], ref[2][j]), env, Wg
-                )
-            except BarrierReached as exc:
-                exc.group = gi
-                raise
-            tau_cmd[j] = out.tau
-            W_dots.append(out.W_dot)
-            Z1[j], Z2[j], r[j], ka[j], kb[j] = out.Z1, out.Z2, out.r, env.ka, env.kb
-        tau = plant.saturate(tau_cmd)
-        try:
-            qdd = plant.acceleration(qs, qds, tau)
-        except Exception as exc:  # Pinocchio raises RuntimeError and others
-            raise _PlantRaised(exc) from exc
-        sig.update(q_r=ref[0], Z1=Z1, Z2=Z2, r=r, tau_cmd=tau_cmd, tau=tau, ka=ka, kb=kb)
-        return qdd, W_dots, sig
-
-    def observe(k, stage, xi_stage, v_stage):
-        return obs.estimate(xi_stage, channel.read(k, stage), obs.leader_packets(v_stage))
-
-    def record(t, q, qd, v, est, sig, Ws):
-        if callback is not None:
-            callback(t, q)
-        q_leader = np.concatenate([F @ v for F in F_team])
-        wn = np.empty(n)
-        for g, Wg in zip(loop.groups, Ws, strict=True):
-            wn[g.members] = np.sqrt(np.einsum("glp,glp->g", Wg, Wg))
-        rec.add(
-            t=t, q=q, qd=qd, q_leader=q_leader, eta=est[:, 0], v=v, W_norm=wn, tau_tv=tau_tv, **sig
-        )
-
+    rows_done = 0
+    k_done = 0  # steps completed
     bar = None
     if progress:
         from tqdm import tqdm
@@ -384,79 +450,77 @@ def simulate(
             total=n_steps,
             unit="step",
             unit_scale=True,
-            desc=f"{sc.name}:{sc.controller.law}",
             mininterval=0.5,
             leave=False,
+            desc=f"{sc.name}:{sc.controller.law}" + (":comp" if sc.observer.compensate else ""),
         )
     stop = _Interrupts()
-    est0 = observe(0, 0, xi, v)
-    k = 0
-    t = 0.0
     wall = time.perf_counter()
     with stop:
         try:
-            for k in range(n_steps + 1):
-                t = k * h
-                channel.push(k, est0)
-                try:
-                    qdd1, Wd1, sig = evaluate(t, q, qd, W, est0)
-                except BarrierReached as exc:
-                    fault = _barrier_fault(loop, exc, t)
+            k0, B, RE, eta_b, v_b = stream.next_block(n_steps)
+            code = stage(kernels.START, work, fpar, ipar, tau_aba, RE, 0, rec, 0)
+            if code != -1:
+                fault = _stage_fault(loop, code, 0.0)
+            else:
+                rows_done = 1
+            while fault is None and not stop.requested:
+                # record the observer side of this block's step times
+                ks = np.arange(k0, k0 + B + 1)
+                sel = ks % every == 0
+                rows = ks[sel] // every
+                rec_eta[rows] = eta_b[sel]
+                rec_v[rows] = v_b[sel]
+                if B == 0:
                     break
-                tau_tv += 0.0 if tau_prev is None else np.abs(sig["tau"] - tau_prev)
-                tau_prev = sig["tau"]
-                if k % every == 0:
-                    record(t, q, qd, v, est0, sig, W)
-                if k == n_steps or stop.requested:
+                for j in range(B):
+                    s = 2 * j
+                    k = k0 + j
+                    try:
+                        qdd = aba(model, data, Xq, Xqd, tau_aba)
+                        c2 = stage(STAGE2, work, fpar, ipar, qdd, RE, s + 1, rec, -1)
+                        if c2 != -1:
+                            fault = _stage_fault(loop, c2, (k + 0.5) * h)
+                            break
+                        qdd = aba(model, data, Xsq, Xsqd, tau_aba)
+                        c3 = stage(STAGE3, work, fpar, ipar, qdd, RE, s + 1, rec, -1)
+                        if c3 != -1:
+                            fault = _stage_fault(loop, c3, (k + 0.5) * h)
+                            break
+                        qdd = aba(model, data, Xsq, Xsqd, tau_aba)
+                        c4 = stage(STAGE4, work, fpar, ipar, qdd, RE, s + 2, rec, -1)
+                        if c4 != -1:
+                            fault = _stage_fault(loop, c4, (k + 1) * h)
+                            break
+                        qdd = aba(model, data, Xsq, Xsqd, tau_aba)
+                    except Exception as exc:
+                        fault = {
+                            "kind": "plant",
+                            "time": k * h,
+                            "follower": None,
+                            "joint": None,
+                            "message": f"the plant raised {type(exc).__name__}: {exc}",
+                        }
+                        break
+                    row = (k + 1) // every if (k + 1) % every == 0 else -1
+                    c1 = stage(COMBINE, work, fpar, ipar, qdd, RE, s + 2, rec, row)
+                    if c1 != -1:
+                        fault = _stage_fault(loop, c1, (k + 1) * h)
+                        break
+                    k_done = k + 1
+                    if row >= 0:
+                        rows_done = row + 1
+                    if stop.requested:
+                        break
+                if bar is not None:
+                    bar.update(k_done - bar.n)
+                if callback is not None and rows_done:
+                    callback((rows_done - 1) * every * h, rec[rows_done - 1, :nv].copy())
+                if fault is not None or stop.requested or k_done >= n_steps:
                     break
-                v_half, v1 = E_leader[1] @ v, E_leader[2] @ v
-                xi_half, xi1 = xi @ E_obs[1].T, xi @ E_obs[2].T
-                est_half = observe(k, 1, xi_half, v_half)
-                est1 = observe(k, 2, xi1, v1)
-                try:
-                    a = 0.5 * h
-                    q2, qd2 = q + a * qd, qd + a * qdd1
-                    W2 = [Wg + a * d for Wg, d in zip(W, Wd1, strict=True)]
-                    qdd2, Wd2, _ = evaluate(t + a, q2, qd2, W2, est_half)
-                    q3, qd3 = q + a * qd2, qd + a * qdd2
-                    W3 = [Wg + a * d for Wg, d in zip(W, Wd2, strict=True)]
-                    qdd3, Wd3, _ = evaluate(t + a, q3, qd3, W3, est_half)
-                    q4, qd4 = q + h * qd3, qd + h * qdd3
-                    W4 = [Wg + h * d for Wg, d in zip(W, Wd3, strict=True)]
-                    qdd4, Wd4, _ = evaluate(t + h, q4, qd4, W4, est1)
-                except BarrierReached as exc:
-                    fault = _barrier_fault(loop, exc, t + h)
-                    break
-                s = h / 6.0
-                q = q + s * (qd + 2 * qd2 + 2 * qd3 + qd4)
-                qd = qd + s * (qdd1 + 2 * qdd2 + 2 * qdd3 + qdd4)
-                W = [
-                    Wg + s * (d1 + 2 * d2 + 2 * d3 + d4)
-                    for Wg, d1, d2, d3, d4 in zip(W, Wd1, Wd2, Wd3, Wd4, strict=True)
-                ]
-                if not (np.isfinite(q).all() and np.isfinite(qd).all()):
-                    bad = int(np.flatnonzero(~(np.isfinite(q) & np.isfinite(qd)))[0])
-                    fault = _joint_fault(
-                        loop,
-                        "non_finite",
-                        t + h,
-                        bad,
-                        "the state became non-finite (diverging gains?)",
-                    )
-                    break
-                xi, v, est0 = xi1, v1, est1
-                if bar is not None and k % 200 == 0:
-                    bar.update(200)
+                k0, B, RE, eta_b, v_b = stream.next_block(n_steps)
         except KeyboardInterrupt:
             stop.requested = "SIGINT"
-        except _PlantRaised as exc:
-            fault = {
-                "kind": "plant",
-                "time": t,
-                "follower": None,
-                "joint": None,
-                "message": f"the plant raised {type(exc.error).__name__}: {exc.error}",
-            }
         finally:
             if bar is not None:
                 bar.close()
@@ -465,6 +529,13 @@ def simulate(
         status = "fault"
     elif stop.requested:
         status = "interrupted"
+    signals = {"t": np.arange(rows_done) * (every * h)}
+    for k, name in enumerate(PER_JOINT_SIGNALS):
+        signals[name] = rec[:rows_done, k * nv : (k + 1) * nv].copy()
+    signals["W_norm"] = rec[:rows_done, kernels.N_PER_JOINT * nv :].copy()
+    signals["eta"] = rec_eta[:rows_done].copy()
+    signals["v"] = rec_v[:rows_done].copy()
+    signals["q_leader"] = signals["v"] @ stream.F_flat.T
     meta = {
         "followers": [f.name for f in sc.followers],
         "joint_offsets": [int(x) for x in loop.offsets],
@@ -474,8 +545,10 @@ def simulate(
         "status": status,
         "fault": fault,
         "interrupted_by": stop.requested or None,
-        "steps_done": k,
+        "steps_done": k_done,
         "wall_time": wall,
+        "step": h,
+        "record_every": every,
         "effort_limit": [float(x) for x in plant.effort_limit],
         "base_placements": [np.asarray(b).tolist() for b in plant.base_placements],
         "edges": [[e.source, e.target, e.delay] for e in sc.edges],
@@ -494,24 +567,16 @@ def simulate(
         "scenario": sc.to_dict(),
         "versions": _versions(),
     }
-    return Record(rec.signals(), meta)
+    return Record(signals, meta)
 
 
-def _barrier_fault(loop: ClosedLoop, exc: BarrierReached, t: float) -> dict:
-    c = exc.crossing  # indices within the group that raised
-    g = loop.groups[exc.group]
-    follower = int(g.members[c.follower])
-    name = loop.scenario.followers[follower].name
-    return {
-        "kind": "barrier",
-        "time": t,
-        "follower": name,
-        "joint": c.joint,
-        "message": (
-            f"Z1 of {name} joint {c.joint + 1} reached its barrier: Z1 = {c.z1:.4g} rad, "
-            f"envelope ({c.lower:.4g}, {c.upper:.4g})"
-        ),
-    }
+def _stage_fault(loop: ClosedLoop, code: int, t: float) -> dict:
+    """Fault entry for a compiled-stage return code (see ``kernels.stage``)."""
+    if code >= 0:
+        return _joint_fault(loop, "barrier", t, code, "Z1 reached its barrier")
+    return _joint_fault(
+        loop, "non_finite", t, -2 - code, "the state became non-finite (diverging gains?)"
+    )
 
 
 def _joint_fault(loop: ClosedLoop, kind: str, t: float, flat_joint: int, what: str) -> dict:
@@ -525,14 +590,6 @@ def _joint_fault(loop: ClosedLoop, kind: str, t: float, flat_joint: int, what: s
         "joint": joint,
         "message": f"{name} joint {joint + 1}: {what}",
     }
-
-
-class _PlantRaised(Exception):
-    """Wraps an exception raised by the plant during a stage."""
-
-    def __init__(self, error: BaseException) -> None:
-        self.error = error
-        super().__init__(str(error))
 
 
 class _Interrupts:
