@@ -5,6 +5,7 @@ Commands:
     validate  check robot models against closed forms and Properties 1-2
     urdf      regenerate the Table-2 follower URDFs
     replay    turn a results file into a meshcat HTML replay, or serve it live
+    sweep     run a parameter study or Monte Carlo sweep (process pool or Dask)
 """
 
 from __future__ import annotations
@@ -25,14 +26,14 @@ def _cmd_run(args: argparse.Namespace) -> int:
     scenario = load_scenario(args.scenario)
     callback = None
     if args.view:
-        from toolkit.sim.loop import build
+        from toolkit.sim.loop import build, team_meta
         from toolkit.viz.replay import LiveView
 
-        loop = build(scenario)
-        view = LiveView.from_plant_meta(loop) if hasattr(LiveView, "from_plant_meta") else None
-        callback = view.update if view is not None else None
-        if view is not None:
-            print(f"live view: {view.url}")
+        view = LiveView(team_meta(build(scenario)))
+        print(f"live view: {view.url}")
+
+        def callback(t, q):
+            view.update(t, q, force=True)
     summary = run_scenario(
         scenario,
         args.out,
@@ -67,7 +68,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
 
 def _cmd_validate(args: argparse.Namespace) -> int:
-    from toolkit.plant.robot import load_robot
+    from toolkit.plant.robot import BUILTIN_ROBOTS, Robot, load_robot, resolve_robot
     from toolkit.plant.validate import format_report, validate_robot
     from toolkit.urdf_gen import TABLE2, arm_urdf_text
 
@@ -77,10 +78,19 @@ def _cmd_validate(args: argparse.Namespace) -> int:
             targets.append((f"follower_{k + 1}", arm_urdf_text(params), params))
     else:
         for src in args.urdf:
-            targets.append((src, src, None))
+            if src in BUILTIN_ROBOTS and not Path(src).is_file():
+                params = BUILTIN_ROBOTS[src]
+                targets.append((src, arm_urdf_text(params), params))
+            elif Path(src).is_file() or src.lstrip().startswith("<"):
+                targets.append((src, src, None))
+            else:  # a robot name (example-robot-data); continuous joints become revolute
+                targets.append((src, resolve_robot(src, "robot", validate=False), None))
     ok = True
     for label, source, params in targets:
-        robot = load_robot(source, name=label if params is not None else None)
+        if isinstance(source, Robot):
+            robot = source
+        else:
+            robot = load_robot(source, name=label if params is not None else None)
         report = validate_robot(robot, params=params, n_samples=args.samples, seed=args.seed)
         print(f"== {label}")
         print(format_report(report))
@@ -111,16 +121,53 @@ def _cmd_replay(args: argparse.Namespace) -> int:
         )
         print(f"wrote {path} ({Path(path).stat().st_size / 1e6:.2f} MB)")
     if args.serve:
+        print("starting meshcat on 127.0.0.1 ...", flush=True)
         url = replay.serve_replay(record, fps=args.fps, package_dirs=args.package_dir)
-        print(f"meshcat: {url}  (Ctrl-C to stop)")
+        print(f"meshcat: {url}  (Ctrl-C to stop)", flush=True)
         try:
             import time
 
             while True:
                 time.sleep(3600)
         except KeyboardInterrupt:
-            pass
+            replay.stop_servers()
     return 0
+
+
+def _cmd_sweep(args: argparse.Namespace) -> int:
+    from toolkit.sweep import describe, load_sweep, run_sweep
+
+    spec = load_sweep(args.spec)
+    if args.dry_run:
+        print(describe(spec))
+        return 0
+    out = args.out or str(Path("sweeps") / spec.name)
+    result = run_sweep(
+        spec,
+        out,
+        workers=args.workers,
+        scheduler=args.scheduler,
+        dask_local=args.dask_local,
+        keep_records=args.keep_records,
+        progress=not args.quiet,
+        figures=not args.no_figures,
+        log=print,
+    )
+    print()
+    if result.summary is not None:
+        print(result.summary.text)
+    print()
+    print(
+        f"{result.done} runs written ({result.failed} failed), {result.skipped} resumed, "
+        f"{result.lost} without a row, in {result.elapsed:.1f} s"
+    )
+    print(f"table:   {result.table}")
+    for path in result.files:
+        print(f"wrote    {path}")
+    if result.interrupted:
+        print("elteam: sweep interrupted; rerun the same command to resume", file=sys.stderr)
+        return 130
+    return 1 if result.lost else 0
 
 
 def make_parser() -> argparse.ArgumentParser:
@@ -155,7 +202,11 @@ def make_parser() -> argparse.ArgumentParser:
     r.set_defaults(func=_cmd_run)
 
     v = sub.add_parser("validate", help="check robot models (default: the four followers)")
-    v.add_argument("urdf", nargs="*", help="URDF files (default: the Table-2 followers)")
+    v.add_argument(
+        "urdf",
+        nargs="*",
+        help="URDF files or robot names, e.g. ur5 (default: the Table-2 followers)",
+    )
     v.add_argument("--samples", type=int, default=1000, help="random states per check")
     v.add_argument("--seed", type=int, default=0)
     v.set_defaults(func=_cmd_validate)
@@ -176,6 +227,25 @@ def make_parser() -> argparse.ArgumentParser:
         help="root for package:// mesh paths (repeatable)",
     )
     rp.set_defaults(func=_cmd_replay)
+
+    sw = sub.add_parser("sweep", help="parameter study / Monte Carlo sweep of a scenario")
+    sw.add_argument("spec", help="sweep spec TOML file")
+    sw.add_argument("--out", help="output folder (default: sweeps/<spec name>/)")
+    engine = sw.add_mutually_exclusive_group()
+    engine.add_argument(
+        "--workers",
+        type=int,
+        help="local process pool size (default: one per CPU; 0: run in this process)",
+    )
+    engine.add_argument("--scheduler", help="run on a Dask cluster: scheduler tcp://HOST:PORT")
+    engine.add_argument(
+        "--dask-local", type=int, metavar="N", help="start a loopback-only Dask cluster of N"
+    )
+    sw.add_argument("--keep-records", action="store_true", help="save each run's full record")
+    sw.add_argument("--no-figures", action="store_true", help="skip the summary plots")
+    sw.add_argument("--dry-run", action="store_true", help="print the runs' axes and count only")
+    sw.add_argument("--quiet", action="store_true", help="no progress bar")
+    sw.set_defaults(func=_cmd_sweep)
     return p
 
 

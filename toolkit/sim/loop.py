@@ -537,9 +537,7 @@ def simulate(
     signals["v"] = rec_v[:rows_done].copy()
     signals["q_leader"] = signals["v"] @ stream.F_flat.T
     meta = {
-        "followers": [f.name for f in sc.followers],
-        "joint_offsets": [int(x) for x in loop.offsets],
-        "joint_names": list(plant.joint_names),
+        **team_meta(loop),
         "law": sc.controller.law,
         "compensate": sc.observer.compensate,
         "status": status,
@@ -549,25 +547,37 @@ def simulate(
         "wall_time": wall,
         "step": h,
         "record_every": every,
-        "effort_limit": [float(x) for x in plant.effort_limit],
-        "base_placements": [np.asarray(b).tolist() for b in plant.base_placements],
-        "edges": [[e.source, e.target, e.delay] for e in sc.edges],
-        "urdf": [r.urdf_text for r in plant.robots],
-        "robots": [
-            {
-                "name": r.name,
-                "source": r.source,
-                "urdf_dir": str(Path(r.source).resolve().parent)
-                if Path(r.source).is_file()
-                else None,
-                "package_dirs": [],
-            }
-            for r in plant.robots
-        ],
         "scenario": sc.to_dict(),
         "versions": _versions(),
     }
     return Record(signals, meta)
+
+
+def team_meta(loop: ClosedLoop) -> dict:
+    """What a viewer needs to draw the team: names, URDFs, placements, graph.
+
+    Keys: ``followers``, ``joint_offsets``, ``joint_names``, ``effort_limit``,
+    ``base_placements``, ``edges``, ``urdf`` (texts), ``robots`` (name, source,
+    ``urdf_dir`` and ``package_dirs`` for mesh lookup).
+    """
+    plant, sc = loop.plant, loop.scenario
+    robots = []
+    for r in plant.robots:
+        urdf_dir = getattr(r, "urdf_dir", None)
+        if urdf_dir is None and Path(r.source).is_file():
+            urdf_dir = str(Path(r.source).resolve().parent)
+        robots.append({"name": r.name, "source": r.source, "urdf_dir": urdf_dir,
+                       "package_dirs": [str(p) for p in getattr(r, "package_dirs", ())]})
+    return {
+        "followers": [f.name for f in sc.followers],
+        "joint_offsets": [int(x) for x in loop.offsets],
+        "joint_names": list(plant.joint_names),
+        "effort_limit": [float(x) for x in plant.effort_limit],
+        "base_placements": [np.asarray(b).tolist() for b in plant.base_placements],
+        "edges": [[e.source, e.target, e.delay] for e in sc.edges],
+        "urdf": [r.urdf_text for r in plant.robots],
+        "robots": robots,
+    }
 
 
 def _stage_fault(loop: ClosedLoop, code: int, t: float) -> dict:
