@@ -144,6 +144,13 @@ def run_scenario(
         fault = record.meta["fault"]
         if fault:
             say(f"  fault: {fault['message']} at t = {fault['time']:.3f} s")
+        for f in record.meta.get("faults", []):
+            if f is not fault and f != fault:
+                say(f"  fault (continued): {f['message']} at t = {f['time']:.3f} s")
+        if status == "interrupted":
+            say(f"  interrupted by {record.meta['interrupted_by']}: partial record kept, "
+                "remaining runs skipped")
+            break
     metrics_path = out / "metrics.json"
     _write_text(
         metrics_path,

@@ -27,7 +27,7 @@ import numpy as np
 
 from toolkit.control.graph import LEADER, CommunicationGraph, Edge
 from toolkit.control.laws import LAWS, PAPER_GAINS, Gains
-from toolkit.control.leader import Exosystem
+from toolkit.control.leader import Exosystem, posture_leader
 from toolkit.errors import ScenarioError, ToolkitError
 
 MAX_STEPS = 50_000_000
@@ -45,15 +45,25 @@ class FollowerSpec:
     Attributes:
         name: Unique name, used in the graph.
         source: Where the model comes from: a URDF path (absolute, or relative to
-            the scenario file), or a built-in name (``"follower_1"`` .. ``"follower_4"``,
-            the Table-2 arms).
+            the scenario file), a robot name (built-in ``"follower_1"`` ..
+            ``"follower_4"``, the Table-2 arms, then example-robot-data names such
+            as ``"ur5"``, ``"panda"``), or URDF XML text.
         q0: Initial joint positions [rad]. Shape (p,).
         qd0: Initial joint velocities [rad/s]. Shape (p,).
         F: Output map ``q_leader,i = F_i v`` for this follower, or ``None`` for the
             leader's default ``F``. Shape (p, m).
         base: Base placement in the world, 4×4 homogeneous transform, or ``None``
             for the default grid.
-        kind: ``"urdf"`` when ``source`` is a file path, ``"robot"`` for a name.
+        kind: ``"urdf"`` when ``source`` is a file path, ``"robot"`` for a name,
+            ``"urdf_text"`` for URDF XML.
+        joints: Movable joints to keep (the others are locked), or ``None`` for all.
+        lock: ``(joint, value)`` pairs: joints locked at a value [rad] or [m].
+        package_dirs: Package roots for ``package://`` meshes (relative to the
+            scenario file; recorded for the replay).
+        effort: Effort limit override [N·m]: one number, or one per kept joint.
+        velocity: Velocity limit override [rad/s], idem.
+        lower: Lower position limit override [rad], idem.
+        upper: Upper position limit override [rad], idem.
     """
 
     name: str
@@ -63,6 +73,54 @@ class FollowerSpec:
     F: tuple[tuple[float, ...], ...] | None = None
     base: tuple[tuple[float, ...], ...] | None = None
     kind: str = "robot"
+    joints: tuple[str, ...] | None = None
+    lock: tuple[tuple[str, float], ...] = ()
+    package_dirs: tuple[str, ...] = ()
+    effort: float | tuple[float, ...] | None = None
+    velocity: float | tuple[float, ...] | None = None
+    lower: float | tuple[float, ...] | None = None
+    upper: float | tuple[float, ...] | None = None
+
+    def robot_options(self) -> dict[str, Any]:
+        """Keyword arguments of :func:`toolkit.plant.robot.resolve_robot` for this follower."""
+        return {
+            "joints": self.joints,
+            "lock": dict(self.lock),
+            "package_dirs": self.package_dirs,
+            "effort": self.effort,
+            "velocity": self.velocity,
+            "lower": self.lower,
+            "upper": self.upper,
+        }
+
+
+FOLLOWER_KINDS = ("urdf", "robot", "urdf_text")
+"""TOML keys that give a follower's model: a file, a name, or URDF text."""
+LIMIT_OVERRIDES = ("effort", "velocity", "lower", "upper")
+"""Per-follower limit override fields."""
+
+
+@dataclass(frozen=True)
+class PostureSpec:
+    """A leader moving every joint around a nominal posture (``[leader.posture]``).
+
+    Joint k of follower i follows ``nominal_ik + amplitude_ik sin(omega_ik t + phase_ik)``
+    (see :func:`toolkit.control.leader.posture_leader`). Values are as written
+    (a number, one per follower, or one list per follower).
+
+    Attributes:
+        amplitude: [rad].
+        omega: [rad/s], > 0.
+        phase: [rad].
+        margin: Clearance from the joint limits [rad], checked when the robots load.
+        nominal: Nominal posture per follower [rad], or ``None`` for each q0.
+    """
+
+    amplitude: Any
+    omega: Any
+    phase: Any = 0.0
+    margin: float = 0.1
+    nominal: tuple[tuple[float, ...], ...] | None = None
 
 
 @dataclass(frozen=True)
@@ -73,11 +131,14 @@ class LeaderSpec:
         S: Shape (m, m).
         v0: Shape (m,).
         F: Shape (p, m).
+        posture: The ``[leader.posture]`` table it was built from, or ``None``
+            (then every follower has its own ``F`` and ``F`` is the first one's).
     """
 
     S: tuple[tuple[float, ...], ...]
     v0: tuple[float, ...]
     F: tuple[tuple[float, ...], ...]
+    posture: PostureSpec | None = None
 
     def exosystem(self) -> Exosystem:
         """The validated exosystem (Assumption 3)."""
@@ -164,16 +225,23 @@ class SimSpec:
     Attributes:
         horizon: End time [s].
         step: Fixed RK4 step [s].
-        record_every: Record one sample every this many steps.
+        record_every: Record one sample every this many steps (default: 100 Hz).
         gravity: Gravity magnitude [m/s²], along -z.
         disturbance: Fraction ``f`` of the paper's disturbance ``w = f (M q'' + C q' + g)``.
+        max_saturation: A joint whose command stays beyond its effort limit longer
+            than this is a fault [s]; ``None`` for no limit.
+        on_fault: ``"stop"`` ends the run at its first fault. ``"continue"`` records
+            saturation faults and runs on; faults after which the state is no longer
+            valid (barrier reached, non-finite state, plant error) always stop.
     """
 
     horizon: float = 20.0
     step: float = 1e-3
-    record_every: int = 1
+    record_every: int = 10
     gravity: float = 9.8
     disturbance: float = 0.0
+    max_saturation: float | None = None
+    on_fault: str = "stop"
 
     @property
     def n_steps(self) -> int:
@@ -233,25 +301,19 @@ class Scenario:
         """Normalised plain-data form; :func:`parse_scenario` reads it back."""
         return {
             "name": self.name,
-            "followers": [
-                {
-                    "name": f.name,
-                    f.kind: f.source,
-                    "q0": list(f.q0),
-                    "qd0": list(f.qd0),
-                    **({"F": [list(r) for r in f.F]} if f.F is not None else {}),
-                    **({"base": [list(r) for r in f.base]} if f.base is not None else {}),
-                }
-                for f in self.followers
-            ],
+            "followers": [_follower_dict(f, self.leader.posture is None) for f in self.followers],
             "graph": {
                 "edges": [{"from": e.source, "to": e.target, "delay": e.delay} for e in self.edges]
             },
-            "leader": {
-                "S": [list(r) for r in self.leader.S],
-                "v0": list(self.leader.v0),
-                "F": [list(r) for r in self.leader.F],
-            },
+            "leader": (
+                {"posture": _posture_dict(self.leader.posture)}
+                if self.leader.posture is not None
+                else {
+                    "S": [list(r) for r in self.leader.S],
+                    "v0": list(self.leader.v0),
+                    "F": [list(r) for r in self.leader.F],
+                }
+            ),
             "constraint": {
                 "kind": self.constraint.kind,
                 **dict(
@@ -286,6 +348,32 @@ def _plain(x: Any) -> Any:
     if isinstance(x, tuple):
         return [_plain(v) for v in x]
     return x
+
+
+def _follower_dict(f: FollowerSpec, with_F: bool) -> dict[str, Any]:
+    out: dict[str, Any] = {"name": f.name, f.kind: f.source, "q0": list(f.q0), "qd0": list(f.qd0)}
+    if f.F is not None and with_F:
+        out["F"] = [list(r) for r in f.F]
+    if f.base is not None:
+        out["base"] = [list(r) for r in f.base]
+    if f.joints is not None:
+        out["joints"] = list(f.joints)
+    if f.lock:
+        out["lock"] = dict(f.lock)
+    if f.package_dirs:
+        out["package_dirs"] = list(f.package_dirs)
+    for key in LIMIT_OVERRIDES:
+        value = getattr(f, key)
+        if value is not None:
+            out[key] = _plain(value)
+    return out
+
+
+def _posture_dict(p: PostureSpec) -> dict[str, Any]:
+    out = {"amplitude": p.amplitude, "omega": p.omega, "phase": p.phase, "margin": p.margin}
+    if p.nominal is not None:
+        out["nominal"] = [list(r) for r in p.nominal]
+    return out
 
 
 # ----------------------------------------------------------------------------- loading
@@ -330,13 +418,14 @@ def parse_scenario(data: Mapping[str, Any], base_dir: str = ".") -> Scenario:
             "controller",
             "observer",
             "sim",
+            "package_dirs",
         },
     )
     name = _str(data.get("name", "scenario"), "name")
     sim = _parse_sim(_table(data, "sim", required=False))
-    followers = _parse_followers(data.get("followers"))
+    followers = _parse_followers(data.get("followers"), data.get("package_dirs", []))
     edges = _parse_edges(_table(data, "graph"), sim.step)
-    leader = _parse_leader(_table(data, "leader"))
+    leader, followers = _parse_leader(_table(data, "leader"), followers)
     m = len(leader.v0)
     followers = _check_output_maps(followers, leader, m)
     try:
@@ -345,7 +434,12 @@ def parse_scenario(data: Mapping[str, Any], base_dir: str = ".") -> Scenario:
         raise ScenarioError("graph", str(exc)) from exc
     constraint = _parse_constraint(_table(data, "constraint"))
     controller = _parse_controller(_table(data, "controller"))
-    observer = _parse_observer(_table(data, "observer", required=False), len(followers), m)
+    observer = _parse_observer(
+        _table(data, "observer", required=False),
+        len(followers),
+        m,
+        leader.v0 if leader.posture is not None else 0.0,
+    )
     return Scenario(name, followers, edges, leader, constraint, controller, observer, sim, base_dir)
 
 
@@ -446,7 +540,8 @@ def _int(value: Any, where: str, minimum: int = 1) -> int:
 
 
 def _parse_sim(t: Mapping[str, Any]) -> SimSpec:
-    _known(t, "sim.", {"horizon", "step", "record_every", "gravity", "disturbance"})
+    _known(t, "sim.", {"horizon", "step", "record_every", "gravity", "disturbance",
+                       "max_saturation", "on_fault"})
     d = SimSpec()
     horizon = _num(t.get("horizon", d.horizon), "sim.horizon", positive=True)
     step = _num(t.get("step", d.step), "sim.step", positive=True)
@@ -464,16 +559,39 @@ def _parse_sim(t: Mapping[str, Any]) -> SimSpec:
     dist = _num(t.get("disturbance", d.disturbance), "sim.disturbance", nonneg=True)
     if dist >= 1:
         raise ScenarioError("sim.disturbance", "must be below 1 (a fraction of the dynamics)", dist)
+    max_sat = t.get("max_saturation")
+    if max_sat is not None:
+        max_sat = _num(max_sat, "sim.max_saturation", positive=True)
+    on_fault = t.get("on_fault", "stop")
+    if on_fault not in ("stop", "continue"):
+        raise ScenarioError("sim.on_fault", "must be 'stop' or 'continue'", on_fault)
     return SimSpec(
+        max_saturation=max_sat,
+        on_fault=on_fault,
         horizon=horizon,
         step=step,
-        record_every=_int(t.get("record_every", d.record_every), "sim.record_every"),
+        record_every=_int(t.get("record_every", max(1, round(0.01 / step))), "sim.record_every"),
         gravity=_num(t.get("gravity", d.gravity), "sim.gravity", nonneg=True),
         disturbance=dist,
     )
 
 
-def _parse_followers(value: Any) -> tuple[FollowerSpec, ...]:
+def _strings(value: Any, where: str) -> tuple[str, ...]:
+    if not isinstance(value, list):
+        raise ScenarioError(where, "must be a list of strings", value)
+    return tuple(_str(v, f"{where}[{i}]") for i, v in enumerate(value))
+
+
+def _limit_override(value: Any, where: str, positive: bool) -> float | tuple[float, ...]:
+    if isinstance(value, list):
+        if not value:
+            raise ScenarioError(where, "give a number or a non-empty list of numbers", value)
+        return tuple(_num(v, f"{where}[{i}]", positive=positive) for i, v in enumerate(value))
+    return _num(value, where, positive=positive)
+
+
+def _parse_followers(value: Any, package_dirs: Any = ()) -> tuple[FollowerSpec, ...]:
+    common = _strings(list(package_dirs), "package_dirs") if package_dirs else ()
     if not isinstance(value, list) or not value:
         raise ScenarioError("followers", "give at least one [[followers]] table", value)
     if len(value) > MAX_FOLLOWERS:
@@ -485,7 +603,12 @@ def _parse_followers(value: Any) -> tuple[FollowerSpec, ...]:
         where = f"followers[{i}]"
         if not isinstance(f, Mapping):
             raise ScenarioError(where, "must be a table", f)
-        _known(f, where + ".", {"name", "urdf", "robot", "q0", "qd0", "F", "base"})
+        _known(
+            f,
+            where + ".",
+            {"name", *FOLLOWER_KINDS, "q0", "qd0", "F", "base", "joints", "lock", "package_dirs"}
+            | set(LIMIT_OVERRIDES),
+        )
         name = _str(f.get("name", f"f{i + 1}"), where + ".name")
         if name in seen:
             raise ScenarioError(where + ".name", "follower names must be unique", name)
@@ -494,18 +617,63 @@ def _parse_followers(value: Any) -> tuple[FollowerSpec, ...]:
                 where + ".name", f"{LEADER!r} is reserved for the virtual leader", name
             )
         seen.add(name)
-        if ("urdf" in f) == ("robot" in f):
-            raise ScenarioError(where, "give exactly one of 'urdf' (a file) or 'robot' (a name)", f)
-        source = _str(f.get("urdf", f.get("robot")), where + (".urdf" if "urdf" in f else ".robot"))
+        kinds = [k for k in FOLLOWER_KINDS if k in f]
+        if len(kinds) != 1:
+            raise ScenarioError(
+                where,
+                "give exactly one of 'urdf' (a file), 'robot' (a name) or 'urdf_text' (URDF XML)",
+                f,
+            )
+        kind = kinds[0]
+        source = _str(f[kind], f"{where}.{kind}")
+        if kind == "urdf_text" and not source.lstrip().startswith("<"):
+            raise ScenarioError(f"{where}.urdf_text", "must be URDF XML (<robot ...>)", source)
+        joints = _strings(f["joints"], where + ".joints") if "joints" in f else None
+        if joints is not None and not joints:
+            raise ScenarioError(where + ".joints", "keep at least one joint", [])
+        if joints is not None and len(set(joints)) != len(joints):
+            raise ScenarioError(where + ".joints", "joint names must be unique", list(joints))
+        raw_lock = f.get("lock", {})
+        if not isinstance(raw_lock, Mapping):
+            raise ScenarioError(where + ".lock", "must be a table {joint = value}", raw_lock)
+        lock = tuple((str(k), _num(v, f"{where}.lock.{k}")) for k, v in raw_lock.items())
+        if joints is not None:
+            for k, _ in lock:
+                if k in joints:
+                    raise ScenarioError(
+                        f"{where}.lock.{k}", "a joint cannot be both kept (joints) and locked", k
+                    )
+        own_dirs = (
+            _strings(f["package_dirs"], where + ".package_dirs") if "package_dirs" in f else ()
+        )
+        overrides = {
+            key: _limit_override(f[key], f"{where}.{key}", key in ("effort", "velocity"))
+            for key in LIMIT_OVERRIDES
+            if key in f
+        }
         if "q0" not in f:
             raise ScenarioError(where + ".q0", "missing initial joint positions", None)
-        q0 = _vec(f["q0"], where + ".q0")
+        q0 = _vec(f["q0"], where + ".q0", None if joints is None else len(joints))
         if not q0:
             raise ScenarioError(where + ".q0", "give one initial position per joint", [])
         qd0 = _vec(f.get("qd0", [0.0] * len(q0)), where + ".qd0", len(q0))
         F = _mat(f["F"], where + ".F", (len(q0), None)) if "F" in f else None
         base = _mat(f["base"], where + ".base", (4, 4)) if "base" in f else None
-        out.append(FollowerSpec(name, source, q0, qd0, F, base, "urdf" if "urdf" in f else "robot"))
+        out.append(
+            FollowerSpec(
+                name,
+                source,
+                q0,
+                qd0,
+                F,
+                base,
+                kind,
+                joints=joints,
+                lock=lock,
+                package_dirs=own_dirs + tuple(d for d in common if d not in own_dirs),
+                **overrides,
+            )
+        )
     return tuple(out)
 
 
@@ -541,8 +709,72 @@ def _parse_edges(t: Mapping[str, Any], step: float) -> tuple[Edge, ...]:
     return tuple(edges)
 
 
-def _parse_leader(t: Mapping[str, Any]) -> LeaderSpec:
-    _known(t, "leader.", {"S", "v0", "F"})
+def _parse_posture(
+    t: Any, followers: tuple[FollowerSpec, ...]
+) -> tuple[LeaderSpec, tuple[FollowerSpec, ...]]:
+    if not isinstance(t, Mapping):
+        raise ScenarioError("leader.posture", "must be a table", t)
+    _known(t, "leader.posture.", {"amplitude", "omega", "phase", "margin", "nominal"})
+    for key in ("amplitude", "omega"):
+        if key not in t:
+            raise ScenarioError(f"leader.posture.{key}", "missing", None)
+    for i, f in enumerate(followers):
+        if f.F is not None:
+            raise ScenarioError(
+                f"followers[{i}].F", "the output maps come from [leader.posture]; remove F", None
+            )
+    values = {
+        key: _nested(t[key], f"leader.posture.{key}")
+        for key in ("amplitude", "omega", "phase")
+        if key in t
+    }
+    margin = _num(t.get("margin", PostureSpec.margin), "leader.posture.margin", nonneg=True)
+    nominal = None
+    if "nominal" in t:
+        raw = t["nominal"]
+        if not isinstance(raw, list) or len(raw) != len(followers):
+            raise ScenarioError(
+                "leader.posture.nominal", f"give one list per follower ({len(followers)})", raw
+            )
+        nominal = tuple(
+            _vec(r, f"leader.posture.nominal[{i}]", len(f.q0))
+            for i, (r, f) in enumerate(zip(raw, followers, strict=True))
+        )
+    spec = PostureSpec(
+        values["amplitude"], values["omega"], values.get("phase", 0.0), margin, nominal
+    )
+    try:
+        exo, F_list = posture_leader(
+            [f.q0 for f in followers] if nominal is None else nominal,
+            spec.amplitude,
+            spec.omega,
+            phase=spec.phase,
+            names=[f.name for f in followers],
+        )
+    except ToolkitError as exc:
+        raise ScenarioError("leader.posture", str(exc)) from exc
+    as_tuple = [tuple(tuple(float(x) for x in row) for row in F) for F in F_list]
+    followers = tuple(dataclasses.replace(f, F=F) for f, F in zip(followers, as_tuple, strict=True))
+    leader = LeaderSpec(
+        tuple(tuple(float(x) for x in row) for row in exo.S),
+        tuple(float(x) for x in exo.v0),
+        as_tuple[0],
+        spec,
+    )
+    return leader, followers
+
+
+def _parse_leader(
+    t: Mapping[str, Any], followers: tuple[FollowerSpec, ...]
+) -> tuple[LeaderSpec, tuple[FollowerSpec, ...]]:
+    if "posture" in t:
+        others = sorted(k for k in t if k != "posture")
+        if others:
+            raise ScenarioError(
+                "leader.posture", f"give either [leader.posture] or S, v0, F, not both ({others})"
+            )
+        return _parse_posture(t["posture"], followers)
+    _known(t, "leader.", {"S", "v0", "F", "posture"})
     for key in ("S", "v0", "F"):
         if key not in t:
             raise ScenarioError(f"leader.{key}", "missing", None)
@@ -555,7 +787,7 @@ def _parse_leader(t: Mapping[str, Any]) -> LeaderSpec:
         spec.exosystem()
     except ToolkitError as exc:
         raise ScenarioError("leader.S", str(exc)) from exc
-    return spec
+    return spec, followers
 
 
 def _check_output_maps(
@@ -676,12 +908,13 @@ def _parse_controller(t: Mapping[str, Any]) -> ControllerSpec:
     return ControllerSpec(law, tuple(laws), gains, network)
 
 
-def _parse_observer(t: Mapping[str, Any], n: int, m: int) -> ObserverSpec:
+def _parse_observer(t: Mapping[str, Any], n: int, m: int, default: Any = 0.0) -> ObserverSpec:
+    """``default``: eta0 when not given (the leader's v0 for a posture leader)."""
     _known(t, "observer.", {"compensate", "eta0"})
     comp = t.get("compensate", False)
     if not isinstance(comp, bool):
         raise ScenarioError("observer.compensate", "must be true or false", comp)
-    raw = t.get("eta0", 0.0)
+    raw = t.get("eta0", default if np.isscalar(default) else list(default))
     if isinstance(raw, list):
         if raw and isinstance(raw[0], list):
             eta0 = _mat(raw, "observer.eta0", (n, m))

@@ -40,26 +40,31 @@ class StageBuffers:
         effort: Effort limits [N·m]. Shape (nv,).
         h: Step [s].
         scale: Torque scale ``1 / (1 - f)`` of the disturbed plant.
+        max_saturation: Longest time a joint's command may stay beyond its effort
+            limit before :func:`stage` reports a saturation fault [s].
 
     Attributes:
         work: Float work array: ``X`` (state ``[q, q', W]``), ``Xs`` (stage state),
             ``K`` (4 slopes), ``tau_aba``, 6 signal rows, scratch.
-        fparams: ``h, scale, K2, effort, gains, centers, widths``.
+        fparams: ``h, scale, max_saturation, K2, effort, gains, centers, widths``.
         iparams: Header ``n, nv, m, l_max, d_max`` then the law layout.
         X, Xs: Views of the state and the stage state.
         q, qd, qs, qds: Views ``X[:nv]``, ``X[nv:2nv]``, ``Xs[:nv]``, ``Xs[nv:2nv]``.
         tau_aba: View of the torque to pass to ``aba``.
     """
 
-    def __init__(self, packed: PackedLaws, effort: np.ndarray, h: float, scale: float) -> None:
+    def __init__(
+        self, packed: PackedLaws, effort: np.ndarray, h: float, scale: float,
+        max_saturation: float = np.inf,
+    ) -> None:
         nv = packed.K2.size
         n, l_max, d_max = packed.centers.shape
         m = 2 * nv + packed.n_weights
-        size = 6 * m + nv + 6 * nv + d_max + l_max + 2 * nv
+        size = 6 * m + nv + 6 * nv + d_max + l_max + 3 * nv
         self.work = np.zeros(size)
         self.fparams = np.concatenate(
             [
-                [h, scale],
+                [h, scale, max_saturation],
                 packed.K2,
                 np.asarray(effort, float),
                 packed.gains.ravel(),
@@ -97,7 +102,9 @@ def stage(which, work, fparams, iparams, qdd, RE, s, rec, row):
 
     Returns:
         ``-1`` on success; ``c >= 0``: joint ``c`` reached its barrier;
-        ``-2 - c``: the state of joint ``c`` became non-finite.
+        ``-2 - c``: the state of joint ``c`` became non-finite;
+        ``-2 - nv - c``: joint ``c`` has been saturated longer than ``max_saturation``
+        (its counter is reset, the step is complete and may be continued).
     """
     n = iparams[_N]
     nv = iparams[_NV]
@@ -107,7 +114,8 @@ def stage(which, work, fparams, iparams, qdd, RE, s, rec, row):
     layout = iparams[_HDR : _HDR + 5 * n].reshape((n, 5))
     h = fparams[0]
     scale = fparams[1]
-    o = 2
+    max_sat = fparams[2]
+    o = 3
     K2 = fparams[o : o + nv]
     o += nv
     effort = fparams[o : o + nv]
@@ -131,6 +139,7 @@ def stage(which, work, fparams, iparams, qdd, RE, s, rec, row):
     w += l_max
     xs = work[w : w + nv]
     drs = work[w + nv : w + 2 * nv]
+    sat_time = work[w + 2 * nv : w + 3 * nv]
 
     slot = 0
     if which == COMBINE:
@@ -212,4 +221,13 @@ def stage(which, work, fparams, iparams, qdd, RE, s, rec, row):
             for k in range(size):
                 acc += W[w0 + k] * W[w0 + k]
             r[N_PER_JOINT * nv + i] = np.sqrt(acc)
+    if slot == 0 and which == COMBINE:
+        for c in range(nv):
+            if abs(sig[3, c]) > effort[c]:
+                sat_time[c] += h
+                if sat_time[c] > max_sat:
+                    sat_time[c] = 0.0
+                    return -2 - nv - c
+            else:
+                sat_time[c] = 0.0
     return -1

@@ -20,6 +20,7 @@ from __future__ import annotations
 import contextlib
 import importlib.metadata
 import signal
+import tempfile
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -286,6 +287,19 @@ def _check_feasible(loop: ClosedLoop) -> None:
         loop.envelope.check_feasible(times, q_ref, q0, q_r0[0], names)
 
 
+STREAM_BYTES = 256 * 2**20
+"""Record buffers larger than this are streamed to an unlinked file on disk."""
+
+
+def _record_buffer(shape: tuple[int, int]) -> np.ndarray:
+    """A zeroed float buffer; memory-mapped to an anonymous temporary file when large."""
+    if shape[0] * shape[1] * 8 <= STREAM_BYTES:
+        return np.zeros(shape)
+    fh = tempfile.TemporaryFile(prefix="elteam-record-")
+    fh.truncate(shape[0] * shape[1] * 8)
+    return np.memmap(fh, dtype=np.float64, mode="r+", shape=shape)
+
+
 def _powers(E: np.ndarray, count: int) -> np.ndarray:
     """``E^0 .. E^(count-1)``, by repeated products (round-off grows ~linearly). Shape (count, m, m)."""
     out = np.empty((count, *E.shape))
@@ -420,13 +434,17 @@ def simulate(
             laws[int(i)] = g.law
     packed = compiled.pack(laws, loop.offsets)
     aba, model, data, scale = plant.forward_dynamics_call()
-    buf = kernels.StageBuffers(packed, plant.effort_limit, h, scale)
+    max_sat = sc.sim.max_saturation if sc.sim.max_saturation is not None else np.inf
+    buf = kernels.StageBuffers(packed, plant.effort_limit, h, scale, max_saturation=max_sat)
     work, fpar, ipar = buf.work, buf.fparams, buf.iparams
     buf.q[:] = np.concatenate([f.q0 for f in sc.followers])
     buf.qd[:] = np.concatenate([f.qd0 for f in sc.followers])
     Xq, Xqd, Xsq, Xsqd, tau_aba = buf.q, buf.qd, buf.qs, buf.qds, buf.tau_aba
     n_rows = n_steps // every + 1
-    rec = np.zeros((n_rows, kernels.N_PER_JOINT * nv + n))
+    rec = _record_buffer((n_rows, kernels.N_PER_JOINT * nv + n))
+    streamed = isinstance(rec, np.memmap)
+    faults: list[dict] = []
+    continue_saturation = sc.sim.on_fault == "continue"
     rec_eta = np.zeros((n_rows, n, m))
     rec_v = np.zeros((n_rows, m))
     stage = kernels.stage
@@ -505,8 +523,12 @@ def simulate(
                     row = (k + 1) // every if (k + 1) % every == 0 else -1
                     c1 = stage(COMBINE, work, fpar, ipar, qdd, RE, s + 2, rec, row)
                     if c1 != -1:
-                        fault = _stage_fault(loop, c1, (k + 1) * h)
-                        break
+                        entry = _stage_fault(loop, c1, (k + 1) * h)
+                        if entry["kind"] == "saturation" and continue_saturation:
+                            faults.append(entry)
+                        else:
+                            fault = entry
+                            break
                     k_done = k + 1
                     if row >= 0:
                         rows_done = row + 1
@@ -529,10 +551,13 @@ def simulate(
         status = "fault"
     elif stop.requested:
         status = "interrupted"
+    if fault is not None:
+        faults.append(fault)
     signals = {"t": np.arange(rows_done) * (every * h)}
+    take = (lambda a: a) if streamed else np.copy  # a streamed buffer is not copied to memory
     for k, name in enumerate(PER_JOINT_SIGNALS):
-        signals[name] = rec[:rows_done, k * nv : (k + 1) * nv].copy()
-    signals["W_norm"] = rec[:rows_done, kernels.N_PER_JOINT * nv :].copy()
+        signals[name] = take(rec[:rows_done, k * nv : (k + 1) * nv])
+    signals["W_norm"] = take(rec[:rows_done, kernels.N_PER_JOINT * nv :])
     signals["eta"] = rec_eta[:rows_done].copy()
     signals["v"] = rec_v[:rows_done].copy()
     signals["q_leader"] = signals["v"] @ stream.F_flat.T
@@ -541,7 +566,9 @@ def simulate(
         "law": sc.controller.law,
         "compensate": sc.observer.compensate,
         "status": status,
+        "partial": status != "complete",
         "fault": fault,
+        "faults": faults,
         "interrupted_by": stop.requested or None,
         "steps_done": k_done,
         "wall_time": wall,
@@ -582,11 +609,16 @@ def team_meta(loop: ClosedLoop) -> dict:
 
 def _stage_fault(loop: ClosedLoop, code: int, t: float) -> dict:
     """Fault entry for a compiled-stage return code (see ``kernels.stage``)."""
+    nv = int(loop.offsets[-1])
     if code >= 0:
         return _joint_fault(loop, "barrier", t, code, "Z1 reached its barrier")
-    return _joint_fault(
-        loop, "non_finite", t, -2 - code, "the state became non-finite (diverging gains?)"
-    )
+    if -2 - code < nv:
+        return _joint_fault(
+            loop, "non_finite", t, -2 - code, "the state became non-finite (diverging gains?)"
+        )
+    limit = loop.scenario.sim.max_saturation
+    return _joint_fault(loop, "saturation", t, -2 - nv - code,
+                        f"the torque command stayed beyond the effort limit for more than {limit} s")
 
 
 def _joint_fault(loop: ClosedLoop, kind: str, t: float, flat_joint: int, what: str) -> dict:
