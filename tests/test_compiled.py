@@ -60,9 +60,9 @@ def test_compiled_matches_reference(law, seed):
     assert code == -1
     for i, ref_law in enumerate(laws):
         j = slice(off[i], off[i + 1])
-        p, l = ref_law.p, ref_law.network.nodes
+        p, nodes = ref_law.p, ref_law.network.nodes
         w0 = packed.layout[i, compiled.I_WOFF]
-        Wi = W[w0 : w0 + l * p].reshape(1, l, p)
+        Wi = W[w0 : w0 + nodes * p].reshape(1, nodes, p)
         env = EnvelopeValues(*(RE[k, j][None] for k in range(3, 9)))
         out = ref_law(
             Measurement(q[j][None], qd[j][None]),
@@ -72,7 +72,7 @@ def test_compiled_matches_reference(law, seed):
         )
         np.testing.assert_allclose(tau[j], out.tau[0], rtol=1e-12, atol=1e-12)
         np.testing.assert_allclose(
-            dW[w0 : w0 + l * p], out.W_dot[0].ravel(), rtol=1e-12, atol=1e-12
+            dW[w0 : w0 + nodes * p], out.W_dot[0].ravel(), rtol=1e-12, atol=1e-12
         )
         np.testing.assert_allclose(Z2[j], out.Z2[0], rtol=1e-12, atol=1e-12)
 

@@ -34,6 +34,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
         def callback(t, q):
             view.update(t, q, force=True)
+
     summary = run_scenario(
         scenario,
         args.out,

@@ -148,8 +148,10 @@ def run_scenario(
             if f is not fault and f != fault:
                 say(f"  fault (continued): {f['message']} at t = {f['time']:.3f} s")
         if status == "interrupted":
-            say(f"  interrupted by {record.meta['interrupted_by']}: partial record kept, "
-                "remaining runs skipped")
+            say(
+                f"  interrupted by {record.meta['interrupted_by']}: partial record kept, "
+                "remaining runs skipped"
+            )
             break
     metrics_path = out / "metrics.json"
     _write_text(

@@ -71,14 +71,14 @@ def pack(laws: Sequence[ControlLaw], joint_offsets: Sequence[int]) -> PackedLaws
     widths = np.ones((n, l_max))
     woff = 0
     for i, law in enumerate(laws):
-        p, l = law.p, law.network.nodes
-        layout[i] = (off[i], p, l, woff, LAW_CODES[law.name])
+        p, nodes = law.p, law.network.nodes
+        layout[i] = (off[i], p, nodes, woff, LAW_CODES[law.name])
         g = law.gains
         gains[i] = (g.k1, g.alpha, law.mu, g.beta, g.iota, g.delta)
         K2[off[i] : off[i] + p] = law.K2
-        centers[i, :l, : 4 * p] = law.network.centers
-        widths[i, :l] = law.network.widths
-        woff += l * p
+        centers[i, :nodes, : 4 * p] = law.network.centers
+        widths[i, :nodes] = law.network.widths
+        woff += nodes * p
     return PackedLaws(layout, gains, K2, centers, widths, woff)
 
 
@@ -108,7 +108,7 @@ def evaluate(
     dW,
     Z1o,
     Z2o,
-    ro,  # noqa: PLR0913
+    ro,
     z,
     phi,
     xs,

@@ -54,7 +54,11 @@ class StageBuffers:
     """
 
     def __init__(
-        self, packed: PackedLaws, effort: np.ndarray, h: float, scale: float,
+        self,
+        packed: PackedLaws,
+        effort: np.ndarray,
+        h: float,
+        scale: float,
         max_saturation: float = np.inf,
     ) -> None:
         nv = packed.K2.size

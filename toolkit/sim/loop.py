@@ -295,13 +295,17 @@ def _record_buffer(shape: tuple[int, int]) -> np.ndarray:
     """A zeroed float buffer; memory-mapped to an anonymous temporary file when large."""
     if shape[0] * shape[1] * 8 <= STREAM_BYTES:
         return np.zeros(shape)
-    fh = tempfile.TemporaryFile(prefix="elteam-record-")
+    fh = tempfile.TemporaryFile(prefix="elteam-record-")  # noqa: SIM115 - lives with the map
     fh.truncate(shape[0] * shape[1] * 8)
     return np.memmap(fh, dtype=np.float64, mode="r+", shape=shape)
 
 
 def _powers(E: np.ndarray, count: int) -> np.ndarray:
-    """``E^0 .. E^(count-1)``, by repeated products (round-off grows ~linearly). Shape (count, m, m)."""
+    """``E^0 .. E^(count-1)`` by repeated products; round-off grows ~linearly.
+
+    Returns:
+        Shape (count, m, m).
+    """
     out = np.empty((count, *E.shape))
     out[0] = np.eye(E.shape[0])
     for s in range(1, count):
@@ -593,8 +597,14 @@ def team_meta(loop: ClosedLoop) -> dict:
         urdf_dir = getattr(r, "urdf_dir", None)
         if urdf_dir is None and Path(r.source).is_file():
             urdf_dir = str(Path(r.source).resolve().parent)
-        robots.append({"name": r.name, "source": r.source, "urdf_dir": urdf_dir,
-                       "package_dirs": [str(p) for p in getattr(r, "package_dirs", ())]})
+        robots.append(
+            {
+                "name": r.name,
+                "source": r.source,
+                "urdf_dir": urdf_dir,
+                "package_dirs": [str(p) for p in getattr(r, "package_dirs", ())],
+            }
+        )
     return {
         "followers": [f.name for f in sc.followers],
         "joint_offsets": [int(x) for x in loop.offsets],
@@ -617,8 +627,8 @@ def _stage_fault(loop: ClosedLoop, code: int, t: float) -> dict:
             loop, "non_finite", t, -2 - code, "the state became non-finite (diverging gains?)"
         )
     limit = loop.scenario.sim.max_saturation
-    return _joint_fault(loop, "saturation", t, -2 - nv - code,
-                        f"the torque command stayed beyond the effort limit for more than {limit} s")
+    what = f"the torque command stayed beyond the effort limit for more than {limit} s"
+    return _joint_fault(loop, "saturation", t, -2 - nv - code, what)
 
 
 def _joint_fault(loop: ClosedLoop, kind: str, t: float, flat_joint: int, what: str) -> dict:
