@@ -100,7 +100,7 @@ class RBFNetwork:
 
         ``q`` spans ``[lower, upper]``, ``q'``, ``r`` and ``r'`` span
         ``[-velocity, velocity]``. The common width is ``width_factor`` times the
-        length of the box diagonal divided by ``nodes - 1`` (at least the node spacing).
+        length of the box diagonal, so that neighbouring nodes overlap.
 
         Args:
             lower: Joint lower limits [rad]. Shape (p,).
