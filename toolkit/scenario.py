@@ -64,6 +64,7 @@ class FollowerSpec:
         velocity: Velocity limit override [rad/s], idem.
         lower: Lower position limit override [rad], idem.
         upper: Upper position limit override [rad], idem.
+        armature: Reflected rotor inertia added to each kept joint [kg·m²], idem.
     """
 
     name: str
@@ -80,6 +81,7 @@ class FollowerSpec:
     velocity: float | tuple[float, ...] | None = None
     lower: float | tuple[float, ...] | None = None
     upper: float | tuple[float, ...] | None = None
+    armature: float | tuple[float, ...] | None = None
 
     def robot_options(self) -> dict[str, Any]:
         """Keyword arguments of :func:`toolkit.plant.robot.resolve_robot` for this follower."""
@@ -91,13 +93,14 @@ class FollowerSpec:
             "velocity": self.velocity,
             "lower": self.lower,
             "upper": self.upper,
+            "armature": self.armature,
         }
 
 
 FOLLOWER_KINDS = ("urdf", "robot", "urdf_text")
 """TOML keys that give a follower's model: a file, a name, or URDF text."""
-LIMIT_OVERRIDES = ("effort", "velocity", "lower", "upper")
-"""Per-follower limit override fields."""
+LIMIT_OVERRIDES = ("effort", "velocity", "lower", "upper", "armature")
+"""Per-follower limit (and armature) override fields."""
 
 
 @dataclass(frozen=True)
@@ -582,12 +585,13 @@ def _strings(value: Any, where: str) -> tuple[str, ...]:
     return tuple(_str(v, f"{where}[{i}]") for i, v in enumerate(value))
 
 
-def _limit_override(value: Any, where: str, positive: bool) -> float | tuple[float, ...]:
+def _limit_override(value: Any, where: str, key: str) -> float | tuple[float, ...]:
+    kw = {"positive": key in ("effort", "velocity"), "nonneg": key == "armature"}
     if isinstance(value, list):
         if not value:
             raise ScenarioError(where, "give a number or a non-empty list of numbers", value)
-        return tuple(_num(v, f"{where}[{i}]", positive=positive) for i, v in enumerate(value))
-    return _num(value, where, positive=positive)
+        return tuple(_num(v, f"{where}[{i}]", **kw) for i, v in enumerate(value))
+    return _num(value, where, **kw)
 
 
 def _parse_followers(value: Any, package_dirs: Any = ()) -> tuple[FollowerSpec, ...]:
@@ -647,7 +651,7 @@ def _parse_followers(value: Any, package_dirs: Any = ()) -> tuple[FollowerSpec, 
             _strings(f["package_dirs"], where + ".package_dirs") if "package_dirs" in f else ()
         )
         overrides = {
-            key: _limit_override(f[key], f"{where}.{key}", key in ("effort", "velocity"))
+            key: _limit_override(f[key], f"{where}.{key}", key)
             for key in LIMIT_OVERRIDES
             if key in f
         }

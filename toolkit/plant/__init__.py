@@ -3,7 +3,25 @@
 This package and :mod:`toolkit.urdf_gen` are the only places that import Pinocchio.
 """
 
-from toolkit.plant.robot import JointLimits, Robot, load_robot
+from toolkit.plant.robot import (
+    BUILTIN_ROBOTS,
+    JointLimits,
+    Robot,
+    RobotOptionError,
+    load_robot,
+    resolve_robot,
+    robot_names,
+)
 from toolkit.plant.team import TeamPlant, line_placements
 
-__all__ = ["JointLimits", "Robot", "TeamPlant", "line_placements", "load_robot"]
+__all__ = [
+    "BUILTIN_ROBOTS",
+    "JointLimits",
+    "Robot",
+    "RobotOptionError",
+    "TeamPlant",
+    "line_placements",
+    "load_robot",
+    "resolve_robot",
+    "robot_names",
+]

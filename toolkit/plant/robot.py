@@ -1,18 +1,48 @@
 """One robot arm: a checked URDF turned into a fixed-base Pinocchio model.
 
-:func:`load_robot` accepts a URDF file path or URDF XML text. It parses the text
-itself first with a safe XML parser (no DTD, no entity expansion, no network)
-and checks what the toolkit needs from a follower, so that a bad description
-fails with a :class:`~toolkit.errors.RobotModelError` that names the file, the
-problem and the fix, rather than with a silent zero mass or an opaque parser
-message:
+Two entry points:
+
+* :func:`load_robot` accepts a URDF file path or URDF XML text and checks it
+  strictly (below).
+* :func:`resolve_robot` is what a scenario uses. It also takes a built-in name
+  (``follower_1`` … ``follower_4``, the Table-2 arms, which keep priority) or an
+  `example-robot-data <https://github.com/Gepetto/example-robot-data>`_ name
+  (``ur5``, ``panda``, ``so100``, ``kinova``, ``z1``, ``xarm7``,
+  ``double_pendulum``, …), and it adapts the description before the checks:
+
+  - ``joints=[...]`` keeps only these movable joints, ``lock={name: value}``
+    locks joints at a value [rad] or [m]. Locked joints are removed with
+    ``pinocchio.buildReducedModel`` (their bodies are welded to their parents
+    at the locked value). A joint excluded by ``joints`` and not given in
+    ``lock`` is locked at 0 clipped into its limits.
+  - ``continuous`` joints become ``revolute`` joints (so nq = nv). Their limits
+    are the URDF's ``<limit lower upper>`` when it gives a range, else ±π. The
+    simulator treats the angle as a real number (no wrapping), so the limits
+    only bound the leader and size the RBF network; the plant never clips q.
+  - ``effort``, ``velocity``, ``lower``, ``upper`` override the URDF's
+    ``<limit>`` of every kept joint (a number for all, or one per kept joint in
+    velocity order), e.g. for ``double_pendulum`` whose URDF has effort 0.
+  - ``armature`` adds a reflected rotor inertia [kg·m²] to each kept joint
+    (``pinocchio.Model.armature``, added to the diagonal of M by ``crba`` and
+    ``aba``). URDF has no field for it, so it is 0 unless given; geared arms
+    have armatures of order 0.01–0.5 kg·m² that the URDF omits, and which
+    matter for light distal joints (see the README, "Any URDF arm team").
+  - Properties 1 and 2 of the paper are checked on 20 sampled states
+    (``validate=True``); a model that fails them is refused.
+
+:func:`load_robot` parses the text itself first with a safe XML parser (no DTD,
+no entity expansion, no network) and checks what the toolkit needs from a
+follower, so that a bad description fails with a
+:class:`~toolkit.errors.RobotModelError` that names the file, the problem and
+the fix, rather than with a silent zero mass or an opaque parser message:
 
 * the file exists, is UTF-8 and is well-formed XML (line and column reported);
 * the root element is ``<robot>`` and every joint names existing links;
 * there is at least one movable joint;
 * no ``floating`` joint (followers have a fixed base);
 * only ``revolute``, ``prismatic`` and ``fixed`` joints, so that nq = nv
-  (``continuous`` and ``planar`` joints are refused);
+  (``continuous`` and ``planar`` joints are refused; :func:`resolve_robot`
+  converts ``continuous`` ones);
 * every movable joint has ``<limit>`` with positive ``effort`` and ``velocity``
   and ``lower < upper``;
 * every link moved by a joint has an ``<inertial>`` with positive mass and a
@@ -20,30 +50,79 @@ message:
   inequalities; every other ``<inertial>`` is at least physically consistent.
 
 The model is then built with ``pinocchio.buildModelFromXML`` from the text, so
-mesh files are never needed for dynamics. ``<mimic>`` tags are ignored (a mimic
-joint is an independent joint), and so are ``<dynamics damping friction>``.
+mesh files are never needed for dynamics (``package://`` roots are only
+recorded, in :attr:`Robot.package_dirs`, for the replay). ``<mimic>`` tags are
+ignored (a mimic joint is an independent joint), and so are ``<dynamics damping
+friction>``.
 """
 
 from __future__ import annotations
 
+import math
 import os
 import re
+from collections.abc import Collection, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pinocchio
 from lxml import etree
 
 from toolkit.errors import RobotModelError
+from toolkit.urdf_gen import TABLE2, ArmParameters, arm_urdf_text
 
-__all__ = ["JointLimits", "Robot", "load_robot"]
+__all__ = [
+    "BUILTIN_ROBOTS",
+    "JointLimits",
+    "Robot",
+    "RobotOptionError",
+    "load_robot",
+    "resolve_robot",
+    "robot_names",
+]
 
 TEXT_SOURCE = "<text>"
 _MOVABLE = ("revolute", "prismatic")
 _KNOWN_TYPES = ("revolute", "prismatic", "fixed", "continuous", "floating", "planar")
 #: Relative tolerance of the triangle-inequality check (URDF values are rounded).
 _TRIANGLE_RTOL = 1e-6
+#: Source kinds :func:`resolve_robot` accepts.
+KINDS = ("robot", "urdf", "urdf_text")
+#: Limit fields :func:`resolve_robot` can override.
+LIMIT_FIELDS = ("effort", "velocity", "lower", "upper")
+#: States sampled by the Property 1 and 2 checks of :func:`resolve_robot`.
+VALIDATION_SAMPLES = 20
+
+BUILTIN_ROBOTS: dict[str, ArmParameters] = {f"follower_{k + 1}": p for k, p in enumerate(TABLE2)}
+"""Built-in robot names: the four Table-2 arms, generated on demand."""
+
+
+class RobotOptionError(RobotModelError):
+    """A robot option (name, ``joints``, ``lock``, a limit override) is unusable.
+
+    Attributes:
+        source: The file path or robot name the model came from.
+        option: The option at fault: ``"robot"``, ``"joints"``, ``"lock"``,
+            ``"effort"``, ``"velocity"``, ``"lower"``, ``"upper"``, ``"armature"``
+            or ``"package_dirs"``.
+        value: The offending value.
+        choices: What would have been accepted (robot names, joint names), if any.
+    """
+
+    def __init__(
+        self,
+        source: str,
+        option: str,
+        message: str,
+        value: Any = None,
+        choices: Sequence[str] = (),
+    ) -> None:
+        self.option = option
+        self.value = value
+        self.choices = tuple(choices)
+        super().__init__(source, message)
 
 
 @dataclass(frozen=True, eq=False)
@@ -69,30 +148,92 @@ class JointLimits:
             object.__setattr__(self, name, arr)
 
 
+@dataclass(frozen=True)
+class _Recipe:
+    """How a robot was made, so that it pickles and rebuilds exactly.
+
+    Attributes:
+        text: The URDF text as read (before any adaptation).
+        source: File path or ``"<text>"``.
+        name: Robot name.
+        default_name: Name when neither ``name`` nor ``<robot name>`` is given.
+        convert_continuous: Turn ``continuous`` joints into ``revolute`` ones.
+        joints: Movable joints to keep, or ``None`` for all.
+        lock: ``(joint, value)`` pairs to lock.
+        overrides: ``(field, value)`` pairs of limit overrides.
+        armature: Armature per kept joint (or one for all) [kg·m²], or ``None``.
+        urdf_dir: Folder of the URDF file, or ``None``.
+        package_dirs: Package roots for ``package://`` meshes (absolute).
+    """
+
+    text: str
+    source: str
+    name: str | None
+    default_name: str = "robot"
+    convert_continuous: bool = False
+    joints: tuple[str, ...] | None = None
+    lock: tuple[tuple[str, float], ...] = ()
+    overrides: tuple[tuple[str, Any], ...] = ()
+    armature: float | tuple[float, ...] | None = None
+    urdf_dir: str | None = None
+    package_dirs: tuple[str, ...] = ()
+
+
 class Robot:
     """A fixed-base robot arm with nq = nv, checked and ready for dynamics.
 
-    Build it with :func:`load_robot`. The object is read-only; its ``model``
-    is a Pinocchio model that callers must not modify. Its gravity is
-    Pinocchio's default; :class:`toolkit.plant.team.TeamPlant` sets its own.
-    Robots pickle by their URDF text.
+    Build it with :func:`load_robot` or :func:`resolve_robot`. The object is
+    read-only; its ``model`` is a Pinocchio model that callers must not modify.
+    Its gravity is Pinocchio's default; :class:`toolkit.plant.team.TeamPlant`
+    sets its own. Robots pickle by their recipe (URDF text and options).
     """
 
-    __slots__ = ("_joint_names", "_limits", "_model", "_name", "_source", "_urdf_text")
+    __slots__ = (
+        "_joint_names",
+        "_limits",
+        "_locked",
+        "_model",
+        "_name",
+        "_package_dirs",
+        "_reach",
+        "_recipe",
+        "_source",
+        "_urdf_dir",
+        "_urdf_text",
+    )
 
-    def __init__(self, name: str, model: pinocchio.Model, urdf_text: str, source: str) -> None:
-        """Wrap an already checked model; use :func:`load_robot` instead.
+    def __init__(
+        self,
+        name: str,
+        model: pinocchio.Model,
+        urdf_text: str,
+        source: str,
+        *,
+        urdf_dir: str | None = None,
+        package_dirs: Sequence[str] = (),
+        locked: Mapping[str, float] | None = None,
+        recipe: _Recipe | None = None,
+    ) -> None:
+        """Wrap an already checked model; use :func:`load_robot` or :func:`resolve_robot`.
 
         Args:
             name: Robot name.
             model: Fixed-base Pinocchio model with nq = nv.
-            urdf_text: The URDF XML the model was built from.
+            urdf_text: URDF XML whose movable joints are exactly the model's.
             source: File path or ``"<text>"``.
+            urdf_dir: Folder of the URDF file (relative mesh paths), or ``None``.
+            package_dirs: Package roots for ``package://`` meshes.
+            locked: Joints locked out of the model, with their values.
+            recipe: How to rebuild the robot (pickling); default from ``urdf_text``.
         """
         self._name = name
         self._model = model
         self._urdf_text = urdf_text
         self._source = source
+        self._urdf_dir = urdf_dir
+        self._package_dirs = tuple(str(p) for p in package_dirs)
+        self._locked = dict(locked or {})
+        self._recipe = recipe or _Recipe(urdf_text, source, name, urdf_dir=urdf_dir)
         self._joint_names = tuple(str(n) for n in model.names[1:])
         self._limits = JointLimits(
             lower=np.array(model.lowerPositionLimit),
@@ -100,6 +241,7 @@ class Robot:
             velocity=np.array(model.velocityLimit),
             effort=np.array(model.effortLimit),
         )
+        self._reach = _reach(model)
 
     @property
     def name(self) -> str:
@@ -113,13 +255,44 @@ class Robot:
 
     @property
     def urdf_text(self) -> str:
-        """URDF XML text the model was built from."""
+        """URDF XML text of the model: its movable joints are exactly the model's.
+
+        For :func:`load_robot`, the text as given. When :func:`resolve_robot`
+        adapted the description, the adapted text: converted continuous joints,
+        overridden limits, and each locked joint written as a ``fixed`` joint
+        whose origin includes the locked value (``<mimic>`` tags dropped).
+        """
         return self._urdf_text
 
     @property
     def source(self) -> str:
         """File path the URDF came from, or ``"<text>"``."""
         return self._source
+
+    @property
+    def urdf_dir(self) -> str | None:
+        """Absolute folder of the URDF file (for relative mesh paths), or ``None`` for text."""
+        return self._urdf_dir
+
+    @property
+    def package_dirs(self) -> tuple[str, ...]:
+        """Absolute package roots for ``package://`` mesh URIs (replay only)."""
+        return self._package_dirs
+
+    @property
+    def locked(self) -> dict[str, float]:
+        """Joints locked out of the model and their values [rad] or [m] (a copy)."""
+        return dict(self._locked)
+
+    @property
+    def reach(self) -> float:
+        """Upper bound of the distance from the base origin to any joint, frame or COM [m].
+
+        The sum of joint-placement translation norms along each kinematic chain,
+        plus the farthest frame or centre of mass past the last joint; it holds
+        in every configuration.
+        """
+        return self._reach
 
     @property
     def joint_names(self) -> tuple[str, ...]:
@@ -145,12 +318,31 @@ class Robot:
         return f"Robot(name={self._name!r}, nv={self.nv}, source={self._source!r})"
 
     def __reduce__(self):
-        """Pickle by URDF text (Pinocchio objects are rebuilt on unpickling)."""
-        return (_rebuild_robot, (self._urdf_text, self._name, self._source))
+        """Pickle by recipe (Pinocchio objects are rebuilt on unpickling)."""
+        return (_rebuild_from_recipe, (self._recipe,))
+
+
+def _reach(model: pinocchio.Model) -> float:
+    dist = np.zeros(model.njoints)
+    best = 0.0
+    for j in range(1, model.njoints):
+        dist[j] = dist[model.parents[j]] + float(
+            np.linalg.norm(model.jointPlacements[j].translation)
+        )
+        lever = float(np.linalg.norm(model.inertias[j].lever))
+        best = max(best, dist[j] + lever)
+    for frame in model.frames:
+        d = dist[frame.parentJoint] + float(np.linalg.norm(frame.placement.translation))
+        best = max(best, d)
+    return best
 
 
 def _rebuild_robot(urdf_text: str, name: str, source: str) -> Robot:
     return _build(urdf_text, source, name)
+
+
+def _rebuild_from_recipe(recipe: _Recipe) -> Robot:
+    return _assemble(recipe, validate=False)
 
 
 def load_robot(source: str | os.PathLike[str], *, name: str | None = None) -> Robot:
@@ -172,12 +364,19 @@ def load_robot(source: str | os.PathLike[str], *, name: str | None = None) -> Ro
     if isinstance(source, str) and source.lstrip().startswith("<"):
         return _build(source.lstrip(), TEXT_SOURCE, name)
     path = Path(source)
-    label = str(source)
+    text = _read_urdf(path, str(source))
+    return _build(
+        text, str(source), name, default_name=path.stem, urdf_dir=str(path.resolve().parent)
+    )
+
+
+def _read_urdf(path: Path, label: str) -> str:
     if not path.exists():
         raise RobotModelError(
             label,
             "URDF file not found; check the path (a relative path is resolved from the "
-            "current working directory) or pass URDF XML text",
+            "current working directory, or from the scenario file's folder in a scenario) "
+            "or pass URDF XML text",
         )
     if not path.is_file():
         raise RobotModelError(label, "is not a file; give the path of a .urdf file")
@@ -188,12 +387,11 @@ def load_robot(source: str | os.PathLike[str], *, name: str | None = None) -> Ro
             label, f"cannot read the URDF file ({exc.strerror}); check its permissions"
         ) from exc
     try:
-        text = raw.decode("utf-8")
+        return raw.decode("utf-8")
     except UnicodeDecodeError as exc:
         raise RobotModelError(
             label, f"is not UTF-8 text (byte {exc.start}); save the URDF as UTF-8"
         ) from exc
-    return _build(text, label, name, default_name=path.stem)
 
 
 def _parse(text: str, source: str) -> etree._Element:
@@ -296,8 +494,20 @@ def _check_inertial(link: etree._Element, source: str, moved: bool) -> None:
         )
 
 
-def _check_structure(root: etree._Element, source: str) -> None:
+def _check_structure(
+    root: etree._Element, source: str, locked: Collection[str] = (), hint: bool = False
+) -> None:
+    """Check joints, limits and inertias.
+
+    Args:
+        root: The parsed ``<robot>``.
+        source: Label for messages.
+        locked: Names of joints locked by the caller: their type and limits are
+            not checked and they do not count as movable.
+        hint: Also name the scenario override fields in limit messages.
+    """
     link_names = {link.get("name") for link in root.findall("link")}
+    locked = frozenset(locked)
     movable_children: set[str] = set()
     n_movable = 0
     for joint in root.findall("joint"):
@@ -317,7 +527,7 @@ def _check_structure(root: etree._Element, source: str) -> None:
                 "remove the floating joint (or make it 'fixed') and place the base with "
                 "the team's base placement",
             )
-        if jtype == "continuous":
+        if jtype == "continuous" and jname not in locked:
             raise RobotModelError(
                 source,
                 f"{where} is 'continuous' (nq != nv is not supported); change it to "
@@ -338,7 +548,7 @@ def _check_structure(root: etree._Element, source: str) -> None:
                     f"{where}: <{tag} link=...> is missing or names no <link> (got "
                     f"{got!r}); name an existing link",
                 )
-        if jtype not in _MOVABLE:
+        if jtype not in _MOVABLE or jname in locked:
             continue
         n_movable += 1
         movable_children.add(joint.find("child").get("link"))
@@ -346,20 +556,22 @@ def _check_structure(root: etree._Element, source: str) -> None:
         if limit is None:
             raise RobotModelError(
                 source,
-                f"{where} has no <limit>; add <limit lower=... upper=... effort=... velocity=...>",
+                f"{where} has no <limit>; add <limit lower=... upper=... effort=... velocity=...>"
+                + _hint(hint, "lower, upper, effort, velocity"),
             )
         effort = _float_attr(limit, "effort", None, source, where)
         if effort is None or not effort > 0.0:
             raise RobotModelError(
                 source,
                 f"{where}: effort limit is {effort!r}; add a positive <limit "
-                "effort=...> [N·m] (the saturation level of the actuator)",
+                "effort=...> [N·m] (the saturation level of the actuator)" + _hint(hint, "effort"),
             )
         velocity = _float_attr(limit, "velocity", None, source, where)
         if velocity is None or not velocity > 0.0:
             raise RobotModelError(
                 source,
-                f"{where}: velocity limit is {velocity!r}; add a positive <limit velocity=...>",
+                f"{where}: velocity limit is {velocity!r}; add a positive <limit velocity=...>"
+                + _hint(hint, "velocity"),
             )
         lower = _float_attr(limit, "lower", 0.0, source, where)
         upper = _float_attr(limit, "upper", 0.0, source, where)
@@ -367,7 +579,8 @@ def _check_structure(root: etree._Element, source: str) -> None:
             raise RobotModelError(
                 source,
                 f"{where}: position limits lower={lower!r} upper={upper!r} leave no "
-                "range; set <limit lower=... upper=...> with lower < upper",
+                "range; set <limit lower=... upper=...> with lower < upper"
+                + _hint(hint, "lower, upper"),
             )
         axis = joint.find("axis")
         if axis is not None:
@@ -391,9 +604,24 @@ def _check_structure(root: etree._Element, source: str) -> None:
         _check_inertial(link, source, moved=link.get("name") in movable_children)
 
 
-def _build(text: str, source: str, name: str | None, default_name: str = "robot") -> Robot:
-    root = _parse(text, source)
-    _check_structure(root, source)
+def _hint(on: bool, fields: str) -> str:
+    if not on:
+        return ""
+    return f", or override it in the follower's scenario table ({fields} = a number or a list)"
+
+
+def _build(
+    text: str,
+    source: str,
+    name: str | None,
+    default_name: str = "robot",
+    urdf_dir: str | None = None,
+) -> Robot:
+    recipe = _Recipe(text, source, name, default_name, urdf_dir=urdf_dir)
+    return _assemble(recipe, validate=False)
+
+
+def _build_model(text: str, source: str) -> pinocchio.Model:
     try:
         model = pinocchio.buildModelFromXML(text)
     except Exception as exc:  # Pinocchio reports all URDF failures as ValueError/RuntimeError
@@ -406,6 +634,418 @@ def _build(text: str, source: str, name: str | None, default_name: str = "robot"
         raise RobotModelError(
             source, f"nq={model.nq} != nv={model.nv}; use only revolute, prismatic and fixed joints"
         )
-    robot_name = name or root.get("name") or default_name
+    return model
+
+
+def _assemble(recipe: _Recipe, validate: bool) -> Robot:
+    """Parse, adapt, check and build a robot from its recipe."""
+    src = recipe.source
+    root = _parse(recipe.text, src)
+    has_continuous = any(j.get("type") == "continuous" for j in root.findall("joint"))
+    adapted = bool(
+        (recipe.convert_continuous and has_continuous)
+        or recipe.joints is not None
+        or recipe.lock
+        or recipe.overrides
+    )
+    values: dict[str, float] = {}
+    if not adapted:  # the text as given (resolve_robot only adds hints to the messages)
+        _check_structure(root, src, hint=recipe.convert_continuous)
+        text = recipe.text
+        model = _build_model(text, src)
+    else:
+        order = _movable_order(root, recipe.text)
+        locked = _locked_joints(recipe, order)
+        if recipe.convert_continuous:
+            _convert_continuous(root)
+        kept = [n for n in order if n not in locked]
+        _apply_overrides(root, kept, recipe.overrides, src)
+        _check_structure(root, src, locked=locked, hint=True)
+        full_text = etree.tostring(root, encoding="unicode")
+        full = _build_model(full_text, src)
+        values = _lock_values(full, locked, src)
+        if values:
+            ids = [full.getJointId(n) for n in values]
+            q_ref = pinocchio.neutral(full)
+            for n, v in values.items():
+                q_ref[full.idx_qs[full.getJointId(n)]] = v
+            text = _locked_as_fixed(root, values)
+            try:
+                model = pinocchio.buildReducedModel(full, ids, q_ref)
+            except ValueError:
+                # Pinocchio refuses to reduce when a locked joint's frame shares its name
+                # with another frame (SO-100: joint and link "gripper"); the URDF with the
+                # locked joints written as fixed ones gives the same model.
+                model = _build_model(text, src)
+        else:
+            model, text = full, full_text
+    if recipe.armature is not None:
+        model.armature = _armature(recipe.armature, model, src)
+    robot_name = recipe.name or root.get("name") or recipe.default_name
     model.name = robot_name
-    return Robot(robot_name, model, text, source)
+    robot = Robot(
+        robot_name,
+        model,
+        text,
+        src,
+        urdf_dir=recipe.urdf_dir,
+        package_dirs=recipe.package_dirs,
+        locked=values,
+        recipe=recipe,
+    )
+    if validate:
+        _validate(robot)
+    return robot
+
+
+def _movable_order(root: etree._Element, text: str) -> list[str]:
+    """Movable joint names (revolute, prismatic, continuous) in Pinocchio's velocity order."""
+    xml = [
+        j.get("name")
+        for j in root.findall("joint")
+        if j.get("type") in ("revolute", "prismatic", "continuous")
+    ]
+    try:
+        names = [str(n) for n in pinocchio.buildModelFromXML(text).names[1:]]
+    except Exception:  # the checks after the adaptation report the problem
+        return xml
+    return [n for n in names if n in xml] + [n for n in xml if n not in names]
+
+
+def _locked_joints(recipe: _Recipe, order: list[str]) -> dict[str, float | None]:
+    """Joints to lock: ``{name: value}``; ``None`` means the default value."""
+    src = recipe.source
+    known = f"the model's movable joints are {order}"
+    locked: dict[str, float | None] = {}
+    for name, value in recipe.lock:
+        if name not in order:
+            raise RobotOptionError(
+                src, "lock", f"cannot lock {name!r}: not a movable joint; {known}", name, order
+            )
+        if not math.isfinite(value):
+            raise RobotOptionError(src, "lock", f"lock value of {name!r} must be finite", value)
+        locked[name] = value
+    if recipe.joints is not None:
+        seen: set[str] = set()
+        for name in recipe.joints:
+            if name not in order:
+                raise RobotOptionError(
+                    src, "joints", f"{name!r} is not a movable joint; {known}", name, order
+                )
+            if name in seen:
+                raise RobotOptionError(src, "joints", f"{name!r} is listed twice", name, order)
+            if name in locked:
+                raise RobotOptionError(
+                    src, "joints", f"{name!r} is both kept (joints) and locked (lock)", name
+                )
+            seen.add(name)
+        for name in order:
+            if name not in seen:
+                locked.setdefault(name, None)
+    if len(locked) == len(order):
+        option = "joints" if recipe.joints is not None else "lock"
+        raise RobotOptionError(
+            src, option, f"every movable joint would be locked; keep at least one of {order}"
+        )
+    return locked
+
+
+def _convert_continuous(root: etree._Element) -> None:
+    """Continuous joints -> revolute, limits from the URDF if it gives a range, else ±π."""
+    for joint in root.findall("joint"):
+        if joint.get("type") != "continuous":
+            continue
+        joint.set("type", "revolute")
+        limit = joint.find("limit")
+        if limit is None:
+            limit = etree.SubElement(joint, "limit")
+        try:
+            lo, hi = float(limit.get("lower", "nan")), float(limit.get("upper", "nan"))
+        except ValueError:
+            lo = hi = math.nan
+        if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
+            limit.set("lower", repr(-math.pi))
+            limit.set("upper", repr(math.pi))
+
+
+def _apply_overrides(
+    root: etree._Element, kept: list[str], overrides: tuple[tuple[str, Any], ...], src: str
+) -> None:
+    joints = {j.get("name"): j for j in root.findall("joint")}
+    for field, value in overrides:
+        if field not in LIMIT_FIELDS:
+            raise RobotOptionError(src, field, f"unknown limit field; use one of {LIMIT_FIELDS}")
+        vals = [value] * len(kept) if np.isscalar(value) else list(value)
+        if len(vals) != len(kept):
+            raise RobotOptionError(
+                src,
+                field,
+                f"give one number for every joint or one per kept joint ({len(kept)}: "
+                f"{kept}), got {len(vals)}",
+                value,
+                kept,
+            )
+        for name, v in zip(kept, vals, strict=True):
+            v = float(v)
+            positive = field in ("effort", "velocity")
+            if not math.isfinite(v) or (positive and v <= 0.0):
+                need = "finite and > 0" if positive else "finite"
+                raise RobotOptionError(
+                    src, field, f"{field} of joint {name!r} must be {need}, got {v!r}", value
+                )
+            limit = joints[name].find("limit")
+            if limit is None:
+                limit = etree.SubElement(joints[name], "limit")
+            limit.set(field, repr(v))
+
+
+def _armature(value: float | tuple[float, ...], model: pinocchio.Model, src: str) -> np.ndarray:
+    names = [str(n) for n in model.names[1:]]
+    arr = np.full(model.nv, float(value)) if np.isscalar(value) else np.asarray(value, float)
+    if arr.shape != (model.nv,):
+        raise RobotOptionError(
+            src,
+            "armature",
+            f"give one number for every joint or one per kept joint ({model.nv}: {names}), "
+            f"got {arr.size}",
+            value,
+            names,
+        )
+    if not (np.all(np.isfinite(arr)) and np.all(arr >= 0.0)):
+        raise RobotOptionError(
+            src, "armature", f"armature must be finite and >= 0 [kg·m²], got {arr.tolist()}", value
+        )
+    return np.asarray(model.armature, dtype=float) + arr
+
+
+def _lock_values(
+    model: pinocchio.Model, locked: dict[str, float | None], src: str
+) -> dict[str, float]:
+    """Resolve default lock values (0 clipped into the limits) and check given ones."""
+    out = {}
+    for name, value in locked.items():
+        iq = model.idx_qs[model.getJointId(name)]
+        lo, hi = float(model.lowerPositionLimit[iq]), float(model.upperPositionLimit[iq])
+        has_range = math.isfinite(lo) and math.isfinite(hi) and lo < hi
+        if value is None:
+            value = min(max(0.0, lo), hi) if has_range else 0.0
+        elif has_range and not lo <= value <= hi:
+            raise RobotOptionError(
+                src,
+                "lock",
+                f"joint {name!r} locked at {value!r}, outside its limits [{lo!r}, {hi!r}]",
+                value,
+            )
+        out[name] = float(value)
+    return out
+
+
+def _floats(text: str | None, default: tuple[float, ...]) -> np.ndarray:
+    if text is None:
+        return np.array(default, dtype=float)
+    return np.array([float(v) for v in text.split()], dtype=float)
+
+
+def _locked_as_fixed(root: etree._Element, values: dict[str, float]) -> str:
+    """URDF text with each locked joint written as a fixed joint at its value."""
+    root = etree.fromstring(etree.tostring(root))
+    for joint in root.findall("joint"):
+        for mimic in joint.findall("mimic"):
+            joint.remove(mimic)
+        name = joint.get("name")
+        if name not in values:
+            continue
+        origin = joint.find("origin")
+        xyz = _floats(None if origin is None else origin.get("xyz"), (0.0, 0.0, 0.0))
+        rpy = _floats(None if origin is None else origin.get("rpy"), (0.0, 0.0, 0.0))
+        axis_el = joint.find("axis")
+        axis = _floats(None if axis_el is None else axis_el.get("xyz"), (1.0, 0.0, 0.0))
+        axis = axis / np.linalg.norm(axis)
+        R = pinocchio.rpy.rpyToMatrix(*rpy)
+        v = values[name]
+        if joint.get("type") == "prismatic":
+            xyz = xyz + R @ (axis * v)
+        else:
+            R = R @ pinocchio.exp3(axis * v)
+        if origin is None:
+            origin = etree.SubElement(joint, "origin")
+        origin.set("xyz", " ".join(repr(float(x)) for x in xyz))
+        origin.set("rpy", " ".join(repr(float(x)) for x in pinocchio.rpy.matrixToRpy(R)))
+        joint.set("type", "fixed")
+        for tag in ("limit", "axis", "dynamics", "safety_controller", "calibration"):
+            for el in joint.findall(tag):
+                joint.remove(el)
+    return etree.tostring(root, encoding="unicode")
+
+
+def _validate(robot: Robot) -> None:
+    """Refuse a model that fails Property 1 or 2 on a few sampled states."""
+    from toolkit.plant.validate import check_property1, check_property2
+
+    p1 = check_property1(robot, n_samples=VALIDATION_SAMPLES)
+    if not p1.passed:
+        raise RobotModelError(
+            robot.source,
+            f"Property 1 fails (Ṁ − 2C not skew-symmetric): residuals {p1.worst_quadratic:.3g} / "
+            f"{p1.worst_symmetric:.3g} above {p1.threshold:.1g}; check the inertias",
+        )
+    p2 = check_property2(robot, n_samples=VALIDATION_SAMPLES)
+    if not p2.passed:
+        raise RobotModelError(
+            robot.source,
+            f"Property 2 fails: the smallest eigenvalue of M(q) is {p2.b_lower:.3g} kg·m² "
+            "(must be > 0); every movable joint must move some mass",
+        )
+
+
+def _example_robot_data_names() -> list[str]:
+    try:
+        from example_robot_data.robots_loader import ROBOTS
+    except Exception:  # pragma: no cover - example-robot-data is a dependency
+        return []
+    return sorted(n for n, cls in ROBOTS.items() if getattr(cls, "urdf_filename", ""))
+
+
+def robot_names() -> tuple[str, ...]:
+    """Every robot name :func:`resolve_robot` offers: built-in, then example-robot-data.
+
+    Returns:
+        ``("follower_1", …, "follower_4", <example-robot-data URDF robots, sorted>)``.
+    """
+    return (*BUILTIN_ROBOTS, *_example_robot_data_names())
+
+
+def _example_robot_data(name: str) -> tuple[Path, Path] | None:
+    """``(URDF path, package root)`` of an example-robot-data robot, or ``None``."""
+    if name not in _example_robot_data_names():
+        return None
+    from example_robot_data import robots_loader
+
+    cls = robots_loader.ROBOTS[name]
+    sub = os.path.join(cls.path, cls.urdf_subpath, cls.urdf_filename)
+    try:
+        model_path = cls.model_path or robots_loader.getModelPath(sub)
+    except OSError as exc:
+        raise RobotModelError(
+            name, f"example-robot-data names it but its URDF is not installed ({exc})"
+        ) from exc
+    # URIs read package://example-robot-data/robots/...: the root is the folder of robots/
+    return (Path(model_path) / sub).resolve(), Path(model_path).resolve().parent
+
+
+def resolve_robot(
+    source: str,
+    kind: str = "robot",
+    *,
+    name: str | None = None,
+    base_dir: str | os.PathLike[str] = ".",
+    joints: Sequence[str] | None = None,
+    lock: Mapping[str, float] | None = None,
+    package_dirs: Sequence[str | os.PathLike[str]] = (),
+    effort: float | Sequence[float] | None = None,
+    velocity: float | Sequence[float] | None = None,
+    lower: float | Sequence[float] | None = None,
+    upper: float | Sequence[float] | None = None,
+    armature: float | Sequence[float] | None = None,
+    validate: bool = True,
+) -> Robot:
+    """Load a follower from a robot name, a URDF file or URDF text, and adapt it.
+
+    See the module docstring for what is adapted and checked.
+
+    Args:
+        source: A robot name (``kind="robot"``: built-in ``follower_1`` …
+            ``follower_4`` first, then example-robot-data, see
+            :func:`robot_names`), a URDF path (``kind="urdf"``, relative to
+            ``base_dir``) or URDF XML (``kind="urdf_text"``).
+        kind: ``"robot"``, ``"urdf"`` or ``"urdf_text"``.
+        name: Robot name; default the URDF's ``<robot name>``.
+        base_dir: Folder relative paths (URDF, package roots) are resolved against.
+        joints: Movable joints to keep, or ``None`` for all. The others are
+            locked (at their ``lock`` value, else 0 clipped into their limits).
+        lock: Joints to lock, with their values [rad] or [m].
+        package_dirs: Package roots for ``package://`` meshes (recorded for the
+            replay; an example-robot-data robot adds its own root).
+        effort: Effort limit override [N·m], one number or one per kept joint.
+        velocity: Velocity limit override [rad/s], idem.
+        lower: Lower position limit override [rad], idem.
+        upper: Upper position limit override [rad], idem.
+        armature: Reflected rotor inertia added to each kept joint [kg·m²], idem.
+        validate: Check Properties 1 and 2 on :data:`VALIDATION_SAMPLES` states.
+
+    Returns:
+        The checked robot; ``robot.joint_names`` are the kept joints.
+
+    Raises:
+        RobotOptionError: Unknown robot name (lists the names offered), a
+            ``joints`` or ``lock`` entry that is not a movable joint (lists the
+            model's joints), a lock value outside the limits, a bad override or
+            armature, or a package root that is not a folder. ``option`` names the option.
+        RobotModelError: The description is unusable, or fails Property 1 or 2.
+    """
+    if kind not in KINDS:
+        raise RobotOptionError(str(source), "kind", f"kind must be one of {KINDS}", kind)
+    base = Path(base_dir)
+    pkgs: list[str] = []
+    for d in package_dirs:
+        p = Path(d) if Path(d).is_absolute() else base / d
+        if not p.is_dir():
+            raise RobotOptionError(
+                str(source),
+                "package_dirs",
+                f"package root {str(d)!r} is not a folder (looked at {p}); give folders "
+                "relative to the scenario file",
+                str(d),
+            )
+        pkgs.append(str(p.resolve()))
+    urdf_dir = None
+    if kind == "robot":
+        if source in BUILTIN_ROBOTS:
+            text, label, default_name = arm_urdf_text(BUILTIN_ROBOTS[source]), TEXT_SOURCE, source
+        else:
+            found = _example_robot_data(source)
+            if found is None:
+                offered = robot_names()
+                raise RobotOptionError(
+                    str(source),
+                    "robot",
+                    f"unknown robot name; the names offered are the built-in "
+                    f"{list(BUILTIN_ROBOTS)} and the example-robot-data "
+                    f"{list(offered[len(BUILTIN_ROBOTS) :])}",
+                    source,
+                    offered,
+                )
+            path, pkg_root = found
+            label, default_name = str(path), source
+            text = _read_urdf(path, label)
+            urdf_dir = str(path.parent)
+            if str(pkg_root) not in pkgs:
+                pkgs.append(str(pkg_root))
+    elif kind == "urdf":
+        path = Path(source) if Path(source).is_absolute() else base / source
+        label, default_name = str(path), path.stem
+        text = _read_urdf(path, label)
+        urdf_dir = str(path.resolve().parent)
+    else:
+        text, label, default_name = str(source).lstrip(), TEXT_SOURCE, "robot"
+    overrides = tuple(
+        (f, v if np.isscalar(v) else tuple(v))
+        for f, v in zip(LIMIT_FIELDS, (effort, velocity, lower, upper), strict=True)
+        if v is not None
+    )
+    recipe = _Recipe(
+        text,
+        label,
+        name,
+        default_name,
+        convert_continuous=True,
+        joints=None if joints is None else tuple(str(j) for j in joints),
+        lock=tuple((str(k), float(v)) for k, v in (lock or {}).items()),
+        overrides=overrides,
+        armature=None
+        if armature is None
+        else (float(armature) if np.isscalar(armature) else tuple(float(a) for a in armature)),
+        urdf_dir=urdf_dir,
+        package_dirs=tuple(pkgs),
+    )
+    return _assemble(recipe, validate=validate)
