@@ -6,6 +6,7 @@ Commands:
     urdf      regenerate the Table-2 follower URDFs
     replay    turn a results file into a meshcat HTML replay, or serve it live
     sweep     run a parameter study or Monte Carlo sweep (process pool or Dask)
+    bench     time the step loop against its floor, a naive loop and MuJoCo
 """
 
 from __future__ import annotations
@@ -171,6 +172,31 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     return 1 if result.lost else 0
 
 
+def _cmd_bench(args: argparse.Namespace) -> int:
+    from toolkit import bench
+
+    if args.quick:
+        sizes, ur5, repeats, extras = bench.QUICK_SIZES, (), 1, False
+    else:
+        sizes, ur5, repeats, extras = bench.ARM_SIZES, bench.UR5_SIZES, 3, True
+    if args.sizes is not None:
+        sizes = bench.parse_sizes(args.sizes)
+    if args.ur5_sizes is not None:
+        ur5 = bench.parse_sizes(args.ur5_sizes)
+    result = bench.run_bench(
+        sizes,
+        ur5,
+        repeats=args.repeats or repeats,
+        horizon=args.horizon,
+        e2e=extras and not args.no_extras,
+        memory=extras and not args.no_extras,
+        say=lambda line: print(line, file=sys.stderr, flush=True),
+    )
+    print(bench.format_report(result))
+    print(f"\nwrote {bench.save_json(result, args.json)}")
+    return 0 if all(c["ok"] for c in result["checks"]) else 1
+
+
 def make_parser() -> argparse.ArgumentParser:
     """The argument parser of ``elteam``."""
     p = argparse.ArgumentParser(
@@ -247,6 +273,18 @@ def make_parser() -> argparse.ArgumentParser:
     sw.add_argument("--dry-run", action="store_true", help="print the runs' axes and count only")
     sw.add_argument("--quiet", action="store_true", help="no progress bar")
     sw.set_defaults(func=_cmd_sweep)
+
+    b = sub.add_parser("bench", help="benchmark the step loop (floor, naive loop, MuJoCo)")
+    b.add_argument("--quick", action="store_true", help="N = 4 and 16 only, 1 repeat")
+    b.add_argument("--json", default="bench.json", help="results file (default: bench.json)")
+    b.add_argument("--sizes", help="2-link team sizes, e.g. 4,16,64,256")
+    b.add_argument("--ur5-sizes", help="UR5 team sizes, e.g. 4,64 ('' for none)")
+    b.add_argument("--repeats", type=int, help="timed runs per variant (default 3; --quick 1)")
+    b.add_argument("--horizon", type=float, help="simulated seconds per run (default 2 or 1)")
+    b.add_argument(
+        "--no-extras", action="store_true", help="skip the end-to-end and peak-memory runs"
+    )
+    b.set_defaults(func=_cmd_bench)
     return p
 
 
