@@ -7,11 +7,14 @@ Each engine is warmed up first (imports, compilation) with a short sweep, then a
 timed sweep of ``--runs`` paper runs (each with its own initial-state noise) is
 run on it. Figures:
 
-* runs/min = runs / wall time of the timed sweep (first submission to last row);
-* efficiency = (runs/min on N workers) / (N x runs/min on 1 worker);
-* per-run overhead = (N x wall time - sum of the time spent inside the workers) / runs,
-  i.e. what a run costs besides its own computation (scheduling, pickling the
-  task and the result, writing its row), as a fraction of the mean in-worker time;
+* runs/min overall = runs / wall time of the timed sweep (first submission to last
+  row), and steady = the rate between the N-th and the N-th-from-last row (N
+  workers), without the start and the final drain;
+* efficiency = (steady runs/min on N workers) / (N x steady runs/min on 1 worker);
+* per-run overhead = what a run costs besides its own computation: the round trip
+  of a run submitted alone minus its time inside the worker (pickling the task and
+  the result, scheduling, transfer), plus expanding its scenario and writing and
+  fsyncing its row in the parent; also as a fraction of the in-worker time;
 * pickling: size and time of one task (scenario as plain data) with pickle and
   with cloudpickle (what Dask uses); row: time to append and fsync one CSV row.
 """
@@ -26,7 +29,18 @@ import tempfile
 import time
 from pathlib import Path
 
-from toolkit.sweep import RunTask, _Table, local_dask_cluster, parse_sweep, process_pool, run_sweep
+from toolkit.sweep import (
+    RunTask,
+    _Table,
+    local_dask_cluster,
+    parse_sweep,
+    process_pool,
+    run_sweep,
+    run_task,
+)
+
+PROBES = 8
+"""Runs submitted one at a time to probe the per-run overhead."""
 
 
 def spec(runs: int, horizon: float, name: str):
@@ -42,35 +56,58 @@ def spec(runs: int, horizon: float, name: str):
     )
 
 
-def measure(label: str, executor, workers: int, runs: int, horizon: float) -> dict:
+def measure(label: str, executor, workers: int, runs: int, horizon: float, submit) -> dict:
+    """Warm the engine up, time ``runs`` runs on it, then probe the per-run overhead.
+
+    Throughput is taken in the steady state: between the ``workers``-th and the
+    ``workers``-th-from-last row, so that neither the start nor the final drain
+    (workers idle because nothing is left to run) counts. The overhead is probed
+    with runs submitted one at a time: round trip minus the time inside the worker
+    (pickling the task and the result, scheduling, transfer), plus expanding the
+    run's scenario and writing its row, both measured in this process.
+    """
+    stamps: list[tuple[float, dict]] = []
     with tempfile.TemporaryDirectory() as tmp:
         run_sweep(
             spec(2 * workers, 0.2, "warmup"), Path(tmp) / "w", executor=executor, figures=False
         )
         res = run_sweep(
-            spec(runs, horizon, "timed"), Path(tmp) / "t", executor=executor, figures=False
+            spec(runs, horizon, "timed"),
+            Path(tmp) / "t",
+            executor=executor,
+            figures=False,
+            on_row=lambda row: stamps.append((time.perf_counter(), row)),
         )
-        from toolkit.sweep import read_table
-
-        rows = read_table(res.table)
-    worker = sum(r["worker_time"] for r in rows)
-    loop = sum(r["wall_time"] for r in rows)
-    n = len(rows)
-    over = (workers * res.elapsed - worker) / n
+    n = len(stamps)
+    worker = sum(r["worker_time"] for _, r in stamps) / n
+    loop = sum(r["wall_time"] for _, r in stamps) / n
+    mid = stamps[workers : n - workers + 1]
+    steady = (len(mid) - 1) / (mid[-1][0] - mid[0][0])  # runs/s
+    s = spec(PROBES, horizon, "probe")
+    trip = []
+    for plan in s.runs():
+        task = RunTask(plan.run_id, plan.data, s.base_dir, s.metrics)
+        t = time.perf_counter()
+        row = submit(task)
+        trip.append((time.perf_counter() - t - row["worker_time"], row["worker_time"]))
+    latency = statistics.median(x for x, _ in trip)
+    compute = statistics.median(w for _, w in trip)
     out = {
         "label": label,
         "workers": workers,
         "runs": n,
         "rate": 60 * n / res.elapsed,
-        "run_worker": worker / n,
-        "run_loop": loop / n,
-        "overhead": over,
-        "overhead_frac": over / (worker / n),
+        "steady_rate": 60 * steady,
+        "run_worker": worker,
+        "run_loop": loop,
+        "latency": latency,
+        "compute": compute,
+        "row": stamps[-1][1],
     }
     print(
-        f"{label:<22} {out['rate']:7.1f} runs/min   in-worker {out['run_worker']:.3f} s/run "
-        f"(loop {out['run_loop']:.3f} s)   overhead {over * 1e3:6.1f} ms/run "
-        f"= {100 * out['overhead_frac']:4.1f} %"
+        f"{label:<16} {out['rate']:6.1f} runs/min overall, {out['steady_rate']:6.1f} steady; "
+        f"in-worker {worker:.3f} s/run (loop {loop:.3f} s); round-trip overhead "
+        f"{latency * 1e3:5.1f} ms/run"
     )
     return out
 
@@ -93,21 +130,51 @@ def main() -> None:
         print(f"-- trial {k + 1} of {args.repeat}")
         for n in (1, 2):
             with process_pool(n) as pool:
-                r = measure(f"process pool, {n}", pool, n, args.runs, args.horizon)
+                r = measure(
+                    f"process pool, {n}",
+                    pool,
+                    n,
+                    args.runs,
+                    args.horizon,
+                    lambda t, pool=pool: pool.submit(run_task, t).result(),
+                )
             trials.setdefault(r["label"], []).append(r)
         with local_dask_cluster(2) as cluster, Client(cluster) as client:
-            r = measure("dask local, 2", client, 2, args.runs, args.horizon)
+            r = measure(
+                "dask local, 2",
+                client,
+                2,
+                args.runs,
+                args.horizon,
+                lambda t, c=client: c.submit(run_task, t, pure=False).result(),
+            )
         trials.setdefault(r["label"], []).append(r)
-    print(f"-- median over {args.repeat} trials")
+    # what the parent does per run: expand it, and write its row
+    s = spec(200, args.horizon, "expand")
+    t = time.perf_counter()
+    plans = list(s.runs())
+    expand = (time.perf_counter() - t) / len(plans)
+    with tempfile.TemporaryDirectory() as tmp:
+        table = _Table(Path(tmp) / "runs.csv", s.columns)
+        row = trials["process pool, 1"][0]["row"]
+        t = time.perf_counter()
+        for _ in range(200):
+            table.write(row)
+        table.close()
+        write = (time.perf_counter() - t) / 200
+    print(
+        f"-- median over {args.repeat} trials; parent per run: expand {expand * 1e3:.2f} ms, "
+        f"row write + fsync {write * 1e3:.2f} ms"
+    )
     best = {}
     for label, rs in trials.items():
-        rate = statistics.median(r["rate"] for r in rs)
-        frac = statistics.median(r["overhead_frac"] for r in rs)
-        over = statistics.median(r["overhead"] for r in rs)
+        rate = statistics.median(r["steady_rate"] for r in rs)
+        over = statistics.median(r["latency"] for r in rs) + expand + write
+        compute = statistics.median(r["compute"] for r in rs)
         best[label] = (rs[0]["workers"], rate)
         print(
-            f"{label:<22} {rate:7.1f} runs/min   overhead {over * 1e3:6.1f} ms/run "
-            f"= {100 * frac:4.1f} % of a run's in-worker time"
+            f"{label:<16} {rate:6.1f} runs/min (steady)   overhead {over * 1e3:5.1f} ms/run "
+            f"= {100 * over / compute:4.2f} % of a run's in-worker time ({compute:.3f} s)"
         )
     one = best["process pool, 1"][1]
     for label, (n, rate) in best.items():
@@ -124,14 +191,6 @@ def main() -> None:
             blob = dumps(task)
         dt = (time.perf_counter() - t) / 1000
         print(f"task {name:<11}: {len(blob)} bytes, {dt * 1e6:.0f} us (dumps)")
-    with tempfile.TemporaryDirectory() as tmp:
-        cols = [f"c{i}" for i in range(22)]
-        table = _Table(Path(tmp) / "runs.csv", cols)
-        t = time.perf_counter()
-        for k in range(200):
-            table.write({c: k * 0.123456789 for c in cols})
-        table.close()
-        print(f"row write + fsync : {(time.perf_counter() - t) / 200 * 1e3:.2f} ms")
 
 
 if __name__ == "__main__":

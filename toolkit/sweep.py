@@ -951,6 +951,7 @@ class _DaskEngine(_Engine):
         self.client, self.cluster, self.own = client, cluster, own
         self._checked = 0.0
         self.workers = 1
+        self.token = os.urandom(4).hex()
         self.capacity()
         self.name = f"dask {client.scheduler.address} ({self.workers} threads)"
 
@@ -962,7 +963,8 @@ class _DaskEngine(_Engine):
         return 2 * self.workers + 2
 
     def submit(self, task):
-        return self.client.submit(run_task, task, key=f"elteam-run-{task.run_id}", pure=False)
+        key = f"elteam-run-{task.run_id}-{self.token}"  # unique even if a client is reused
+        return self.client.submit(run_task, task, key=key, pure=False)
 
     def wait_any(self, futures):
         from distributed import wait
