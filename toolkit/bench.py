@@ -272,6 +272,25 @@ def _vec(v: Sequence[float]) -> str:
     return " ".join(_f(x) for x in v)
 
 
+def _quat_wxyz(R: np.ndarray) -> list[float]:
+    """Unit quaternion ``(w, x, y, z)`` of a rotation matrix (Shepperd's method)."""
+    R = np.asarray(R, dtype=float)
+    t = np.trace(R)
+    if t > 0.0:
+        s = 2.0 * math.sqrt(1.0 + t)
+        q = [0.25 * s, (R[2, 1] - R[1, 2]) / s, (R[0, 2] - R[2, 0]) / s, (R[1, 0] - R[0, 1]) / s]
+    else:
+        i = int(np.argmax(np.diag(R)))
+        j, k = (i + 1) % 3, (i + 2) % 3
+        s = 2.0 * math.sqrt(1.0 + R[i, i] - R[j, j] - R[k, k])
+        q = [0.0, 0.0, 0.0, 0.0]
+        q[0] = (R[k, j] - R[j, k]) / s
+        q[1 + i] = 0.25 * s
+        q[1 + j] = (R[j, i] + R[i, j]) / s
+        q[1 + k] = (R[k, i] + R[i, k]) / s
+    return q
+
+
 def _mjcf(bodies: str, actuators: str, h: float, gravity: float) -> str:
     return (
         '<mujoco model="team">\n'
@@ -314,16 +333,11 @@ def mjcf_from_arm_parameters(
     Returns:
         The MJCF text.
     """
-    import pinocchio
-
     out = []
     c = 0
     for a, T in zip(arms, placements, strict=True):
         T = np.asarray(T, dtype=float)
-        quat = pinocchio.Quaternion(T[:3, :3])
-        out.append(
-            f'    <body pos="{_vec(T[:3, 3])}" quat="{_vec([quat.w, quat.x, quat.y, quat.z])}">\n'
-        )
+        out.append(f'    <body pos="{_vec(T[:3, 3])}" quat="{_vec(_quat_wxyz(T[:3, :3]))}">\n')
         depth = 0
         for i in range(a.n_links):
             m, J, w = a.masses[i], a.inertias[i], a.link_width
@@ -371,8 +385,6 @@ def mjcf_from_pinocchio(model, h: float) -> str:
     Raises:
         ValueError: for a joint type MuJoCo has no 1-dof equivalent of here.
     """
-    import pinocchio
-
     children: dict[int, list[int]] = {}
     for j in range(1, model.njoints):
         children.setdefault(int(model.parents[j]), []).append(j)
@@ -389,7 +401,6 @@ def mjcf_from_pinocchio(model, h: float) -> str:
             raise ValueError(f"joint {model.names[j]} of type {kind} has no MJCF equivalent here")
         jtype = "slide" if "Prismatic" in kind or kind.startswith("JointModelP") else "hinge"
         M = model.jointPlacements[j]
-        quat = pinocchio.Quaternion(M.rotation)
         Y = model.inertias[j]
         inertia = np.asarray(Y.inertia)
         c = int(jm.idx_v)
@@ -397,7 +408,7 @@ def mjcf_from_pinocchio(model, h: float) -> str:
         arm = f' armature="{_f(armature[c])}"' if armature[c] else ""
         text = (
             f'{pad}<body pos="{_vec(M.translation)}" '
-            f'quat="{_vec([quat.w, quat.x, quat.y, quat.z])}">\n'
+            f'quat="{_vec(_quat_wxyz(M.rotation))}">\n'
             f'{pad}  <joint name="j{c}" type="{jtype}" axis="{_vec(axis)}"{arm}/>\n'
             f'{pad}  <inertial pos="{_vec(Y.lever)}" mass="{_f(Y.mass)}" fullinertia="'
             f'{_vec(inertia[[0, 1, 2, 0, 0, 1], [0, 1, 2, 1, 2, 2]])}"/>\n'
@@ -594,12 +605,14 @@ class _Arm:
     F: np.ndarray
     envelope: Any
     effort: np.ndarray
+    aba: Callable
     model: Any
     data: Any
 
 
 def _arms(loop) -> list[_Arm]:
-    import pinocchio
+    """One single-arm plant per follower (same gravity and disturbance), and its law."""
+    from toolkit.plant.team import TeamPlant
 
     sc, plant = loop.scenario, loop.plant
     law_of = {}
@@ -608,8 +621,8 @@ def _arms(loop) -> list[_Arm]:
             law_of[int(i)] = g.law
     arms = []
     for i, robot in enumerate(plant.robots):
-        model = pinocchio.Model(robot.model)
-        model.gravity = pinocchio.Motion(np.array([0.0, 0.0, -plant.gravity]), np.zeros(3))
+        own = TeamPlant([robot], gravity=plant.gravity, disturbance=plant.disturbance)
+        aba, model, data, _ = own.forward_dynamics_call()
         a, b = int(loop.offsets[i]), int(loop.offsets[i + 1])
         arms.append(
             _Arm(
@@ -619,8 +632,9 @@ def _arms(loop) -> list[_Arm]:
                 sc.output_map(i),
                 loop.envelope.take(np.arange(a, b)),
                 np.array(robot.limits.effort, dtype=float),
+                aba,
                 model,
-                model.createData(),
+                data,
             )
         )
     return arms
@@ -632,8 +646,6 @@ def run_naive(loop, n_steps: int) -> Outcome:
     Same mathematics as :func:`~toolkit.sim.loop.simulate` (the law at every RK4
     stage, the observer read at stage times), so the final state agrees to round-off.
     """
-    import pinocchio
-
     sc, plant = loop.scenario, loop.plant
     h = sc.sim.step
     scale = plant.forward_dynamics_call()[3]
@@ -642,7 +654,6 @@ def run_naive(loop, n_steps: int) -> Outcome:
     qd = [np.array(sc.followers[a.index].qd0, dtype=float) for a in arms]
     W = [np.zeros((a.law.network.nodes, a.law.p)) for a in arms]
     observer = _SteppedObserver(loop)
-    aba = pinocchio.aba
 
     def rhs(a: _Arm, t, est, q_, qd_, W_):
         ref = a.F @ est[a.index, :3].T  # (p, 3): q_r, q_r', q_r''
@@ -654,7 +665,7 @@ def run_naive(loop, n_steps: int) -> Outcome:
             W_[None],
         )
         tau = np.clip(out.tau[0], -a.effort, a.effort) * scale
-        return np.array(aba(a.model, a.data, q_, qd_, tau)), out.W_dot[0]
+        return np.array(a.aba(a.model, a.data, q_, qd_, tau)), out.W_dot[0]
 
     t0 = time.perf_counter()
     for k in range(n_steps):
