@@ -520,7 +520,7 @@ def _steps(sc: Scenario) -> int:
     return sc.sim.n_steps
 
 
-def run_toolkit(sc: Scenario) -> tuple[Outcome, np.ndarray]:
+def run_toolkit(sc: Scenario, loop=None) -> tuple[Outcome, np.ndarray]:
     """The toolkit's :func:`~toolkit.sim.loop.simulate`.
 
     Returns:
@@ -532,7 +532,7 @@ def run_toolkit(sc: Scenario) -> tuple[Outcome, np.ndarray]:
     from toolkit.sim.loop import simulate
 
     t0 = time.perf_counter()
-    rec = simulate(sc)
+    rec = simulate(sc, loop=loop)
     total = time.perf_counter() - t0
     if rec.meta["status"] != "complete":
         raise RuntimeError(
@@ -882,58 +882,49 @@ def _run_team(
     :class:`~toolkit.sim.loop.ClosedLoop` (a 256-arm merged Pinocchio model's
     ``Data`` alone takes about 8 GiB and 20 s to create).
     """
-    import toolkit.sim.loop as sim_loop
+    from toolkit.sim.loop import build
 
     every = sc.sim.record_every
     n, h, n_steps = len(sc.followers), sc.sim.step, _steps(sc)
     naive_steps = max(every, min(n_steps, naive_budget // n) // every * every)
-    original = sim_loop.build
-    built: list = []
-
-    def build_once(scenario: Scenario):
-        if not built:
-            built.append(original(scenario))
-        return built[0]
+    t0 = time.perf_counter()
+    loop = build(sc)
+    build_time = time.perf_counter() - t0
 
     rows: dict[str, Row] = {}
     info: dict[str, Any] = {"team": team, "n": n, "scenario": sc.name}
     dev: dict[str, list[float]] = {v: [] for v in VARIANTS}
     mj = None
     finals: dict[str, np.ndarray] = {}
-    sim_loop.build = build_once
-    try:
-        for r in range(repeats):
-            say(f"  {sc.name}: repeat {r + 1}/{repeats}")
-            out, q_ref = run_toolkit(sc)
-            if r == 0:
-                loop = built[0]
-                nv = loop.plant.nv
-                info["nv"] = nv
-                rows = {v: Row(team, n, nv, v, n_steps, h) for v in VARIANTS}
-                rows[NAIVE].steps = naive_steps
-                rows[NAIVE].tolerance = NAIVE_TOL
-                if with_mujoco:
-                    mj, how = mujoco_model(loop)
-                    info["mujoco_model"] = how
-                    info["mujoco_model_error"] = mujoco_model_error(loop, mj)
-                    for v in (MJ_NUMPY, MJ_COMPILED):
-                        rows[v].tolerance = MUJOCO_TOL
-            rows[TOOLKIT].walls.append(out.wall)
-            rows[TOOLKIT].totals.append(out.total)
-            rows[FLOOR].walls.append(run_floor(loop, n_steps).wall)
-            out = run_naive(loop, naive_steps)
-            rows[NAIVE].walls.append(out.wall)
-            dev[NAIVE].append(float(np.max(np.abs(out.q - q_ref[naive_steps // every]))))
-            if mj is not None:
-                for v, fn in ((MJ_NUMPY, run_mujoco_numpy), (MJ_COMPILED, run_mujoco_compiled)):
-                    out = fn(loop, mj, n_steps)
-                    rows[v].walls.append(out.wall)
-                    dev[v].append(float(np.max(np.abs(out.q - q_ref[-1]))))
-                    finals[v] = out.q
-                rows[MJ_FLOOR].walls.append(run_mujoco_floor(loop, mj, n_steps).wall)
-    finally:
-        sim_loop.build = original
-        built.clear()
+    for r in range(repeats):
+        say(f"  {sc.name}: repeat {r + 1}/{repeats}")
+        out, q_ref = run_toolkit(sc, loop)
+        if r == 0:
+            out = Outcome(out.wall, out.steps, out.q, out.total + build_time)
+            nv = loop.plant.nv
+            info["nv"] = nv
+            rows = {v: Row(team, n, nv, v, n_steps, h) for v in VARIANTS}
+            rows[NAIVE].steps = naive_steps
+            rows[NAIVE].tolerance = NAIVE_TOL
+            if with_mujoco:
+                mj, how = mujoco_model(loop)
+                info["mujoco_model"] = how
+                info["mujoco_model_error"] = mujoco_model_error(loop, mj)
+                for v in (MJ_NUMPY, MJ_COMPILED):
+                    rows[v].tolerance = MUJOCO_TOL
+        rows[TOOLKIT].walls.append(out.wall)
+        rows[TOOLKIT].totals.append(out.total)
+        rows[FLOOR].walls.append(run_floor(loop, n_steps).wall)
+        out = run_naive(loop, naive_steps)
+        rows[NAIVE].walls.append(out.wall)
+        dev[NAIVE].append(float(np.max(np.abs(out.q - q_ref[naive_steps // every]))))
+        if mj is not None:
+            for v, fn in ((MJ_NUMPY, run_mujoco_numpy), (MJ_COMPILED, run_mujoco_compiled)):
+                out = fn(loop, mj, n_steps)
+                rows[v].walls.append(out.wall)
+                dev[v].append(float(np.max(np.abs(out.q - q_ref[-1]))))
+                finals[v] = out.q
+            rows[MJ_FLOOR].walls.append(run_mujoco_floor(loop, mj, n_steps).wall)
     for v in VARIANTS:
         if dev[v]:
             rows[v].deviation = max(dev[v])

@@ -56,11 +56,22 @@ def _apply_levels(stack_T: np.ndarray, x: np.ndarray) -> np.ndarray:
     return (x.reshape(-1, m) @ stack_T).reshape(*x.shape[:-1], LEVELS, m)
 
 
-def _scatter(weights: np.ndarray, packets: np.ndarray) -> np.ndarray:
-    """``sum_e weights[n, e] packets[..., e, :, :]``. (..., E, L, m) -> (..., n, L, m)."""
+def _scatter(weights, packets: np.ndarray) -> np.ndarray:
+    """``sum_e weights[n, e] packets[..., e, :, :]``. (..., E, L, m) -> (..., n, L, m).
+
+    ``weights`` is a dense array, or a scipy sparse matrix for large teams.
+    """
     lead, (E, L, m) = packets.shape[:-3], packets.shape[-3:]
-    flat = packets.reshape(*lead, E, L * m)
-    return np.matmul(weights, flat).reshape(*lead, weights.shape[0], L, m)
+    if isinstance(weights, np.ndarray):
+        flat = packets.reshape(*lead, E, L * m)
+        return np.matmul(weights, flat).reshape(*lead, weights.shape[0], L, m)
+    front = np.moveaxis(packets, -3, 0).reshape(E, -1)
+    out = np.asarray(weights @ front).reshape(weights.shape[0], *lead, L, m)
+    return np.moveaxis(out, 0, -3)
+
+
+SPARSE_FROM = 32
+"""Teams of at least this many followers scatter packets with sparse matrices."""
 
 
 class DistributedObserver:
@@ -127,6 +138,11 @@ class DistributedObserver:
         self._advance_f_T = np.ascontiguousarray(self._advance_f.transpose(0, 2, 1))
         self._leader_map_T = np.ascontiguousarray(self._leader_map.transpose(0, 2, 1))
         self._has_zero_delay = bool(np.any(a0))
+        if n >= SPARSE_FROM:
+            import scipy.sparse
+
+            self._scatter_f = scipy.sparse.csr_matrix(self._scatter_f)
+            self._scatter_l = scipy.sparse.csr_matrix(self._scatter_l)
 
     def propagator(self, dt: float) -> np.ndarray:
         """Exact transition of ``xi`` over ``dt`` [s]: ``e^{(S - I) dt}``. Shape (m, m)."""

@@ -27,6 +27,8 @@ from toolkit.plant.robot import Robot
 
 __all__ = ["TeamPlant", "line_placements"]
 
+#: Largest joint count of one merged model used for forward dynamics.
+CHUNK_NV = 64
 #: Separator between robot name and joint/frame name in the merged model.
 NAME_SEPARATOR = "/"
 
@@ -175,7 +177,23 @@ class TeamPlant:
         self._disturbance = disturbance
         self._tau_scale = 1.0 / (1.0 - disturbance)
         self._model, self._slices = _merge(robots, placements, gravity)
-        self._data = self._model.createData()
+        self._full_data = None
+        # forward dynamics runs on chunks of at most CHUNK_NV joints: Pinocchio's Data
+        # grows much faster than linearly with nv (8 GiB at 512 joints), aba does not
+        self._chunks = []
+        start = 0
+        while start < len(robots):
+            stop, nv = start, 0
+            while stop < len(robots) and (stop == start or nv + robots[stop].nv <= CHUNK_NV):
+                nv += robots[stop].nv
+                stop += 1
+            if start == 0 and stop == len(robots):
+                model = self._model
+            else:
+                model, _ = _merge(robots[start:stop], placements[start:stop], gravity)
+            first = self._slices[start].start
+            self._chunks.append((model, model.createData(), slice(first, first + nv)))
+            start = stop
         m = self._model
         self._lower = _readonly(m.lowerPositionLimit)
         self._upper = _readonly(m.upperPositionLimit)
@@ -308,17 +326,49 @@ class TeamPlant:
         """
         if self._tau_scale != 1.0:
             tau = tau * self._tau_scale
-        return pinocchio.aba(self._model, self._data, q, qd, tau)
+        if len(self._chunks) == 1:
+            model, data, _ = self._chunks[0]
+            return pinocchio.aba(model, data, q, qd, tau)
+        out = np.empty(self.nv)
+        for model, data, sl in self._chunks:
+            out[sl] = pinocchio.aba(model, data, q[sl], qd[sl], tau[sl])
+        return out
 
     def forward_dynamics_call(self):
         """The bare forward-dynamics call for a hot loop.
 
         Returns:
-            ``(aba, model, data, tau_scale)``: ``aba(model, data, q, qd, tau_scale * tau)``
-            equals :meth:`acceleration` ``(q, qd, tau)``. The returned array is owned by
-            ``data`` and overwritten by the next call.
+            ``(aba, model, data, tau_scale)`` for a single-chunk team, where
+            ``aba(model, data, q, qd, tau_scale * tau)`` equals :meth:`acceleration`
+            ``(q, qd, tau)`` (the returned array is owned by ``data`` and overwritten
+            by the next call); for a team split into several chunks, ``aba`` is a
+            function of the same signature that ignores ``model`` and ``data``.
         """
-        return pinocchio.aba, self._model, self._data, self._tau_scale
+        if len(self._chunks) == 1:
+            model, data, _ = self._chunks[0]
+            return pinocchio.aba, model, data, self._tau_scale
+        chunks = [(m, d, sl) for m, d, sl in self._chunks]
+        out = np.empty(self.nv)
+        aba = pinocchio.aba
+
+        def chunked(_model, _data, q, qd, tau):
+            for model, data, sl in chunks:
+                out[sl] = aba(model, data, q[sl], qd[sl], tau[sl])
+            return out
+
+        return chunked, None, None, self._tau_scale
+
+    @property
+    def _data(self):
+        """Data of the whole merged model, created on first use (it is large for big teams)."""
+        if self._full_data is None:
+            self._full_data = self._model.createData()
+        return self._full_data
+
+    @property
+    def n_chunks(self) -> int:
+        """Number of merged models the forward dynamics is split into."""
+        return len(self._chunks)
 
     def disturbance_torque(self, tau: np.ndarray) -> np.ndarray:
         """The paper's disturbance w for an applied torque τ.

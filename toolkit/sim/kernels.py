@@ -64,7 +64,7 @@ class StageBuffers:
         nv = packed.K2.size
         n, l_max, d_max = packed.centers.shape
         m = 2 * nv + packed.n_weights
-        size = 6 * m + nv + 6 * nv + d_max + l_max + 3 * nv
+        size = 6 * m + nv + 6 * nv + d_max + l_max + 3 * nv + n
         self.work = np.zeros(size)
         self.fparams = np.concatenate(
             [
@@ -144,6 +144,7 @@ def stage(which, work, fparams, iparams, qdd, RE, s, rec, row):
     xs = work[w : w + nv]
     drs = work[w + nv : w + 2 * nv]
     sat_time = work[w + 2 * nv : w + 3 * nv]
+    sig_wn = work[w + 3 * nv : w + 3 * nv + n]
 
     slot = 0
     if which == COMBINE:
@@ -155,6 +156,11 @@ def stage(which, work, fparams, iparams, qdd, RE, s, rec, row):
         for c in range(2 * nv):
             if not np.isfinite(X[c]):
                 return -2 - (c % nv)
+        for i in range(n):  # the weights, reported on the follower's first joint
+            w0 = 2 * nv + layout[i, 3]
+            for k in range(layout[i, 1] * layout[i, 2]):
+                if not np.isfinite(X[w0 + k]):
+                    return -2 - layout[i, 0]
         for i in range(m):
             Xs[i] = X[i]
     elif which == START:
@@ -194,6 +200,18 @@ def stage(which, work, fparams, iparams, qdd, RE, s, rec, row):
     )
     if code >= 0:
         return code
+    if slot == 0:  # nothing non-finite reaches a record row
+        for c in range(nv):
+            if not np.isfinite(sig[3, c]):
+                return -2 - c
+        for i in range(n):
+            w0 = layout[i, 3]
+            acc = 0.0
+            for k in range(layout[i, 1] * layout[i, 2]):
+                acc += W[w0 + k] * W[w0 + k]
+            if not np.isfinite(acc):
+                return -2 - layout[i, 0]
+            sig_wn[i] = np.sqrt(acc)
     for c in range(nv):
         K[slot, c] = qd[c]
         t = sig[3, c]
@@ -219,12 +237,7 @@ def stage(which, work, fparams, iparams, qdd, RE, s, rec, row):
             r[9 * nv + c] = REs[KA, c]
             r[10 * nv + c] = REs[KB, c]
         for i in range(n):
-            w0 = layout[i, 3]
-            size = layout[i, 1] * layout[i, 2]
-            acc = 0.0
-            for k in range(size):
-                acc += W[w0 + k] * W[w0 + k]
-            r[N_PER_JOINT * nv + i] = np.sqrt(acc)
+            r[N_PER_JOINT * nv + i] = sig_wn[i]
     if slot == 0 and which == COMBINE:
         for c in range(nv):
             if abs(sig[3, c]) > effort[c]:

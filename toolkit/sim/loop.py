@@ -172,6 +172,7 @@ class _Group:
     F: np.ndarray  # output maps, shape (g, p, m)
     law: ControlLaw
     envelope: ErrorEnvelope | OutputBounds
+    F_T: np.ndarray | None = None  # F transposed, shape (g, m, p)
 
 
 @dataclass
@@ -354,12 +355,9 @@ class _ReferenceStream:
             sl = slice(loop.offsets[i], loop.offsets[i + 1])
             self.F_flat[sl] = sc.output_map(i)
             self.owner[sl] = i
-        # q_r = G eta_flat: block matrix with F_i in the columns of follower i's eta
-        G = np.zeros((nv, n * m))
-        for c in range(nv):
-            i = self.owner[c]
-            G[c, i * m : (i + 1) * m] = self.F_flat[c]
-        self.G_T = np.ascontiguousarray(G.T)
+        self.nv = nv
+        for g in loop.groups:
+            g.F_T = np.ascontiguousarray(g.F.transpose(0, 2, 1))  # (g, m, p)
         self.k0 = 0
         first = obs.estimate(
             self.xi, self.channel.read_at(np.zeros(1))[0], obs.leader_packets(self.v)
@@ -383,7 +381,10 @@ class _ReferenceStream:
         v = (self.E_leader[:S].reshape(S * m, m) @ self.v).reshape(S, m)
         est = self.obs.estimate(xi, self.channel.read_at(u), self.obs.leader_packets(v))
         self.channel.push_many(k0, est[0::2])
-        ref = est[:, :, :3, :].transpose(0, 2, 1, 3).reshape(S, 3, n * m) @ self.G_T  # (S, 3, nv)
+        ref = np.empty((S, 3, self.nv))
+        for g in self.loop.groups:  # q_r^(k) = F_i eta_i^(k), per joint-count group
+            r = np.matmul(est[:, g.members, :3, :], g.F_T[None])  # (S, g, 3, p)
+            ref[:, :, g.joints] = r.transpose(0, 2, 1, 3)
         t = (u * self.h)[:, None]
         env = self.loop.envelope.evaluate(t, ref[:, 0], ref[:, 1], ref[:, 2])
         RE = np.concatenate([ref, np.stack(env, axis=1)], axis=1)
@@ -409,6 +410,7 @@ def simulate(
     *,
     progress: bool = False,
     callback: Callable[[float, np.ndarray], None] | None = None,
+    loop: ClosedLoop | None = None,
 ) -> Record:
     """Run a scenario's closed loop to its horizon, or until a fault or Ctrl-C.
 
@@ -419,13 +421,18 @@ def simulate(
         callback: Called as ``callback(t, q)`` once per computed block of steps (at
             most every 0.5 s of simulated time) with the latest recorded sample,
             e.g. for a live viewer; ``q`` has shape (nv,).
+        loop: The assembled closed loop of ``scenario``, from :func:`build`, to reuse
+            a plant across runs (e.g. repeated benchmark runs of a large team).
 
     Returns:
         The record. Its ``meta["status"]`` is ``"complete"``, ``"fault"`` (with
         ``meta["fault"]`` saying when, which follower, which joint and what) or
         ``"interrupted"`` (Ctrl-C or SIGTERM); the signals up to the stop are kept.
     """
-    loop = build(scenario)
+    if loop is None:
+        loop = build(scenario)
+    elif loop.scenario != scenario:
+        raise ValueError("simulate: `loop` was built from another scenario; call build(scenario)")
     sc = loop.scenario
     plant = loop.plant
     h = sc.sim.step
