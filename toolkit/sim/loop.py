@@ -374,7 +374,7 @@ class _ReferenceStream:
         """
         B = min(self.block, n_steps - self.k0)
         S = 2 * B + 1
-        n, m = self.obs.n, self.obs.m
+        m = self.obs.m
         k0 = self.k0
         u = k0 + 0.5 * np.arange(S)
         xi = np.matmul(self.E_obs[:S], self.xi.T).transpose(0, 2, 1)
