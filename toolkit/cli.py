@@ -60,9 +60,14 @@ def _cmd_run(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
     interrupted = [r for r in summary.runs if r.metrics.status == "interrupted"]
-    if interrupted:
+    if interrupted or summary.interrupted:
         print(
-            f"interrupted: {', '.join(r.label for r in interrupted)} (partial records kept)",
+            f"interrupted by {summary.interrupted or 'a signal'}: "
+            + (
+                f"{', '.join(r.label for r in interrupted)} (partial records kept)"
+                if interrupted
+                else "written files kept, remaining runs skipped"
+            ),
             file=sys.stderr,
         )
         return 130

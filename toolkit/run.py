@@ -7,17 +7,29 @@ For each law (and, if asked, with and without observer delay compensation)
 * ``<name>_<law>[_comp]/``: the figures, and ``replay.html`` (meshcat);
 
 and once for the whole run ``metrics.json`` and ``report.md``.
+
+Every file is written to a temporary name and renamed into place, so it is
+either complete or absent. SIGINT (Ctrl-C) and SIGTERM stop the runs without
+tearing anything: while a run steps, :func:`~toolkit.sim.loop.simulate` ends it
+with a partial record (``status = "interrupted"``); at any other moment (a run
+being built, files being written) the signal is held until the file at hand is
+complete, then passed on to the run's stepping loop, or ends the runs. A second
+signal stops at once (files still complete or absent).
 """
 
 from __future__ import annotations
 
 import json
+import math
 import os
+import signal
 import tempfile
+import threading
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
+from toolkit.errors import ScenarioError
 from toolkit.scenario import Scenario
 from toolkit.sim.loop import simulate
 from toolkit.sim.metrics import Metrics, compute_metrics, format_metrics
@@ -55,11 +67,14 @@ class RunSummary:
         runs: One entry per (law, compensation).
         metrics_path: ``metrics.json``.
         report_path: ``report.md``.
+        interrupted: ``"SIGINT"`` or ``"SIGTERM"`` when a signal stopped the runs
+            (the remaining runs were skipped), else ``None``.
     """
 
     runs: tuple[RunOutput, ...]
     metrics_path: Path
     report_path: Path
+    interrupted: str | None = None
 
     @property
     def ok(self) -> bool:
@@ -68,10 +83,91 @@ class RunSummary:
 
 
 def _write_text(path: Path, text: str) -> None:
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    with os.fdopen(fd, "w", encoding="utf-8") as fh:
-        fh.write(text)
-    os.replace(tmp, path)
+    """Write ``text`` atomically: complete or absent, no temporary file left behind."""
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            fh.write(text)
+            fh.flush()
+            os.fsync(fh.fileno())
+        mask = os.umask(0)
+        os.umask(mask)
+        os.chmod(tmp, 0o666 & ~mask)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def _json_safe(value):
+    """``value`` with every non-finite float as ``None`` (strict JSON has no NaN)."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, dict):
+        return {k: _json_safe(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_json_safe(v) for v in value]
+    return value
+
+
+def _checked_label(name: str) -> str:
+    """The scenario name, refused unless it is a plain file name.
+
+    Output files are named after it, so it must not lead out of the output folder.
+    """
+    bad = (
+        not name
+        or len(name) > 100
+        or name.startswith(".")
+        or any(c in name for c in "/\\\0")
+        or any(ord(c) < 32 for c in name)
+    )
+    if bad:
+        raise ScenarioError(
+            "name",
+            "must be a plain file name (no '/', '\\', leading '.', control characters; "
+            "at most 100 characters), since output files are named after it",
+            name,
+        )
+    return name
+
+
+class _HeldSignals:
+    """SIGINT and SIGTERM outside a run's stepping loop: noted, acted on when safe.
+
+    ``simulate`` installs its own handlers while it steps; this one is active
+    around it (building a run, writing its files, metrics and report). The first
+    signal is only noted: :meth:`forward` passes it on to the stepping loop of the
+    current run, and :func:`run_scenario` skips the remaining work. A second
+    signal raises :class:`KeyboardInterrupt` at once.
+    """
+
+    def __init__(self) -> None:
+        self.requested: str | None = None
+        self.forwarded = False
+        self._old: dict[int, object] = {}
+
+    def _handler(self, signum, frame) -> None:
+        again = self.requested is not None
+        self.requested = signal.Signals(signum).name
+        if again:
+            raise KeyboardInterrupt(self.requested)
+
+    def __enter__(self) -> _HeldSignals:
+        if threading.current_thread() is threading.main_thread():
+            for s in (signal.SIGINT, signal.SIGTERM):
+                self._old[s] = signal.signal(s, self._handler)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        for s, old in self._old.items():
+            signal.signal(s, old)
+
+    def forward(self) -> None:
+        """Re-raise a held signal once, from inside ``simulate``'s stepping loop."""
+        if self.requested is not None and not self.forwarded:
+            self.forwarded = True
+            signal.raise_signal(signal.Signals[self.requested])
 
 
 def variants(
@@ -118,53 +214,68 @@ def run_scenario(
         log: Called with one line per written output.
     """
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
     say = log or (lambda _line: None)
-    runs = []
-    for law, comp in variants(scenario, laws, compensation):
-        sc = scenario.with_run(law=law, compensate=comp)
-        label = f"{sc.name}_{law}" + ("_comp" if comp else "")
-        record = simulate(sc, progress=progress, callback=callback)
-        record_path = record.save(out / f"{label}.npz")
-        folder = out / label
-        folder.mkdir(exist_ok=True)
-        files = [record_path]
-        if figures:
-            from toolkit.viz.figures import write_figures
+    pairs = variants(scenario, laws, compensation)
+    _checked_label(scenario.name)
+    out.mkdir(parents=True, exist_ok=True)
+    runs: list[RunOutput] = []
+    with _HeldSignals() as held:
 
-            files += write_figures(record, folder)
-        if replay:
-            files += _write_replay(record, folder / "replay.html")
-        metrics = compute_metrics(record)
-        runs.append(
-            RunOutput(label, record_path, folder, metrics, record.meta["fault"], tuple(files))
-        )
-        status = record.meta["status"]
-        say(f"{label}: {status} in {record.meta['wall_time']:.1f} s -> {record_path}")
-        fault = record.meta["fault"]
-        if fault:
-            say(f"  fault: {fault['message']} at t = {fault['time']:.3f} s")
-        for f in record.meta.get("faults", []):
-            if f is not fault and f != fault:
-                say(f"  fault (continued): {f['message']} at t = {f['time']:.3f} s")
-        if status == "interrupted":
-            say(
-                f"  interrupted by {record.meta['interrupted_by']}: partial record kept, "
-                "remaining runs skipped"
+        def step_callback(t, q):
+            held.forward()  # a signal that came while the run was being built
+            if callback is not None:
+                callback(t, q)
+
+        for law, comp in pairs:
+            if held.requested:
+                break
+            sc = scenario.with_run(law=law, compensate=comp)
+            label = f"{sc.name}_{law}" + ("_comp" if comp else "")
+            held.forwarded = False
+            record = simulate(sc, progress=progress, callback=step_callback)
+            record_path = record.save(out / f"{label}.npz")
+            folder = out / label
+            folder.mkdir(exist_ok=True)
+            files = [record_path]
+            if figures and not held.requested:
+                from toolkit.viz.figures import write_figures
+
+                files += write_figures(record, folder)
+            if replay and not held.requested:
+                files += _write_replay(record, folder / "replay.html")
+            metrics = compute_metrics(record)
+            runs.append(
+                RunOutput(label, record_path, folder, metrics, record.meta["fault"], tuple(files))
             )
-            break
-    metrics_path = out / "metrics.json"
-    _write_text(
-        metrics_path,
-        json.dumps(
-            {r.label: {**r.metrics.to_dict(), "fault": r.fault} for r in runs},
-            indent=2,
-            allow_nan=True,
-        ),
-    )
-    report_path = out / "report.md"
-    _write_text(report_path, _report(scenario, runs))
-    return RunSummary(tuple(runs), metrics_path, report_path)
+            status = record.meta["status"]
+            say(f"{label}: {status} in {record.meta['wall_time']:.1f} s -> {record_path}")
+            fault = record.meta["fault"]
+            if fault:
+                say(f"  fault: {fault['message']} at t = {fault['time']:.3f} s")
+            for f in record.meta.get("faults", []):
+                if f is not fault and f != fault:
+                    say(f"  fault (continued): {f['message']} at t = {f['time']:.3f} s")
+            if status == "interrupted":
+                held.requested = held.requested or record.meta["interrupted_by"]
+                say(
+                    f"  interrupted by {record.meta['interrupted_by']}: partial record kept, "
+                    "remaining runs skipped"
+                )
+                break
+        if held.requested and (not runs or runs[-1].metrics.status != "interrupted"):
+            say(f"interrupted by {held.requested}: written files kept, remaining runs skipped")
+        metrics_path = out / "metrics.json"
+        _write_text(
+            metrics_path,
+            json.dumps(
+                _json_safe({r.label: {**r.metrics.to_dict(), "fault": r.fault} for r in runs}),
+                indent=2,
+                allow_nan=False,
+            ),
+        )
+        report_path = out / "report.md"
+        _write_text(report_path, _report(scenario, runs))
+    return RunSummary(tuple(runs), metrics_path, report_path, held.requested)
 
 
 def _write_replay(record: Record, path: Path) -> list[Path]:

@@ -34,6 +34,18 @@ MAX_STEPS = 50_000_000
 """Largest accepted number of integrator steps (horizon / step)."""
 MAX_FOLLOWERS = 4096
 """Largest accepted team size."""
+MAX_SCENARIO_BYTES = 16 * 2**20
+"""Largest accepted scenario file [bytes] (4096 followers take well under 1 MB)."""
+MAX_EDGES = 100_000
+"""Largest accepted number of graph edges."""
+MAX_LEADER_STATE = 129
+"""Largest accepted leader state size m (a posture leader has 2 per distinct frequency + 1)."""
+MAX_LIST = 1024
+"""Longest per-joint list (curve entries, K2) accepted for one follower."""
+MAX_WEIGHTS = 10_000_000
+"""Largest accepted total number of RBF weights, nodes times joints over the team."""
+MAX_RECORD_BYTES = 32 * 2**30
+"""Largest accepted record (every recorded signal over the horizon) [bytes]."""
 CONSTRAINT_KEYS = {"envelope": ("ka", "kb"), "bounds": ("lower", "upper")}
 """TOML keys of the two curves of each constraint kind."""
 
@@ -394,10 +406,17 @@ def load_scenario(path: str | Path | None = None) -> Scenario:
     path = Path(path)
     if not path.is_file():
         raise ScenarioError(str(path), "no such scenario file")
+    size = path.stat().st_size
+    if size > MAX_SCENARIO_BYTES:
+        raise ScenarioError(
+            str(path), f"{size} bytes, larger than a scenario file may be ({MAX_SCENARIO_BYTES})"
+        )
     try:
         data = tomllib.loads(path.read_text("utf-8"))
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
         raise ScenarioError(str(path), f"not valid TOML: {exc}") from exc
+    except RecursionError as exc:
+        raise ScenarioError(str(path), "not valid TOML: nested too deeply") from exc
     return parse_scenario(data, base_dir=str(path.resolve().parent))
 
 
@@ -427,7 +446,7 @@ def parse_scenario(data: Mapping[str, Any], base_dir: str = ".") -> Scenario:
     name = _str(data.get("name", "scenario"), "name")
     sim = _parse_sim(_table(data, "sim", required=False))
     followers = _parse_followers(data.get("followers"), data.get("package_dirs", []))
-    edges = _parse_edges(_table(data, "graph"), sim.step)
+    edges = _parse_edges(_table(data, "graph"), sim.step, len(followers))
     leader, followers = _parse_leader(_table(data, "leader"), followers)
     m = len(leader.v0)
     followers = _check_output_maps(followers, leader, m)
@@ -443,6 +462,7 @@ def parse_scenario(data: Mapping[str, Any], base_dir: str = ".") -> Scenario:
         m,
         leader.v0 if leader.posture is not None else 0.0,
     )
+    _check_sizes(sim, followers, controller, m)
     return Scenario(name, followers, edges, leader, constraint, controller, observer, sim, base_dir)
 
 
@@ -681,12 +701,17 @@ def _parse_followers(value: Any, package_dirs: Any = ()) -> tuple[FollowerSpec, 
     return tuple(out)
 
 
-def _parse_edges(t: Mapping[str, Any], step: float) -> tuple[Edge, ...]:
+def _parse_edges(t: Mapping[str, Any], step: float, n: int | None = None) -> tuple[Edge, ...]:
     _known(t, "graph.", {"edges", "delay"})
     default = _num(t.get("delay", 0.0), "graph.delay", nonneg=True)
     raw = t.get("edges")
     if not isinstance(raw, list) or not raw:
         raise ScenarioError("graph.edges", "give a non-empty list of edges", raw)
+    most = MAX_EDGES if n is None else min(MAX_EDGES, n * (n + 1))
+    if len(raw) > most:  # n followers have at most n (n + 1) distinct edges
+        raise ScenarioError(
+            "graph.edges", f"{len(raw)} edges, more than the {most} distinct ones allowed", len(raw)
+        )
     edges = []
     for i, e in enumerate(raw):
         where = f"graph.edges[{i}]"
@@ -733,6 +758,14 @@ def _parse_posture(
         if key in t
     }
     margin = _num(t.get("margin", PostureSpec.margin), "leader.posture.margin", nonneg=True)
+    freqs = len(set(_flat(values["omega"])))
+    if 2 * freqs + 1 > MAX_LEADER_STATE:
+        raise ScenarioError(
+            "leader.posture.omega",
+            f"{freqs} distinct frequencies; at most {(MAX_LEADER_STATE - 1) // 2} (the leader "
+            f"state has 2 per frequency + 1, at most {MAX_LEADER_STATE})",
+            freqs,
+        )
     nominal = None
     if "nominal" in t:
         raw = t["nominal"]
@@ -782,6 +815,10 @@ def _parse_leader(
     for key in ("S", "v0", "F"):
         if key not in t:
             raise ScenarioError(f"leader.{key}", "missing", None)
+    if isinstance(t["v0"], list) and len(t["v0"]) > MAX_LEADER_STATE:
+        raise ScenarioError(
+            "leader.v0", f"the leader state has at most {MAX_LEADER_STATE} entries", len(t["v0"])
+        )
     v0 = _vec(t["v0"], "leader.v0")
     m = len(v0)
     S = _mat(t["S"], "leader.S", (m, m))
@@ -821,12 +858,19 @@ def _parse_curve(t: Any, where: str) -> CurveSpec:
     return CurveSpec(*vals)
 
 
+def _flat(value: Any) -> list[float]:
+    return [x for v in value for x in _flat(v)] if isinstance(value, list) else [value]
+
+
 def _nested(value: Any, where: str, nonneg: bool = False, depth: int = 0) -> Any:
     if isinstance(value, list):
         if depth >= 2:
             raise ScenarioError(
                 where, "give a number: a scalar, one per follower, or one list per follower", value
             )
+        most = MAX_FOLLOWERS if depth == 0 else MAX_LIST
+        if len(value) > most:
+            raise ScenarioError(where, f"at most {most} entries", len(value))
         return [_nested(v, f"{where}[{i}]", nonneg, depth + 1) for i, v in enumerate(value)]
     return _num(value, where, nonneg=nonneg)
 
@@ -864,6 +908,8 @@ def _parse_controller(t: Mapping[str, Any]) -> ControllerSpec:
             raise ScenarioError(
                 f"controller.laws[{i}]", f"unknown controller; choose one of {list(LAWS)}", law
             )
+        if law in laws[:i]:
+            raise ScenarioError(f"controller.laws[{i}]", "each law may be listed once", law)
     law = t.get("law", laws[0])
     if law not in LAWS:
         raise ScenarioError(
@@ -883,6 +929,8 @@ def _parse_controller(t: Mapping[str, Any]) -> ControllerSpec:
         kw: dict[str, Any] = {}
         for key, value in g.items():
             if key == "K2" and isinstance(value, list):
+                if len(value) > MAX_LIST:
+                    raise ScenarioError(f"{where}.K2", f"at most {MAX_LIST} entries", len(value))
                 kw[key] = tuple(
                     _num(v, f"{where}.K2[{i}]", positive=True) for i, v in enumerate(value)
                 )
@@ -928,3 +976,29 @@ def _parse_observer(t: Mapping[str, Any], n: int, m: int, default: Any = 0.0) ->
     else:
         eta0 = ((_num(raw, "observer.eta0"),) * m,) * n
     return ObserverSpec(comp, eta0)
+
+
+def _check_sizes(
+    sim: SimSpec, followers: tuple[FollowerSpec, ...], controller: ControllerSpec, m: int
+) -> None:
+    """Refuse a scenario whose weights or record would not fit, before anything is allocated."""
+    n = len(followers)
+    nv = sum(len(f.q0) for f in followers)
+    weights = controller.network.nodes * nv
+    if weights > MAX_WEIGHTS:
+        raise ScenarioError(
+            "controller.network.nodes",
+            f"{controller.network.nodes} nodes for {nv} joints is {weights} RBF weights, above "
+            f"the limit {MAX_WEIGHTS:.0e}; use fewer nodes",
+            controller.network.nodes,
+        )
+    rows = sim.n_steps // sim.record_every + 1
+    per_row = 12 * nv + n + n * m + m  # 11 per-joint signals, W_norm, eta, v, q_leader
+    size = rows * per_row * 8
+    if size > MAX_RECORD_BYTES:
+        raise ScenarioError(
+            "sim.record_every",
+            f"the record would take {size / 2**30:.3g} GiB ({rows} samples of {per_row} values), "
+            f"above {MAX_RECORD_BYTES / 2**30:.0f} GiB; record less often or shorten the horizon",
+            sim.record_every,
+        )

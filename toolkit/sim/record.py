@@ -6,6 +6,11 @@ document (as a byte array), so it loads with plain NumPy and
 file in the target folder and renamed into place, so a results file is either
 complete or absent.
 
+Loading checks every member's array header before any data is read: only plain
+numeric arrays, each holding exactly the bytes its header declares, and in total
+no more than this machine's memory (a lying or zip-bomb header is refused
+without allocating).
+
 Per-joint signals are flat over the team, follower after follower, with
 ``joint_offsets`` telling where each follower's joints start.
 """
@@ -21,6 +26,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from numpy.lib import format as npy_format
 
 from toolkit.errors import RecordError
 
@@ -45,6 +51,69 @@ SIGNALS: dict[str, tuple[str, str]] = {
     "W_norm": ("Frobenius norm of W_hat per follower, shape (T, n)", "-"),
 }
 """Recorded signals: name -> (description, unit). Per-joint unless stated: shape (T, nv)."""
+
+
+MAX_MEMBERS = 4096
+"""Most arrays a results file may hold (a record has about twenty)."""
+
+
+def _memory_bytes() -> int:
+    """Physical memory of this machine [bytes] (a generous bound if unknown)."""
+    try:
+        return os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (ValueError, OSError, AttributeError):  # pragma: no cover - non-POSIX
+        return 1 << 40
+
+
+def _check_members(path: Path) -> None:
+    """Refuse an archive whose members are not plain numeric arrays of honest size.
+
+    Reads only the zip directory and each member's ``.npy`` header, so nothing is
+    unpickled and no array is allocated.
+    """
+    try:
+        zf = zipfile.ZipFile(path)
+    except (OSError, zipfile.BadZipFile) as exc:
+        raise RecordError(f"{path}: unreadable results file ({exc})") from exc
+    with zf:
+        infos = zf.infolist()
+        if len(infos) > MAX_MEMBERS:
+            raise RecordError(f"{path}: refused, {len(infos)} members (at most {MAX_MEMBERS})")
+        total = 0
+        for info in infos:
+            name = info.filename
+            try:
+                with zf.open(info) as fh:
+                    version = npy_format.read_magic(fh)
+                    if version == (1, 0):
+                        shape, _, dtype = npy_format.read_array_header_1_0(fh)
+                    elif version == (2, 0):
+                        shape, _, dtype = npy_format.read_array_header_2_0(fh)
+                    else:
+                        raise ValueError(f"unsupported .npy version {version}")
+                    header = fh.tell()
+            except (ValueError, OSError, EOFError, zipfile.BadZipFile, RuntimeError) as exc:
+                raise RecordError(
+                    f"{path}: refused, member {name!r} is not a plain array ({exc})"
+                ) from exc
+            if dtype.hasobject or dtype.kind not in "fiub":
+                raise RecordError(
+                    f"{path}: refused, member {name!r} holds a non-numeric object (dtype {dtype})"
+                )
+            declared = dtype.itemsize
+            for d in shape:
+                declared *= int(d)
+            if declared != info.file_size - header:
+                raise RecordError(
+                    f"{path}: refused, member {name!r} declares {declared} bytes of data "
+                    f"but holds {info.file_size - header}"
+                )
+            total += declared
+        if total > _memory_bytes():
+            raise RecordError(
+                f"{path}: refused, it would take {total / 2**30:.1f} GiB to load, more than "
+                "this machine's memory"
+            )
 
 
 def _umask() -> int:
@@ -126,6 +195,7 @@ class Record:
         path = Path(path)
         if not path.is_file():
             raise RecordError(f"{path}: no such results file")
+        _check_members(path)
         try:
             with np.load(path, allow_pickle=False) as data:
                 names = list(data.files)
@@ -141,8 +211,18 @@ class Record:
             raise RecordError(
                 f"{path}: refused, the file holds a non-numeric object ({exc})"
             ) from exc
-        except (OSError, zipfile.BadZipFile, json.JSONDecodeError, UnicodeDecodeError) as exc:
+        except MemoryError as exc:
+            raise RecordError(f"{path}: refused, too large to load ({exc})") from exc
+        except (
+            OSError,
+            zipfile.BadZipFile,
+            json.JSONDecodeError,
+            UnicodeDecodeError,
+            RecursionError,
+        ) as exc:
             raise RecordError(f"{path}: unreadable results file ({exc})") from exc
+        if not isinstance(meta, dict):
+            raise RecordError(f"{path}: the metadata is not a JSON object")
         if meta.get("format") != FORMAT:
             raise RecordError(f"{path}: format {meta.get('format')!r}, expected {FORMAT!r}")
         for k, v in signals.items():

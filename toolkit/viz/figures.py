@@ -18,7 +18,10 @@ names count joints from 1, as the paper does.
 
 from __future__ import annotations
 
+import io
+import os
 import re
+import tempfile
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -420,9 +423,27 @@ def write_figures(
             continue
         fig = func(record, *args)
         path = out / f"{prefix}{stem}.png"
+        buf = io.BytesIO()
         try:
-            fig.savefig(path, dpi=dpi, format="png")
+            fig.savefig(buf, dpi=dpi, format="png")
         finally:
             fig.clear()
+        _atomic_write(path, buf.getvalue())
         written.append(path)
     return written
+
+
+def _atomic_write(path: Path, data: bytes) -> None:
+    """Write ``data`` to a temporary file beside ``path`` and rename it into place,
+    so a figure is either complete or absent (never a torn PNG)."""
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
+        mask = os.umask(0)
+        os.umask(mask)
+        os.chmod(tmp, 0o666 & ~mask)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise

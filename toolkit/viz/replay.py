@@ -114,6 +114,37 @@ class ReplayError(ToolkitError, ValueError):
     """A record cannot be replayed, or a replay page or server is unsafe."""
 
 
+def _checked_urdf(text: Any, name: str) -> str:
+    """The URDF re-serialised from a hardened parse; a DOCTYPE or ENTITY is refused.
+
+    yourdfpy and Pinocchio parse with their own settings, so they are only ever
+    handed this text: parsed without entity expansion, DTD loading or network
+    access, with no DOCTYPE (whatever the declared encoding hid), written back
+    as plain UTF-8 without any declaration.
+    """
+    from lxml import etree
+
+    if not isinstance(text, str):
+        raise ReplayError(f"{name}: the record's URDF is not text ({type(text).__name__})")
+    refusal = (
+        f"{name}: the URDF has a DOCTYPE or ENTITY declaration, which a replay refuses "
+        "(it could pull in local files); remove it"
+    )
+    if _DOCTYPE_RE.search(text):
+        raise ReplayError(refusal)
+    parser = etree.XMLParser(
+        resolve_entities=False, no_network=True, load_dtd=False, huge_tree=False
+    )
+    try:
+        root = etree.fromstring(text.encode("utf-8"), parser)
+    except (etree.XMLSyntaxError, ValueError) as exc:
+        raise ReplayError(f"{name}: cannot read the URDF for display ({exc})") from exc
+    tree = root.getroottree()
+    if tree.docinfo.internalDTD is not None or tree.docinfo.doctype:
+        raise ReplayError(refusal)
+    return etree.tostring(root, encoding="unicode")
+
+
 # --------------------------------------------------------------------------- frames
 
 
@@ -257,11 +288,7 @@ class _ArmModel:
     ) -> None:
         import yourdfpy
 
-        if _DOCTYPE_RE.search(text):
-            raise ReplayError(
-                f"{name}: the URDF has a DOCTYPE or ENTITY declaration, which a replay refuses "
-                "(it could pull in local files); remove it"
-            )
+        text = _checked_urdf(text, name)
         self.name = name
         try:
             urdf = yourdfpy.URDF.load(
@@ -461,6 +488,8 @@ def _meta_of(record: Any) -> dict[str, Any]:
     for key in ("followers", "urdf"):
         if key not in meta:
             raise ReplayError(f"the record's metadata has no {key!r}; it cannot be replayed")
+        if not isinstance(meta[key], (list, tuple)):
+            raise ReplayError(f"the record's {key!r} is not a list; it cannot be replayed")
     if len(meta["urdf"]) != len(meta["followers"]):
         raise ReplayError(
             f"the record has {len(meta['urdf'])} URDF texts for {len(meta['followers'])} followers"
