@@ -239,12 +239,15 @@ def stage(which, work, fparams, iparams, qdd, RE, s, rec, row):
         for i in range(n):
             r[N_PER_JOINT * nv + i] = sig_wn[i]
     if slot == 0 and which == COMBINE:
-        for c in range(nv):
+        first = -1
+        for c in range(nv):  # every counter advances before the first one is reported
             if abs(sig[3, c]) > effort[c]:
                 sat_time[c] += h
-                if sat_time[c] > max_sat:
-                    sat_time[c] = 0.0
-                    return -2 - nv - c
+                if sat_time[c] > max_sat and first < 0:
+                    first = c
             else:
                 sat_time[c] = 0.0
+        if first >= 0:
+            sat_time[first] = 0.0
+            return -2 - nv - first
     return -1

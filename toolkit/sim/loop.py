@@ -335,7 +335,9 @@ class _ReferenceStream:
         leader = sc.leader.exosystem()
         min_delay = obs.min_delay_steps
         by_delay = int(np.floor(min_delay / h + 1e-9)) if np.isfinite(min_delay) else max_block
-        self.block = max(1, min(max_block, by_delay))
+        # a block holds (2B+1) n 4 m floats of estimates: cap it near 32 MB
+        by_memory = max(1, int(4e6 // (8 * obs.n * obs.m)))
+        self.block = max(1, min(max_block, by_delay, by_memory))
         self.E_obs = _powers(obs.propagator(0.5 * h), 2 * self.block + 1)  # (2B+1, m, m)
         self.E_leader = _powers(leader.transition(0.5 * h), 2 * self.block + 1)
         n, m = obs.n, obs.m
@@ -429,6 +431,12 @@ def simulate(
         ``meta["fault"]`` saying when, which follower, which joint and what) or
         ``"interrupted"`` (Ctrl-C or SIGTERM); the signals up to the stop are kept.
     """
+    stop = _Interrupts()
+    with stop:  # a signal from here on yields a partial record, never a lost one
+        return _simulate(scenario, progress, callback, loop, stop)
+
+
+def _simulate(scenario, progress, callback, loop, stop) -> Record:
     if loop is None:
         loop = build(scenario)
     elif loop.scenario != scenario:
@@ -456,8 +464,8 @@ def simulate(
     streamed = isinstance(rec, np.memmap)
     faults: list[dict] = []
     continue_saturation = sc.sim.on_fault == "continue"
-    rec_eta = np.zeros((n_rows, n, m))
-    rec_v = np.zeros((n_rows, m))
+    rec_eta = _record_buffer((n_rows, n * m)).reshape(n_rows, n, m)
+    rec_v = _record_buffer((n_rows, m))
     stage = kernels.stage
     COMBINE, STAGE2, STAGE3, STAGE4 = (
         kernels.COMBINE,
@@ -483,80 +491,78 @@ def simulate(
             leave=False,
             desc=f"{sc.name}:{sc.controller.law}" + (":comp" if sc.observer.compensate else ""),
         )
-    stop = _Interrupts()
     wall = time.perf_counter()
-    with stop:
-        try:
-            k0, B, RE, eta_b, v_b = stream.next_block(n_steps)
-            code = stage(kernels.START, work, fpar, ipar, tau_aba, RE, 0, rec, 0)
-            if code != -1:
-                fault = _stage_fault(loop, code, 0.0)
-            else:
-                rows_done = 1
-            while fault is None and not stop.requested:
-                # record the observer side of this block's step times
-                ks = np.arange(k0, k0 + B + 1)
-                sel = ks % every == 0
-                rows = ks[sel] // every
-                rec_eta[rows] = eta_b[sel]
-                rec_v[rows] = v_b[sel]
-                if B == 0:
-                    break
-                for j in range(B):
-                    s = 2 * j
-                    k = k0 + j
-                    try:
-                        qdd = aba(model, data, Xq, Xqd, tau_aba)
-                        c2 = stage(STAGE2, work, fpar, ipar, qdd, RE, s + 1, rec, -1)
-                        if c2 != -1:
-                            fault = _stage_fault(loop, c2, (k + 0.5) * h)
-                            break
-                        qdd = aba(model, data, Xsq, Xsqd, tau_aba)
-                        c3 = stage(STAGE3, work, fpar, ipar, qdd, RE, s + 1, rec, -1)
-                        if c3 != -1:
-                            fault = _stage_fault(loop, c3, (k + 0.5) * h)
-                            break
-                        qdd = aba(model, data, Xsq, Xsqd, tau_aba)
-                        c4 = stage(STAGE4, work, fpar, ipar, qdd, RE, s + 2, rec, -1)
-                        if c4 != -1:
-                            fault = _stage_fault(loop, c4, (k + 1) * h)
-                            break
-                        qdd = aba(model, data, Xsq, Xsqd, tau_aba)
-                    except Exception as exc:
-                        fault = {
-                            "kind": "plant",
-                            "time": k * h,
-                            "follower": None,
-                            "joint": None,
-                            "message": f"the plant raised {type(exc).__name__}: {exc}",
-                        }
+    try:
+        k0, B, RE, eta_b, v_b = stream.next_block(n_steps)
+        code = stage(kernels.START, work, fpar, ipar, tau_aba, RE, 0, rec, 0)
+        if code != -1:
+            fault = _stage_fault(loop, code, 0.0)
+        else:
+            rows_done = 1
+        while fault is None and not stop.requested:
+            # record the observer side of this block's step times
+            ks = np.arange(k0, k0 + B + 1)
+            sel = ks % every == 0
+            rows = ks[sel] // every
+            rec_eta[rows] = eta_b[sel]
+            rec_v[rows] = v_b[sel]
+            if B == 0:
+                break
+            for j in range(B):
+                s = 2 * j
+                k = k0 + j
+                try:
+                    qdd = aba(model, data, Xq, Xqd, tau_aba)
+                    c2 = stage(STAGE2, work, fpar, ipar, qdd, RE, s + 1, rec, -1)
+                    if c2 != -1:
+                        fault = _stage_fault(loop, c2, (k + 0.5) * h)
                         break
-                    row = (k + 1) // every if (k + 1) % every == 0 else -1
-                    c1 = stage(COMBINE, work, fpar, ipar, qdd, RE, s + 2, rec, row)
-                    if c1 != -1:
-                        entry = _stage_fault(loop, c1, (k + 1) * h)
-                        if entry["kind"] == "saturation" and continue_saturation:
-                            faults.append(entry)
-                        else:
-                            fault = entry
-                            break
-                    k_done = k + 1
-                    if row >= 0:
-                        rows_done = row + 1
-                    if stop.requested:
+                    qdd = aba(model, data, Xsq, Xsqd, tau_aba)
+                    c3 = stage(STAGE3, work, fpar, ipar, qdd, RE, s + 1, rec, -1)
+                    if c3 != -1:
+                        fault = _stage_fault(loop, c3, (k + 0.5) * h)
                         break
-                if bar is not None:
-                    bar.update(k_done - bar.n)
-                if callback is not None and rows_done:
-                    callback((rows_done - 1) * every * h, rec[rows_done - 1, :nv].copy())
-                if fault is not None or stop.requested or k_done >= n_steps:
+                    qdd = aba(model, data, Xsq, Xsqd, tau_aba)
+                    c4 = stage(STAGE4, work, fpar, ipar, qdd, RE, s + 2, rec, -1)
+                    if c4 != -1:
+                        fault = _stage_fault(loop, c4, (k + 1) * h)
+                        break
+                    qdd = aba(model, data, Xsq, Xsqd, tau_aba)
+                except Exception as exc:
+                    fault = {
+                        "kind": "plant",
+                        "time": k * h,
+                        "follower": None,
+                        "joint": None,
+                        "message": f"the plant raised {type(exc).__name__}: {exc}",
+                    }
                     break
-                k0, B, RE, eta_b, v_b = stream.next_block(n_steps)
-        except KeyboardInterrupt:
-            stop.requested = "SIGINT"
-        finally:
+                row = (k + 1) // every if (k + 1) % every == 0 else -1
+                c1 = stage(COMBINE, work, fpar, ipar, qdd, RE, s + 2, rec, row)
+                if c1 != -1:
+                    entry = _stage_fault(loop, c1, (k + 1) * h)
+                    if entry["kind"] == "saturation" and continue_saturation:
+                        faults.append(entry)
+                    else:
+                        fault = entry
+                        break
+                k_done = k + 1
+                if row >= 0:
+                    rows_done = row + 1
+                if stop.requested:
+                    break
             if bar is not None:
-                bar.close()
+                bar.update(k_done - bar.n)
+            if callback is not None and rows_done:
+                callback((rows_done - 1) * every * h, rec[rows_done - 1, :nv].copy())
+            if fault is not None or stop.requested or k_done >= n_steps:
+                break
+            k0, B, RE, eta_b, v_b = stream.next_block(n_steps)
+    except KeyboardInterrupt:
+        stop.requested = "SIGINT"
+    finally:
+        if bar is not None:
+            bar.close()
     wall = time.perf_counter() - wall
     if fault is not None:
         status = "fault"
@@ -569,8 +575,8 @@ def simulate(
     for k, name in enumerate(PER_JOINT_SIGNALS):
         signals[name] = take(rec[:rows_done, k * nv : (k + 1) * nv])
     signals["W_norm"] = take(rec[:rows_done, kernels.N_PER_JOINT * nv :])
-    signals["eta"] = rec_eta[:rows_done].copy()
-    signals["v"] = rec_v[:rows_done].copy()
+    signals["eta"] = take(rec_eta[:rows_done])
+    signals["v"] = take(rec_v[:rows_done])
     signals["q_leader"] = signals["v"] @ stream.F_flat.T
     meta = {
         **team_meta(loop),
