@@ -28,6 +28,7 @@ from typing import NamedTuple
 
 import numpy as np
 import scipy.linalg
+from numba import njit
 
 from toolkit.control.graph import CommunicationGraph
 from toolkit.control.leader import Exosystem
@@ -168,6 +169,49 @@ class DistributedObserver:
     def _innovation(self, eta: np.ndarray, fpk: np.ndarray, lpk: np.ndarray) -> np.ndarray:
         return eta - self._received(fpk, lpk, 0) - self._a0 @ eta
 
+    def estimate_block(
+        self,
+        xi0: np.ndarray,
+        E_obs: np.ndarray,
+        v0: np.ndarray,
+        E_leader: np.ndarray,
+        follower_packets: np.ndarray,
+    ) -> np.ndarray:
+        """:meth:`estimate` at many times ``t_s`` of a block, compiled.
+
+        Args:
+            xi0: Innovation state at the block start. Shape (n, m).
+            E_obs: ``e^{(S - I)(t_s - t_0)}``. Shape (S, m, m).
+            v0: Leader state at the block start. Shape (m,).
+            E_leader: ``e^{S (t_s - t_0)}``. Shape (S, m, m).
+            follower_packets: As sent, per time and delayed edge. Shape (S, E_f, 4, m).
+
+        Returns:
+            ``eta^(k)(t_s)``. Shape (S, n, 4, m).
+        """
+        S = E_obs.shape[0]
+        out = np.empty((S, self.n, LEVELS, self.m))
+        fe, le = self.follower_edges, self.leader_edges
+        _estimate_block(
+            np.ascontiguousarray(xi0, dtype=float),
+            E_obs,
+            np.ascontiguousarray(v0, dtype=float),
+            E_leader,
+            self.A_powers,
+            self.S_powers,
+            fe.target,
+            self.graph.d[fe.target],
+            self._advance_f,
+            np.ascontiguousarray(follower_packets),
+            le.target,
+            self.graph.d[le.target],
+            self._leader_map,
+            out,
+        )
+        if self._has_zero_delay:
+            out = _scatter(self._solve, out)
+        return out
+
     @property
     def min_delay_steps(self) -> float:
         """Smallest non-zero follower-edge delay, in seconds; ``inf`` if none."""
@@ -215,3 +259,56 @@ class DistributedObserver:
         if self._has_zero_delay:
             total = _scatter(self._solve, total)
         return total
+
+
+@njit(cache=True)
+def _estimate_block(
+    xi0, E_obs, v0, E_leader, A_pow, S_pow, f_tgt, f_w, f_adv, fpk, l_tgt, l_w, l_map, out
+):
+    """Compiled read-out of ``eta^(k)`` at every time of a block (see ``estimate_block``)."""
+    S, n, levels, m = out.shape
+    x = np.empty(m)
+    y = np.empty(m)
+    vs = np.empty(m)
+    for s in range(S):
+        for i in range(n):
+            for a in range(m):
+                acc = 0.0
+                for b in range(m):
+                    acc += E_obs[s, a, b] * xi0[i, b]
+                x[a] = acc
+            for k in range(levels):
+                for a in range(m):
+                    acc = 0.0
+                    for b in range(m):
+                        acc += A_pow[k, a, b] * x[b]
+                    out[s, i, k, a] = acc
+        for e in range(f_tgt.size):
+            i = f_tgt[e]
+            w = f_w[e]
+            for k in range(levels):
+                for a in range(m):
+                    acc = 0.0
+                    for b in range(m):
+                        acc += f_adv[e, a, b] * fpk[s, e, k, b]
+                    out[s, i, k, a] += w * acc
+        if l_tgt.size:
+            for a in range(m):
+                acc = 0.0
+                for b in range(m):
+                    acc += E_leader[s, a, b] * v0[b]
+                vs[a] = acc
+        for e in range(l_tgt.size):
+            i = l_tgt[e]
+            w = l_w[e]
+            for a in range(m):
+                acc = 0.0
+                for b in range(m):
+                    acc += l_map[e, a, b] * vs[b]
+                y[a] = acc
+            for k in range(levels):
+                for a in range(m):
+                    acc = 0.0
+                    for b in range(m):
+                        acc += S_pow[k, a, b] * y[b]
+                    out[s, i, k, a] += w * acc

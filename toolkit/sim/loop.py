@@ -379,20 +379,22 @@ class _ReferenceStream:
         m = self.obs.m
         k0 = self.k0
         u = k0 + 0.5 * np.arange(S)
-        xi = np.matmul(self.E_obs[:S], self.xi.T).transpose(0, 2, 1)
+        est = self.obs.estimate_block(
+            self.xi, self.E_obs[:S], self.v, self.E_leader[:S], self.channel.read_at(u)
+        )
         v = (self.E_leader[:S].reshape(S * m, m) @ self.v).reshape(S, m)
-        est = self.obs.estimate(xi, self.channel.read_at(u), self.obs.leader_packets(v))
         self.channel.push_many(k0, est[0::2])
-        ref = np.empty((S, 3, self.nv))
+        RE = np.empty((S, 9, self.nv))  # rows: q_r, q_r', q_r'', then the envelope
         for g in self.loop.groups:  # q_r^(k) = F_i eta_i^(k), per joint-count group
             r = np.matmul(est[:, g.members, :3, :], g.F_T[None])  # (S, g, 3, p)
-            ref[:, :, g.joints] = r.transpose(0, 2, 1, 3)
+            RE[:, :3, g.joints] = r.transpose(0, 2, 1, 3)
         t = (u * self.h)[:, None]
-        env = self.loop.envelope.evaluate(t, ref[:, 0], ref[:, 1], ref[:, 2])
-        RE = np.concatenate([ref, np.stack(env, axis=1)], axis=1)
-        self.xi, self.v = xi[-1], v[-1]
+        env = self.loop.envelope.evaluate(t, RE[:, 0], RE[:, 1], RE[:, 2])
+        for row, values in enumerate(env, start=3):
+            RE[:, row] = values
+        self.xi, self.v = self.xi @ self.E_obs[S - 1].T, v[-1]
         self.k0 = k0 + B
-        return k0, B, np.ascontiguousarray(RE), est[0::2, :, 0], v[0::2]
+        return k0, B, RE, est[0::2, :, 0], v[0::2]
 
 
 def _versions() -> dict[str, str]:
