@@ -561,7 +561,7 @@ def _simulate(scenario, progress, callback, loop, stop) -> Record:
                 break
             k0, B, RE, eta_b, v_b = stream.next_block(n_steps)
     except KeyboardInterrupt:
-        stop.requested = "SIGINT"
+        stop.requested = stop.requested or "SIGINT"
     finally:
         if bar is not None:
             bar.close()
