@@ -508,7 +508,7 @@ def test_cli_returns_130_when_a_signal_stopped_the_runs(
 def test_scenario_name_cannot_lead_out_of_the_output_folder(paper, tmp_path):
     from toolkit.errors import ScenarioError
 
-    for name in ("../escape", "/tmp/abs", ".hidden", "a\\b", "x" * 101):
+    for name in ("../escape", "/abs", ".hidden", "a\\b", "x" * 101):
         with pytest.raises(ScenarioError, match="plain file name"):
             run_scenario(dataclasses.replace(paper, name=name), tmp_path / "o")
     assert not (tmp_path / "escape_algorithm1.npz").exists()
