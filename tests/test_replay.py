@@ -337,8 +337,27 @@ def test_mesh_outside_the_roots_is_refused(tmp_path: Path) -> None:
     for uri in (str(secret), "../home/private.stl"):
         rec = team_record(horizon=0.2, urdfs=[mesh_urdf(uri)], robots=robots)
         with pytest.raises(MeshPathError, match="outside every allowed root"):
+            write_replay_html(rec, tmp_path / "leak.html", trust_record_paths=True)
+        assert not (tmp_path / "leak.html").exists()
+
+
+def test_folders_named_by_a_strangers_record_are_not_used(tmp_path: Path) -> None:
+    # a results file names a folder of the replaying user's; its mesh must not be embedded
+    victim = tmp_path / "victim"
+    victim.mkdir()
+    (victim / "secret.stl").write_bytes(STL)
+    for robots in (
+        [{"name": "m", "source": "x", "urdf_dir": str(victim), "package_dirs": []}],
+        [{"name": "m", "source": "x", "urdf_dir": None, "package_dirs": [str(victim)]}],
+    ):
+        uri = "secret.stl" if robots[0]["urdf_dir"] else "package://victim/secret.stl"
+        rec = team_record(horizon=0.2, urdfs=[mesh_urdf(uri)], robots=robots)
+        with pytest.raises(MeshPathError):
             write_replay_html(rec, tmp_path / "leak.html")
         assert not (tmp_path / "leak.html").exists()
+        # the owner of the record may opt in
+        out = write_replay_html(rec, tmp_path / "own.html", trust_record_paths=True)
+        assert out.stat().st_size > 0
 
 
 # --------------------------------------------------------------------------- browser

@@ -124,12 +124,21 @@ def _cmd_replay(args: argparse.Namespace) -> int:
         args.html = str(Path(args.results).with_suffix(".html"))
     if args.html is not None:
         path = replay.write_replay_html(
-            record, args.html, fps=args.fps, package_dirs=args.package_dir
+            record,
+            args.html,
+            fps=args.fps,
+            package_dirs=args.package_dir,
+            trust_record_paths=args.trust_record_paths,
         )
         print(f"wrote {path} ({Path(path).stat().st_size / 1e6:.2f} MB)")
     if args.serve:
         print("starting meshcat on 127.0.0.1 ...", flush=True)
-        url = replay.serve_replay(record, fps=args.fps, package_dirs=args.package_dir)
+        url = replay.serve_replay(
+            record,
+            fps=args.fps,
+            package_dirs=args.package_dir,
+            trust_record_paths=args.trust_record_paths,
+        )
         print(f"meshcat: {url}  (Ctrl-C to stop)", flush=True)
         try:
             import time
@@ -257,6 +266,12 @@ def make_parser() -> argparse.ArgumentParser:
         action="append",
         default=[],
         help="root for package:// mesh paths (repeatable)",
+    )
+    rp.add_argument(
+        "--trust-record-paths",
+        action="store_true",
+        help="also read meshes from the folders the results file names (only for your own "
+        "files: a stranger's file could name any folder)",
     )
     rp.set_defaults(func=_cmd_replay)
 

@@ -283,7 +283,7 @@ def _write_replay(record: Record, path: Path) -> list[Path]:
         from toolkit.viz.replay import write_replay_html
     except ImportError:  # replay support not installed
         return []
-    return [write_replay_html(record, path)]
+    return [write_replay_html(record, path, trust_record_paths=True)]  # our own fresh record
 
 
 def _report(scenario: Scenario, runs: Sequence[RunOutput]) -> str:

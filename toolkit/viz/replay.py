@@ -281,10 +281,18 @@ class _ArmModel:
         robot: The record's robot entry (``urdf_dir``, ``package_dirs``).
         package_dirs: Further package roots named by the user.
         name: Follower name (for messages).
+        trust_record_paths: Use every folder the record names. Otherwise only
+            folders inside installed data packages (example-robot-data) are used,
+            so that a stranger's results file cannot pull local files into a page.
     """
 
     def __init__(
-        self, text: str, robot: Mapping[str, Any], package_dirs: Sequence[str], name: str
+        self,
+        text: str,
+        robot: Mapping[str, Any],
+        package_dirs: Sequence[str],
+        name: str,
+        trust_record_paths: bool = False,
     ) -> None:
         import yourdfpy
 
@@ -301,10 +309,10 @@ class _ArmModel:
         except Exception as exc:  # yourdfpy raises assorted errors on bad XML
             raise ReplayError(f"{name}: cannot read the URDF for display ({exc})") from exc
         robot_model = urdf.robot
-        self.urdf_dir = robot.get("urdf_dir")
-        self.package_dirs = [str(p) for p in robot.get("package_dirs", [])] + [
-            str(p) for p in package_dirs
-        ]
+        named = [robot.get("urdf_dir"), *robot.get("package_dirs", [])]
+        kept = [str(p) for p in named if p and (trust_record_paths or _installed_root(str(p)))]
+        self.urdf_dir = robot.get("urdf_dir") if robot.get("urdf_dir") in kept else None
+        self.package_dirs = [p for p in kept if p != self.urdf_dir] + [str(p) for p in package_dirs]
         names = self._actuated_order(text, robot_model)
         column = {n: k for k, n in enumerate(names)}
         self.nv = len(names)
@@ -619,8 +627,27 @@ def _fit_camera(
     return target, target - fwd * dist
 
 
+def _installed_root(path: str) -> bool:
+    """True for a folder inside the installed example-robot-data share folder."""
+    try:
+        import example_robot_data
+
+        robots = example_robot_data.getModelPath("ur_description/urdf/ur5_robot.urdf")
+        share = Path(robots).parent  # .../share/example-robot-data
+    except Exception:
+        return False
+    try:
+        return Path(path).resolve().is_relative_to(share.resolve())
+    except OSError:
+        return False
+
+
 def build_scene(
-    vis: Any, record: Any, package_dirs: Sequence[str] = (), ghosts: bool | None = None
+    vis: Any,
+    record: Any,
+    package_dirs: Sequence[str] = (),
+    ghosts: bool | None = None,
+    trust_record_paths: bool = False,
 ) -> Scene:
     """Put the team, the leader ghosts and the communication graph into ``vis``.
 
@@ -636,6 +663,9 @@ def build_scene(
             each robot entry of the record names.
         ghosts: Draw the leader ghosts; default, when the record has ``q_leader``
             (a meta dict: no ghosts unless asked, then posed at zero).
+        trust_record_paths: Also look for meshes in the folders the record names
+            (its URDF folders and package roots). Leave it off for a record from
+            someone else: only installed data packages and ``package_dirs`` are used.
 
     Returns:
         The scene's node paths, colours and camera.
@@ -653,7 +683,7 @@ def build_scene(
     if len(robots) != n:
         raise ReplayError(f"the record has {len(robots)} robot entries for {n} followers")
     models = [
-        _ArmModel(text, robot, package_dirs, name)
+        _ArmModel(text, robot, package_dirs, name, trust_record_paths)
         for text, robot, name in zip(meta["urdf"], robots, names, strict=True)
     ]
     offsets = list(meta.get("joint_offsets") or np.cumsum([0] + [m.nv for m in models]).tolist())
@@ -1156,6 +1186,7 @@ def write_replay_html(
     out_path: str | os.PathLike[str],
     fps: float = DEFAULT_FPS,
     package_dirs: Sequence[str] = (),
+    trust_record_paths: bool = False,
 ) -> Path:
     """Write the run as one self-contained, offline HTML replay.
 
@@ -1184,7 +1215,7 @@ def write_replay_html(
     names = ", ".join(str(n) for n in _meta_of(record)["followers"])
     window = _StaticWindow(title=f"elteam replay: {names}")
     vis = meshcat.Visualizer(window=window)
-    scene = build_scene(vis, record, package_dirs)
+    scene = build_scene(vis, record, package_dirs, trust_record_paths=trust_record_paths)
     anim = build_animation(scene, record, fps)
     vis.set_animation(anim, play=True, repetitions=1)
     keys = anim.lower()[0]["clip"]["tracks"][0]["keys"] if anim.clips else []
@@ -1451,6 +1482,7 @@ def serve_replay(
     package_dirs: Sequence[str] = (),
     open_browser: bool = False,
     block: bool = False,
+    trust_record_paths: bool = False,
 ) -> str:
     """Play a record on a live meshcat server bound to 127.0.0.1.
 
@@ -1471,7 +1503,7 @@ def serve_replay(
     server = ReplayServer.start()
     try:
         vis = server.visualizer()
-        scene = build_scene(vis, record, package_dirs)
+        scene = build_scene(vis, record, package_dirs, trust_record_paths=trust_record_paths)
         vis.set_animation(build_animation(scene, record, fps), play=True, repetitions=1)
     except BaseException:
         server.stop()
@@ -1513,12 +1545,19 @@ class LiveView:
         max_fps: float = DEFAULT_FPS,
         open_browser: bool = False,
         server: ReplayServer | None = None,
+        trust_record_paths: bool = True,
     ) -> None:
         self._own = server is None
         self._server = server or ReplayServer.start()
         try:
             self._vis = self._server.visualizer()
-            self.scene = build_scene(self._vis, dict(meta), package_dirs, ghosts=True)
+            self.scene = build_scene(
+                self._vis,
+                dict(meta),
+                package_dirs,
+                ghosts=True,
+                trust_record_paths=trust_record_paths,
+            )
         except BaseException:
             if self._own:
                 self._server.stop()
