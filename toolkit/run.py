@@ -23,13 +23,13 @@ import json
 import math
 import os
 import signal
-import tempfile
 import threading
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
 from toolkit.errors import ScenarioError
+from toolkit.files import write_text
 from toolkit.scenario import Scenario
 from toolkit.sim.loop import simulate
 from toolkit.sim.metrics import Metrics, compute_metrics, format_metrics
@@ -84,19 +84,7 @@ class RunSummary:
 
 def _write_text(path: Path, text: str) -> None:
     """Write ``text`` atomically: complete or absent, no temporary file left behind."""
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(text)
-            fh.flush()
-            os.fsync(fh.fileno())
-        mask = os.umask(0)
-        os.umask(mask)
-        os.chmod(tmp, 0o666 & ~mask)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    write_text(path, text)
 
 
 def _json_safe(value):

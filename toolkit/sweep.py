@@ -73,6 +73,7 @@ import copy
 import csv
 import dataclasses
 import hashlib
+import io
 import itertools
 import json
 import math
@@ -92,6 +93,7 @@ from typing import Any
 import numpy as np
 
 from toolkit.errors import ScenarioError, ToolkitError
+from toolkit.files import write_text
 from toolkit.scenario import load_scenario, parse_scenario
 
 __all__ = [
@@ -783,10 +785,7 @@ def _cached_urdf(text: str) -> str:
     folder.mkdir(mode=0o700, exist_ok=True)
     path = folder / f"{key}.urdf"
     if not path.is_file():
-        fd, tmp = tempfile.mkstemp(dir=folder, suffix=".tmp")
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(text)
-        os.replace(tmp, path)
+        write_text(path, text)
     _URDF_CACHE[key] = str(path)
     return str(path)
 
@@ -1256,12 +1255,9 @@ def _resume(path: Path, columns: Sequence[str]) -> set[str]:
     keep = [cells for cells in lines[1:] if len(cells) == len(columns)]
     kept = [cells for cells in keep if cells[status] != "crash"]
     if len(kept) != len(lines) - 1:  # rewrite without crashed or malformed rows
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-        with os.fdopen(fd, "w", newline="", encoding="utf-8") as fh:
-            csv.writer(fh).writerows([lines[0], *kept])
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
+        buf = io.StringIO(newline="")
+        csv.writer(buf).writerows([lines[0], *kept])
+        write_text(path, buf.getvalue())
     return {cells[0] for cells in kept}
 
 
@@ -1285,10 +1281,7 @@ def _check_manifest(spec: SweepSpec, out: Path) -> None:
                 "use another output folder",
                 old.get("name"),
             )
-    fd, tmp = tempfile.mkstemp(prefix=f".{MANIFEST}.", dir=out)
-    with os.fdopen(fd, "w", encoding="utf-8") as fh:
-        json.dump(manifest, fh, indent=2)
-    os.replace(tmp, path)
+    write_text(path, json.dumps(manifest, indent=2))
 
 
 # ----------------------------------------------------------------------------- summary
@@ -1426,11 +1419,7 @@ def _cells(s: Mapping[str, Any]) -> list[str]:
 def _write_summary(out: Path, spec: SweepSpec, summary: SweepSummary) -> Path:
     path = out / SUMMARY
     text = f"# Sweep summary: {spec.name}\n\n```\n{summary.text}\n```\n"
-    fd, tmp = tempfile.mkstemp(prefix=f".{SUMMARY}.", dir=out)
-    with os.fdopen(fd, "w", encoding="utf-8") as fh:
-        fh.write(text)
-    os.replace(tmp, path)
-    return path
+    return write_text(path, text)
 
 
 # ----------------------------------------------------------------------------- figures

@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
 import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -29,6 +28,7 @@ import numpy as np
 from numpy.lib import format as npy_format
 
 from toolkit.errors import RecordError
+from toolkit.files import atomic_file
 
 FORMAT = "elteam-record/1"
 
@@ -116,12 +116,6 @@ def _check_members(path: Path) -> None:
             )
 
 
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
-
-
 @dataclass
 class Record:
     """A run's recorded signals and metadata.
@@ -171,17 +165,8 @@ class Record:
         meta = json.dumps({"format": FORMAT, **self.meta}, allow_nan=False)
         arrays = {f"signal_{k}": np.ascontiguousarray(v) for k, v in self.signals.items()}
         arrays["meta_json"] = np.frombuffer(meta.encode("utf-8"), dtype=np.uint8)
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-        try:
-            with os.fdopen(fd, "wb") as fh:
-                np.savez_compressed(fh, **arrays)
-                fh.flush()
-                os.fsync(fh.fileno())
-            os.chmod(tmp, 0o666 & ~_umask())
-            os.replace(tmp, path)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
+        with atomic_file(path, "wb") as fh:
+            np.savez_compressed(fh, **arrays)
         return path
 
     @classmethod

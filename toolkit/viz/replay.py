@@ -43,7 +43,6 @@ import re
 import select
 import subprocess
 import sys
-import tempfile
 import time
 import webbrowser
 from collections.abc import Mapping, Sequence
@@ -54,6 +53,7 @@ from typing import Any
 import numpy as np
 
 from toolkit.errors import ToolkitError
+from toolkit.files import write_bytes
 from toolkit.viz.meshes import import_meshcat, load_mesh_geometry, resolve_mesh_uri
 
 __all__ = [
@@ -1161,24 +1161,7 @@ def check_self_contained(html: str) -> None:
 
 
 def _atomic_write(path: Path, data: bytes) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.chmod(tmp, 0o644 & ~_umask())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
+    write_bytes(path, data)
 
 
 def write_replay_html(
