@@ -422,9 +422,9 @@ def simulate(
         scenario: The experiment, with ``controller.law`` and ``observer.compensate``
             chosen (see :meth:`Scenario.with_run`).
         progress: Show a tqdm progress bar.
-        callback: Called as ``callback(t, q)`` once per computed block of steps (at
-            most every 0.5 s of simulated time) with the latest recorded sample,
-            e.g. for a live viewer; ``q`` has shape (nv,).
+        callback: Called as ``callback(t, q)`` with recorded samples about 30 times
+            per simulated second (every sample if the record is sparser), e.g. for
+            a live viewer; ``q`` has shape (nv,).
         loop: The assembled closed loop of ``scenario``, from :func:`build`, to reuse
             a plant across runs (e.g. repeated benchmark runs of a large team).
 
@@ -477,6 +477,7 @@ def _simulate(scenario, progress, callback, loop, stop) -> Record:
     )
 
     stream = _ReferenceStream(loop)
+    cb_every = max(1, round(1.0 / (30.0 * every * h))) if callback is not None else 0
     fault = None
     status = "complete"
     rows_done = 0
@@ -501,6 +502,7 @@ def _simulate(scenario, progress, callback, loop, stop) -> Record:
             fault = _stage_fault(loop, code, 0.0)
         else:
             rows_done = 1
+        wall = time.perf_counter()  # the loop proper: compiled code is loaded by now
         while fault is None and not stop.requested:
             # record the observer side of this block's step times
             ks = np.arange(k0, k0 + B + 1)
@@ -551,12 +553,12 @@ def _simulate(scenario, progress, callback, loop, stop) -> Record:
                 k_done = k + 1
                 if row >= 0:
                     rows_done = row + 1
+                    if cb_every and row % cb_every == 0:
+                        callback(row * every * h, rec[row, :nv].copy())
                 if stop.requested:
                     break
             if bar is not None:
                 bar.update(k_done - bar.n)
-            if callback is not None and rows_done:
-                callback((rows_done - 1) * every * h, rec[rows_done - 1, :nv].copy())
             if fault is not None or stop.requested or k_done >= n_steps:
                 break
             k0, B, RE, eta_b, v_b = stream.next_block(n_steps)
