@@ -75,15 +75,19 @@ def test_barrier_reached_is_a_recorded_fault_not_nan(paper):
 def test_sigint_leaves_a_valid_partial_record(paper):
     sc = shortened(paper, 5.0)
 
-    def interrupt(t, q):  # called once per computed block (0.5 s here)
-        if t >= 0.05:
+    seen = []
+
+    def interrupt(t, q):  # called about 30 times per simulated second
+        seen.append(t)
+        if t >= 0.05 and len(seen) < 100:
             os.kill(os.getpid(), signal.SIGINT)
 
     rec = simulate(sc, callback=interrupt)
     assert rec.meta["status"] == "interrupted"
     assert rec.meta["interrupted_by"] == "SIGINT"
-    # the signal lands after the first block; the run stops within one step of it
-    assert 0.5 <= rec.t[-1] <= 0.5 + 2 * sc.sim.step
+    # the run stops within one step of the signal
+    t_signal = next(t for t in seen if t >= 0.05)
+    assert t_signal <= rec.t[-1] <= t_signal + 2 * sc.sim.step
     assert np.isfinite(rec["q"]).all()
     # the handler was restored
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler

@@ -31,9 +31,17 @@ def _cmd_run(args: argparse.Namespace) -> int:
         from toolkit.viz.replay import LiveView
 
         view = LiveView(team_meta(build(scenario)))
-        print(f"live view: {view.url}")
+        print(f"live view: {view.url} (the run is paced to real time)")
+        start: list[float] = []
 
         def callback(t, q):
+            import time
+
+            if not start or t == 0.0:
+                start[:] = [time.perf_counter() - t]
+            ahead = t - (time.perf_counter() - start[0])
+            if ahead > 0:  # pace the simulation to the wall clock while viewing
+                time.sleep(ahead)
             view.update(t, q, force=True)
 
     summary = run_scenario(
