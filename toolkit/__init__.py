@@ -32,6 +32,9 @@ _EXPORTS = {
     "format_metrics": "toolkit.sim.metrics",
     "run_scenario": "toolkit.run",
     "load_robot": "toolkit.plant.robot",
+    "resolve_robot": "toolkit.plant.robot",
+    "load_sweep": "toolkit.sweep",
+    "run_sweep": "toolkit.sweep",
     "TeamPlant": "toolkit.plant.team",
     "validate_robot": "toolkit.plant.validate",
 }
