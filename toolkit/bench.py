@@ -615,10 +615,7 @@ def _arms(loop) -> list[_Arm]:
     from toolkit.plant.team import TeamPlant
 
     sc, plant = loop.scenario, loop.plant
-    law_of = {}
-    for g in loop.groups:
-        for i in g.members:
-            law_of[int(i)] = g.law
+    law_of = dict(enumerate(loop.follower_laws))
     arms = []
     for i, robot in enumerate(plant.robots):
         own = TeamPlant([robot], gravity=plant.gravity, disturbance=plant.disturbance)
@@ -745,11 +742,7 @@ def run_mujoco_compiled(loop, mj_model, n_steps: int) -> Outcome:
     h = sc.sim.step
     scale = plant.forward_dynamics_call()[3]
     effort = np.asarray(plant.effort_limit, dtype=float)
-    laws = [None] * len(sc.followers)
-    for g in loop.groups:
-        for i in g.members:
-            laws[int(i)] = g.law
-    pk = compiled.pack(laws, loop.offsets)
+    pk = compiled.pack(loop.follower_laws, loop.offsets)
     z, phi, xs, drs = compiled.work_arrays(pk)
     nv = plant.nv
     tau, Z1, Z2, r = (np.zeros(nv) for _ in range(4))

@@ -183,9 +183,12 @@ class ClosedLoop:
         scenario: The scenario (with its law and compensation choice).
         plant: Team plant (plant side).
         observer: Distributed observers (control side).
-        groups: Control laws, one per joint count.
+        groups: Followers by joint count, with their output maps and envelopes.
+            Each group's law is the numpy reference law of its first member.
         envelope: Constraint over all joints.
         offsets: Start of each follower's joints in flat vectors. Shape (n + 1,).
+        follower_laws: The law of each follower, as the compiled path runs it
+            (with ``centers = "scaled"``, each arm's network from its own limits).
     """
 
     scenario: Scenario
@@ -194,6 +197,7 @@ class ClosedLoop:
     groups: list[_Group]
     envelope: ErrorEnvelope | OutputBounds
     offsets: np.ndarray
+    follower_laws: list[ControlLaw]
 
     @property
     def joint_labels(self) -> list[str]:
@@ -259,7 +263,19 @@ def build(scenario: Scenario) -> ClosedLoop:
                 members, joints, F, ControlLaw(law_name, gains, network, p), envelope.take(joints)
             )
         )
-    loop = ClosedLoop(scenario, plant, observer, groups, envelope, offsets)
+    # one law per follower for the compiled path: with scaled centres each arm's
+    # network follows its own joint and speed limits, even within a group
+    follower_laws: list[ControlLaw] = [None] * n  # type: ignore[list-item]
+    for g in groups:
+        for i in g.members:
+            i = int(i)
+            if net.centers == "scaled":
+                lim = robots[i].limits
+                own = RBFNetwork.scaled(lim.lower, lim.upper, lim.velocity, nodes=net.nodes)
+                follower_laws[i] = ControlLaw(law_name, gains, own, g.law.p)
+            else:
+                follower_laws[i] = g.law
+    loop = ClosedLoop(scenario, plant, observer, groups, envelope, offsets, follower_laws)
     _check_feasible(loop)
     return loop
 
@@ -449,11 +465,7 @@ def _simulate(scenario, progress, callback, loop, stop) -> Record:
     n_steps = sc.sim.n_steps
     every = sc.sim.record_every
     n, m, nv = loop.observer.n, loop.observer.m, plant.nv
-    laws = [None] * n
-    for g in loop.groups:
-        for i in g.members:
-            laws[int(i)] = g.law
-    packed = compiled.pack(laws, loop.offsets)
+    packed = compiled.pack(loop.follower_laws, loop.offsets)
     aba, model, data, scale = plant.forward_dynamics_call()
     max_sat = sc.sim.max_saturation if sc.sim.max_saturation is not None else np.inf
     buf = kernels.StageBuffers(packed, plant.effort_limit, h, scale, max_saturation=max_sat)
