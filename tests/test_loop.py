@@ -139,3 +139,39 @@ def test_literal_eq62_as_bounds_is_refused(paper):
     c = ConstraintSpec("bounds", CurveSpec(1.8, 15.0, rates), CurveSpec(2.2, 15.0, rates))
     with pytest.raises(ConstraintError, match=r"infeasible|outside"):
         build(dataclasses.replace(paper, constraint=c))
+
+
+def test_per_follower_gains_reach_the_compiled_laws(paper, tmp_path):
+    from toolkit.scenario import parse_scenario
+    from toolkit.urdf_gen import ArmParameters, arm_urdf_text
+
+    arm3 = ArmParameters(
+        masses=(1.0, 0.8, 0.5), lengths=(0.6, 0.5, 0.4), inertias=(0.03, 0.02, 0.01), name="arm3"
+    )
+    path = tmp_path / "arm3.urdf"
+    path.write_text(arm_urdf_text(arm3))
+    data = shortened(paper, 0.2).to_dict()
+    data["followers"][2] = {
+        "name": "f3",
+        "urdf": str(path),
+        "q0": [1.0, 0.5, -0.3],
+        "F": [[0.0, 0.3, 1.0], [0.0, 0.5, 0.0], [0.0, 0.2, -0.3]],
+        "gains": {"algorithm2": {"K2": [30.0, 10.0, 4.0], "k1": 15.0}},
+    }
+    data["controller"]["law"] = "algorithm2"
+    sc = parse_scenario(data)
+    assert parse_scenario(sc.to_dict()) == sc
+    loop = build(sc)
+    law3 = loop.follower_laws[2]
+    np.testing.assert_array_equal(law3.K2, [30.0, 10.0, 4.0])
+    assert law3.gains.k1 == 15.0
+    assert loop.follower_laws[0].gains.k1 == paper.controller.gains["algorithm2"].k1
+    assert simulate(sc).meta["status"] == "complete"
+    # a K2 list that does not fit the arm is refused, naming the field
+    data["followers"][2]["gains"]["algorithm2"]["K2"] = [30.0, 10.0]
+    with pytest.raises(ScenarioError, match=r"followers\[2\]\.gains\.algorithm2\.K2"):
+        parse_scenario(data)
+    del data["followers"][2]["gains"]["algorithm2"]["K2"]  # f3 inherits a 2-joint K2
+    data["controller"]["gains"]["algorithm2"]["K2"] = [20.0, 20.0]
+    with pytest.raises(ScenarioError, match=r"controller\.gains\.algorithm2\.K2"):
+        build(parse_scenario(data))

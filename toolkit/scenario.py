@@ -77,6 +77,8 @@ class FollowerSpec:
         lower: Lower position limit override [rad], idem.
         upper: Upper position limit override [rad], idem.
         armature: Reflected rotor inertia added to each kept joint [kg·m²], idem.
+        gains: Per law, this follower's own gain fields, e.g. a ``K2`` list of its
+            own length: ``((law, ((field, value), ...)), ...)``.
     """
 
     name: str
@@ -94,6 +96,11 @@ class FollowerSpec:
     lower: float | tuple[float, ...] | None = None
     upper: float | tuple[float, ...] | None = None
     armature: float | tuple[float, ...] | None = None
+    gains: tuple[tuple[str, tuple[tuple[str, Any], ...]], ...] = ()
+
+    def gain_overrides(self, law: str) -> dict[str, Any]:
+        """This follower's own gains for ``law`` (on top of ``controller.gains``)."""
+        return dict(dict(self.gains).get(law, ()))
 
     def robot_options(self) -> dict[str, Any]:
         """Keyword arguments of :func:`toolkit.plant.robot.resolve_robot` for this follower."""
@@ -381,6 +388,8 @@ def _follower_dict(f: FollowerSpec, with_F: bool) -> dict[str, Any]:
         value = getattr(f, key)
         if value is not None:
             out[key] = _plain(value)
+    if f.gains:
+        out["gains"] = {law: {k: _plain(v) for k, v in kv} for law, kv in f.gains}
     return out
 
 
@@ -563,8 +572,11 @@ def _int(value: Any, where: str, minimum: int = 1) -> int:
 
 
 def _parse_sim(t: Mapping[str, Any]) -> SimSpec:
-    _known(t, "sim.", {"horizon", "step", "record_every", "gravity", "disturbance",
-                       "max_saturation", "on_fault"})
+    _known(
+        t,
+        "sim.",
+        {"horizon", "step", "record_every", "gravity", "disturbance", "max_saturation", "on_fault"},
+    )
     d = SimSpec()
     horizon = _num(t.get("horizon", d.horizon), "sim.horizon", positive=True)
     step = _num(t.get("step", d.step), "sim.step", positive=True)
@@ -630,7 +642,18 @@ def _parse_followers(value: Any, package_dirs: Any = ()) -> tuple[FollowerSpec, 
         _known(
             f,
             where + ".",
-            {"name", *FOLLOWER_KINDS, "q0", "qd0", "F", "base", "joints", "lock", "package_dirs"}
+            {
+                "name",
+                *FOLLOWER_KINDS,
+                "q0",
+                "qd0",
+                "F",
+                "base",
+                "joints",
+                "lock",
+                "package_dirs",
+                "gains",
+            }
             | set(LIMIT_OVERRIDES),
         )
         name = _str(f.get("name", f"f{i + 1}"), where + ".name")
@@ -683,6 +706,27 @@ def _parse_followers(value: Any, package_dirs: Any = ()) -> tuple[FollowerSpec, 
         qd0 = _vec(f.get("qd0", [0.0] * len(q0)), where + ".qd0", len(q0))
         F = _mat(f["F"], where + ".F", (len(q0), None)) if "F" in f else None
         base = _mat(f["base"], where + ".base", (4, 4)) if "base" in f else None
+        raw_gains = f.get("gains", {})
+        if not isinstance(raw_gains, Mapping):
+            raise ScenarioError(
+                where + ".gains", "must be a table of tables, one per law", raw_gains
+            )
+        own_gains = []
+        for law_name, table in raw_gains.items():
+            if law_name not in LAWS:
+                raise ScenarioError(
+                    f"{where}.gains.{law_name}",
+                    f"unknown controller; choose one of {list(LAWS)}",
+                    law_name,
+                )
+            kw = _gain_overrides(table, f"{where}.gains.{law_name}")
+            if "K2" in kw and isinstance(kw["K2"], tuple) and len(kw["K2"]) != len(q0):
+                raise ScenarioError(
+                    f"{where}.gains.{law_name}.K2",
+                    f"give one K2 per joint of {name!r} ({len(q0)}), or one number",
+                    list(kw["K2"]),
+                )
+            own_gains.append((law_name, tuple(kw.items())))
         out.append(
             FollowerSpec(
                 name,
@@ -695,6 +739,7 @@ def _parse_followers(value: Any, package_dirs: Any = ()) -> tuple[FollowerSpec, 
                 joints=joints,
                 lock=lock,
                 package_dirs=own_dirs + tuple(d for d in common if d not in own_dirs),
+                gains=tuple(own_gains),
                 **overrides,
             )
         )
@@ -919,24 +964,8 @@ def _parse_controller(t: Mapping[str, Any]) -> ControllerSpec:
     if not isinstance(raw_gains, Mapping):
         raise ScenarioError("controller.gains", "must be a table of tables, one per law", raw_gains)
     gains: dict[str, Gains] = {}
-    fields = {f.name for f in dataclasses.fields(Gains)}
     for name in LAWS:
-        g = raw_gains.get(name, {})
-        where = f"controller.gains.{name}"
-        if not isinstance(g, Mapping):
-            raise ScenarioError(where, "must be a table", g)
-        _known(g, where + ".", fields)
-        kw: dict[str, Any] = {}
-        for key, value in g.items():
-            if key == "K2" and isinstance(value, list):
-                if len(value) > MAX_LIST:
-                    raise ScenarioError(f"{where}.K2", f"at most {MAX_LIST} entries", len(value))
-                kw[key] = tuple(
-                    _num(v, f"{where}.K2[{i}]", positive=True) for i, v in enumerate(value)
-                )
-            else:
-                zero_ok = key in ("mu", "iota")
-                kw[key] = _num(value, f"{where}.{key}", positive=not zero_ok, nonneg=zero_ok)
+        kw = _gain_overrides(raw_gains.get(name, {}), f"controller.gains.{name}")
         gains[name] = dataclasses.replace(PAPER_GAINS[name], **kw)
     for k in raw_gains:
         if k not in LAWS:
@@ -958,6 +987,23 @@ def _parse_controller(t: Mapping[str, Any]) -> ControllerSpec:
     if network.nodes > 10_000:
         raise ScenarioError("controller.network.nodes", "at most 10000 nodes", network.nodes)
     return ControllerSpec(law, tuple(laws), gains, network)
+
+
+def _gain_overrides(g: Any, where: str) -> dict[str, Any]:
+    """Validated gain fields of one law's table (``K2`` may be a list per joint)."""
+    if not isinstance(g, Mapping):
+        raise ScenarioError(where, "must be a table", g)
+    _known(g, where + ".", {f.name for f in dataclasses.fields(Gains)})
+    kw: dict[str, Any] = {}
+    for key, value in g.items():
+        if key == "K2" and isinstance(value, list):
+            if len(value) > MAX_LIST:
+                raise ScenarioError(f"{where}.K2", f"at most {MAX_LIST} entries", len(value))
+            kw[key] = tuple(_num(v, f"{where}.K2[{i}]", positive=True) for i, v in enumerate(value))
+        else:
+            zero_ok = key in ("mu", "iota")
+            kw[key] = _num(value, f"{where}.{key}", positive=not zero_ok, nonneg=zero_ok)
+    return kw
 
 
 def _parse_observer(t: Mapping[str, Any], n: int, m: int, default: Any = 0.0) -> ObserverSpec:

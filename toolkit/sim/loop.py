@@ -18,6 +18,7 @@ interpolated history.
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import importlib.metadata
 import signal
 import tempfile
@@ -250,6 +251,26 @@ def build(scenario: Scenario) -> ClosedLoop:
     gains = scenario.controller.gains[law_name]
     net = scenario.controller.network
     groups = []
+
+    def law_for(i: int, p: int, network: RBFNetwork) -> ControlLaw:
+        """Follower i's law: the scenario's gains with its own overrides."""
+        own = scenario.followers[i].gain_overrides(law_name)
+        follower_gains = dataclasses.replace(gains, **own) if own else gains
+        K2 = np.atleast_1d(np.asarray(follower_gains.K2, dtype=float))
+        if K2.size not in (1, p):
+            field = (
+                f"followers[{i}].gains.{law_name}.K2"
+                if "K2" in own
+                else (f"controller.gains.{law_name}.K2")
+            )
+            raise ScenarioError(
+                field,
+                f"has {K2.size} entries but {scenario.followers[i].name!r} has {p} joints; give "
+                f"one number, or each follower its own K2 in [followers.gains.{law_name}]",
+                list(K2),
+            )
+        return ControlLaw(law_name, follower_gains, network, p)
+
     for p, members in group_by_joint_count(counts).items():
         joints = np.stack([np.arange(offsets[i], offsets[i + 1]) for i in members])
         if net.centers == "paper":
@@ -260,21 +281,25 @@ def build(scenario: Scenario) -> ClosedLoop:
         F = np.stack([scenario.output_map(int(i)) for i in members])
         groups.append(
             _Group(
-                members, joints, F, ControlLaw(law_name, gains, network, p), envelope.take(joints)
+                members,
+                joints,
+                F,
+                law_for(int(members[0]), p, network),
+                envelope.take(joints),
             )
         )
     # one law per follower for the compiled path: with scaled centres each arm's
     # network follows its own joint and speed limits, even within a group
+    # and a follower may carry its own gains (e.g. a K2 of its own length)
     follower_laws: list[ControlLaw] = [None] * n  # type: ignore[list-item]
     for g in groups:
         for i in g.members:
             i = int(i)
+            network = g.law.network
             if net.centers == "scaled":
                 lim = robots[i].limits
-                own = RBFNetwork.scaled(lim.lower, lim.upper, lim.velocity, nodes=net.nodes)
-                follower_laws[i] = ControlLaw(law_name, gains, own, g.law.p)
-            else:
-                follower_laws[i] = g.law
+                network = RBFNetwork.scaled(lim.lower, lim.upper, lim.velocity, nodes=net.nodes)
+            follower_laws[i] = law_for(i, g.law.p, network)
     loop = ClosedLoop(scenario, plant, observer, groups, envelope, offsets, follower_laws)
     _check_feasible(loop)
     return loop
