@@ -1018,43 +1018,19 @@ def targets(rows: Sequence[Row]) -> list[dict]:
         met = None if not math.isfinite(value) else (value <= limit if at_most else value >= limit)
         out.append({"target": text, "measured": value, "limit": limit, "met": met})
 
-    add(
-        "N=4 paper team: toolkit / aba floor <= 1.5",
-        _ratio(per_step(4, TOOLKIT), per_step(4, FLOOR)),
-        1.5,
-        True,
-    )
-    add(
-        "N=4: mujoco + numpy law / toolkit >= 2",
-        _ratio(per_step(4, MJ_NUMPY), per_step(4, TOOLKIT)),
-        2.0,
-        False,
-    )
-    add(
-        "N=64: toolkit / aba floor <= 1.15",
-        _ratio(per_step(64, TOOLKIT), per_step(64, FLOOR)),
-        1.15,
-        True,
-    )
-    add(
-        "N=256: toolkit / aba floor <= 1.1",
-        _ratio(per_step(256, TOOLKIT), per_step(256, FLOOR)),
-        1.1,
-        True,
-    )
-    add(
-        "N=256: toolkit / mujoco + compiled law <= 1",
-        _ratio(per_step(256, TOOLKIT), per_step(256, MJ_COMPILED)),
-        1.0,
-        True,
-    )
-    for n in (16, 64, 256):
-        add(
-            f"N={n}: naive loop / toolkit >= 10",
-            _ratio(per_step(n, NAIVE), per_step(n, TOOLKIT)),
-            10.0,
-            False,
-        )
+    # (label, N, numerator, denominator, limit, ratio must be at most the limit)
+    targets = [
+        ("N=4 paper team: toolkit / aba floor <= 1.5", 4, TOOLKIT, FLOOR, 1.5, True),
+        ("N=4: mujoco + numpy law / toolkit >= 2", 4, MJ_NUMPY, TOOLKIT, 2.0, False),
+        ("N=64: toolkit / aba floor <= 1.15", 64, TOOLKIT, FLOOR, 1.15, True),
+        ("N=256: toolkit / aba floor <= 1.1", 256, TOOLKIT, FLOOR, 1.1, True),
+        ("N=256: toolkit / mujoco + compiled law <= 1", 256, TOOLKIT, MJ_COMPILED, 1.0, True),
+    ] + [
+        (f"N={n}: naive loop / toolkit >= 10", n, NAIVE, TOOLKIT, 10.0, False)
+        for n in (16, 64, 256)
+    ]
+    for text, n, num, den, limit, at_most in targets:
+        add(text, _ratio(per_step(n, num), per_step(n, den)), limit, at_most)
     return out
 
 

@@ -173,7 +173,11 @@ class _Group:
     F: np.ndarray  # output maps, shape (g, p, m)
     law: ControlLaw
     envelope: ErrorEnvelope | OutputBounds
-    F_T: np.ndarray | None = None  # F transposed, shape (g, m, p)
+
+    @property
+    def F_T(self) -> np.ndarray:
+        """``F`` transposed, shape (g, m, p)."""
+        return self.F.transpose(0, 2, 1)
 
 
 @dataclass
@@ -399,8 +403,6 @@ class _ReferenceStream:
             self.F_flat[sl] = sc.output_map(i)
             self.owner[sl] = i
         self.nv = nv
-        for g in loop.groups:
-            g.F_T = np.ascontiguousarray(g.F.transpose(0, 2, 1))  # (g, m, p)
         self.k0 = 0
         first = obs.estimate(
             self.xi, self.channel.read_at(np.zeros(1))[0], obs.leader_packets(self.v)
