@@ -31,13 +31,13 @@ from pathlib import Path
 
 from toolkit.sweep import (
     RunTask,
-    _Table,
     local_dask_cluster,
     parse_sweep,
     process_pool,
     run_sweep,
     run_task,
 )
+from toolkit.sweep.table import _Table
 
 PROBES = 8
 """Runs submitted one at a time to probe the per-run overhead."""

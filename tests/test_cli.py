@@ -213,7 +213,7 @@ def test_bad_arguments_give_one_line_and_exit_2(case, tmp_path, capsys):
 def test_unreachable_scheduler_is_one_line(tmp_path, capsys, monkeypatch):
     import socket
 
-    from toolkit import sweep
+    from toolkit.sweep import engines as sweep
 
     monkeypatch.setattr(sweep, "CONNECT_TIMEOUT", 1.0)
     with socket.socket() as s:  # a loopback port that nothing listens on

@@ -402,7 +402,7 @@ def test_a_urdf_planted_in_the_old_shared_temp_folder_is_not_used(tmp_path, monk
     import hashlib
     import tempfile
 
-    import toolkit.sweep as sweep_module
+    import toolkit.sweep.worker as sweep_module
     from toolkit.plant.robot import load_robot
     from toolkit.sim.loop import load_follower
     from toolkit.urdf_gen import TABLE2, arm_urdf_text

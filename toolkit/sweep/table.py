@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import contextlib
 import csv
+import io
 import json
 import math
 import os
@@ -29,10 +30,13 @@ from typing import Any
 import numpy as np
 
 from toolkit.errors import ScenarioError
-from toolkit.files import open_nofollow, refuse_symlink
+from toolkit.files import open_nofollow, refuse_symlink, write_text
 
 TEXT_COLUMNS = ("run_id", "status", "fault_kind", "fault_message")
 """Columns read back as text, never as numbers."""
+
+TABLE = "runs.csv"
+"""The table's file name in a sweep folder."""
 
 _INDEX = re.compile(r"^(.*?)((?:\[\d+\])+)$")
 
@@ -221,3 +225,35 @@ def read_table(path: str | os.PathLike) -> list[dict[str, Any]]:
                 row[name] = np.asarray(vals, dtype=object).reshape(shape).tolist()
         rows.append(row)
     return rows
+
+
+def _resume(path: Path, columns: Sequence[str]) -> set[str]:
+    """Ids of the runs already in the table.
+
+    Rewrites the table without ``crash`` rows (so they are redone), malformed rows,
+    and repeated run ids (the first row of an id is kept).
+    """
+    refuse_symlink(path, "file")
+    if not path.is_file() or not path.stat().st_size:
+        return set()
+    _drop_torn_line(path)
+    with open_nofollow(path, "r") as fh:
+        lines = list(csv.reader(fh))
+    if lines[0] != list(columns):
+        raise ScenarioError(
+            "--out",
+            f"{path} was written by a sweep with other axes or metrics; use another output folder",
+            lines[0],
+        )
+    status = columns.index("status")
+    keep = [cells for cells in lines[1:] if len(cells) == len(columns)]
+    kept, seen = [], set()
+    for cells in keep:
+        if cells[status] != "crash" and cells[0] not in seen:
+            seen.add(cells[0])
+            kept.append(cells)
+    if len(kept) != len(lines) - 1:  # rewrite without crashed or malformed rows
+        buf = io.StringIO(newline="")
+        csv.writer(buf).writerows([lines[0], *kept])
+        write_text(path, buf.getvalue())
+    return {cells[0] for cells in kept}

@@ -1,0 +1,189 @@
+"""Execution engines of a sweep: in this process, a local process pool, or Dask."""
+
+from __future__ import annotations
+
+import contextlib
+import multiprocessing
+import os
+import time
+from collections.abc import Callable, Sequence
+from concurrent.futures import FIRST_COMPLETED, Executor, Future, ProcessPoolExecutor
+from concurrent.futures import wait as futures_wait
+from typing import Any
+
+from toolkit.errors import ScenarioError
+from toolkit.sweep.cluster import close_worker_http, local_dask_cluster
+from toolkit.sweep.worker import RunTask, _worker_init, run_task
+
+
+class _Engine:
+    """Runs tasks: ``submit``, ``wait_any``, ``capacity`` (tasks kept in flight)."""
+
+    name = "engine"
+    workers = 1
+
+    def submit(self, task: RunTask) -> Any:
+        raise NotImplementedError
+
+    def wait_any(self, futures: Sequence[Any]) -> list[Any]:
+        raise NotImplementedError
+
+    def capacity(self) -> int:
+        return 2 * self.workers + 2
+
+    def cancel(self, futures: Sequence[Any]) -> None:
+        for f in futures:
+            f.cancel()
+
+    def close(self) -> None:
+        pass
+
+
+class _InlineEngine(_Engine):
+    name = "inline"
+
+    def submit(self, task: RunTask) -> Future:
+        fut: Future = Future()
+        fut.set_result(run_task(task))
+        return fut
+
+    def wait_any(self, futures):
+        return list(futures)
+
+    def capacity(self) -> int:
+        return 1
+
+
+class _PoolEngine(_Engine):
+    def __init__(self, executor: Executor, workers: int, own: bool) -> None:
+        self.executor, self.workers, self.own = executor, workers, own
+        self.name = f"process pool ({workers} workers)"
+
+    def submit(self, task):
+        return self.executor.submit(run_task, task)
+
+    def wait_any(self, futures):
+        return list(futures_wait(futures, return_when=FIRST_COMPLETED).done)
+
+    def close(self):
+        if self.own:
+            self.executor.shutdown(wait=True, cancel_futures=True)
+
+
+class _DaskEngine(_Engine):
+    def __init__(self, client: Any, cluster: Any = None, own: bool = False) -> None:
+        self.client, self.cluster, self.own = client, cluster, own
+        self._checked = 0.0
+        self.workers = 1
+        self.token = os.urandom(4).hex()
+        self.capacity()
+        self.name = f"dask {client.scheduler.address} ({self.workers} threads)"
+
+    def capacity(self) -> int:
+        now = time.monotonic()
+        if now - self._checked > 5.0:  # the cluster may scale
+            self.workers = max(1, sum(self.client.nthreads().values()))
+            self._checked = now
+        return 2 * self.workers + 2
+
+    def submit(self, task):
+        key = f"elteam-run-{task.run_id}-{self.token}"  # unique even if a client is reused
+        return self.client.submit(run_task, task, key=key, pure=False)
+
+    def wait_any(self, futures):
+        from distributed import wait
+
+        return list(wait(list(futures), return_when="FIRST_COMPLETED").done)
+
+    def cancel(self, futures):
+        with contextlib.suppress(Exception):
+            self.client.cancel(list(futures))
+
+    def close(self):
+        if self.own:
+            self.client.close()
+            if self.cluster is not None:
+                self.cluster.close()
+
+
+def default_workers() -> int:
+    """Worker count of the default pool: the CPUs this process may use."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # not on Linux
+        return max(1, os.cpu_count() or 1)
+
+
+def process_pool(workers: int | None = None) -> ProcessPoolExecutor:
+    """A process pool for sweeps: forkserver (Linux) or spawn, Ctrl-C ignored in workers."""
+    methods = multiprocessing.get_all_start_methods()
+    ctx = multiprocessing.get_context("forkserver" if "forkserver" in methods else "spawn")
+    return ProcessPoolExecutor(
+        max_workers=workers or default_workers(), mp_context=ctx, initializer=_worker_init
+    )
+
+
+CONNECT_TIMEOUT = 20.0
+"""How long ``--scheduler`` waits for the Dask scheduler to answer [s]."""
+
+
+def _connect(address: str) -> Any:
+    """A Dask client of the scheduler at ``address``.
+
+    Raises:
+        ScenarioError: on ``--scheduler`` when the address is malformed or nothing
+            answers there within :data:`CONNECT_TIMEOUT`.
+    """
+    from distributed import Client
+
+    try:
+        return Client(address, timeout=f"{CONNECT_TIMEOUT:g}s")
+    except (OSError, ValueError, TypeError, TimeoutError) as exc:
+        reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise ScenarioError(
+            "--scheduler",
+            f"cannot connect to a Dask scheduler there ({reason[:200]}); give its address as "
+            "tcp://HOST:PORT and check that it runs",
+            address,
+        ) from exc
+
+
+def _engine(
+    workers: int | None,
+    scheduler: str | None,
+    dask_local: int | None,
+    executor: Any,
+    say: Callable[[str], None] = lambda _line: None,
+) -> _Engine:
+    chosen = [x is not None for x in (workers, scheduler, dask_local, executor)]
+    if sum(chosen) > 1:
+        raise ScenarioError(
+            "engine", "give at most one of workers, scheduler, dask_local, executor", None
+        )
+    if executor is not None:
+        if isinstance(executor, Executor):
+            n = getattr(executor, "_max_workers", None) or default_workers()
+            return _PoolEngine(executor, n, own=False)
+        return _DaskEngine(executor, own=False)
+    if scheduler is not None:
+        if not scheduler.startswith("tls://"):
+            say(
+                f"warning: {scheduler} is not a tls:// address; whoever can reach that "
+                "scheduler can run code on its workers (see docs/sweeps.md)"
+            )
+        return _DaskEngine(_connect(scheduler), own=True)
+    if dask_local is not None:
+        if dask_local < 1:
+            raise ScenarioError("--dask-local", "must be >= 1 worker", dask_local)
+        from distributed import Client
+
+        cluster = local_dask_cluster(dask_local)
+        client = Client(cluster)
+        close_worker_http(client)
+        return _DaskEngine(client, cluster, own=True)
+    if workers == 0:
+        return _InlineEngine()
+    if workers is not None and workers < 0:
+        raise ScenarioError("--workers", "must be >= 0 (0: run in this process)", workers)
+    n = workers or default_workers()
+    return _PoolEngine(process_pool(n), n, own=True)

@@ -1,0 +1,321 @@
+"""Running a sweep: lock the folder, resume, feed the engine, write rows, summarise."""
+
+from __future__ import annotations
+
+import itertools
+import json
+import os
+import time
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from toolkit.errors import ScenarioError
+from toolkit.files import FolderLock, make_dir, refuse_symlink, write_text
+from toolkit.sweep.engines import _engine, _InlineEngine
+from toolkit.sweep.plots import FIGURES, write_sweep_figures
+from toolkit.sweep.spec import RunPlan, SweepSpec
+from toolkit.sweep.summary import SUMMARY, SweepSummary, _succeeded, _write_summary, summarize
+from toolkit.sweep.table import TABLE, _resume, _Table, read_table
+from toolkit.sweep.worker import RunTask
+
+MANIFEST = "sweep.json"
+RECORDS = "records"
+
+
+@dataclass(frozen=True)
+class SweepResult:
+    """What :func:`run_sweep` did.
+
+    Attributes:
+        out_dir: Output folder.
+        table: ``runs.csv``.
+        total: Runs in the spec.
+        skipped: Runs already in the table (resumed).
+        done: Rows written by this call.
+        failed: Of those, runs that faulted or raised.
+        lost: Runs without a row (interrupted, or lost by the engine); a rerun redoes them.
+        interrupted: True when Ctrl-C (or SIGTERM) stopped the sweep.
+        elapsed: Wall time from the first submission to the last row [s].
+        startup: Time to start the engine [s].
+        engine: Description of the engine.
+        summary: The summary over every run of the spec found in the table.
+        files: Summary and figure files written.
+    """
+
+    out_dir: Path
+    table: Path
+    total: int
+    skipped: int
+    done: int
+    failed: int
+    lost: int
+    interrupted: bool
+    elapsed: float
+    startup: float
+    engine: str
+    summary: SweepSummary | None
+    files: tuple[Path, ...]
+
+
+def run_sweep(
+    spec: SweepSpec,
+    out_dir: str | os.PathLike,
+    *,
+    workers: int | None = None,
+    scheduler: str | None = None,
+    dask_local: int | None = None,
+    executor: Any = None,
+    keep_records: bool = False,
+    progress: bool = False,
+    figures: bool = True,
+    log: Callable[[str], None] | None = None,
+    on_row: Callable[[dict[str, Any]], None] | None = None,
+) -> SweepResult:
+    """Run every run of ``spec`` not yet in ``out_dir/runs.csv``, then summarise.
+
+    Choose the engine with at most one of ``workers`` (a local process pool;
+    ``0`` runs in this process; default: one worker per CPU), ``scheduler``
+    (the address of a running Dask scheduler, e.g. ``"tls://10.0.0.5:8786"``,
+    secured as docs/sweeps.md says; its workers need ``elteam`` installed and any
+    URDF files at the same paths),
+    ``dask_local`` (a loopback-only Dask cluster of that many workers, over TLS
+    with per-cluster credentials, see :mod:`toolkit.sweep.cluster`), or
+    ``executor`` (an existing ``concurrent.futures`` executor or Dask client, not
+    closed here).
+
+    Args:
+        spec: The sweep.
+        out_dir: Output folder: ``runs.csv``, ``sweep.json``, ``summary.md``, figures
+            and, with ``keep_records``, ``records/<run_id>.npz``.
+        workers: Local pool size.
+        scheduler: Dask scheduler address.
+        dask_local: Workers of a loopback Dask cluster.
+        executor: An existing executor or Dask client.
+        keep_records: Save each run's full record (workers write it; on a remote
+            cluster the folder must be shared).
+        progress: Show a tqdm bar (runs done, failed, remaining, ETA).
+        figures: Write the summary plots.
+        log: Called with progress lines.
+        on_row: Called with each row after it is written.
+
+    Raises:
+        ScenarioError: for a bad engine choice or an output folder that holds
+            another sweep.
+        UnsafePathError: another sweep holds the output folder's lock, or one of
+            its entries (``runs.csv``, ``records/``, ...) is a symbolic link.
+    """
+    out = make_dir(out_dir)
+    for entry in (TABLE, MANIFEST, SUMMARY, RECORDS, FolderLock.NAME, *FIGURES):
+        refuse_symlink(out / entry)
+    with FolderLock(out, "sweep"):
+        return _run_locked(
+            spec,
+            out,
+            (workers, scheduler, dask_local, executor),
+            keep_records=keep_records,
+            progress=progress,
+            figures=figures,
+            say=log or (lambda _line: None),
+            on_row=on_row,
+        )
+
+
+@dataclass
+class _Tally:
+    """What the run loop counted: rows written, failed runs, lost runs, Ctrl-C."""
+
+    done: int = 0
+    failed: int = 0
+    lost: int = 0
+    interrupted: bool = False
+
+
+def _run_locked(
+    spec: SweepSpec,
+    out: Path,
+    engine_choice: tuple,
+    *,
+    keep_records: bool,
+    progress: bool,
+    figures: bool,
+    say: Callable[[str], None],
+    on_row: Callable[[dict[str, Any]], None] | None,
+) -> SweepResult:
+    """:func:`run_sweep` once the output folder is checked and locked."""
+    _check_manifest(spec, out)
+    table_path = out / TABLE
+    done_ids = _resume(table_path, spec.table_header)
+    resumed = frozenset(done_ids)
+    # counted, not planned: the plans are made one by one as the runs are submitted
+    planned = max(0, spec.n_runs - len(done_ids))
+    records_dir = str(make_dir(out / RECORDS).resolve()) if keep_records else None
+    table = _Table(table_path, spec.columns, spec.layout)
+    seen_ids: set[str] = set()
+    all_planned = [False]
+    tally = _Tally()
+    t0 = time.perf_counter()
+    engine = None
+    bar = None
+    todo = _plans(spec, done_ids, seen_ids, all_planned)
+    first = next(todo, None)  # an engine is started only if a run is left
+    todo = itertools.chain([first] if first is not None else [], todo)
+    try:
+        engine = _engine(*engine_choice, say=say) if first is not None else _InlineEngine()
+        startup = time.perf_counter() - t0
+        say(
+            f"{spec.name}: {spec.n_runs} runs, {len(done_ids)} already done, {planned} to run "
+            f"on {engine.name}"
+        )
+        if progress and first is not None:
+            from tqdm import tqdm
+
+            bar = tqdm(total=planned, unit="run", desc=spec.name, dynamic_ncols=True)
+            bar.set_postfix(failed=0, left=planned)
+        t_run = time.perf_counter()
+        _feed(spec, engine, todo, records_dir, table, done_ids, tally, bar, planned, say, on_row)
+        elapsed = time.perf_counter() - t_run
+    finally:
+        if bar is not None:
+            bar.close()
+        table.close()
+        if engine is not None:
+            engine.close()
+    if tally.interrupted:
+        say(f"interrupted: {tally.done} runs written; rerun the same command to resume")
+    # the rows of this spec's runs (or, if it stopped early, the ones it got to), one per id
+    ids = seen_ids if all_planned[0] else seen_ids | done_ids
+    rows = _rows_of(table_path, ids)
+    skipped = len(resumed & ids)
+    summary = summarize(spec, rows)
+    files = [_write_summary(out, spec, summary)]
+    if figures:
+        files += write_sweep_figures(spec, rows, out)
+    return SweepResult(
+        out_dir=out,
+        table=table_path,
+        total=spec.n_runs,
+        skipped=skipped,
+        done=tally.done,
+        failed=tally.failed,
+        lost=tally.lost,
+        interrupted=tally.interrupted,
+        elapsed=elapsed,
+        startup=startup,
+        engine=engine.name,
+        summary=summary,
+        files=tuple(files),
+    )
+
+
+def _plans(
+    spec: SweepSpec, done_ids: set[str], seen_ids: set[str], all_planned: list[bool]
+) -> Iterator[RunPlan]:
+    """The runs not yet in the table, made one by one; every id seen goes into ``seen_ids``."""
+    for p in spec.runs():
+        seen_ids.add(p.run_id)
+        if p.run_id not in done_ids:
+            yield p
+    all_planned[0] = True
+
+
+def _feed(
+    spec: SweepSpec,
+    engine: Any,
+    todo: Iterator[RunPlan],
+    records_dir: str | None,
+    table: _Table,
+    done_ids: set[str],
+    tally: _Tally,
+    bar: Any,
+    planned: int,
+    say: Callable[[str], None],
+    on_row: Callable[[dict[str, Any]], None] | None,
+) -> None:
+    """Keep the engine full until ``todo`` is empty; write each row as its run ends.
+
+    Ctrl-C (or SIGTERM) stops the loop: the runs in flight are cancelled and
+    counted as lost.
+    """
+    pending: dict[Any, RunPlan] = {}
+    try:
+        while True:
+            while len(pending) < engine.capacity():
+                plan = next(todo, None)
+                if plan is None:
+                    break
+                task = RunTask(plan.run_id, plan.data, spec.base_dir, spec.metrics, records_dir)
+                pending[engine.submit(task)] = plan
+            if not pending:
+                break
+            for fut in engine.wait_any(list(pending)):
+                plan = pending.pop(fut)
+                try:
+                    res = fut.result()
+                except Exception as exc:  # the engine lost it (worker died, ...)
+                    tally.lost += 1
+                    say(f"run {plan.run_id} lost: {type(exc).__name__}: {exc}")
+                    continue
+                if res["status"] == "interrupted":
+                    tally.lost += 1
+                    if isinstance(engine, _InlineEngine):
+                        raise KeyboardInterrupt
+                    continue
+                row = {
+                    "run_id": plan.run_id,
+                    "replicate": plan.replicate,
+                    "seed": spec.seed,
+                    **dict(plan.values),
+                    **res,
+                }
+                table.write(row)
+                done_ids.add(plan.run_id)
+                tally.done += 1
+                tally.failed += not _succeeded(res)
+                if bar is not None:
+                    left = planned - tally.done - tally.lost
+                    bar.set_postfix(failed=tally.failed, left=left, refresh=False)
+                    bar.update(1)
+                if on_row is not None:
+                    on_row(row)
+    except KeyboardInterrupt:
+        tally.interrupted = True
+        tally.lost += len(pending)
+        engine.cancel(list(pending))
+
+
+def _rows_of(table_path: Path, ids: set[str]) -> list[dict[str, Any]]:
+    """The table's rows of the runs ``ids``, the first row of each id."""
+    rows, kept = [], set()
+    for r in read_table(table_path):
+        if r.get("run_id") in ids and r["run_id"] not in kept:
+            kept.add(r["run_id"])
+            rows.append(r)
+    return rows
+
+
+def _check_manifest(spec: SweepSpec, out: Path) -> None:
+    path = out / MANIFEST
+    manifest = {
+        "name": spec.name,
+        "base_fingerprint": spec.fingerprint,
+        "columns": list(spec.columns),
+        "spec": dict(spec.raw),
+    }
+    if path.is_file():
+        try:
+            old = json.loads(path.read_text("utf-8"))
+        except (json.JSONDecodeError, UnicodeDecodeError):
+            old = {}
+        if old.get("base_fingerprint") != spec.fingerprint:
+            raise ScenarioError(
+                "--out",
+                f"{out} holds a sweep over another base scenario (or [set]); "
+                "use another output folder",
+                old.get("name"),
+            )
+    write_text(path, json.dumps(manifest, indent=2))
+
+
+# ----------------------------------------------------------------------------- summary
