@@ -135,6 +135,10 @@ class RecordError(ToolkitError, ValueError):
     """A results file is missing, torn, or carries forbidden content."""
 
 
+class ReplayError(ToolkitError, ValueError):
+    """A record cannot be replayed, or a replay page or server is unsafe."""
+
+
 class OutputError(ToolkitError, ValueError):
     """An output path cannot be used: a file where a folder is needed, a folder
     where a file is needed, or a folder that cannot be created.

@@ -1,0 +1,87 @@
+"""Where the replay's camera looks from: the view that hides the fewest arms, fitted to the page."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+
+_VIEWER_FOV_DEG = 75.0  # meshcat's default perspective camera (vertical field of view)
+
+
+def _view_direction(clouds: Sequence[np.ndarray], aspect: float = 4.0 / 3.0) -> np.ndarray:
+    """Viewing direction (camera towards scene) that shows every follower best.
+
+    Candidate directions (azimuth every 15°, elevation 20°, 35° or 50°) are
+    scored with a coarse z-buffer of the followers' skeleton points on a grid
+    fitted to the page, for the least favoured follower: the fraction of its
+    cells in front of every other arm (how little it is hidden) times the share
+    of the page its motion sweeps over the sampled frames (how much of its
+    motion shows, small for an edge-on view).
+
+    Args:
+        clouds: Per follower, world points over sampled frames. Each (F, P, 3).
+        aspect: Assumed width / height of the page.
+
+    Returns:
+        Unit vector, shape (3,).
+    """
+    n, n_frames = len(clouds), min(c.shape[0] for c in clouds)
+    cells = 48  # along the page height
+    side = 4 * cells
+    owner = np.concatenate([np.full(c.shape[1], i) for i, c in enumerate(clouds)])
+    best = (-np.inf, np.array([0.0, 1.0, 0.0]))
+    for elev in (20.0, 35.0, 50.0):
+        for az in np.arange(-90.0, 270.0, 15.0):
+            e, a = math.radians(elev), math.radians(az)
+            fwd = -np.array([math.cos(e) * math.cos(a), math.cos(e) * math.sin(a), math.sin(e)])
+            right, up = _camera_axes(fwd)
+            proj = [np.stack([c @ right, c @ up, c @ fwd], axis=-1) for c in clouds]
+            allp = np.concatenate([p.reshape(-1, 3) for p in proj])
+            plo, phi = allp[:, :2].min(axis=0), allp[:, :2].max(axis=0)
+            ext = phi - plo
+            size = max(ext[0] / aspect, ext[1], 1e-9) / cells
+            hidden = np.zeros((n, n_frames))
+            seen = np.zeros((n, side * side), dtype=bool)
+            for k in range(n_frames):
+                pts = np.concatenate([p[k] for p in proj])
+                ij = np.minimum(np.floor((pts[:, :2] - plo) / size).astype(int), side - 1)
+                key = ij[:, 0] * side + ij[:, 1]
+                order = np.lexsort((pts[:, 2], key))  # by cell, nearest first
+                key_sorted = key[order]
+                first = np.ones(key.size, dtype=bool)
+                first[1:] = key_sorted[1:] != key_sorted[:-1]
+                front = owner[order][first]
+                visible = np.bincount(front, minlength=n)
+                total = np.array([np.unique(key[owner == i]).size for i in range(n)])
+                hidden[:, k] = visible / np.maximum(total, 1)
+                seen[front, key_sorted[first]] = True
+            motion = seen.sum(axis=1) / (cells * cells * aspect)
+            score = float(hidden.mean(axis=1).min() * motion.min())
+            if score > best[0] + 1e-9:
+                best = (score, fwd)
+    return best[1]
+
+
+def _camera_axes(fwd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    right = np.cross(fwd, [0.0, 0.0, 1.0])
+    right /= np.linalg.norm(right)
+    return right, np.cross(right, fwd)
+
+
+def _fit_camera(
+    points: np.ndarray, fwd: np.ndarray, aspect: float = 4.0 / 3.0
+) -> tuple[np.ndarray, np.ndarray]:
+    """Target and camera position [m] that keep ``points`` (K, 3) in the perspective view."""
+    lo, hi = points.min(axis=0), points.max(axis=0)
+    target = (lo + hi) / 2.0
+    right, up = _camera_axes(fwd)
+    rel = points - target
+    # a point is in view when |lateral offset| <= tan(half field of view) * its depth
+    tan_v = math.tan(math.radians(_VIEWER_FOV_DEG) / 2.0)
+    tan_h = tan_v * aspect
+    depth = rel @ fwd
+    need = np.maximum(np.abs(rel @ right) / tan_h, np.abs(rel @ up) / tan_v) - depth
+    dist = max(1.1 * float(need.max()), float(np.abs(depth).max()) + 0.2, 0.5)
+    return target, target - fwd * dist
