@@ -70,6 +70,7 @@ import numpy as np
 import pinocchio
 from lxml import etree
 
+from toolkit import xmlsafe
 from toolkit.errors import RobotModelError
 from toolkit.limits import MAX_ROBOT_JOINTS
 from toolkit.urdf_gen import TABLE2, ArmParameters, arm_urdf_text
@@ -409,12 +410,9 @@ def _parse(text: str, source: str) -> etree._Element:
         raise RobotModelError(
             source, f"{len(text)} characters, larger than a URDF may be ({MAX_URDF_BYTES})"
         )
-    parser = etree.XMLParser(
-        resolve_entities=False, no_network=True, load_dtd=False, huge_tree=False
-    )
     try:
-        root = etree.fromstring(text.encode("utf-8"), parser)
-    except etree.XMLSyntaxError as exc:
+        root = xmlsafe.parse(text)
+    except xmlsafe.XMLSyntaxError as exc:
         line, column = exc.position
         detail = re.sub(r",? ?line \d+, column \d+\s*$", "", exc.msg or "syntax error")
         raise RobotModelError(
@@ -422,7 +420,7 @@ def _parse(text: str, source: str) -> etree._Element:
             f"malformed XML at line {line}, column {column}: {detail}; fix the XML syntax "
             "(unclosed tag, stray character, bad attribute quoting)",
         ) from exc
-    if root.getroottree().docinfo.internalDTD is not None:
+    if xmlsafe.declares_dtd(root):
         raise RobotModelError(
             source, "the URDF declares a <!DOCTYPE>; remove it (URDF needs no DTD or entities)"
         )
@@ -883,7 +881,7 @@ def _floats(text: str | None, default: tuple[float, ...]) -> np.ndarray:
 
 def _locked_as_fixed(root: etree._Element, values: dict[str, float]) -> str:
     """URDF text with each locked joint written as a fixed joint at its value."""
-    root = etree.fromstring(etree.tostring(root))
+    root = xmlsafe.parse(etree.tostring(root))
     for joint in root.findall("joint"):
         for mimic in joint.findall("mimic"):
             joint.remove(mimic)

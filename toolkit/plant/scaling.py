@@ -20,10 +20,9 @@ def scale_urdf_masses(urdf_text: str, scale: float) -> str:
     Returns:
         The scaled URDF XML.
     """
-    from lxml import etree
+    from toolkit import xmlsafe
 
-    parser = etree.XMLParser(resolve_entities=False, no_network=True, load_dtd=False)
-    root = etree.fromstring(urdf_text.encode("utf-8"), parser)
+    root = xmlsafe.parse(urdf_text)
     for inertial in root.findall("link/inertial"):
         mass = inertial.find("mass")
         if mass is not None and mass.get("value") is not None:
@@ -33,4 +32,4 @@ def scale_urdf_masses(urdf_text: str, scale: float) -> str:
             for k in _INERTIA_KEYS:
                 if inertia.get(k) is not None:
                     inertia.set(k, repr(float(inertia.get(k)) * scale))
-    return etree.tostring(root, encoding="unicode")
+    return xmlsafe.to_text(root)

@@ -200,14 +200,11 @@ def mesh_references(urdf_text: str) -> list[str]:
     Raises:
         ToolkitError: the text is not readable XML.
     """
-    from lxml import etree
+    from toolkit import xmlsafe
 
-    parser = etree.XMLParser(
-        resolve_entities=False, no_network=True, load_dtd=False, huge_tree=False
-    )
     try:
-        root = etree.fromstring(urdf_text.encode("utf-8"), parser)
-    except (etree.XMLSyntaxError, ValueError) as exc:
+        root = xmlsafe.parse(urdf_text)
+    except (xmlsafe.XMLSyntaxError, ValueError) as exc:
         raise ToolkitError(f"cannot read the URDF for its meshes ({exc})") from exc
     return [str(m.get("filename", "")) for m in root.iterfind("link/visual/geometry/mesh")]
 
@@ -236,18 +233,15 @@ def check_meshes(
 
 def _strip_collada_images(data: bytes, path: Path) -> str:
     """COLLADA text without ``library_images`` (no texture can be fetched)."""
-    from lxml import etree
+    from toolkit import xmlsafe
 
-    parser = etree.XMLParser(
-        resolve_entities=False, no_network=True, load_dtd=False, huge_tree=True
-    )
     try:
-        root = etree.fromstring(data, parser)
-    except etree.XMLSyntaxError as exc:
+        root = xmlsafe.parse(data, huge_tree=True)
+    except xmlsafe.XMLSyntaxError as exc:
         raise ToolkitError(f"{path}: not a readable COLLADA file ({exc})") from exc
     for element in list(root.iter("{*}library_images", "library_images")):
         element.getparent().remove(element)
-    return etree.tostring(root, encoding="unicode")
+    return xmlsafe.to_text(root)
 
 
 def import_meshcat():

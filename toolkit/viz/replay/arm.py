@@ -28,7 +28,7 @@ def _checked_urdf(text: Any, name: str) -> str:
     access, with no DOCTYPE (whatever the declared encoding hid), written back
     as plain UTF-8 without any declaration.
     """
-    from lxml import etree
+    from toolkit import xmlsafe
 
     if not isinstance(text, str):
         raise ReplayError(f"{name}: the record's URDF is not text ({type(text).__name__})")
@@ -38,17 +38,13 @@ def _checked_urdf(text: Any, name: str) -> str:
     )
     if _DOCTYPE_RE.search(text):
         raise ReplayError(refusal)
-    parser = etree.XMLParser(
-        resolve_entities=False, no_network=True, load_dtd=False, huge_tree=False
-    )
     try:
-        root = etree.fromstring(text.encode("utf-8"), parser)
-    except (etree.XMLSyntaxError, ValueError) as exc:
+        root = xmlsafe.parse(text)
+    except (xmlsafe.XMLSyntaxError, ValueError) as exc:
         raise ReplayError(f"{name}: cannot read the URDF for display ({exc})") from exc
-    tree = root.getroottree()
-    if tree.docinfo.internalDTD is not None or tree.docinfo.doctype:
+    if xmlsafe.declares_dtd(root, doctype=True):
         raise ReplayError(refusal)
-    return etree.tostring(root, encoding="unicode")
+    return xmlsafe.to_text(root)
 
 
 def _rot_x(angle: float) -> np.ndarray:
