@@ -26,8 +26,6 @@ import contextlib
 import json
 import math
 import os
-import signal
-import threading
 import time
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
@@ -35,6 +33,7 @@ from pathlib import Path
 
 from toolkit.errors import ScenarioError
 from toolkit.files import ensure_folder, write_text
+from toolkit.interrupts import Interrupts
 from toolkit.scenario import Scenario
 from toolkit.sim.loop import simulate
 from toolkit.sim.meta import Fault, Status
@@ -128,44 +127,6 @@ def _checked_label(name: str) -> str:
     return name
 
 
-class _HeldSignals:
-    """SIGINT and SIGTERM outside a run's stepping loop: noted, acted on when safe.
-
-    ``simulate`` installs its own handlers while it steps; this one is active
-    around it (building a run, writing its files, metrics and report). The first
-    signal is only noted: :meth:`forward` passes it on to the stepping loop of the
-    current run, and :func:`run_scenario` skips the remaining work. A second
-    signal raises :class:`KeyboardInterrupt` at once.
-    """
-
-    def __init__(self) -> None:
-        self.requested: str | None = None
-        self.forwarded = False
-        self._old: dict[int, object] = {}
-
-    def _handler(self, signum, frame) -> None:
-        again = self.requested is not None
-        self.requested = signal.Signals(signum).name
-        if again:
-            raise KeyboardInterrupt(self.requested)
-
-    def __enter__(self) -> _HeldSignals:
-        if threading.current_thread() is threading.main_thread():
-            for s in (signal.SIGINT, signal.SIGTERM):
-                self._old[s] = signal.signal(s, self._handler)
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        for s, old in self._old.items():
-            signal.signal(s, old)
-
-    def forward(self) -> None:
-        """Re-raise a held signal once, from inside ``simulate``'s stepping loop."""
-        if self.requested is not None and not self.forwarded:
-            self.forwarded = True
-            signal.raise_signal(signal.Signals[self.requested])
-
-
 def variants(
     scenario: Scenario, laws: Sequence[str] | None, compensation: str
 ) -> list[tuple[str, bool]]:
@@ -238,7 +199,7 @@ def run_scenario(
     _say_if_compiling(phase)
     runs: list[RunOutput] = []
     traces = []  # small summaries for the comparison across the runs
-    with _HeldSignals() as held:
+    with Interrupts(second_raises=True) as held:
 
         def step_callback(t, q):
             held.forward()  # a signal that came while the run was being built

@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import contextlib
 import importlib.metadata
-import signal
 import tempfile
 import time
 from collections.abc import Callable, Sequence
@@ -40,6 +39,7 @@ from toolkit.control.laws.layout import (
 )
 from toolkit.control.observer import LEVELS, DistributedObserver
 from toolkit.errors import ScenarioError, SimulationFault
+from toolkit.interrupts import Interrupts as _Interrupts
 from toolkit.plant.nominal import NominalModel
 from toolkit.plant.robot import Robot, RobotOptionError, resolve_robot
 from toolkit.plant.team import TeamPlant
@@ -745,30 +745,6 @@ def _joint_fault(loop: ClosedLoop, kind: FaultKind, t: float, flat_joint: int, w
     name = loop.scenario.followers[i].name
     joint = flat_joint - int(loop.offsets[i])
     return Fault(kind, float(t), f"{name} joint {joint + 1}: {what}", name, joint)
-
-
-class _Interrupts:
-    """Turns SIGINT and SIGTERM into a stop request, so the record stays valid."""
-
-    def __init__(self) -> None:
-        self.requested: str | None = None
-        self._old: dict[int, object] = {}
-
-    def _handler(self, signum, frame):
-        self.requested = signal.Signals(signum).name
-
-    def __enter__(self):
-        import threading
-
-        if threading.current_thread() is threading.main_thread():
-            for s in (signal.SIGINT, signal.SIGTERM):
-                self._old[s] = signal.signal(s, self._handler)
-        return self
-
-    def __exit__(self, *exc):
-        for s, old in self._old.items():
-            signal.signal(s, old)
-        return False
 
 
 def raise_on_fault(record: Record) -> None:

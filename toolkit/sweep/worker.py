@@ -9,7 +9,6 @@ import math
 import multiprocessing
 import multiprocessing.util
 import shutil
-import signal
 import tempfile
 import time
 from dataclasses import dataclass
@@ -18,6 +17,7 @@ from typing import Any
 
 from toolkit.errors import ScenarioError, ToolkitError
 from toolkit.files import write_text
+from toolkit.interrupts import ignore_interrupts
 from toolkit.scenario import parse_scenario
 from toolkit.sim.meta import Status
 
@@ -176,4 +176,4 @@ def _cached_urdf(text: str) -> str:
 
 def _worker_init() -> None:
     """Pool workers ignore Ctrl-C between runs (the parent stops the sweep)."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    ignore_interrupts()
