@@ -38,7 +38,7 @@ from toolkit.control.laws.layout import (
     record_width,
 )
 from toolkit.control.observer import LEVELS, DistributedObserver
-from toolkit.errors import ScenarioError, SimulationFault
+from toolkit.errors import ScenarioError
 from toolkit.interrupts import Interrupts as _Interrupts
 from toolkit.plant.nominal import NominalModel
 from toolkit.plant.robot import Robot, RobotOptionError, resolve_robot
@@ -49,10 +49,6 @@ from toolkit.sim.budget import block_steps
 from toolkit.sim.channel import DelayLine
 from toolkit.sim.meta import Fault, FaultKind, Status
 from toolkit.sim.record import Record
-from toolkit.urdf_gen import TABLE2
-
-BUILTIN_ROBOTS = {f"follower_{k + 1}": p for k, p in enumerate(TABLE2)}
-"""Built-in robot names: the four Table-2 arms, generated on demand."""
 
 DEFAULT_SPACING = 4.5
 """Distance between neighbouring bases of the default layout [m]."""
@@ -747,18 +743,10 @@ def _joint_fault(loop: ClosedLoop, kind: FaultKind, t: float, flat_joint: int, w
     return Fault(kind, float(t), f"{name} joint {joint + 1}: {what}", name, joint)
 
 
-def raise_on_fault(record: Record) -> None:
-    """Raise :class:`SimulationFault` if the record ended on a fault."""
-    f = record.meta.fault
-    if f is not None:
-        raise SimulationFault(str(f.kind), f.time, f.message, f.follower, f.joint)
-
-
 __all__ = [
     "ClosedLoop",
     "build",
     "default_placements",
     "load_follower",
-    "raise_on_fault",
     "simulate",
 ]
