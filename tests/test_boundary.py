@@ -181,3 +181,41 @@ def test_the_example_plugin_imports_no_plant():
 
 
 FORBIDDEN = ("pinocchio", "pin", "toolkit.plant", "toolkit.sim")
+
+
+def _plant_imports() -> dict[str, set[str]]:
+    """Every toolkit.plant module each plant module imports, function-level imports included."""
+    folder = Path(__file__).resolve().parents[1] / "toolkit" / "plant"
+    out: dict[str, set[str]] = {}
+    for path in folder.glob("*.py"):
+        if path.name == "__init__.py":
+            continue
+        tree = ast.parse(path.read_text(encoding="utf-8"))
+        found = set()
+        for node in ast.walk(tree):
+            if isinstance(node, ast.ImportFrom) and node.module:
+                names = [node.module] + [f"{node.module}.{a.name}" for a in node.names]
+            elif isinstance(node, ast.Import):
+                names = [a.name for a in node.names]
+            else:
+                continue
+            found |= {n.split(".")[2] for n in names if n.startswith("toolkit.plant.")}
+        out[path.stem] = found - {path.stem}
+    return out
+
+
+def test_the_plant_modules_import_each_other_without_a_circle():
+    graph = _plant_imports()
+    assert {"robot", "team", "validate", "sources"} <= set(graph)
+
+    def reaches(start: str, goal: str, seen: frozenset = frozenset()) -> bool:
+        return any(
+            n == goal or (n not in seen and reaches(n, goal, seen | {n}))
+            for n in graph.get(start, ())
+        )
+
+    circles = sorted(m for m in graph if reaches(m, m))
+    assert circles == []
+    # validation sits above the robot and the team, never below them
+    assert "validate" in graph["sources"] and {"robot", "team"} <= graph["validate"]
+    assert not reaches("robot", "validate") and not reaches("team", "validate")

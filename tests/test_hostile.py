@@ -29,7 +29,8 @@ from numpy.lib import format as npy_format
 
 from toolkit.cli import main
 from toolkit.errors import RecordError, RobotModelError, ScenarioError, ToolkitError
-from toolkit.plant.robot import load_robot, resolve_robot
+from toolkit.plant.robot import load_robot
+from toolkit.plant.sources import resolve_robot
 from toolkit.scenario import load_scenario, parse_scenario
 from toolkit.sim.loop import build, simulate
 from toolkit.sim.record import Record

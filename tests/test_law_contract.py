@@ -36,7 +36,7 @@ from toolkit.control.laws.layout import D_Z1, OK, STANDARD_SIGNALS
 from toolkit.control.laws.team import team_evaluator
 from toolkit.control.observer import LEVELS
 from toolkit.errors import GainError, ScenarioError
-from toolkit.plant.robot import resolve_robot
+from toolkit.plant.sources import resolve_robot
 from toolkit.scenario import NetworkSpec, load_scenario, parse_scenario
 from toolkit.sim import controllers, kernels
 from toolkit.sim.channel import DelayLine

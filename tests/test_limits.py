@@ -219,7 +219,7 @@ def test_a_128_joint_arm_validates_with_one_pinocchio_data(tmp_path):
 
 
 def test_a_huge_urdf_file_is_refused_before_it_is_read(tmp_path, monkeypatch):
-    import toolkit.plant.robot as robot_module
+    import toolkit.plant.urdf_checks as robot_module
 
     monkeypatch.setattr(robot_module, "MAX_URDF_BYTES", 10_000)
     path = tmp_path / "big.urdf"

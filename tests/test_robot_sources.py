@@ -17,9 +17,8 @@ from toolkit.plant.robot import (
     BUILTIN_ROBOTS,
     RobotOptionError,
     load_robot,
-    resolve_robot,
-    robot_names,
 )
+from toolkit.plant.sources import resolve_robot, robot_names
 from toolkit.urdf_gen import TABLE2, ArmParameters, arm_urdf_text
 
 PANDA_ARM = [f"panda_joint{k}" for k in range(1, 8)]

@@ -34,7 +34,7 @@ _EXPORTS = {
     "format_metrics": "toolkit.sim.metrics",
     "run_scenario": "toolkit.run",
     "load_robot": "toolkit.plant.robot",
-    "resolve_robot": "toolkit.plant.robot",
+    "resolve_robot": "toolkit.plant.sources",
     "load_sweep": "toolkit.sweep",
     "run_sweep": "toolkit.sweep",
     "TeamPlant": "toolkit.plant.team",

@@ -121,7 +121,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
 
 def _cmd_validate(args: argparse.Namespace) -> int:
-    from toolkit.plant.robot import BUILTIN_ROBOTS, Robot, load_robot, resolve_robot
+    from toolkit.plant.robot import BUILTIN_ROBOTS, Robot, load_robot
+    from toolkit.plant.sources import resolve_robot
     from toolkit.plant.validate import format_report, validate_robot
     from toolkit.urdf_gen import TABLE2, arm_urdf_text
 

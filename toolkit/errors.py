@@ -8,6 +8,7 @@ mend the input.
 from __future__ import annotations
 
 import reprlib
+from collections.abc import Sequence
 from typing import Any
 
 _REPR = reprlib.Repr()
@@ -129,6 +130,32 @@ class RobotModelError(ToolkitError, ValueError):
     def __init__(self, source: str, message: str) -> None:
         self.source = source
         super().__init__(f"{source}: {message}")
+
+
+class RobotOptionError(RobotModelError):
+    """A robot option (name, ``joints``, ``lock``, a limit override) is unusable.
+
+    Attributes:
+        source: The file path or robot name the model came from.
+        option: The option at fault: ``"robot"``, ``"joints"``, ``"lock"``,
+            ``"effort"``, ``"velocity"``, ``"lower"``, ``"upper"``, ``"armature"``
+            or ``"package_dirs"``.
+        value: The offending value.
+        choices: What would have been accepted (robot names, joint names), if any.
+    """
+
+    def __init__(
+        self,
+        source: str,
+        option: str,
+        message: str,
+        value: Any = None,
+        choices: Sequence[str] = (),
+    ) -> None:
+        self.option = option
+        self.value = value
+        self.choices = tuple(choices)
+        super().__init__(source, message)
 
 
 class RecordError(ToolkitError, ValueError):

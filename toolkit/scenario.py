@@ -107,7 +107,7 @@ class FollowerSpec:
         return dict(dict(self.gains).get(law, ()))
 
     def robot_options(self) -> dict[str, Any]:
-        """Keyword arguments of :func:`toolkit.plant.robot.resolve_robot` for this follower."""
+        """Keyword arguments of :func:`toolkit.plant.sources.resolve_robot` for this follower."""
         return {
             "joints": self.joints,
             "lock": dict(self.lock),

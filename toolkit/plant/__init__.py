@@ -9,9 +9,8 @@ from toolkit.plant.robot import (
     Robot,
     RobotOptionError,
     load_robot,
-    resolve_robot,
-    robot_names,
 )
+from toolkit.plant.sources import resolve_robot, robot_names
 from toolkit.plant.team import TeamPlant, line_placements
 
 __all__ = [

@@ -21,7 +21,8 @@ import numpy as np
 import pinocchio
 
 from toolkit.errors import ScenarioError
-from toolkit.plant.robot import BUILTIN_ROBOTS, Robot, RobotOptionError, resolve_robot
+from toolkit.plant.robot import BUILTIN_ROBOTS, Robot, RobotOptionError
+from toolkit.plant.sources import resolve_robot
 from toolkit.plant.team import TeamPlant
 from toolkit.plant.validate import paper_eq61
 from toolkit.urdf_gen import ArmParameters

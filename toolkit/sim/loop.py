@@ -41,7 +41,8 @@ from toolkit.control.observer import LEVELS, DistributedObserver
 from toolkit.errors import ScenarioError
 from toolkit.interrupts import Interrupts as _Interrupts
 from toolkit.plant.nominal import NominalModel
-from toolkit.plant.robot import Robot, RobotOptionError, resolve_robot
+from toolkit.plant.robot import Robot, RobotOptionError
+from toolkit.plant.sources import resolve_robot
 from toolkit.plant.team import TeamPlant
 from toolkit.scenario import Scenario
 from toolkit.sim import controllers, kernels
@@ -60,7 +61,7 @@ def load_follower(scenario: Scenario, i: int, validate: bool = True) -> Robot:
     The follower's ``robot`` (built-in or example-robot-data name), ``urdf``
     (path relative to the scenario file) or ``urdf_text``, with its ``joints``,
     ``lock``, ``package_dirs`` and limit overrides, goes through
-    :func:`toolkit.plant.robot.resolve_robot` (which also checks Properties 1
+    :func:`toolkit.plant.sources.resolve_robot` (which also checks Properties 1
     and 2 on a few samples).
 
     Raises:

@@ -1,0 +1,223 @@
+"""Where a follower comes from: a built-in name, an example-robot-data name, a URDF file
+or URDF text (:func:`resolve_robot`, what a scenario uses), checked against
+Properties 1 and 2 by :mod:`toolkit.plant.validate`.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+
+import numpy as np
+
+from toolkit.errors import RobotModelError, RobotOptionError
+from toolkit.plant import validate as _validation
+from toolkit.plant.adapt import LIMIT_FIELDS, _Recipe
+from toolkit.plant.robot import (
+    BUILTIN_ROBOTS,
+    KINDS,
+    TEXT_SOURCE,
+    Robot,
+    _assemble,
+)
+from toolkit.plant.urdf_checks import _read_urdf
+from toolkit.urdf_gen import arm_urdf_text
+
+__all__ = ["VALIDATION_SAMPLES", "resolve_robot", "robot_names"]
+
+#: States sampled by the Property 1 and 2 checks of :func:`resolve_robot`.
+VALIDATION_SAMPLES = 20
+
+
+def _validate(robot: Robot) -> None:
+    """Refuse a model that fails Property 1 or 2 on a few sampled states."""
+    p1 = _validation.check_property1(robot, n_samples=VALIDATION_SAMPLES)
+    if not p1.passed:
+        raise RobotModelError(
+            robot.source,
+            f"Property 1 fails (Ṁ − 2C not skew-symmetric): residuals {p1.worst_quadratic:.3g} / "
+            f"{p1.worst_symmetric:.3g} above {p1.threshold:.1g}; check the inertias",
+        )
+    p2 = _validation.check_property2(robot, n_samples=VALIDATION_SAMPLES)
+    if not p2.passed:
+        raise RobotModelError(
+            robot.source,
+            f"Property 2 fails: the smallest eigenvalue of M(q) is {p2.b_lower:.3g} kg·m² "
+            "(must be > 0); every movable joint must move some mass",
+        )
+
+
+def _example_robot_data_names() -> list[str]:
+    try:
+        from example_robot_data.robots_loader import ROBOTS
+    except Exception:  # pragma: no cover - example-robot-data is a dependency
+        return []
+    return sorted(n for n, cls in ROBOTS.items() if getattr(cls, "urdf_filename", ""))
+
+
+def robot_names() -> tuple[str, ...]:
+    """Every robot name :func:`resolve_robot` offers: built-in, then example-robot-data.
+
+    Returns:
+        ``("follower_1", …, "follower_4", <example-robot-data URDF robots, sorted>)``.
+    """
+    return (*BUILTIN_ROBOTS, *_example_robot_data_names())
+
+
+def _example_robot_data(name: str) -> tuple[Path, Path] | None:
+    """``(URDF path, package root)`` of an example-robot-data robot, or ``None``."""
+    if name not in _example_robot_data_names():
+        return None
+    from example_robot_data import robots_loader
+
+    cls = robots_loader.ROBOTS[name]
+    sub = os.path.join(cls.path, cls.urdf_subpath, cls.urdf_filename)
+    try:
+        model_path = cls.model_path or robots_loader.getModelPath(sub)
+    except OSError as exc:
+        raise RobotModelError(
+            name, f"example-robot-data names it but its URDF is not installed ({exc})"
+        ) from exc
+    # URIs read package://example-robot-data/robots/...: the root is the folder of robots/
+    return (Path(model_path) / sub).resolve(), Path(model_path).resolve().parent
+
+
+def _looks_like_path(source: str) -> bool:
+    return "/" in source or "\\" in source or source.lower().endswith((".urdf", ".xml"))
+
+
+def _unknown_robot(source: str) -> None:
+    """Raise the error for a robot name that names nothing (or a missing file)."""
+    import difflib
+
+    if _looks_like_path(source):
+        raise RobotModelError(
+            source,
+            "URDF file not found (it is not a robot name either); check the path, which is "
+            "resolved from the current folder, or from the scenario file's folder in a scenario",
+        )
+    offered = robot_names()
+    close = difflib.get_close_matches(source, offered, n=3, cutoff=0.6)
+    hint = f"did you mean {' or '.join(repr(c) for c in close)}? " if close else ""
+    raise RobotOptionError(
+        source,
+        "robot",
+        f"unknown robot name; {hint}The names offered are the built-in "
+        f"{list(BUILTIN_ROBOTS)} and the example-robot-data "
+        f"{list(offered[len(BUILTIN_ROBOTS) :])}",
+        source,
+        offered,
+    )
+
+
+def resolve_robot(
+    source: str,
+    kind: str = "robot",
+    *,
+    name: str | None = None,
+    base_dir: str | os.PathLike[str] = ".",
+    joints: Sequence[str] | None = None,
+    lock: Mapping[str, float] | None = None,
+    package_dirs: Sequence[str | os.PathLike[str]] = (),
+    effort: float | Sequence[float] | None = None,
+    velocity: float | Sequence[float] | None = None,
+    lower: float | Sequence[float] | None = None,
+    upper: float | Sequence[float] | None = None,
+    armature: float | Sequence[float] | None = None,
+    validate: bool = True,
+) -> Robot:
+    """Load a follower from a robot name, a URDF file or URDF text, and adapt it.
+
+    See the module docstring for what is adapted and checked.
+
+    Args:
+        source: A robot name (``kind="robot"``: built-in ``follower_1`` …
+            ``follower_4`` first, then example-robot-data, see
+            :func:`robot_names`), a URDF path (``kind="urdf"``, relative to
+            ``base_dir``) or URDF XML (``kind="urdf_text"``).
+        kind: ``"robot"``, ``"urdf"`` or ``"urdf_text"``.
+        name: Robot name; default the URDF's ``<robot name>``.
+        base_dir: Folder relative paths (URDF, package roots) are resolved against.
+        joints: Movable joints to keep, or ``None`` for all. The others are
+            locked (at their ``lock`` value, else 0 clipped into their limits).
+        lock: Joints to lock, with their values [rad] or [m].
+        package_dirs: Package roots for ``package://`` meshes (recorded for the
+            replay; an example-robot-data robot adds its own root).
+        effort: Effort limit override [N·m], one number or one per kept joint.
+        velocity: Velocity limit override [rad/s], idem.
+        lower: Lower position limit override [rad], idem.
+        upper: Upper position limit override [rad], idem.
+        armature: Reflected rotor inertia added to each kept joint [kg·m²], idem.
+        validate: Check Properties 1 and 2 on :data:`VALIDATION_SAMPLES` states.
+
+    Returns:
+        The checked robot; ``robot.joint_names`` are the kept joints.
+
+    Raises:
+        RobotOptionError: Unknown robot name (lists the names offered), a
+            ``joints`` or ``lock`` entry that is not a movable joint (lists the
+            model's joints), a lock value outside the limits, a bad override or
+            armature, or a package root that is not a folder. ``option`` names the option.
+        RobotModelError: The description is unusable, or fails Property 1 or 2.
+    """
+    if kind not in KINDS:
+        raise RobotOptionError(str(source), "kind", f"kind must be one of {KINDS}", kind)
+    base = Path(base_dir)
+    pkgs: list[str] = []
+    for d in package_dirs:
+        p = Path(d) if Path(d).is_absolute() else base / d
+        if not p.is_dir():
+            raise RobotOptionError(
+                str(source),
+                "package_dirs",
+                f"package root {str(d)!r} is not a folder (looked at {p}); give folders "
+                "relative to the scenario file",
+                str(d),
+            )
+        pkgs.append(str(p.resolve()))
+    urdf_dir = None
+    if kind == "robot":
+        if source in BUILTIN_ROBOTS:
+            text, label, default_name = arm_urdf_text(BUILTIN_ROBOTS[source]), TEXT_SOURCE, source
+        else:
+            found = _example_robot_data(source)
+            if found is None:
+                _unknown_robot(str(source))
+            path, pkg_root = found
+            label, default_name = str(path), source
+            text = _read_urdf(path, label)
+            urdf_dir = str(path.parent)
+            if str(pkg_root) not in pkgs:
+                pkgs.append(str(pkg_root))
+    elif kind == "urdf":
+        path = Path(source) if Path(source).is_absolute() else base / source
+        label, default_name = str(path), path.stem
+        text = _read_urdf(path, label)
+        urdf_dir = str(path.resolve().parent)
+    else:
+        text, label, default_name = str(source).lstrip(), TEXT_SOURCE, "robot"
+    overrides = tuple(
+        (f, v if np.isscalar(v) else tuple(v))
+        for f, v in zip(LIMIT_FIELDS, (effort, velocity, lower, upper), strict=True)
+        if v is not None
+    )
+    recipe = _Recipe(
+        text,
+        label,
+        name,
+        default_name,
+        convert_continuous=True,
+        joints=None if joints is None else tuple(str(j) for j in joints),
+        lock=tuple((str(k), float(v)) for k, v in (lock or {}).items()),
+        overrides=overrides,
+        armature=None
+        if armature is None
+        else (float(armature) if np.isscalar(armature) else tuple(float(a) for a in armature)),
+        urdf_dir=urdf_dir,
+        package_dirs=tuple(pkgs),
+    )
+    robot = _assemble(recipe)
+    if validate:
+        _validate(robot)
+    return robot
