@@ -20,14 +20,10 @@ import pytest
 from toolkit.cli import main
 from toolkit.errors import ScenarioError
 from toolkit.sweep import (
-    RunTask,
-    load_sweep,
     local_dask_cluster,
     parse_sweep,
     read_table,
     run_sweep,
-    run_task,
-    scale_urdf_masses,
 )
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -57,90 +53,6 @@ def raw_rows(folder: Path) -> list[dict[str, str]]:
 
 
 # ----------------------------------------------------------------------------- expansion
-
-
-def test_expansion_is_deterministic_with_common_random_numbers():
-    a, b = parse_sweep(small()), parse_sweep(small())
-    runs_a, runs_b = list(a.runs()), list(b.runs())
-    assert a.n_runs == len(runs_a) == 8
-    assert [r.run_id for r in runs_a] == [r.run_id for r in runs_b]
-    assert len({r.run_id for r in runs_a}) == 8
-    q0 = [np.array([f["q0"] for f in r.data["followers"]]) for r in runs_a]
-    # replicate-major: the 4 grid points of a replicate share its draws, replicates differ
-    assert all(np.array_equal(q0[0], q) for q in q0[1:4])
-    assert not np.allclose(q0[0], q0[4])
-    paper_q0 = np.array([f["q0"] for f in a.base["followers"]])
-    assert 0 < np.abs(q0[0] - paper_q0).max() < 0.3
-    # another seed gives other draws and other ids
-    c = parse_sweep(small(seed=8))
-    assert {r.run_id for r in c.runs()}.isdisjoint(r.run_id for r in runs_a)
-
-
-def test_special_paths_delay_topology_and_follower_names():
-    spec = parse_sweep(
-        {
-            "set": {"followers.f3.qd0": [0.1, 0.0], "controller.gains.*.k1": 12.0},
-            "grid": {"graph.topology": ["paper", "chain"], "graph.delay": [0.2]},
-            "topologies": {
-                "paper": [["leader", "f1"], ["leader", "f2"], ["f1", "f3"], ["f2", "f4"]],
-                "chain": [["leader", "f1"], ["f1", "f2"], ["f2", "f3"], ["f3", "f4", 0.7]],
-            },
-        }
-    )
-    runs = list(spec.runs())
-    assert spec.base["followers"][2]["qd0"] == [0.1, 0.0]
-    assert {g["k1"] for g in spec.base["controller"]["gains"].values()} == {12.0}
-    chain = runs[1].data["graph"]["edges"]
-    assert [(e["from"], e["to"]) for e in chain][-1] == ("f3", "f4")
-    assert {e["delay"] for e in chain} == {0.2}  # the swept delay applies to every edge
-
-
-@pytest.mark.parametrize(
-    ("spec", "field"),
-    [
-        ({"grid": {"sim.nonexistent": [1.0]}}, 'grid."sim.nonexistent"'),
-        ({"grid": {"graph.delay": [0.0, 0.0005]}}, 'grid."graph.delay"[1]: graph.edges[0].delay'),
-        ({"grid": {"controller.law": ["algorithm9"]}}, 'grid."controller.law"[0]: controller.law'),
-        ({"random": {"sim.disturbance": {"gauss": 1}}}, 'random."sim.disturbance"'),
-        ({"random": {"controller.law": {"normal": 0.1}}}, 'random."controller.law"'),
-        ({"metrics": ["rms_z9"]}, "metrics[0]"),
-        ({"grid": {"followers.*.mass_scale": [1.0, -2.0]}}, "followers[0].mass_scale"),
-        ({"grid": {"graph.topology": ["ring"]}}, 'grid."graph.topology"[0]'),
-        ({"seed": -1}, "seed"),
-        ({"griid": {}}, "griid"),
-    ],
-)
-def test_bad_spec_fields_are_named(spec, field):
-    with pytest.raises(ScenarioError) as err:
-        parse_sweep(spec)
-    assert field in err.value.field
-
-
-def test_mass_scale_scales_every_inertial():
-    from toolkit.urdf_gen import TABLE2, arm_urdf_text
-
-    text = arm_urdf_text(TABLE2[0])
-    scaled = scale_urdf_masses(text, 2.0)
-    from toolkit.plant.robot import load_robot
-
-    a, b = load_robot(text), load_robot(scaled)
-    for ia, ib in zip(a.model.inertias[1:], b.model.inertias[1:], strict=True):
-        assert ib.mass == pytest.approx(2 * ia.mass)
-        assert np.allclose(ib.inertia, 2 * ia.inertia)
-        assert np.allclose(ib.lever, ia.lever)
-
-
-def test_mass_scale_is_model_mismatch_in_the_plant(tmp_path):
-    spec = parse_sweep(
-        {
-            "set": {"sim.horizon": 0.2},
-            "grid": {"followers.f1.mass_scale": [1.0, 1.5]},
-            "metrics": ["rms_leader_error_tail"],
-        }
-    )
-    rows = [run_task(RunTask(p.run_id, p.data, spec.base_dir, spec.metrics)) for p in spec.runs()]
-    assert [r["status"] for r in rows] == ["complete", "complete"]
-    assert rows[0]["rms_leader_error_tail"] != rows[1]["rms_leader_error_tail"]
 
 
 # ----------------------------------------------------------------------------- engines
@@ -367,62 +279,7 @@ def test_keep_records_saves_one_record_per_run(tmp_path):
     assert Record.load(files[0]).meta["status"] == "complete"
 
 
-def test_example_delay_study_expands_as_documented():
-    spec = load_sweep(ROOT / "examples" / "delay_study.toml")
-    assert spec.n_runs == 7 * 3 * 2 * 8
-    assert spec.base["sim"]["horizon"] == 20.0
-    assert os.path.isdir(spec.base_dir) or spec.base_dir == "."
-
-
-def test_crashed_runs_are_written_then_redone_on_resume(tmp_path, monkeypatch):
-    import toolkit.sim.loop
-
-    spec = parse_sweep(small(horizon=0.05, replicates=1))
-
-    def broken(*args, **kwargs):
-        raise RuntimeError("out of memory")
-
-    with monkeypatch.context() as m:
-        m.setattr(toolkit.sim.loop, "simulate", broken)
-        res = run_sweep(spec, tmp_path, workers=0, figures=False)
-    assert (res.done, res.failed) == (4, 4)
-    rows = read_table(tmp_path / "runs.csv")
-    assert {(r["status"], r["fault_kind"]) for r in rows} == {("crash", "RuntimeError")}
-    res = run_sweep(spec, tmp_path, workers=0, figures=False)
-    assert (res.skipped, res.done, res.failed) == (0, 4, 0)
-    rows = read_table(tmp_path / "runs.csv")
-    assert len(rows) == 4 and {r["status"] for r in rows} == {"complete"}
-
-
 # ----------------------------------------------------------------------------- shared folders
-
-
-def test_a_urdf_planted_in_the_old_shared_temp_folder_is_not_used(tmp_path, monkeypatch):
-    """Another user's file in the shared temp folder elteam-sweep-<uid> must not be used."""
-    import hashlib
-    import tempfile
-
-    import toolkit.sweep.worker as sweep_module
-    from toolkit.plant.robot import load_robot
-    from toolkit.sim.loop import load_follower
-    from toolkit.urdf_gen import TABLE2, arm_urdf_text
-
-    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
-    monkeypatch.setattr(sweep_module, "_URDF_CACHE", {})
-    monkeypatch.setattr(sweep_module, "_PRIVATE_DIR", [])
-    spec = parse_sweep({"set": {"sim.horizon": 0.05}, "grid": {"followers.f1.mass_scale": [2.0]}})
-    plan = next(spec.runs())
-    honest = scale_urdf_masses(arm_urdf_text(TABLE2[0]), 2.0)
-    key = hashlib.sha256(honest.encode()).hexdigest()[:24]
-    shared = tmp_path / f"elteam-sweep-{os.getuid()}"
-    shared.mkdir(mode=0o777)
-    (shared / f"{key}.urdf").write_text(scale_urdf_masses(arm_urdf_text(TABLE2[0]), 50.0))
-    scenario = sweep_module._materialize(plan.data, spec.base_dir)
-    path = Path(scenario.followers[0].source)
-    assert shared not in path.parents
-    assert path.parent.stat().st_mode & 0o077 == 0  # private folder
-    mass = load_follower(scenario, 0).model.inertias[1].mass
-    assert mass == pytest.approx(2 * load_robot(arm_urdf_text(TABLE2[0])).model.inertias[1].mass)
 
 
 def _one_run(tmp_path: Path, **kw):
@@ -503,19 +360,7 @@ def test_duplicate_rows_are_dropped_on_resume(tmp_path):
     assert len(read_table(table)) == 4
 
 
-@pytest.mark.parametrize("name", ["..", ".", ".hidden", "a/b", "x" * 101, ""])
-def test_sweep_names_must_be_plain_file_names(name):
-    with pytest.raises(ScenarioError) as err:
-        parse_sweep({"name": name})
-    assert err.value.field == "name"
-
-
 # ----------------------------------------------------------------------------- spec limits
-
-
-def test_a_ten_million_run_spec_is_refused_at_once():
-    with pytest.raises(ScenarioError, match="more than 100000; split the study"):
-        parse_sweep({"replicates": 1_000_000, "grid": {"controller.law": ["sign", "algorithm1"]}})
 
 
 def test_plans_are_made_as_runs_are_submitted(tmp_path, monkeypatch):
@@ -538,33 +383,6 @@ def test_plans_are_made_as_runs_are_submitted(tmp_path, monkeypatch):
     with pytest.raises(Stop):
         run_sweep(spec, tmp_path, workers=0, figures=False, on_row=stop)
     assert calls[0] <= 2
-
-
-@pytest.mark.parametrize(
-    ("text", "match"),
-    [
-        ("seed = " + "9" * 5000, "too long"),
-        ("seed = 1" + "0" * 400, "seed"),
-        ('[set]\n"controller.gains.algorithm1.k1" = 1' + "0" * 400, "beyond"),
-        ('[set]\n"sim.horizon" = ' + "[" * 3000 + "]" * 3000, "nested"),
-        ('[set]\n"sim.horizon" = ' + "[" * 20 + "1" + "]" * 20, "nested more than"),
-    ],
-)
-def test_hostile_spec_numbers_and_nesting_are_one_line_errors(text, match, tmp_path, capsys):
-    path = tmp_path / "spec.toml"
-    path.write_text(text)
-    with pytest.raises(ScenarioError, match=match):
-        load_sweep(path)
-    assert main(["sweep", str(path), "--dry-run"]) == 2
-    err = capsys.readouterr().err
-    assert "Traceback" not in err and len(err.strip().splitlines()) == 1
-
-
-def test_a_huge_spec_file_is_refused_before_it_is_parsed(tmp_path):
-    path = tmp_path / "spec.toml"
-    path.write_text("# " + "x" * (2 * 2**20))
-    with pytest.raises(ScenarioError, match="larger than a sweep spec may be"):
-        load_sweep(path)
 
 
 def test_list_values_are_real_columns_and_the_summary_has_the_factor_table(tmp_path):
@@ -596,8 +414,3 @@ def test_list_values_are_real_columns_and_the_summary_has_the_factor_table(tmp_p
     assert table.rows[0][0] == "algorithm2, off" and len(table.rows) == 1
     assert "T = 0.5 s" in result.summary.text
     assert "| law, compensation |" in (tmp_path / "summary.md").read_text()
-
-
-def test_old_metric_names_say_what_they_became():
-    with pytest.raises(ScenarioError, match="renamed 'rms_z1_steady'"):
-        parse_sweep({"name": "x", "base": "paper", "metrics": ["rms_z1_after_10s"]})

@@ -1,5 +1,5 @@
-"""Where a follower comes from: names, URDF text, paths, locked and kept joints,
-continuous joints, limit overrides, package roots, and the load-time checks."""
+"""toolkit.plant.sources: where a follower comes from: names, URDF text, paths, locked
+and kept joints, continuous joints, limit overrides, package roots, the load-time checks."""
 
 from __future__ import annotations
 

@@ -1,0 +1,160 @@
+"""toolkit.files: atomic writes, no-follow opens, symlink refusal and the folder lock."""
+
+from __future__ import annotations
+
+import os
+import stat
+import subprocess
+import sys
+
+import pytest
+
+from toolkit.errors import OutputError
+from toolkit.files import (
+    FolderLock,
+    UnsafePathError,
+    atomic_file,
+    check_file_target,
+    ensure_folder,
+    make_dir,
+    open_nofollow,
+    refuse_symlink,
+    write_bytes,
+    write_text,
+)
+
+
+def test_write_text_replaces_the_file_whole_and_leaves_no_temporary(tmp_path):
+    path = tmp_path / "sub" / "out.txt"
+    write_text(path, "first")
+    write_text(path, "second, longer than the first")
+    assert path.read_text(encoding="utf-8") == "second, longer than the first"
+    assert sorted(p.name for p in path.parent.iterdir()) == ["out.txt"]
+
+
+def test_a_failed_write_keeps_the_old_file_and_removes_the_temporary(tmp_path):
+    path = tmp_path / "out.bin"
+    write_bytes(path, b"old")
+    with pytest.raises(RuntimeError, match="disk on fire"), atomic_file(path, "wb") as fh:
+        fh.write(b"half of the new cont")
+        raise RuntimeError("disk on fire")
+    assert path.read_bytes() == b"old"
+    assert [p.name for p in tmp_path.iterdir()] == ["out.bin"]
+
+
+def test_written_files_get_the_umask_permissions(tmp_path):
+    old = os.umask(0o027)
+    try:
+        path = write_text(tmp_path / "p.txt", "x")
+    finally:
+        os.umask(old)
+    assert stat.S_IMODE(path.stat().st_mode) == 0o640
+
+
+def test_an_atomic_write_replaces_a_symlink_instead_of_writing_through_it(tmp_path):
+    target = tmp_path / "precious.txt"
+    target.write_text("keep me")
+    link = tmp_path / "out.txt"
+    link.symlink_to(target)
+    write_text(link, "new")
+    assert target.read_text() == "keep me"
+    assert not link.is_symlink() and link.read_text() == "new"
+
+
+@pytest.mark.parametrize("mode", ["r", "a", "w", "r+"])
+def test_open_nofollow_refuses_a_symlink_and_names_it(tmp_path, mode):
+    target = tmp_path / "precious.txt"
+    target.write_text("keep me")
+    link = tmp_path / "runs.csv"
+    link.symlink_to(target)
+    with pytest.raises(UnsafePathError, match="symbolic link") as info:
+        open_nofollow(link, mode)
+    assert info.value.path == str(link) and str(link) in str(info.value)
+    assert target.read_text() == "keep me"  # neither truncated nor appended to
+
+
+def test_open_nofollow_refuses_a_dangling_symlink_without_creating_its_target(tmp_path):
+    link = tmp_path / "runs.csv"
+    link.symlink_to(tmp_path / "nowhere.txt")
+    with pytest.raises(UnsafePathError):
+        open_nofollow(link, "a")
+    assert not (tmp_path / "nowhere.txt").exists()
+
+
+def test_open_nofollow_appends_and_truncates_plain_files(tmp_path):
+    path = tmp_path / "t.csv"
+    with open_nofollow(path, "a") as fh:
+        fh.write("a\n")
+    with open_nofollow(path, "a") as fh:
+        fh.write("b\n")
+    assert path.read_text() == "a\nb\n"
+    with open_nofollow(path, "w") as fh:
+        fh.write("c\n")
+    assert path.read_text() == "c\n"
+
+
+def test_open_nofollow_refuses_a_folder(tmp_path):
+    with pytest.raises((UnsafePathError, IsADirectoryError)):
+        open_nofollow(tmp_path, "r")
+
+
+def test_refuse_symlink_checks_the_kind(tmp_path):
+    refuse_symlink(tmp_path / "missing")  # a missing path passes
+    (tmp_path / "f").write_text("")
+    refuse_symlink(tmp_path / "f", "file")
+    with pytest.raises(UnsafePathError, match="not a folder"):
+        refuse_symlink(tmp_path / "f", "dir")
+    with pytest.raises(UnsafePathError, match="not a regular file"):
+        refuse_symlink(tmp_path, "file")
+
+
+def test_make_dir_refuses_a_symlinked_folder(tmp_path):
+    real = tmp_path / "real"
+    real.mkdir()
+    (tmp_path / "out").symlink_to(real)
+    with pytest.raises(UnsafePathError, match="symbolic link"):
+        make_dir(tmp_path / "out")
+    assert make_dir(tmp_path / "a" / "b").is_dir()
+
+
+def test_ensure_folder_names_a_file_in_the_way(tmp_path):
+    (tmp_path / "results").write_text("not a folder")
+    with pytest.raises(OutputError, match="is a file, not a folder") as info:
+        ensure_folder(tmp_path / "results")
+    assert str(tmp_path / "results") in str(info.value)
+
+
+def test_check_file_target_refuses_a_folder(tmp_path):
+    with pytest.raises(OutputError, match="is a folder; name a file"):
+        check_file_target(tmp_path)
+    assert check_file_target(tmp_path / "new" / "replay.html").parent.is_dir()
+
+
+def test_the_folder_lock_keeps_a_second_writer_out_and_names_the_holder(tmp_path):
+    code = (
+        "import sys, time\n"
+        "from toolkit.files import FolderLock\n"
+        f"with FolderLock({str(tmp_path)!r}, 'sweep'):\n"
+        "    print('locked', flush=True)\n"
+        "    sys.stdin.readline()\n"
+    )
+    holder = subprocess.Popen(
+        [sys.executable, "-c", code], stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True
+    )
+    try:
+        assert holder.stdout.readline().strip() == "locked"
+        with pytest.raises(UnsafePathError, match=rf"another sweep \(pid {holder.pid}\)"):
+            FolderLock(tmp_path, "sweep").acquire()
+    finally:
+        holder.communicate("\n", timeout=60)
+    with FolderLock(tmp_path, "sweep") as lock:  # free again once the holder is gone
+        assert lock.path.read_text().strip() == str(os.getpid())
+
+
+def test_the_lock_is_released_on_exit_and_reusable(tmp_path):
+    lock = FolderLock(tmp_path)
+    with lock:
+        pass
+    lock.release()  # idempotent
+    with FolderLock(tmp_path):
+        pass
