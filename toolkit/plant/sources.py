@@ -164,39 +164,8 @@ def resolve_robot(
     if kind not in KINDS:
         raise RobotOptionError(str(source), "kind", f"kind must be one of {KINDS}", kind)
     base = Path(base_dir)
-    pkgs: list[str] = []
-    for d in package_dirs:
-        p = Path(d) if Path(d).is_absolute() else base / d
-        if not p.is_dir():
-            raise RobotOptionError(
-                str(source),
-                "package_dirs",
-                f"package root {str(d)!r} is not a folder (looked at {p}); give folders "
-                "relative to the scenario file",
-                str(d),
-            )
-        pkgs.append(str(p.resolve()))
-    urdf_dir = None
-    if kind == "robot":
-        if source in BUILTIN_ROBOTS:
-            text, label, default_name = arm_urdf_text(BUILTIN_ROBOTS[source]), TEXT_SOURCE, source
-        else:
-            found = _example_robot_data(source)
-            if found is None:
-                _unknown_robot(str(source))
-            path, pkg_root = found
-            label, default_name = str(path), source
-            text = _read_urdf(path, label)
-            urdf_dir = str(path.parent)
-            if str(pkg_root) not in pkgs:
-                pkgs.append(str(pkg_root))
-    elif kind == "urdf":
-        path = Path(source) if Path(source).is_absolute() else base / source
-        label, default_name = str(path), path.stem
-        text = _read_urdf(path, label)
-        urdf_dir = str(path.resolve().parent)
-    else:
-        text, label, default_name = str(source).lstrip(), TEXT_SOURCE, "robot"
+    pkgs = _package_roots(source, package_dirs, base)
+    text, label, default_name, urdf_dir = _description(source, kind, base, pkgs)
     overrides = tuple(
         (f, v if np.isscalar(v) else tuple(v))
         for f, v in zip(LIMIT_FIELDS, (effort, velocity, lower, upper), strict=True)
@@ -221,3 +190,51 @@ def resolve_robot(
     if validate:
         _validate(robot)
     return robot
+
+
+def _package_roots(
+    source: str, package_dirs: Sequence[str | os.PathLike[str]], base: Path
+) -> list[str]:
+    """The package roots, absolute, each checked to be a folder."""
+    pkgs: list[str] = []
+    for d in package_dirs:
+        p = Path(d) if Path(d).is_absolute() else base / d
+        if not p.is_dir():
+            raise RobotOptionError(
+                str(source),
+                "package_dirs",
+                f"package root {str(d)!r} is not a folder (looked at {p}); give folders "
+                "relative to the scenario file",
+                str(d),
+            )
+        pkgs.append(str(p.resolve()))
+    return pkgs
+
+
+def _description(
+    source: str, kind: str, base: Path, pkgs: list[str]
+) -> tuple[str, str, str, str | None]:
+    """The URDF text, its label, default name and folder; an example-robot-data robot
+    adds its package root to ``pkgs``."""
+    urdf_dir = None
+    if kind == "robot":
+        if source in BUILTIN_ROBOTS:
+            text, label, default_name = arm_urdf_text(BUILTIN_ROBOTS[source]), TEXT_SOURCE, source
+        else:
+            found = _example_robot_data(source)
+            if found is None:
+                _unknown_robot(str(source))
+            path, pkg_root = found
+            label, default_name = str(path), source
+            text = _read_urdf(path, label)
+            urdf_dir = str(path.parent)
+            if str(pkg_root) not in pkgs:
+                pkgs.append(str(pkg_root))
+    elif kind == "urdf":
+        path = Path(source) if Path(source).is_absolute() else base / source
+        label, default_name = str(path), path.stem
+        text = _read_urdf(path, label)
+        urdf_dir = str(path.resolve().parent)
+    else:
+        text, label, default_name = str(source).lstrip(), TEXT_SOURCE, "robot"
+    return text, label, default_name, urdf_dir
