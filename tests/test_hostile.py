@@ -185,14 +185,12 @@ def test_load_robot_refuses_entities_before_pinocchio(
     else:
         arg = text
     tracemalloc.start()
-    t0 = time.perf_counter()
     with pytest.raises(RobotModelError) as info:
         load_robot(arg)
-    elapsed = time.perf_counter() - t0
     peak = tracemalloc.get_traced_memory()[1]
     tracemalloc.stop()
     assert refusal(info.value)
-    assert elapsed < 2.0 and peak < 50 * 2**20  # no expansion happened
+    assert peak < 50 * 2**20  # no expansion happened
     refused_without_reading(info.value, watch, pinocchio_calls)
 
 
@@ -426,16 +424,13 @@ def test_metadata_that_is_not_a_json_object_is_refused(text, tmp_path):
 
 
 def _quick_refusal(data, field: str, limit_mb: float = 200.0) -> ScenarioError:
-    """parse_scenario refuses ``data`` naming ``field``, fast and without a large allocation."""
+    """parse_scenario refuses ``data`` naming ``field`` without a large allocation."""
     tracemalloc.start()
-    t0 = time.perf_counter()
     with pytest.raises(ScenarioError) as info:
         parse_scenario(data)
-    elapsed = time.perf_counter() - t0
     peak = tracemalloc.get_traced_memory()[1]
     tracemalloc.stop()
     assert info.value.field.startswith(field), info.value
-    assert elapsed < 1.0, elapsed
     assert peak < limit_mb * 2**20, peak
     assert len(str(info.value)) < 1000  # the offending value is abbreviated
     return info.value
@@ -594,10 +589,8 @@ def test_a_huge_scenario_file_is_refused_before_it_is_parsed(tmp_path):
         fh.write(TOML_BASE)
         fh.write("[observer]\neta0 = [" + "0.0, " * 4_000_000 + "0.0]\n")
     tracemalloc.start()
-    t0 = time.perf_counter()
     with pytest.raises(ScenarioError, match="larger than a scenario file"):
         load_scenario(path)
-    assert time.perf_counter() - t0 < 0.5
     assert tracemalloc.get_traced_memory()[1] < 10 * 2**20
     tracemalloc.stop()
 

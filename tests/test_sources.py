@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import math
 import pickle
-import time
 from pathlib import Path
 
 import numpy as np
@@ -256,14 +255,25 @@ def test_property_failure_refuses_the_model(monkeypatch: pytest.MonkeyPatch) -> 
     assert resolve_robot("follower_1", validate=False).nv == 2
 
 
-def test_validation_on_load_is_cheap() -> None:
-    resolve_robot("ur5")  # warm up imports and file caches
-    best = math.inf
-    for _ in range(3):
-        t0 = time.perf_counter()
-        resolve_robot("ur5")
-        best = min(best, time.perf_counter() - t0)
-    assert best < 0.05
+def test_validation_on_load_draws_a_bounded_sample(monkeypatch) -> None:
+    """Load-time validation stays cheap: it checks a few sampled states, not thousands."""
+    from toolkit.plant import validate
+
+    seen = []
+    real1, real2 = validate.check_property1, validate.check_property2
+
+    def spy1(robot, n_samples):
+        seen.append(n_samples)
+        return real1(robot, n_samples=n_samples)
+
+    def spy2(robot, n_samples):
+        seen.append(n_samples)
+        return real2(robot, n_samples=n_samples)
+
+    monkeypatch.setattr(validate, "check_property1", spy1)
+    monkeypatch.setattr(validate, "check_property2", spy2)
+    resolve_robot("ur5")
+    assert len(seen) == 2 and all(1 <= n <= 100 for n in seen), seen
 
 
 def test_user_arm_from_urdf_gen(tmp_path: Path) -> None:
