@@ -92,3 +92,38 @@ def test_moved_errors_are_the_same_class_where_they_were():
 
     assert toolkit.plant.robot.RobotOptionError is RobotOptionError
     assert toolkit.viz.replay.ReplayError is errors.ReplayError
+
+
+def _all_subclasses(cls):
+    for sub in cls.__subclasses__():
+        yield sub
+        yield from _all_subclasses(sub)
+
+
+def test_every_error_survives_pickling_with_its_attributes():
+    """An error raised in a sweep worker reaches the parent intact."""
+    import pickle
+
+    import toolkit  # noqa: F401  (registers the subclasses defined outside errors.py)
+    from toolkit import errors
+
+    samples = [
+        errors.ScenarioError("graph.delay", "must be >= 0", value=-1.0),
+        errors.GainError("algorithm1", "K1", -2.0, "must be positive"),
+        errors.RobotOptionError("ur5", "lock", "no such joint", value="j9", choices=("a", "b")),
+        errors.SimulationFault("barrier", 1.5, "crossed", follower=2, joint=1),
+        errors.OutputError("out", "is a file"),
+    ]
+    for error in samples:
+        back = pickle.loads(pickle.dumps(error))
+        assert type(back) is type(error)
+        assert str(back) == str(error)
+        assert back.__dict__ == error.__dict__
+    kinds = set(_all_subclasses(errors.ToolkitError))
+    assert len(kinds) >= 15
+    for kind in kinds:  # every kind, whatever its constructor takes
+        error = kind.__new__(kind)
+        Exception.__init__(error, "message")
+        error.extra = 3
+        back = pickle.loads(pickle.dumps(error))
+        assert type(back) is kind and str(back) == "message" and back.extra == 3

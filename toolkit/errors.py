@@ -18,7 +18,23 @@ _REPR.maxlevel = 3
 
 
 class ToolkitError(Exception):
-    """Root of every error raised on purpose by the toolkit."""
+    """Root of every error raised on purpose by the toolkit.
+
+    Errors pickle with their message and attributes intact, so that one raised in a
+    sweep worker (process pool or Dask) reaches the parent as the same error.
+    """
+
+    def __reduce__(self):
+        # The subclasses' constructors take other arguments than ``self.args``
+        # (the formatted message), so rebuild without calling them.
+        return (_rebuild, (type(self), self.args, self.__dict__))
+
+
+def _rebuild(cls: type, args: tuple, state: dict) -> ToolkitError:
+    error = cls.__new__(cls)
+    Exception.__init__(error, *args)
+    error.__dict__.update(state)
+    return error
 
 
 class ScenarioError(ToolkitError, ValueError):
