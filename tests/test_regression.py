@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import shortened
 
 from toolkit.sim.loop import simulate
 
@@ -40,3 +41,22 @@ def test_paper_records_are_unchanged(paper, golden, law, comp):
     np.testing.assert_allclose(rec.t[rows], golden["t"], atol=1e-12)
     want = golden[f"{law}_{'comp' if comp else 'plain'}"]
     np.testing.assert_allclose(rec["q"][rows], want, rtol=0, atol=1e-9)
+
+
+IDEAL = Path(__file__).parent / "data" / "channel_ideal_golden.npz"
+
+
+@pytest.mark.parametrize("law", ["algorithm1", "algorithm2"])
+@pytest.mark.parametrize("comp", [False, True])
+def test_the_ideal_channel_gives_the_records_of_before_timestamped_packets(paper, law, comp):
+    """Constant delay, no loss, a packet every step, continuous control: the
+    interpolating channel of before, to 1e-12 in every recorded signal."""
+    with np.load(IDEAL, allow_pickle=False) as data:
+        want = {k: data[k] for k in data.files}
+    assert "c6febcc" in str(want["note"])
+    rec = simulate(shortened(paper, 4.0).with_run(law=law, compensate=comp))
+    key = f"{law}_{'comp' if comp else 'plain'}"
+    assert not rec.meta["channel"]["packets"]
+    for name in ("q", "qd", "tau", "eta", "v"):
+        got = np.asarray(rec[name])[::20]
+        np.testing.assert_allclose(got, want[f"{key}_{name}"], rtol=0, atol=1e-12, err_msg=name)

@@ -26,6 +26,8 @@ from typing import Any
 
 import numpy as np
 
+from toolkit.channel import spec as channel_spec
+from toolkit.channel.spec import ChannelSpec
 from toolkit.control.graph import LEADER, CommunicationGraph, Edge
 from toolkit.control.laws import Law, LawGains, available_laws, get_law
 from toolkit.control.leader import Exosystem, posture_leader
@@ -278,12 +280,27 @@ class ObserverSpec:
     """Observer options.
 
     Attributes:
-        compensate: Advance each received packet by ``e^{S T}`` (not in the paper).
+        compensate: Advance each received packet before use (not in the paper).
         eta0: Initial estimates ``eta_i(0)``. Shape (n, m).
+        advance: With ``compensate``, by what: ``"nominal"`` (``e^{S T}``, the
+            edge's nominal delay ``T``) or ``"age"`` (``e^{S (t - t_s)}``, the
+            packet's true age from its timestamp; see :mod:`toolkit.channel.packets`).
+            Written ``compensate = "age"`` in a scenario.
     """
 
     compensate: bool = False
     eta0: tuple[tuple[float, ...], ...] = ()
+    advance: str = "nominal"
+
+    @property
+    def mode(self) -> str:
+        """``"none"``, ``"nominal"`` or ``"age"``: how packets are advanced."""
+        return self.advance if self.compensate else "none"
+
+    @property
+    def compensate_value(self) -> bool | str:
+        """``compensate`` as a scenario writes it: ``false``, ``true`` or ``"age"``."""
+        return "age" if self.mode == "age" else self.compensate
 
 
 @dataclass(frozen=True)
@@ -376,6 +393,13 @@ class Scenario:
     sim: SimSpec
     base_dir: str = field(default=".", compare=False)
     metrics: MetricsSpec = MetricsSpec()
+    channel: ChannelSpec = field(default_factory=ChannelSpec)
+
+    @property
+    def packet_mode(self) -> bool:
+        """Whether the run takes timestamped packets (:mod:`toolkit.channel.packets`):
+        any non-ideal edge, or age-based compensation."""
+        return not self.channel.ideal or self.observer.mode == "age"
 
     def graph(self) -> CommunicationGraph:
         """The validated communication graph."""
@@ -386,14 +410,15 @@ class Scenario:
         F = self.followers[i].F
         return np.array(self.leader.F if F is None else F, dtype=float)
 
-    def with_run(self, law: str | None = None, compensate: bool | None = None) -> Scenario:
-        """A copy with another law or observer compensation."""
+    def with_run(self, law: str | None = None, compensate: bool | str | None = None) -> Scenario:
+        """A copy with another law or observer compensation (``False``, ``True`` or ``"age"``)."""
         ctrl, obs = self.controller, self.observer
         if law is not None:
             _law_named(law, "controller.law")
             ctrl = dataclasses.replace(ctrl, law=law)
         if compensate is not None:
-            obs = dataclasses.replace(obs, compensate=bool(compensate))
+            on, advance = _compensation(compensate, "compensate")
+            obs = dataclasses.replace(obs, compensate=on, advance=advance)
         return dataclasses.replace(self, controller=ctrl, observer=obs)
 
     def to_dict(self) -> dict[str, Any]:
@@ -402,7 +427,15 @@ class Scenario:
             "name": self.name,
             "followers": [_follower_dict(f, self.leader.posture is None) for f in self.followers],
             "graph": {
-                "edges": [{"from": e.source, "to": e.target, "delay": e.delay} for e in self.edges]
+                "edges": [
+                    {
+                        "from": e.source,
+                        "to": e.target,
+                        **self.channel.of(e.source, e.target).to_dict(),
+                    }
+                    for e in self.edges
+                ],
+                "seed": self.channel.seed,
             },
             "leader": (
                 {"posture": _posture_dict(self.leader.posture)}
@@ -434,7 +467,7 @@ class Scenario:
                 "nominal": self.controller.nominal.describe(),
             },
             "observer": {
-                "compensate": self.observer.compensate,
+                "compensate": self.observer.compensate_value,
                 "eta0": [list(r) for r in self.observer.eta0],
             },
             "sim": dataclasses.asdict(self.sim),
@@ -567,7 +600,7 @@ def parse_scenario(
     sim = _parse_sim(_table(data, "sim", required=False))
     followers = _parse_followers(data.get("followers"), data.get("package_dirs", []))
     _check_package_dirs(data, followers, base_dir, trusted_dirs)
-    edges = _parse_edges(_table(data, "graph"), sim.step, len(followers))
+    edges, channel = _parse_edges(_table(data, "graph"), sim.step, len(followers))
     leader, followers = _parse_leader(_table(data, "leader"), followers)
     m = len(leader.v0)
     followers = _check_output_maps(followers, leader, m)
@@ -586,7 +619,17 @@ def parse_scenario(
     _check_sizes(followers, controller)
     metrics = _parse_metrics(_table(data, "metrics", required=False), sim.horizon)
     scenario = Scenario(
-        name, followers, edges, leader, constraint, controller, observer, sim, base_dir, metrics
+        name,
+        followers,
+        edges,
+        leader,
+        constraint,
+        controller,
+        observer,
+        sim,
+        base_dir,
+        metrics,
+        channel,
     )
     check_memory(scenario)  # record, delay lines, observer blocks, plant data
     return scenario
@@ -915,9 +958,16 @@ def _parse_followers(value: Any, package_dirs: Any = ()) -> tuple[FollowerSpec, 
     return tuple(out)
 
 
-def _parse_edges(t: Mapping[str, Any], step: float, n: int | None = None) -> tuple[Edge, ...]:
-    _known(t, "graph.", {"edges", "delay"})
-    default = _num(t.get("delay", 0.0), "graph.delay", nonneg=True)
+def _parse_edges(
+    t: Mapping[str, Any], step: float, n: int | None = None
+) -> tuple[tuple[Edge, ...], ChannelSpec]:
+    """Edges (each with its nominal delay) and every edge's channel (:mod:`toolkit.channel`)."""
+    _known(t, "graph.", {"edges", "seed"} | channel_spec.EDGE_KEYS)
+    common = {k: t[k] for k in channel_spec.EDGE_KEYS if k in t}
+    default = channel_spec.parse_edge_channel(
+        common, "graph", step, channel_spec.EdgeChannel(), edge=False
+    )
+    seed = channel_spec.parse_seed(t, "graph.seed")
     raw = t.get("edges")
     if not isinstance(raw, list) or not raw:
         raise ScenarioError("graph.edges", "give a non-empty list of edges", raw)
@@ -926,30 +976,28 @@ def _parse_edges(t: Mapping[str, Any], step: float, n: int | None = None) -> tup
         raise ScenarioError(
             "graph.edges", f"{len(raw)} edges, more than the {most} distinct ones allowed", len(raw)
         )
-    edges = []
+    edges, channels = [], []
     for i, e in enumerate(raw):
         where = f"graph.edges[{i}]"
         if isinstance(e, list) and len(e) in (2, 3):
             src, dst = e[0], e[1]
-            delay = e[2] if len(e) == 3 else default
+            own = {"delay": e[2]} if len(e) == 3 else {}
         elif isinstance(e, Mapping):
-            _known(e, where + ".", {"from", "to", "delay"})
-            src, dst, delay = e.get("from"), e.get("to"), e.get("delay", default)
+            _known(e, where + ".", {"from", "to"} | channel_spec.EDGE_KEYS)
+            src, dst = e.get("from"), e.get("to")
+            own = {k: e[k] for k in channel_spec.EDGE_KEYS if k in e}
         else:
             raise ScenarioError(
                 where, 'must be ["from", "to"], ["from", "to", delay] or a table', e
             )
         src, dst = _str(src, where + ".from"), _str(dst, where + ".to")
-        delay = _num(delay, where + ".delay", nonneg=True)
-        if 0 < delay < step * (1 - 1e-9):
-            raise ScenarioError(
-                where + ".delay", f"a non-zero delay must be at least one step ({step} s)", delay
-            )
+        ch = channel_spec.parse_edge_channel(own, where, step, default)
         try:
-            edges.append(Edge(src, dst, delay))
+            edges.append(Edge(src, dst, ch.delay.nominal))
         except ToolkitError as exc:
             raise ScenarioError(where, str(exc), e) from exc
-    return tuple(edges)
+        channels.append(((src, dst), ch))
+    return tuple(edges), channel_spec.ChannelSpec(seed, tuple(channels))
 
 
 def _parse_posture(
@@ -1213,9 +1261,7 @@ def _gain_overrides(g: Any, where: str, law: Law) -> dict[str, Any]:
 def _parse_observer(t: Mapping[str, Any], n: int, m: int, default: Any = 0.0) -> ObserverSpec:
     """``default``: eta0 when not given (the leader's v0 for a posture leader)."""
     _known(t, "observer.", {"compensate", "eta0"})
-    comp = t.get("compensate", False)
-    if not isinstance(comp, bool):
-        raise ScenarioError("observer.compensate", "must be true or false", comp)
+    comp, advance = _compensation(t.get("compensate", False), "observer.compensate")
     raw = t.get("eta0", default if np.isscalar(default) else list(default))
     if isinstance(raw, list):
         if raw and isinstance(raw[0], list):
@@ -1225,7 +1271,20 @@ def _parse_observer(t: Mapping[str, Any], n: int, m: int, default: Any = 0.0) ->
             eta0 = (row,) * n
     else:
         eta0 = ((_num(raw, "observer.eta0"),) * m,) * n
-    return ObserverSpec(comp, eta0)
+    return ObserverSpec(comp, eta0, advance)
+
+
+def _compensation(value: Any, where: str) -> tuple[bool, str]:
+    """``compensate`` -> ``(on, advance)``: ``false``, ``true`` (= ``"nominal"``) or ``"age"``."""
+    if isinstance(value, bool):
+        return value, "nominal"
+    if value in ("nominal", "age"):
+        return True, value
+    if value == "none":
+        return False, "nominal"
+    raise ScenarioError(
+        where, 'must be false, true (advance by e^{S T}) or "age" (by e^{S age})', value
+    )
 
 
 def _check_sizes(followers: tuple[FollowerSpec, ...], controller: ControllerSpec) -> None:

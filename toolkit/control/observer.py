@@ -220,6 +220,42 @@ class DistributedObserver:
             out = _scatter(self._solve, out)
         return out
 
+    def estimate_received(
+        self, xi0: np.ndarray, E_obs: np.ndarray, follower_packets: np.ndarray, leader_packets
+    ) -> np.ndarray:
+        """:meth:`estimate` at many times ``t_s`` of a block, from packets as *received*.
+
+        The entry of the packet channel (:mod:`toolkit.channel.packets`): the
+        packets come already held and advanced by the receiver, so this observer
+        must not advance them again (build it with ``compensate=False``).
+
+        Args:
+            xi0: Innovation state at the block start. Shape (n, m).
+            E_obs: ``e^{(S - I)(t_s - t_0)}``. Shape (S, m, m).
+            follower_packets: Per time and delayed follower edge. Shape (S, E_f, 4, m).
+            leader_packets: Per time and leader edge. Shape (S, E_l, 4, m).
+
+        Returns:
+            ``eta^(k)(t_s)``. Shape (S, n, 4, m).
+        """
+        if self.compensate:
+            raise ValueError(
+                "estimate_received: the packets are advanced already; "
+                "build the observer with compensate=False"
+            )
+        xi = np.einsum("sab,nb->sna", E_obs, np.asarray(xi0, dtype=float))
+        return self.estimate(xi, follower_packets, leader_packets)
+
+    def innovation_from(self, eta0: np.ndarray, follower_packets, leader_packets) -> np.ndarray:
+        """``xi`` for estimates ``eta0`` given the packets received at that time.
+
+        Args:
+            eta0: Estimates. Shape (n, m).
+            follower_packets: Shape (E_f, 4, m).
+            leader_packets: Shape (E_l, 4, m).
+        """
+        return self._innovation(np.asarray(eta0, dtype=float), follower_packets, leader_packets)
+
     @property
     def min_delay_steps(self) -> float:
         """Smallest non-zero follower-edge delay, in seconds; ``inf`` if none."""

@@ -27,6 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
+from toolkit.channel.packets import PacketChannel
 from toolkit.control.constraint import ErrorEnvelope, ExpCurve, OutputBounds
 from toolkit.control.laws import FollowerLaw, Law
 from toolkit.control.laws.layout import (
@@ -262,7 +263,10 @@ def build(scenario: Scenario) -> ClosedLoop:
 
     graph = scenario.graph()
     leader = scenario.leader.exosystem()
-    observer = DistributedObserver(graph, leader, scenario.observer.compensate)
+    # with timestamped packets the receivers advance them (toolkit.channel.packets)
+    observer = DistributedObserver(
+        graph, leader, scenario.observer.compensate and not scenario.packet_mode
+    )
     envelope = _envelope(scenario, offsets)
 
     groups = []
@@ -384,23 +388,37 @@ class _ReferenceStream:
         self.h = h
         leader = sc.leader.exosystem()
         # a block holds (2B+1) n 4 m floats of estimates: capped near 32 MB
-        self.block = block_steps(obs.n, obs.m, obs.min_delay_steps, h, max_block)
+        min_delay = obs.min_delay_steps
+        if sc.packet_mode:  # the shortest delay any packet of a follower edge may see
+            names = [f.name for f in sc.followers]
+            fe = obs.follower_edges
+            lows = [
+                sc.channel.of(names[j], names[i]).delay.bounds[0]
+                for j, i in zip(fe.source, fe.target, strict=True)
+            ]
+            min_delay = min(lows, default=float("inf"))
+        self.block = block_steps(obs.n, obs.m, min_delay, h, max_block)
         self.E_obs = _powers(obs.propagator(0.5 * h), 2 * self.block + 1)  # (2B+1, m, m)
         self.E_leader = _powers(leader.transition(0.5 * h), 2 * self.block + 1)
         n, m = obs.n, obs.m
         eta0 = np.array(sc.observer.eta0, dtype=float)
-        self.xi = obs.initial_innovation(eta0)
         self.v = leader.v0.copy()
         init = np.zeros((n, LEVELS, m))
         init[:, 0] = eta0
-        self.channel = DelayLine(
-            obs.follower_edges.source,
-            obs.follower_edges.delay,
-            h,
-            init,
-            block=self.block,
-            max_steps=sc.sim.n_steps,
-        )
+        self.packets = packet_channel(loop, self.block) if sc.packet_mode else None
+        self.channel = None
+        if self.packets is not None:
+            self.xi = obs.innovation_from(eta0, *[p[0] for p in self.packets.received([0.0])])
+        else:
+            self.xi = obs.initial_innovation(eta0)
+            self.channel = DelayLine(
+                obs.follower_edges.source,
+                obs.follower_edges.delay,
+                h,
+                init,
+                block=self.block,
+                max_steps=sc.sim.n_steps,
+            )
         # F per flat joint and the follower each joint belongs to
         nv = int(loop.offsets[-1])
         self.F_flat = np.zeros((nv, m))
@@ -413,10 +431,14 @@ class _ReferenceStream:
         self.offsets = np.asarray(loop.offsets, dtype=np.int64)
         self.input_offsets = np.asarray(loop.input_offsets, dtype=np.int64)
         self.k0 = 0
-        first = obs.estimate(
-            self.xi, self.channel.read_at(np.zeros(1))[0], obs.leader_packets(self.v)
-        )
-        self.channel.push(0, first)
+        if self.packets is not None:
+            first = obs.estimate(self.xi, *[p[0] for p in self.packets.received([0.0])])
+            self.packets.push_many(0, first[None])
+        else:
+            first = obs.estimate(
+                self.xi, self.channel.read_at(np.zeros(1))[0], obs.leader_packets(self.v)
+            )
+            self.channel.push(0, first)
 
     def next_block(self, n_steps: int):
         """Compute the next ``B`` steps (fewer at the end of the horizon).
@@ -432,11 +454,15 @@ class _ReferenceStream:
         m = self.obs.m
         k0 = self.k0
         u = k0 + 0.5 * np.arange(S)
-        est = self.obs.estimate_block(
-            self.xi, self.E_obs[:S], self.v, self.E_leader[:S], self.channel.read_at(u)
-        )
+        if self.packets is not None:  # timestamped packets, held and advanced by receivers
+            est = self.obs.estimate_received(self.xi, self.E_obs[:S], *self.packets.received(u))
+            self.packets.push_many(k0, est[0::2])
+        else:
+            est = self.obs.estimate_block(
+                self.xi, self.E_obs[:S], self.v, self.E_leader[:S], self.channel.read_at(u)
+            )
+            self.channel.push_many(k0, est[0::2])
         v = (self.E_leader[:S].reshape(S * m, m) @ self.v).reshape(S, m)
-        self.channel.push_many(k0, est[0::2])
         RE = np.empty((S, INPUT_ROWS * self.nv))  # each follower's (10, p) input block
         kernels.reference_rows(est, self.F_flat, self.offsets, self.input_offsets, RE)
         t = (u * self.h)[:, None, None]
@@ -450,6 +476,26 @@ class _ReferenceStream:
         self.xi, self.v = self.xi @ self.E_obs[S - 1].T, v[-1]
         self.k0 = k0 + B
         return k0, B, RE, est[0::2, :, 0], v[0::2]
+
+
+def packet_channel(loop: ClosedLoop, block: int = 1) -> PacketChannel:
+    """The timestamped-packet channel of a run (:mod:`toolkit.channel.packets`)."""
+    sc, obs = loop.scenario, loop.observer
+    leader = sc.leader.exosystem()
+    return PacketChannel(
+        sc.channel,
+        [f.name for f in sc.followers],
+        obs.follower_edges.source,
+        obs.follower_edges.target,
+        obs.leader_edges.target,
+        leader.S,
+        leader.v0,
+        np.array(sc.observer.eta0, dtype=float),
+        sc.sim.step,
+        sc.sim.n_steps,
+        block,
+        sc.observer.mode,
+    )
 
 
 def _versions() -> dict[str, str]:
@@ -648,6 +694,8 @@ def _simulate(scenario, progress, callback, loop, stop) -> Record:
         "nominal": loop.nominal.described if loop.nominal is not None else None,
         "barrier": law.barrier,
         "compensate": sc.observer.compensate,
+        "advance": sc.observer.mode,
+        "channel": sc.channel.describe() | {"packets": sc.packet_mode},
         "status": status,
         "partial": status != Status.COMPLETE,
         "fault": fault,

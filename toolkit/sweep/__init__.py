@@ -29,7 +29,10 @@ Paths are dotted paths into :meth:`~toolkit.scenario.Scenario.to_dict`: table
 keys, list indices, ``*`` (every element or key), or a follower name in the
 ``followers`` list (``"followers.f3.q0"``). Special paths:
 
-* ``graph.delay``: every edge's delay [s] (``0``, or at least one step);
+* ``graph.delay``: every edge's delay [s] (``0``, or at least one step), or a
+  delay model table (``{ kind = "uniform", low = 0.3, high = 0.7 }``);
+* ``graph.loss``, ``graph.send_every``, ``graph.send_rate``: that channel field
+  of every edge (:mod:`toolkit.channel.spec`); ``graph.seed`` seeds the channel;
 * ``graph.topology``: a name from ``[topologies]``; its edges replace
   ``graph.edges`` (edges without their own delay keep the base's common delay,
   and a swept ``graph.delay`` is applied after the topology);

@@ -246,8 +246,9 @@ def _parse_metrics(value: Any) -> tuple[str, ...]:
 
 
 def _parse_topologies(t: Mapping[str, Any], base: dict[str, Any]) -> dict[str, tuple]:
-    delays = {e["delay"] for e in base["graph"]["edges"]}
-    default = delays.pop() if len(delays) == 1 else None
+    # a delay may be a model table (toolkit.channel.delay): compared by its JSON form
+    delays = {json.dumps(e["delay"], sort_keys=True) for e in base["graph"]["edges"]}
+    default = json.loads(delays.pop()) if len(delays) == 1 else None
     out = {}
     for name, edges in t.items():
         where = f"topologies.{name}"

@@ -37,10 +37,14 @@ def _select(node: Any, token: str, where: str) -> list[Any]:
     raise ScenarioError(where, f"cannot go into {token!r}: the value there is not a table or list")
 
 
+EDGE_PATHS = ("graph.delay", "graph.loss", "graph.send_every", "graph.send_rate")
+"""Sweep paths that set one channel field on every edge (see :mod:`toolkit.channel.spec`)."""
+
+
 def _leaves(data: dict[str, Any], path: str, where: str) -> list[tuple[Any, Any]]:
     """``(container, key)`` pairs that ``path`` designates in ``data``."""
-    if path == "graph.delay":
-        return [(e, "delay") for e in data["graph"]["edges"]]
+    if path in EDGE_PATHS:  # one channel field of every edge
+        return [(e, path.removeprefix("graph.")) for e in data["graph"]["edges"]]
     tokens = path.split(".")
     if not all(tokens):
         raise ScenarioError(where, "not a dotted path like 'sim.disturbance'", path)
