@@ -18,6 +18,7 @@ from toolkit.channel.streams import stream
 from toolkit.errors import ScenarioError
 from toolkit.scenario import parse_scenario
 from toolkit.sim.loop import build, packet_channel, simulate
+from toolkit.sim.record import Record
 
 JITTER = {"kind": "uniform", "low": 0.3, "high": 0.7}
 LOSS = {"kind": "bernoulli", "p": 0.2}
@@ -216,3 +217,41 @@ def test_a_lossy_zero_delay_edge_is_refused(paper_data):
     with pytest.raises(ScenarioError, match="zero-delay") as info:
         parse_scenario(d)
     assert info.value.field == "graph.edges[2].delay"
+
+
+@pytest.mark.slow
+def test_networked_records_are_bit_identical_on_the_pool_on_dask_and_in_process(tmp_path):
+    from toolkit.sweep import parse_sweep, run_sweep
+
+    spec = parse_sweep(
+        {
+            "name": "net_determinism",
+            "base": "paper",
+            "seed": 5,
+            "replicates": 1,
+            "metrics": ["leader_error_tail"],
+            "set": {
+                "sim.horizon": 1.0,
+                "graph.delay": JITTER,
+                "graph.loss": {"kind": "gilbert", "p_gb": 0.1, "p_bg": 0.3},
+                "observer.compensate": "age",
+                "controller.law": "algorithm2",
+            },
+            "grid": {"graph.seed": [1, 2]},
+        }
+    )
+    pool = run_sweep(spec, tmp_path / "pool", workers=2, keep_records=True, figures=False)
+    dask = run_sweep(spec, tmp_path / "dask", dask_local=1, keep_records=True, figures=False)
+    assert (pool.done, dask.done, pool.failed, dask.failed) == (2, 2, 0, 0)
+    files = sorted((tmp_path / "pool" / "records").glob("*.npz"))
+    assert len(files) == 2
+    seeds = []
+    for f in files:
+        a, b = Record.load(f), Record.load(tmp_path / "dask" / "records" / f.name)
+        for key in ("q", "qd", "tau", "eta"):
+            assert np.array_equal(a[key], b[key]), (f.name, key)
+        seeds.append(a["eta"])
+    assert not np.array_equal(seeds[0], seeds[1])  # the seed matters
+    rec = Record.load(files[0])
+    again = simulate(parse_scenario(rec.meta["scenario"]))
+    assert np.array_equal(again["q"], rec["q"]) and np.array_equal(again["eta"], rec["eta"])

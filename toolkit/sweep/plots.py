@@ -30,7 +30,10 @@ def write_sweep_figures(
     out = Path(out_dir)
     files = []
     grid = {a.path: a for a in spec.grid}
-    if "graph.delay" in grid and rows:
+    numeric = "graph.delay" in grid and not any(
+        isinstance(d, Mapping) for d in grid["graph.delay"].values
+    )  # delay models (jitter) have their own study figure: examples/network_study.py
+    if numeric and rows:
         files.append(_error_vs_delay(spec, rows, list(grid["graph.delay"].values), out))
     rand = {a.path: a for a in spec.random}
     if ("sim.disturbance" in grid or "sim.disturbance" in rand) and rows:

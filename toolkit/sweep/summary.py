@@ -99,7 +99,7 @@ def factor_table(spec: SweepSpec, rows: Sequence[Mapping[str, Any]], metric: str
         {
             (
                 str(_axis_value(spec, r, "controller.law")),
-                bool(_axis_value(spec, r, "observer.compensate")),
+                _comp_label(_axis_value(spec, r, "observer.compensate")),
             )
             for r in rows
         }
@@ -110,9 +110,9 @@ def factor_table(spec: SweepSpec, rows: Sequence[Mapping[str, Any]], metric: str
             r
             for r in rows
             if str(_axis_value(spec, r, "controller.law")) == law
-            and bool(_axis_value(spec, r, "observer.compensate")) == comp
+            and _comp_label(_axis_value(spec, r, "observer.compensate")) == comp
         ]
-        cells = [f"{law}, {'on' if comp else 'off'}"]
+        cells = [f"{law}, {comp}"]
         for d in delays:
             cell = [r for r in sel if d is None or r.get("graph.delay") == d]
             vals = [r.get(metric) for r in cell if _succeeded(r)]
@@ -121,10 +121,23 @@ def factor_table(spec: SweepSpec, rows: Sequence[Mapping[str, Any]], metric: str
         body.append(tuple(cells))
     head = (
         "law, compensation",
-        *(("all runs",) if delays == [None] else (f"T = {d:g} s" for d in delays)),
+        *(("all runs",) if delays == [None] else (_delay_label(d) for d in delays)),
     )
     title = f"{FACTOR_METRICS[metric]}, t >= {_tail_start(spec):g} s [rad], over successful runs"
     return FactorTable(metric, title, head, tuple(body))
+
+
+def _comp_label(value: Any) -> str:
+    """``observer.compensate`` as a table label: ``off``, ``on`` (``e^{S T}``) or ``age``."""
+    return "age" if value == "age" else ("on" if value is True or value == "nominal" else "off")
+
+
+def _delay_label(d: Any) -> str:
+    """A ``graph.delay`` grid value as a column head: a number, or a delay model table."""
+    if isinstance(d, Mapping):
+        args = ", ".join(f"{k}={v}" for k, v in d.items() if k != "kind")
+        return f"T {d.get('kind')}({args}) s"
+    return f"T = {d:g} s"
 
 
 def _tail_start(spec: SweepSpec) -> float:
