@@ -541,7 +541,7 @@ laws = ["algorithm2"]
         ("horizon = 0.1", "horizon = [0.1]", "sim.horizon"),
         ("horizon = 0.1", "horizon = 1979-05-27", "sim.horizon"),
         ("delay = 0.01", "delay = -0.01", "graph.delay"),
-        ("delay = 0.01", "delay = 0.0005", "graph.edges[0].delay"),
+        ("delay = 0.01", "delay = 0.0005", "graph.delay"),  # the common delay itself is named
         ('edges = [["leader", "f1"]]', 'edges = [["leader", "f1", nan]]', "graph.edges[0].delay"),
         ("q0 = [0.5, 0.1]", "q0 = [0.5, inf]", "followers[0].q0[1]"),
         ("q0 = [0.5, 0.1]", 'q0 = "0.5, 0.1"', "followers[0].q0"),

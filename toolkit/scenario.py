@@ -34,6 +34,7 @@ from toolkit.control.leader import Exosystem, posture_leader
 from toolkit.errors import ControllerError, GainError, ScenarioError, ToolkitError
 from toolkit.limits import MAX_ROBOT_JOINTS, MAX_TEAM_JOINTS
 from toolkit.sim.budget import check_memory
+from toolkit.sim.sensors import SensorSpec, parse_rate, parse_sensor
 
 MAX_STEPS = 50_000_000
 """Largest accepted number of integrator steps (horizon / step)."""
@@ -260,6 +261,10 @@ class ControllerSpec:
             the others take their defaults (:meth:`gains_for`).
         network: RBF network options.
         nominal: The nominal model of model-based laws.
+        rate: Sampled-data control [Hz]: each follower samples and computes its
+            torque at this rate and holds it (zero-order hold); ``None``: the law
+            is evaluated at every RK4 stage (continuous time).
+        sensor: Measurement errors the law sees (:mod:`toolkit.sim.sensors`).
     """
 
     law: str
@@ -267,6 +272,13 @@ class ControllerSpec:
     gains: Mapping[str, LawGains]
     network: NetworkSpec = NetworkSpec()
     nominal: NominalSpec = NominalSpec()
+    rate: float | None = None
+    sensor: SensorSpec = field(default_factory=SensorSpec)
+
+    @property
+    def sampled(self) -> bool:
+        """Sampled-data control (a rate, or sensor errors, which sample every step)."""
+        return self.rate is not None or self.sensor.active
 
     def gains_for(self, law: str) -> LawGains:
         """The scenario's gains of ``law``, or its defaults."""
@@ -465,6 +477,12 @@ class Scenario:
                 "gains": {k: g.to_dict() for k, g in self.controller.gains.items()},
                 "network": dataclasses.asdict(self.controller.network),
                 "nominal": self.controller.nominal.describe(),
+                **({"rate": self.controller.rate} if self.controller.rate is not None else {}),
+                **(
+                    {"sensor": self.controller.sensor.to_dict()}
+                    if self.controller.sensor.active
+                    else {}
+                ),
             },
             "observer": {
                 "compensate": self.observer.compensate_value,
@@ -610,6 +628,8 @@ def parse_scenario(
         raise ScenarioError("graph", str(exc)) from exc
     constraint = _parse_constraint(_table(data, "constraint"))
     controller = _parse_controller(_table(data, "controller"))
+    if controller.rate is not None:
+        parse_rate(controller.rate, sim.step)  # at most 1/step, a whole number of steps
     observer = _parse_observer(
         _table(data, "observer", required=False),
         len(followers),
@@ -1172,7 +1192,7 @@ def _law_named(name: Any, where: str) -> Law:
 
 
 def _parse_controller(t: Mapping[str, Any]) -> ControllerSpec:
-    _known(t, "controller.", {"law", "laws", "gains", "network", "nominal"})
+    _known(t, "controller.", {"law", "laws", "gains", "network", "nominal", "rate", "sensor"})
     if "law" in t:
         _law_named(t["law"], "controller.law")
     laws = t.get("laws", [t.get("law", "algorithm1")])
@@ -1206,7 +1226,9 @@ def _parse_controller(t: Mapping[str, Any]) -> ControllerSpec:
     if network.nodes > 10_000:
         raise ScenarioError("controller.network.nodes", "at most 10000 nodes", network.nodes)
     nominal = NominalSpec(**_parse_nominal_fields(t.get("nominal", {}), "controller.nominal"))
-    return ControllerSpec(law, tuple(laws), gains, network, nominal)
+    rate = _num(t["rate"], "controller.rate", positive=True) if "rate" in t else None
+    sensor = parse_sensor(t["sensor"]) if "sensor" in t else SensorSpec()
+    return ControllerSpec(law, tuple(laws), gains, network, nominal, rate, sensor)
 
 
 def _parse_nominal_fields(t: Any, where: str) -> dict[str, Any]:

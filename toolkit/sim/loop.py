@@ -51,6 +51,8 @@ from toolkit.sim.budget import block_steps
 from toolkit.sim.channel import DelayLine
 from toolkit.sim.meta import Fault, FaultKind, Status
 from toolkit.sim.record import Record
+from toolkit.sim.sampled import SampledDriver, run_sampled
+from toolkit.sim.sensors import Sensors, parse_rate
 
 DEFAULT_SPACING = 4.5
 """Distance between neighbouring bases of the default layout [m]."""
@@ -602,69 +604,76 @@ def _simulate(scenario, progress, callback, loop, stop) -> Record:
             desc=f"{sc.name}:{sc.controller.law}" + (":comp" if sc.observer.compensate else ""),
         )
     wall = time.perf_counter()
+    meas = None
     try:
-        k0, B, RE, eta_b, v_b = stream.next_block(n_steps)
-        code = stage(START, work, ipar, tau_aba, RE, 0, rec, 0)
-        if code != -1:
-            fault = _stage_fault(loop, code, 0.0)
+        if sc.controller.sampled:  # sampled-data control, zero-order hold
+            wall = time.perf_counter()
+            fault, k_done, rows_done, meas = _run_sampled(
+                loop, buf, stream, rec, rec_eta, rec_v, faults, stop, callback, cb_every
+            )
         else:
-            rows_done = 1
-        wall = time.perf_counter()  # the loop proper: compiled code is loaded by now
-        while fault is None and not stop.requested:
-            # record the observer side of this block's step times
-            ks = np.arange(k0, k0 + B + 1)
-            sel = ks % every == 0
-            rows = ks[sel] // every
-            rec_eta[rows] = eta_b[sel]
-            rec_v[rows] = v_b[sel]
-            if B == 0:
-                break
-            for j in range(B):
-                s = 2 * j
-                k = k0 + j
-                try:
-                    qdd = aba(model, data, Xq, Xqd, tau_aba)
-                    c2 = stage_mid(STAGE2, work, ipar, qdd, RE, s + 1)
-                    if c2 != -1:
-                        fault = _stage_fault(loop, c2, (k + 0.5) * h)
-                        break
-                    qdd = aba(model, data, Xsq, Xsqd, tau_aba)
-                    c3 = stage_mid(STAGE3, work, ipar, qdd, RE, s + 1)
-                    if c3 != -1:
-                        fault = _stage_fault(loop, c3, (k + 0.5) * h)
-                        break
-                    qdd = aba(model, data, Xsq, Xsqd, tau_aba)
-                    c4 = stage_mid(STAGE4, work, ipar, qdd, RE, s + 2)
-                    if c4 != -1:
-                        fault = _stage_fault(loop, c4, (k + 1) * h)
-                        break
-                    qdd = aba(model, data, Xsq, Xsqd, tau_aba)
-                except Exception as exc:
-                    fault = Fault(
-                        FaultKind.PLANT, k * h, f"the plant raised {type(exc).__name__}: {exc}"
-                    )
-                    break
-                row = (k + 1) // every if (k + 1) % every == 0 else -1
-                c1 = stage(COMBINE, work, ipar, qdd, RE, s + 2, rec, row)
-                if c1 != -1:
-                    entry = _stage_fault(loop, c1, (k + 1) * h)
-                    if entry.kind == FaultKind.SATURATION and continue_saturation:
-                        faults.append(entry)
-                    else:
-                        fault = entry
-                        break
-                k_done = k + 1
-                if row >= 0:
-                    rows_done = row + 1
-                    if cb_every and row % cb_every == 0:
-                        callback(row * every * h, rec[row, :nv].copy())
-                if stop.requested:
-                    break
-            if bar is not None:
-                bar.update(k_done - bar.n)
-            if fault is not None or stop.requested or k_done >= n_steps:
-                break
             k0, B, RE, eta_b, v_b = stream.next_block(n_steps)
+            code = stage(START, work, ipar, tau_aba, RE, 0, rec, 0)
+            if code != -1:
+                fault = _stage_fault(loop, code, 0.0)
+            else:
+                rows_done = 1
+            wall = time.perf_counter()  # the loop proper: compiled code is loaded by now
+            while fault is None and not stop.requested:
+                # record the observer side of this block's step times
+                ks = np.arange(k0, k0 + B + 1)
+                sel = ks % every == 0
+                rows = ks[sel] // every
+                rec_eta[rows] = eta_b[sel]
+                rec_v[rows] = v_b[sel]
+                if B == 0:
+                    break
+                for j in range(B):
+                    s = 2 * j
+                    k = k0 + j
+                    try:
+                        qdd = aba(model, data, Xq, Xqd, tau_aba)
+                        c2 = stage_mid(STAGE2, work, ipar, qdd, RE, s + 1)
+                        if c2 != -1:
+                            fault = _stage_fault(loop, c2, (k + 0.5) * h)
+                            break
+                        qdd = aba(model, data, Xsq, Xsqd, tau_aba)
+                        c3 = stage_mid(STAGE3, work, ipar, qdd, RE, s + 1)
+                        if c3 != -1:
+                            fault = _stage_fault(loop, c3, (k + 0.5) * h)
+                            break
+                        qdd = aba(model, data, Xsq, Xsqd, tau_aba)
+                        c4 = stage_mid(STAGE4, work, ipar, qdd, RE, s + 2)
+                        if c4 != -1:
+                            fault = _stage_fault(loop, c4, (k + 1) * h)
+                            break
+                        qdd = aba(model, data, Xsq, Xsqd, tau_aba)
+                    except Exception as exc:
+                        fault = Fault(
+                            FaultKind.PLANT, k * h, f"the plant raised {type(exc).__name__}: {exc}"
+                        )
+                        break
+                    row = (k + 1) // every if (k + 1) % every == 0 else -1
+                    c1 = stage(COMBINE, work, ipar, qdd, RE, s + 2, rec, row)
+                    if c1 != -1:
+                        entry = _stage_fault(loop, c1, (k + 1) * h)
+                        if entry.kind == FaultKind.SATURATION and continue_saturation:
+                            faults.append(entry)
+                        else:
+                            fault = entry
+                            break
+                    k_done = k + 1
+                    if row >= 0:
+                        rows_done = row + 1
+                        if cb_every and row % cb_every == 0:
+                            callback(row * every * h, rec[row, :nv].copy())
+                    if stop.requested:
+                        break
+                if bar is not None:
+                    bar.update(k_done - bar.n)
+                if fault is not None or stop.requested or k_done >= n_steps:
+                    break
+                k0, B, RE, eta_b, v_b = stream.next_block(n_steps)
     except KeyboardInterrupt:
         stop.requested = stop.requested or "SIGINT"
     finally:
@@ -682,6 +691,8 @@ def _simulate(scenario, progress, callback, loop, stop) -> Record:
     for k, name in enumerate((*PER_JOINT_SIGNALS, *(sig.name for sig in law.signals))):
         signals[name] = take(rec[:rows_done, k * nv : (k + 1) * nv])
     signals["W_norm"] = take(rec[:rows_done, (len(PER_JOINT_SIGNALS) + n_extra) * nv :])
+    if meas is not None:  # what the sampled laws measured (held between samples)
+        signals["q_meas"], signals["qd_meas"] = (take(x[:rows_done]) for x in meas)
     signals["eta"] = take(rec_eta[:rows_done])
     signals["v"] = take(rec_v[:rows_done])
     signals["q_leader"] = signals["v"] @ stream.F_flat.T
@@ -695,6 +706,8 @@ def _simulate(scenario, progress, callback, loop, stop) -> Record:
         "barrier": law.barrier,
         "compensate": sc.observer.compensate,
         "advance": sc.observer.mode,
+        "controller_rate": sc.controller.rate,
+        "sampled": sc.controller.sampled,
         "channel": sc.channel.describe() | {"packets": sc.packet_mode},
         "status": status,
         "partial": status != Status.COMPLETE,
@@ -709,6 +722,50 @@ def _simulate(scenario, progress, callback, loop, stop) -> Record:
         "versions": _versions(),
     }
     return Record(signals, meta)
+
+
+def _run_sampled(loop, buf, stream, rec, rec_eta, rec_v, faults, stop, callback, cb_every):
+    """The sampled-data loop (:mod:`toolkit.sim.sampled`); ``(fault, steps, rows, meas)``."""
+    sc, plant = loop.scenario, loop.plant
+    h, n_steps, every = sc.sim.step, sc.sim.n_steps, sc.sim.record_every
+    r = parse_rate(sc.controller.rate, h) if sc.controller.rate is not None else 1
+    sensors = Sensors(
+        sc.controller.sensor,
+        [f.name for f in sc.followers],
+        loop.offsets,
+        n_steps // r + 1,
+        _per_joint,
+    )
+    fill = None
+    if loop.nominal is not None:
+        loop.nominal.bind(buf.nominal)
+        fill = loop.nominal.fill
+    aba, model, data, _ = plant.forward_dynamics_call()
+    driver = SampledDriver(buf, aba, model, data, r, sensors, fill)
+    n_rows = rec.shape[0]
+    meas = (_record_buffer((n_rows, plant.nv)), _record_buffer((n_rows, plant.nv)))
+    nv = plant.nv
+
+    def on_row(row: int) -> None:
+        if cb_every and row % cb_every == 0:
+            callback(row * every * h, rec[row, :nv].copy())
+
+    fault, k_done, rows_done = run_sampled(
+        driver,
+        stream,
+        n_steps,
+        every,
+        rec,
+        rec_eta,
+        rec_v,
+        meas,
+        lambda code, t: _stage_fault(loop, code, t),
+        faults,
+        sc.sim.on_fault == "continue",
+        stop,
+        on_row,
+    )
+    return fault, k_done, rows_done, meas
 
 
 def team_meta(loop: ClosedLoop) -> dict:
