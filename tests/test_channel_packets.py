@@ -17,7 +17,8 @@ from toolkit.channel.store import ReceiverStore
 from toolkit.channel.streams import stream
 from toolkit.errors import ScenarioError
 from toolkit.scenario import parse_scenario
-from toolkit.sim.loop import build, packet_channel, simulate
+from toolkit.sim.links import packet_channel
+from toolkit.sim.loop import build, simulate
 from toolkit.sim.record import Record
 
 JITTER = {"kind": "uniform", "low": 0.3, "high": 0.7}
@@ -107,7 +108,7 @@ def test_streams_are_per_edge_and_seed():
 def test_a_leader_packet_advanced_by_its_age_is_the_leader_state(paper_data):
     sc = parse_scenario(networked(paper_data, 20.0, comp="age", send_rate=50.0))
     loop = build(sc)
-    chan: PacketChannel = packet_channel(loop, block=300)
+    chan: PacketChannel = packet_channel(sc, loop.observer, block=300)
     leader = sc.leader.exosystem()
     u = np.arange(0, 2 * sc.sim.n_steps + 1) * 0.5  # every RK4 stage over the horizon
     _, lpk = chan.received(u)

@@ -49,6 +49,34 @@ def _windows(scenario: Scenario) -> str:
     )
 
 
+def _network(scenario: Scenario) -> list[str]:
+    """What the network and the topology were, and which form of Assumption 1 held."""
+    out = []
+    if not scenario.channel.ideal or scenario.observer.mode == "age":
+        advance = {"none": "nothing", "nominal": "e^{S T}", "age": "e^{S age}"}
+        out.append(
+            "Network: timestamped packets (delay models, loss or send rates; see "
+            f"docs/network.md), channel seed {scenario.channel.seed}, packets advanced by "
+            f"{advance[scenario.observer.mode]}."
+        )
+    sw = scenario.switching
+    if sw is not None:
+        held = sw.assumption()
+        kind = f"periodic, every {sw.period:g} s" if sw.period is not None else "one-off"
+        if held["every_interval"]:
+            verdict = "Assumption 1 held in every interval"
+        else:
+            over = "over each period" if held["periodic"] else "over the schedule"
+            bad = "; ".join(
+                f"t = {p['at']:g} s: {', '.join(p['unreachable'])} unreached"
+                for p in held["per_interval"]
+                if p["unreachable"]
+            )
+            verdict = f"Assumption 1 failed in some intervals ({bad}) but held jointly {over}"
+        out.append(f"Switching topology ({kind}, {len(sw.times)} edge sets): {md_text(verdict)}.")
+    return [*out, ""] if out else []
+
+
 def render_report(
     scenario: Scenario,
     runs: Sequence[RunOutput],
@@ -83,6 +111,7 @@ def render_report(
         _windows(scenario),
         "",
     ]
+    lines += _network(scenario)
     if is_paper(scenario) and runs:
         claims = paper_claims([r.metrics for r in runs])
         lines += [

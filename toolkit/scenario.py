@@ -31,6 +31,7 @@ from toolkit.channel.spec import ChannelSpec
 from toolkit.control.graph import LEADER, CommunicationGraph, Edge
 from toolkit.control.laws import Law, LawGains, available_laws, get_law
 from toolkit.control.leader import Exosystem, posture_leader
+from toolkit.control.switching import Switching
 from toolkit.errors import ControllerError, GainError, ScenarioError, ToolkitError
 from toolkit.limits import MAX_ROBOT_JOINTS, MAX_TEAM_JOINTS
 from toolkit.sim.budget import check_memory
@@ -406,6 +407,7 @@ class Scenario:
     base_dir: str = field(default=".", compare=False)
     metrics: MetricsSpec = MetricsSpec()
     channel: ChannelSpec = field(default_factory=ChannelSpec)
+    switching: Switching | None = None
 
     @property
     def packet_mode(self) -> bool:
@@ -433,6 +435,26 @@ class Scenario:
             obs = dataclasses.replace(obs, compensate=on, advance=advance)
         return dataclasses.replace(self, controller=ctrl, observer=obs)
 
+    def _edge_dicts(self, edges) -> list[dict[str, Any]]:
+        return [
+            {"from": e.source, "to": e.target, **self.channel.of(e.source, e.target).to_dict()}
+            for e in edges
+        ]
+
+    def _schedule_dict(self) -> dict[str, Any]:
+        sw = self.switching
+        if sw is None:
+            return {}
+        out: dict[str, Any] = {
+            "schedule": [
+                {"at": at, "edges": self._edge_dicts(es)}
+                for at, es in zip(sw.times, sw.edge_sets, strict=True)
+            ]
+        }
+        if sw.period is not None:
+            out["schedule_period"] = sw.period
+        return out
+
     def to_dict(self) -> dict[str, Any]:
         """Normalised plain-data form; :func:`parse_scenario` reads it back."""
         return {
@@ -448,6 +470,7 @@ class Scenario:
                     for e in self.edges
                 ],
                 "seed": self.channel.seed,
+                **self._schedule_dict(),
             },
             "leader": (
                 {"posture": _posture_dict(self.leader.posture)}
@@ -618,7 +641,7 @@ def parse_scenario(
     sim = _parse_sim(_table(data, "sim", required=False))
     followers = _parse_followers(data.get("followers"), data.get("package_dirs", []))
     _check_package_dirs(data, followers, base_dir, trusted_dirs)
-    edges, channel = _parse_edges(_table(data, "graph"), sim.step, len(followers))
+    edges, channel, entries, period = _parse_edges(_table(data, "graph"), sim.step, len(followers))
     leader, followers = _parse_leader(_table(data, "leader"), followers)
     m = len(leader.v0)
     followers = _check_output_maps(followers, leader, m)
@@ -626,6 +649,7 @@ def parse_scenario(
         CommunicationGraph([f.name for f in followers], edges)
     except ToolkitError as exc:
         raise ScenarioError("graph", str(exc)) from exc
+    switching = _switching([f.name for f in followers], edges, entries, period)
     constraint = _parse_constraint(_table(data, "constraint"))
     controller = _parse_controller(_table(data, "controller"))
     if controller.rate is not None:
@@ -650,6 +674,7 @@ def parse_scenario(
         base_dir,
         metrics,
         channel,
+        switching,
     )
     check_memory(scenario)  # record, delay lines, observer blocks, plant data
     return scenario
@@ -980,25 +1005,40 @@ def _parse_followers(value: Any, package_dirs: Any = ()) -> tuple[FollowerSpec, 
 
 def _parse_edges(
     t: Mapping[str, Any], step: float, n: int | None = None
-) -> tuple[tuple[Edge, ...], ChannelSpec]:
-    """Edges (each with its nominal delay) and every edge's channel (:mod:`toolkit.channel`)."""
-    _known(t, "graph.", {"edges", "seed"} | channel_spec.EDGE_KEYS)
+) -> tuple[tuple[Edge, ...], ChannelSpec, tuple[tuple[float, tuple[Edge, ...]], ...], float | None]:
+    """Edges (each with its nominal delay), every edge's channel (:mod:`toolkit.channel`),
+    and the switching schedule's entries and period (:mod:`toolkit.control.switching`)."""
+    _known(t, "graph.", {"edges", "seed", "schedule", "schedule_period"} | channel_spec.EDGE_KEYS)
     common = {k: t[k] for k in channel_spec.EDGE_KEYS if k in t}
     default = channel_spec.parse_edge_channel(
         common, "graph", step, channel_spec.EdgeChannel(), edge=False
     )
     seed = channel_spec.parse_seed(t, "graph.seed")
-    raw = t.get("edges")
-    if not isinstance(raw, list) or not raw:
-        raise ScenarioError("graph.edges", "give a non-empty list of edges", raw)
     most = MAX_EDGES if n is None else min(MAX_EDGES, n * (n + 1))
+    channels: dict[tuple[str, str], channel_spec.EdgeChannel] = {}
+    edges = _parse_edge_list(t.get("edges"), "graph.edges", step, default, most, channels)
+    entries, period = _parse_schedule(t, step, default, most, channels)
+    return edges, channel_spec.ChannelSpec(seed, tuple(channels.items())), entries, period
+
+
+def _parse_edge_list(
+    raw: Any,
+    where_list: str,
+    step: float,
+    default: channel_spec.EdgeChannel,
+    most: int,
+    channels: dict[tuple[str, str], channel_spec.EdgeChannel],
+) -> tuple[Edge, ...]:
+    """A list of edges; each edge's channel goes into ``channels`` (one channel per edge)."""
+    if not isinstance(raw, list) or not raw:
+        raise ScenarioError(where_list, "give a non-empty list of edges", raw)
     if len(raw) > most:  # n followers have at most n (n + 1) distinct edges
         raise ScenarioError(
-            "graph.edges", f"{len(raw)} edges, more than the {most} distinct ones allowed", len(raw)
+            where_list, f"{len(raw)} edges, more than the {most} distinct ones allowed", len(raw)
         )
-    edges, channels = [], []
+    edges = []
     for i, e in enumerate(raw):
-        where = f"graph.edges[{i}]"
+        where = f"{where_list}[{i}]"
         if isinstance(e, list) and len(e) in (2, 3):
             src, dst = e[0], e[1]
             own = {"delay": e[2]} if len(e) == 3 else {}
@@ -1016,8 +1056,55 @@ def _parse_edges(
             edges.append(Edge(src, dst, ch.delay.nominal))
         except ToolkitError as exc:
             raise ScenarioError(where, str(exc), e) from exc
-        channels.append(((src, dst), ch))
-    return tuple(edges), channel_spec.ChannelSpec(seed, tuple(channels))
+        if channels.setdefault((src, dst), ch) != ch:
+            raise ScenarioError(
+                where, f"edge {src}->{dst} has another channel elsewhere; give it one channel", e
+            )
+    return tuple(edges)
+
+
+def _parse_schedule(
+    t: Mapping[str, Any],
+    step: float,
+    default: channel_spec.EdgeChannel,
+    most: int,
+    channels: dict[tuple[str, str], channel_spec.EdgeChannel],
+) -> tuple[tuple[tuple[float, tuple[Edge, ...]], ...], float | None]:
+    """``[[graph.schedule]]`` entries ``(at [s], edges)`` and ``graph.schedule_period`` [s]."""
+    raw = t.get("schedule", [])
+    if not isinstance(raw, list) or not all(isinstance(e, Mapping) for e in raw):
+        raise ScenarioError("graph.schedule", "give [[graph.schedule]] tables of at and edges", raw)
+    period = None
+    if "schedule_period" in t:
+        if not raw:
+            raise ScenarioError(
+                "graph.schedule_period", "a period needs [[graph.schedule]] entries"
+            )
+        period = _num(t["schedule_period"], "graph.schedule_period", positive=True)
+        if period < step:
+            raise ScenarioError("graph.schedule_period", f"shorter than the step {step} s", period)
+    entries: list[tuple[float, tuple[Edge, ...]]] = []
+    for k, e in enumerate(raw):
+        where = f"graph.schedule[{k}]"
+        _known(e, where + ".", {"at", "edges"})
+        if "at" not in e:
+            raise ScenarioError(where + ".at", "missing: the time [s] this edge set starts")
+        at = _num(e["at"], where + ".at", nonneg=True)
+        if entries and at <= entries[-1][0]:
+            raise ScenarioError(
+                where + ".at",
+                f"schedule times must be sorted and distinct (overlapping or unsorted: "
+                f"{at} after {entries[-1][0]})",
+                at,
+            )
+        if period is not None and at >= period:
+            raise ScenarioError(
+                where + ".at", f"overlaps the next period: give times in [0, {period})", at
+            )
+        entries.append(
+            (at, _parse_edge_list(e.get("edges"), where + ".edges", step, default, most, channels))
+        )
+    return tuple(entries), period
 
 
 def _parse_posture(
@@ -1294,6 +1381,29 @@ def _parse_observer(t: Mapping[str, Any], n: int, m: int, default: Any = 0.0) ->
     else:
         eta0 = ((_num(raw, "observer.eta0"),) * m,) * n
     return ObserverSpec(comp, eta0, advance)
+
+
+def _switching(names, base, entries, period) -> Switching | None:
+    """The switching topology of a schedule, checked: every edge set valid, and every
+    follower reachable from the leader jointly (over the schedule, or over each period)."""
+    if not entries:
+        return None
+    sw = Switching(
+        tuple(names), base, tuple(a for a, _ in entries), tuple(e for _, e in entries), period
+    )
+    try:
+        sw.graphs()
+    except ToolkitError as exc:
+        raise ScenarioError("graph.schedule", str(exc)) from exc
+    held = sw.assumption()
+    if not held["jointly"]:
+        over = "one period" if period is not None else "the whole schedule"
+        raise ScenarioError(
+            "graph.schedule",
+            f"Assumption 1 fails even jointly over {over}: no path from the leader reaches "
+            f"{held['jointly_unreachable']}",
+        )
+    return sw
 
 
 def _compensation(value: Any, where: str) -> tuple[bool, str]:

@@ -68,8 +68,21 @@ class CommunicationGraph:
     d: np.ndarray = field(init=False, repr=False)
     a_bar: np.ndarray = field(init=False, repr=False)
     leader_weight: np.ndarray = field(init=False, repr=False)
+    unreachable: tuple[str, ...] = field(init=False, repr=False)
 
-    def __init__(self, followers: Sequence[str], edges: Sequence[Edge]) -> None:
+    def __init__(
+        self, followers: Sequence[str], edges: Sequence[Edge], require_reachable: bool = True
+    ) -> None:
+        """Build and check the graph.
+
+        Args:
+            followers: Follower names, in team order.
+            edges: The directed edges.
+            require_reachable: Refuse a graph violating Assumption 1. ``False``
+                builds it anyway (one interval of a switching topology, see
+                :mod:`toolkit.control.switching`): a follower hearing nobody gets
+                ``d_i = 0``, and :attr:`unreachable` names the followers no path reaches.
+        """
         followers = tuple(followers)
         edges = tuple(edges)
         object.__setattr__(self, "followers", followers)
@@ -101,19 +114,20 @@ class CommunicationGraph:
         in_degree = adjacency.sum(axis=1)
         lonely = tuple(followers[i] for i in np.flatnonzero(in_degree == 0))
         unreachable = _unreachable(adjacency, followers)
-        if lonely:
+        if lonely and require_reachable:
             raise GraphError(
                 f"followers {list(lonely)} receive from nobody; add an edge into each "
                 "(Assumption 1 needs a path from the leader to every follower)",
                 unreachable=unreachable,
             )
-        if unreachable:
+        if unreachable and require_reachable:
             raise GraphError(
                 f"Assumption 1 fails: no directed path from the leader reaches "
                 f"{list(unreachable)}; add an edge from the leader or from a reached follower",
                 unreachable=unreachable,
             )
-        d = 1.0 / in_degree
+        d = np.divide(1.0, in_degree, out=np.zeros(n), where=in_degree > 0)
+        object.__setattr__(self, "unreachable", unreachable)
         object.__setattr__(self, "adjacency", adjacency)
         object.__setattr__(self, "delays", delays)
         object.__setattr__(self, "d", d)

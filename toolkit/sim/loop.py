@@ -27,7 +27,6 @@ from pathlib import Path
 
 import numpy as np
 
-from toolkit.channel.packets import PacketChannel
 from toolkit.control.constraint import ErrorEnvelope, ExpCurve, OutputBounds
 from toolkit.control.laws import FollowerLaw, Law
 from toolkit.control.laws.layout import (
@@ -48,7 +47,7 @@ from toolkit.plant.team import TeamPlant
 from toolkit.scenario import Scenario
 from toolkit.sim import controllers, kernels
 from toolkit.sim.budget import block_steps
-from toolkit.sim.channel import DelayLine
+from toolkit.sim.links import ObserverLink, make_observer, min_delay
 from toolkit.sim.meta import Fault, FaultKind, Status
 from toolkit.sim.record import Record
 from toolkit.sim.sampled import SampledDriver, run_sampled
@@ -264,11 +263,7 @@ def build(scenario: Scenario) -> ClosedLoop:
     offsets = np.concatenate([[0], np.cumsum(counts)]).astype(int)
 
     graph = scenario.graph()
-    leader = scenario.leader.exosystem()
-    # with timestamped packets the receivers advance them (toolkit.channel.packets)
-    observer = DistributedObserver(
-        graph, leader, scenario.observer.compensate and not scenario.packet_mode
-    )
+    observer = make_observer(scenario, graph)
     envelope = _envelope(scenario, offsets)
 
     groups = []
@@ -389,38 +384,26 @@ class _ReferenceStream:
         h = sc.sim.step
         self.h = h
         leader = sc.leader.exosystem()
+        # one observer per edge set: the graph's, or each of a switching schedule's
+        observers = [obs]
+        self.switches: list[tuple[int, int]] = [(0, 0)]
+        if sc.switching is not None:
+            observers = [make_observer(sc, g) for g in sc.switching.graphs()]
+            self.switches = sc.switching.switch_steps(h, sc.sim.n_steps)
         # a block holds (2B+1) n 4 m floats of estimates: capped near 32 MB
-        min_delay = obs.min_delay_steps
-        if sc.packet_mode:  # the shortest delay any packet of a follower edge may see
-            names = [f.name for f in sc.followers]
-            fe = obs.follower_edges
-            lows = [
-                sc.channel.of(names[j], names[i]).delay.bounds[0]
-                for j, i in zip(fe.source, fe.target, strict=True)
-            ]
-            min_delay = min(lows, default=float("inf"))
-        self.block = block_steps(obs.n, obs.m, min_delay, h, max_block)
+        shortest = min(min_delay(sc, o) for o in observers)
+        self.block = block_steps(obs.n, obs.m, shortest, h, max_block)
         self.E_obs = _powers(obs.propagator(0.5 * h), 2 * self.block + 1)  # (2B+1, m, m)
         self.E_leader = _powers(leader.transition(0.5 * h), 2 * self.block + 1)
         n, m = obs.n, obs.m
         eta0 = np.array(sc.observer.eta0, dtype=float)
         self.v = leader.v0.copy()
-        init = np.zeros((n, LEVELS, m))
-        init[:, 0] = eta0
-        self.packets = packet_channel(loop, self.block) if sc.packet_mode else None
-        self.channel = None
-        if self.packets is not None:
-            self.xi = obs.innovation_from(eta0, *[p[0] for p in self.packets.received([0.0])])
-        else:
-            self.xi = obs.initial_innovation(eta0)
-            self.channel = DelayLine(
-                obs.follower_edges.source,
-                obs.follower_edges.delay,
-                h,
-                init,
-                block=self.block,
-                max_steps=sc.sim.n_steps,
-            )
+        self.links = [ObserverLink(sc, o, self.block) for o in observers]
+        self.active = self.switches[0][1]
+        self.switches = self.switches[1:]
+        link = self.links[self.active]
+        self.obs = link.obs
+        self.xi = link.innovation(0, eta0, self.v)
         # F per flat joint and the follower each joint belongs to
         nv = int(loop.offsets[-1])
         self.F_flat = np.zeros((nv, m))
@@ -433,17 +416,21 @@ class _ReferenceStream:
         self.offsets = np.asarray(loop.offsets, dtype=np.int64)
         self.input_offsets = np.asarray(loop.input_offsets, dtype=np.int64)
         self.k0 = 0
-        if self.packets is not None:
-            first = obs.estimate(self.xi, *[p[0] for p in self.packets.received([0.0])])
-            self.packets.push_many(0, first[None])
-        else:
-            first = obs.estimate(
-                self.xi, self.channel.read_at(np.zeros(1))[0], obs.leader_packets(self.v)
-            )
-            self.channel.push(0, first)
+        first = link.estimate_at(0, self.xi, self.v)
+        for each in self.links:
+            each.push_many(0, first[None])
+        self.eta = first[:, 0]
+
+    def _switch(self) -> None:
+        """At a switching instant: the next observer takes over, its estimates continuous."""
+        _, g = self.switches.pop(0)
+        self.active = g
+        link = self.links[g]
+        self.obs = link.obs
+        self.xi = link.innovation(self.k0, self.eta, self.v)
 
     def next_block(self, n_steps: int):
-        """Compute the next ``B`` steps (fewer at the end of the horizon).
+        """Compute the next ``B`` steps (fewer at the end of the horizon or a switch).
 
         Returns:
             ``(k0, B, RE, eta, v)``: first step, steps in the block, input rows at the
@@ -451,19 +438,19 @@ class _ReferenceStream:
             of ``q_r`` and three derivatives, then the envelope), estimates ``eta`` and leader
             states ``v`` at the ``B + 1`` step times (shapes (B+1, n, m), (B+1, m)).
         """
+        if self.switches and self.switches[0][0] <= self.k0:
+            self._switch()
         B = min(self.block, n_steps - self.k0)
+        if self.switches:
+            B = min(B, self.switches[0][0] - self.k0)
         S = 2 * B + 1
         m = self.obs.m
         k0 = self.k0
         u = k0 + 0.5 * np.arange(S)
-        if self.packets is not None:  # timestamped packets, held and advanced by receivers
-            est = self.obs.estimate_received(self.xi, self.E_obs[:S], *self.packets.received(u))
-            self.packets.push_many(k0, est[0::2])
-        else:
-            est = self.obs.estimate_block(
-                self.xi, self.E_obs[:S], self.v, self.E_leader[:S], self.channel.read_at(u)
-            )
-            self.channel.push_many(k0, est[0::2])
+        link = self.links[self.active]
+        est = link.estimate_block(self.xi, self.E_obs[:S], self.v, self.E_leader[:S], u)
+        for each in self.links:
+            each.push_many(k0, est[0::2])
         v = (self.E_leader[:S].reshape(S * m, m) @ self.v).reshape(S, m)
         RE = np.empty((S, INPUT_ROWS * self.nv))  # each follower's (10, p) input block
         kernels.reference_rows(est, self.F_flat, self.offsets, self.input_offsets, RE)
@@ -476,28 +463,9 @@ class _ReferenceStream:
             for row, values in enumerate(env):
                 block[:, :, REF_ROWS + row] = values
         self.xi, self.v = self.xi @ self.E_obs[S - 1].T, v[-1]
+        self.eta = est[-1, :, 0]
         self.k0 = k0 + B
         return k0, B, RE, est[0::2, :, 0], v[0::2]
-
-
-def packet_channel(loop: ClosedLoop, block: int = 1) -> PacketChannel:
-    """The timestamped-packet channel of a run (:mod:`toolkit.channel.packets`)."""
-    sc, obs = loop.scenario, loop.observer
-    leader = sc.leader.exosystem()
-    return PacketChannel(
-        sc.channel,
-        [f.name for f in sc.followers],
-        obs.follower_edges.source,
-        obs.follower_edges.target,
-        obs.leader_edges.target,
-        leader.S,
-        leader.v0,
-        np.array(sc.observer.eta0, dtype=float),
-        sc.sim.step,
-        sc.sim.n_steps,
-        block,
-        sc.observer.mode,
-    )
 
 
 def _versions() -> dict[str, str]:
@@ -707,6 +675,7 @@ def _simulate(scenario, progress, callback, loop, stop) -> Record:
         "compensate": sc.observer.compensate,
         "advance": sc.observer.mode,
         "controller_rate": sc.controller.rate,
+        "switching": None if sc.switching is None else sc.switching.assumption(),
         "sampled": sc.controller.sampled,
         "channel": sc.channel.describe() | {"packets": sc.packet_mode},
         "status": status,
