@@ -48,7 +48,7 @@ class RunOutput:
     """What one run wrote.
 
     Attributes:
-        label: ``<name>_<law>`` plus ``_comp`` with delay compensation.
+        label: ``<name>_<law>`` plus ``_comp`` with delay compensation (``_age`` by age).
         record_path: The results file.
         folder: Folder of the figures and the replay.
         metrics: Figures of merit.
@@ -129,17 +129,19 @@ def _checked_label(name: str) -> str:
 
 def variants(
     scenario: Scenario, laws: Sequence[str] | None, compensation: str
-) -> list[tuple[str, bool]]:
-    """The (law, compensate) pairs a run covers."""
+) -> list[tuple[str, bool | str]]:
+    """The (law, compensate) pairs a run covers (compensate: ``False``, ``True`` or ``"age"``)."""
     if compensation not in COMPENSATION_CHOICES:
         raise ValueError(
             f"compensation must be one of {COMPENSATION_CHOICES}, got {compensation!r}"
         )
+    # "on" keeps the scenario's way of advancing packets (e^{S T}, or "age")
+    on = "age" if scenario.observer.advance == "age" else True
     comps = {
-        "scenario": [scenario.observer.compensate],
+        "scenario": [scenario.observer.compensate_value],
         "off": [False],
-        "on": [True],
-        "both": [False, True],
+        "on": [on],
+        "both": [False, on],
     }[compensation]
     return [(law, c) for c in comps for law in (laws or scenario.controller.laws)]
 
@@ -210,7 +212,7 @@ def run_scenario(
             if held.requested:
                 break
             sc = scenario.with_run(law=law, compensate=comp)
-            label = f"{sc.name}_{law}" + ("_comp" if comp else "")
+            label = f"{sc.name}_{law}" + ("_age" if comp == "age" else "_comp" if comp else "")
             held.forwarded = False
             record = simulate(sc, progress=progress, callback=step_callback)
             meta = record.meta
