@@ -19,8 +19,8 @@ For the leader ``e^{S (t - t_s)} v(t_s) = v(t)`` exactly, under any delay,
 jitter, loss or send rate; a follower's packet carries only the sender's own
 decaying estimation error.
 
-Stage times are half steps and send times whole steps, so an age is a whole
-number of half steps: ``e^{S age}`` comes from one table computed with ``expm``.
+``e^{S age}`` is evaluated through the eigen-decomposition of ``S`` (simple
+eigenvalues, Assumption 3), for every stage and edge of a block at once.
 The shortest delay of the follower edges bounds the observer block (every
 packet a block reads was sent before it starts), so the block structure of
 :mod:`toolkit.sim.loop` is kept.
@@ -45,7 +45,8 @@ def edge_store(ch: EdgeChannel, name: str, seed: int, step: float, n_steps: int)
 
     Packets are sent at multiples of ``ch.send_every`` steps, from far enough
     before ``t = 0`` that one has arrived by then (their values are the initial
-    history), to the horizon.
+    history), to the last that can arrive within the horizon: ``(T + hi - lo) / period``
+    packets, however long the delay itself.
 
     Args:
         ch: The edge's channel.
@@ -55,9 +56,10 @@ def edge_store(ch: EdgeChannel, name: str, seed: int, step: float, n_steps: int)
         n_steps: Steps of the run.
     """
     every = ch.send_every
-    hi = ch.delay.bounds[1] / step
+    lo, hi = (b / step for b in ch.delay.bounds)
     first = -(math.ceil(hi / every) + 1)
-    sent = np.arange(first, n_steps // every + 1, dtype=np.int64) * every
+    last = max(math.floor((n_steps - lo) / every), first)  # later ones arrive after the end
+    sent = np.arange(first, last + 1, dtype=np.int64) * every
     delay = ch.delay.sample(sent * step, stream(seed, name, DELAY))
     lost = ch.loss.lost(sent.size, stream(seed, name, LOSS))
     return ReceiverStore(sent, sent + delay / step, lost, initial=int(sent[0]) - every)
@@ -128,11 +130,9 @@ class PacketChannel:
         nominal = [c.delay.nominal for c in f_ch], [c.delay.nominal for c in l_ch]
         self._nominal_f = self._transitions(np.array(nominal[0]))
         self._nominal_l = self._transitions(np.array(nominal[1]))
-        if mode == "age":  # e^{S a h / 2} for every age a in half steps
-            halves = np.arange(2 * math.ceil(self.max_age) + 4)
-            self._by_age = self._transitions(halves * (0.5 * step))
         n = np.asarray(eta0).shape[0]
-        self.size = math.ceil(self.max_age) + 2 * int(block) + 4
+        # a packet sent before t = 0 is the initial history: the ring spans the horizon at most
+        self.size = min(math.ceil(self.max_age), n_steps) + 2 * int(block) + 4
         self.ring = np.zeros((self.size, n, self.levels, m))
         self.initial = np.zeros((n, self.levels, m))
         self.initial[:, 0] = eta0
@@ -161,7 +161,7 @@ class PacketChannel:
             return np.broadcast_to(np.eye(self.m), (u.size, self.m, self.m))
         if self.mode == "nominal":
             return np.broadcast_to(nominal, (u.size, self.m, self.m))
-        return self._by_age[np.rint(2.0 * (u - held)).astype(np.int64)]
+        return self._transitions((u - held) * self.h)
 
     def held(self, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Send steps of the packets held at times ``u`` [steps].

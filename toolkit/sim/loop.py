@@ -421,6 +421,11 @@ class _ReferenceStream:
             each.push_many(0, first[None])
         self.eta = first[:, 0]
 
+    @property
+    def channel(self):
+        """The active link's interpolating DelayLine (``None`` with timestamped packets)."""
+        return self.links[self.active].channel
+
     def _switch(self) -> None:
         """At a switching instant: the next observer takes over, its estimates continuous."""
         _, g = self.switches.pop(0)
