@@ -63,7 +63,8 @@ def cells(runs_csv: Path) -> dict[tuple[float, float, str], dict[str, float]]:
 def table(results: dict) -> str:
     """Markdown table of the medians per cell."""
     lines = [
-        "| jitter width [s] | loss | compensation | median leader error [rad] | median RMS Z1 [rad] |",
+        "| jitter width [s] | loss | compensation | median leader error [rad] "
+        "| median RMS Z1 [rad] |",
         "|---|---|---|---|---|",
     ]
     for (w, p, comp), r in results.items():
