@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from toolkit.errors import RecordError
+from toolkit.sim import record as record_module
 from toolkit.sim.record import Record
 
 
@@ -37,6 +38,20 @@ def test_round_trip_keeps_signals_and_meta(tmp_path):
     assert back.complete
 
 
+def test_results_file_is_a_deflated_npz_numpy_reads(tmp_path):
+    rec = _record()
+    path = rec.save(tmp_path / "r.npz")
+    with zipfile.ZipFile(path) as zf:
+        infos = zf.infolist()
+    assert {i.filename for i in infos} == {f"signal_{k}.npy" for k in rec.signals} | {
+        "meta_json.npy"
+    }
+    assert all(i.compress_type == zipfile.ZIP_DEFLATED for i in infos)
+    with np.load(path, allow_pickle=False) as data:
+        for k, v in rec.signals.items():
+            np.testing.assert_array_equal(data[f"signal_{k}"], v)
+
+
 def test_save_leaves_no_temporary_file(tmp_path):
     _record().save(tmp_path / "r.npz")
     assert sorted(p.name for p in tmp_path.iterdir()) == ["r.npz"]
@@ -46,11 +61,11 @@ def test_failed_save_keeps_previous_file_intact(tmp_path, monkeypatch):
     path = _record().save(tmp_path / "r.npz")
     before = path.read_bytes()
 
-    def torn(fh, **arrays):
+    def torn(fh, arrays):
         fh.write(b"PK\x03\x04 half an archive")
         raise OSError("disk full")
 
-    monkeypatch.setattr(np, "savez_compressed", torn)
+    monkeypatch.setattr(record_module, "write_npz", torn)
     with pytest.raises(OSError):
         _record().save(path)
     assert path.read_bytes() == before

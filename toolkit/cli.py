@@ -60,6 +60,18 @@ def _cmd_laws(args: argparse.Namespace) -> int:
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
+    from toolkit.outputs import OutputJobs
+
+    # started first, so that the helper imports matplotlib while this process imports
+    # numba and Pinocchio
+    jobs = OutputJobs(None if not (args.no_figures and args.no_replay) else False)
+    try:
+        return _run(args, jobs)
+    finally:
+        jobs.close()
+
+
+def _run(args: argparse.Namespace, jobs) -> int:
     _load_plugins(args.plugin)
     from toolkit.run import run_scenario
     from toolkit.scenario import load_scenario
@@ -95,6 +107,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
         log=_say,
         package_dirs=args.package_dir,
         figure_format=args.format,
+        helper=jobs,
     )
     print()
     print(format_metrics([r.metrics for r in summary.runs]))

@@ -22,21 +22,21 @@ signal stops at once (files still complete or absent).
 
 from __future__ import annotations
 
-import contextlib
 import json
 import math
 import os
 import time
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
 from toolkit.errors import ScenarioError
 from toolkit.files import ensure_folder, write_text
 from toolkit.interrupts import Interrupts
+from toolkit.outputs import OutputJobs, replay_job, sendable
 from toolkit.scenario import Scenario
 from toolkit.sim.loop import simulate
-from toolkit.sim.meta import Fault, Status
+from toolkit.sim.meta import Fault, RunMeta, Status
 from toolkit.sim.metrics import Metrics, compute_metrics
 from toolkit.sim.record import Record
 
@@ -159,6 +159,7 @@ def run_scenario(
     log: Callable[[str], None] | None = None,
     package_dirs: Sequence[str] = (),
     figure_format: str = "png",
+    helper: bool | OutputJobs | None = None,
 ) -> RunSummary:
     """Simulate ``scenario`` under each law and write records, figures, metrics, report.
 
@@ -178,6 +179,12 @@ def run_scenario(
             when ``progress``).
         package_dirs: Further package roots for the replay's ``package://`` meshes.
         figure_format: ``"png"``, ``"svg"`` or ``"pdf"``.
+        helper: Draw figures and replays in a helper process while the next run
+            simulates (:mod:`toolkit.outputs`); default, on a machine with two or
+            more cores unless ``ELTEAM_HELPER=0``. The files are the same either way.
+            An :class:`~toolkit.outputs.OutputJobs` started earlier (the CLI starts
+            it first thing, so that the helper's imports overlap the main process's)
+            is used and closed.
 
     Raises:
         MeshPathError: with ``replay``, a mesh of a follower is refused; this is
@@ -199,9 +206,11 @@ def run_scenario(
     thresholds = PAPER_THRESHOLDS if is_paper(scenario) else ()
     phase = say if progress else (lambda _line: None)  # progress lines only with progress
     _say_if_compiling(phase)
-    runs: list[RunOutput] = []
+    done: list[tuple[str, Path, Path, Metrics, Fault | None]] = []
     traces = []  # small summaries for the comparison across the runs
-    with Interrupts(second_raises=True) as held:
+    if not isinstance(helper, OutputJobs):
+        helper = OutputJobs(helper if figures or replay else False)
+    with Interrupts(second_raises=True) as held, helper as jobs:
 
         def step_callback(t, q):
             held.forward()  # a signal that came while the run was being built
@@ -220,18 +229,22 @@ def run_scenario(
             say(f"{label}: {meta.status} in {meta.wall_time:.1f} s -> {record_path}")
             folder = ensure_folder(out / label)
             draw = figures and not held.requested
-            files = _write_outputs(record, record_path, folder if draw else None, figure_format,
-                                   thresholds, phase, lambda: bool(held.requested))  # fmt: skip
+            t0 = time.perf_counter()
+            record.save(record_path)
+            phase(f"  saved {record_path.name} in {time.perf_counter() - t0:.1f} s")
+            sent = sendable(record, record_path)
+            if draw and not held.requested:  # a signal during the save skips the figures
+                jobs.add((label, "figures"), sent, folder, figure_format, thresholds)
             if replay and not held.requested:
-                with _phase(phase, "  replay.html"):
-                    files += _write_replay(record, folder / "replay.html", package_dirs)
-            metrics = compute_metrics(record)
+                jobs.add((label, "replay"), sent, folder / "replay.html", list(package_dirs))
             if draw and len(pairs) > 1:
                 from toolkit.viz.compare import trace
 
                 traces.append(trace(record, label))
-            runs.append(RunOutput(label, record_path, folder, metrics, meta.fault, tuple(files)))
-            _say_faults(say, record)
+            done.append((label, record_path, folder, compute_metrics(record), meta.fault))
+            del record, sent  # the queued jobs keep what they need
+            _say_faults(say, meta)
+            _say_jobs(phase, jobs)
             if meta.status == Status.INTERRUPTED:
                 held.requested = held.requested or meta.interrupted_by
                 say(
@@ -239,12 +252,18 @@ def run_scenario(
                     "remaining runs skipped"
                 )
                 break
-        comparison = []
-        if figures and not held.requested:
-            from toolkit.viz.compare import write_comparison
-
-            with _phase(phase, "  comparison of the runs"):
-                comparison = write_comparison(traces, out, figure_format)
+        if figures and not held.requested and len(traces) > 1:
+            jobs.add(("", "comparison"), traces, out, figure_format)
+        jobs.work(stopped=lambda: bool(held.requested))
+        _say_jobs(phase, jobs)
+        results = {job.key: job.result for job in jobs.done if job.result is not None}
+        runs = [
+            RunOutput(label, path, folder, metrics, fault,
+                      (path, *results.get((label, "figures"), ()),
+                       *results.get((label, "replay"), ())))
+            for label, path, folder, metrics, fault in done
+        ]  # fmt: skip
+        comparison = list(results.get(("", "comparison"), ()))
         if held.requested and (not runs or runs[-1].metrics.status != "interrupted"):
             say(f"interrupted by {held.requested}: written files kept, remaining runs skipped")
         metrics_path = out / "metrics.json"
@@ -275,14 +294,6 @@ FIGURE_FORMATS = ("png", "svg", "pdf")
 """Formats of the figures (``--format``)."""
 
 
-@contextlib.contextmanager
-def _phase(say: Callable[[str], None], what: str) -> Iterator[None]:
-    """Say ``what ...`` and, once done, how long it took."""
-    t0 = time.perf_counter()
-    yield
-    say(f"{what}: {time.perf_counter() - t0:.1f} s")
-
-
 def _say_if_compiling(say: Callable[[str], None]) -> None:
     """Tell, once, that the first run compiles the numba kernels (about half a minute)."""
     from toolkit.sim.kernels import compiled_cache_ready
@@ -291,35 +302,23 @@ def _say_if_compiling(say: Callable[[str], None]) -> None:
         say("compiling the numba kernels (first run only, about 30 s; cached afterwards) ...")
 
 
-def _write_outputs(
-    record: Record,
-    record_path: Path,
-    folder: Path | None,
-    fmt: str,
-    thresholds: Sequence,
-    phase: Callable[[str], None],
-    stopped: Callable[[], bool],
-) -> list[Path]:
-    """Save the results file and, unless ``folder`` is ``None`` or a signal came
-    meanwhile (``stopped()``), draw the figures there."""
-    t0 = time.perf_counter()
-    files = [record.save(record_path)]
-    t1 = time.perf_counter()
-    text = f"  saved {record_path.name} in {t1 - t0:.1f} s"
-    if folder is not None and not stopped():
-        from toolkit.viz.figures import write_figures
-
-        files += write_figures(record, folder, fmt=fmt, thresholds=thresholds)
-        text += f"; {len(files) - 1} {fmt} figures in {time.perf_counter() - t1:.1f} s"
-    phase(text)
-    return files
+def _say_jobs(say: Callable[[str], None], jobs: OutputJobs) -> None:
+    """A line per output job finished since the last call."""
+    for job in jobs.finished():
+        label, kind = job.key
+        what = {"figures": f"{len(job.result or ())} figures", "replay": "replay.html",
+                "comparison": "comparison of the runs"}[kind]  # fmt: skip
+        if kind == "figures" and job.result:
+            what = f"{len(job.result)} {job.result[0].suffix.lstrip('.')} figures"
+        where = " (helper process)" if job.where == "helper" else ""
+        say(f"  {label + ': ' if label else ''}{what} in {job.seconds:.1f} s{where}")
 
 
-def _say_faults(say: Callable[[str], None], record: Record) -> None:
-    fault = record.meta.fault
+def _say_faults(say: Callable[[str], None], meta: RunMeta) -> None:
+    fault = meta.fault
     if fault:
         say(f"  fault: {fault.message} at t = {fault.time:.3f} s")
-    for f in record.meta.faults:
+    for f in meta.faults:
         if f != fault:
             say(f"  fault (continued): {f.message} at t = {f.time:.3f} s")
 
@@ -340,9 +339,5 @@ def check_replay_meshes(scenario: Scenario, package_dirs: Sequence[str] = ()) ->
 
 
 def _write_replay(record: Record, path: Path, package_dirs: Sequence[str] = ()) -> list[Path]:
-    try:
-        from toolkit.viz.replay import write_replay_html
-    except ImportError:  # replay support not installed
-        return []
-    # our own fresh record: the folders it names were checked when the scenario loaded
-    return [write_replay_html(record, path, package_dirs=package_dirs, trust_record_paths=True)]
+    """Write ``replay.html`` of our own fresh ``record`` (nothing without replay support)."""
+    return replay_job(record, path, package_dirs)

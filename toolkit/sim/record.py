@@ -138,6 +138,27 @@ def _check_members(path: Path, wanted: Collection[str] | None = None) -> None:
             )
 
 
+NPZ_COMPRESSLEVEL = 1
+"""zlib level of the results file's members. Recorded floats barely compress: level 1
+gives a file about 1 % larger than ``np.savez_compressed``'s level 6 in well under
+half the time."""
+
+
+def write_npz(fh, arrays: Mapping[str, np.ndarray]) -> None:
+    """Write ``arrays`` to the open binary file ``fh`` as a deflated ``.npz`` archive.
+
+    The same archive as :func:`numpy.savez_compressed` (one ``NAME.npy`` member per
+    array, readable by :func:`numpy.load`), at zlib level :data:`NPZ_COMPRESSLEVEL`.
+    """
+    with zipfile.ZipFile(
+        fh, "w", compression=zipfile.ZIP_DEFLATED, compresslevel=NPZ_COMPRESSLEVEL,
+        allowZip64=True,
+    ) as zf:  # fmt: skip
+        for name, value in arrays.items():
+            with zf.open(f"{name}.npy", "w", force_zip64=True) as member:
+                npy_format.write_array(member, np.asanyarray(value), allow_pickle=False)
+
+
 @dataclass
 class Record:
     """A run's recorded signals and metadata.
@@ -261,7 +282,7 @@ class Record:
         arrays = {f"signal_{k}": np.ascontiguousarray(v) for k, v in self.signals.items()}
         arrays["meta_json"] = np.frombuffer(meta.encode("utf-8"), dtype=np.uint8)
         with atomic_file(path, "wb") as fh:
-            np.savez_compressed(fh, **arrays)
+            write_npz(fh, arrays)
         return path
 
     @classmethod

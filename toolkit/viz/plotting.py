@@ -161,6 +161,7 @@ def new_figure(
         The figure (Agg canvas attached) and its axes, in reading order. Margins
         are fixed by :func:`finish` (a layout engine would cost another draw).
     """
+    from matplotlib import rc_context
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
@@ -168,11 +169,15 @@ def new_figure(
     rows = -(-panels // cols)
     fig = Figure(figsize=(width if cols == 1 else width * 1.5, 0.9 + panel_height * rows))
     FigureCanvasAgg(fig)
-    grid = fig.subplots(rows, cols, sharex="col", squeeze=False)
+    # Titles sit at the top of their axes (no top ticks, no offset text to clear):
+    # placing them by hand saves matplotlib measuring every axis once more per draw.
+    with rc_context({"axes.titley": 1.0}):
+        grid = fig.subplots(rows, cols, sharex="col", squeeze=False)
     axes = [ax for row in grid for ax in row]
     for ax in axes[panels:]:
         ax.set_visible(False)
     for k, ax in enumerate(axes[:panels]):
+        ax.ticklabel_format(axis="y", style="plain", useOffset=False)  # no offset text
         ax.grid(True, which="major", alpha=0.3)
         if k + cols >= panels:  # nothing visible below: this panel carries the time axis
             ax.xaxis.set_tick_params(labelbottom=True)
@@ -299,7 +304,11 @@ def law_label(meta: dict) -> str:
 
 
 def save(fig: Figure, fmt: str, dpi: int) -> bytes:
-    """Render ``fig`` to bytes in ``fmt`` (see :data:`FORMATS`) and release it."""
+    """Render ``fig`` to bytes in ``fmt`` (see :data:`FORMATS`).
+
+    The figure is left as it is (clearing it costs a sixth of a figure); it is
+    freed with its last reference. PNGs are deflated at level 3.
+    """
     import io
 
     if fmt not in FORMATS:
@@ -310,8 +319,6 @@ def save(fig: Figure, fmt: str, dpi: int) -> bytes:
         meta = {"Date": None}
     elif fmt == "pdf":
         meta = {"CreationDate": None}
-    try:
-        fig.savefig(buf, format=fmt, dpi=dpi, metadata=meta)
-    finally:
-        fig.clear()
+    extra = {"pil_kwargs": {"compress_level": 3}} if fmt == "png" else {}
+    fig.savefig(buf, format=fmt, dpi=dpi, metadata=meta, **extra)
     return buf.getvalue()

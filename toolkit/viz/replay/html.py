@@ -93,6 +93,29 @@ var viewer = new MeshCat.Viewer(document.getElementById("meshcat-pane"));
 """
 
 
+def _packb(obj: Any, single: bool = False) -> bytes:
+    """msgpack bytes of a meshcat command, floats in single precision if ``single``.
+
+    The compiled ``msgpack`` (installed with dask's distributed) when present, else
+    meshcat's pure-Python ``umsgpack``: the same bytes (both write the shortest
+    encodings), about thirty times faster on an animation.
+    """
+    try:
+        import msgpack
+    except ImportError:
+        import umsgpack
+
+        return umsgpack.packb(obj, **({"force_float_precision": "single"} if single else {}))
+    import umsgpack
+
+    def ext(o: Any) -> Any:
+        if isinstance(o, umsgpack.Ext):  # meshcat's typed arrays
+            return msgpack.ExtType(o.type, o.data)
+        raise TypeError(f"cannot pack {type(o).__name__}")
+
+    return msgpack.packb(obj, use_bin_type=True, use_single_float=single, default=ext)
+
+
 class _StaticWindow:
     """A meshcat window that keeps the commands instead of sending them to a server.
 
@@ -115,8 +138,6 @@ class _StaticWindow:
     def send(self, command: Any) -> None:
         import hashlib
 
-        import umsgpack
-
         data = command.lower()
         kind, path = data["type"], data.get("path", "")
         if kind == "delete":
@@ -128,13 +149,13 @@ class _StaticWindow:
         if kind == "set_object":
             for geom in data.get("object", {}).get("geometries", []):
                 if str(geom.get("type", "")).startswith("_meshfile") and "data" in geom:
-                    packed = umsgpack.packb(geom["data"])
+                    packed = _packb(geom["data"])
                     digest = hashlib.sha256(packed).hexdigest()[:32]
                     self._meshes.setdefault(digest, packed)
                     hole = "\x00elteam-mesh:" + digest
-                    holes[umsgpack.packb(hole)] = digest
+                    holes[_packb(hole)] = digest
                     geom["data"] = hole
-        packed = umsgpack.packb(data, force_float_precision="single")
+        packed = _packb(data, single=True)
         pieces: list[bytes | str] = [packed]
         for hole, digest in holes.items():
             head, found, tail = pieces.pop().partition(hole)
@@ -193,6 +214,22 @@ _EXTERNAL_RE = re.compile(
 )
 
 
+_EXTERNAL_START_RE = re.compile(r"<script|<link|<iframe|src|href|url\(|@import")
+"""Where a match of :data:`_EXTERNAL_RE` can begin, in lower-case text."""
+
+
+def _find_external(html: str) -> re.Match | None:
+    """``_EXTERNAL_RE.search(html)``, fast: the full pattern is only tried where one
+    of its alternatives can start (a dozen places in a page, not every character)."""
+    if not html.isascii():  # Unicode case folding ("ſ" matches "s"): no shortcut
+        return _EXTERNAL_RE.search(html)
+    for start in _EXTERNAL_START_RE.finditer(html.lower()):
+        m = _EXTERNAL_RE.match(html, start.start())
+        if m:
+            return m
+    return None
+
+
 def check_self_contained(html: str) -> None:
     """Refuse a page that would load anything from outside itself.
 
@@ -206,7 +243,7 @@ def check_self_contained(html: str) -> None:
     """
     VIEWER_ROOT = import_meshcat().servers.zmqserver.VIEWER_ROOT
 
-    m = _EXTERNAL_RE.search(html)
+    m = _find_external(html)
     if m:
         raise ReplayError(f"the replay page references external content: {m.group(0)!r}")
     if "default-src 'none'" not in html:

@@ -1,0 +1,371 @@
+"""Drawing a run's figures and replay while the next run simulates: a helper process.
+
+``elteam run`` simulates its runs one after the other in the main process; what
+each run draws (its figures, its ``replay.html``, at the end the comparison
+figure) is a *job* queued on an :class:`OutputJobs`. A helper process, a fresh
+Python interpreter started with this module's :func:`serve`, takes the jobs one
+at a time while the main process goes on simulating; once the runs are done the
+main process takes the jobs left in the queue itself, side by side with the
+helper. On two cores this hides most of the drawing behind the simulation.
+
+The helper is only an accelerator: the outputs are the same files, written by
+the same functions, in or out of it. A job that fails in the helper is run again
+in the main process, so its error is raised there as it would be without a
+helper; a helper that cannot start or dies leaves its jobs to the main process.
+The helper is a new interpreter (not a fork), so it shares no thread or lock with
+the main process and never imports a user's ``__main__`` script; it ignores
+SIGINT (a Ctrl-C reaches the whole process group) and leaves signals to the main
+process, which stops handing out jobs. It imports neither numba nor Pinocchio.
+
+Messages on the helper's stdin and stdout are length-prefixed pickles between
+two processes of this same code; nothing from outside is unpickled.
+"""
+
+from __future__ import annotations
+
+import collections
+import contextlib
+import os
+import pickle
+import struct
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+SEND_RECORD_BYTES = 64 * 2**20
+"""Records up to this size [bytes] are sent to the helper; larger ones it loads
+from their results file (a memory-mapped record is not copied through a pipe)."""
+
+_HEADER = struct.Struct("<Q")
+
+
+# ----------------------------------------------------------------------------- the jobs
+
+
+def figures_job(record: Any, folder: Path, fmt: str, thresholds: Sequence) -> list[Path]:
+    """Write the figures of one run (:func:`toolkit.viz.figures.write_figures`)."""
+    from toolkit.viz.figures import write_figures
+
+    return write_figures(_record(record), folder, fmt=fmt, thresholds=thresholds)
+
+
+def replay_job(record: Any, path: Path, package_dirs: Sequence[str]) -> list[Path]:
+    """Write the run's ``replay.html``; nothing when replay support is not installed."""
+    try:
+        from toolkit.viz.replay import write_replay_html
+    except ImportError:  # replay support not installed
+        return []
+    # our own fresh record: the folders it names were checked when the scenario loaded
+    rec = _record(record)
+    return [write_replay_html(rec, path, package_dirs=package_dirs, trust_record_paths=True)]
+
+
+def comparison_job(traces: Sequence, out: Path, fmt: str) -> list[Path]:
+    """Write the comparison figure of the runs (:mod:`toolkit.viz.compare`)."""
+    from toolkit.viz.compare import write_comparison
+
+    return write_comparison(traces, out, fmt)
+
+
+JOBS: dict[str, Callable[..., list[Path]]] = {
+    "figures": figures_job,
+    "replay": replay_job,
+    "comparison": comparison_job,
+}
+"""The jobs a helper runs, by name."""
+
+
+@dataclass(frozen=True)
+class _SavedRecord:
+    """A record too large to send: the helper loads it from its results file."""
+
+    path: Path
+
+
+def _record(record: Any) -> Any:
+    if isinstance(record, _SavedRecord):
+        from toolkit.sim.record import Record
+
+        return Record.load(record.path)
+    return record
+
+
+def sendable(record: Any, saved_path: Path) -> Any:
+    """``record`` itself, or a reference to its results file when it is large."""
+    size = sum(int(getattr(a, "nbytes", 0)) for a in record.signals.values())
+    return record if size <= SEND_RECORD_BYTES else _SavedRecord(Path(saved_path))
+
+
+@dataclass
+class Job:
+    """One output to draw.
+
+    Attributes:
+        key: ``(run label, kind)``; kind is a name in :data:`JOBS`.
+        args: Arguments of the job function.
+        result: The paths written, once done.
+        seconds: How long it took [s].
+        where: ``"main"`` or ``"helper"``.
+        local_only: Run it in the main process (it failed in the helper).
+    """
+
+    key: tuple[str, str]
+    args: tuple
+    result: list[Path] | None = None
+    seconds: float = 0.0
+    where: str = ""
+    local_only: bool = False
+
+    def run_here(self) -> None:
+        t0 = time.perf_counter()
+        self.result = list(JOBS[self.key[1]](*self.args))
+        self.seconds, self.where = time.perf_counter() - t0, "main"
+
+
+# ----------------------------------------------------------------------------- the helper
+
+
+def _write_frame(fh, obj: Any) -> None:
+    data = pickle.dumps(obj, protocol=pickle.HIGHEST_PROTOCOL)
+    fh.write(_HEADER.pack(len(data)))
+    fh.write(data)
+    fh.flush()
+
+
+def _read_exact(fh, n: int) -> bytes | None:
+    chunks, got = [], 0
+    while got < n:
+        chunk = fh.read(n - got)
+        if not chunk:
+            return None
+        chunks.append(chunk)
+        got += len(chunk)
+    return b"".join(chunks)
+
+
+def _read_frame(fh) -> Any:
+    """The next message, or ``None`` at the end of the stream."""
+    head = _read_exact(fh, _HEADER.size)
+    if head is None:
+        return None
+    data = _read_exact(fh, _HEADER.unpack(head)[0])
+    return None if data is None else pickle.loads(data)
+
+
+def serve() -> None:
+    """The helper's main loop: read jobs from stdin, answer on stdout, until end of input."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the main process decides on signals
+    answers = os.fdopen(os.dup(1), "wb")
+    os.dup2(2, 1)  # anything printed goes to stderr, not into the answers
+    jobs = sys.stdin.buffer
+    _warm_up()
+    _write_frame(answers, ("ready",))
+    while True:
+        msg = _read_frame(jobs)
+        if msg is None:
+            return
+        name, args = msg
+        t0 = time.perf_counter()
+        try:
+            result = JOBS[name](*args)
+        except BaseException as exc:  # reported; the main process runs the job again
+            _write_frame(answers, ("error", f"{type(exc).__name__}: {exc}"))
+        else:
+            _write_frame(answers, ("ok", list(result), time.perf_counter() - t0))
+
+
+def _warm_up() -> None:
+    """Import what the jobs use while the main process is still busy simulating."""
+    with contextlib.suppress(Exception):
+        import matplotlib.backends.backend_agg
+        import matplotlib.figure  # noqa: F401
+
+        import toolkit.viz.compare
+        import toolkit.viz.figures
+    with contextlib.suppress(Exception):
+        from toolkit.viz.meshes import import_meshcat
+
+        import_meshcat()
+        import toolkit.viz.replay  # noqa: F401
+
+
+class _Helper:
+    """The helper process, driven from a thread of the main process."""
+
+    def __init__(self) -> None:
+        root = str(Path(__file__).resolve().parent.parent)
+        code = f"import sys; sys.path.insert(0, {root!r}); import toolkit.outputs as o; o.serve()"
+        self.proc = subprocess.Popen(
+            [sys.executable, "-c", code], stdin=subprocess.PIPE, stdout=subprocess.PIPE, bufsize=0
+        )
+
+    def ready(self) -> bool:
+        msg = _read_frame(self.proc.stdout)
+        return msg == ("ready",)
+
+    def run(self, job: Job) -> bool:
+        """Run ``job`` in the helper; False if the helper is gone."""
+        try:
+            _write_frame(self.proc.stdin, (job.key[1], job.args))
+        except (OSError, ValueError):
+            return False
+        msg = _read_frame(self.proc.stdout)
+        if msg is None:
+            return False
+        if msg[0] == "ok":
+            job.result, job.seconds, job.where = msg[1], msg[2], "helper"
+        else:  # the main process runs it again, so that its error is raised there
+            job.local_only = True
+        return True
+
+    def close(self, wait: bool) -> None:
+        with contextlib.suppress(OSError):
+            self.proc.stdin.close()
+        if not wait:
+            self.proc.kill()
+        try:
+            self.proc.wait(timeout=60)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            self.proc.wait()
+        self.proc.stdout.close()
+
+
+@dataclass
+class OutputJobs:
+    """A queue of output jobs, served by a helper process and by the main process.
+
+    Args:
+        helper: Start a helper process (default: when this machine has two or
+            more cores and helpers are not turned off with ``ELTEAM_HELPER=0``).
+    """
+
+    helper: bool | None = None
+    done: list[Job] = field(default_factory=list)
+
+    def __post_init__(self) -> None:
+        self._queue: collections.deque[Job] = collections.deque()
+        self._cond = threading.Condition()
+        self._closed = False
+        self._busy = False
+        self._reported = 0
+        self._proc: _Helper | None = None
+        self._thread: threading.Thread | None = None
+        if self.helper is None:
+            self.helper = helper_wanted()
+        if self.helper:
+            try:
+                self._proc = _Helper()
+            except OSError:
+                self._proc = None
+            else:
+                self._thread = threading.Thread(
+                    target=self._feed, name="elteam-output-helper", daemon=True
+                )
+                self._thread.start()
+
+    # -- the thread that feeds the helper
+
+    def _feed(self) -> None:
+        assert self._proc is not None
+        try:
+            ok = self._proc.ready()
+        except Exception:
+            ok = False
+        while ok:
+            with self._cond:
+                while not self._closed and not any(not j.local_only for j in self._queue):
+                    self._cond.wait()
+                job = next((j for j in self._queue if not j.local_only), None)
+                if job is None:  # closed and nothing left for the helper
+                    return
+                self._queue.remove(job)
+                self._busy = True
+            try:
+                ok = self._proc.run(job)
+            except Exception:
+                ok = False
+            with self._cond:
+                self._busy = False
+                if not ok or job.local_only:
+                    self._queue.appendleft(job)  # the main process takes it
+                else:
+                    self.done.append(job)
+                self._cond.notify_all()
+        with self._cond:
+            self._cond.notify_all()
+
+    # -- the main process
+
+    def add(self, key: tuple[str, str], *args: Any) -> None:
+        """Queue a job: ``JOBS[key[1]](*args)``."""
+        with self._cond:
+            self._queue.append(Job(key, args))
+            self._cond.notify_all()
+
+    def cancel(self) -> None:
+        """Drop the jobs not started yet (a signal came)."""
+        with self._cond:
+            self._queue.clear()
+
+    def finished(self) -> list[Job]:
+        """Jobs done since the last call, in the order they finished."""
+        with self._cond:
+            new = self.done[self._reported :]
+            self._reported = len(self.done)
+        return new
+
+    def work(self, stopped: Callable[[], bool] = lambda: False) -> None:
+        """Run queued jobs here, side by side with the helper, until none is left.
+
+        Returns when every job is done, or, once ``stopped()``, when the jobs
+        already started are done (the others are dropped).
+        """
+        while True:
+            with self._cond:
+                if stopped():
+                    self._queue.clear()
+                job = self._queue.popleft() if self._queue else None
+                if job is None:
+                    if not self._busy:
+                        return
+                    self._cond.wait(0.2)
+                    continue
+            job.run_here()
+            with self._cond:
+                self.done.append(job)
+
+    def close(self) -> None:
+        """Stop the helper: after its current job, or at once if it never got one."""
+        if self._closed:
+            return
+        with self._cond:
+            self._closed = True
+            self._cond.notify_all()
+            started = any(j.where == "helper" for j in self.done) or self._busy
+        if self._proc is not None:
+            self._proc.close(wait=started)
+        if self._thread is not None:
+            self._thread.join(timeout=60)
+
+    def __enter__(self) -> OutputJobs:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def helper_wanted() -> bool:
+    """True when a helper process pays: two or more cores, not turned off by
+    ``ELTEAM_HELPER=0``, and a platform with a Python executable to start."""
+    if os.environ.get("ELTEAM_HELPER", "").strip() == "0":
+        return False
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    return bool(sys.executable) and (cores or 1) >= 2
