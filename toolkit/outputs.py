@@ -2,11 +2,13 @@
 
 ``elteam run`` simulates its runs one after the other in the main process; what
 each run draws (its figures, its ``replay.html``, at the end the comparison
-figure) is a *job* queued on an :class:`OutputJobs`. A helper process, a fresh
-Python interpreter started with this module's :func:`serve`, takes the jobs one
-at a time while the main process goes on simulating; once the runs are done the
-main process takes the jobs left in the queue itself, side by side with the
-helper. On two cores this hides most of the drawing behind the simulation.
+figure) is a *job* on an :class:`OutputJobs`. The figures are queued for a helper
+process, a fresh Python interpreter started with this module's :func:`serve`,
+which draws them one run at a time while the main process goes on simulating and
+writes the run's replay; once the runs are done the main process takes the jobs
+left in the queue itself, side by side with the helper. On two cores this hides
+most of the drawing behind the simulation. Without a helper every job runs at
+once, in order, as it always did.
 
 The helper is only an accelerator: the outputs are the same files, written by
 the same functions, in or out of it. A job that fails in the helper is run again
@@ -182,18 +184,14 @@ def serve() -> None:
 
 
 def _warm_up() -> None:
-    """Import what the jobs use while the main process is still busy simulating."""
+    """Import what the figure jobs use while the main process is still busy simulating
+    (the replays are written by the main process: meshcat is not imported here)."""
     with contextlib.suppress(Exception):
         import matplotlib.backends.backend_agg
         import matplotlib.figure  # noqa: F401
 
         import toolkit.viz.compare
-        import toolkit.viz.figures
-    with contextlib.suppress(Exception):
-        from toolkit.viz.meshes import import_meshcat
-
-        import_meshcat()
-        import toolkit.viz.replay  # noqa: F401
+        import toolkit.viz.figures  # noqa: F401
 
 
 class _Helper:
@@ -304,10 +302,25 @@ class OutputJobs:
 
     # -- the main process
 
-    def add(self, key: tuple[str, str], *args: Any) -> None:
-        """Queue a job: ``JOBS[key[1]](*args)``."""
+    @property
+    def has_helper(self) -> bool:
+        """True while a helper process was started (it may not be ready yet)."""
+        return self._proc is not None and self._proc.proc.poll() is None
+
+    def add(self, key: tuple[str, str], *args: Any, here: bool = False) -> None:
+        """Queue a job, ``JOBS[key[1]](*args)``, for the helper.
+
+        With ``here``, or without a helper, the job runs at once in this process
+        (as it would without any helper: done before the next run starts).
+        """
+        job = Job(key, args)
+        if here or self._proc is None:
+            job.run_here()
+            with self._cond:
+                self.done.append(job)
+            return
         with self._cond:
-            self._queue.append(Job(key, args))
+            self._queue.append(job)
             self._cond.notify_all()
 
     def cancel(self) -> None:

@@ -235,8 +235,9 @@ def run_scenario(
             sent = sendable(record, record_path)
             if draw and not held.requested:  # a signal during the save skips the figures
                 jobs.add((label, "figures"), sent, folder, figure_format, thresholds)
-            if replay and not held.requested:
-                jobs.add((label, "replay"), sent, folder / "replay.html", list(package_dirs))
+            if replay and not held.requested:  # here: the helper draws figures meanwhile
+                jobs.add((label, "replay"), record, folder / "replay.html", list(package_dirs),
+                         here=True)  # fmt: skip
             if draw and len(pairs) > 1:
                 from toolkit.viz.compare import trace
 

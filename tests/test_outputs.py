@@ -1,0 +1,159 @@
+"""The output helper process: the same files with or without it, errors raised as before."""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from conftest import shortened
+
+from toolkit import outputs
+from toolkit.outputs import OutputJobs, helper_wanted
+from toolkit.run import run_scenario
+from toolkit.sim.record import Record
+
+
+def _two_laws(paper, horizon: float = 1.0):
+    sc = shortened(paper, horizon, record_every=10)
+    return dataclasses.replace(
+        sc, controller=dataclasses.replace(sc.controller, laws=("algorithm1", "sign"))
+    )
+
+
+def _digests(folder: Path, suffix: str) -> dict[str, str]:
+    return {
+        str(p.relative_to(folder)): hashlib.sha256(p.read_bytes()).hexdigest()
+        for p in sorted(folder.rglob(f"*{suffix}"))
+    }
+
+
+def test_helper_and_main_process_write_the_same_files(paper, tmp_path):
+    sc = _two_laws(paper)
+    with_helper = run_scenario(sc, tmp_path / "a", replay=True, helper=True)
+    alone = run_scenario(sc, tmp_path / "b", replay=True, helper=False)
+    assert [r.label for r in with_helper.runs] == ["paper_algorithm1", "paper_sign"]
+    assert [[p.relative_to(tmp_path / "a") for p in r.files] for r in with_helper.runs] == [
+        [p.relative_to(tmp_path / "b") for p in r.files] for r in alone.runs
+    ]
+    first = with_helper.runs[0].files
+    assert first[0].suffix == ".npz" and first[-1].name == "replay.html"
+    assert [p.stem for p in first[1:-1]] == [
+        "tracking",
+        "z1",
+        "z2",
+        "torques",
+        "weights",
+        "observer",
+    ]
+    assert [p.name for p in with_helper.comparison] == ["compare.png"]
+    # figures are drawn from the record alone: byte for byte the same in either process
+    assert _digests(tmp_path / "a", ".png") == _digests(tmp_path / "b", ".png")
+    for a, b in zip(with_helper.runs, alone.runs, strict=True):
+        ra, rb = Record.load(a.record_path), Record.load(b.record_path)
+        for name in ra.signals:
+            assert np.array_equal(ra[name], rb[name]), name
+    assert (tmp_path / "a" / "report.md").read_text().count("![") == (
+        tmp_path / "b" / "report.md"
+    ).read_text().count("![")
+
+
+def _failing_figures(record, folder, fmt, thresholds):
+    raise RuntimeError("boom from a figure job")
+
+
+def test_a_job_that_fails_in_the_helper_is_run_again_here_and_raises(tmp_path, monkeypatch):
+    jobs = OutputJobs(helper=True)
+    try:
+        # the helper runs the real job functions; here the main process's copy fails,
+        # so the error can only come from the rerun in this process
+        monkeypatch.setitem(outputs.JOBS, "figures", _failing_figures)
+        jobs.add(("run", "figures"), {"not": "a record"}, tmp_path, "png", ())
+        deadline = time.monotonic() + 120
+        while not any(j.local_only for j in list(jobs._queue)):  # the helper failed it
+            assert time.monotonic() < deadline, "the helper did not take the job"
+            time.sleep(0.05)
+        with pytest.raises(RuntimeError, match="boom from a figure job"):
+            jobs.work()
+    finally:
+        jobs.close()
+    assert jobs._proc is None or jobs._proc.proc.poll() is not None  # the helper has exited
+
+
+def test_without_a_helper_every_job_runs_here(tmp_path):
+    calls = []
+    jobs = OutputJobs(helper=False)
+    outputs.JOBS["_probe"] = lambda path: calls.append(path) or [path]
+    try:
+        jobs.add(("r", "_probe"), tmp_path / "x")
+        jobs.work()
+    finally:
+        del outputs.JOBS["_probe"]
+        jobs.close()
+    assert calls == [tmp_path / "x"]
+    assert [(j.key, j.where, j.result) for j in jobs.finished()] == [
+        (("r", "_probe"), "main", [tmp_path / "x"])
+    ]
+
+
+class _HelperThatNeverStarts:
+    """Stands in for the helper process: it never reports ready."""
+
+    class proc:  # noqa: N801  (mimics subprocess.Popen)
+        @staticmethod
+        def poll():
+            return None
+
+    def ready(self):
+        return False
+
+    def close(self, wait):
+        pass
+
+
+def test_queued_jobs_are_dropped_after_a_signal_and_left_to_main_without_helper(
+    tmp_path, monkeypatch
+):
+    monkeypatch.setattr(outputs, "_Helper", _HelperThatNeverStarts)
+    jobs = OutputJobs(helper=True)
+    jobs.add(("r", "figures"), None, tmp_path, "png", ())  # queued for the helper
+    jobs.work(stopped=lambda: True)  # a signal came: not started, so dropped
+    jobs.close()
+    assert jobs.finished() == []
+
+    calls = []
+    monkeypatch.setitem(outputs.JOBS, "_probe", lambda x: calls.append(x) or [])
+    jobs = OutputJobs(helper=True)
+    jobs.add(("r", "_probe"), 1)
+    jobs.add(("r", "_probe"), 2)
+    jobs.work()  # the helper never came: this process runs them, in order
+    jobs.close()
+    assert calls == [1, 2]
+
+
+def test_helper_can_be_turned_off(monkeypatch):
+    monkeypatch.setenv("ELTEAM_HELPER", "0")
+    assert helper_wanted() is False
+    monkeypatch.delenv("ELTEAM_HELPER")
+    if (
+        hasattr(__import__("os"), "sched_getaffinity")
+        and len(__import__("os").sched_getaffinity(0)) >= 2
+    ):
+        assert helper_wanted() is (bool(sys.executable))
+
+
+def test_large_records_are_loaded_by_the_helper_not_sent(paper, tmp_path, monkeypatch):
+    from toolkit.sim.loop import simulate
+
+    rec = simulate(shortened(paper, 0.2).with_run(law="algorithm1"))
+    path = rec.save(tmp_path / "r.npz")
+    assert outputs.sendable(rec, path) is rec
+    monkeypatch.setattr(outputs, "SEND_RECORD_BYTES", 10)
+    ref = outputs.sendable(rec, path)
+    assert ref is not rec and ref.path == path
+    written = outputs.figures_job(ref, tmp_path / "figs", "png", ())
+    assert [p.stem for p in written][:2] == ["tracking", "z1"]
