@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
-import sys
+import os
 import time
 from pathlib import Path
 
@@ -135,15 +135,20 @@ def test_queued_jobs_are_dropped_after_a_signal_and_left_to_main_without_helper(
     assert calls == [1, 2]
 
 
-def test_helper_can_be_turned_off(monkeypatch):
+def test_helper_is_chosen_by_env_and_by_a_free_core(monkeypatch):
     monkeypatch.setenv("ELTEAM_HELPER", "0")
     assert helper_wanted() is False
+    monkeypatch.setenv("ELTEAM_HELPER", "1")
+    assert helper_wanted() is True
     monkeypatch.delenv("ELTEAM_HELPER")
-    if (
-        hasattr(__import__("os"), "sched_getaffinity")
-        and len(__import__("os").sched_getaffinity(0)) >= 2
-    ):
-        assert helper_wanted() is (bool(sys.executable))
+    monkeypatch.setattr(os, "sched_getaffinity", lambda pid: {0, 1}, raising=False)
+    monkeypatch.setattr(os, "getloadavg", lambda: (0.3, 0.0, 0.0))
+    assert helper_wanted() is True  # two cores, one free
+    monkeypatch.setattr(os, "getloadavg", lambda: (1.5, 0.0, 0.0))
+    assert helper_wanted() is False  # both busy: a helper would only cost CPU
+    monkeypatch.setattr(os, "sched_getaffinity", lambda pid: {0}, raising=False)
+    monkeypatch.setattr(os, "getloadavg", lambda: (0.0, 0.0, 0.0))
+    assert helper_wanted() is False  # one core
 
 
 def test_large_records_are_loaded_by_the_helper_not_sent(paper, tmp_path, monkeypatch):

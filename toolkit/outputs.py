@@ -241,8 +241,7 @@ class OutputJobs:
     """A queue of output jobs, served by a helper process and by the main process.
 
     Args:
-        helper: Start a helper process (default: when this machine has two or
-            more cores and helpers are not turned off with ``ELTEAM_HELPER=0``).
+        helper: Start a helper process (default: :func:`helper_wanted`).
     """
 
     helper: bool | None = None
@@ -376,9 +375,22 @@ class OutputJobs:
 
 
 def helper_wanted() -> bool:
-    """True when a helper process pays: two or more cores, not turned off by
-    ``ELTEAM_HELPER=0``, and a platform with a Python executable to start."""
-    if os.environ.get("ELTEAM_HELPER", "").strip() == "0":
+    """True when a helper process pays: ``ELTEAM_HELPER=1``, or (unless
+    ``ELTEAM_HELPER=0``) two or more cores of which one is free.
+
+    "Free" is judged from the one-minute load average (below ``cores - 1``). On a
+    busy machine the helper only costs CPU: its own start-up (about 1 s) and, with
+    both processes drawing, slower drawing per figure, with no core to gain.
+    """
+    choice = os.environ.get("ELTEAM_HELPER", "").strip()
+    if choice == "0" or not sys.executable:
         return False
+    if choice == "1":
+        return True
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
-    return bool(sys.executable) and (cores or 1) >= 2
+    cores = cores or 1
+    try:
+        load = os.getloadavg()[0]
+    except (AttributeError, OSError):  # no load average (Windows): assume a free core
+        load = 0.0
+    return cores >= 2 and load < cores - 1
