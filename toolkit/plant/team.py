@@ -202,6 +202,7 @@ class TeamPlant:
         self._neg_effort = _readonly(-m.effortLimit)
         self._joint_names = tuple(str(n) for n in m.names[1:])
         self._zero_v = np.zeros(m.nv)
+        self._native = None
 
     # --- read-only description -------------------------------------------------------
     @property
@@ -357,6 +358,28 @@ class TeamPlant:
             return out
 
         return chunked, None, None, self._tau_scale
+
+    def native_dynamics(self):
+        """The plant's physics for compiled code, or ``None`` on the Python ``aba`` path.
+
+        Each chunk's model crosses to the shim as ``Model.saveToString()`` (exactly: the
+        shim's ``aba`` equals ``pinocchio.aba`` bit for bit). Made once per plant.
+
+        Returns:
+            A :class:`~toolkit.plant.native.NativeDynamics`, or ``None`` when
+            :func:`~toolkit.plant.native.dynamics_path` is ``"python-aba"``.
+        """
+        from toolkit.plant.native import NativeDynamics, shim
+
+        if self._native is None:
+            lib = shim()
+            if lib is None:
+                return None
+            models = lib.models([m.saveToString().encode() for m, _, _ in self._chunks])
+            self._native = NativeDynamics(
+                lib.aba_address, models.address, self._effort.copy(), self._tau_scale, models
+            )
+        return self._native
 
     @property
     def _data(self):

@@ -223,10 +223,31 @@ def advance(which, work, iparams, qdd):
 @njit(cache=True)
 def _laws_and_torque(which, work, iparams, inputs):
     """Evaluate the laws at the stage state and apply the torque; see :func:`stage`."""
+    code = laws_checked(which, work, iparams, inputs)
+    if code != OK:
+        return code
+    _apply_torque(which, stage_slot(which), work, iparams)
+    return OK
+
+
+@njit(cache=True)
+def stage_slot(which):
+    """RK4 slope row (0-3) a stage's derivatives go to."""
+    return 0 if which == COMBINE or which == START else which  # noqa: SIM109
+
+
+@njit(cache=True)
+def laws_checked(which, work, iparams, inputs):
+    """Evaluate the laws at the stage state (the torque command and the state slopes).
+
+    At a first stage (``COMBINE``, ``START``) it also checks that the command and each
+    follower's state are finite and stores the state norms. Returns what :func:`stage`
+    returns.
+    """
     n = iparams[H_N]
     nv = iparams[H_NV]
     h = work[iparams[H_PARAMS] + P_H]
-    slot = 0 if which == COMBINE or which == START else which  # noqa: SIM109
+    slot = stage_slot(which)
     code = _evaluate(_stage_time(which, work, iparams, h), slot, work, iparams, inputs)
     if code != OK:
         return code
@@ -246,7 +267,6 @@ def _laws_and_torque(which, work, iparams, inputs):
             if not np.isfinite(acc):
                 return -2 - iparams[r0 + F_J0]
             state_norm[i] = np.sqrt(acc)
-    _apply_torque(which, slot, work, iparams)
     return OK
 
 
@@ -257,6 +277,13 @@ def finish(which, work, iparams, RE, s, rec, row):
     code = _laws_and_torque(which, work, iparams, inputs)
     if code != OK:
         return code
+    return after_first_stage(which, work, iparams, inputs, rec, row)
+
+
+@njit(cache=True)
+def after_first_stage(which, work, iparams, inputs, rec, row):
+    """A first stage's bookkeeping once the torque is applied: the record row (if
+    ``row >= 0``) and, after ``COMBINE``, the saturation timers; see :func:`stage`."""
     first = which in (COMBINE, START)
     if first and row >= 0:
         _record(rec[row], work, iparams, inputs)

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import contextlib
 import importlib.metadata
+import sys
 import tempfile
 import time
 from collections.abc import Callable, Sequence
@@ -32,7 +33,6 @@ from toolkit.control.laws import FollowerLaw, Law
 from toolkit.control.laws.layout import (
     INPUT_ROWS,
     PER_JOINT_SIGNALS,
-    REF_ROWS,
     START,
     decode_fault,
     record_width,
@@ -47,6 +47,7 @@ from toolkit.plant.team import TeamPlant
 from toolkit.scenario import Scenario
 from toolkit.sim import controllers, kernels
 from toolkit.sim.budget import block_steps
+from toolkit.sim.inputs import envelope_table, input_rows
 from toolkit.sim.links import ObserverLink, make_observer, min_delay
 from toolkit.sim.meta import Fault, FaultKind, Status
 from toolkit.sim.record import Record
@@ -415,6 +416,7 @@ class _ReferenceStream:
         self.nv = nv
         self.offsets = np.asarray(loop.offsets, dtype=np.int64)
         self.input_offsets = np.asarray(loop.input_offsets, dtype=np.int64)
+        self.envelope = envelope_table(loop.envelope, nv)
         self.k0 = 0
         first = link.estimate_at(0, self.xi, self.v)
         for each in self.links:
@@ -458,15 +460,8 @@ class _ReferenceStream:
             each.push_many(k0, est[0::2])
         v = (self.E_leader[:S].reshape(S * m, m) @ self.v).reshape(S, m)
         RE = np.empty((S, INPUT_ROWS * self.nv))  # each follower's (10, p) input block
-        kernels.reference_rows(est, self.F_flat, self.offsets, self.input_offsets, RE)
-        t = (u * self.h)[:, None, None]
-        for g in self.loop.groups:  # the envelope, per joint-count group
-            ng, p = len(g.members), g.p
-            block = RE[:, g.input_start : g.input_start + ng * INPUT_ROWS * p]
-            block = block.reshape(S, ng, INPUT_ROWS, p)
-            env = g.envelope.evaluate(t, block[:, :, 0], block[:, :, 1], block[:, :, 2])
-            for row, values in enumerate(env):
-                block[:, :, REF_ROWS + row] = values
+        kind, curves = self.envelope
+        input_rows(est, u * self.h, self.F_flat, kind, curves, self.offsets, self.input_offsets, RE)
         self.xi, self.v = self.xi @ self.E_obs[S - 1].T, v[-1]
         self.eta = est[-1, :, 0]
         self.k0 = k0 + B
@@ -576,6 +571,7 @@ def _simulate(scenario, progress, callback, loop, stop) -> Record:
             leave=False,
             desc=f"{sc.name}:{sc.controller.law}" + (":comp" if sc.observer.compensate else ""),
         )
+    path, native = _choose_path(loop, packed, stream, buf, every)
     wall = time.perf_counter()
     meas = None
     try:
@@ -583,6 +579,10 @@ def _simulate(scenario, progress, callback, loop, stop) -> Record:
             wall = time.perf_counter()
             fault, k_done, rows_done, meas = _run_sampled(
                 loop, buf, stream, rec, rec_eta, rec_v, faults, stop, callback, cb_every
+            )
+        elif native is not None:
+            fault, k_done, rows_done, wall = _run_native(
+                loop, native, n_steps, rec, rec_eta, rec_v, faults, bar, stop, callback, cb_every
             )
         else:
             k0, B, RE, eta_b, v_b = stream.next_block(n_steps)
@@ -690,6 +690,7 @@ def _simulate(scenario, progress, callback, loop, stop) -> Record:
         "interrupted_by": stop.requested or None,
         "steps_done": k_done,
         "wall_time": wall,
+        "dynamics": path,
         "step": h,
         "record_every": every,
         "scenario": sc.to_dict(),
@@ -814,6 +815,99 @@ def _nominal_stages(nominal: NominalModel, buf: kernels.StageBuffers) -> tuple[C
         return stage(which, work_, ipar, qdd, RE, s, RE, -1)
 
     return stage, stage_mid
+
+
+_NOTICES: set[str] = set()
+
+
+def _choose_path(loop: ClosedLoop, packed, stream, buf, every):
+    """``(path, native)``: the forward-dynamics path of this run, and the native block
+    (``None`` on the Python ``aba`` path). A model-based law runs on the Python path."""
+    from toolkit.plant.native import NATIVE, PYTHON_ABA, dynamics_path
+
+    if dynamics_path() != NATIVE:
+        return PYTHON_ABA, None
+    sc = loop.scenario
+    if sc.controller.sampled or len(stream.links) > 1 or stream.channel is None:
+        # sampled-data control, switching topologies and timestamped packets are the
+        # Python path's (the native block reads one interpolating delay line)
+        return PYTHON_ABA, None
+    if loop.nominal is not None:
+        name = loop.scenario.controller.law
+        if name not in _NOTICES:
+            _NOTICES.add(name)
+            print(
+                f"elteam: {name} is model-based; its nominal model is evaluated from Python, "
+                "so it runs on the Python aba path",
+                file=sys.stderr,
+                flush=True,
+            )
+        return PYTHON_ABA, None
+    from toolkit.sim.native_block import NativeLoop
+
+    dynamics = loop.plant.native_dynamics()
+    kind, curves = stream.envelope
+    return NATIVE, NativeLoop(stream, buf.work, buf.iparams, dynamics, kind, curves, every)
+
+
+def _run_native(loop, native, n_steps, rec, rec_eta, rec_v, faults, bar, stop, callback, cb_every):
+    """The run on the native path, block after block.
+
+    Returns:
+        ``(fault, k_done, rows_done, wall_start)``.
+    """
+    from toolkit.sim.native_block import PLANT
+
+    sc = loop.scenario
+    h, every, nv = sc.sim.step, sc.sim.record_every, loop.plant.nv
+    continue_saturation = sc.sim.on_fault == "continue"
+    fault, k_done, rows_done = None, 0, 0
+    stage_time = {kernels.STAGE2: 0.5, kernels.STAGE3: 0.5, kernels.STAGE4: 1.0}
+    wall = time.perf_counter()
+    try:
+        k0, B = native.observe(n_steps, rec_eta, rec_v)
+        code, _, which = native.start(rec)
+        if code != kernels.OK:
+            return _stage_fault(loop, code, 0.0), 0, 0, wall
+        if which == PLANT:
+            return Fault(FaultKind.PLANT, 0.0, "the plant (Pinocchio aba) failed"), 0, 0, wall
+        rows_done = 1
+        wall = time.perf_counter()  # the loop proper: compiled code is loaded by now
+        while not stop.requested and B > 0:
+            j0 = 0
+            while fault is None:
+                code, j, which = native.run(j0, rec)
+                k_done = k0 + j  # steps complete before the one that stopped
+                if which == PLANT:
+                    fault = Fault(
+                        FaultKind.PLANT, (k_done + 1) * h, "the plant (Pinocchio aba) failed"
+                    )
+                elif code == kernels.OK:
+                    break
+                elif which == kernels.COMBINE:
+                    entry = _stage_fault(loop, code, (k_done + 1) * h)
+                    if entry.kind == FaultKind.SATURATION and continue_saturation:
+                        faults.append(entry)  # the step is complete: go on after it
+                        j0 = j + 1
+                    else:
+                        fault = entry
+                else:
+                    fault = _stage_fault(loop, code, (k_done + stage_time[which]) * h)
+            rows_new = k_done // every + 1
+            if cb_every:
+                for row in range(rows_done, rows_new):
+                    if row % cb_every == 0:
+                        callback(row * every * h, rec[row, :nv].copy())
+            rows_done = rows_new
+            if bar is not None:
+                bar.update(k_done - bar.n)
+            if fault is not None or k_done >= n_steps:
+                break
+            native.finish_block()
+            k0, B = native.observe(n_steps, rec_eta, rec_v)
+    except KeyboardInterrupt:
+        stop.requested = stop.requested or "SIGINT"
+    return fault, k_done, rows_done, wall
 
 
 def _joint_fault(loop: ClosedLoop, kind: FaultKind, t: float, flat_joint: int, what: str) -> Fault:

@@ -392,6 +392,8 @@ class RunMeta(_View):
         interrupted_by: ``"SIGINT"`` or ``"SIGTERM"``, or ``None``.
         steps_done: Integrator steps completed.
         wall_time: Time of the step loop [s].
+        dynamics: The forward-dynamics path that ran: ``"native"`` (the compiled block
+            with Pinocchio's C++ ``aba``) or ``"python-aba"`` (the Python loop).
         step: Integrator step [s].
         record_every: Steps per recorded sample.
         scenario: The scenario in ``Scenario.to_dict`` form.
@@ -421,6 +423,7 @@ class RunMeta(_View):
     interrupted_by: str | None = field(default=None, metadata=_check(_str))
     steps_done: int | None = field(default=None, metadata=_check(_int))
     wall_time: float | None = field(default=None, metadata=_check(_nonneg_float))
+    dynamics: str | None = field(default=None, metadata=_check(_str))
     step: float | None = field(default=None, metadata=_check(_positive_step))
     record_every: int | None = field(default=None, metadata=_check(_count))
     scenario: dict | None = field(default=None, metadata=_check(_object))

@@ -1,0 +1,188 @@
+"""The built shim, loaded with ctypes: model handles and the address of its ``aba``.
+
+Which forward-dynamics path a run takes is decided here, once per process
+(:func:`dynamics_path`):
+
+* ``"native"``: the shim is built (or found in the cache) and loaded; compiled code
+  calls Pinocchio's C++ ``aba`` directly;
+* ``"python-aba"``: the Python binding ``pinocchio.aba``, called from the Python loop,
+  when the environment variable ``ELTEAM_NATIVE=0`` asks for it, or, with one notice,
+  when the shim cannot be built (no compiler, no headers).
+
+``ELTEAM_NATIVE=1`` requires the native path: a failed build is then an error.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import os
+import sys
+import time
+from collections.abc import Callable, Sequence
+from typing import NamedTuple
+
+from toolkit.errors import ToolkitError
+from toolkit.plant.native.build import NativeBuildError, build_library
+
+ENV_NATIVE = "ELTEAM_NATIVE"
+"""``0``: always the Python ``aba``; ``1``: the native path or an error; unset: native if
+it builds, else the Python ``aba`` with a notice."""
+
+NATIVE = "native"
+"""Path name: the compiled block with Pinocchio's C++ ``aba``."""
+PYTHON_ABA = "python-aba"
+"""Path name: the Python loop calling ``pinocchio.aba``."""
+
+SHIM_VERSION = 1
+"""Interface version the shim must report (``elteam_shim_version``)."""
+
+
+class NativePathError(ToolkitError):
+    """``ELTEAM_NATIVE=1`` asked for the native path and it is not available."""
+
+
+class Shim:
+    """The loaded shim library.
+
+    Attributes:
+        path: The library file.
+        aba_address: Address of ``elteam_aba(handle, q, v, tau, out) -> int``.
+        build_seconds: How long building it took in this process (0 if cached).
+        load_seconds: How long loading it took [s].
+    """
+
+    def __init__(self, path, build_seconds: float = 0.0) -> None:
+        t0 = time.perf_counter()
+        lib = ctypes.CDLL(str(path))
+        lib.elteam_shim_version.restype = ctypes.c_int
+        if lib.elteam_shim_version() != SHIM_VERSION:
+            raise NativeBuildError(f"{path} is another version of the shim")
+        lib.elteam_new.restype = ctypes.c_void_p
+        lib.elteam_add.argtypes = [ctypes.c_void_p, ctypes.c_char_p, ctypes.c_long]
+        lib.elteam_add.restype = ctypes.c_long
+        lib.elteam_free.argtypes = [ctypes.c_void_p]
+        lib.elteam_free.restype = None
+        lib.elteam_nv.argtypes = [ctypes.c_void_p]
+        lib.elteam_nv.restype = ctypes.c_long
+        dp = ctypes.POINTER(ctypes.c_double)
+        lib.elteam_aba.argtypes = [ctypes.c_void_p, dp, dp, dp, dp]
+        lib.elteam_aba.restype = ctypes.c_int
+        self.lib = lib
+        self.path = path
+        self.aba_address = int(ctypes.cast(lib.elteam_aba, ctypes.c_void_p).value)
+        self.build_seconds = build_seconds
+        self.load_seconds = time.perf_counter() - t0
+
+    def models(self, texts: Sequence[bytes]) -> ModelHandle:
+        """A handle on the models (``Model.saveToString()`` texts), chunk after chunk."""
+        return ModelHandle(self, texts)
+
+
+class ModelHandle:
+    """Models loaded into the shim, freed with this object.
+
+    Args:
+        shim: The loaded shim.
+        texts: Each chunk's ``pinocchio.Model.saveToString()``, encoded.
+
+    Attributes:
+        address: The handle, as an integer for compiled code.
+        nv: Joints of all chunks.
+    """
+
+    def __init__(self, shim: Shim, texts: Sequence[bytes]) -> None:
+        self._lib = shim.lib
+        handle = shim.lib.elteam_new()
+        if not handle:
+            raise NativeBuildError("the shim could not allocate a handle")
+        self.address = int(handle)
+        nv = 0
+        for k, text in enumerate(texts):
+            nv = shim.lib.elteam_add(self.address, text, len(text))
+            if nv < 0:
+                self.close()
+                raise NativeBuildError(f"the shim could not load model chunk {k}")
+        self.nv = int(nv)
+
+    def aba(self, q, v, tau, out) -> int:
+        """``out = aba(q, v, tau)`` through ctypes (tests and checks; compiled code calls
+        the address). All C-contiguous float64 arrays of shape (nv,). Returns 0 on success."""
+        dp = ctypes.POINTER(ctypes.c_double)
+        args = [a.ctypes.data_as(dp) for a in (q, v, tau, out)]
+        return int(self._lib.elteam_aba(self.address, *args))
+
+    def close(self) -> None:
+        """Free the models (idempotent)."""
+        if self.address:
+            self._lib.elteam_free(self.address)
+            self.address = 0
+
+    def __del__(self) -> None:
+        self.close()
+
+
+class _State(NamedTuple):
+    path: str
+    shim: Shim | None
+    reason: str
+
+
+_STATE: _State | None = None
+
+
+def _say(line: str) -> None:
+    print(line, file=sys.stderr, flush=True)
+
+
+def dynamics_path(say: Callable[[str], None] | None = None) -> str:
+    """``"native"`` or ``"python-aba"``: the path this process runs (decided once).
+
+    The first call builds the shim if needed (it says so) or, if it cannot be built,
+    says once why the Python ``aba`` is used instead.
+
+    Raises:
+        NativePathError: under ``ELTEAM_NATIVE=1`` when the shim cannot be built.
+    """
+    global _STATE
+    if _STATE is None:
+        _STATE = _decide(say or _say)
+    return _STATE.path
+
+
+def _decide(say: Callable[[str], None]) -> _State:
+    mode = os.environ.get(ENV_NATIVE, "").strip().lower()
+    if mode in ("0", "off", "no", "false"):
+        return _State(PYTHON_ABA, None, f"{ENV_NATIVE}={mode}")
+    try:
+        path, seconds = build_library(say)
+        shim = Shim(path, seconds)
+    except (NativeBuildError, OSError) as exc:
+        if mode in ("1", "on", "yes", "true"):
+            raise NativePathError(
+                f"{ENV_NATIVE}={mode} asks for the native forward dynamics, but {exc}; "
+                f"install g++ and cmeel-eigen, or unset {ENV_NATIVE}"
+            ) from exc
+        say(
+            f"elteam: native forward dynamics unavailable ({exc}); running the slower "
+            f"Python aba path. Set {ENV_NATIVE}=0 to choose it without this notice."
+        )
+        return _State(PYTHON_ABA, None, str(exc))
+    return _State(NATIVE, shim, "")
+
+
+def shim() -> Shim | None:
+    """The loaded shim, or ``None`` on the Python ``aba`` path (see :func:`dynamics_path`)."""
+    dynamics_path()
+    return _STATE.shim if _STATE is not None else None
+
+
+def path_reason() -> str:
+    """Why this process runs the Python ``aba`` path ("" on the native path)."""
+    dynamics_path()
+    return _STATE.reason if _STATE is not None else ""
+
+
+def reset() -> None:
+    """Decide the path again at the next call (after changing ``ELTEAM_NATIVE``; tests)."""
+    global _STATE
+    _STATE = None

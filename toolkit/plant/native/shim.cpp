@@ -1,0 +1,126 @@
+// elteam's native forward dynamics: Pinocchio's own C++ aba behind a C interface.
+//
+// A handle holds one or more Pinocchio models ("chunks", each with its Data), loaded
+// from the strings pinocchio.Model.saveToString() gives in Python. Chunk k covers the
+// next model.nv entries of the flat q, v, tau vectors, in the order the chunks were
+// added. Every function catches C++ exceptions: none crosses the C interface.
+//
+// Built on first use by toolkit/plant/native/build.py (see that module for the flags).
+
+#include <pinocchio/multibody.hpp>
+#include <pinocchio/serialization.hpp>
+#include <pinocchio/algorithm/aba.hpp>
+
+#include <exception>
+#include <string>
+#include <vector>
+
+namespace
+{
+  using Vector = Eigen::VectorXd;
+  using ConstRef = Eigen::Ref<const Vector>;
+
+  struct Chunk
+  {
+    pinocchio::Model model;
+    pinocchio::Data data;
+    long start;
+  };
+
+  struct Team
+  {
+    std::vector<Chunk *> chunks;
+    long nv = 0;
+    ~Team()
+    {
+      for (Chunk * c : chunks)
+        delete c;
+    }
+  };
+} // namespace
+
+extern "C" {
+
+// Version of this interface; build.py checks it after loading the library.
+int elteam_shim_version()
+{
+  return 1;
+}
+
+// A new, empty handle (no chunk), or null.
+void * elteam_new()
+{
+  try
+  {
+    return new Team();
+  }
+  catch (...)
+  {
+    return nullptr;
+  }
+}
+
+// Append a model (its saveToString() text, `len` bytes) as the next chunk.
+// Returns the handle's new total nv, or -1 when the text is not a model.
+long elteam_add(void * handle, const char * text, long len)
+{
+  try
+  {
+    Team * team = static_cast<Team *>(handle);
+    Chunk * c = new Chunk();
+    try
+    {
+      c->model.loadFromString(std::string(text, static_cast<size_t>(len)));
+      c->data = pinocchio::Data(c->model);
+    }
+    catch (...)
+    {
+      delete c;
+      return -1;
+    }
+    c->start = team->nv;
+    team->chunks.push_back(c);
+    team->nv += c->model.nv;
+    return team->nv;
+  }
+  catch (...)
+  {
+    return -1;
+  }
+}
+
+void elteam_free(void * handle)
+{
+  delete static_cast<Team *>(handle);
+}
+
+// Total nv of the handle's chunks.
+long elteam_nv(void * handle)
+{
+  return static_cast<Team *>(handle)->nv;
+}
+
+// q'' = aba(q, v, tau) chunk by chunk, into out. All arrays hold the handle's nv
+// doubles. Returns 0, or 1 if Pinocchio threw.
+int elteam_aba(void * handle, const double * q, const double * v, const double * tau, double * out)
+{
+  try
+  {
+    Team * team = static_cast<Team *>(handle);
+    for (Chunk * c : team->chunks)
+    {
+      const long n = c->model.nv, s = c->start;
+      const Eigen::Map<const Vector> qm(q + s, n), vm(v + s, n), tm(tau + s, n);
+      const ConstRef qr(qm), vr(vm), tr(tm);
+      const Vector & a = pinocchio::aba(c->model, c->data, qr, vr, tr, pinocchio::Convention::LOCAL);
+      Eigen::Map<Vector>(out + s, n) = a;
+    }
+    return 0;
+  }
+  catch (...)
+  {
+    return 1;
+  }
+}
+
+} // extern "C"

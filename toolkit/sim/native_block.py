@@ -1,0 +1,356 @@
+"""The native path: a whole block of integration steps in one compiled call.
+
+A block is as long as the Python path's observer blocks (``B h`` within the shortest
+follower-edge delay, so every packet the block reads was sent before it starts). One
+call of :func:`observe_steps` computes the observers at the block's step times
+(straight into the channel's ring buffer, where the next blocks read them), then one
+call of :func:`run_steps` runs the steps: at every RK4 stage the observer read-out at
+that time, the laws' input row (references and envelope, :mod:`toolkit.sim.inputs`),
+the laws (their team evaluators through their addresses, as in
+:mod:`toolkit.sim.kernels`), then the plant's physics — saturation, the disturbance
+scaling and Pinocchio's C++ ``aba`` through the shim — which belongs to the plant's
+kernel handle (:func:`toolkit.plant.native.kernel.accelerate`), and the record rows.
+
+Nothing of size ``(2B + 1) x 10 nv`` is made: a stage's input row is computed when the
+stage needs it. The arithmetic is that of the Python ``aba`` path, operation for
+operation (the two paths agree bit for bit on teams without zero-delay edges).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from toolkit.control.laws.layout import (
+    COMBINE,
+    H_K,
+    INPUT_ROWS,
+    H_M,
+    H_NV,
+    H_TAU_ABA,
+    H_TAU_CMD,
+    H_TAU_SAT,
+    H_TAU_TV,
+    H_XS,
+    OK,
+    STAGE2,
+    STAGE3,
+    STAGE4,
+    START,
+)
+from toolkit.control.laws.native import vector
+from toolkit.control.observer import _estimate_block
+from toolkit.plant.native.kernel import accelerate
+from toolkit.sim.channel import _read_many
+from toolkit.sim.inputs import envelope_row, reference_row
+from toolkit.sim.kernels import advance, after_first_stage, laws_checked, stage_slot
+
+PLANT = 5
+"""``which`` of :func:`run_steps`'s result when the plant (the shim) failed."""
+
+
+@njit(cache=True)
+def _estimate_at(s, u, obs, fpk, u1, est1):
+    """The observers' ``eta^(k)`` at half step ``s`` of the block (time ``u h``) into
+    ``est1[0]``, as ``DistributedObserver.estimate_block`` computes it."""
+    (xi0, v0, E_obs, E_leader, A_pow, S_pow, f_tgt, f_w, f_adv, f_src, lag, h, history) = obs[:13]
+    l_tgt, l_w, l_map, solve, has_zero, ring = obs[13:19]
+    u1[0] = u
+    _read_many(ring, f_src, lag, u1, h, history, fpk)
+    _estimate_block(
+        xi0,
+        E_obs[s : s + 1],
+        v0,
+        E_leader[s : s + 1],
+        A_pow,
+        S_pow,
+        f_tgt,
+        f_w,
+        f_adv,
+        fpk,
+        l_tgt,
+        l_w,
+        l_map,
+        est1,
+    )
+    if has_zero:  # zero-delay edges: one linear solve over the followers
+        n, levels, m = est1.shape[1], est1.shape[2], est1.shape[3]
+        tmp = est1[0].copy()
+        for i in range(n):
+            for k in range(levels):
+                for a in range(m):
+                    acc = 0.0
+                    for j in range(n):
+                        acc += solve[i, j] * tmp[j, k, a]
+                    est1[0, i, k, a] = acc
+
+
+@njit(cache=True)
+def observe_steps(k0, B, obs, every, v_steps, rec_eta, rec_v, fpk, u1, est1):
+    """The observers at the block's ``B + 1`` step times, into the channel's ring buffer.
+
+    The packet of the block's first step goes to ``obs[19]`` instead: the Python path
+    reads a whole block's packets before it stores the block's own, so during the block
+    that slot still holds the previous block's estimate of the same instant (equal to
+    round-off). :meth:`NativeLoop.finish_block` stores it.
+
+    Args:
+        k0: First step of the block.
+        B: Steps in the block.
+        obs: The observer's arrays (see ``NativeLoop``).
+        every: Steps per record row.
+        v_steps: Leader state at the step times. Shape (B + 1, m).
+        rec_eta, rec_v: Record of ``eta_i`` and ``v``. Shapes (rows, n, m), (rows, m).
+        fpk, u1, est1: Scratch of shapes (1, E_f, 4, m), (1,), (1, n, 4, m).
+    """
+    ring, pending = obs[18], obs[19]
+    size = ring.shape[0]
+    for j in range(B + 1):
+        k = k0 + j
+        _estimate_at(2 * j, k0 + 0.5 * (2 * j), obs, fpk, u1, est1)
+        if j == 0:  # the block's reads see the slot's old packet, as on the Python path
+            pending[:] = est1[0]
+        else:
+            ring[k % size] = est1[0]
+        if k % every == 0:
+            row = k // every
+            for i in range(est1.shape[1]):
+                for a in range(est1.shape[3]):
+                    rec_eta[row, i, a] = est1[0, i, 0, a]
+            for a in range(v_steps.shape[1]):
+                rec_v[row, a] = v_steps[j, a]
+
+
+@njit(cache=True)
+def _inputs(s, k0, obs, ref, row, fpk, u1, est1):
+    """The input row of half step ``s`` of the block starting at step ``k0``."""
+    F, offsets, input_offsets, kind, curves, h = ref
+    u = k0 + 0.5 * s
+    if s == 0:  # the block's first step time: held back until the block ends
+        est = obs[19]
+    elif s % 2 == 0:  # a step time: its estimates are in the ring already
+        ring = obs[18]
+        est = ring[(k0 + s // 2) % ring.shape[0]]
+    else:
+        _estimate_at(s, u, obs, fpk, u1, est1)
+        est = est1[0]
+    reference_row(est, F, offsets, input_offsets, row)
+    envelope_row(u * h, kind, curves, offsets, input_offsets, row)
+
+
+@njit(cache=True)
+def _physics(which, work, iparams, dyn, qdd, applied):
+    """Slope of ``q`` for this stage, then the plant's response at the stage state."""
+    address, handle, effort, scale = dyn
+    nv = iparams[H_NV]
+    m = iparams[H_M]
+    xs = iparams[H_XS]
+    slot = stage_slot(which)
+    k = iparams[H_K] + slot * m
+    for c in range(nv):
+        work[k + c] = work[xs + nv + c]
+    code = accelerate(
+        address,
+        handle,
+        effort,
+        scale,
+        vector(work, xs, nv),
+        vector(work, xs + nv, nv),
+        vector(work, iparams[H_TAU_CMD], nv),
+        applied,
+        vector(work, iparams[H_TAU_ABA], nv),
+        qdd,
+    )
+    if slot == 0:
+        sat = iparams[H_TAU_SAT]
+        tv = iparams[H_TAU_TV]
+        for c in range(nv):
+            if which == COMBINE:
+                work[tv + c] += abs(applied[c] - work[sat + c])
+            work[sat + c] = applied[c]
+    return code
+
+
+@njit(cache=True)
+def _stage(which, work, iparams, dyn, qdd, applied, row):
+    """Advance to stage ``which``, evaluate the laws there, apply the plant."""
+    code = advance(which, work, iparams, qdd)
+    if code != OK:
+        return code, False
+    code = laws_checked(which, work, iparams, row)
+    if code != OK:
+        return code, False
+    return OK, _physics(which, work, iparams, dyn, qdd, applied) != 0
+
+
+@njit(cache=True)
+def run_steps(j0, k0, B, work, iparams, obs, ref, dyn, every, rec, scratch):
+    """Steps ``j0 .. B - 1`` of the block starting at step ``k0`` (or, with ``j0 = -1``,
+    the first stage of step 0 first).
+
+    Args:
+        j0: First step of the block to run; ``-1``: evaluate ``START`` first.
+        k0: The block's first step.
+        B: Steps in the block.
+        work, iparams: The stage's work array and integer parameters.
+        obs: The observer's arrays (see ``NativeLoop``).
+        ref: ``(F, offsets, input_offsets, kind, curves, h)`` for the input rows.
+        dyn: ``(aba address, model handle, effort (nv,), scale)``, the plant's physics.
+        every: Steps per record row.
+        rec: Record rows. Shape (rows, record width).
+        scratch: ``(row, qdd, applied, fpk, u1, est1)``.
+
+    Returns:
+        ``(code, j, which)``: ``code`` as :func:`toolkit.sim.kernels.stage` (``OK`` when
+        the block is done), the block step it stopped at and its stage (:data:`PLANT`
+        when the shim failed).
+    """
+    row, qdd, applied, fpk, u1, est1 = scratch
+    if j0 < 0:
+        _inputs(0, k0, obs, ref, row, fpk, u1, est1)
+        code, bad = _stage(START, work, iparams, dyn, qdd, applied, row)
+        if code != OK:
+            return code, 0, START
+        if bad:
+            return OK, 0, PLANT
+        code = after_first_stage(START, work, iparams, row, rec, 0 if k0 % every == 0 else -1)
+        if code != OK:
+            return code, 0, START
+        j0 = 0
+    for j in range(j0, B):
+        s = 2 * j
+        k = k0 + j
+        _inputs(s + 1, k0, obs, ref, row, fpk, u1, est1)
+        for which in (STAGE2, STAGE3):
+            code, bad = _stage(which, work, iparams, dyn, qdd, applied, row)
+            if code != OK:
+                return code, j, which
+            if bad:
+                return OK, j, PLANT
+        _inputs(s + 2, k0, obs, ref, row, fpk, u1, est1)
+        code, bad = _stage(STAGE4, work, iparams, dyn, qdd, applied, row)
+        if code != OK:
+            return code, j, STAGE4
+        if bad:
+            return OK, j, PLANT
+        code, bad = _stage(COMBINE, work, iparams, dyn, qdd, applied, row)
+        if code != OK:
+            return code, j, COMBINE
+        if bad:
+            return OK, j, PLANT
+        r = (k + 1) // every if (k + 1) % every == 0 else -1
+        code = after_first_stage(COMBINE, work, iparams, row, rec, r)
+        if code != OK:
+            return code, j, COMBINE
+    return OK, B, COMBINE
+
+
+class NativeLoop:
+    """The Python side of the native path: the arrays of the compiled block, and the
+    blocks run one after the other.
+
+    Args:
+        stream: The loop's observer stream (``toolkit.sim.loop._ReferenceStream``): its
+            observer, channel, propagators and state are used, its blocks are not.
+        work, iparams: The stage's work array and integer parameters.
+        dynamics: The plant's kernel handle (``TeamPlant.native_dynamics()``).
+        kind, curves: The envelope as :func:`toolkit.sim.inputs.envelope_table` gives it.
+        every: Steps per record row.
+    """
+
+    def __init__(self, stream, work, iparams, dynamics, kind, curves, every) -> None:
+        obs, ch = stream.obs, stream.channel
+        fe, le = obs.follower_edges, obs.leader_edges
+        self.stream = stream
+        self.work, self.iparams = work, iparams
+        self.every = int(every)
+        n, m, E = obs.n, obs.m, len(fe.target)
+        self._head = [
+            np.ascontiguousarray(stream.xi, dtype=float),
+            np.ascontiguousarray(stream.v, dtype=float),
+            stream.E_obs,
+            stream.E_leader,
+            obs.A_powers,
+            obs.S_powers,
+            fe.target,
+            obs.graph.d[fe.target],
+            obs._advance_f,
+            ch.source,
+            ch.delay / ch.step,
+            float(ch.step),
+            ch.history,
+            le.target,
+            obs.graph.d[le.target],
+            obs._leader_map,
+            np.ascontiguousarray(obs._solve, dtype=float),
+            bool(obs._has_zero_delay),
+            ch.buffer,
+            np.zeros((n, ch.levels, m)),
+        ]
+        self.ref = (
+            stream.F_flat,
+            stream.offsets,
+            stream.input_offsets,
+            int(kind),
+            curves,
+            float(stream.h),
+        )
+        self.dyn = (int(dynamics.aba), int(dynamics.handle), dynamics.effort, float(dynamics.scale))
+        self._dynamics = dynamics  # keeps the model handle alive
+        nv = stream.nv
+        self.scratch = (
+            np.zeros(INPUT_ROWS * nv),
+            np.zeros(nv),
+            np.zeros(nv),
+            np.zeros((1, E, ch.levels, m)),
+            np.zeros(1),
+            np.zeros((1, n, ch.levels, m)),
+        )
+
+    def _obs(self) -> tuple:
+        self._head[0] = np.ascontiguousarray(self.stream.xi, dtype=float)
+        self._head[1] = np.ascontiguousarray(self.stream.v, dtype=float)
+        return tuple(self._head)
+
+    def observe(self, n_steps: int, rec_eta: np.ndarray, rec_v: np.ndarray) -> tuple[int, int]:
+        """The observers at the next block's step times (into the channel and the record).
+
+        Returns:
+            ``(k0, B)``: the block's first step and its number of steps.
+        """
+        st = self.stream
+        B = min(st.block, n_steps - st.k0)
+        S = 2 * B + 1
+        m = st.obs.m
+        self._v = (st.E_leader[:S].reshape(S * m, m) @ st.v).reshape(S, m)
+        self._block = (st.k0, B)
+        sc = self.scratch
+        observe_steps(st.k0, B, self._obs(), self.every, self._v[0::2], rec_eta, rec_v, *sc[3:])
+        return st.k0, B
+
+    def run(self, j0: int, rec: np.ndarray) -> tuple[int, int, int]:
+        """Steps ``j0 ..`` of the observed block (``j0 = -1``: the first stage of step 0
+        first). Returns what :func:`run_steps` returns."""
+        k0, B = self._block
+        return run_steps(
+            j0, k0, B, self.work, self.iparams, self._obs(), self.ref, self.dyn, self.every,
+            rec, self.scratch,
+        )
+
+    def start(self, rec: np.ndarray) -> tuple[int, int, int]:
+        """Only the first stage of step 0 (call :meth:`observe` first)."""
+        k0, _ = self._block
+        return run_steps(
+            -1, k0, 0, self.work, self.iparams, self._obs(), self.ref, self.dyn, self.every,
+            rec, self.scratch,
+        )
+
+    def finish_block(self) -> None:
+        """Advance the observer state past the block (as the Python path's stream does)."""
+        st = self.stream
+        _, B = self._block
+        S = 2 * B + 1
+        st.xi, st.v = st.xi @ st.E_obs[S - 1].T, self._v[-1]
+        ch = st.channel
+        ch.buffer[st.k0 % ch.size] = self._head[19]  # the packet held back (see observe_steps)
+        st.k0 += B
