@@ -873,35 +873,39 @@ def _run_native(loop, native, n_steps, rec, rec_eta, rec_v, faults, bar, stop, c
             return Fault(FaultKind.PLANT, 0.0, "the plant (Pinocchio aba) failed"), 0, 0, wall
         rows_done = 1
         wall = time.perf_counter()  # the loop proper: compiled code is loaded by now
+        # with a callback, the block runs in pieces of one callback period: the callback
+        # sees its samples in time, and a stop it causes is honoured at once
+        piece = cb_every * every if cb_every else None
         while not stop.requested and B > 0:
             j0 = 0
-            while fault is None:
-                code, j, which = native.run(j0, rec)
+            while fault is None and j0 < B and not stop.requested:
+                j1 = B if piece is None else min(B, (k0 + j0) // piece * piece + piece - k0)
+                code, j, which = native.run(j0, j1, rec)
                 k_done = k0 + j  # steps complete before the one that stopped
+                j0 = j1
                 if which == PLANT:
                     fault = Fault(
                         FaultKind.PLANT, (k_done + 1) * h, "the plant (Pinocchio aba) failed"
                     )
-                elif code == kernels.OK:
-                    break
-                elif which == kernels.COMBINE:
+                elif code != kernels.OK and which == kernels.COMBINE:
                     entry = _stage_fault(loop, code, (k_done + 1) * h)
                     if entry.kind == FaultKind.SATURATION and continue_saturation:
                         faults.append(entry)  # the step is complete: go on after it
                         j0 = j + 1
+                        k_done += 1
                     else:
                         fault = entry
-                else:
+                elif code != kernels.OK:
                     fault = _stage_fault(loop, code, (k_done + stage_time[which]) * h)
-            rows_new = k_done // every + 1
-            if cb_every:
-                for row in range(rows_done, rows_new):
-                    if row % cb_every == 0:
-                        callback(row * every * h, rec[row, :nv].copy())
-            rows_done = rows_new
+                rows_new = k_done // every + 1
+                if cb_every:
+                    for row in range(rows_done, rows_new):
+                        if row % cb_every == 0:
+                            callback(row * every * h, rec[row, :nv].copy())
+                rows_done = rows_new
             if bar is not None:
                 bar.update(k_done - bar.n)
-            if fault is not None or k_done >= n_steps:
+            if fault is not None or k_done >= n_steps or stop.requested:
                 break
             native.finish_block()
             k0, B = native.observe(n_steps, rec_eta, rec_v)

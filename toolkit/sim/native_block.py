@@ -24,7 +24,6 @@ from numba import njit
 from toolkit.control.laws.layout import (
     COMBINE,
     H_K,
-    INPUT_ROWS,
     H_M,
     H_NV,
     H_TAU_ABA,
@@ -32,6 +31,7 @@ from toolkit.control.laws.layout import (
     H_TAU_SAT,
     H_TAU_TV,
     H_XS,
+    INPUT_ROWS,
     OK,
     STAGE2,
     STAGE3,
@@ -184,14 +184,14 @@ def _stage(which, work, iparams, dyn, qdd, applied, row):
 
 
 @njit(cache=True)
-def run_steps(j0, k0, B, work, iparams, obs, ref, dyn, every, rec, scratch):
-    """Steps ``j0 .. B - 1`` of the block starting at step ``k0`` (or, with ``j0 = -1``,
+def run_steps(j0, j1, k0, work, iparams, obs, ref, dyn, every, rec, scratch):
+    """Steps ``j0 .. j1 - 1`` of the block starting at step ``k0`` (or, with ``j0 = -1``,
     the first stage of step 0 first).
 
     Args:
         j0: First step of the block to run; ``-1``: evaluate ``START`` first.
+        j1: One past the last step to run (at most the block's length).
         k0: The block's first step.
-        B: Steps in the block.
         work, iparams: The stage's work array and integer parameters.
         obs: The observer's arrays (see ``NativeLoop``).
         ref: ``(F, offsets, input_offsets, kind, curves, h)`` for the input rows.
@@ -202,8 +202,8 @@ def run_steps(j0, k0, B, work, iparams, obs, ref, dyn, every, rec, scratch):
 
     Returns:
         ``(code, j, which)``: ``code`` as :func:`toolkit.sim.kernels.stage` (``OK`` when
-        the block is done), the block step it stopped at and its stage (:data:`PLANT`
-        when the shim failed).
+        the steps are done), the block step it stopped at (``j1`` when done) and its
+        stage (:data:`PLANT` when the shim failed).
     """
     row, qdd, applied, fpk, u1, est1 = scratch
     if j0 < 0:
@@ -217,7 +217,7 @@ def run_steps(j0, k0, B, work, iparams, obs, ref, dyn, every, rec, scratch):
         if code != OK:
             return code, 0, START
         j0 = 0
-    for j in range(j0, B):
+    for j in range(j0, j1):
         s = 2 * j
         k = k0 + j
         _inputs(s + 1, k0, obs, ref, row, fpk, u1, est1)
@@ -242,7 +242,7 @@ def run_steps(j0, k0, B, work, iparams, obs, ref, dyn, every, rec, scratch):
         code = after_first_stage(COMBINE, work, iparams, row, rec, r)
         if code != OK:
             return code, j, COMBINE
-    return OK, B, COMBINE
+    return OK, j1, COMBINE
 
 
 class NativeLoop:
@@ -328,21 +328,39 @@ class NativeLoop:
         observe_steps(st.k0, B, self._obs(), self.every, self._v[0::2], rec_eta, rec_v, *sc[3:])
         return st.k0, B
 
-    def run(self, j0: int, rec: np.ndarray) -> tuple[int, int, int]:
-        """Steps ``j0 ..`` of the observed block (``j0 = -1``: the first stage of step 0
-        first). Returns what :func:`run_steps` returns."""
-        k0, B = self._block
+    def run(self, j0: int, j1: int, rec: np.ndarray) -> tuple[int, int, int]:
+        """Steps ``j0 .. j1 - 1`` of the observed block. Returns what :func:`run_steps`
+        returns."""
+        k0, _ = self._block
         return run_steps(
-            j0, k0, B, self.work, self.iparams, self._obs(), self.ref, self.dyn, self.every,
-            rec, self.scratch,
+            j0,
+            j1,
+            k0,
+            self.work,
+            self.iparams,
+            self._obs(),
+            self.ref,
+            self.dyn,
+            self.every,
+            rec,
+            self.scratch,
         )
 
     def start(self, rec: np.ndarray) -> tuple[int, int, int]:
         """Only the first stage of step 0 (call :meth:`observe` first)."""
         k0, _ = self._block
         return run_steps(
-            -1, k0, 0, self.work, self.iparams, self._obs(), self.ref, self.dyn, self.every,
-            rec, self.scratch,
+            -1,
+            0,
+            k0,
+            self.work,
+            self.iparams,
+            self._obs(),
+            self.ref,
+            self.dyn,
+            self.every,
+            rec,
+            self.scratch,
         )
 
     def finish_block(self) -> None:

@@ -153,10 +153,8 @@ def library_key(cxx: str, prefix: Path) -> str:
     """Hash naming the built library: source, pin version, compiler, command line."""
     h = hashlib.sha256()
     h.update(SOURCE.read_bytes())
-    try:
+    with contextlib.suppress(importlib.metadata.PackageNotFoundError):
         h.update(importlib.metadata.version("pin").encode())
-    except importlib.metadata.PackageNotFoundError:
-        pass
     h.update(_compiler_version(cxx).encode())
     h.update(" ".join(command(cxx, prefix, Path("shim.so"))).encode())
     h.update(sys.implementation.cache_tag.encode())

@@ -1,0 +1,246 @@
+"""The native path: the shim's ``aba``, its build and cache, and the two paths agreeing.
+
+The shim (Pinocchio's C++ ``aba`` behind a C interface) must equal ``pinocchio.aba``
+bit for bit: the model crosses as ``Model.saveToString()``. The native block (the whole
+integration block in one compiled call) must give the Python ``aba`` path's records: the
+same arithmetic, in the same order. Tests that need the shim skip on the Python path
+(``ELTEAM_NATIVE=0``, or no compiler).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import stat
+
+import numpy as np
+import pinocchio
+import pytest
+from conftest import shortened
+
+import toolkit.plant.native.library as library
+from toolkit.bench import arm_team, ur5_team
+from toolkit.control.laws import BUILTIN_LAWS
+from toolkit.plant import TeamPlant, resolve_robot
+from toolkit.plant.native import NATIVE, PYTHON_ABA, NativePathError, dynamics_path
+from toolkit.plant.native.build import NativeBuildError, cache_dir, library_path
+from toolkit.scenario import Edge, FollowerSpec
+from toolkit.sim.loop import simulate
+
+SIGNALS = ("q", "qd", "tau", "tau_cmd", "Z1", "Z2", "r", "eta", "v", "W_norm", "ka", "kb")
+
+
+def native_or_skip() -> None:
+    if dynamics_path() != NATIVE:
+        pytest.skip(f"the native path is off here ({library.path_reason()})")
+
+
+@pytest.fixture
+def on_path(monkeypatch):
+    """Switch the process to a path for one run: ``on_path("0")`` is the Python ``aba``."""
+
+    def switch(mode: str) -> None:
+        monkeypatch.setenv(library.ENV_NATIVE, mode)
+        library.reset()
+
+    yield switch
+    library.reset()
+
+
+def random_states(model, count: int, seed: int):
+    rng = np.random.default_rng(seed)
+    for _ in range(count):
+        q = pinocchio.randomConfiguration(model)
+        yield q, rng.normal(size=model.nv) * 2.0, rng.normal(size=model.nv) * 20.0
+
+
+@pytest.mark.parametrize(
+    "robots",
+    [
+        ("follower_1", "follower_2", "follower_3", "follower_4"),
+        ("ur5",),
+        ("panda",),
+        ("ur5", "panda", "follower_2"),
+    ],
+)
+def test_shim_aba_equals_pinocchio_aba_bit_for_bit(robots):
+    native_or_skip()
+    team = TeamPlant([resolve_robot(r, name=f"{r}_{k}") for k, r in enumerate(robots)])
+    dyn = team.native_dynamics()
+    assert dyn is not None and dyn.models.nv == team.nv
+    data = team.model.createData()
+    out = np.empty(team.nv)
+    for q, v, tau in random_states(team.model, 100, seed=len(robots)):
+        want = pinocchio.aba(team.model, data, q, v, tau)
+        assert dyn.models.aba(q, v, tau, out) == 0
+        np.testing.assert_array_equal(out, want)
+
+
+def test_a_team_in_several_chunks_is_one_handle(monkeypatch):
+    native_or_skip()
+    monkeypatch.setattr("toolkit.plant.team.CHUNK_NV", 8)
+    team = TeamPlant(
+        [
+            resolve_robot("ur5", name="a"),
+            resolve_robot("follower_1", name="b"),
+            resolve_robot("ur5", name="c"),
+        ],
+        disturbance=0.05,
+    )
+    assert team.n_chunks == 2
+    dyn = team.native_dynamics()
+    out = np.empty(team.nv)
+    for q, v, tau in random_states(team.model, 20, seed=3):
+        assert dyn.models.aba(q, v, tau * dyn.scale, out) == 0
+        np.testing.assert_array_equal(out, team.acceleration(q, v, tau))
+
+
+def records(sc, on_path):
+    out = {}
+    for mode in ("0", "auto"):
+        on_path(mode)
+        out[mode] = simulate(sc)
+    return out["0"], out["auto"]
+
+
+def assert_same_run(python, native) -> None:
+    assert python.meta["dynamics"] == PYTHON_ABA
+    assert python.meta["status"] == native.meta["status"]
+    assert python.meta["steps_done"] == native.meta["steps_done"]
+    assert python.meta["fault"] == native.meta["fault"]
+    assert python.meta["faults"] == native.meta["faults"]
+    for name in SIGNALS:
+        a, b = np.asarray(python[name]), np.asarray(native[name])
+        assert a.shape == b.shape, name
+        scale = max(1.0, float(np.max(np.abs(a), initial=0.0)))
+        np.testing.assert_allclose(b, a, rtol=0, atol=1e-12 * scale, err_msg=name)
+
+
+@pytest.mark.parametrize("compensate", [False, True])
+@pytest.mark.parametrize("law", BUILTIN_LAWS)
+def test_paths_agree_on_the_paper_team(paper, on_path, law, compensate):
+    native_or_skip()
+    sc = shortened(paper, 1.6).with_run(law=law, compensate=compensate)  # four blocks
+    python, native = records(sc, on_path)
+    model_based = law == "computed_torque"
+    assert native.meta["dynamics"] == (PYTHON_ABA if model_based else NATIVE)
+    assert_same_run(python, native)
+
+
+def mixed_team(law: str, compensate: bool):
+    """Two UR5 and two 2-link arms: a 2-link follower fed by a UR5, and the reverse."""
+    ur5 = ur5_team(2, 0.6, law=law)
+    F = tuple(ur5.followers[0].F[:2])  # the 2-link arms track the UR5's first two joints
+    q0 = tuple(float(x) + 0.05 for x in np.array(F) @ np.array(ur5.leader.v0))
+    arms = tuple(
+        FollowerSpec(f"a{k}", f"follower_{k + 1}", q0, (0.0, 0.0), F, kind="robot")
+        for k in range(2)
+    )
+    edges = (*ur5.edges, Edge("u1", "a0", 0.2), Edge("a0", "a1", 0.1), Edge("a1", "u2", 0.15))
+    gains = dict(ur5.controller.gains)
+    for name in ("algorithm1", "algorithm2"):
+        gains[name] = dataclasses.replace(gains[name], K2=10.0)
+    sc = dataclasses.replace(
+        ur5,
+        name="mixed",
+        followers=(*ur5.followers, *arms),
+        edges=edges,
+        leader=dataclasses.replace(ur5.leader, posture=None),
+        observer=dataclasses.replace(ur5.observer, eta0=(ur5.observer.eta0[0],) * 4),
+        controller=dataclasses.replace(ur5.controller, gains=gains),
+    )
+    return sc.with_run(law=law, compensate=compensate)
+
+
+@pytest.mark.parametrize("compensate", [False, True])
+@pytest.mark.parametrize("law", BUILTIN_LAWS)
+def test_paths_agree_on_a_mixed_team(on_path, law, compensate):
+    native_or_skip()
+    sc = mixed_team(law, compensate)
+    python, native = records(sc, on_path)
+    assert_same_run(python, native)
+
+
+def test_paths_agree_with_zero_delay_edges_and_faults(paper, on_path):
+    native_or_skip()
+    edges = (
+        Edge("leader", "f1", 0.0),
+        Edge("leader", "f2", 0.0123),
+        Edge("f1", "f3", 0.0),
+        Edge("f2", "f4", 0.2),
+        Edge("f3", "f4", 0.0),
+        Edge("f4", "f3", 0.0),
+    )
+    python, native = records(dataclasses.replace(shortened(paper, 0.5), edges=edges), on_path)
+    assert_same_run(python, native)  # the zero-delay solve sums in another order: round-off
+
+
+def test_a_fault_stops_both_paths_at_the_same_step(paper, on_path):
+    native_or_skip()
+    from toolkit.scenario import ConstraintSpec, CurveSpec
+
+    c = ConstraintSpec("envelope", CurveSpec(0.05, 0.0, 0.0), CurveSpec(0.05, 0.0, 0.0))
+    followers = tuple(dataclasses.replace(f, q0=(0.0, 0.0)) for f in paper.followers)
+    sc = dataclasses.replace(shortened(paper, 2.0), constraint=c, followers=followers)
+    python, native = records(sc, on_path)
+    assert native.meta["status"] == "fault" and native.meta["fault"]["kind"] == "barrier"
+    assert_same_run(python, native)
+
+
+def test_saturation_faults_continue_alike(paper, on_path):
+    native_or_skip()
+    sim = dataclasses.replace(
+        paper.sim, horizon=1.2, max_saturation=0.002, on_fault="continue", record_every=7
+    )
+    sc = dataclasses.replace(paper, sim=sim).with_run(law="algorithm2")
+    python, native = records(sc, on_path)
+    assert len(native.meta["faults"]) > 0
+    assert native.meta["status"] == "complete"
+    assert_same_run(python, native)
+
+
+def test_forcing_the_fallback_skips_the_build(on_path, monkeypatch):
+    monkeypatch.setenv("CXX", "no-such-compiler-anywhere")
+    on_path("0")
+    assert dynamics_path() == PYTHON_ABA
+    assert library.shim() is None
+    rec = simulate(arm_team(2, 0.01))
+    assert rec.meta["dynamics"] == PYTHON_ABA
+
+
+def test_no_compiler_falls_back_with_one_notice(on_path, monkeypatch, capsys):
+    monkeypatch.setenv("CXX", "no-such-compiler-anywhere")
+    on_path("auto")
+    assert dynamics_path() == PYTHON_ABA
+    assert dynamics_path() == PYTHON_ABA
+    err = capsys.readouterr().err
+    assert err.count("native forward dynamics unavailable") == 1
+    assert "no-such-compiler-anywhere" in err and "ELTEAM_NATIVE=0" in err
+
+
+def test_requiring_the_native_path_without_a_compiler_is_an_error(on_path, monkeypatch):
+    monkeypatch.setenv("CXX", "no-such-compiler-anywhere")
+    on_path("1")
+    with pytest.raises(NativePathError, match="no-such-compiler-anywhere"):
+        dynamics_path()
+
+
+def test_the_cache_folder_is_private(tmp_path, monkeypatch):
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
+    folder = cache_dir()
+    assert folder == tmp_path / "elteam" / "native"
+    assert stat.S_IMODE(os.stat(folder).st_mode) == 0o700
+
+
+def test_the_library_name_depends_on_the_source(tmp_path, monkeypatch):
+    import toolkit.plant.native.build as build
+
+    try:
+        before = library_path()
+    except NativeBuildError as exc:
+        pytest.skip(str(exc))
+    changed = tmp_path / "shim.cpp"
+    changed.write_text(build.SOURCE.read_text() + "\n// another version\n")
+    monkeypatch.setattr(build, "SOURCE", changed)
+    after = library_path()
+    assert before.parent == after.parent and before.name != after.name
