@@ -320,11 +320,13 @@ def test_console_script_shows_no_traceback(tmp_path):
 def test_first_run_says_it_compiles_and_every_phase_has_a_line(tmp_path, capsys, monkeypatch):
     from toolkit.sim import kernels
 
-    monkeypatch.setattr(kernels, "compiled_cache_ready", lambda: False)
+    monkeypatch.setattr(kernels, "compiled_cache_ready", lambda *native: False)
     rc = main(["run", str(_scenario(tmp_path)), "--out", str(tmp_path / "o"), "--no-replay"])
     out = capsys.readouterr().out
     assert rc == 0
     assert out.count("compiling the numba kernels") == 1
+    assert out.count("forward dynamics: ") == 1  # which path runs, native or python-aba
+    assert "(native) ->" in out or "(python-aba) ->" in out
     assert "saved small_algorithm2.npz in" in out and "6 png figures in" in out
     # --quiet keeps the run line and the table, not the phases
     rc = main(["run", str(_scenario(tmp_path)), "--out", str(tmp_path / "q"), "--quiet"])

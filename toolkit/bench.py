@@ -8,6 +8,9 @@ interleaved, so that a change of machine load hits every variant alike):
   (``build`` included) is reported beside it.
 * ``aba floor``: 4 ``pinocchio.aba`` calls per step on the merged team model of
   :class:`~toolkit.plant.team.TeamPlant`, nothing else.
+* ``native aba floor``: 4 calls per step of Pinocchio's C++ ``aba`` through the shim
+  (:mod:`toolkit.plant.native`) in a compiled loop, nothing else: the floor of the
+  native path. Skipped, with the reason, on the Python ``aba`` path.
 * ``naive loop``: the same closed loop as a user would write it from the
   toolkit's parts: numpy RK4, one ``pinocchio.aba`` and one call of the law's
   kernel per arm per stage, and the observer through
@@ -102,11 +105,12 @@ MEMORY_RECORD_EVERY = 10
 
 TOOLKIT = "toolkit"
 FLOOR = "aba floor"
+NATIVE_FLOOR = "native aba floor"
 NAIVE = "naive loop"
 MJ_PER_ARM = "mujoco + law per arm"
 MJ_COMPILED = "mujoco + compiled law"
 MJ_FLOOR = "mujoco mj_step only"
-VARIANTS = (TOOLKIT, FLOOR, NAIVE, MJ_PER_ARM, MJ_COMPILED, MJ_FLOOR)
+VARIANTS = (TOOLKIT, FLOOR, NATIVE_FLOOR, NAIVE, MJ_PER_ARM, MJ_COMPILED, MJ_FLOOR)
 """Variant names, in table order (then one ``toolkit, <law>`` row per extra law)."""
 
 PAPER_RATES = (0.8, 0.5, 0.35, 0.25)
@@ -520,11 +524,24 @@ def _steps(sc: Scenario) -> int:
     return sc.sim.n_steps
 
 
-def run_toolkit(sc: Scenario, loop=None) -> tuple[Outcome, np.ndarray]:
+def _dynamics_path() -> str:
+    from toolkit.plant.native import dynamics_path
+
+    return dynamics_path()
+
+
+def _path_reason() -> str:
+    from toolkit.plant.native.library import path_reason
+
+    return path_reason()
+
+
+def run_toolkit(sc: Scenario, loop=None, with_path: bool = False):
     """The toolkit's :func:`~toolkit.sim.loop.simulate`.
 
     Returns:
-        The outcome and the recorded ``q`` (one row per ``record_every`` steps).
+        The outcome and the recorded ``q`` (one row per ``record_every`` steps), and
+        with ``with_path`` the forward-dynamics path that ran (``record.meta.dynamics``).
 
     Raises:
         RuntimeError: if the run did not complete.
@@ -537,7 +554,28 @@ def run_toolkit(sc: Scenario, loop=None) -> tuple[Outcome, np.ndarray]:
     if not rec.complete:
         raise RuntimeError(f"{sc.name}: toolkit run ended {rec.meta.status}: {rec.meta.fault}")
     q = np.array(rec["q"])
-    return Outcome(rec.meta.wall_time, rec.meta.steps_done, q[-1].copy(), total), q
+    out = Outcome(rec.meta.wall_time, rec.meta.steps_done, q[-1].copy(), total)
+    return (out, q, rec.meta.dynamics) if with_path else (out, q)
+
+
+def run_native_floor(loop, n_steps: int) -> Outcome | None:
+    """``n_steps`` × 4 calls of the shim's ``aba`` in a compiled loop (``None`` on the
+    Python ``aba`` path)."""
+    from toolkit.plant.native.kernel import aba_floor
+
+    dyn = loop.plant.native_dynamics()
+    if dyn is None:
+        return None
+    nv = loop.plant.nv
+    q = np.concatenate([f.q0 for f in loop.scenario.followers]).astype(float)
+    qd, tau, out = np.zeros(nv), np.zeros(nv), np.zeros(nv)
+    aba_floor(dyn.aba, dyn.handle, q, qd, tau, out, 1)  # compiled (or loaded) before timing
+    t0 = time.perf_counter()
+    bad = aba_floor(dyn.aba, dyn.handle, q, qd, tau, out, n_steps)
+    wall = time.perf_counter() - t0
+    if bad:
+        raise RuntimeError(f"native aba floor: {bad} calls failed")
+    return Outcome(wall, n_steps, None)
 
 
 def run_floor(loop, n_steps: int) -> Outcome:
@@ -911,7 +949,8 @@ def _run_team(
     others: dict[str, tuple[Scenario, Any]] = {}
     for r in range(repeats):
         say(f"  {sc.name}: repeat {r + 1}/{repeats}")
-        out, q_ref = run_toolkit(sc, loop)
+        out, q_ref, path = run_toolkit(sc, loop, with_path=True)
+        info["dynamics"] = path
         if r == 0:
             out = Outcome(out.wall, out.steps, out.q, out.total + build_time)
             nv = loop.plant.nv
@@ -932,6 +971,9 @@ def _run_team(
         rows[TOOLKIT].walls.append(out.wall)
         rows[TOOLKIT].totals.append(out.total)
         rows[FLOOR].walls.append(run_floor(loop, n_steps).wall)
+        native_floor = run_native_floor(loop, n_steps)
+        if native_floor is not None:
+            rows[NATIVE_FLOOR].walls.append(native_floor.wall)
         out = run_naive(loop, naive_steps)
         rows[NAIVE].walls.append(out.wall)
         dev[NAIVE].append(float(np.max(np.abs(out.q - q_ref[naive_steps // every]))))
@@ -948,8 +990,15 @@ def _run_team(
         if dev[v]:
             rows[v].deviation = max(dev[v])
     rows[TOOLKIT].deviation = 0.0
-    rows[TOOLKIT].note = "loop = record.meta wall_time; total: 1st run, incl. build"
+    rows[
+        TOOLKIT
+    ].note = f"{info['dynamics']} path; loop = record.meta wall_time; total: 1st run, incl. build"
     rows[FLOOR].note = "4 aba per step, nothing else"
+    rows[NATIVE_FLOOR].note = (
+        "4 shim aba per step in a compiled loop"
+        if rows[NATIVE_FLOOR].walls
+        else f"python-aba path: {_path_reason()}"
+    )
     rows[NAIVE].note = f"{naive_steps} steps"
     if with_mujoco:
         info["mujoco_per_arm_vs_compiled"] = float(
@@ -1041,27 +1090,33 @@ def targets(rows: Sequence[Row]) -> list[dict]:
     """
     out = []
 
-    def per_step(n: int, variant: str) -> float:
-        r = _find(rows, "2-link", n, variant)
+    def per_step(team: str, n: int, variant: str) -> float:
+        r = _find(rows, team, n, variant)
         return r.us_per_step if r else math.nan
 
     def add(text: str, value: float, limit: float, at_most: bool) -> None:
         met = None if not math.isfinite(value) else (value <= limit if at_most else value >= limit)
         out.append({"target": text, "measured": value, "limit": limit, "met": met})
 
-    # (label, N, numerator, denominator, limit, ratio must be at most the limit)
+    # (label, team, N, numerator, denominator, limit, ratio must be at most the limit)
+    sizes = sorted({(r.team, r.n) for r in rows}, key=lambda x: (x[0] != "2-link", x[1]))
     targets = [
-        ("N=4 paper team: toolkit / aba floor <= 1.5", 4, TOOLKIT, FLOOR, 1.5, True),
-        ("N=4: mujoco + law per arm / toolkit >= 2", 4, MJ_PER_ARM, TOOLKIT, 2.0, False),
-        ("N=64: toolkit / aba floor <= 1.15", 64, TOOLKIT, FLOOR, 1.15, True),
-        ("N=256: toolkit / aba floor <= 1.1", 256, TOOLKIT, FLOOR, 1.1, True),
-        ("N=256: toolkit / mujoco + compiled law <= 1", 256, TOOLKIT, MJ_COMPILED, 1.0, True),
-    ] + [
-        (f"N={n}: naive loop / toolkit >= 10", n, NAIVE, TOOLKIT, 10.0, False)
+        ("2-link x 4: toolkit / aba floor <= 1.0", "2-link", 4, TOOLKIT, FLOOR, 1.0, True),
+    ]
+    targets += [
+        (f"{t} x {n}: toolkit / native aba floor <= 1.25", t, n, TOOLKIT, NATIVE_FLOOR, 1.25, True)
+        for t, n in sizes
+    ]
+    targets += [
+        (f"{t} x {n}: toolkit / mujoco + compiled law < 1", t, n, TOOLKIT, MJ_COMPILED, 1.0, True)
+        for t, n in sizes
+    ]
+    targets += [
+        (f"2-link x {n}: naive loop / toolkit >= 10", "2-link", n, NAIVE, TOOLKIT, 10.0, False)
         for n in (16, 64, 256)
     ]
-    for text, n, num, den, limit, at_most in targets:
-        add(text, _ratio(per_step(n, num), per_step(n, den)), limit, at_most)
+    for text, team, n, num, den, limit, at_most in targets:
+        add(text, _ratio(per_step(team, n, num), per_step(team, n, den)), limit, at_most)
     return out
 
 
@@ -1476,6 +1531,7 @@ def _meta(repeats: int, with_mj: bool) -> dict:
         "load_average": list(os.getloadavg()) if hasattr(os, "getloadavg") else None,
         "repeats": repeats,
         "mujoco": with_mj,
+        "dynamics": _dynamics_path(),
         "versions": versions,
     }
 

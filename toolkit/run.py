@@ -226,7 +226,8 @@ def run_scenario(
             record = simulate(sc, progress=progress, callback=step_callback)
             meta = record.meta
             record_path = out / f"{label}.npz"
-            say(f"{label}: {meta.status} in {meta.wall_time:.1f} s -> {record_path}")
+            took = f"{meta.wall_time:.1f} s ({meta.dynamics})"
+            say(f"{label}: {meta.status} in {took} -> {record_path}")
             folder = ensure_folder(out / label)
             draw = figures and not held.requested
             t0 = time.perf_counter()
@@ -296,11 +297,19 @@ FIGURE_FORMATS = ("png", "svg", "pdf")
 
 
 def _say_if_compiling(say: Callable[[str], None]) -> None:
-    """Tell, once, that the first run compiles the numba kernels (about half a minute)."""
+    """Say which forward-dynamics path runs (building the native shim first if needed) and,
+    once, that the first run compiles the numba kernels."""
+    from toolkit.plant.native import NATIVE, dynamics_path
     from toolkit.sim.kernels import compiled_cache_ready
 
-    if not compiled_cache_ready():
-        say("compiling the numba kernels (first run only, about 30 s; cached afterwards) ...")
+    native = dynamics_path() == NATIVE
+    say(
+        "forward dynamics: "
+        + ("native (Pinocchio's C++ aba in the compiled block)" if native else "python-aba")
+    )
+    if not compiled_cache_ready(native):
+        took = "about a minute" if native else "about 30 s"
+        say(f"compiling the numba kernels (first run only, {took}; cached afterwards) ...")
 
 
 def _say_jobs(say: Callable[[str], None], jobs: OutputJobs) -> None:

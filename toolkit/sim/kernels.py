@@ -448,33 +448,51 @@ def reference_rows(est, F, offsets, input_offsets, RE):
 HOT_PATH_MODULES = (
     "toolkit.sim.kernels",
     "toolkit.sim.channel",
+    "toolkit.sim.inputs",
     "toolkit.control.observer",
     "toolkit.control.laws.layout",
     "toolkit.control.laws.blf",
     "toolkit.control.laws.rbf",
 )
-"""Modules whose numba kernels a run compiles (those missing are skipped); the
-built-in laws' modules are added by :func:`compiled_cache_ready`."""
+"""Modules whose numba kernels a run on the Python ``aba`` path compiles (those missing
+are skipped); the built-in laws' modules are added by :func:`compiled_cache_ready`."""
 
+NATIVE_ENTRY_POINTS = (
+    ("toolkit.sim.native_block", "observe_steps"),
+    ("toolkit.sim.native_block", "run_steps"),
+)
+"""The kernels a run on the native path calls from Python (everything else it runs is
+compiled into them)."""
 
 NOT_ON_THE_RUN_PATH = frozenset({"evaluate_at"})
 """Cached kernels of :data:`HOT_PATH_MODULES` that a run never calls (the bench does)."""
 
 
-def compiled_cache_ready() -> bool:
+def compiled_cache_ready(native: bool | None = None) -> bool:
     """True when numba's on-disk cache holds every kernel of the hot path for this source.
 
-    False means the next run compiles them first (about half a minute). Reads
-    only the cache index files of the ``cache=True`` kernels of
-    :data:`HOT_PATH_MODULES` and of the built-in laws (their team evaluators are
-    made on first use and are not counted); if numba's cache layout is not what
-    this expects, it answers True (nothing to announce) rather than guess.
+    False means the next run compiles them first (about half a minute on the Python
+    ``aba`` path, a minute on the native path). Reads only the cache index files of the
+    ``cache=True`` kernels: on the Python ``aba`` path those of
+    :data:`HOT_PATH_MODULES` and of the built-in laws (their team evaluators are made on
+    first use and are not counted), on the native path those of
+    :data:`NATIVE_ENTRY_POINTS` and of the built-in laws. If numba's cache layout is not
+    what this expects, it answers True (nothing to announce) rather than guess.
+
+    Args:
+        native: Which path to ask about; default the path this process runs
+            (:func:`toolkit.plant.native.dynamics_path`).
     """
     import importlib
 
     from toolkit.control.laws import BUILTIN_LAWS, get_law
 
-    names = [*HOT_PATH_MODULES, *(get_law(n).kernel.py_func.__module__ for n in BUILTIN_LAWS)]
+    if native is None:
+        from toolkit.plant.native import NATIVE, dynamics_path
+
+        native = dynamics_path() == NATIVE
+    laws = [get_law(n).kernel.py_func.__module__ for n in BUILTIN_LAWS]
+    names = laws if native else [*HOT_PATH_MODULES, *laws]
 
     def dispatched(k) -> bool:
         """A kernel a run calls from Python: not a helper inlined into its callers (it
@@ -497,6 +515,8 @@ def compiled_cache_ready() -> bool:
                 and k.py_func.__module__ == name
                 and dispatched(k)
             ]
+        if native:
+            kernels += [getattr(importlib.import_module(m), f) for m, f in NATIVE_ENTRY_POINTS]
         return all(bool(k._cache._cache_file._load_index()) for k in kernels)
     except Exception:  # numba internals changed: nothing to announce
         return True
