@@ -1410,6 +1410,10 @@ NOTES = (
     "(record_every as the scenario says: 1 for the 2-link teams, 10 for UR5); its total "
     "is the first run's (build included: one Pinocchio Data of the merged model).",
     "aba floor: 4 pinocchio.aba calls per step on the merged team model, nothing else.",
+    "native aba floor: 4 calls per step of Pinocchio's C++ aba through the shim "
+    "(toolkit.plant.native) in a compiled loop, nothing else. The toolkit row runs the "
+    "native path (the whole block in one compiled call) unless its note says python-aba "
+    "(ELTEAM_NATIVE=0, or no compiler).",
     "naive loop: per arm per RK4 stage one pinocchio.aba and one call of the law's kernel "
     "from Python; "
     "observer stepped with DistributedObserver + DelayLine; it runs fewer steps "

@@ -34,7 +34,6 @@ from toolkit.control.laws.layout import (
     INPUT_ROWS,
     OK,
     STAGE2,
-    STAGE3,
     STAGE4,
     START,
 )
@@ -220,24 +219,17 @@ def run_steps(j0, j1, k0, work, iparams, obs, ref, dyn, every, rec, scratch):
     for j in range(j0, j1):
         s = 2 * j
         k = k0 + j
-        _inputs(s + 1, k0, obs, ref, row, fpk, u1, est1)
-        for which in (STAGE2, STAGE3):
+        for w in range(1, 5):  # STAGE2, STAGE3, STAGE4, then COMBINE (one call site:
+            which = w % 4  # the compiled block stays small)
+            if which == STAGE2:
+                _inputs(s + 1, k0, obs, ref, row, fpk, u1, est1)
+            elif which == STAGE4:
+                _inputs(s + 2, k0, obs, ref, row, fpk, u1, est1)
             code, bad = _stage(which, work, iparams, dyn, qdd, applied, row)
             if code != OK:
                 return code, j, which
             if bad:
                 return OK, j, PLANT
-        _inputs(s + 2, k0, obs, ref, row, fpk, u1, est1)
-        code, bad = _stage(STAGE4, work, iparams, dyn, qdd, applied, row)
-        if code != OK:
-            return code, j, STAGE4
-        if bad:
-            return OK, j, PLANT
-        code, bad = _stage(COMBINE, work, iparams, dyn, qdd, applied, row)
-        if code != OK:
-            return code, j, COMBINE
-        if bad:
-            return OK, j, PLANT
         r = (k + 1) // every if (k + 1) % every == 0 else -1
         code = after_first_stage(COMBINE, work, iparams, row, rec, r)
         if code != OK:
