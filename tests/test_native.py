@@ -244,3 +244,47 @@ def test_the_library_name_depends_on_the_source(tmp_path, monkeypatch):
     monkeypatch.setattr(build, "SOURCE", changed)
     after = library_path()
     assert before.parent == after.parent and before.name != after.name
+
+
+def failing_shim(monkeypatch, at_call: int) -> list:
+    """The plant's native ``aba`` returns an error code at call number ``at_call``: a ctypes
+    callback in the shim's place, which calls the shim's own ``aba`` otherwise."""
+    import ctypes
+
+    from toolkit.plant.native import NativeDynamics
+
+    original = TeamPlant.native_dynamics
+    dp = ctypes.POINTER(ctypes.c_double)
+    prototype = ctypes.CFUNCTYPE(ctypes.c_int, ctypes.c_void_p, dp, dp, dp, dp)
+    keep = []
+
+    def patched(self):
+        dyn = original(self)
+        real = prototype(dyn.aba)
+        calls = [0]
+
+        def aba(handle, q, v, tau, out):
+            calls[0] += 1
+            return 1 if calls[0] == at_call else real(handle, q, v, tau, out)
+
+        callback = prototype(aba)
+        keep.append(callback)
+        address = ctypes.cast(callback, ctypes.c_void_p).value
+        return NativeDynamics(address, dyn.handle, dyn.effort, dyn.scale, dyn.models)
+
+    monkeypatch.setattr(TeamPlant, "native_dynamics", patched)
+    return keep
+
+
+@pytest.mark.parametrize("at_call", [1, 4 * 10 + 2, 4 * 10 + 1, 4 * 500 + 1])
+def test_a_failing_shim_is_a_plant_fault_where_the_python_path_has_it(paper, at_call, monkeypatch):
+    native_or_skip()
+    failing_shim(monkeypatch, at_call)
+    sc = shortened(paper, 1.2)
+    rec = simulate(sc)
+    fault = rec.meta["fault"]
+    assert rec.meta["dynamics"] == NATIVE and fault["kind"] == "plant"
+    step = (at_call - 1) // 4  # the Python path calls aba 4 times per step, from step 0
+    assert fault["time"] == pytest.approx(step * sc.sim.step)
+    assert rec.meta["steps_done"] == step and len(rec.t) == step + 1
+    assert np.isfinite(rec["q"]).all()

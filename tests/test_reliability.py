@@ -205,7 +205,15 @@ def test_on_fault_continue_records_saturation_and_reaches_the_horizon(tmp_path):
 
 
 def raising_plant(monkeypatch, at_call: int) -> None:
-    """Make the team's forward dynamics raise RuntimeError at call number ``at_call``."""
+    """Make the team's forward dynamics raise RuntimeError at call number ``at_call``.
+
+    On the Python ``aba`` path, which calls ``forward_dynamics_call`` (``test_native``
+    makes the native shim fail).
+    """
+    import toolkit.plant.native.library as library
+
+    monkeypatch.setenv(library.ENV_NATIVE, "0")
+    monkeypatch.setattr(library, "_STATE", None)  # decided anew now and after the test
     original = TeamPlant.forward_dynamics_call
 
     def patched(self):

@@ -870,7 +870,8 @@ def _run_native(loop, native, n_steps, rec, rec_eta, rec_v, faults, bar, stop, c
         if code != kernels.OK:
             return _stage_fault(loop, code, 0.0), 0, 0, wall
         if which == PLANT:
-            return Fault(FaultKind.PLANT, 0.0, "the plant (Pinocchio aba) failed"), 0, 0, wall
+            what = "the plant (Pinocchio's aba in the native shim) failed"
+            return Fault(FaultKind.PLANT, 0.0, what), 0, 1, wall
         rows_done = 1
         wall = time.perf_counter()  # the loop proper: compiled code is loaded by now
         # with a callback, the block runs in pieces of one callback period: the callback
@@ -884,9 +885,8 @@ def _run_native(loop, native, n_steps, rec, rec_eta, rec_v, faults, bar, stop, c
                 k_done = k0 + j  # steps complete before the one that stopped
                 j0 = j1
                 if which == PLANT:
-                    fault = Fault(
-                        FaultKind.PLANT, (k_done + 1) * h, "the plant (Pinocchio aba) failed"
-                    )
+                    what = "the plant (Pinocchio's aba in the native shim) failed"
+                    fault = Fault(FaultKind.PLANT, k_done * h, what)
                 elif code != kernels.OK and which == kernels.COMBINE:
                     entry = _stage_fault(loop, code, (k_done + 1) * h)
                     if entry.kind == FaultKind.SATURATION and continue_saturation:

@@ -202,7 +202,8 @@ def run_steps(j0, j1, k0, work, iparams, obs, ref, dyn, every, rec, scratch):
     Returns:
         ``(code, j, which)``: ``code`` as :func:`toolkit.sim.kernels.stage` (``OK`` when
         the steps are done), the block step it stopped at (``j1`` when done) and its
-        stage (:data:`PLANT` when the shim failed).
+        stage. ``which`` is :data:`PLANT` when the shim failed: at the step ``j`` (whose
+        steps before are complete), as the Python path counts its ``aba`` calls.
     """
     row, qdd, applied, fpk, u1, est1 = scratch
     if j0 < 0:
@@ -210,9 +211,9 @@ def run_steps(j0, j1, k0, work, iparams, obs, ref, dyn, every, rec, scratch):
         code, bad = _stage(START, work, iparams, dyn, qdd, applied, row)
         if code != OK:
             return code, 0, START
-        if bad:
-            return OK, 0, PLANT
         code = after_first_stage(START, work, iparams, row, rec, 0 if k0 % every == 0 else -1)
+        if bad:  # the record row is kept, as on the Python path
+            return OK, 0, PLANT
         if code != OK:
             return code, 0, START
         j0 = 0
@@ -228,10 +229,12 @@ def run_steps(j0, j1, k0, work, iparams, obs, ref, dyn, every, rec, scratch):
             code, bad = _stage(which, work, iparams, dyn, qdd, applied, row)
             if code != OK:
                 return code, j, which
-            if bad:
+            if bad and which != COMBINE:
                 return OK, j, PLANT
         r = (k + 1) // every if (k + 1) % every == 0 else -1
         code = after_first_stage(COMBINE, work, iparams, row, rec, r)
+        if bad:  # the next step's first aba failed: this step is complete, as in Python
+            return OK, j + 1, PLANT
         if code != OK:
             return code, j, COMBINE
     return OK, j1, COMBINE
