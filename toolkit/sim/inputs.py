@@ -52,6 +52,7 @@ def envelope_row(t, kind, curves, offsets, input_offsets, row):
             rows written. Shape (10 nv,).
     """
     n = offsets.shape[0] - 1
+    last_r, last_exp = np.nan, np.nan  # curves mostly share their rates: one exp for them
     for i in range(n):
         j0 = offsets[i]
         p = offsets[i + 1] - j0
@@ -60,8 +61,12 @@ def envelope_row(t, kind, curves, offsets, input_offsets, row):
             c = j0 + j
             r_lo = curves[2, c]
             r_hi = curves[5, c]
-            e_lo = curves[1, c] * np.exp(-r_lo * t)
-            e_hi = curves[4, c] * np.exp(-r_hi * t)
+            if r_lo != last_r:
+                last_r, last_exp = r_lo, np.exp(-r_lo * t)
+            e_lo = curves[1, c] * last_exp
+            if r_hi != last_r:
+                last_r, last_exp = r_hi, np.exp(-r_hi * t)
+            e_hi = curves[4, c] * last_exp
             lo, dlo, ddlo = curves[0, c] + e_lo, -r_lo * e_lo, r_lo * r_lo * e_lo
             hi, dhi, ddhi = curves[3, c] + e_hi, -r_hi * e_hi, r_hi * r_hi * e_hi
             env = base + REF_ROWS * p + j
