@@ -76,9 +76,11 @@ def test_shim_aba_equals_pinocchio_aba_bit_for_bit(robots):
         np.testing.assert_array_equal(out, want)
 
 
-def test_a_team_in_several_chunks_is_one_handle(monkeypatch):
+@pytest.mark.parametrize("native_chunk", [2, 8, 16, 64])
+def test_a_team_in_several_chunks_is_one_handle(monkeypatch, native_chunk):
     native_or_skip()
     monkeypatch.setattr("toolkit.plant.team.CHUNK_NV", 8)
+    monkeypatch.setattr("toolkit.plant.team.NATIVE_CHUNK_NV", native_chunk)
     team = TeamPlant(
         [
             resolve_robot("ur5", name="a"),
@@ -90,9 +92,11 @@ def test_a_team_in_several_chunks_is_one_handle(monkeypatch):
     assert team.n_chunks == 2
     dyn = team.native_dynamics()
     out = np.empty(team.nv)
+    data = team.model.createData()
     for q, v, tau in random_states(team.model, 20, seed=3):
         assert dyn.models.aba(q, v, tau * dyn.scale, out) == 0
         np.testing.assert_array_equal(out, team.acceleration(q, v, tau))
+        np.testing.assert_array_equal(out, pinocchio.aba(team.model, data, q, v, tau * dyn.scale))
 
 
 def records(sc, on_path):

@@ -29,6 +29,8 @@ __all__ = ["TeamPlant", "line_placements"]
 
 #: Largest joint count of one merged model used for forward dynamics.
 CHUNK_NV = 64
+#: Largest joint count of one model in the native shim (its Data is the shim's own).
+NATIVE_CHUNK_NV = 16
 #: Separator between robot name and joint/frame name in the merged model.
 NAME_SEPARATOR = "/"
 
@@ -181,19 +183,15 @@ class TeamPlant:
         # forward dynamics runs on chunks of at most CHUNK_NV joints: Pinocchio's Data
         # grows much faster than linearly with nv (8 GiB at 512 joints), aba does not
         self._chunks = []
-        start = 0
-        while start < len(robots):
-            stop, nv = start, 0
-            while stop < len(robots) and (stop == start or nv + robots[stop].nv <= CHUNK_NV):
-                nv += robots[stop].nv
-                stop += 1
+        self._se3 = tuple(placements)
+        for start, stop in _groups(robots, CHUNK_NV):
             if start == 0 and stop == len(robots):
                 model = self._model
             else:
                 model, _ = _merge(robots[start:stop], placements[start:stop], gravity)
             first = self._slices[start].start
+            nv = sum(r.nv for r in robots[start:stop])
             self._chunks.append((model, model.createData(), slice(first, first + nv)))
-            start = stop
         m = self._model
         self._lower = _readonly(m.lowerPositionLimit)
         self._upper = _readonly(m.upperPositionLimit)
@@ -362,8 +360,10 @@ class TeamPlant:
     def native_dynamics(self):
         """The plant's physics for compiled code, or ``None`` on the Python ``aba`` path.
 
-        Each chunk's model crosses to the shim as ``Model.saveToString()`` (exactly: the
-        shim's ``aba`` equals ``pinocchio.aba`` bit for bit). Made once per plant.
+        The shim runs ``aba`` on merged models of at most :data:`NATIVE_CHUNK_NV` joints
+        (its own ``Data`` per model stays small: 32 c³ bytes and about 48 kB per joint);
+        each crosses as ``Model.saveToString()``. The robots stay independent, so the
+        result equals ``pinocchio.aba`` on the whole team bit for bit. Made once per plant.
 
         Returns:
             A :class:`~toolkit.plant.native.NativeDynamics`, or ``None`` when
@@ -375,7 +375,12 @@ class TeamPlant:
             lib = shim()
             if lib is None:
                 return None
-            models = lib.models([m.saveToString().encode() for m, _, _ in self._chunks])
+            robots, gravity = self._robots, self._gravity
+            texts = [
+                _merge(robots[a:b], self._se3[a:b], gravity)[0].saveToString().encode()
+                for a, b in _groups(robots, NATIVE_CHUNK_NV)
+            ]
+            models = lib.models(texts)
             self._native = NativeDynamics(
                 lib.aba_address, models.address, self._effort.copy(), self._tau_scale, models
             )
@@ -496,6 +501,19 @@ class TeamPlant:
             out[:, j] = (dtau_dq - dg_dq) @ qd
             e[j] = 0.0
         return out
+
+
+def _groups(robots: Sequence[Robot], limit: int) -> list[tuple[int, int]]:
+    """Consecutive robots ``[start, stop)`` of at most ``limit`` joints (at least one robot)."""
+    out, start = [], 0
+    while start < len(robots):
+        stop, nv = start, 0
+        while stop < len(robots) and (stop == start or nv + robots[stop].nv <= limit):
+            nv += robots[stop].nv
+            stop += 1
+        out.append((start, stop))
+        start = stop
+    return out
 
 
 def _merge(
