@@ -30,7 +30,7 @@ __all__ = ["TeamPlant", "line_placements"]
 #: Largest joint count of one merged model used for forward dynamics.
 CHUNK_NV = 64
 #: Largest joint count of one model in the native shim (its Data is the shim's own).
-NATIVE_CHUNK_NV = 16
+NATIVE_CHUNK_NV = 32
 #: Separator between robot name and joint/frame name in the merged model.
 NAME_SEPARATOR = "/"
 
