@@ -292,3 +292,17 @@ def test_a_failing_shim_is_a_plant_fault_where_the_python_path_has_it(paper, at_
     assert fault["time"] == pytest.approx(step * sc.sim.step)
     assert rec.meta["steps_done"] == step and len(rec.t) == step + 1
     assert np.isfinite(rec["q"]).all()
+
+
+def test_another_checkout_of_the_same_shim_shares_the_library(tmp_path, monkeypatch):
+    import toolkit.plant.native.build as build
+
+    try:
+        before = library_path()
+    except NativeBuildError as exc:
+        pytest.skip(str(exc))
+    copy = tmp_path / "elsewhere" / "shim.cpp"
+    copy.parent.mkdir()
+    copy.write_text(build.SOURCE.read_text())
+    monkeypatch.setattr(build, "SOURCE", copy)
+    assert library_path() == before

@@ -101,8 +101,8 @@ def compiler() -> str:
     return path
 
 
-def command(cxx: str, prefix: Path, out: Path) -> list[str]:
-    """The compile-and-link command line for the shim into ``out``.
+def command(cxx: str, prefix: Path, out: Path, source: Path | None = None) -> list[str]:
+    """The compile-and-link command line for ``source`` (default the shim) into ``out``.
 
     Raises:
         NativeBuildError: if Pinocchio's or Eigen's headers are missing.
@@ -120,7 +120,7 @@ def command(cxx: str, prefix: Path, out: Path) -> list[str]:
         f"-I{include}",
         f"-I{eigen}",
         *(f"-D{d}" for d in DEFINES),
-        str(SOURCE),
+        str(SOURCE if source is None else source),
         "-o",
         str(out),
         f"-L{lib}",
@@ -150,13 +150,14 @@ def _compiler_version(cxx: str) -> str:
 
 
 def library_key(cxx: str, prefix: Path) -> str:
-    """Hash naming the built library: source, pin version, compiler, command line."""
+    """Hash naming the built library: source text, pin version, compiler, command line
+    (with the source's folder left out: another checkout of the same shim shares it)."""
     h = hashlib.sha256()
     h.update(SOURCE.read_bytes())
     with contextlib.suppress(importlib.metadata.PackageNotFoundError):
         h.update(importlib.metadata.version("pin").encode())
     h.update(_compiler_version(cxx).encode())
-    h.update(" ".join(command(cxx, prefix, Path("shim.so"))).encode())
+    h.update(" ".join(command(cxx, prefix, Path("shim.so"), Path("shim.cpp"))).encode())
     h.update(sys.implementation.cache_tag.encode())
     return h.hexdigest()[:20]
 
