@@ -420,31 +420,6 @@ def evaluate_at(t, work, iparams, inputs):
     return _evaluate(t, 0, work, iparams, inputs)
 
 
-@njit(cache=True)
-def reference_rows(est, F, offsets, input_offsets, RE):
-    """``q_r^(k) = F_i eta_i^(k)``, k = 0..3, into each follower's input block.
-
-    Args:
-        est: Estimates ``eta_i`` and derivatives at each half step. Shape (S, n, 4, m).
-        F: Output maps, one row per flat joint. Shape (nv, m).
-        offsets: Joint offsets. Shape (n + 1,).
-        input_offsets: Start of each follower's block in an input row. Shape (n,).
-        RE: Out: input rows; rows 0-3 of each block are written. Shape (S, 10 nv).
-    """
-    S, n, _, m = est.shape
-    for s in range(S):
-        for i in range(n):
-            j0 = offsets[i]
-            p = offsets[i + 1] - j0
-            base = input_offsets[i]
-            for k in range(REF_ROWS):
-                for j in range(p):
-                    acc = 0.0
-                    for c in range(m):
-                        acc += est[s, i, k, c] * F[j0 + j, c]
-                    RE[s, base + k * p + j] = acc
-
-
 HOT_PATH_MODULES = (
     "toolkit.sim.kernels",
     "toolkit.sim.channel",
