@@ -306,3 +306,11 @@ def test_another_checkout_of_the_same_shim_shares_the_library(tmp_path, monkeypa
     copy.write_text(build.SOURCE.read_text())
     monkeypatch.setattr(build, "SOURCE", copy)
     assert library_path() == before
+
+
+def test_sampled_data_control_runs_on_the_python_path(paper, on_path):
+    native_or_skip()
+    on_path("auto")
+    controller = dataclasses.replace(paper.controller, rate=200.0)
+    rec = simulate(dataclasses.replace(shortened(paper, 0.05), controller=controller))
+    assert rec.meta["dynamics"] == PYTHON_ABA  # the native block has no zero-order hold
