@@ -1,0 +1,95 @@
+"""Scenario files: TOML -> frozen, validated dataclasses.
+
+A scenario describes one experiment: the followers and their initial states,
+the communication graph with per-edge delays, the leader exosystem, the output
+constraints, the controller laws and gains, the observer options, and the time
+grid. :func:`load_scenario` with no argument returns the embedded paper
+scenario (``toolkit/scenarios/paper.toml``).
+
+Numbers may be written as TOML numbers or as short arithmetic strings over
+``pi`` (``"pi/5"``, ``"-2*pi/3"``), which are evaluated safely.
+
+One module per concern, each section owning its spec, its parser and its
+plain-data form:
+
+- :mod:`~toolkit.scenario.load`: files, size cap, TOML, and the whole-scenario checks;
+- :mod:`~toolkit.scenario.model`: :class:`Scenario` and :meth:`Scenario.to_dict`;
+- :mod:`~toolkit.scenario.followers`: ``[[followers]]``, from one field table;
+- :mod:`~toolkit.scenario.graph`: ``[graph]`` edges, channels and schedule;
+- :mod:`~toolkit.scenario.leader`: ``[leader]`` and ``[leader.posture]``;
+- :mod:`~toolkit.scenario.constraint`: ``[constraint]``;
+- :mod:`~toolkit.scenario.controller`: ``[controller]``, gains, network, nominal model;
+- :mod:`~toolkit.scenario.observer`: ``[observer]``;
+- :mod:`~toolkit.scenario.sim`: ``[sim]`` and ``[metrics]``;
+- :mod:`~toolkit.scenario.limits`: the size caps;
+- :mod:`~toolkit.scenario.values`: readers of numbers, vectors, strings.
+
+Every name is importable from :mod:`toolkit.scenario` itself.
+"""
+
+from __future__ import annotations
+
+from toolkit.scenario.constraint import CONSTRAINT_KEYS, ConstraintSpec, CurveSpec
+from toolkit.scenario.controller import NOMINAL_KEYS, ControllerSpec, NetworkSpec, NominalSpec
+from toolkit.scenario.followers import (
+    FOLLOWER_FIELDS,
+    FOLLOWER_KEYS,
+    FOLLOWER_KINDS,
+    LIMIT_OVERRIDES,
+    Field,
+    FollowerSpec,
+)
+from toolkit.scenario.leader import LeaderSpec, PostureSpec
+from toolkit.scenario.limits import (
+    MAX_EDGES,
+    MAX_FOLLOWERS,
+    MAX_LEADER_STATE,
+    MAX_LIST,
+    MAX_SCENARIO_BYTES,
+    MAX_STEPS,
+    MAX_WEIGHTS,
+)
+from toolkit.scenario.load import load_scenario, parse_scenario, read_toml
+from toolkit.scenario.model import Scenario
+from toolkit.scenario.observer import ObserverSpec
+from toolkit.scenario.sim import WINDOW_FRACTIONS, MetricsSpec, SimSpec
+
+# the value readers the channel and sensor sections use (``sc._num`` ...)
+from toolkit.scenario.values import _int as _int
+from toolkit.scenario.values import _known as _known
+from toolkit.scenario.values import _nested as _nested
+from toolkit.scenario.values import _num as _num
+from toolkit.scenario.values import _vec as _vec
+
+__all__ = [
+    "CONSTRAINT_KEYS",
+    "FOLLOWER_FIELDS",
+    "FOLLOWER_KEYS",
+    "FOLLOWER_KINDS",
+    "LIMIT_OVERRIDES",
+    "MAX_EDGES",
+    "MAX_FOLLOWERS",
+    "MAX_LEADER_STATE",
+    "MAX_LIST",
+    "MAX_SCENARIO_BYTES",
+    "MAX_STEPS",
+    "MAX_WEIGHTS",
+    "NOMINAL_KEYS",
+    "WINDOW_FRACTIONS",
+    "ConstraintSpec",
+    "ControllerSpec",
+    "CurveSpec",
+    "Field",
+    "FollowerSpec",
+    "LeaderSpec",
+    "MetricsSpec",
+    "NetworkSpec",
+    "NominalSpec",
+    "ObserverSpec",
+    "PostureSpec",
+    "Scenario",
+    "SimSpec",
+    "load_scenario",
+    "parse_scenario",
+    "read_toml",
+]

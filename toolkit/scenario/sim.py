@@ -1,0 +1,141 @@
+"""The ``[sim]`` (time grid and plant options) and ``[metrics]`` (metric windows) sections."""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+from toolkit.errors import ScenarioError
+from toolkit.scenario.limits import MAX_STEPS
+from toolkit.scenario.values import _int, _known, _num, field_names
+
+
+@dataclass(frozen=True)
+class SimSpec:
+    """Time grid and plant options.
+
+    Attributes:
+        horizon: End time [s].
+        step: Fixed RK4 step [s].
+        record_every: Record one sample every this many steps (default: 100 Hz).
+        gravity: Gravity magnitude [m/s²], along -z.
+        disturbance: Fraction ``f`` of the paper's disturbance ``w = f (M q'' + C q' + g)``.
+        max_saturation: A joint whose command stays beyond its effort limit longer
+            than this is a fault [s]; ``None`` for no limit.
+        on_fault: ``"stop"`` ends the run at its first fault. ``"continue"`` records
+            saturation faults and runs on; faults after which the state is no longer
+            valid (barrier reached, non-finite state, plant error) always stop.
+    """
+
+    horizon: float = 20.0
+    step: float = 1e-3
+    record_every: int = 10
+    gravity: float = 9.8
+    disturbance: float = 0.0
+    max_saturation: float | None = None
+    on_fault: str = "stop"
+
+    @property
+    def n_steps(self) -> int:
+        """Number of integrator steps."""
+        return round(self.horizon / self.step)
+
+
+@dataclass(frozen=True)
+class MetricsSpec:
+    """Start times of the metric windows (``[metrics]`` table); ``None`` = the default.
+
+    The defaults are fractions of the horizon (:data:`WINDOW_FRACTIONS`): for the
+    paper's 20 s they give the paper's own 3 s, 5 s and 10 s.
+
+    Attributes:
+        transient: End of the transient [s]: ``max |Z1|``, ``max |Z2|`` and
+            ``max |tau|`` are taken over ``t >= transient`` (default 15 % of the horizon).
+        settled: Start of "tracking": the leader error and the torque total
+            variation over ``t >= settled`` [s] (default 25 % of the horizon).
+        steady: Start of the steady state [s]: RMS of Z1, the steady leader and
+            observer errors (default the last half of the horizon).
+    """
+
+    transient: float | None = None
+    settled: float | None = None
+    steady: float | None = None
+
+    def resolve(self, horizon: float) -> dict[str, float]:
+        """Window starts [s] for a run of ``horizon`` [s], defaults filled in."""
+        return {
+            k: (getattr(self, k) if getattr(self, k) is not None else f * horizon)
+            for k, f in WINDOW_FRACTIONS.items()
+        }
+
+
+WINDOW_FRACTIONS = {"transient": 0.15, "settled": 0.25, "steady": 0.5}
+"""Default start of each metric window, as a fraction of the horizon."""
+
+
+def _parse_sim(t: Mapping[str, Any]) -> SimSpec:
+    _known(t, "sim.", field_names(SimSpec))
+    d = SimSpec()
+    horizon = _num(t.get("horizon", d.horizon), "sim.horizon", positive=True)
+    step = _num(t.get("step", d.step), "sim.step", positive=True)
+    if horizon / step > MAX_STEPS:
+        raise ScenarioError(
+            "sim.horizon",
+            f"{horizon} s at step {step} s is {horizon / step:.3g} steps, above the limit "
+            f"{MAX_STEPS:.0e}; shorten the horizon or enlarge the step",
+            horizon,
+        )
+    if abs(horizon / step - round(horizon / step)) > 1e-6:
+        raise ScenarioError("sim.horizon", f"must be a whole number of steps of {step} s", horizon)
+    if step > 0.05:
+        raise ScenarioError("sim.step", "must be at most 0.05 s for a stable RK4 closed loop", step)
+    dist = _num(t.get("disturbance", d.disturbance), "sim.disturbance", nonneg=True)
+    if dist >= 1:
+        raise ScenarioError("sim.disturbance", "must be below 1 (a fraction of the dynamics)", dist)
+    max_sat = t.get("max_saturation")
+    if max_sat is not None:
+        max_sat = _num(max_sat, "sim.max_saturation", positive=True)
+    on_fault = t.get("on_fault", "stop")
+    if on_fault not in ("stop", "continue"):
+        raise ScenarioError("sim.on_fault", "must be 'stop' or 'continue'", on_fault)
+    return SimSpec(
+        max_saturation=max_sat,
+        on_fault=on_fault,
+        horizon=horizon,
+        step=step,
+        record_every=(
+            _int(t["record_every"], "sim.record_every", maximum=max(1, round(horizon / step)))
+            if "record_every" in t
+            else max(1, round(0.01 / step))
+        ),
+        gravity=_num(t.get("gravity", d.gravity), "sim.gravity", nonneg=True),
+        disturbance=dist,
+    )
+
+
+def _parse_metrics(t: Mapping[str, Any], horizon: float) -> MetricsSpec:
+    _known(t, "metrics.", field_names(MetricsSpec))
+    values = {}
+    for key in WINDOW_FRACTIONS:
+        if t.get(key) is None:
+            continue
+        v = _num(t[key], f"metrics.{key}", nonneg=True)
+        if v >= horizon:
+            raise ScenarioError(
+                f"metrics.{key}",
+                f"the window would start at or after the horizon ({horizon} s); give a start "
+                "time [s] below it, or leave it out for the default",
+                t[key],
+            )
+        values[key] = v
+    return MetricsSpec(**values)
+
+
+def _sim_dict(sim: SimSpec) -> dict[str, Any]:
+    return dataclasses.asdict(sim)
+
+
+def _metrics_dict(metrics: MetricsSpec) -> dict[str, Any]:
+    return {k: v for k, v in dataclasses.asdict(metrics).items() if v is not None}
