@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from toolkit.control.graph import LEADER
+from toolkit.control.laws.base import fits_joints
 from toolkit.errors import ScenarioError
 from toolkit.scenario.controller import _gain_overrides, _law_named, _parse_nominal_fields
 from toolkit.scenario.limits import MAX_FOLLOWERS
@@ -252,7 +253,7 @@ def _read_gains(r: _Reading) -> tuple[tuple[str, tuple[tuple[str, Any], ...]], .
         law = _law_named(law_name, f"{where}.gains.{law_name}")
         kw = _gain_overrides(table, f"{where}.gains.{law_name}", law)
         for key, value in kw.items():
-            if isinstance(value, tuple) and len(value) != len(q0):
+            if not fits_joints(value, len(q0)):
                 raise ScenarioError(
                     f"{where}.gains.{law_name}.{key}",
                     f"give one {key} per joint of {name!r} ({len(q0)}), or one number",

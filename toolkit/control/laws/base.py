@@ -88,6 +88,13 @@ class GainInfo(NamedTuple):
     bounds: str
 
 
+def fits_joints(value: float | tuple[float, ...], p: int) -> bool:
+    """Whether a gain value fits a follower of ``p`` joints: a number, one entry (for
+    every joint), or one entry per joint. The one per-joint length rule, used by
+    :meth:`LawGains.matrix` and by the scenario for a follower's own gains."""
+    return not isinstance(value, tuple) or len(value) in (1, p)
+
+
 def _bounds(meta: dict) -> str:
     low = f"{'>' if meta['strict'] else '>='} {meta['minimum']:g}"
     return low if meta["maximum"] is None else f"{low}, <= {meta['maximum']:g}"
@@ -168,7 +175,7 @@ class LawGains:
         out = np.empty((len(dataclasses.fields(self)), p))
         for k, f in enumerate(dataclasses.fields(self)):
             value = getattr(self, f.name)
-            if isinstance(value, tuple) and len(value) not in (1, p):
+            if not fits_joints(value, p):
                 raise GainError(
                     self._label(), f.name, value, f"has {len(value)} entries for {p} joints"
                 )
