@@ -64,9 +64,8 @@ class LeaderSpec:
         return Exosystem(np.array(self.S), np.array(self.v0))
 
 
-def _parse_posture(
-    t: Any, followers: tuple[FollowerSpec, ...]
-) -> tuple[LeaderSpec, tuple[FollowerSpec, ...]]:
+def _posture_spec(t: Any, followers: tuple[FollowerSpec, ...]) -> PostureSpec:
+    """The ``[leader.posture]`` table, checked (keys, values, frequency count, nominal)."""
     if not isinstance(t, Mapping):
         raise ScenarioError("leader.posture", "must be a table", t)
     _known(t, "leader.posture.", field_names(PostureSpec))
@@ -92,20 +91,33 @@ def _parse_posture(
             f"state has 2 per frequency + 1, at most {MAX_LEADER_STATE})",
             freqs,
         )
-    nominal = None
-    if "nominal" in t:
-        raw = t["nominal"]
-        if not isinstance(raw, list) or len(raw) != len(followers):
-            raise ScenarioError(
-                "leader.posture.nominal", f"give one list per follower ({len(followers)})", raw
-            )
-        nominal = tuple(
-            _vec(r, f"leader.posture.nominal[{i}]", len(f.q0))
-            for i, (r, f) in enumerate(zip(raw, followers, strict=True))
-        )
-    spec = PostureSpec(
+    nominal = _posture_nominal(t, followers)
+    return PostureSpec(
         values["amplitude"], values["omega"], values.get("phase", 0.0), margin, nominal
     )
+
+
+def _posture_nominal(
+    t: Mapping[str, Any], followers: tuple[FollowerSpec, ...]
+) -> tuple[tuple[float, ...], ...] | None:
+    if "nominal" not in t:
+        return None
+    raw = t["nominal"]
+    if not isinstance(raw, list) or len(raw) != len(followers):
+        raise ScenarioError(
+            "leader.posture.nominal", f"give one list per follower ({len(followers)})", raw
+        )
+    return tuple(
+        _vec(r, f"leader.posture.nominal[{i}]", len(f.q0))
+        for i, (r, f) in enumerate(zip(raw, followers, strict=True))
+    )
+
+
+def _parse_posture(
+    t: Any, followers: tuple[FollowerSpec, ...]
+) -> tuple[LeaderSpec, tuple[FollowerSpec, ...]]:
+    spec = _posture_spec(t, followers)
+    nominal = spec.nominal
     try:
         exo, F_list = posture_leader(
             [f.q0 for f in followers] if nominal is None else nominal,
