@@ -409,3 +409,102 @@ def test_per_follower_per_joint_curves(paper_data):
     d = mutate(paper_data, "constraint/ka/rate", [[0.8, 0.7], 0.5, 0.35, 0.25])
     loop = build(parse_scenario(d))
     np.testing.assert_allclose(loop.envelope.ka.rate, [0.8, 0.7, 0.5, 0.5, 0.35, 0.35, 0.25, 0.25])
+
+
+# ----------------------------------------------------------------------- the follower schema
+
+
+def _every_field(paper_data) -> dict:
+    """The paper with follower 0 setting every optional follower field."""
+    d = copy.deepcopy(paper_data)
+    d["followers"][0].update(
+        {
+            "qd0": [0.1, -0.2],
+            "F": [[0, 1, 0], [0, 0, 1]],
+            "base": [[1, 0, 0, 2], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]],
+            "joints": ["joint1", "joint2"],
+            "lock": {},
+            "package_dirs": ["meshes"],
+            "effort": [30.0, 20.0],
+            "velocity": 5.0,
+            "lower": -3.0,
+            "upper": 3.0,
+            "armature": [0.01, 0.0],
+            "gains": {"algorithm1": {"K2": [25.0, 15.0], "k1": 12.0}},
+            "nominal": {"mass_scale": 1.1},
+        }
+    )
+    return d
+
+
+def test_follower_fields_are_the_spec_fields():
+    import dataclasses
+
+    from toolkit.scenario import FOLLOWER_FIELDS, FOLLOWER_KEYS, FOLLOWER_KINDS, FollowerSpec
+
+    assert [f.name for f in FOLLOWER_FIELDS] == [f.name for f in dataclasses.fields(FollowerSpec)]
+    # the TOML keys: every attribute but source and kind, which are one of the three kinds
+    attrs = {f.name for f in dataclasses.fields(FollowerSpec)} - {"source", "kind"}
+    assert attrs | set(FOLLOWER_KINDS) == FOLLOWER_KEYS
+
+
+def test_every_follower_field_round_trips(paper_data):
+    s = parse_scenario(_every_field(paper_data))
+    f = s.followers[0]
+    assert f.qd0 == (0.1, -0.2) and f.base[0][3] == 2.0 and f.joints == ("joint1", "joint2")
+    assert f.effort == (30.0, 20.0) and f.velocity == 5.0 and f.armature == (0.01, 0.0)
+    assert f.gain_overrides("algorithm1") == {"K2": (25.0, 15.0), "k1": 12.0}
+    assert dict(f.nominal) == {"mass_scale": 1.1}
+    written = s.to_dict()["followers"][0]
+    assert set(written) == {
+        "name", "robot", "q0", "qd0", "F", "base", "joints", "package_dirs",
+        "effort", "velocity", "lower", "upper", "armature", "gains", "nominal",
+    }  # fmt: skip
+    assert written["gains"] == {"algorithm1": {"K2": [25.0, 15.0], "k1": 12.0}}
+    assert parse_scenario(s.to_dict()) == s
+    # the unset fields of the others are left out of their plain form
+    assert set(s.to_dict()["followers"][1]) == {"name", "robot", "q0", "qd0"}
+
+
+def test_robot_options_come_from_the_table(paper_data):
+    d = _every_field(paper_data)
+    d["followers"][0]["joints"] = ["joint1"]
+    d["followers"][0]["q0"] = [0.5]
+    d["followers"][0]["qd0"] = [0.0]
+    d["followers"][0]["F"] = [[0, 1, 0]]
+    d["followers"][0]["lock"] = {"joint2": 0.25}
+    d["followers"][0]["effort"] = 30.0
+    d["followers"][0]["armature"] = 0.01
+    d["followers"][0]["gains"] = {}
+    f = parse_scenario(d).followers[0]
+    assert f.robot_options() == {
+        "joints": ("joint1",),
+        "lock": {"joint2": 0.25},
+        "package_dirs": ("meshes",),
+        "effort": 30.0,
+        "velocity": 5.0,
+        "lower": -3.0,
+        "upper": 3.0,
+        "armature": 0.01,
+    }
+
+
+def test_unknown_follower_key_lists_the_table_keys(paper_data):
+    from toolkit.scenario import FOLLOWER_KEYS
+
+    d = copy.deepcopy(paper_data)
+    d["followers"][2]["stiffness"] = 3.0
+    with pytest.raises(ScenarioError, match=r"followers\[2\]\.stiffness") as info:
+        parse_scenario(d)
+    assert str(sorted(FOLLOWER_KEYS)) in str(info.value)
+
+
+def test_follower_gain_lengths_follow_the_law_rule(paper_data):
+    """A follower's own per-joint gain fits as the law's matrix takes it: one entry
+    (for every joint) or one per joint; another length is refused at parse time."""
+    d = copy.deepcopy(paper_data)
+    d["followers"][1]["gains"] = {"algorithm1": {"K2": [25.0]}}
+    assert parse_scenario(d).followers[1].gain_overrides("algorithm1") == {"K2": (25.0,)}
+    d["followers"][1]["gains"] = {"algorithm1": {"K2": [25.0, 15.0, 5.0]}}
+    with pytest.raises(ScenarioError, match=r"followers\[1\]\.gains\.algorithm1\.K2.*per joint"):
+        parse_scenario(d)
