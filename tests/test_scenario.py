@@ -508,3 +508,28 @@ def test_follower_gain_lengths_follow_the_law_rule(paper_data):
     d["followers"][1]["gains"] = {"algorithm1": {"K2": [25.0, 15.0, 5.0]}}
     with pytest.raises(ScenarioError, match=r"followers\[1\]\.gains\.algorithm1\.K2.*per joint"):
         parse_scenario(d)
+
+
+def test_docs_name_every_section_field():
+    """docs/scenarios.md names, in its table row of each section, every key the schema takes."""
+    import dataclasses
+    from pathlib import Path
+
+    from toolkit.scenario import FOLLOWER_KEYS, MetricsSpec, SimSpec
+
+    text = (Path(__file__).parent.parent / "docs" / "scenarios.md").read_text("utf-8")
+    rows = {
+        line.split("|")[1].strip(): line.split("|")[2]
+        for line in text.splitlines()
+        if line.startswith("| `[")
+    }
+    sections = {
+        "`[[followers]]`": FOLLOWER_KEYS - {"gains"},  # written gains.<law>
+        "`[sim]`": {f.name for f in dataclasses.fields(SimSpec)},
+        "`[metrics]`": {f.name for f in dataclasses.fields(MetricsSpec)},
+        "`[observer]`": {"compensate", "eta0"},
+    }
+    for section, keys in sections.items():
+        missing = sorted(k for k in keys if f"`{k}`" not in rows[section])
+        assert not missing, f"{section}: docs/scenarios.md does not name {missing}"
+    assert "`gains.<law>`" in rows["`[[followers]]`"]
