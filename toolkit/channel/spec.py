@@ -108,7 +108,7 @@ class ChannelSpec:
 
 
 def _readers():
-    from toolkit import scenario as sc  # lazy: scenario imports this module
+    from toolkit.scenario import values as sc  # lazy: scenario imports this module
 
     return sc._num, sc._int, sc._known, sc._vec
 

@@ -54,13 +54,6 @@ from toolkit.scenario.model import Scenario
 from toolkit.scenario.observer import ObserverSpec
 from toolkit.scenario.sim import WINDOW_FRACTIONS, MetricsSpec, SimSpec
 
-# the value readers the channel and sensor sections use (``sc._num`` ...)
-from toolkit.scenario.values import _int as _int
-from toolkit.scenario.values import _known as _known
-from toolkit.scenario.values import _nested as _nested
-from toolkit.scenario.values import _num as _num
-from toolkit.scenario.values import _vec as _vec
-
 __all__ = [
     "CONSTRAINT_KEYS",
     "FOLLOWER_FIELDS",

@@ -116,7 +116,7 @@ def _law_named(name: Any, where: str) -> Law:
 
 
 def _parse_controller(t: Mapping[str, Any]) -> ControllerSpec:
-    _known(t, "controller.", {"law", "laws", "gains", "network", "nominal", "rate", "sensor"})
+    _known(t, "controller.", field_names(ControllerSpec))
     if "law" in t:
         _law_named(t["law"], "controller.law")
     laws = t.get("laws", [t.get("law", "algorithm1")])

@@ -149,7 +149,7 @@ def _parse_leader(
                 "leader.posture", f"give either [leader.posture] or S, v0, F, not both ({others})"
             )
         return _parse_posture(t["posture"], followers)
-    _known(t, "leader.", {"S", "v0", "F", "posture"})
+    _known(t, "leader.", field_names(LeaderSpec))
     for key in ("S", "v0", "F"):
         if key not in t:
             raise ScenarioError(f"leader.{key}", "missing", None)

@@ -79,7 +79,7 @@ def _plain(v: Any) -> Any:
 
 def parse_sensor(t: Any, where: str = "controller.sensor") -> SensorSpec:
     """``[controller.sensor]`` -> :class:`SensorSpec` (every value finite and >= 0)."""
-    from toolkit import scenario as sc  # lazy: scenario imports this module
+    from toolkit.scenario import values as sc  # lazy: scenario imports this module
 
     if not isinstance(t, Mapping):
         raise ScenarioError(where, "must be a table", t)
@@ -93,7 +93,7 @@ def parse_sensor(t: Any, where: str = "controller.sensor") -> SensorSpec:
 
 def parse_rate(value: Any, step: float, where: str = "controller.rate") -> int:
     """``controller.rate`` [Hz] -> steps per sample (at most ``1 / step``, a whole number)."""
-    from toolkit import scenario as sc
+    from toolkit.scenario import values as sc
 
     rate = sc._num(value, where, positive=True)
     if rate > (1.0 / step) * (1 + 1e-9):
