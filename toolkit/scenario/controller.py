@@ -127,7 +127,16 @@ def _parse_controller(t: Mapping[str, Any]) -> ControllerSpec:
         if law in laws[:i]:
             raise ScenarioError(f"controller.laws[{i}]", "each law may be listed once", law)
     law = t.get("law", laws[0])
-    raw_gains = t.get("gains", {})
+    gains = _parse_gains(t.get("gains", {}))
+    network = _parse_network(t.get("network", {}))
+    nominal = NominalSpec(**_parse_nominal_fields(t.get("nominal", {}), "controller.nominal"))
+    rate = _num(t["rate"], "controller.rate", positive=True) if "rate" in t else None
+    sensor = parse_sensor(t["sensor"]) if "sensor" in t else SensorSpec()
+    return ControllerSpec(law, tuple(laws), gains, network, nominal, rate, sensor)
+
+
+def _parse_gains(raw_gains: Any) -> dict[str, LawGains]:
+    """``[controller.gains.<law>]``: each law's gains, defaults filled in."""
     if not isinstance(raw_gains, Mapping):
         raise ScenarioError("controller.gains", "must be a table of tables, one per law", raw_gains)
     gains: dict[str, LawGains] = {}
@@ -135,7 +144,11 @@ def _parse_controller(t: Mapping[str, Any]) -> ControllerSpec:
         where = f"controller.gains.{name}"
         spec = _law_named(name, where)
         gains[name] = spec.make_gains(**_gain_overrides(table, where, spec))
-    n = t.get("network", {})
+    return gains
+
+
+def _parse_network(n: Any) -> NetworkSpec:
+    """``[controller.network]``: the RBF network options."""
     if not isinstance(n, Mapping):
         raise ScenarioError("controller.network", "must be a table", n)
     _known(n, "controller.network.", field_names(NetworkSpec))
@@ -149,10 +162,7 @@ def _parse_controller(t: Mapping[str, Any]) -> ControllerSpec:
     )
     if network.nodes > 10_000:
         raise ScenarioError("controller.network.nodes", "at most 10000 nodes", network.nodes)
-    nominal = NominalSpec(**_parse_nominal_fields(t.get("nominal", {}), "controller.nominal"))
-    rate = _num(t["rate"], "controller.rate", positive=True) if "rate" in t else None
-    sensor = parse_sensor(t["sensor"]) if "sensor" in t else SensorSpec()
-    return ControllerSpec(law, tuple(laws), gains, network, nominal, rate, sensor)
+    return network
 
 
 def _parse_nominal_fields(t: Any, where: str) -> dict[str, Any]:
