@@ -2,7 +2,7 @@
 
 Inputs are checked against it before anything is allocated for them: a scenario
 whose record, delay buffers and observer blocks would not fit
-(:func:`toolkit.scenario.estimate_memory`), a results file whose members would
+(:func:`toolkit.sim.budget.estimate_memory`), a results file whose members would
 inflate beyond it (:meth:`toolkit.sim.record.Record.load`).
 
 The budget is the environment variable ``ELTEAM_MEMORY_BUDGET`` when it is set

@@ -3,7 +3,7 @@
 A scenario describes one experiment: the followers and their initial states,
 the communication graph with per-edge delays, the leader exosystem, the output
 constraints, the controller laws and gains, the observer options, and the time
-grid. :func:`load_scenario` with no argument returns the embedded paper
+grid. :func:`~toolkit.scenario.load.load_scenario` with no argument returns the embedded paper
 scenario (``toolkit/scenarios/paper.toml``).
 
 Numbers may be written as TOML numbers or as short arithmetic strings over
@@ -13,7 +13,7 @@ One module per concern, each section owning its spec, its parser and its
 plain-data form:
 
 - :mod:`~toolkit.scenario.load`: files, size cap, TOML, and the whole-scenario checks;
-- :mod:`~toolkit.scenario.model`: :class:`Scenario` and :meth:`Scenario.to_dict`;
+- :mod:`~toolkit.scenario.model`: :class:`~toolkit.scenario.model.Scenario` and its ``to_dict``;
 - :mod:`~toolkit.scenario.followers`: ``[[followers]]``, from one field table;
 - :mod:`~toolkit.scenario.graph`: ``[graph]`` edges, channels and schedule;
 - :mod:`~toolkit.scenario.leader`: ``[leader]`` and ``[leader.posture]``;

@@ -2,7 +2,7 @@
 
 The follower schema is one table, :data:`FOLLOWER_FIELDS`: one :class:`Field` per
 :class:`FollowerSpec` attribute, in the dataclass's own order, saying which TOML
-keys it reads, how it is parsed, how :meth:`~toolkit.scenario.Scenario.to_dict`
+keys it reads, how it is parsed, how :meth:`~toolkit.scenario.model.Scenario.to_dict`
 writes it back, and whether it is a keyword of
 :func:`toolkit.plant.sources.resolve_robot`. Parsing, the unknown-key check,
 ``to_dict`` and :meth:`FollowerSpec.robot_options` are all driven by it.
@@ -113,10 +113,11 @@ class Field:
 
     Attributes:
         name: The :class:`FollowerSpec` attribute.
-        read: Parses it from a :class:`_Reading` (the table, its place, fields read so far).
+        read: Parses it from the table being read (the table, its place, the fields
+            read so far, each read once: ``reading[name]``).
         keys: The TOML keys it reads (default: ``(name,)``).
         write: Its plain-data form in ``to_dict`` (``None``: written as the key ``name``
-            of :func:`~toolkit.scenario.values._plain`), a ``{key: value}`` mapping;
+            of ``values._plain``), a ``{key: value}`` mapping;
             unset values (``None``, empty) are left out.
         option: Its conversion into a ``resolve_robot`` keyword, or ``None`` if it is none.
     """
@@ -298,7 +299,7 @@ FOLLOWER_FIELDS: tuple[Field, ...] = (
         "nominal", _read_nominal, write=lambda f: {"nominal": dict(f.nominal)} if f.nominal else {}
     ),
 )
-"""The follower schema: one field per :class:`FollowerSpec` attribute, in its order."""
+"""The follower schema, one field per :class:`FollowerSpec` attribute in its order."""
 
 _FIELD = {f.name: f for f in FOLLOWER_FIELDS}
 FOLLOWER_KEYS = frozenset(k for f in FOLLOWER_FIELDS for k in f.toml_keys)

@@ -1,5 +1,5 @@
 """The :class:`Scenario`: one validated experiment, built from its sections, and its
-plain-data form (:meth:`Scenario.to_dict`, which :func:`~toolkit.scenario.parse_scenario`
+plain-data form (:meth:`Scenario.to_dict`, which :func:`~toolkit.scenario.load.parse_scenario`
 reads back)."""
 
 from __future__ import annotations
@@ -23,7 +23,8 @@ from toolkit.scenario.sim import MetricsSpec, SimSpec, _metrics_dict, _sim_dict
 
 @dataclass(frozen=True)
 class Scenario:
-    """A validated experiment. Build with :func:`load_scenario` or :func:`parse_scenario`.
+    """A validated experiment. Build with :func:`~toolkit.scenario.load.load_scenario` or
+    :func:`~toolkit.scenario.load.parse_scenario`.
 
     Attributes:
         name: Short name, used for output files.
@@ -98,7 +99,8 @@ class Scenario:
         return out
 
     def to_dict(self) -> dict[str, Any]:
-        """Normalised plain-data form; :func:`parse_scenario` reads it back."""
+        """Normalised plain-data form; :func:`~toolkit.scenario.load.parse_scenario` reads
+        it back."""
         return {
             "name": self.name,
             "followers": [_follower_dict(f, self.leader.posture is None) for f in self.followers],

@@ -1,7 +1,7 @@
 """The paper's figures of merit, computed from a record alone, over explicit windows.
 
 Each metric is taken over a time window that starts at one of three times
-(:class:`~toolkit.scenario.MetricsSpec`, the ``[metrics]`` table of a scenario):
+(:class:`~toolkit.scenario.sim.MetricsSpec`, the ``[metrics]`` table of a scenario):
 
 * ``transient`` (default 15 % of the horizon): the largest errors and torques after
   the transient, ``max |Z1|``, ``max |Z2|``, ``max |tau|``;

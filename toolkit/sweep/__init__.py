@@ -25,7 +25,7 @@ A sweep spec (TOML) names a base scenario and how to vary it::
     [topologies]              # named edge sets, written like graph.edges
     chain = [["leader", "f1"], ["f1", "f2"], ["f2", "f3"], ["f3", "f4"]]
 
-Paths are dotted paths into :meth:`~toolkit.scenario.Scenario.to_dict`: table
+Paths are dotted paths into :meth:`~toolkit.scenario.model.Scenario.to_dict`: table
 keys, list indices, ``*`` (every element or key), or a follower name in the
 ``followers`` list (``"followers.f3.q0"``). Special paths:
 

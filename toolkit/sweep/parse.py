@@ -132,7 +132,7 @@ def _parse_name(name: Any) -> str:
 
 
 def _load_base(base_ref: Any, base_dir: str) -> Any:
-    """The base :class:`~toolkit.scenario.Scenario`: ``"paper"`` or a TOML path."""
+    """The base :class:`~toolkit.scenario.model.Scenario`: ``"paper"`` or a TOML path."""
     if not isinstance(base_ref, str) or not base_ref:
         raise ScenarioError("base", "must be 'paper' or a scenario TOML path", base_ref)
     if base_ref == "paper":

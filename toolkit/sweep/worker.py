@@ -121,7 +121,7 @@ _URDF_CACHE: dict[str, str] = {}
 
 
 def _materialize(data: dict[str, Any], base_dir: str) -> Any:
-    """The :class:`~toolkit.scenario.Scenario` of a task, with mass scales applied."""
+    """The :class:`~toolkit.scenario.model.Scenario` of a task, with mass scales applied."""
     data = copy.deepcopy(data)
     scales = [f.pop("mass_scale", 1.0) for f in data["followers"]]
     scenario = parse_scenario(data, base_dir=base_dir)
