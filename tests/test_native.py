@@ -20,11 +20,12 @@ from conftest import shortened
 
 import toolkit.plant.native.library as library
 from toolkit.bench import arm_team, ur5_team
+from toolkit.control.graph import Edge
 from toolkit.control.laws import BUILTIN_LAWS
 from toolkit.plant import TeamPlant, resolve_robot
 from toolkit.plant.native import NATIVE, PYTHON_ABA, NativePathError, dynamics_path
 from toolkit.plant.native.build import NativeBuildError, cache_dir, library_path
-from toolkit.scenario import Edge, FollowerSpec
+from toolkit.scenario import FollowerSpec
 from toolkit.sim.loop import simulate
 
 SIGNALS = ("q", "qd", "tau", "tau_cmd", "Z1", "Z2", "r", "eta", "v", "W_norm", "ka", "kb")
