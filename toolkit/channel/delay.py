@@ -92,11 +92,14 @@ class SineDelay:
 
     def to_dict(self) -> dict:
         """Plain form, as written in a scenario."""
-        out = {"kind": "sine", "mean": self.mean, "amplitude": self.amplitude}
-        out.update(period=self.period, phase=self.phase)
-        if self.nominal_value is not None:
-            out["nominal"] = self.nominal_value
-        return out
+        return _plain(
+            "sine",
+            self.nominal_value,
+            mean=self.mean,
+            amplitude=self.amplitude,
+            period=self.period,
+            phase=self.phase,
+        )
 
 
 @dataclass(frozen=True)
@@ -133,10 +136,7 @@ class TableDelay:
 
     def to_dict(self) -> dict:
         """Plain form, as written in a scenario."""
-        out = {"kind": "table", "times": list(self.times), "delays": list(self.delays)}
-        if self.nominal_value is not None:
-            out["nominal"] = self.nominal_value
-        return out
+        return _plain("table", self.nominal_value, times=list(self.times), delays=list(self.delays))
 
 
 @dataclass(frozen=True)
@@ -165,10 +165,7 @@ class UniformDelay:
 
     def to_dict(self) -> dict:
         """Plain form, as written in a scenario."""
-        out = {"kind": "uniform", "low": self.low, "high": self.high}
-        if self.nominal_value is not None:
-            out["nominal"] = self.nominal_value
-        return out
+        return _plain("uniform", self.nominal_value, low=self.low, high=self.high)
 
 
 @dataclass(frozen=True)
@@ -204,12 +201,18 @@ class NormalDelay:
 
     def to_dict(self) -> dict:
         """Plain form, as written in a scenario."""
-        out = {"kind": "normal", "mean": self.mean, "std": self.std}
-        out.update(low=self.low, high=self.high)
-        if self.nominal_value is not None:
-            out["nominal"] = self.nominal_value
-        return out
+        return _plain(
+            "normal", self.nominal_value, mean=self.mean, std=self.std, low=self.low, high=self.high
+        )
 
 
 DelayModel = ConstantDelay | SineDelay | TableDelay | UniformDelay | NormalDelay
 """Any delay model."""
+
+
+def _plain(kind: str, nominal: float | None, **fields) -> dict:
+    """A delay model's plain form: ``kind``, its fields in order, and ``nominal`` if set."""
+    out = {"kind": kind, **fields}
+    if nominal is not None:
+        out["nominal"] = nominal
+    return out

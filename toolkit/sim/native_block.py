@@ -343,20 +343,7 @@ class NativeLoop:
 
     def start(self, rec: np.ndarray) -> tuple[int, int, int]:
         """Only the first stage of step 0 (call :meth:`observe` first)."""
-        k0, _ = self._block
-        return run_steps(
-            -1,
-            0,
-            k0,
-            self.work,
-            self.iparams,
-            self._obs(),
-            self.ref,
-            self.dyn,
-            self.every,
-            rec,
-            self.scratch,
-        )
+        return self.run(-1, 0, rec)
 
     def finish_block(self) -> None:
         """Advance the observer state past the block (as the Python path's stream does)."""
