@@ -1,31 +1,21 @@
-"""Tests of toolkit.scenario: the paper scenario, round trip, and refusals naming the field."""
+"""Tests of toolkit.scenario across its sections: the paper scenario, refusals naming the
+field, the checks of build, and the docs' schema table. Tests of one section's module are
+in tests/test_scenario_<module>.py."""
 
 from __future__ import annotations
 
 import copy
 import math
-import tomllib
-from importlib import resources
 
 import numpy as np
 import pytest
+from conftest import mutate
 
 from toolkit.control.graph import Edge
 from toolkit.errors import ConstraintError, ScenarioError, ToolkitError
-from toolkit.scenario import MAX_STEPS, load_scenario, parse_scenario
+from toolkit.scenario import parse_scenario
 
 PI = math.pi
-
-
-@pytest.fixture(scope="module")
-def paper_data() -> dict:
-    text = resources.files("toolkit.scenarios").joinpath("paper.toml").read_text("utf-8")
-    return tomllib.loads(text)
-
-
-@pytest.fixture(scope="module")
-def scenario():
-    return load_scenario()
 
 
 # ----------------------------------------------------------------------- the paper scenario
@@ -78,90 +68,7 @@ def test_paper_values(scenario):
     assert s.observer.eta0 == ((0.0, 0.0, 0.0),) * 4
 
 
-def test_round_trip(scenario):
-    assert parse_scenario(scenario.to_dict()) == scenario
-    again = parse_scenario(copy.deepcopy(scenario.to_dict()))
-    assert again.to_dict() == scenario.to_dict()
-
-
-def test_round_trip_of_variants(scenario):
-    s = scenario.with_run(law="sign", compensate=True)
-    assert parse_scenario(s.to_dict()) == s
-    assert s.controller.law == "sign" and s.observer.compensate
-
-
-def test_round_trip_with_per_follower_options(paper_data):
-    d = copy.deepcopy(paper_data)
-    d["followers"][0]["F"] = [[0, 1, 0], [0, 0, 1]]
-    d["followers"][1]["base"] = [[1, 0, 0, 2], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]]
-    d["controller"]["gains"]["algorithm1"]["K2"] = [20, 30]
-    d["observer"]["eta0"] = [0, 1, 1]
-    s = parse_scenario(d)
-    assert s.followers[1].base[0][3] == 2.0
-    assert s.controller.gains["algorithm1"].K2 == (20.0, 30.0)
-    assert parse_scenario(s.to_dict()) == s
-
-
-def test_with_run_refuses_unknown_law(scenario):
-    with pytest.raises(ScenarioError) as info:
-        scenario.with_run(law="pid")
-    assert info.value.field == "controller.law"
-
-
-# ----------------------------------------------------------------------- number strings
-
-
-@pytest.mark.parametrize(
-    ("text", "value"),
-    [("pi/5", PI / 5), ("-2*pi/3", -2 * PI / 3), ("0.1*pi", 0.1 * PI), ("2**3", 8.0), ("+1", 1.0)],
-)
-def test_number_strings(paper_data, text, value):
-    d = copy.deepcopy(paper_data)
-    d["followers"][0]["q0"] = [text, 0]
-    assert parse_scenario(d).followers[0].q0[0] == pytest.approx(value, rel=1e-15)
-
-
-@pytest.mark.parametrize(
-    "text",
-    [
-        "__import__('os')",
-        "__import__('os').system('true')",
-        "open('/etc/passwd')",
-        "pi.__class__",
-        "(lambda: 1)()",
-        "[1][0]",
-        "9**9**9",
-        "1e308*10",
-        "1/0",
-        "x",
-        "True",
-        "1j",
-        "'a'",
-        "pi" * 60,
-    ],
-)
-def test_malicious_or_bad_strings_refused(paper_data, text):
-    d = copy.deepcopy(paper_data)
-    d["followers"][0]["q0"] = [text, 0]
-    with pytest.raises(ScenarioError) as info:
-        parse_scenario(d)
-    assert info.value.field == "followers[0].q0[0]"
-
-
 # ----------------------------------------------------------------------- refusals
-
-
-def mutate(data: dict, path: str, value=None, delete: bool = False) -> dict:
-    d = copy.deepcopy(data)
-    keys = [int(k) if k.isdigit() else k for k in path.split("/")]
-    node = d
-    for k in keys[:-1]:
-        node = node[k]
-    if delete:
-        del node[keys[-1]]
-    else:
-        node[keys[-1]] = value
-    return d
 
 
 BAD = [
@@ -274,16 +181,6 @@ def test_unreachable_follower_is_a_graph_error(paper_data):
     assert "f4" in str(info.value)
 
 
-def test_unknown_law_without_laws_list_names_law(paper_data):
-    d = mutate(paper_data, "controller/laws", delete=True)
-    d["controller"]["law"] = "pid"
-    with pytest.raises(ScenarioError) as info:
-        parse_scenario(d)
-    assert info.value.field == "controller.law"
-    d["controller"]["law"] = "sign"
-    assert parse_scenario(d).controller.laws == ("sign",)
-
-
 @pytest.mark.parametrize(
     "path",
     [
@@ -315,33 +212,11 @@ def test_optional_sections_default(paper_data):
     assert s.observer.eta0 == ((0.0,) * 3,) * 4
 
 
-def test_step_limit_constant(paper_data):
-    d = mutate(paper_data, "sim/horizon", MAX_STEPS * 1e-3 * 1.01)
-    with pytest.raises(ScenarioError, match="steps"):
-        parse_scenario(d)
-
-
 def test_delay_just_one_step_accepted(paper_data):
     d = mutate(paper_data, "graph/delay", 0.001)
     assert all(e.delay == 0.001 for e in parse_scenario(d).edges)
     d = mutate(paper_data, "graph/delay", 0.0)
     assert all(e.delay == 0.0 for e in parse_scenario(d).edges)
-
-
-def test_load_scenario_files(tmp_path, paper_data):
-    with pytest.raises(ScenarioError):
-        load_scenario(tmp_path / "missing.toml")
-    bad = tmp_path / "bad.toml"
-    bad.write_text("name = [unclosed", "utf-8")
-    with pytest.raises(ScenarioError, match="TOML"):
-        load_scenario(bad)
-    good = tmp_path / "paper.toml"
-    good.write_text(
-        resources.files("toolkit.scenarios").joinpath("paper.toml").read_text("utf-8"), "utf-8"
-    )
-    s = load_scenario(good)
-    assert s == load_scenario()
-    assert s.base_dir == str(tmp_path.resolve())
 
 
 # ----------------------------------------------------------------------- build
@@ -411,103 +286,7 @@ def test_per_follower_per_joint_curves(paper_data):
     np.testing.assert_allclose(loop.envelope.ka.rate, [0.8, 0.7, 0.5, 0.5, 0.35, 0.35, 0.25, 0.25])
 
 
-# ----------------------------------------------------------------------- the follower schema
-
-
-def _every_field(paper_data) -> dict:
-    """The paper with follower 0 setting every optional follower field."""
-    d = copy.deepcopy(paper_data)
-    d["followers"][0].update(
-        {
-            "qd0": [0.1, -0.2],
-            "F": [[0, 1, 0], [0, 0, 1]],
-            "base": [[1, 0, 0, 2], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]],
-            "joints": ["joint1", "joint2"],
-            "lock": {},
-            "package_dirs": ["meshes"],
-            "effort": [30.0, 20.0],
-            "velocity": 5.0,
-            "lower": -3.0,
-            "upper": 3.0,
-            "armature": [0.01, 0.0],
-            "gains": {"algorithm1": {"K2": [25.0, 15.0], "k1": 12.0}},
-            "nominal": {"mass_scale": 1.1},
-        }
-    )
-    return d
-
-
-def test_follower_fields_are_the_spec_fields():
-    import dataclasses
-
-    from toolkit.scenario import FOLLOWER_FIELDS, FOLLOWER_KEYS, FOLLOWER_KINDS, FollowerSpec
-
-    assert [f.name for f in FOLLOWER_FIELDS] == [f.name for f in dataclasses.fields(FollowerSpec)]
-    # the TOML keys: every attribute but source and kind, which are one of the three kinds
-    attrs = {f.name for f in dataclasses.fields(FollowerSpec)} - {"source", "kind"}
-    assert attrs | set(FOLLOWER_KINDS) == FOLLOWER_KEYS
-
-
-def test_every_follower_field_round_trips(paper_data):
-    s = parse_scenario(_every_field(paper_data))
-    f = s.followers[0]
-    assert f.qd0 == (0.1, -0.2) and f.base[0][3] == 2.0 and f.joints == ("joint1", "joint2")
-    assert f.effort == (30.0, 20.0) and f.velocity == 5.0 and f.armature == (0.01, 0.0)
-    assert f.gain_overrides("algorithm1") == {"K2": (25.0, 15.0), "k1": 12.0}
-    assert dict(f.nominal) == {"mass_scale": 1.1}
-    written = s.to_dict()["followers"][0]
-    assert set(written) == {
-        "name", "robot", "q0", "qd0", "F", "base", "joints", "package_dirs",
-        "effort", "velocity", "lower", "upper", "armature", "gains", "nominal",
-    }  # fmt: skip
-    assert written["gains"] == {"algorithm1": {"K2": [25.0, 15.0], "k1": 12.0}}
-    assert parse_scenario(s.to_dict()) == s
-    # the unset fields of the others are left out of their plain form
-    assert set(s.to_dict()["followers"][1]) == {"name", "robot", "q0", "qd0"}
-
-
-def test_robot_options_come_from_the_table(paper_data):
-    d = _every_field(paper_data)
-    d["followers"][0]["joints"] = ["joint1"]
-    d["followers"][0]["q0"] = [0.5]
-    d["followers"][0]["qd0"] = [0.0]
-    d["followers"][0]["F"] = [[0, 1, 0]]
-    d["followers"][0]["lock"] = {"joint2": 0.25}
-    d["followers"][0]["effort"] = 30.0
-    d["followers"][0]["armature"] = 0.01
-    d["followers"][0]["gains"] = {}
-    f = parse_scenario(d).followers[0]
-    assert f.robot_options() == {
-        "joints": ("joint1",),
-        "lock": {"joint2": 0.25},
-        "package_dirs": ("meshes",),
-        "effort": 30.0,
-        "velocity": 5.0,
-        "lower": -3.0,
-        "upper": 3.0,
-        "armature": 0.01,
-    }
-
-
-def test_unknown_follower_key_lists_the_table_keys(paper_data):
-    from toolkit.scenario import FOLLOWER_KEYS
-
-    d = copy.deepcopy(paper_data)
-    d["followers"][2]["stiffness"] = 3.0
-    with pytest.raises(ScenarioError, match=r"followers\[2\]\.stiffness") as info:
-        parse_scenario(d)
-    assert str(sorted(FOLLOWER_KEYS)) in str(info.value)
-
-
-def test_follower_gain_lengths_follow_the_law_rule(paper_data):
-    """A follower's own per-joint gain fits as the law's matrix takes it: one entry
-    (for every joint) or one per joint; another length is refused at parse time."""
-    d = copy.deepcopy(paper_data)
-    d["followers"][1]["gains"] = {"algorithm1": {"K2": [25.0]}}
-    assert parse_scenario(d).followers[1].gain_overrides("algorithm1") == {"K2": (25.0,)}
-    d["followers"][1]["gains"] = {"algorithm1": {"K2": [25.0, 15.0, 5.0]}}
-    with pytest.raises(ScenarioError, match=r"followers\[1\]\.gains\.algorithm1\.K2.*per joint"):
-        parse_scenario(d)
+# ----------------------------------------------------------------------- the docs
 
 
 def test_docs_name_every_section_field():
