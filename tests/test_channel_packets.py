@@ -1,21 +1,16 @@
-"""Timestamped packets (toolkit.channel): models, receivers, age compensation, fields."""
+"""Timestamped packets (toolkit.channel.packets): per-edge stores, age compensation,
+determinism and the scenario's channel fields. The delay and loss models, the receiver
+store, the streams and the parsing have their own tests/test_channel_<module>.py."""
 
 from __future__ import annotations
 
 import copy
-import tomllib
-from importlib import resources
 
 import numpy as np
 import pytest
 
-from toolkit.channel.delay import NormalDelay, SineDelay, UniformDelay
-from toolkit.channel.loss import BernoulliLoss, GilbertElliott
-from toolkit.channel.packets import PacketChannel, edge_store
-from toolkit.channel.spec import EdgeChannel
-from toolkit.channel.store import ReceiverStore
-from toolkit.channel.streams import stream
-from toolkit.errors import ScenarioError
+from toolkit.channel.loss import GilbertElliott
+from toolkit.channel.packets import PacketChannel
 from toolkit.scenario import parse_scenario
 from toolkit.sim.links import packet_channel
 from toolkit.sim.loop import build, simulate
@@ -23,12 +18,6 @@ from toolkit.sim.record import Record
 
 JITTER = {"kind": "uniform", "low": 0.3, "high": 0.7}
 LOSS = {"kind": "bernoulli", "p": 0.2}
-
-
-@pytest.fixture(scope="module")
-def paper_data() -> dict:
-    text = resources.files("toolkit.scenarios").joinpath("paper.toml").read_text("utf-8")
-    return tomllib.loads(text)
 
 
 def networked(data: dict, horizon: float, delay=JITTER, loss=LOSS, comp=True, **graph) -> dict:
@@ -41,65 +30,6 @@ def networked(data: dict, horizon: float, delay=JITTER, loss=LOSS, comp=True, **
     d.setdefault("observer", {})["compensate"] = comp
     d["controller"]["law"] = "algorithm2"
     return d
-
-
-# ----------------------------------------------------------------------- receivers
-
-
-def test_out_of_order_packets_never_replace_newer_ones():
-    # packet 2 overtakes packet 1; packet 1 arrives later and must be dropped
-    sent = np.array([0, 1, 2, 3])
-    arrival = np.array([10.0, 30.0, 20.0, 40.0])
-    store = ReceiverStore(sent, arrival, np.zeros(4, bool), initial=-1)
-    u = np.array([5.0, 10.0, 15.0, 20.0, 25.0, 30.0, 35.0, 40.0])
-    assert store.held(u).tolist() == [-1, 0, 0, 2, 2, 2, 2, 3]
-
-
-def test_receiver_holds_the_newest_arrived_by_send_time_under_random_draws():
-    rng = np.random.default_rng(3)
-    sent = np.arange(400)
-    arrival = sent + rng.uniform(5, 60, sent.size)  # heavy reordering
-    lost = rng.random(sent.size) < 0.3
-    store = ReceiverStore(sent, arrival, lost, initial=-1)
-    u = np.linspace(0, 470, 3001)
-    held = store.held(u)
-    assert np.all(np.diff(held) >= 0)  # never goes back to an older packet
-    for t, k in zip(u[::37], held[::37], strict=True):  # brute force
-        arrived = sent[(arrival <= t + 1e-9) & ~lost]
-        assert k == (arrived.max() if arrived.size else -1)
-    ages = u - held
-    assert store.max_age(470.0) >= ages.max() - 1e-6
-
-
-def test_loss_models_reach_their_rates():
-    n = 200_000
-    assert abs(BernoulliLoss(0.2).lost(n, stream(1, "e", 1)).mean() - 0.2) < 0.01
-    ge = GilbertElliott(0.05, 0.2, 0.0, 1.0)
-    lost = ge.lost(n, stream(1, "e", 1))
-    assert abs(lost.mean() - ge.rate) < 0.02
-    runs = np.diff(np.flatnonzero(np.diff(lost.astype(int)) != 0))
-    assert runs.mean() > 3  # bursts, not independent losses (mean run 1/(1 - 0.2) for iid)
-
-
-def test_delay_models_stay_in_their_bounds():
-    t = np.linspace(0, 20, 5001)
-    for model in (
-        UniformDelay(0.3, 0.7),
-        NormalDelay(0.5, 0.2, 0.3, 0.8),
-        SineDelay(0.5, 0.1, 4.0),
-    ):
-        d = model.sample(t, stream(5, "f1->f2", 0))
-        lo, hi = model.bounds
-        assert d.min() >= lo and d.max() <= hi and d.max() - d.min() > 0.5 * (hi - lo)
-
-
-def test_streams_are_per_edge_and_seed():
-    ch = EdgeChannel(UniformDelay(0.3, 0.7), BernoulliLoss(0.2))
-    a = edge_store(ch, "f1->f2", 7, 1e-3, 2000)
-    b = edge_store(ch, "f1->f2", 7, 1e-3, 2000)
-    c = edge_store(ch, "f1->f3", 7, 1e-3, 2000)
-    assert np.array_equal(a.arrival, b.arrival) and np.array_equal(a.newest, b.newest)
-    assert not np.array_equal(a.arrival[:100], c.arrival[:100])
 
 
 # ----------------------------------------------------------------------- age-based compensation
@@ -172,52 +102,6 @@ def test_the_ideal_channel_keeps_todays_path(paper_data):
     sc = parse_scenario(paper_data)
     assert not sc.packet_mode and sc.channel.ideal
     assert sc.to_dict()["graph"]["edges"][0] == {"from": "leader", "to": "f1", "delay": 0.5}
-
-
-NET_BAD = [
-    # (graph fields, expected field)
-    ({"delay": {"kind": "uniform", "low": -0.1, "high": 0.5}}, "graph.delay"),
-    ({"delay": {"kind": "uniform", "low": 0.6, "high": 0.4}}, "graph.delay"),
-    ({"delay": {"kind": "uniform", "low": 0.0004, "high": 0.4}}, "graph.delay"),
-    (
-        {"delay": {"kind": "normal", "mean": 0.5, "std": 0.1, "low": 0.7, "high": 0.3}},
-        "graph.delay",
-    ),
-    ({"delay": {"kind": "sine", "mean": 0.5, "amplitude": 0.6, "period": 4.0}}, "graph.delay"),
-    ({"delay": {"kind": "sine", "mean": 0.5, "amplitude": 0.3, "period": 1.0}}, "graph.delay"),
-    ({"delay": {"kind": "table", "times": [0, 1], "delays": [0.2, 1.5]}}, "graph.delay"),
-    ({"delay": {"kind": "table", "times": [1, 0], "delays": [0.2, 0.3]}}, "graph.delay.times"),
-    ({"delay": {"kind": "gamma"}}, "graph.delay.kind"),
-    ({"delay": {"kind": "uniform", "low": 0.3}}, "graph.delay.high"),
-    ({"loss": {"kind": "bernoulli", "p": 1.0}}, "graph.loss.p"),
-    ({"loss": {"kind": "bernoulli", "p": -0.1}}, "graph.loss.p"),
-    ({"loss": {"kind": "gilbert", "p_gb": 0.1, "p_bg": 0.0}}, "graph.loss.p_bg"),
-    ({"loss": {"kind": "gilbert", "p_gb": 1.5, "p_bg": 0.5}}, "graph.loss.p_gb"),
-    ({"loss": 0.2}, "graph.loss"),
-    ({"send_rate": 2000.0}, "graph.send_rate"),
-    ({"send_rate": 300.0}, "graph.send_rate"),
-    ({"send_every": 0}, "graph.send_every"),
-    ({"send_every": 2, "send_rate": 100.0}, "graph.send_rate"),
-    ({"seed": -1}, "graph.seed"),
-]
-
-
-@pytest.mark.parametrize(("fields", "field"), NET_BAD, ids=[str(f)[:60] for f, _ in NET_BAD])
-def test_bad_channel_input_is_a_one_line_error_naming_the_field(paper_data, fields, field):
-    d = copy.deepcopy(paper_data)
-    d["graph"].update(fields)
-    with pytest.raises(ScenarioError) as info:
-        parse_scenario(d)
-    assert info.value.field == field, str(info.value)
-    assert "\n" not in str(info.value) and str(info.value).startswith(field)
-
-
-def test_a_lossy_zero_delay_edge_is_refused(paper_data):
-    d = copy.deepcopy(paper_data)
-    d["graph"]["edges"][2] = {"from": "f1", "to": "f3", "delay": 0.0, "loss": LOSS}
-    with pytest.raises(ScenarioError, match="zero-delay") as info:
-        parse_scenario(d)
-    assert info.value.field == "graph.edges[2].delay"
 
 
 @pytest.mark.slow
