@@ -2,16 +2,15 @@
 
 from __future__ import annotations
 
-import dataclasses
 from pathlib import Path
 
 import pytest
+from conftest import paper_metrics as _metrics
 from markdown_it import MarkdownIt
 
-from toolkit.claims import Claim, is_paper, paper_claims
+from toolkit.claims import paper_claims
 from toolkit.run import run_scenario
 from toolkit.scenario import load_scenario
-from toolkit.sim.metrics import Metrics
 
 ROOT = Path(__file__).resolve().parents[1]
 HOSTILE = "<img src=x onerror=alert(1)>"
@@ -107,59 +106,6 @@ def test_scenario_names_are_escaped_in_markdown_and_html(hostile_run):
     replay = next(out.rglob("replay.html")).read_text()
     assert HOSTILE not in replay and "<b>x</b>" not in replay
     assert "near|&lt;b&gt;x&lt;/b&gt;" in replay
-
-
-def _metrics(law: str, comp: bool = False, **kw) -> Metrics:
-    base = dict(
-        law=law, compensate=comp, status="complete",
-        transient_start=3.0, settled_start=5.0, steady_start=10.0,
-        max_z1_transient=[0.067, 0.035], max_z2_transient=[0.9, 0.44],
-        max_tau_transient=[18.0, 8.8], leader_error_settled=[0.34, 0.97],
-        torque_tv_settled=66.7, rms_z1_steady=0.0325, leader_error_steady=[0.27, 0.97],
-        rms_leader_error_steady=0.3, observer_error_steady=0.5, barrier_violations=0,
-        min_barrier_margin=1.75, min_relative_margin=0.5, duration=20.0, wall_time=0.4,
-    )  # fmt: skip
-    base.update(kw)
-    return Metrics(**base)
-
-
-def test_paper_claims_from_the_numbers():
-    runs = [
-        _metrics("algorithm1"),
-        _metrics("algorithm2", rms_z1_steady=0.00182, torque_tv_settled=63.5),
-        _metrics("sign", torque_tv_settled=5.85e5),
-        _metrics("algorithm1", True, leader_error_settled=[0.05, 0.05]),
-    ]
-    claims = {c.claim.split(" (")[0]: c for c in paper_claims(runs)}
-    assert claims["Alg. 1: |Z1| < 0.1 rad after 3 s"].met == "yes"
-    assert claims["Alg. 1: Z_i2 < 0.05 after 3 s"].met == "partly"  # joint 2 yes, Z2 no
-    assert claims["Alg. 1: torques within 10 N·m"].met == "no"
-    assert "18 / 8.8" in claims["Alg. 1: torques within 10 N·m"].measured
-    track = claims["Alg. 1: followers track the leader after about 5 s"]
-    assert track.met == "no" and "with delay compensation: 0.05 / 0.05" in track.measured
-    assert claims["Constraints never violated"].met == "yes"
-    assert claims["Sign variant chatters"].met == "yes"
-    assert "9.21e+03×" in claims["Sign variant chatters"].measured
-    assert claims["Alg. 2 more accurate than Alg. 1"].met == "yes"
-    assert claims["Alg. 2 torques continuous"].met == "yes"
-
-
-def test_claims_without_the_runs_or_windows_are_na():
-    claims = paper_claims([_metrics("algorithm2", max_z1_transient=[float("nan")] * 2)])
-    assert all(isinstance(c, Claim) for c in claims)
-    by = {c.claim.split(" (")[0]: c.met for c in claims}
-    assert by["Alg. 1: |Z1| < 0.1 rad after 3 s"] == "n/a"
-    assert by["Sign variant chatters"] == "n/a"
-    assert by["Constraints never violated"] == "yes"
-    short = paper_claims([_metrics("algorithm1", max_z1_transient=[float("nan")] * 2)])
-    assert short[0].met == "n/a" and "n/a" in short[0].measured
-
-
-def test_is_paper():
-    paper = load_scenario()
-    assert is_paper(paper) and is_paper(paper.with_run(law="sign", compensate=True))
-    longer = dataclasses.replace(paper, sim=dataclasses.replace(paper.sim, horizon=5.0))
-    assert not is_paper(longer)
 
 
 def test_paper_report_has_the_claims_table(tmp_path):
