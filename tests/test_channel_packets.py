@@ -9,8 +9,10 @@ import copy
 import numpy as np
 import pytest
 
+from toolkit.channel.delay import ConstantDelay, SineDelay, UniformDelay
 from toolkit.channel.loss import GilbertElliott
-from toolkit.channel.packets import PacketChannel
+from toolkit.channel.packets import PacketChannel, edge_store
+from toolkit.channel.spec import EdgeChannel
 from toolkit.scenario import parse_scenario
 from toolkit.sim.links import packet_channel
 from toolkit.sim.loop import build, simulate
@@ -30,6 +32,31 @@ def networked(data: dict, horizon: float, delay=JITTER, loss=LOSS, comp=True, **
     d.setdefault("observer", {})["compensate"] = comp
     d["controller"]["law"] = "algorithm2"
     return d
+
+
+# ----------------------------------------------------------------------- per-edge stores
+
+
+@pytest.mark.parametrize(
+    "ch",
+    [
+        EdgeChannel(ConstantDelay(0.5)),
+        EdgeChannel(UniformDelay(0.3, 0.7), send_every=7),
+        EdgeChannel(SineDelay(0.2, 0.05, 3.0), send_every=3),
+    ],
+    ids=["constant", "uniform-every-7", "sine-every-3"],
+)
+def test_an_edge_store_covers_the_horizon(ch):
+    """Without loss a packet has arrived by t = 0, and the last one sent that can arrive
+    within the horizon is there at its end."""
+    h, n_steps = 1e-3, 2000
+    store = edge_store(ch, "f1->f2", 5, h, n_steps)
+    assert store.held(np.zeros(1))[0] > store.initial  # the initial history is a packet
+    lo, hi = (b / h for b in ch.delay.bounds)
+    held_end = store.held(np.array([float(n_steps)]))[0]
+    assert held_end % ch.send_every == 0
+    assert n_steps - hi - ch.send_every <= held_end <= n_steps - lo + 1e-9
+    assert np.all(np.diff(store.held(np.linspace(0, n_steps, 501))) >= 0)
 
 
 # ----------------------------------------------------------------------- age-based compensation
