@@ -18,20 +18,6 @@ from toolkit.scenario import NetworkSpec, Scenario, load_scenario
 from toolkit.sim.metrics import Metrics
 
 
-def shortened(scenario: Scenario, horizon: float, step: float | None = None, **sim) -> Scenario:
-    """The scenario with another horizon (and step or other sim fields)."""
-    fields = {"horizon": horizon, **sim}
-    if step is not None:
-        fields["step"] = step
-    return dataclasses.replace(scenario, sim=dataclasses.replace(scenario.sim, **fields))
-
-
-@pytest.fixture(scope="session")
-def paper() -> Scenario:
-    """The embedded paper scenario."""
-    return load_scenario()
-
-
 @pytest.fixture(scope="module")
 def paper_data() -> dict:
     """The embedded paper scenario as plain data (the parsed TOML), fresh per module."""
@@ -136,3 +122,20 @@ def paper_metrics(law: str, comp: bool = False, **kw) -> Metrics:
     )  # fmt: skip
     base.update(kw)
     return Metrics(**base)
+
+
+# ----------------------------------------------------------------------- the paper scenario
+
+
+def shortened(scenario: Scenario, horizon: float, step: float | None = None, **sim) -> Scenario:
+    """The scenario with another horizon (and step or other sim fields)."""
+    fields = {"horizon": horizon, **sim}
+    if step is not None:
+        fields["step"] = step
+    return dataclasses.replace(scenario, sim=dataclasses.replace(scenario.sim, **fields))
+
+
+@pytest.fixture(scope="session")
+def paper() -> Scenario:
+    """The embedded paper scenario."""
+    return load_scenario()
