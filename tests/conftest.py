@@ -139,3 +139,25 @@ def shortened(scenario: Scenario, horizon: float, step: float | None = None, **s
 def paper() -> Scenario:
     """The embedded paper scenario."""
     return load_scenario()
+
+
+def native_or_skip() -> None:
+    """Skip the calling test unless this process runs the native path (the shim is built)."""
+    from toolkit.plant.native import NATIVE, dynamics_path
+    from toolkit.plant.native.library import path_reason
+
+    if dynamics_path() != NATIVE:
+        pytest.skip(f"the native path is off here ({path_reason()})")
+
+
+@pytest.fixture
+def on_path(monkeypatch):
+    """Switch the process to a path for one run: ``on_path("0")`` is the Python ``aba``."""
+    import toolkit.plant.native.library as library
+
+    def switch(mode: str) -> None:
+        monkeypatch.setenv(library.ENV_NATIVE, mode)
+        library.reset()
+
+    yield switch
+    library.reset()

@@ -1,7 +1,7 @@
-"""The native path: the shim's ``aba``, its build and cache, and the two paths agreeing.
+"""The native path: a team's models in one handle, and the two paths agreeing.
 
-The shim (Pinocchio's C++ ``aba`` behind a C interface) must equal ``pinocchio.aba``
-bit for bit: the model crosses as ``Model.saveToString()``. The native block (the whole
+The shim's ``aba`` equals ``pinocchio.aba`` bit for bit (``test_native_library.py``;
+its build and cache: ``test_native_build.py``). The native block (the whole
 integration block in one compiled call) must give the Python ``aba`` path's records: the
 same arithmetic, in the same order. Tests that need the shim skip on the Python path
 (``ELTEAM_NATIVE=0``, or no compiler).
@@ -10,42 +10,21 @@ same arithmetic, in the same order. Tests that need the shim skip on the Python 
 from __future__ import annotations
 
 import dataclasses
-import os
-import stat
 
 import numpy as np
 import pinocchio
 import pytest
-from conftest import shortened
+from conftest import native_or_skip, shortened
 
-import toolkit.plant.native.library as library
-from toolkit.bench import arm_team, ur5_team
+from toolkit.bench import ur5_team
 from toolkit.control.graph import Edge
 from toolkit.control.laws import BUILTIN_LAWS
 from toolkit.plant import TeamPlant, resolve_robot
-from toolkit.plant.native import NATIVE, PYTHON_ABA, NativePathError, dynamics_path
-from toolkit.plant.native.build import NativeBuildError, cache_dir, library_path
+from toolkit.plant.native import NATIVE, PYTHON_ABA
 from toolkit.scenario import FollowerSpec
 from toolkit.sim.loop import simulate
 
 SIGNALS = ("q", "qd", "tau", "tau_cmd", "Z1", "Z2", "r", "eta", "v", "W_norm", "ka", "kb")
-
-
-def native_or_skip() -> None:
-    if dynamics_path() != NATIVE:
-        pytest.skip(f"the native path is off here ({library.path_reason()})")
-
-
-@pytest.fixture
-def on_path(monkeypatch):
-    """Switch the process to a path for one run: ``on_path("0")`` is the Python ``aba``."""
-
-    def switch(mode: str) -> None:
-        monkeypatch.setenv(library.ENV_NATIVE, mode)
-        library.reset()
-
-    yield switch
-    library.reset()
 
 
 def random_states(model, count: int, seed: int):
@@ -53,28 +32,6 @@ def random_states(model, count: int, seed: int):
     for _ in range(count):
         q = pinocchio.randomConfiguration(model)
         yield q, rng.normal(size=model.nv) * 2.0, rng.normal(size=model.nv) * 20.0
-
-
-@pytest.mark.parametrize(
-    "robots",
-    [
-        ("follower_1", "follower_2", "follower_3", "follower_4"),
-        ("ur5",),
-        ("panda",),
-        ("ur5", "panda", "follower_2"),
-    ],
-)
-def test_shim_aba_equals_pinocchio_aba_bit_for_bit(robots):
-    native_or_skip()
-    team = TeamPlant([resolve_robot(r, name=f"{r}_{k}") for k, r in enumerate(robots)])
-    dyn = team.native_dynamics()
-    assert dyn is not None and dyn.models.nv == team.nv
-    data = team.model.createData()
-    out = np.empty(team.nv)
-    for q, v, tau in random_states(team.model, 100, seed=len(robots)):
-        want = pinocchio.aba(team.model, data, q, v, tau)
-        assert dyn.models.aba(q, v, tau, out) == 0
-        np.testing.assert_array_equal(out, want)
 
 
 @pytest.mark.parametrize("native_chunk", [2, 8, 16, 64])
@@ -204,53 +161,6 @@ def test_saturation_faults_continue_alike(paper, on_path):
     assert_same_run(python, native)
 
 
-def test_forcing_the_fallback_skips_the_build(on_path, monkeypatch):
-    monkeypatch.setenv("CXX", "no-such-compiler-anywhere")
-    on_path("0")
-    assert dynamics_path() == PYTHON_ABA
-    assert library.shim() is None
-    rec = simulate(arm_team(2, 0.01))
-    assert rec.meta["dynamics"] == PYTHON_ABA
-
-
-def test_no_compiler_falls_back_with_one_notice(on_path, monkeypatch, capsys):
-    monkeypatch.setenv("CXX", "no-such-compiler-anywhere")
-    on_path("auto")
-    assert dynamics_path() == PYTHON_ABA
-    assert dynamics_path() == PYTHON_ABA
-    err = capsys.readouterr().err
-    assert err.count("native forward dynamics unavailable") == 1
-    assert "no-such-compiler-anywhere" in err and "ELTEAM_NATIVE=0" in err
-
-
-def test_requiring_the_native_path_without_a_compiler_is_an_error(on_path, monkeypatch):
-    monkeypatch.setenv("CXX", "no-such-compiler-anywhere")
-    on_path("1")
-    with pytest.raises(NativePathError, match="no-such-compiler-anywhere"):
-        dynamics_path()
-
-
-def test_the_cache_folder_is_private(tmp_path, monkeypatch):
-    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
-    folder = cache_dir()
-    assert folder == tmp_path / "elteam" / "native"
-    assert stat.S_IMODE(os.stat(folder).st_mode) == 0o700
-
-
-def test_the_library_name_depends_on_the_source(tmp_path, monkeypatch):
-    import toolkit.plant.native.build as build
-
-    try:
-        before = library_path()
-    except NativeBuildError as exc:
-        pytest.skip(str(exc))
-    changed = tmp_path / "shim.cpp"
-    changed.write_text(build.SOURCE.read_text() + "\n// another version\n")
-    monkeypatch.setattr(build, "SOURCE", changed)
-    after = library_path()
-    assert before.parent == after.parent and before.name != after.name
-
-
 def failing_shim(monkeypatch, at_call: int) -> list:
     """The plant's native ``aba`` returns an error code at call number ``at_call``: a ctypes
     callback in the shim's place, which calls the shim's own ``aba`` otherwise."""
@@ -293,20 +203,6 @@ def test_a_failing_shim_is_a_plant_fault_where_the_python_path_has_it(paper, at_
     assert fault["time"] == pytest.approx(step * sc.sim.step)
     assert rec.meta["steps_done"] == step and len(rec.t) == step + 1
     assert np.isfinite(rec["q"]).all()
-
-
-def test_another_checkout_of_the_same_shim_shares_the_library(tmp_path, monkeypatch):
-    import toolkit.plant.native.build as build
-
-    try:
-        before = library_path()
-    except NativeBuildError as exc:
-        pytest.skip(str(exc))
-    copy = tmp_path / "elsewhere" / "shim.cpp"
-    copy.parent.mkdir()
-    copy.write_text(build.SOURCE.read_text())
-    monkeypatch.setattr(build, "SOURCE", copy)
-    assert library_path() == before
 
 
 def test_sampled_data_control_runs_on_the_python_path(paper, on_path):
