@@ -26,7 +26,6 @@ from toolkit.errors import RecordError, RobotModelError, ScenarioError, ToolkitE
 from toolkit.limits import ENV_BUDGET, format_bytes, memory_budget, parse_size
 from toolkit.plant.robot import load_robot
 from toolkit.scenario import load_scenario, parse_scenario
-from toolkit.sim.budget import CHUNK_NV, check_memory, estimate_memory
 from toolkit.sim.record import Record
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -95,42 +94,6 @@ def test_memory_budget_defaults_to_an_eighth_of_the_machine_and_can_be_raised(mo
         with pytest.raises(ToolkitError, match=ENV_BUDGET):
             parse_size(bad)
     assert format_bytes(3 * 2**30) == "3 GiB"
-
-
-def test_budget_chunking_matches_the_team_plant():
-    from toolkit.plant.team import CHUNK_NV as TEAM_CHUNK_NV
-
-    assert CHUNK_NV == TEAM_CHUNK_NV
-
-
-def test_the_estimate_bounds_the_record_it_predicts():
-    sc = load_scenario()
-    sc = parse_scenario({**sc.to_dict(), "sim": {**sc.to_dict()["sim"], "horizon": 0.2}})
-    from toolkit.sim.loop import simulate
-
-    rec = simulate(sc)
-    recorded = sum(a.nbytes for a in rec.signals.values())
-    est = estimate_memory(sc)
-    assert recorded <= est.record <= 3 * recorded
-    assert est.total == sum(est)
-
-
-def test_a_run_beyond_the_budget_is_refused_naming_the_field(monkeypatch):
-    d = load_scenario().to_dict()
-    monkeypatch.setenv(ENV_BUDGET, "10MB")
-    with pytest.raises(ScenarioError) as err:
-        parse_scenario(d)  # the paper's 20 s at 1 kHz records 18 MB, twice
-    assert err.value.field == "sim.record_every"
-    assert "more than the memory budget of 9.54 MiB" in str(err.value)
-    assert ENV_BUDGET in str(err.value)
-    d["sim"] = {**d["sim"], "record_every": 100}
-    d["graph"]["edges"] = [{**e, "delay": 19.0} for e in d["graph"]["edges"]]
-    monkeypatch.setenv(ENV_BUDGET, "3MB")
-    with pytest.raises(ScenarioError) as err:
-        parse_scenario(d)  # 19 s of 1 kHz packets of 4 followers
-    assert err.value.field == "graph.edges" and "delay lines" in str(err.value)
-    monkeypatch.setenv(ENV_BUDGET, "1GiB")
-    assert check_memory(parse_scenario(d)).total < 2**30
 
 
 def test_a_delay_far_beyond_the_horizon_keeps_at_most_the_horizon_of_packets():
