@@ -1,4 +1,5 @@
-"""Figures drawn from synthetic records: files, PNG validity, partial runs, decimation."""
+"""Figures drawn from synthetic records: files, PNG validity, partial runs (decimation and
+the other drawing helpers: ``test_plotting.py``; quick looks: ``test_quicklook.py``)."""
 
 from __future__ import annotations
 
@@ -8,8 +9,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
-from hypothesis import strategies as st
 
 from toolkit.claims import PAPER_THRESHOLDS
 from toolkit.sim.record import Record
@@ -17,9 +16,7 @@ from toolkit.viz import figures
 from toolkit.viz.figures import (
     FIGURES,
     chatters,
-    decimate_minmax,
     follower_file_names,
-    minmax_indices,
     plot_observer_error,
     plot_torques,
     plot_tracking,
@@ -28,8 +25,7 @@ from toolkit.viz.figures import (
     plot_z2,
     write_figures,
 )
-from toolkit.viz.plotting import bucket_stats, color
-from toolkit.viz.quicklook import plot_signal
+from toolkit.viz.plotting import color
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 ROOT = Path(__file__).resolve().parents[1]
@@ -264,26 +260,6 @@ def test_weights_and_observer_figures() -> None:
     assert y0 == pytest.approx(np.sqrt(3), rel=1e-9)
 
 
-def test_plot_signal_quick_look() -> None:
-    rec = make_record((2, 3), T=500)
-    assert len([ax for ax in plot_signal(rec, "qd").axes if ax.get_visible()]) == 3
-    assert [ln.get_label() for ln in plot_signal(rec, "W_norm").axes[0].get_lines()] == [
-        "f1",
-        "f2",
-    ]
-    with pytest.raises(KeyError, match="tau"):
-        plot_signal(rec, "nope")
-
-
-def test_bucket_stats() -> None:
-    y = np.arange(10.0)
-    tc, lo, mean, hi = bucket_stats(np.arange(10.0), y, buckets=5)
-    np.testing.assert_array_equal(lo, [0, 2, 4, 6, 8])
-    np.testing.assert_array_equal(hi, [1, 3, 5, 7, 9])
-    np.testing.assert_array_equal(mean, [0.5, 2.5, 4.5, 6.5, 8.5])
-    np.testing.assert_array_equal(tc, [0, 2, 4, 6, 8])
-
-
 @pytest.mark.parametrize(
     ("call", "args"),
     [(figures._followers_with_joint, (3,)), (figures._followers_with_joint, (-1,))],
@@ -299,56 +275,3 @@ def test_import_does_not_load_matplotlib() -> None:
         [sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, check=True
     )
     assert out.stdout.strip() == "False"
-
-
-# --------------------------------------------------------------------------- decimation
-
-
-def test_decimation_keeps_chatter_extremes() -> None:
-    n = 20001
-    rng = np.random.default_rng(0)
-    y = np.sin(np.linspace(0, 6, n)) + np.where(np.arange(n) % 2, 1.0, -1.0)
-    y[rng.integers(0, n)] = 7.0
-    y[rng.integers(0, n)] = -9.0
-    t = np.arange(n) * 1e-3
-    tt, yy = decimate_minmax(t, y, 4000)
-    assert len(tt) <= 4000
-    assert yy.max() == 7.0 and yy.min() == -9.0
-    # the chattering band survives across the run, not just the global extremes
-    for start in range(0, n - 1000, 1000):
-        window = yy[(tt >= t[start]) & (tt < t[start + 1000])]
-        assert np.ptp(window) > 1.7  # chatter amplitude 2, the sine moves < 0.3
-    assert tt[0] == t[0] and tt[-1] == t[-1]
-
-
-def test_decimation_ignores_nan() -> None:
-    y = np.sin(np.linspace(0, 20, 10000))
-    y[100:5000] = np.nan
-    idx = minmax_indices(y, 500)
-    assert len(idx) <= 500
-    assert np.nanmax(y[idx]) == np.nanmax(y) and np.nanmin(y[idx]) == np.nanmin(y)
-
-
-@settings(max_examples=200, deadline=None)
-@given(
-    y=st.lists(
-        st.floats(-1e6, 1e6, allow_nan=False, allow_infinity=False), min_size=1, max_size=3000
-    ),
-    max_points=st.integers(4, 500),
-)
-def test_minmax_indices_property(y: list[float], max_points: int) -> None:
-    arr = np.asarray(y)
-    idx = minmax_indices(arr, max_points)
-    assert len(idx) <= max_points
-    assert np.all(np.diff(idx) > 0)
-    assert idx[0] == 0 and idx[-1] == len(arr) - 1
-    assert arr[idx].max() == arr.max()
-    assert arr[idx].min() == arr.min()
-    # Local extremes survive too: split at a bucket boundary, both sides keep theirs.
-    if len(arr) > max_points:
-        size = -(-len(arr) // ((max_points - 2) // 2))
-        cut = (len(arr) // 2 // size) * size
-        if 0 < cut < len(arr):
-            left, right = idx[idx < cut], idx[idx >= cut]
-            assert arr[left].max() == arr[:cut].max() and arr[left].min() == arr[:cut].min()
-            assert arr[right].max() == arr[cut:].max() and arr[right].min() == arr[cut:].min()
