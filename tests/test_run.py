@@ -263,19 +263,19 @@ def test_the_callback_sees_each_run_from_its_start(paper, tmp_path):
     assert 0.15 < seen[restarts[0] - 1] <= 0.2 and 0.15 < seen[-1] <= 0.2  # to its end
 
 
-@pytest.mark.slow  # drawing two runs' figures and their comparison: about 10-20 s
-def test_figures_of_each_run_and_their_comparison_in_the_format_asked(paper, tmp_path):
+@pytest.mark.slow  # drawing a run's figures: about 5-10 s
+def test_figures_are_written_in_the_format_asked(paper, tmp_path):
     summary = run_scenario(
         shortened(paper, SHORT, record_every=4),
         tmp_path,
-        laws=["algorithm1", "algorithm2"],
+        laws=["algorithm2"],
         replay=False,
         figure_format="svg",
         helper=False,
     )
-    for run in summary.runs:
-        figures = run.files[1:]
-        assert figures and all(f.suffix == ".svg" and f.parent == run.folder for f in figures)
-        assert all(f.is_file() for f in figures)
-    assert summary.comparison and all(f.suffix == ".svg" for f in summary.comparison)
-    assert all(f.is_file() and f.parent == tmp_path for f in summary.comparison)
+    (run,) = summary.runs
+    figures = run.files[1:]
+    assert figures and all(f.suffix == ".svg" and f.parent == run.folder for f in figures)
+    assert all(f.is_file() and f.read_bytes().startswith(b"<?xml") for f in figures)
+    assert sorted(run.folder.iterdir()) == sorted(figures)
+    assert summary.comparison == ()  # one run: nothing to compare (two or more: test_cli.py)
