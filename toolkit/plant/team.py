@@ -16,13 +16,21 @@ gives ``w = f τ / (1 − f)``.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 
 import numpy as np
 import pinocchio
 
-from toolkit.errors import ScenarioError
+from toolkit.plant.merge import (
+    NAME_SEPARATOR,  # noqa: F401 (kept importable from here, as line_placements)
+    check_gravity,
+    check_placements,
+    check_robots,
+    group_robots,
+    line_placements,
+    merge_models,
+    readonly,
+)
 from toolkit.plant.robot import Robot
 
 __all__ = ["TeamPlant", "line_placements"]
@@ -31,57 +39,6 @@ __all__ = ["TeamPlant", "line_placements"]
 CHUNK_NV = 64
 #: Largest joint count of one model in the native shim (its Data is the shim's own).
 NATIVE_CHUNK_NV = 32
-#: Separator between robot name and joint/frame name in the merged model.
-NAME_SEPARATOR = "/"
-
-
-def line_placements(n: int, spacing: float = 0.5) -> list[np.ndarray]:
-    """Base placements of n robots on a line along +y.
-
-    Args:
-        n: Number of robots.
-        spacing: Distance between neighbouring bases [m].
-
-    Returns:
-        n homogeneous transforms, each shape (4, 4); robot k at y = k·spacing.
-    """
-    out = []
-    for k in range(n):
-        T = np.eye(4)
-        T[1, 3] = k * spacing
-        out.append(T)
-    return out
-
-
-def _readonly(a: np.ndarray) -> np.ndarray:
-    a = np.array(a, dtype=float)
-    a.setflags(write=False)
-    return a
-
-
-def _check_placement(k: int, T: np.ndarray) -> pinocchio.SE3:
-    field = f"TeamPlant.base_placements[{k}]"
-    try:
-        T = np.asarray(T, dtype=float)
-    except (TypeError, ValueError) as exc:
-        raise ScenarioError(field, "must be a 4x4 homogeneous transform", T) from exc
-    if T.shape != (4, 4) or not np.all(np.isfinite(T)):
-        raise ScenarioError(
-            field, f"must be a finite 4x4 homogeneous transform, got shape {T.shape}", T
-        )
-    R = T[:3, :3]
-    if (
-        not np.allclose(T[3], (0.0, 0.0, 0.0, 1.0), atol=1e-12)
-        or not np.allclose(R.T @ R, np.eye(3), atol=1e-9)
-        or np.linalg.det(R) <= 0.0
-    ):
-        raise ScenarioError(
-            field,
-            "the rotation block must be a proper rotation (R^T R = I, "
-            "det R = 1) and the last row [0, 0, 0, 1]",
-            T,
-        )
-    return pinocchio.SE3(R.copy(), T[:3, 3].copy())
 
 
 class TeamPlant:
@@ -126,81 +83,46 @@ class TeamPlant:
             ScenarioError: Empty or non-Robot ``robots``, duplicate names, wrong
                 number or malformed placements, gravity < 0, f outside [0, 1).
         """
-        robots = tuple(robots)
-        if not robots:
-            raise ScenarioError("TeamPlant.robots", "give at least one robot", robots)
-        names: set[str] = set()
-        for k, r in enumerate(robots):
-            if not isinstance(r, Robot):
-                raise ScenarioError(
-                    f"TeamPlant.robots[{k}]",
-                    f"must be a Robot (use toolkit.plant.load_robot), got {type(r).__name__}",
-                    r,
-                )
-            if r.name in names:
-                raise ScenarioError(
-                    f"TeamPlant.robots[{k}]",
-                    f"duplicate robot name {r.name!r};"
-                    " give each robot its own name (load_robot(..., name=...))",
-                    r.name,
-                )
-            names.add(r.name)
-        if base_placements is None:
-            base_placements = line_placements(len(robots))
-        base_placements = list(base_placements)
-        if len(base_placements) != len(robots):
-            raise ScenarioError(
-                "TeamPlant.base_placements",
-                f"has {len(base_placements)} entries for {len(robots)} robots; give one per robot",
-                base_placements,
-            )
-        placements = [_check_placement(k, T) for k, T in enumerate(base_placements)]
-        try:
-            gravity = float(gravity)
-            disturbance = float(disturbance)
-        except (TypeError, ValueError) as exc:
-            raise ScenarioError(
-                "TeamPlant.gravity",
-                "gravity and disturbance must be numbers",
-                (gravity, disturbance),
-            ) from exc
-        if not (math.isfinite(gravity) and gravity >= 0.0):
-            raise ScenarioError(
-                "TeamPlant.gravity", f"must be finite and ≥ 0 [m/s²], got {gravity!r}", gravity
-            )
-        if not (math.isfinite(disturbance) and 0.0 <= disturbance < 1.0):
-            raise ScenarioError(
-                "TeamPlant.disturbance", f"must be in [0, 1), got {disturbance!r}", disturbance
-            )
+        robots = check_robots(robots)
+        placements = check_placements(base_placements, len(robots))
+        gravity, disturbance = check_gravity(gravity, disturbance)
 
         self._robots = robots
-        self._placements = tuple(_readonly(p.homogeneous) for p in placements)
+        self._placements = tuple(readonly(p.homogeneous) for p in placements)
         self._gravity = gravity
         self._disturbance = disturbance
         self._tau_scale = 1.0 / (1.0 - disturbance)
-        self._model, self._slices = _merge(robots, placements, gravity)
+        self._model, self._slices = merge_models(robots, placements, gravity)
         self._full_data = None
-        # forward dynamics runs on chunks of at most CHUNK_NV joints: Pinocchio's Data
-        # grows much faster than linearly with nv (8 GiB at 512 joints), aba does not
-        self._chunks = []
         self._se3 = tuple(placements)
-        for start, stop in _groups(robots, CHUNK_NV):
-            if start == 0 and stop == len(robots):
-                model = self._model
-            else:
-                model, _ = _merge(robots[start:stop], placements[start:stop], gravity)
-            first = self._slices[start].start
-            nv = sum(r.nv for r in robots[start:stop])
-            self._chunks.append((model, model.createData(), slice(first, first + nv)))
+        self._chunks = self._make_chunks()
         m = self._model
-        self._lower = _readonly(m.lowerPositionLimit)
-        self._upper = _readonly(m.upperPositionLimit)
-        self._velocity = _readonly(m.velocityLimit)
-        self._effort = _readonly(m.effortLimit)
-        self._neg_effort = _readonly(-m.effortLimit)
+        self._lower = readonly(m.lowerPositionLimit)
+        self._upper = readonly(m.upperPositionLimit)
+        self._velocity = readonly(m.velocityLimit)
+        self._effort = readonly(m.effortLimit)
+        self._neg_effort = readonly(-m.effortLimit)
         self._joint_names = tuple(str(n) for n in m.names[1:])
         self._zero_v = np.zeros(m.nv)
         self._native = None
+
+    def _make_chunks(self) -> list[tuple[pinocchio.Model, pinocchio.Data, slice]]:
+        """The merged models forward dynamics runs on, with their Data and slice.
+
+        Chunks hold at most :data:`CHUNK_NV` joints: Pinocchio's Data grows much faster
+        than linearly with nv (8 GiB at 512 joints), aba does not.
+        """
+        robots, placements, gravity = self._robots, self._se3, self._gravity
+        chunks = []
+        for start, stop in group_robots(robots, CHUNK_NV):
+            if start == 0 and stop == len(robots):
+                model = self._model
+            else:
+                model, _ = merge_models(robots[start:stop], placements[start:stop], gravity)
+            first = self._slices[start].start
+            nv = sum(r.nv for r in robots[start:stop])
+            chunks.append((model, model.createData(), slice(first, first + nv)))
+        return chunks
 
     # --- read-only description -------------------------------------------------------
     @property
@@ -377,8 +299,8 @@ class TeamPlant:
                 return None
             robots, gravity = self._robots, self._gravity
             texts = [
-                _merge(robots[a:b], self._se3[a:b], gravity)[0].saveToString().encode()
-                for a, b in _groups(robots, NATIVE_CHUNK_NV)
+                merge_models(robots[a:b], self._se3[a:b], gravity)[0].saveToString().encode()
+                for a, b in group_robots(robots, NATIVE_CHUNK_NV)
             ]
             models = lib.models(texts)
             self._native = NativeDynamics(
@@ -501,70 +423,3 @@ class TeamPlant:
             out[:, j] = (dtau_dq - dg_dq) @ qd
             e[j] = 0.0
         return out
-
-
-def _groups(robots: Sequence[Robot], limit: int) -> list[tuple[int, int]]:
-    """Consecutive robots ``[start, stop)`` of at most ``limit`` joints (at least one robot)."""
-    out, start = [], 0
-    while start < len(robots):
-        stop, nv = start, 0
-        while stop < len(robots) and (stop == start or nv + robots[stop].nv <= limit):
-            nv += robots[stop].nv
-            stop += 1
-        out.append((start, stop))
-        start = stop
-    return out
-
-
-def _merge(
-    robots: Sequence[Robot], placements: Sequence[pinocchio.SE3], gravity: float
-) -> tuple[pinocchio.Model, tuple[slice, ...]]:
-    """Copy each robot's joints, bodies and frames into one model."""
-    team = pinocchio.Model()
-    team.name = "team"
-    slices = []
-    armature = []
-    for robot, base in zip(robots, placements, strict=True):
-        src = robot.model
-        prefix = robot.name + NAME_SEPARATOR
-        joint_map = {0: 0}
-        v_start = team.nv
-        for j in range(1, src.njoints):
-            parent = src.parents[j]
-            placement = src.jointPlacements[j]
-            if parent == 0:
-                placement = base * placement
-            iq, nq_j = src.idx_qs[j], src.nqs[j]
-            iv, nv_j = src.idx_vs[j], src.nvs[j]
-            jid = team.addJoint(
-                joint_map[parent],
-                src.joints[j],
-                placement,
-                prefix + src.names[j],
-                src.effortLimit[iv : iv + nv_j],
-                src.velocityLimit[iv : iv + nv_j],
-                src.lowerPositionLimit[iq : iq + nq_j],
-                src.upperPositionLimit[iq : iq + nq_j],
-            )
-            team.appendBodyToJoint(jid, src.inertias[j], pinocchio.SE3.Identity())
-            joint_map[j] = jid
-        frame_map = {0: 0}
-        for f in range(1, src.nframes):
-            frame = src.frames[f]
-            placement = frame.placement
-            if frame.parentJoint == 0:
-                placement = base * placement
-            new = pinocchio.Frame(
-                prefix + frame.name,
-                joint_map[frame.parentJoint],
-                frame_map.get(frame.parentFrame, 0),
-                placement,
-                frame.type,
-                frame.inertia,
-            )
-            frame_map[f] = team.addFrame(new, False)
-        armature.append(np.asarray(src.armature, dtype=float))
-        slices.append(slice(v_start, team.nv))
-    team.armature = np.concatenate(armature)
-    team.gravity = pinocchio.Motion(np.array([0.0, 0.0, -gravity]), np.zeros(3))
-    return team, tuple(slices)
