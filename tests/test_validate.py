@@ -18,7 +18,6 @@ from toolkit.plant.validate import (
     check_property2,
     compare_closed_form,
     format_report,
-    paper_eq61,
     validate_robot,
 )
 from toolkit.urdf_gen import TABLE2, ArmParameters, arm_urdf_text
@@ -32,43 +31,6 @@ def followers() -> list[Robot]:
 @pytest.fixture(scope="module")
 def industrial() -> dict[str, Robot]:
     return {n: load_robot(example_robot_data.load(n).urdf) for n in ("ur5", "panda")}
-
-
-def test_analytic_two_link_known_values() -> None:
-    p = TABLE2[0]
-    m1, m2 = p.masses
-    l1, l2 = p.lengths
-    J1, J2 = p.inertias
-    M, C, g = analytic_two_link(p, np.zeros(2), np.zeros(2), gravity=9.8)
-    a = J1 + m1 * l1**2 / 4 + J2 + m2 * (l1**2 + l2**2 / 4)
-    b = m2 * l1 * l2 / 2
-    d = J2 + m2 * l2**2 / 4
-    np.testing.assert_allclose(M, [[a + 2 * b, d + b], [d + b, d]])
-    np.testing.assert_array_equal(C, np.zeros((2, 2)))
-    np.testing.assert_allclose(
-        g, [(m1 * l1 / 2 + m2 * l1) * 9.8 + m2 * l2 / 2 * 9.8, m2 * l2 / 2 * 9.8]
-    )
-    # arm pointing straight up: no gravity torque
-    _, _, g_up = analytic_two_link(p, np.array([math.pi / 2, 0.0]), np.zeros(2))
-    np.testing.assert_allclose(g_up, 0.0, atol=1e-12)
-
-
-def test_paper_eq61_is_literal() -> None:
-    p = TABLE2[0]
-    m1, m2 = p.masses
-    l1, l2 = p.lengths
-    J1, J2 = p.inertias
-    q = np.array([0.3, -0.4])
-    qd = np.array([1.5, 0.2])
-    M, C, g = paper_eq61(p, q, qd, gravity=9.8)
-    xi1, xi2 = J1 + m2 * l1**2, 0.25 * m2 * l2**2 + J2
-    xi3, xi4, xi5 = 0.5 * m2 * l1 * l2, (0.5 * m1 + m2) * l1, 0.5 * m2 * l2**2
-    assert M[1, 1] == pytest.approx(xi2)
-    assert M[0, 0] == pytest.approx(xi1 + xi2 + 2 * xi3 * math.cos(q[1]))
-    assert C[1, 0] == pytest.approx(xi3 * math.sin(q[1]) * qd[0])
-    # g1 uses the cosine of the joint *velocity* q1', as printed
-    assert g[0] == pytest.approx(xi4 * math.cos(qd[0]) + xi5 * 9.8 * math.cos(q[0] + q[1]))
-    assert g[1] == pytest.approx(xi5 * 9.8 * math.cos(q[0] + q[1]))
 
 
 @pytest.mark.parametrize("k", [0, 1, 2, 3])

@@ -1,8 +1,9 @@
 """Check a robot model against closed forms and the paper's Properties 1 and 2.
 
 * :func:`compare_closed_form` — Pinocchio's M, C, g of a 2-link arm against the
-  textbook closed form (``docs/paper.md``, "Plant"), and the paper's printed
-  eq. (61) against that exact model (the printed formula has typos; the
+  textbook closed form (``docs/paper.md``, "Plant"; the formulas are in
+  :mod:`toolkit.plant.closed_form`), and the paper's printed eq. (61) against that
+  exact model (the printed formula has typos; the
   difference is measured and reported, not hidden).
 * :func:`check_property1` — Ṁ − 2C is skew-symmetric, with the exact Ṁ from
   RNEA derivatives (:meth:`~toolkit.plant.team.TeamPlant.mass_matrix_derivative`).
@@ -24,6 +25,7 @@ from typing import NamedTuple
 import numpy as np
 
 from toolkit.errors import RobotModelError
+from toolkit.plant.closed_form import Dynamics, analytic_two_link, paper_eq61
 from toolkit.plant.robot import Robot
 from toolkit.plant.team import TeamPlant
 from toolkit.urdf_gen import ArmParameters
@@ -55,110 +57,6 @@ _UNBOUNDED = math.pi
 #: Largest sampled joint speed [rad/s].
 _MAX_SPEED = 10.0
 _TINY = 1e-300
-
-
-class Dynamics(NamedTuple):
-    """Joint-space dynamics terms at one state.
-
-    Attributes:
-        M: Mass matrix [kg·m²]. Shape (nv, nv).
-        C: Coriolis matrix [kg·m²/s]. Shape (nv, nv).
-        g: Gravity torque [N·m]. Shape (nv,).
-    """
-
-    M: np.ndarray
-    C: np.ndarray
-    g: np.ndarray
-
-
-def _two_link_params(params: ArmParameters) -> tuple[float, ...]:
-    if params.n_links != 2:
-        raise RobotModelError(
-            params.name,
-            f"the closed form is for 2-link arms, these parameters have "
-            f"{params.n_links} links; use check_property1/2 for other arms",
-        )
-    m1, m2 = params.masses
-    l1, l2 = params.lengths
-    J1, J2 = params.inertias
-    c1, c2 = params.com_distances
-    return m1, m2, l1, l2, J1, J2, c1, c2
-
-
-def analytic_two_link(
-    params: ArmParameters, q: np.ndarray, qd: np.ndarray, gravity: float = 9.8
-) -> Dynamics:
-    """Textbook closed form of a planar 2-link arm in a vertical plane.
-
-    With c_i the centre-of-mass distances (``l_i / 2`` for Table 2)::
-
-        a = J1 + m1 c1² + J2 + m2 (l1² + c2²),  b = m2 l1 c2,  d = J2 + m2 c2²
-        M = [[a + 2b cos q2, d + b cos q2], [d + b cos q2, d]]
-        C = [[-b sin q2 q2', -b sin q2 (q1' + q2')], [b sin q2 q1', 0]]
-        g = [(m1 c1 + m2 l1) g cos q1 + m2 c2 g cos(q1+q2),  m2 c2 g cos(q1+q2)]
-
-    Args:
-        params: 2-link arm parameters.
-        q: Joint positions [rad]. Shape (2,).
-        qd: Joint velocities [rad/s]. Shape (2,).
-        gravity: Gravity magnitude [m/s²].
-
-    Returns:
-        (M, C, g).
-    """
-    m1, m2, l1, _l2, J1, J2, c1, c2 = _two_link_params(params)
-    q1, q2 = float(q[0]), float(q[1])
-    qd1, qd2 = float(qd[0]), float(qd[1])
-    a = J1 + m1 * c1**2 + J2 + m2 * (l1**2 + c2**2)
-    b = m2 * l1 * c2
-    d = J2 + m2 * c2**2
-    cos2, sin2 = math.cos(q2), math.sin(q2)
-    M = np.array([[a + 2 * b * cos2, d + b * cos2], [d + b * cos2, d]])
-    C = np.array([[-b * sin2 * qd2, -b * sin2 * (qd1 + qd2)], [b * sin2 * qd1, 0.0]])
-    c12 = math.cos(q1 + q2)
-    g = np.array(
-        [
-            (m1 * c1 + m2 * l1) * gravity * math.cos(q1) + m2 * c2 * gravity * c12,
-            m2 * c2 * gravity * c12,
-        ]
-    )
-    return Dynamics(M, C, g)
-
-
-def paper_eq61(
-    params: ArmParameters, q: np.ndarray, qd: np.ndarray, gravity: float = 9.8
-) -> Dynamics:
-    """The paper's printed eq. (61), literally.
-
-    Ξ1 = J1 + m2 l1², Ξ2 = 0.25 m2 l2² + J2 (printed as a second "Ξ1"),
-    Ξ3 = 0.5 m2 l1 l2, Ξ4 = (0.5 m1 + m2) l1, Ξ5 = 0.5 m2 l2²;
-    g1 = Ξ4 cos(q1') + Ξ5 g cos(q1 + q2) — cosine of the joint *velocity*, as
-    printed, and Ξ4 without g —, g2 = Ξ5 g cos(q1 + q2). M and C have the
-    textbook structure with a = Ξ1 + Ξ2, b = Ξ3, d = Ξ2.
-
-    Args:
-        params: 2-link arm parameters (l1, l2 are the link lengths).
-        q: Joint positions [rad]. Shape (2,).
-        qd: Joint velocities [rad/s]. Shape (2,).
-        gravity: g [m/s²].
-
-    Returns:
-        (M, C, g) as printed.
-    """
-    m1, m2, l1, l2, J1, J2, _c1, _c2 = _two_link_params(params)
-    q1, q2 = float(q[0]), float(q[1])
-    qd1, qd2 = float(qd[0]), float(qd[1])
-    xi1 = J1 + m2 * l1**2
-    xi2 = 0.25 * m2 * l2**2 + J2
-    xi3 = 0.5 * m2 * l1 * l2
-    xi4 = (0.5 * m1 + m2) * l1
-    xi5 = 0.5 * m2 * l2**2
-    cos2, sin2 = math.cos(q2), math.sin(q2)
-    M = np.array([[xi1 + xi2 + 2 * xi3 * cos2, xi2 + xi3 * cos2], [xi2 + xi3 * cos2, xi2]])
-    C = np.array([[-xi3 * sin2 * qd2, -xi3 * sin2 * (qd1 + qd2)], [xi3 * sin2 * qd1, 0.0]])
-    c12 = math.cos(q1 + q2)
-    g = np.array([xi4 * math.cos(qd1) + xi5 * gravity * c12, xi5 * gravity * c12])
-    return Dynamics(M, C, g)
 
 
 def _sample_configurations(robot: Robot, n: int, rng: np.random.Generator) -> np.ndarray:
@@ -463,64 +361,74 @@ def validate_robot(
     plant = TeamPlant([robot], gravity=gravity)
     checks: list[Check] = []
     if params is not None:
-        cf = _closed_form(plant, robot, params, n_samples, seed)
-        for term, err in (("M", cf.m_error), ("C", cf.c_error), ("g", cf.g_error)):
-            checks.append(
-                Check(
-                    f"closed_form.{term}",
-                    err,
-                    CLOSED_FORM_TOLERANCE,
-                    err < CLOSED_FORM_TOLERANCE,
-                    "worst rel. error, Pinocchio vs textbook",
-                )
+        checks += _closed_form_rows(_closed_form(plant, robot, params, n_samples, seed))
+    checks += _property1_rows(_property1(plant, robot, n_samples, seed))
+    checks += _property2_rows(_property2(plant, robot, n_samples, seed))
+    return ValidationReport(robot.name, robot.source, n_samples, tuple(checks))
+
+
+def _closed_form_rows(cf: ClosedFormComparison) -> list[Check]:
+    """Rows ``closed_form.*`` (pass/fail) and ``eq61.*`` (informational)."""
+    checks: list[Check] = []
+    for term, err in (("M", cf.m_error), ("C", cf.c_error), ("g", cf.g_error)):
+        checks.append(
+            Check(
+                f"closed_form.{term}",
+                err,
+                CLOSED_FORM_TOLERANCE,
+                err < CLOSED_FORM_TOLERANCE,
+                "worst rel. error, Pinocchio vs textbook",
             )
-        for term, worst, med in (
-            ("M", cf.eq61_m_worst, cf.eq61_m_median),
-            ("C", cf.eq61_c_worst, cf.eq61_c_median),
-            ("g", cf.eq61_g_worst, cf.eq61_g_median),
-        ):
-            checks.append(
-                Check(
-                    f"eq61.{term}",
-                    worst,
-                    None,
-                    True,
-                    f"printed (61) vs exact, worst rel. error (median {med:.3g})",
-                )
+        )
+    for term, worst, med in (
+        ("M", cf.eq61_m_worst, cf.eq61_m_median),
+        ("C", cf.eq61_c_worst, cf.eq61_c_median),
+        ("g", cf.eq61_g_worst, cf.eq61_g_median),
+    ):
+        checks.append(
+            Check(
+                f"eq61.{term}",
+                worst,
+                None,
+                True,
+                f"printed (61) vs exact, worst rel. error (median {med:.3g})",
             )
-    p1 = _property1(plant, robot, n_samples, seed)
-    checks.append(
+        )
+    return checks
+
+
+def _property1_rows(p1: Property1Result) -> list[Check]:
+    """Rows ``property1.quadratic`` and ``property1.symmetric``."""
+    return [
         Check(
             "property1.quadratic",
             p1.worst_quadratic,
             p1.threshold,
             p1.worst_quadratic < p1.threshold,
             "max |x'(dM-2C)x| / (|x|^2 |dM|)",
-        )
-    )
-    checks.append(
+        ),
         Check(
             "property1.symmetric",
             p1.worst_symmetric,
             p1.threshold,
             p1.worst_symmetric < p1.threshold,
             "max |N+N'| / |dM|, N = dM-2C",
-        )
-    )
-    p2 = _property2(plant, robot, n_samples, seed)
-    checks.append(
+        ),
+    ]
+
+
+def _property2_rows(p2: Property2Result) -> list[Check]:
+    """Rows ``property2.B_lower`` (pass if > 0) and ``property2.B_upper`` (informational)."""
+    return [
         Check(
             "property2.B_lower",
             p2.b_lower,
             0.0,
             p2.passed,
             "min eigenvalue of M over q [kg m^2], must be > 0",
-        )
-    )
-    checks.append(
-        Check("property2.B_upper", p2.b_upper, None, True, "max eigenvalue of M over q [kg m^2]")
-    )
-    return ValidationReport(robot.name, robot.source, n_samples, tuple(checks))
+        ),
+        Check("property2.B_upper", p2.b_upper, None, True, "max eigenvalue of M over q [kg m^2]"),
+    ]
 
 
 def format_report(report: ValidationReport) -> str:
