@@ -198,86 +198,14 @@ def _check_structure(
         jname = joint.get("name")
         jtype = joint.get("type")
         where = f"joint {jname!r} (line {joint.sourceline})"
-        if jtype not in _KNOWN_TYPES:
-            raise RobotModelError(
-                source,
-                f"{where} has unknown type {jtype!r}; use one of "
-                "'revolute', 'prismatic' or 'fixed'",
-            )
-        if jtype == "floating":
-            raise RobotModelError(
-                source,
-                f"{where} is a 'floating' joint: followers must have a fixed base; "
-                "remove the floating joint (or make it 'fixed') and place the base with "
-                "the team's base placement",
-            )
-        if jtype == "continuous" and jname not in locked:
-            raise RobotModelError(
-                source,
-                f"{where} is 'continuous' (nq != nv is not supported); change it to "
-                'type="revolute" with <limit lower=... upper=... effort=... velocity=...>',
-            )
-        if jtype == "planar":
-            raise RobotModelError(
-                source,
-                f"{where} is 'planar' (nq != nv is not supported); replace it by two "
-                "'prismatic' joints and one 'revolute' joint, each with <limit>",
-            )
-        for tag in ("parent", "child"):
-            el = joint.find(tag)
-            if el is None or el.get("link") not in link_names:
-                got = None if el is None else el.get("link")
-                raise RobotModelError(
-                    source,
-                    f"{where}: <{tag} link=...> is missing or names no <link> (got "
-                    f"{got!r}); name an existing link",
-                )
+        _check_joint_type(jtype, jname in locked, source, where)
+        _check_joint_links(joint, link_names, source, where)
         if jtype not in _MOVABLE or jname in locked:
             continue
         n_movable += 1
         movable_children.add(joint.find("child").get("link"))
-        limit = joint.find("limit")
-        if limit is None:
-            raise RobotModelError(
-                source,
-                f"{where} has no <limit>; add <limit lower=... upper=... effort=... velocity=...>"
-                + _hint(hint, "lower, upper, effort, velocity"),
-            )
-        effort = _float_attr(limit, "effort", None, source, where)
-        if effort is None or not effort > 0.0:
-            raise RobotModelError(
-                source,
-                f"{where}: effort limit is {effort!r}; add a positive <limit "
-                "effort=...> [N·m] (the saturation level of the actuator)" + _hint(hint, "effort"),
-            )
-        velocity = _float_attr(limit, "velocity", None, source, where)
-        if velocity is None or not velocity > 0.0:
-            raise RobotModelError(
-                source,
-                f"{where}: velocity limit is {velocity!r}; add a positive <limit velocity=...>"
-                + _hint(hint, "velocity"),
-            )
-        lower = _float_attr(limit, "lower", 0.0, source, where)
-        upper = _float_attr(limit, "upper", 0.0, source, where)
-        if not lower < upper:
-            raise RobotModelError(
-                source,
-                f"{where}: position limits lower={lower!r} upper={upper!r} leave no "
-                "range; set <limit lower=... upper=...> with lower < upper"
-                + _hint(hint, "lower, upper"),
-            )
-        axis = joint.find("axis")
-        if axis is not None:
-            try:
-                xyz = [float(v) for v in axis.get("xyz", "1 0 0").split()]
-            except ValueError:
-                xyz = []
-            if len(xyz) != 3 or not np.linalg.norm(xyz) > 0.0:
-                raise RobotModelError(
-                    source,
-                    f"{where}: <axis xyz={axis.get('xyz')!r}> is not a non-zero "
-                    '3-vector; write e.g. xyz="0 0 1"',
-                )
+        _check_limit(joint, source, where, hint)
+        _check_axis(joint, source, where)
     if n_movable == 0:
         raise RobotModelError(
             source,
@@ -286,6 +214,99 @@ def _check_structure(
         )
     for link in root.findall("link"):
         _check_inertial(link, source, moved=link.get("name") in movable_children)
+
+
+def _check_joint_type(jtype: str | None, locked: bool, source: str, where: str) -> None:
+    """Refuse unknown, floating, planar and (unless locked) continuous joints."""
+    if jtype not in _KNOWN_TYPES:
+        raise RobotModelError(
+            source,
+            f"{where} has unknown type {jtype!r}; use one of 'revolute', 'prismatic' or 'fixed'",
+        )
+    if jtype == "floating":
+        raise RobotModelError(
+            source,
+            f"{where} is a 'floating' joint: followers must have a fixed base; "
+            "remove the floating joint (or make it 'fixed') and place the base with "
+            "the team's base placement",
+        )
+    if jtype == "continuous" and not locked:
+        raise RobotModelError(
+            source,
+            f"{where} is 'continuous' (nq != nv is not supported); change it to "
+            'type="revolute" with <limit lower=... upper=... effort=... velocity=...>',
+        )
+    if jtype == "planar":
+        raise RobotModelError(
+            source,
+            f"{where} is 'planar' (nq != nv is not supported); replace it by two "
+            "'prismatic' joints and one 'revolute' joint, each with <limit>",
+        )
+
+
+def _check_joint_links(
+    joint: etree._Element, link_names: Collection[str | None], source: str, where: str
+) -> None:
+    """Refuse a joint whose ``<parent>`` or ``<child>`` names no ``<link>``."""
+    for tag in ("parent", "child"):
+        el = joint.find(tag)
+        if el is None or el.get("link") not in link_names:
+            got = None if el is None else el.get("link")
+            raise RobotModelError(
+                source,
+                f"{where}: <{tag} link=...> is missing or names no <link> (got "
+                f"{got!r}); name an existing link",
+            )
+
+
+def _check_limit(joint: etree._Element, source: str, where: str, hint: bool) -> None:
+    """Refuse a movable joint without positive effort and velocity limits and a range."""
+    limit = joint.find("limit")
+    if limit is None:
+        raise RobotModelError(
+            source,
+            f"{where} has no <limit>; add <limit lower=... upper=... effort=... velocity=...>"
+            + _hint(hint, "lower, upper, effort, velocity"),
+        )
+    effort = _float_attr(limit, "effort", None, source, where)
+    if effort is None or not effort > 0.0:
+        raise RobotModelError(
+            source,
+            f"{where}: effort limit is {effort!r}; add a positive <limit "
+            "effort=...> [N·m] (the saturation level of the actuator)" + _hint(hint, "effort"),
+        )
+    velocity = _float_attr(limit, "velocity", None, source, where)
+    if velocity is None or not velocity > 0.0:
+        raise RobotModelError(
+            source,
+            f"{where}: velocity limit is {velocity!r}; add a positive <limit velocity=...>"
+            + _hint(hint, "velocity"),
+        )
+    lower = _float_attr(limit, "lower", 0.0, source, where)
+    upper = _float_attr(limit, "upper", 0.0, source, where)
+    if not lower < upper:
+        raise RobotModelError(
+            source,
+            f"{where}: position limits lower={lower!r} upper={upper!r} leave no "
+            "range; set <limit lower=... upper=...> with lower < upper"
+            + _hint(hint, "lower, upper"),
+        )
+
+
+def _check_axis(joint: etree._Element, source: str, where: str) -> None:
+    """Refuse an ``<axis>`` that is not a non-zero 3-vector (a missing one is allowed)."""
+    axis = joint.find("axis")
+    if axis is not None:
+        try:
+            xyz = [float(v) for v in axis.get("xyz", "1 0 0").split()]
+        except ValueError:
+            xyz = []
+        if len(xyz) != 3 or not np.linalg.norm(xyz) > 0.0:
+            raise RobotModelError(
+                source,
+                f"{where}: <axis xyz={axis.get('xyz')!r}> is not a non-zero "
+                '3-vector; write e.g. xyz="0 0 1"',
+            )
 
 
 def _hint(on: bool, fields: str) -> str:
