@@ -1,0 +1,263 @@
+"""The argument parser of ``elteam``: one small function per sub-command.
+
+:func:`build_parser` assembles them; :func:`toolkit.cli.make_parser` gives it the
+command handlers and the exit-code epilog. The help text of every command is here.
+"""
+
+from __future__ import annotations
+
+import argparse
+from collections.abc import Callable, Mapping
+
+__all__ = ["build_parser"]
+
+_Command = Callable[[str, str], argparse.ArgumentParser]
+"""Makes a sub-command parser from its name and its one-line help."""
+
+
+class _Formatter(argparse.RawDescriptionHelpFormatter):
+    """Keeps the description's line breaks; appends each option's default to its help."""
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        text = action.help or ""
+        default = action.default
+        if (
+            "%(default)" not in text
+            and default is not None
+            and default is not False
+            and default != argparse.SUPPRESS
+            and not (isinstance(default, list) and not default)
+            and (action.option_strings or action.nargs in ("?", "*"))
+        ):
+            text += " (default: %(default)s)"
+        return text
+
+
+class _Parser(argparse.ArgumentParser):
+    """An argument parser whose errors are one line: ``elteam run: error: ...``."""
+
+    def error(self, message: str) -> None:  # type: ignore[override]
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a whole number, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be at least 1, got {value}")
+    return value
+
+
+def _nonneg_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a whole number, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be 0 or more, got {value}")
+    return value
+
+
+def _positive_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a number, got {text!r}") from None
+    if not 0 < value < float("inf"):
+        raise argparse.ArgumentTypeError(f"must be a positive number, got {text}")
+    return value
+
+
+def build_parser(
+    handlers: Mapping[str, Callable[[argparse.Namespace], int]], epilog: str
+) -> argparse.ArgumentParser:
+    """The argument parser of ``elteam``.
+
+    Args:
+        handlers: The function each sub-command runs (``args.func``), by command name:
+            ``run``, ``laws``, ``validate``, ``urdf``, ``replay``, ``sweep``, ``bench``.
+        epilog: Text after every command's help (the exit codes).
+
+    Returns:
+        The parser; ``parse_args`` sets ``args.command`` and ``args.func``.
+    """
+    from toolkit import __version__
+
+    p = _Parser(
+        prog="elteam",
+        description="Distributed adaptive control of robot-arm teams on Pinocchio.",
+        epilog=epilog,
+        formatter_class=_Formatter,
+    )
+    p.add_argument("--version", action="version", version=f"elteam {__version__}")
+    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    def command(name: str, help: str) -> argparse.ArgumentParser:
+        return sub.add_parser(
+            name, help=help, description=help, epilog=epilog, formatter_class=_Formatter
+        )
+
+    for name, add in _COMMANDS:
+        add(command).set_defaults(func=handlers[name])
+    return p
+
+
+def _add_run(command: _Command) -> argparse.ArgumentParser:
+    """The ``run`` sub-command: simulate a scenario."""
+    r = command("run", "simulate a scenario (default: the paper scenario)")
+    r.add_argument(
+        "scenario", nargs="?", help="scenario TOML file (default: the embedded paper scenario)"
+    )
+    r.add_argument("--out", default="results", help="output folder")
+    r.add_argument(
+        "--law",
+        action="append",
+        help="run this registered law (repeatable; default: the scenario's laws; see elteam laws)",
+    )
+    r.add_argument("--laws", help="comma-separated laws to run and compare, e.g. algorithm2,pd")
+    r.add_argument(
+        "--plugin",
+        action="append",
+        metavar="FILE",
+        help="load the control laws defined in this Python file (repeatable)",
+    )
+    r.add_argument(
+        "--compensation",
+        default="scenario",
+        choices=("scenario", "off", "on", "both"),
+        help="observer delay compensation: as the scenario says, off, on, or both",
+    )
+    r.add_argument(
+        "--format", default="png", choices=("png", "svg", "pdf"), help="file format of the figures"
+    )
+    r.add_argument("--no-figures", action="store_true", help="skip the matplotlib figures")
+    r.add_argument("--no-replay", action="store_true", help="skip the meshcat replay.html")
+    r.add_argument(
+        "--view", action="store_true", help="show the team live in meshcat, paced to real time"
+    )
+    r.add_argument(
+        "--package-dir",
+        action="append",
+        default=[],
+        help="a package root the scenario may name outside its own folder, also searched "
+        "for package:// meshes (repeatable)",
+    )
+    r.add_argument("--quiet", action="store_true", help="no progress output")
+    return r
+
+
+def _add_laws(command: _Command) -> argparse.ArgumentParser:
+    """The ``laws`` sub-command: list the registered control laws."""
+    lw = command("laws", "list the registered control laws and their gains")
+    lw.add_argument(
+        "--plugin", action="append", metavar="FILE", help="also load the laws of this file"
+    )
+    return lw
+
+
+def _add_validate(command: _Command) -> argparse.ArgumentParser:
+    """The ``validate`` sub-command: check robot models."""
+    v = command("validate", "check robot models (default: the four Table-2 followers)")
+    v.add_argument(
+        "urdf",
+        nargs="*",
+        help="URDF files or robot names, e.g. ur5 (default: the Table-2 followers)",
+    )
+    v.add_argument("--samples", type=_positive_int, default=1000, help="random states per check")
+    v.add_argument("--seed", type=int, default=0, help="seed of the random states")
+    return v
+
+
+def _add_urdf(command: _Command) -> argparse.ArgumentParser:
+    """The ``urdf`` sub-command: regenerate the Table-2 follower URDFs."""
+    u = command("urdf", "regenerate the Table-2 follower URDFs")
+    u.add_argument("--out", default="urdf", help="folder")
+    return u
+
+
+def _add_replay(command: _Command) -> argparse.ArgumentParser:
+    """The ``replay`` sub-command: meshcat replay of a results file."""
+    rp = command("replay", "meshcat replay of a results file")
+    rp.add_argument("results", help="results file (.npz) written by elteam run")
+    rp.add_argument(
+        "--html", help="write a self-contained HTML replay to this file (default: RESULTS.html)"
+    )
+    rp.add_argument("--serve", action="store_true", help="serve it live on 127.0.0.1")
+    rp.add_argument(
+        "--fps", type=_positive_float, default=30.0, help="frame rate of the replay [1/s]"
+    )
+    rp.add_argument(
+        "--package-dir",
+        action="append",
+        default=[],
+        help="root for package:// mesh paths (repeatable)",
+    )
+    rp.add_argument(
+        "--trust-record-paths",
+        action="store_true",
+        help="also read meshes from the folders the results file names (only for your own "
+        "files: a stranger's file could name any folder)",
+    )
+    return rp
+
+
+def _add_sweep(command: _Command) -> argparse.ArgumentParser:
+    """The ``sweep`` sub-command: parameter study or Monte Carlo sweep."""
+    sw = command("sweep", "parameter study / Monte Carlo sweep of a scenario")
+    sw.add_argument("spec", help="sweep spec TOML file")
+    sw.add_argument("--out", help="output folder (default: sweeps/<spec name>/)")
+    engine = sw.add_mutually_exclusive_group()
+    engine.add_argument(
+        "--workers",
+        type=_nonneg_int,
+        help="local process pool size (default: one per CPU; 0: run in this process)",
+    )
+    engine.add_argument("--scheduler", help="run on a Dask cluster: scheduler tcp://HOST:PORT")
+    engine.add_argument(
+        "--dask-local",
+        type=_positive_int,
+        metavar="N",
+        help="start a loopback-only Dask cluster of N workers",
+    )
+    sw.add_argument("--keep-records", action="store_true", help="save each run's full record")
+    sw.add_argument("--no-figures", action="store_true", help="skip the summary plots")
+    sw.add_argument("--dry-run", action="store_true", help="print the runs' axes and count only")
+    sw.add_argument("--quiet", action="store_true", help="no progress bar")
+    return sw
+
+
+def _add_bench(command: _Command) -> argparse.ArgumentParser:
+    """The ``bench`` sub-command: benchmark the step loop."""
+    b = command("bench", "benchmark the step loop (floor, naive loop, MuJoCo)")
+    b.add_argument("--quick", action="store_true", help="N = 4 and 16 only, 1 repeat")
+    b.add_argument("--json", default="bench.json", help="results file")
+    b.add_argument("--sizes", help="2-link team sizes, e.g. 4,16 (default: 4,16,64,256)")
+    b.add_argument("--ur5-sizes", help="UR5 team sizes, e.g. 4,64 ('' for none; default: 4,64)")
+    b.add_argument(
+        "--repeats", type=_positive_int, help="timed runs per variant (default: 3; --quick: 1)"
+    )
+    b.add_argument(
+        "--horizon",
+        type=_positive_float,
+        help="simulated seconds per run [s] (default: 2 for 2-link teams, 1 for UR5)",
+    )
+    b.add_argument(
+        "--no-extras", action="store_true", help="skip the end-to-end and peak-memory runs"
+    )
+    b.add_argument("--law", action="append", help="also time simulate() with this law (repeatable)")
+    b.add_argument("--plugin", action="append", metavar="FILE", help="load the laws of this file")
+    return b
+
+
+_COMMANDS = (
+    ("run", _add_run),
+    ("laws", _add_laws),
+    ("validate", _add_validate),
+    ("urdf", _add_urdf),
+    ("replay", _add_replay),
+    ("sweep", _add_sweep),
+    ("bench", _add_bench),
+)
+"""The sub-commands, in the order ``elteam --help`` lists them."""
