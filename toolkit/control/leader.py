@@ -112,14 +112,40 @@ def sinusoid_leader(
     m = 2 * len(freqs) + int(has_const)
     if m == 0:
         raise LeaderError("the leader is identically zero: give a non-zero amplitude or bias")
+    S, v0 = _oscillators(freqs, m)
+    F = _sinusoid_outputs(amplitude, omega, phase, bias, freqs, has_const, m)
+    if has_const:
+        v0[m - 1] = 1.0
+    return Exosystem(S, v0), F
+
+
+def _oscillators(freqs: Sequence[float], m: int) -> tuple[np.ndarray, np.ndarray]:
+    """``S`` (m, m) and ``v0`` (m,) with one ``(sin wt, cos wt)`` pair per frequency.
+
+    The states after the pairs (a constant state) are left zero for the caller.
+    """
     S = np.zeros((m, m))
     v0 = np.zeros(m)
-    F = np.zeros((p, m))
     for k, w in enumerate(freqs):
         # state pair (sin wt, cos wt): d/dt sin = w cos, d/dt cos = -w sin
         S[2 * k, 2 * k + 1] = w
         S[2 * k + 1, 2 * k] = -w
         v0[2 * k + 1] = 1.0
+    return S, v0
+
+
+def _sinusoid_outputs(
+    amplitude: np.ndarray,
+    omega: np.ndarray,
+    phase: np.ndarray,
+    bias: np.ndarray,
+    freqs: Sequence[float],
+    has_const: bool,
+    m: int,
+) -> np.ndarray:
+    """The output map ``F`` (p, m) of :func:`sinusoid_leader`."""
+    p = amplitude.size
+    F = np.zeros((p, m))
     for j in range(p):
         if omega[j] > 0 and amplitude[j] != 0:
             k = next(i for i, f in enumerate(freqs) if abs(f - omega[j]) < 1e-12)
@@ -129,9 +155,7 @@ def sinusoid_leader(
         if has_const:
             const = bias[j] + (amplitude[j] * np.sin(phase[j]) if omega[j] == 0 else 0.0)
             F[j, m - 1] = const
-    if has_const:
-        v0[m - 1] = 1.0
-    return Exosystem(S, v0), F
+    return F
 
 
 class LeaderLimitError(LeaderError):
@@ -247,6 +271,20 @@ def posture_leader(
         LeaderError: Inconsistent shapes, non-finite values, ``omega <= 0`` or
             ``margin < 0``.
     """
+    nominal, amp, om, ph, margin = _posture_inputs(nominal, amplitude, omega, phase, margin)
+    label = _labeller(names, joint_names)
+    bounds = (lower, upper)
+    if any(b is not None for b in bounds):
+        if lower is None or upper is None:
+            raise LeaderError("give both lower and upper joint limits, or neither")
+        _check_position_limits(nominal, amp, lower, upper, margin, label)
+    if velocity is not None:
+        _check_speed_limits(amp, om, velocity, label)
+    return _posture_exosystem(nominal, amp, om, ph)
+
+
+def _posture_inputs(nominal, amplitude, omega, phase, margin):
+    """Checked nominal postures and per-joint amplitude, omega, phase; and the margin."""
     nominal = [np.asarray(x, dtype=float).reshape(-1) for x in nominal]
     if not nominal:
         raise LeaderError("posture leader: give the nominal posture of at least one follower")
@@ -263,82 +301,88 @@ def posture_leader(
     for i, w in enumerate(om):
         if np.any(w <= 0.0):
             raise LeaderError(f"omega[{i}]: frequencies must be > 0 [rad/s], got {w.tolist()}")
+    return nominal, amp, om, ph, margin
+
+
+def _labeller(names, joint_names):
+    """``label(i, k)`` -> (follower name, joint name) for messages."""
 
     def label(i: int, k: int) -> tuple[str, str]:
         fn = names[i] if names is not None else f"follower {i}"
         jn = joint_names[i][k] if joint_names is not None else f"joint {k + 1}"
         return fn, jn
 
-    bounds = (lower, upper)
-    if any(b is not None for b in bounds):
-        if lower is None or upper is None:
-            raise LeaderError("give both lower and upper joint limits, or neither")
-        for i, (x, a) in enumerate(zip(nominal, amp, strict=True)):
-            lo = np.asarray(lower[i], dtype=float).reshape(-1)
-            hi = np.asarray(upper[i], dtype=float).reshape(-1)
-            if lo.shape != x.shape or hi.shape != x.shape:
-                raise LeaderError(
-                    f"limits of follower {i} have shapes {lo.shape}, {hi.shape}; the nominal "
-                    f"posture has {x.size} joints"
-                )
-            for k in range(x.size):
-                low, high = x[k] - abs(a[k]), x[k] + abs(a[k])
-                if low < lo[k] + margin or high > hi[k] - margin:
-                    fn, jn = label(i, k)
-                    raise LeaderLimitError(
-                        f"the leader of follower {fn!r} joint {jn!r} spans "
-                        f"[{low:.6g}, {high:.6g}] rad (nominal {x[k]:.6g} ± amplitude "
-                        f"{abs(a[k]):.6g}), outside its limits [{lo[k]:.6g}, {hi[k]:.6g}] "
-                        f"less the margin {margin:.6g}, i.e. [{lo[k] + margin:.6g}, "
-                        f"{hi[k] - margin:.6g}]; move the nominal posture (q0) inward or "
-                        "reduce the amplitude",
-                        follower=i,
-                        follower_name=fn,
-                        joint=k,
-                        joint_name=jn,
-                        low=float(low),
-                        high=float(high),
-                        lower=float(lo[k]),
-                        upper=float(hi[k]),
-                        margin=margin,
-                    )
-    if velocity is not None:
-        for i, (a, w) in enumerate(zip(amp, om, strict=True)):
-            vmax = np.asarray(velocity[i], dtype=float).reshape(-1)
-            for k in range(a.size):
-                speed = abs(a[k]) * w[k]
-                if speed > vmax[k]:
-                    fn, jn = label(i, k)
-                    raise LeaderLimitError(
-                        f"the leader of follower {fn!r} joint {jn!r} moves at up to "
-                        f"{speed:.6g} rad/s (|amplitude| {abs(a[k]):.6g} × omega {w[k]:.6g}), "
-                        f"above its velocity limit {vmax[k]:.6g} rad/s; reduce the "
-                        "amplitude or the frequency",
-                        follower=i,
-                        follower_name=fn,
-                        joint=k,
-                        joint_name=jn,
-                        low=float(-speed),
-                        high=float(speed),
-                        lower=float(-vmax[k]),
-                        upper=float(vmax[k]),
-                        margin=0.0,
-                    )
+    return label
 
+
+def _check_position_limits(nominal, amp, lower, upper, margin: float, label) -> None:
+    """Refuse a leader whose ``nominal ± |amplitude|`` leaves the limits less the margin."""
+    for i, (x, a) in enumerate(zip(nominal, amp, strict=True)):
+        lo = np.asarray(lower[i], dtype=float).reshape(-1)
+        hi = np.asarray(upper[i], dtype=float).reshape(-1)
+        if lo.shape != x.shape or hi.shape != x.shape:
+            raise LeaderError(
+                f"limits of follower {i} have shapes {lo.shape}, {hi.shape}; the nominal "
+                f"posture has {x.size} joints"
+            )
+        for k in range(x.size):
+            low, high = x[k] - abs(a[k]), x[k] + abs(a[k])
+            if low < lo[k] + margin or high > hi[k] - margin:
+                fn, jn = label(i, k)
+                raise LeaderLimitError(
+                    f"the leader of follower {fn!r} joint {jn!r} spans "
+                    f"[{low:.6g}, {high:.6g}] rad (nominal {x[k]:.6g} ± amplitude "
+                    f"{abs(a[k]):.6g}), outside its limits [{lo[k]:.6g}, {hi[k]:.6g}] "
+                    f"less the margin {margin:.6g}, i.e. [{lo[k] + margin:.6g}, "
+                    f"{hi[k] - margin:.6g}]; move the nominal posture (q0) inward or "
+                    "reduce the amplitude",
+                    follower=i,
+                    follower_name=fn,
+                    joint=k,
+                    joint_name=jn,
+                    low=float(low),
+                    high=float(high),
+                    lower=float(lo[k]),
+                    upper=float(hi[k]),
+                    margin=margin,
+                )
+
+
+def _check_speed_limits(amp, om, velocity, label) -> None:
+    """Refuse a leader whose peak speed ``|amplitude| omega`` exceeds a velocity limit."""
+    for i, (a, w) in enumerate(zip(amp, om, strict=True)):
+        vmax = np.asarray(velocity[i], dtype=float).reshape(-1)
+        for k in range(a.size):
+            speed = abs(a[k]) * w[k]
+            if speed > vmax[k]:
+                fn, jn = label(i, k)
+                raise LeaderLimitError(
+                    f"the leader of follower {fn!r} joint {jn!r} moves at up to "
+                    f"{speed:.6g} rad/s (|amplitude| {abs(a[k]):.6g} × omega {w[k]:.6g}), "
+                    f"above its velocity limit {vmax[k]:.6g} rad/s; reduce the "
+                    "amplitude or the frequency",
+                    follower=i,
+                    follower_name=fn,
+                    joint=k,
+                    joint_name=jn,
+                    low=float(-speed),
+                    high=float(speed),
+                    lower=float(-vmax[k]),
+                    upper=float(vmax[k]),
+                    margin=0.0,
+                )
+
+
+def _posture_exosystem(nominal, amp, om, ph) -> tuple[Exosystem, list[np.ndarray]]:
+    """The exosystem (pairs per distinct frequency + one constant state) and the ``F_i``."""
     freqs: list[float] = []
     for a, w in zip(amp, om, strict=True):
         for ak, wk in zip(a, w, strict=True):
             if ak != 0.0 and not any(abs(wk - f) <= 1e-12 * max(1.0, f) for f in freqs):
                 freqs.append(float(wk))
     m = 2 * len(freqs) + 1
-    S = np.zeros((m, m))
-    v0 = np.zeros(m)
+    S, v0 = _oscillators(freqs, m)
     v0[-1] = 1.0
-    for k, w in enumerate(freqs):
-        # state pair (sin wt, cos wt)
-        S[2 * k, 2 * k + 1] = w
-        S[2 * k + 1, 2 * k] = -w
-        v0[2 * k + 1] = 1.0
     F_list = []
     for x, a, w, p in zip(nominal, amp, om, ph, strict=True):
         F = np.zeros((x.size, m))
