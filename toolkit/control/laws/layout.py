@@ -263,6 +263,45 @@ def pack_layout(
     m = 2 * nv + n_state
     n_nominal = sum((f.p + 1) * f.p for f in followers) if nominal else 0
     n_scratch = max((f.n_scratch for f in followers), default=0)  # shared: live during one call
+    fparams, placed = _pack_params(followers, nv, effort, h, scale, max_saturation)
+    work = _work_regions(m, nv, n, n_diag, n_nominal, n_scratch, fparams.size)
+    ipar = np.zeros(HEADER + n * FOLLOWER_COLS, dtype=np.int64)
+    ipar[:HEADER] = (
+        n,
+        nv,
+        m,
+        law_address,
+        int(barrier),
+        n_diag,
+        work.size,
+        work.xs,
+        work.k,
+        work.tau_aba,
+        work.tau_cmd,
+        work.tau_sat,
+        work.tau_tv,
+        work.sat_time,
+        work.state_norm,
+        work.clock,
+        work.params,
+        team_address,
+    )
+    spans = _follower_rows(ipar, followers, placed, input_offsets, work, n_diag, nominal)
+    return PackedLayout(ipar, fparams, work, m, INPUT_ROWS * nv, spans)
+
+
+def _pack_params(
+    followers: Sequence[FollowerSlots],
+    nv: int,
+    effort: np.ndarray,
+    h: float,
+    scale: float,
+    max_saturation: float,
+) -> tuple[np.ndarray, list[tuple[int, int]]]:
+    """The parameter array and, per follower, the offsets of its gains and constants in it.
+
+    Identical gain or constant blocks are stored once.
+    """
     blocks = [np.array([h, scale, max_saturation]), np.asarray(effort, dtype=float)]
     fo = P_HEADER + nv
     stored: dict[tuple, int] = {}  # identical gain or constant blocks are stored once
@@ -280,6 +319,13 @@ def pack_layout(
         (place(np.ascontiguousarray(f.gains, float)), place(np.ascontiguousarray(f.consts, float)))
         for f in followers
     ]
+    return np.concatenate(blocks), placed
+
+
+def _work_regions(
+    m: int, nv: int, n: int, n_diag: int, n_nominal: int, n_scratch: int, n_params: int
+) -> WorkLayout:
+    """The offsets of the work array's regions, one after the other."""
     regions = {}
     size = 0
     for name, length in (
@@ -296,32 +342,23 @@ def pack_layout(
         ("sat_time", nv),
         ("state_norm", n),
         ("clock", 1),
-        ("params", fo),
+        ("params", n_params),
     ):
         regions[name] = size
         size += length
-    work = WorkLayout(**regions, size=size)
-    ipar = np.zeros(HEADER + n * FOLLOWER_COLS, dtype=np.int64)
-    ipar[:HEADER] = (
-        n,
-        nv,
-        m,
-        law_address,
-        int(barrier),
-        n_diag,
-        size,
-        work.xs,
-        work.k,
-        work.tau_aba,
-        work.tau_cmd,
-        work.tau_sat,
-        work.tau_tv,
-        work.sat_time,
-        work.state_norm,
-        work.clock,
-        work.params,
-        team_address,
-    )
+    return WorkLayout(**regions, size=size)
+
+
+def _follower_rows(
+    ipar: np.ndarray,
+    followers: Sequence[FollowerSlots],
+    placed: Sequence[tuple[int, int]],
+    input_offsets: Sequence[int],
+    work: WorkLayout,
+    n_diag: int,
+    nominal: bool,
+) -> tuple[tuple[int, int, int], ...]:
+    """Fill each follower's row of ``ipar``; return the nominal blocks' spans."""
     so = no = 0
     spans = []
     for i, (f, (g0, c0)) in enumerate(zip(followers, placed, strict=True)):
@@ -348,7 +385,7 @@ def pack_layout(
             spans.append((i, work.nominal + no, f.p))
         so += f.n_state
         no += nom_rows * f.p
-    return PackedLayout(ipar, np.concatenate(blocks), work, m, INPUT_ROWS * nv, tuple(spans))
+    return tuple(spans)
 
 
 def decode_fault(code: int, nv: int) -> tuple[str, int]:
