@@ -74,6 +74,101 @@ def _as_tuple(
     return out
 
 
+def _check_name(name: object) -> None:
+    """Refuse a robot name that is not letters, digits, ``_``, ``.`` or ``-``."""
+    if not isinstance(name, str) or not _NAME_RE.match(name):
+        raise ScenarioError(
+            "ArmParameters.name",
+            f"must be a non-empty string of letters, digits, '_', '.' or '-', got {name!r}",
+            name,
+        )
+
+
+def _link_count(name: str, masses: object) -> int:
+    """Number of links: the length of ``masses``, at least 1."""
+    try:
+        n = len(masses)
+    except TypeError as exc:
+        raise ScenarioError(
+            f"ArmParameters({name}).masses",
+            f"must be a sequence of link masses [kg], got {masses!r}",
+            masses,
+        ) from exc
+    if n < 1:
+        raise ScenarioError(
+            f"ArmParameters({name}).masses", "the arm needs at least one link", masses
+        )
+    return n
+
+
+def _positive(name: str, field_name: str, values: tuple[float, ...], unit: str) -> None:
+    """Refuse the first value of a per-link field that is not finite and > 0."""
+    for i, v in enumerate(values):
+        if not (math.isfinite(v) and v > 0.0):
+            raise ScenarioError(
+                f"ArmParameters({name}).{field_name}[{i}]",
+                f"must be a finite positive number {unit}, got {v!r}",
+                v,
+            )
+
+
+def _check_coms_and_limits(
+    name: str, coms: tuple[float, ...], lower: tuple[float, ...], upper: tuple[float, ...]
+) -> None:
+    """Refuse non-finite centre-of-mass distances, and limits not finite with lower < upper."""
+    for i, c in enumerate(coms):
+        if not math.isfinite(c):
+            raise ScenarioError(
+                f"ArmParameters({name}).com_distances[{i}]",
+                f"must be finite [m], got {c!r}",
+                c,
+            )
+    for i, (lo, hi) in enumerate(zip(lower, upper, strict=True)):
+        if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
+            raise ScenarioError(
+                f"ArmParameters({name}).lower[{i}]",
+                f"joint limits must be finite with lower < upper [rad], got "
+                f"lower={lo!r}, upper={hi!r}",
+                (lo, hi),
+            )
+
+
+def _checked_width(
+    name: str, link_width: float, masses: tuple[float, ...], inertias: tuple[float, ...]
+) -> float:
+    """The link width [m] as a float, refused unless > 0 and physical with each link's J."""
+    width = float(link_width)
+    if not (math.isfinite(width) and width > 0.0):
+        raise ScenarioError(
+            f"ArmParameters({name}).link_width",
+            f"must be a finite positive number [m], got {link_width!r}",
+            link_width,
+        )
+    for i, (m, J) in enumerate(zip(masses, inertias, strict=True)):
+        axial = m * width * width / 6.0
+        if axial > 2.0 * J:
+            raise ScenarioError(
+                f"ArmParameters({name}).inertias[{i}]",
+                f"J={J!r} kg·m² is too small for a link of mass {m!r} kg and width "
+                f"{width!r} m (triangle inequality needs J ≥ m w²/12 = {axial / 2.0!r}); "
+                "raise J or reduce link_width",
+                J,
+            )
+    return width
+
+
+def _checked_color(name: str, value: Sequence[float]) -> tuple[float, ...]:
+    """The colour as 4 floats in [0, 1] (RGBA)."""
+    color = tuple(float(c) for c in value)
+    if len(color) != 4 or not all(0.0 <= c <= 1.0 for c in color):
+        raise ScenarioError(
+            f"ArmParameters({name}).color",
+            f"must be 4 numbers (RGBA) in [0, 1], got {value!r}",
+            value,
+        )
+    return color
+
+
 @dataclass(frozen=True)
 class ArmParameters:
     """Physical parameters of a planar n-link arm in a vertical plane.
@@ -119,24 +214,8 @@ class ArmParameters:
 
     def __post_init__(self) -> None:
         name = self.name
-        if not isinstance(name, str) or not _NAME_RE.match(name):
-            raise ScenarioError(
-                "ArmParameters.name",
-                f"must be a non-empty string of letters, digits, '_', '.' or '-', got {name!r}",
-                name,
-            )
-        try:
-            n = len(self.masses)
-        except TypeError as exc:
-            raise ScenarioError(
-                f"ArmParameters({name}).masses",
-                f"must be a sequence of link masses [kg], got {self.masses!r}",
-                self.masses,
-            ) from exc
-        if n < 1:
-            raise ScenarioError(
-                f"ArmParameters({name}).masses", "the arm needs at least one link", self.masses
-            )
+        _check_name(name)
+        n = _link_count(name, self.masses)
         masses = _as_tuple(name, "masses", self.masses, n)
         lengths = _as_tuple(name, "lengths", self.lengths, n)
         inertias = _as_tuple(name, "inertias", self.inertias, n)
@@ -149,60 +228,14 @@ class ArmParameters:
         upper = _as_tuple(name, "upper", self.upper, n)
         velocity = _as_tuple(name, "velocity_limit", self.velocity_limit, n)
         effort = _as_tuple(name, "effort_limit", self.effort_limit, n)
-
-        def positive(field_name: str, values: tuple[float, ...], unit: str) -> None:
-            for i, v in enumerate(values):
-                if not (math.isfinite(v) and v > 0.0):
-                    raise ScenarioError(
-                        f"ArmParameters({name}).{field_name}[{i}]",
-                        f"must be a finite positive number {unit}, got {v!r}",
-                        v,
-                    )
-
-        positive("masses", masses, "[kg]")
-        positive("lengths", lengths, "[m]")
-        positive("inertias", inertias, "[kg·m²]")
-        positive("velocity_limit", velocity, "[rad/s]")
-        positive("effort_limit", effort, "[N·m]")
-        for i, c in enumerate(coms):
-            if not math.isfinite(c):
-                raise ScenarioError(
-                    f"ArmParameters({name}).com_distances[{i}]",
-                    f"must be finite [m], got {c!r}",
-                    c,
-                )
-        for i, (lo, hi) in enumerate(zip(lower, upper, strict=True)):
-            if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
-                raise ScenarioError(
-                    f"ArmParameters({name}).lower[{i}]",
-                    f"joint limits must be finite with lower < upper [rad], got "
-                    f"lower={lo!r}, upper={hi!r}",
-                    (lo, hi),
-                )
-        width = float(self.link_width)
-        if not (math.isfinite(width) and width > 0.0):
-            raise ScenarioError(
-                f"ArmParameters({name}).link_width",
-                f"must be a finite positive number [m], got {self.link_width!r}",
-                self.link_width,
-            )
-        for i, (m, J) in enumerate(zip(masses, inertias, strict=True)):
-            axial = m * width * width / 6.0
-            if axial > 2.0 * J:
-                raise ScenarioError(
-                    f"ArmParameters({name}).inertias[{i}]",
-                    f"J={J!r} kg·m² is too small for a link of mass {m!r} kg and width "
-                    f"{width!r} m (triangle inequality needs J ≥ m w²/12 = {axial / 2.0!r}); "
-                    "raise J or reduce link_width",
-                    J,
-                )
-        color = tuple(float(c) for c in self.color)
-        if len(color) != 4 or not all(0.0 <= c <= 1.0 for c in color):
-            raise ScenarioError(
-                f"ArmParameters({name}).color",
-                f"must be 4 numbers (RGBA) in [0, 1], got {self.color!r}",
-                self.color,
-            )
+        _positive(name, "masses", masses, "[kg]")
+        _positive(name, "lengths", lengths, "[m]")
+        _positive(name, "inertias", inertias, "[kg·m²]")
+        _positive(name, "velocity_limit", velocity, "[rad/s]")
+        _positive(name, "effort_limit", effort, "[N·m]")
+        _check_coms_and_limits(name, coms, lower, upper)
+        width = _checked_width(name, self.link_width, masses, inertias)
+        color = _checked_color(name, self.color)
         for attr, value in (
             ("masses", masses),
             ("lengths", lengths),
@@ -267,10 +300,23 @@ def arm_urdf(params: ArmParameters) -> yourdfpy.URDF:
     """
     color = yourdfpy.Material(name=f"{params.name}_color", color=yourdfpy.Color(params.color))
     grey = yourdfpy.Material(name="grey", color=yourdfpy.Color((0.5, 0.5, 0.5, 1.0)))
-    w = params.link_width
-    joint_radius = 0.75 * w
+    links = [_base_link(params.link_width, grey)]
+    joints = []
+    parent = "base_link"
+    for i in range(params.n_links):
+        links.append(_arm_link(params, i, color, grey))
+        joints.append(_arm_joint(params, i, parent))
+        parent = f"link_{i + 1}"
+    tip, tip_joint = _tip(params, parent, color)
+    links.append(tip)
+    joints.append(tip_joint)
+    robot = yourdfpy.Robot(name=params.name, links=links, joints=joints, materials=[color, grey])
+    return yourdfpy.URDF(robot=robot, build_scene_graph=False, load_meshes=False)
 
-    base = yourdfpy.Link(
+
+def _base_link(w: float, grey: yourdfpy.Material) -> yourdfpy.Link:
+    """The massless root ``base_link``, with a pedestal cube of side 2w [m] below it."""
+    return yourdfpy.Link(
         name="base_link",
         visuals=[
             yourdfpy.Visual(
@@ -281,79 +327,84 @@ def arm_urdf(params: ArmParameters) -> yourdfpy.URDF:
             )
         ],
     )
-    links = [base]
-    joints = []
-    parent = "base_link"
-    for i in range(params.n_links):
-        k = i + 1
-        m, length, c, J = (
-            params.masses[i],
-            params.lengths[i],
-            params.com_distances[i],
-            params.inertias[i],
-        )
-        inertia = np.diag([m * w * w / 6.0, J, J])
-        links.append(
-            yourdfpy.Link(
-                name=f"link_{k}",
-                inertial=yourdfpy.Inertial(origin=_translation(c), mass=m, inertia=inertia),
-                visuals=[
-                    yourdfpy.Visual(
-                        name=f"link_{k}_body",
-                        origin=_translation(length / 2.0),
-                        geometry=yourdfpy.Geometry(box=yourdfpy.Box(size=np.array([length, w, w]))),
-                        material=color,
-                    ),
-                    yourdfpy.Visual(
-                        name=f"joint_{k}_ball",
-                        origin=_translation(0.0),
-                        geometry=yourdfpy.Geometry(sphere=yourdfpy.Sphere(radius=joint_radius)),
-                        material=grey,
-                    ),
-                ],
-            )
-        )
-        joints.append(
-            yourdfpy.Joint(
-                name=f"joint_{k}",
-                type="revolute",
-                parent=parent,
-                child=f"link_{k}",
-                origin=_translation(0.0 if i == 0 else params.lengths[i - 1]),
-                axis=np.array([0.0, -1.0, 0.0]),
-                limit=yourdfpy.Limit(
-                    effort=params.effort_limit[i],
-                    velocity=params.velocity_limit[i],
-                    lower=params.lower[i],
-                    upper=params.upper[i],
-                ),
-            )
-        )
-        parent = f"link_{k}"
-    links.append(
-        yourdfpy.Link(
-            name="tip",
-            visuals=[
-                yourdfpy.Visual(
-                    name="tip_ball",
-                    origin=_translation(0.0),
-                    geometry=yourdfpy.Geometry(sphere=yourdfpy.Sphere(radius=0.5 * w)),
-                    material=color,
-                )
-            ],
-        )
+
+
+def _arm_link(
+    params: ArmParameters, i: int, color: yourdfpy.Material, grey: yourdfpy.Material
+) -> yourdfpy.Link:
+    """``link_{i+1}``: its inertia, a box body along +x and a ball at its joint."""
+    k = i + 1
+    w = params.link_width
+    joint_radius = 0.75 * w
+    m, length, c, J = (
+        params.masses[i],
+        params.lengths[i],
+        params.com_distances[i],
+        params.inertias[i],
     )
-    joints.append(
-        yourdfpy.Joint(
-            name="tip_joint",
-            type="fixed",
-            parent=parent,
-            child="tip",
-            origin=_translation(params.lengths[-1]),
-        )
+    inertia = np.diag([m * w * w / 6.0, J, J])
+    return yourdfpy.Link(
+        name=f"link_{k}",
+        inertial=yourdfpy.Inertial(origin=_translation(c), mass=m, inertia=inertia),
+        visuals=[
+            yourdfpy.Visual(
+                name=f"link_{k}_body",
+                origin=_translation(length / 2.0),
+                geometry=yourdfpy.Geometry(box=yourdfpy.Box(size=np.array([length, w, w]))),
+                material=color,
+            ),
+            yourdfpy.Visual(
+                name=f"joint_{k}_ball",
+                origin=_translation(0.0),
+                geometry=yourdfpy.Geometry(sphere=yourdfpy.Sphere(radius=joint_radius)),
+                material=grey,
+            ),
+        ],
     )
-    robot = yourdfpy.Robot(name=params.name, links=links, joints=joints, materials=[color, grey])
-    return yourdfpy.URDF(robot=robot, build_scene_graph=False, load_meshes=False)
+
+
+def _arm_joint(params: ArmParameters, i: int, parent: str) -> yourdfpy.Joint:
+    """``joint_{i+1}``: revolute about -y, at the end of the previous link, with its limits."""
+    k = i + 1
+    return yourdfpy.Joint(
+        name=f"joint_{k}",
+        type="revolute",
+        parent=parent,
+        child=f"link_{k}",
+        origin=_translation(0.0 if i == 0 else params.lengths[i - 1]),
+        axis=np.array([0.0, -1.0, 0.0]),
+        limit=yourdfpy.Limit(
+            effort=params.effort_limit[i],
+            velocity=params.velocity_limit[i],
+            lower=params.lower[i],
+            upper=params.upper[i],
+        ),
+    )
+
+
+def _tip(
+    params: ArmParameters, parent: str, color: yourdfpy.Material
+) -> tuple[yourdfpy.Link, yourdfpy.Joint]:
+    """The massless ``tip`` frame at the end of the last link, and its fixed joint."""
+    tip = yourdfpy.Link(
+        name="tip",
+        visuals=[
+            yourdfpy.Visual(
+                name="tip_ball",
+                origin=_translation(0.0),
+                geometry=yourdfpy.Geometry(sphere=yourdfpy.Sphere(radius=0.5 * params.link_width)),
+                material=color,
+            )
+        ],
+    )
+    joint = yourdfpy.Joint(
+        name="tip_joint",
+        type="fixed",
+        parent=parent,
+        child="tip",
+        origin=_translation(params.lengths[-1]),
+    )
+    return tip, joint
 
 
 def arm_urdf_text(params: ArmParameters) -> str:
