@@ -8,6 +8,7 @@ from typing import Any
 import numpy as np
 
 from toolkit.errors import ReplayError
+from toolkit.plant.kinematics import FIXED, PRISMATIC
 from toolkit.viz.meshes import import_meshcat
 from toolkit.viz.replay.arm import _ArmModel
 from toolkit.viz.replay.scene import Scene
@@ -62,30 +63,6 @@ def frame_indices(t: np.ndarray, fps: float) -> np.ndarray:
     return idx.astype(np.int64)
 
 
-def _quat_from_matrix(R: np.ndarray) -> np.ndarray:
-    """Unit quaternion (w, x, y, z) of a rotation matrix. Shape (3, 3) -> (4,)."""
-    tf = import_meshcat().transformations
-
-    M = np.eye(4)
-    M[:3, :3] = R
-    return np.asarray(tf.quaternion_from_matrix(M), dtype=float)
-
-
-def _quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Hamilton product of (…, 4) quaternions (w, x, y, z)."""
-    aw, ax, ay, az = np.moveaxis(a, -1, 0)
-    bw, bx, by, bz = np.moveaxis(b, -1, 0)
-    return np.stack(
-        [
-            aw * bw - ax * bx - ay * by - az * bz,
-            aw * bx + ax * bw + ay * bz - az * by,
-            aw * by - ax * bz + ay * bw + az * bx,
-            aw * bz + ax * by - ay * bx + az * bw,
-        ],
-        axis=-1,
-    )
-
-
 def build_animation(scene: Scene, record: Any, fps: float = DEFAULT_FPS) -> Any:
     """Keyframes of the run for the scene's movable joints, at ``fps``.
 
@@ -119,23 +96,17 @@ def build_animation(scene: Scene, record: Any, fps: float = DEFAULT_FPS) -> Any:
     anim = Animation(default_framerate=fps)
 
     def add(paths: dict[str, str], model: _ArmModel, qq: np.ndarray) -> None:
-        local = model.local_transforms(qq)
-        for j in model.order:
-            if j.kind == "fixed":
+        xyzquat = model.kinematics.relative_xyzquat(qq)  # (F, L, 7), in each parent's frame
+        for k, (link, motion) in enumerate(zip(model.tree.names, model.tree.motions, strict=True)):
+            if motion == FIXED:
                 continue
-            T = local[j.name]
-            path = McPath(tuple(p for p in paths[j.child].split("/") if p))
-            if j.kind == "prismatic":
-                track = AnimationTrack("position", "vector3", list(frames), T[:, :3, 3].tolist())
+            path = McPath(tuple(p for p in paths[link].split("/") if p))
+            if motion == PRISMATIC:
+                values = xyzquat[:, k, :3].tolist()
+                track = AnimationTrack("position", "vector3", list(frames), values)
             else:
-                q_origin = _quat_from_matrix(j.origin[:3, :3])
-                half = 0.5 * qq[:, j.column]
-                q_axis = np.concatenate(
-                    [np.cos(half)[:, None], np.sin(half)[:, None] * j.axis[None, :]], axis=1
-                )
-                wxyz = _quat_mul(q_origin[None, :], q_axis)
-                xyzw = wxyz[:, [1, 2, 3, 0]]
-                track = AnimationTrack("quaternion", "quaternion", list(frames), xyzw.tolist())
+                values = xyzquat[:, k, 3:].tolist()
+                track = AnimationTrack("quaternion", "quaternion", list(frames), values)
             anim.clips[path] = AnimationClip(tracks={track.name: track}, fps=fps)
 
     off = scene.joint_offsets

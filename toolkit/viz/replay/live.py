@@ -10,6 +10,7 @@ from typing import Any
 
 import numpy as np
 
+from toolkit.plant.kinematics import FIXED
 from toolkit.viz.replay.animation import DEFAULT_FPS
 from toolkit.viz.replay.scene import build_scene
 from toolkit.viz.replay.server import ReplayServer
@@ -91,10 +92,11 @@ class LiveView:
             for paths, qq in ((scene.link_paths[name], q), (scene.ghost_paths[name], q_leader)):
                 if qq is None or not paths:
                     continue
-                local = model.local_transforms(np.asarray(qq, dtype=float).reshape(1, -1)[:, cols])
-                for j in model.order:
-                    if j.kind != "fixed":
-                        self._vis[paths[j.child]].set_transform(local[j.name][0])
+                qq = np.asarray(qq, dtype=float).reshape(1, -1)[:, cols]
+                relative = model.kinematics.relative(qq)[0]
+                for k, link in enumerate(model.tree.names):
+                    if model.tree.motions[k] != FIXED:
+                        self._vis[paths[link]].set_transform(relative[k])
         return True
 
     def close(self) -> None:

@@ -354,11 +354,12 @@ def _draw_arms(
                 continue
             root = vis[group][node]
             root.set_transform(base)
-            local = model.local_transforms(qq[None, cols])
+            relative = model.kinematics.relative(qq[None, cols])[0]
             for link, rel in model.link_rel.items():
                 paths[name][link] = root[rel].path.lower()
-            for j in model.order:
-                root[model.link_rel[j.child]].set_transform(local[j.name][0])
+            for k, link in enumerate(model.tree.names):
+                if model.tree.parents[k] >= 0:  # the root link sits at the follower's base
+                    root[model.link_rel[link]].set_transform(relative[k])
             _draw_visuals(root, model, group == "team", identity, recolour)
     return link_paths, ghost_paths, colors
 
