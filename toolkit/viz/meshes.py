@@ -125,52 +125,64 @@ def resolve_mesh_uri(
         raise MeshPathError(str(uri), roots, "the mesh filename is empty")
     if "\x00" in uri:
         raise MeshPathError(uri, roots, "the mesh filename contains a NUL byte")
-    base = Path(urdf_dir).expanduser().resolve() if urdf_dir is not None else None
-    candidates: list[Path] = []
     if uri.startswith("package://"):
-        rest = uri[len("package://") :]
-        pkg, _, rel = rest.partition("/")
-        if not pkg or not rel:
-            raise MeshPathError(uri, roots, "a package URI needs the form package://PKG/PATH")
-        package_roots = allowed_roots(None, package_dirs)
-        if not package_roots:
-            raise MeshPathError(
-                uri, roots, f"no package root is named, so package {pkg!r} cannot be found"
-            )
-        for root in package_roots:
-            if (root / pkg).is_dir():
-                candidates.append(root / pkg / rel)
-            if root.name == pkg:
-                candidates.append(root / rel)
-        if not candidates:
-            raise MeshPathError(uri, roots, f"package {pkg!r} is in none of the package roots")
+        candidates = _package_candidates(uri, roots, package_dirs)
     else:
-        parts = urlsplit(uri)
-        if parts.scheme == "file":
-            raw = unquote(parts.path)
-            if parts.netloc not in ("", "localhost"):  # file://meshes/a.stl: relative
-                raw = unquote(parts.netloc) + raw
-        elif parts.scheme and len(parts.scheme) > 1:  # a one-letter scheme is a drive
-            raise MeshPathError(
-                uri,
-                roots,
-                f"scheme {parts.scheme!r} is not allowed (only package://, file:// "
-                "and plain paths)",
-            )
-        else:
-            raw = uri
-        path = Path(raw).expanduser()
-        if not path.is_absolute():
-            if base is None:
-                raise MeshPathError(
-                    uri,
-                    roots,
-                    "a relative mesh path needs the URDF's folder, but the URDF was "
-                    "given as text; use package:// or give the URDF as a file",
-                )
-            path = base / path
-        candidates.append(path)
+        candidates = [_path_candidate(uri, roots, urdf_dir)]
+    return _first_inside(uri, roots, candidates)
 
+
+def _package_candidates(uri: str, roots: list[Path], package_dirs: Sequence[str]) -> list[Path]:
+    """Where ``package://PKG/REL`` may be: ``ROOT/PKG/REL``, or ``ROOT/REL`` for a root PKG."""
+    pkg, _, rel = uri[len("package://") :].partition("/")
+    if not pkg or not rel:
+        raise MeshPathError(uri, roots, "a package URI needs the form package://PKG/PATH")
+    package_roots = allowed_roots(None, package_dirs)
+    if not package_roots:
+        raise MeshPathError(
+            uri, roots, f"no package root is named, so package {pkg!r} cannot be found"
+        )
+    candidates = []
+    for root in package_roots:
+        if (root / pkg).is_dir():
+            candidates.append(root / pkg / rel)
+        if root.name == pkg:
+            candidates.append(root / rel)
+    if not candidates:
+        raise MeshPathError(uri, roots, f"package {pkg!r} is in none of the package roots")
+    return candidates
+
+
+def _path_candidate(uri: str, roots: list[Path], urdf_dir: str | os.PathLike[str] | None) -> Path:
+    """A ``file://`` URI or a plain path, relative ones taken from the URDF's folder."""
+    parts = urlsplit(uri)
+    if parts.scheme == "file":
+        raw = unquote(parts.path)
+        if parts.netloc not in ("", "localhost"):  # file://meshes/a.stl: relative
+            raw = unquote(parts.netloc) + raw
+    elif parts.scheme and len(parts.scheme) > 1:  # a one-letter scheme is a drive
+        raise MeshPathError(
+            uri,
+            roots,
+            f"scheme {parts.scheme!r} is not allowed (only package://, file:// and plain paths)",
+        )
+    else:
+        raw = uri
+    path = Path(raw).expanduser()
+    if path.is_absolute():
+        return path
+    if urdf_dir is None:
+        raise MeshPathError(
+            uri,
+            roots,
+            "a relative mesh path needs the URDF's folder, but the URDF was "
+            "given as text; use package:// or give the URDF as a file",
+        )
+    return Path(urdf_dir).expanduser().resolve() / path
+
+
+def _first_inside(uri: str, roots: list[Path], candidates: list[Path]) -> Path:
+    """The first candidate that, symlinks resolved, is a mesh file inside a root."""
     escaped = None
     for candidate in candidates:
         resolved = candidate.resolve()  # follows symlinks and removes '..'

@@ -61,19 +61,27 @@ def _die_with_parent(parent: int) -> None:
 
 def main() -> None:  # pragma: no cover - runs in the server child process
     """Entry point of the server child: reads ``TOKEN PARENT_PID`` from stdin."""
-    import tornado.ioloop
-    import tornado.web
-    import tornado.websocket
-
-    from toolkit.viz.meshes import import_meshcat
-
-    line = sys.stdin.readline().split()
-    token, parent = line[0], int(line[1])
+    token, parent = _read_handshake()
     _die_with_parent(parent)
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(0))
-    zs = import_meshcat().servers.zmqserver
-    page = viewer_index(token)
-    state: dict[str, Any] = {}
+    bridge = _bridge_class(token)(host=LOOPBACK)
+    bridge.web_url = f"http://{LOOPBACK}:{bridge.fileserver_port}/{token}/static/"
+    _run(bridge, parent)
+
+
+def _read_handshake() -> tuple[str, int]:  # pragma: no cover - server child
+    """The token and the parent's pid, from the first line of stdin."""
+    line = sys.stdin.readline().split()
+    return line[0], int(line[1])
+
+
+def _web_handlers(zs: Any, page: str, state: dict[str, Any]) -> tuple[type, ...]:
+    """The web app and its handlers: loopback ``Host`` only, the exact origin for the socket.
+
+    Returns:
+        ``(App, Index, Static, Socket)``; ``App.listen`` records the port in ``state``.
+    """
+    import tornado.web
 
     def host_ok(host: str) -> bool:
         return host == f"{LOOPBACK}:{state.get('port')}"
@@ -105,6 +113,18 @@ def main() -> None:  # pragma: no cover - runs in the server child process
 
         def on_close(self) -> None:
             self.bridge.websocket_pool.discard(self)
+
+    return App, Index, Static, Socket
+
+
+def _bridge_class(token: str) -> type:
+    """meshcat's ZeroMQ-WebSocket bridge, serving under ``/TOKEN/`` and checking the token."""
+    import tornado.websocket
+
+    from toolkit.viz.meshes import import_meshcat
+
+    zs = import_meshcat().servers.zmqserver
+    App, Index, Static, Socket = _web_handlers(zs, viewer_index(token), {})
 
     class Bridge(zs.ZMQWebSocketBridge):
         def make_app(self):
@@ -144,8 +164,12 @@ def main() -> None:  # pragma: no cover - runs in the server child process
                 return
             self.handle_zmq(frames[1:])
 
-    bridge = Bridge(host=LOOPBACK)
-    bridge.web_url = f"http://{LOOPBACK}:{bridge.fileserver_port}/{token}/static/"
+    return Bridge
+
+
+def _run(bridge: Any, parent: int) -> None:  # pragma: no cover - server child
+    """Print the URLs for the parent, then serve until told to stop or the parent is gone."""
+    import tornado.ioloop
 
     def watchdog() -> None:
         if os.getppid() != parent:
