@@ -161,3 +161,16 @@ def on_path(monkeypatch):
 
     yield switch
     library.reset()
+
+
+@pytest.fixture(scope="module")
+def server():
+    """A meshcat replay server for the module's tests (skipped where it cannot start)."""
+    from toolkit.viz.replay import ReplayError, ReplayServer
+
+    try:
+        srv = ReplayServer.start()
+    except ReplayError as exc:  # pragma: no cover - depends on the machine
+        pytest.skip(f"the meshcat server cannot start here: {exc}")
+    yield srv
+    srv.stop()

@@ -69,7 +69,7 @@ class Kinematics:
     """
 
     def __init__(self, robot: Any) -> None:
-        model = robot if isinstance(robot, pinocchio.Model) else robot.model
+        model = robot if isinstance(robot, pinocchio.Model) else _model_of(robot)
         bad = [str(model.names[j]) for j in range(1, model.njoints) if model.nvs[j] != 1]
         if bad:
             raise RobotModelError(
@@ -172,6 +172,24 @@ class Kinematics:
         return {name: poses[:, k] for k, name in enumerate(self.tree.names)}
 
 
+def _model_of(robot: Any) -> pinocchio.Model:
+    """A robot's model rebuilt from its URDF text, whose frame tree is whole.
+
+    ``pinocchio.buildReducedModel`` (locked joints) can leave a frame that names
+    itself as its parent; :attr:`~toolkit.plant.robot.Robot.urdf_text` writes
+    locked joints as ``fixed`` ones, so the model built from it has the same
+    joints, in the same order, and a sound frame tree.
+    """
+    text = getattr(robot, "urdf_text", None)
+    if text is None:
+        return robot.model
+    with contextlib.redirect_stdout(io.StringIO()):
+        model = pinocchio.buildModelFromXML(text)
+    if tuple(model.names[1:]) != tuple(robot.model.names[1:]):  # pragma: no cover - defensive
+        return robot.model
+    return model
+
+
 def _link_tree(model: pinocchio.Model) -> LinkTree:
     """The model's BODY frames, each with its parent BODY frame and the joint between them."""
     frames = model.frames
@@ -179,8 +197,15 @@ def _link_tree(model: pinocchio.Model) -> LinkTree:
     index = {f: k for k, f in enumerate(bodies)}
     parents, motions, columns = [], [], []
     for f in bodies:
-        joint, up = None, frames[f].parentFrame
+        joint, up, seen = None, frames[f].parentFrame, {f}
         while up != 0 and frames[up].type != pinocchio.FrameType.BODY:
+            if up in seen:
+                raise RobotModelError(
+                    str(model.name),
+                    f"frame {frames[up].name!r} is its own ancestor; build "
+                    "the model from its URDF (pinocchio.buildModelFromXML)",
+                )
+            seen.add(up)
             if frames[up].type == pinocchio.FrameType.JOINT:
                 joint = frames[up].parentJoint
             up = frames[up].parentFrame
