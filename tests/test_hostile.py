@@ -5,7 +5,8 @@ any attempt to open it for reading, from Python or from C (libxml2, urdfdom).
 Every path that reads a URDF must refuse the hostile ones without opening it and
 without handing the text to Pinocchio. See also ``test_meshes.py`` (mesh paths
 outside the allowed roots), ``test_record.py`` (a pickled signal) and
-``test_replay.py`` (loopback-only servers, a plain DOCTYPE in a replayed URDF).
+``test_replay_server.py`` and ``test_replay_scene.py`` (loopback-only servers, a plain DOCTYPE
+in a replayed URDF).
 """
 
 from __future__ import annotations

@@ -12,11 +12,14 @@ The scene (built by :func:`build_scene`) holds
   with a cone at the receiving end of each edge, and ``/graph/leader``: a marker
   above the team from which the leader's edges start.
 
-The kinematic tree of each URDF is mirrored by nested meshcat nodes, so only
-the movable joints are animated (a quaternion track per revolute joint, a
-position track per prismatic one). :func:`write_replay_html` writes the scene
-and a :class:`meshcat.animation.Animation` sampled at a stated frame rate into
-one HTML file that inlines meshcat's JavaScript and every mesh, carries a
+Each URDF link is a meshcat node nested under its parent link's node, so only
+the links moved by a joint are animated (a quaternion track per revolute joint,
+a position track per prismatic one). Where the links are comes from the plant
+side, :class:`toolkit.plant.kinematics.Kinematics` (Pinocchio's forward
+kinematics over the model's BODY frames); this package only draws.
+:func:`write_replay_html` writes the scene and a
+:class:`meshcat.animation.Animation` sampled at a stated frame rate into one
+HTML file that inlines meshcat's JavaScript and every mesh, carries a
 Content-Security-Policy forbidding any network access, and is written without
 starting any server. Open it with ``#t=SECONDS`` appended to the URL to start
 paused at that time of the run.
