@@ -13,7 +13,10 @@ from toolkit.viz.replay import (
 )
 
 
-def test_live_view_updates_and_throttles(server: ReplayServer) -> None:
+def test_live_view_updates_and_throttles(server: ReplayServer, monkeypatch) -> None:
+    # The throttle reads the wall clock; a frozen clock keeps a loaded machine (slow ZeroMQ round
+    # trips between the updates) from turning "within 1/30 s" into a timing race.
+    monkeypatch.setattr("toolkit.viz.replay.live._clock", lambda: 100.0)
     rec = team_record(horizon=0.5)
     view = LiveView(rec.meta, server=server, max_fps=30.0)
     assert view.url == server.web_url

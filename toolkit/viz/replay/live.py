@@ -3,9 +3,9 @@
 from __future__ import annotations
 
 import math
-import time
 import webbrowser
 from collections.abc import Mapping, Sequence
+from time import monotonic as _clock  # the throttle's wall clock (a test freezes it)
 from typing import Any
 
 import numpy as np
@@ -78,7 +78,7 @@ class LiveView:
         Returns:
             True when the view was updated.
         """
-        now = time.monotonic()
+        now = _clock()
         if not force and now - self._last < self._period:
             return False
         q = np.asarray(q, dtype=float).reshape(-1)
