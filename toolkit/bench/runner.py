@@ -1,0 +1,353 @@
+"""The runner behind ``elteam bench``: every variant on every team, interleaved, as plain data.
+
+:func:`run_bench` warms the compiled kernels up, then times each team
+(:func:`_run_team`): the team is built once, and each repeat runs every variant
+on it in turn, so that a change of machine load hits every variant alike.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import gc
+import os
+import platform
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from toolkit.bench.e2e import end_to_end
+from toolkit.bench.floor import run_floor, run_native_floor, run_toolkit
+from toolkit.bench.memory import MEMORY_ARMS, MEMORY_HORIZON, peak_memory
+from toolkit.bench.mujoco_peer import (
+    MUJOCO_HINT,
+    mujoco_available,
+    mujoco_model,
+    mujoco_model_error,
+    run_mujoco_compiled,
+    run_mujoco_floor,
+    run_mujoco_per_arm,
+)
+from toolkit.bench.naive import NAIVE_ARM_STEPS, run_naive
+from toolkit.bench.report import NOTES
+from toolkit.bench.rows import (
+    FLOOR,
+    MJ_COMPILED,
+    MJ_FLOOR,
+    MJ_PER_ARM,
+    MUJOCO_TOL,
+    NAIVE,
+    NAIVE_TOL,
+    NATIVE_FLOOR,
+    TOOLKIT,
+    VARIANTS,
+    Outcome,
+    Row,
+    checks,
+    law_variant,
+    row_dict,
+    targets,
+)
+from toolkit.bench.teams import (
+    ARM_SIZES,
+    LONG_HORIZON,
+    SHORT_HORIZON,
+    UR5_SIZES,
+    arm_team,
+    ur5_team,
+)
+from toolkit.scenario import Scenario
+
+DEFAULT_REPEATS = 3
+
+
+def _steps(sc: Scenario) -> int:
+    return sc.sim.n_steps
+
+
+def _dynamics_path() -> str:
+    from toolkit.plant.native import dynamics_path
+
+    return dynamics_path()
+
+
+def _path_reason() -> str:
+    from toolkit.plant.native.library import path_reason
+
+    return path_reason()
+
+
+@dataclass
+class _Team:
+    """One team being timed: its closed loop, its rows and what the repeats found.
+
+    Attributes:
+        team: ``"2-link"`` or ``"ur5"``.
+        sc: The team's scenario.
+        loop: Its :class:`~toolkit.sim.loop.ClosedLoop`, built once.
+        build_time: Wall time of that build [s] (added to the first run's total).
+        naive_steps: Steps of the naive loop.
+        info: The team's entry of ``result["teams"]``.
+        rows: One row per variant (made on the first repeat).
+        dev: Final-state deviations [rad] per checked variant, one per repeat.
+        finals: Final ``q`` of the MuJoCo variants (last repeat).
+        others: ``law -> (scenario, closed loop)`` of each extra law.
+        mj: The MuJoCo model, or ``None``.
+    """
+
+    team: str
+    sc: Scenario
+    loop: Any
+    build_time: float
+    naive_steps: int
+    info: dict[str, Any]
+    rows: dict[str, Row] = field(default_factory=dict)
+    dev: dict[str, list[float]] = field(default_factory=lambda: {v: [] for v in VARIANTS})
+    finals: dict[str, np.ndarray] = field(default_factory=dict)
+    others: dict[str, tuple[Scenario, Any]] = field(default_factory=dict)
+    mj: Any = None
+
+
+def _run_team(
+    team: str,
+    sc: Scenario,
+    repeats: int,
+    naive_budget: int,
+    say: Callable[[str], None],
+    with_mujoco: bool,
+    extra_laws: Sequence[str] = (),
+) -> tuple[list[Row], dict]:
+    """Time every variant on one team, ``repeats`` times, interleaved.
+
+    ``extra_laws`` adds a ``toolkit, <law>`` row per law: ``simulate()`` of the same
+    team with that law.
+
+    The team is built once: the first ``simulate`` builds it for real (its total
+    includes ``build``), and later ones, and the other variants, reuse that
+    :class:`~toolkit.sim.loop.ClosedLoop` (a 256-arm merged Pinocchio model's
+    ``Data`` alone takes about 8 GiB and 20 s to create).
+    """
+    from toolkit.sim.loop import build
+
+    every = sc.sim.record_every
+    n, n_steps = len(sc.followers), _steps(sc)
+    naive_steps = max(every, min(n_steps, naive_budget // n) // every * every)
+    t0 = time.perf_counter()
+    loop = build(sc)
+    build_time = time.perf_counter() - t0
+    info: dict[str, Any] = {"team": team, "n": n, "scenario": sc.name}
+    run = _Team(team, sc, loop, build_time, naive_steps, info)
+    for r in range(repeats):
+        say(f"  {sc.name}: repeat {r + 1}/{repeats}")
+        _repeat(run, r == 0, with_mujoco, extra_laws)
+    _finish(run, with_mujoco)
+    rows = run.rows
+    return [rows[v] for v in VARIANTS] + [rows[law_variant(law)] for law in extra_laws], run.info
+
+
+def _first_rows(run: _Team, with_mujoco: bool, extra_laws: Sequence[str]) -> None:
+    """After the first toolkit run: the rows, the extra laws' loops and the MuJoCo model."""
+    from toolkit.sim.loop import build
+
+    sc, loop, info = run.sc, run.loop, run.info
+    n, h, n_steps = len(sc.followers), sc.sim.step, _steps(sc)
+    nv = loop.plant.nv
+    info["nv"] = nv
+    rows = {v: Row(run.team, n, nv, v, n_steps, h) for v in VARIANTS}
+    for law in extra_laws:
+        rows[law_variant(law)] = Row(run.team, n, nv, law_variant(law), n_steps, h)
+        run.others[law] = (sc.with_run(law=law), build(sc.with_run(law=law)))
+        rows[law_variant(law)].note = run.others[law][1].law.origin
+    rows[NAIVE].steps = run.naive_steps
+    rows[NAIVE].tolerance = NAIVE_TOL
+    if with_mujoco:
+        run.mj, how = mujoco_model(loop)
+        info["mujoco_model"] = how
+        info["mujoco_model_error"] = mujoco_model_error(loop, run.mj)
+        for v in (MJ_PER_ARM, MJ_COMPILED):
+            rows[v].tolerance = MUJOCO_TOL
+    run.rows = rows
+
+
+def _repeat(run: _Team, first: bool, with_mujoco: bool, extra_laws: Sequence[str]) -> None:
+    """One repeat: every variant once, in table order."""
+    sc, loop = run.sc, run.loop
+    every, n_steps = sc.sim.record_every, _steps(sc)
+    out, q_ref, path = run_toolkit(sc, loop, with_path=True)
+    run.info["dynamics"] = path
+    if first:
+        out = Outcome(out.wall, out.steps, out.q, out.total + run.build_time)
+        _first_rows(run, with_mujoco, extra_laws)
+    rows = run.rows
+    rows[TOOLKIT].walls.append(out.wall)
+    rows[TOOLKIT].totals.append(out.total)
+    rows[FLOOR].walls.append(run_floor(loop, n_steps).wall)
+    native_floor = run_native_floor(loop, n_steps)
+    if native_floor is not None:
+        rows[NATIVE_FLOOR].walls.append(native_floor.wall)
+    out = run_naive(loop, run.naive_steps)
+    rows[NAIVE].walls.append(out.wall)
+    run.dev[NAIVE].append(float(np.max(np.abs(out.q - q_ref[run.naive_steps // every]))))
+    if run.mj is not None:
+        for v, fn in ((MJ_PER_ARM, run_mujoco_per_arm), (MJ_COMPILED, run_mujoco_compiled)):
+            out = fn(loop, run.mj, n_steps)
+            rows[v].walls.append(out.wall)
+            run.dev[v].append(float(np.max(np.abs(out.q - q_ref[-1]))))
+            run.finals[v] = out.q
+        rows[MJ_FLOOR].walls.append(run_mujoco_floor(loop, run.mj, n_steps).wall)
+    for law, (sc_law, loop_law) in run.others.items():
+        rows[law_variant(law)].walls.append(run_toolkit(sc_law, loop_law)[0].wall)
+
+
+def _finish(run: _Team, with_mujoco: bool) -> None:
+    """The worst deviation of each checked row, and every row's note."""
+    rows, info = run.rows, run.info
+    for v in VARIANTS:
+        if run.dev[v]:
+            rows[v].deviation = max(run.dev[v])
+    rows[TOOLKIT].deviation = 0.0
+    rows[
+        TOOLKIT
+    ].note = f"{info['dynamics']} path; loop = record.meta wall_time; total: 1st run, incl. build"
+    rows[FLOOR].note = "4 aba per step, nothing else"
+    rows[NATIVE_FLOOR].note = (
+        "4 shim aba per step in a compiled loop"
+        if rows[NATIVE_FLOOR].walls
+        else f"python-aba path: {_path_reason()}"
+    )
+    rows[NAIVE].note = f"{run.naive_steps} steps"
+    if with_mujoco:
+        info["mujoco_per_arm_vs_compiled"] = float(
+            np.max(np.abs(run.finals[MJ_PER_ARM] - run.finals[MJ_COMPILED]))
+        )
+        rows[MJ_FLOOR].note = "MuJoCo's own floor"
+    else:
+        for v in (MJ_PER_ARM, MJ_COMPILED, MJ_FLOOR):
+            rows[v].note = MUJOCO_HINT
+
+
+def _warm_up() -> None:
+    """Load the numba caches (and compile if cold) before anything is timed."""
+    from toolkit.sim.loop import build
+
+    sc = arm_team(2, 0.01)
+    run_toolkit(sc)
+    loop = build(sc)
+    if mujoco_available():
+        mj, _ = mujoco_model(loop)
+        run_mujoco_compiled(loop, mj, 5)
+
+
+def run_bench(
+    arm_sizes: Sequence[int] = ARM_SIZES,
+    ur5_sizes: Sequence[int] = UR5_SIZES,
+    *,
+    repeats: int = DEFAULT_REPEATS,
+    horizon: float | None = None,
+    naive_budget: int = NAIVE_ARM_STEPS,
+    e2e: bool = True,
+    memory: bool = True,
+    extra_laws: Sequence[str] = (),
+    say: Callable[[str], None] = print,
+) -> dict:
+    """Run the benchmark and return its results as plain data (what ``--json`` saves).
+
+    Args:
+        arm_sizes: 2-link team sizes.
+        ur5_sizes: UR5 team sizes.
+        repeats: Timed runs per variant (median reported).
+        horizon: Simulated time per run [s]; default 2 s for 2-link teams up to 64
+            arms, 1 s for 256 arms and UR5 teams.
+        naive_budget: The naive loop runs ``naive_budget / N`` steps.
+        e2e: Also time ``elteam run`` end to end.
+        memory: Also measure the peak memory of a 256-arm × 20 s run.
+        extra_laws: Registered laws (e.g. from a plug-in) to time as well, each with
+            ``simulate()`` on every team (rows ``toolkit, <law>``).
+        say: Progress lines.
+
+    Returns:
+        ``{"meta", "rows", "teams", "checks", "targets", "end_to_end", "peak_memory",
+        "notes"}``; ``"_rows"`` holds the :class:`Row` objects (not saved).
+    """
+    with_mj = mujoco_available()
+    _warm_up()
+    rows: list[Row] = []
+    teams = []
+    plan = [("2-link", n, arm_team) for n in arm_sizes] + [("ur5", n, ur5_team) for n in ur5_sizes]
+    for team, n, make in plan:
+        H = (
+            horizon
+            if horizon is not None
+            else (LONG_HORIZON if team == "2-link" and n <= 64 else SHORT_HORIZON)
+        )
+        say(f"{team} x {n}: {H} s simulated, {repeats} repeat(s)")
+        r, info = _run_team(team, make(n, H), repeats, naive_budget, say, with_mj, extra_laws)
+        rows += r
+        teams.append(info)
+        gc.collect()
+    result: dict[str, Any] = {
+        "meta": _meta(repeats, with_mj),
+        "rows": [row_dict(r) for r in rows],
+        "teams": teams,
+        "checks": checks(rows, teams),
+        "targets": targets(rows),
+        "end_to_end": None,
+        "peak_memory": None,
+        "notes": list(NOTES),
+    }
+    if not with_mj:
+        result["notes"].append(f"MuJoCo rows {MUJOCO_HINT}.")
+    if e2e:
+        result["end_to_end"] = end_to_end(say)
+    if memory:
+        say(f"  peak memory: {MEMORY_ARMS} arms x {MEMORY_HORIZON} s")
+        result["peak_memory"] = peak_memory()
+    result["_rows"] = rows
+    return result
+
+
+def _meta(repeats: int, with_mj: bool) -> dict:
+    import importlib.metadata
+
+    versions = {}
+    for dist in ("elteam", "pin", "numpy", "numba", "mujoco"):
+        with contextlib.suppress(importlib.metadata.PackageNotFoundError):
+            versions[dist] = importlib.metadata.version(dist)
+    return {
+        "date": time.strftime("%Y-%m-%dT%H:%M:%S"),
+        "python": platform.python_version(),
+        "machine": platform.machine(),
+        "processor": platform.processor(),
+        "cpus": os.cpu_count(),
+        "load_average": list(os.getloadavg()) if hasattr(os, "getloadavg") else None,
+        "repeats": repeats,
+        "mujoco": with_mj,
+        "dynamics": _dynamics_path(),
+        "versions": versions,
+    }
+
+
+def parse_sizes(text: str, option: str = "sizes") -> tuple[int, ...]:
+    """``"4,16"`` -> ``(4, 16)``; ``""`` -> ``()``.
+
+    Raises:
+        ScenarioError: naming ``option``, for an entry that is not a whole number >= 1.
+    """
+    from toolkit.errors import ScenarioError
+
+    out = []
+    for x in text.split(","):
+        if not x.strip():
+            continue
+        try:
+            n = int(x)
+        except ValueError:
+            n = 0
+        if n < 1:
+            raise ScenarioError(
+                option, "must be team sizes (whole numbers >= 1) separated by commas", text
+            )
+        out.append(n)
+    return tuple(out)
