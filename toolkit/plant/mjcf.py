@@ -127,6 +127,24 @@ _AXES = {
 }
 
 
+def _joint_axis(model: pin.Model, j: int) -> tuple[str, tuple[float, ...]]:
+    """MJCF joint type (``"hinge"`` or ``"slide"``) and axis of ``model``'s joint ``j``."""
+    jm = model.joints[j]
+    kind = jm.shortname()
+    if kind in _AXES:
+        axis = _AXES[kind]
+    elif kind in ("JointModelRevoluteUnaligned", "JointModelPrismaticUnaligned"):
+        # the generic JointModel holds no axis: the concrete joint model does
+        axis = tuple(float(x) for x in jm.extract().axis)
+    else:
+        raise RobotModelError(
+            f"joint {model.names[j]}",
+            f"type {kind} has no MJCF equivalent here "
+            "(only 1-dof revolute and prismatic joints are written)",
+        )
+    return ("slide" if "Prismatic" in kind or kind.startswith("JointModelP") else "hinge"), axis
+
+
 def mjcf_from_pinocchio(model: pin.Model, h: float) -> str:
     """MJCF of a fixed-base Pinocchio model (e.g. a merged team), body by body.
 
@@ -143,12 +161,15 @@ def mjcf_from_pinocchio(model: pin.Model, h: float) -> str:
         The MJCF text, joint ``c`` named ``j<c>`` in the model's velocity order.
 
     Raises:
-        TypeError: if ``model`` is not a ``pinocchio.Model``.
-        RobotModelError: naming the joint, for a joint type MuJoCo has no 1-dof
-            equivalent of here (a ``ValueError``).
+        RobotModelError: (a ``ValueError``) if ``model`` is not a
+            ``pinocchio.Model``, or naming the joint, for a joint type MuJoCo has
+            no 1-dof equivalent of here.
     """
     if not isinstance(model, pin.Model):
-        raise TypeError(f"mjcf_from_pinocchio needs a pinocchio.Model, got {type(model).__name__}")
+        raise RobotModelError(
+            "mjcf_from_pinocchio",
+            f"needs a pinocchio.Model (e.g. TeamPlant.model), got {type(model).__name__}",
+        )
     children: dict[int, list[int]] = {}
     for j in range(1, model.njoints):
         children.setdefault(int(model.parents[j]), []).append(j)
@@ -156,18 +177,7 @@ def mjcf_from_pinocchio(model: pin.Model, h: float) -> str:
 
     def body(j: int, depth: int) -> str:
         jm = model.joints[j]
-        kind = jm.shortname()
-        if kind in _AXES:
-            axis = _AXES[kind]
-        elif kind in ("JointModelRevoluteUnaligned", "JointModelPrismaticUnaligned"):
-            axis = tuple(float(x) for x in jm.axis)
-        else:
-            raise RobotModelError(
-                f"joint {model.names[j]}",
-                f"type {kind} has no MJCF equivalent here "
-                "(only 1-dof revolute and prismatic joints are written)",
-            )
-        jtype = "slide" if "Prismatic" in kind or kind.startswith("JointModelP") else "hinge"
+        jtype, axis = _joint_axis(model, j)
         M = model.jointPlacements[j]
         Y = model.inertias[j]
         inertia = np.asarray(Y.inertia)
