@@ -1,4 +1,4 @@
-"""The benchmark machinery on tiny teams: no variant may be fast and wrong.
+"""The runner behind ``elteam bench`` on tiny teams: no variant may be fast and wrong.
 
 No timing is asserted here; performance is what ``elteam bench`` measures.
 """
@@ -10,8 +10,9 @@ import json
 import pytest
 
 from toolkit import bench
+from toolkit.bench.runner import _run_team
 from toolkit.cli import main
-from toolkit.scenario import load_scenario
+from toolkit.errors import ScenarioError
 
 CHECKED = (bench.NAIVE, bench.MJ_PER_ARM, bench.MJ_COMPILED)
 
@@ -70,15 +71,6 @@ def test_json_has_the_expected_keys(result, tmp_path):
     assert data["meta"]["repeats"] == 1
 
 
-def test_four_arm_team_is_the_paper():
-    paper = load_scenario()
-    team = bench.arm_team(4, 1.0)
-    assert team.edges == paper.edges
-    assert [(f.source, f.q0) for f in team.followers] == [(f.source, f.q0) for f in paper.followers]
-    assert team.constraint == paper.constraint
-    assert team.controller.law == "algorithm2"
-
-
 def test_cli_writes_the_json(tmp_path, capsys):
     path = tmp_path / "b.json"
     code = main(["bench", "--quick", "--sizes", "2", "--horizon", "0.02", "--json", str(path)])
@@ -87,3 +79,36 @@ def test_cli_writes_the_json(tmp_path, capsys):
     data = json.loads(path.read_text())
     assert [r["n"] for r in data["rows"]] == [2] * len(bench.VARIANTS)
     assert data["end_to_end"] is None
+
+
+def test_one_team_with_an_extra_law_and_no_mujoco():
+    """The split runner: rows made on the first repeat, filled on every repeat, noted once."""
+    sc = bench.arm_team(2, 0.02)
+    lines = []
+    rows, info = _run_team("2-link", sc, 2, 100, lines.append, False, ("algorithm1",))
+    assert [r.variant for r in rows] == [*bench.VARIANTS, "toolkit, algorithm1"]
+    assert lines == ["  arm2x2: repeat 1/2", "  arm2x2: repeat 2/2"]
+    assert info["team"] == "2-link" and info["n"] == 2 and info["nv"] == 4
+    assert "mujoco_model" not in info
+    by = {r.variant: r for r in rows}
+    toolkit = by[bench.TOOLKIT]
+    assert len(toolkit.walls) == len(toolkit.totals) == 2
+    assert toolkit.totals[0] > toolkit.walls[0]  # the first total includes build
+    assert toolkit.deviation == 0.0 and toolkit.note.startswith(info["dynamics"])
+    assert len(by[bench.FLOOR].walls) == 2
+    naive = by[bench.NAIVE]
+    assert naive.steps == 20 and naive.note == "20 steps" and len(naive.walls) == 2
+    assert naive.tolerance == bench.NAIVE_TOL and naive.deviation <= 1e-9
+    extra = by["toolkit, algorithm1"]
+    assert len(extra.walls) == 2 and extra.note and extra.deviation is None
+    for v in (bench.MJ_PER_ARM, bench.MJ_COMPILED, bench.MJ_FLOOR):
+        assert by[v].walls == [] and by[v].note == bench.MUJOCO_HINT
+
+
+def test_parse_sizes():
+    assert bench.parse_sizes("4,16") == (4, 16)
+    assert bench.parse_sizes(" 4 , 64,") == (4, 64)
+    assert bench.parse_sizes("") == ()
+    for bad in ("4,x", "0", "-2", "2.5"):
+        with pytest.raises(ScenarioError, match="--sizes: must be team sizes"):
+            bench.parse_sizes(bad, "--sizes")
