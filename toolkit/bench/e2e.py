@@ -1,6 +1,6 @@
 """``elteam run`` end to end: its wall time from the shell, and a phase-by-phase breakdown.
 
-The breakdown runs in an instrumented child process (:data:`_E2E_CHILD`), and the
+The breakdown runs in an instrumented child process (``_E2E_CHILD``), and the
 import times come from ``python -X importtime``.
 """
 

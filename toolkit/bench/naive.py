@@ -66,6 +66,20 @@ class SteppedObserver:
 
 @dataclass
 class Arm:
+    """One follower on its own: its joints in the team, its law and a single-arm plant.
+
+    Attributes:
+        index: Follower index in the team.
+        joints: Its joints in the team's flat order.
+        law: Its :class:`~toolkit.control.laws.base.FollowerLaw`.
+        F: Its output map (p, m).
+        envelope: Its joints' constraint envelope.
+        effort: Effort limits [N·m], shape (p,).
+        aba: Forward dynamics of its own one-arm model, with ``model`` and ``data``.
+        model: That Pinocchio model.
+        data: Its Pinocchio data.
+    """
+
     index: int
     joints: slice
     law: Any  # the follower's FollowerLaw
