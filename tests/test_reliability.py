@@ -473,18 +473,18 @@ def test_signal_while_a_record_is_saved_finishes_the_file_then_stops(
 def test_signal_while_a_run_is_built_interrupts_that_run(
     sig, paper, tmp_path, monkeypatch, safety_net
 ):
-    import toolkit.sim.loop as loop
+    import toolkit.run
 
-    original = loop.build
+    original = toolkit.run.assemble  # each run's closed loop, assembled from the team
     calls = []
 
-    def build_with_signal(scenario):
+    def build_with_signal(scenario, team=None):
         calls.append(scenario.controller.law)
         if len(calls) == 2:
             os.kill(os.getpid(), sig)  # before simulate's own handlers are installed
-        return original(scenario)
+        return original(scenario, team)
 
-    monkeypatch.setattr(loop, "build", build_with_signal)
+    monkeypatch.setattr(toolkit.run, "assemble", build_with_signal)
     out = tmp_path / "out"
     summary = run_scenario(short_paper(paper), out, figures=False, replay=False)
     assert summary.interrupted == sig.name

@@ -82,13 +82,15 @@ def _run(args: argparse.Namespace, jobs) -> int:
     laws = _run_laws(args)
     for law in laws or ():
         scenario.with_run(law=law)  # an unknown name is an error before anything runs
-    callback = None
-    if args.view:
-        from toolkit.sim.loop import build, team_meta
+    callback = team = None
+    if args.view:  # the team is assembled once: for the view, then for every run
+        from toolkit.sim.assemble import assemble_team
+        from toolkit.sim.run_meta import team_meta
         from toolkit.viz.pacing import RealTimePacer
         from toolkit.viz.replay import LiveView
 
-        view = LiveView(team_meta(build(scenario)), package_dirs=args.package_dir)
+        team = assemble_team(scenario)
+        view = LiveView(team_meta(team), package_dirs=args.package_dir)
         print(f"live view: {view.url} (every run is paced to real time)")
         pace = RealTimePacer()
 
@@ -109,6 +111,7 @@ def _run(args: argparse.Namespace, jobs) -> int:
         package_dirs=args.package_dir,
         figure_format=args.format,
         helper=jobs,
+        team=team,
     )
     print()
     print(format_metrics([r.metrics for r in summary.runs]))

@@ -27,7 +27,7 @@ import math
 import os
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from toolkit.errors import ScenarioError
@@ -35,6 +35,7 @@ from toolkit.files import ensure_folder, write_text
 from toolkit.interrupts import Interrupts
 from toolkit.outputs import OutputJobs, replay_job, sendable
 from toolkit.scenario import Scenario
+from toolkit.sim.assemble import Team, assemble, assemble_team
 from toolkit.sim.loop import simulate
 from toolkit.sim.meta import Fault, RunMeta, Status
 from toolkit.sim.metrics import Metrics, compute_metrics
@@ -160,6 +161,7 @@ def run_scenario(
     package_dirs: Sequence[str] = (),
     figure_format: str = "png",
     helper: bool | OutputJobs | None = None,
+    team: Team | None = None,
 ) -> RunSummary:
     """Simulate ``scenario`` under each law and write records, figures, metrics, report.
 
@@ -185,6 +187,8 @@ def run_scenario(
             An :class:`~toolkit.outputs.OutputJobs` started earlier (the CLI starts
             it first thing, so that the helper's imports overlap the main process's)
             is used and closed.
+        team: The scenario's assembled team (:func:`~toolkit.sim.assemble.assemble_team`,
+            e.g. the live view's); default assembled here. Every run reuses it.
 
     Raises:
         MeshPathError: with ``replay``, a mesh of a follower is refused; this is
@@ -194,102 +198,161 @@ def run_scenario(
     """
     out = Path(out_dir)
     say = log or (lambda _line: None)
-    pairs = variants(scenario, laws, compensation)
-    _checked_label(scenario.name)
-    if figure_format not in FIGURE_FORMATS:
-        raise ScenarioError("--format", f"must be one of {list(FIGURE_FORMATS)}", figure_format)
-    if replay:
-        check_replay_meshes(scenario, package_dirs)
+    pairs = _checked_request(scenario, laws, compensation, figure_format, replay, package_dirs)
     ensure_folder(out)
     from toolkit.claims import PAPER_THRESHOLDS, is_paper
 
-    thresholds = PAPER_THRESHOLDS if is_paper(scenario) else ()
-    phase = say if progress else (lambda _line: None)  # progress lines only with progress
-    _say_if_compiling(phase)
-    done: list[tuple[str, Path, Path, Metrics, Fault | None]] = []
-    traces = []  # small summaries for the comparison across the runs
+    runs = _Runs(
+        out,
+        say,
+        say if progress else (lambda _line: None),  # progress lines only with progress
+        figures,
+        replay,
+        progress,
+        figure_format,
+        tuple(package_dirs),
+        PAPER_THRESHOLDS if is_paper(scenario) else (),
+        many=len(pairs) > 1,
+    )
+    _say_if_compiling(runs.phase)
     if not isinstance(helper, OutputJobs):
         helper = OutputJobs(helper if figures or replay else False)
     with Interrupts(second_raises=True) as held, helper as jobs:
+        runs.held, runs.jobs = held, jobs
 
         def step_callback(t, q):
             held.forward()  # a signal that came while the run was being built
             if callback is not None:
                 callback(t, q)
 
+        if team is None and pairs and not held.requested:
+            team = assemble_team(scenario)
         for law, comp in pairs:
-            if held.requested:
+            if held.requested or not runs.one(scenario, team, law, comp, step_callback):
                 break
-            sc = scenario.with_run(law=law, compensate=comp)
-            label = f"{sc.name}_{law}" + ("_age" if comp == "age" else "_comp" if comp else "")
-            held.forwarded = False
-            record = simulate(sc, progress=progress, callback=step_callback)
-            meta = record.meta
-            record_path = out / f"{label}.npz"
-            took = f"{meta.wall_time:.1f} s ({meta.dynamics})"
-            say(f"{label}: {meta.status} in {took} -> {record_path}")
-            folder = ensure_folder(out / label)
-            draw = figures and not held.requested
-            t0 = time.perf_counter()
-            record.save(record_path)
-            phase(f"  saved {record_path.name} in {time.perf_counter() - t0:.1f} s")
-            sent = sendable(record, record_path)
-            if draw and not held.requested:  # a signal during the save skips the figures
-                jobs.add((label, "figures"), sent, folder, figure_format, thresholds)
-            if replay and not held.requested:  # here: the helper draws figures meanwhile
-                jobs.add((label, "replay"), record, folder / "replay.html", list(package_dirs),
-                         here=True)  # fmt: skip
-            if draw and len(pairs) > 1:
-                from toolkit.viz.compare import trace
+        outputs, comparison = runs.finish()
+        metrics_path = out / "metrics.json"
+        _write_text(metrics_path, _metrics_json(outputs))
+        report_path = out / "report.md"
+        from toolkit.report import render_report
 
-                traces.append(trace(record, label))
-            done.append((label, record_path, folder, compute_metrics(record), meta.fault))
-            del record, sent  # the queued jobs keep what they need
-            _say_faults(say, meta)
-            _say_jobs(phase, jobs)
-            if meta.status == Status.INTERRUPTED:
-                held.requested = held.requested or meta.interrupted_by
-                say(
-                    f"  interrupted by {meta.interrupted_by}: partial record kept, "
-                    "remaining runs skipped"
-                )
-                break
-        if figures and not held.requested and len(traces) > 1:
-            jobs.add(("", "comparison"), traces, out, figure_format)
+        _write_text(report_path, render_report(scenario, outputs, out, comparison))
+    return RunSummary(outputs, metrics_path, report_path, held.requested, comparison)
+
+
+def _checked_request(
+    scenario: Scenario,
+    laws: Sequence[str] | None,
+    compensation: str,
+    figure_format: str,
+    replay: bool,
+    package_dirs: Sequence[str],
+) -> list[tuple[str, bool | str]]:
+    """The (law, compensate) pairs to run, after the checks made before anything runs."""
+    pairs = variants(scenario, laws, compensation)
+    _checked_label(scenario.name)
+    if figure_format not in FIGURE_FORMATS:
+        raise ScenarioError("--format", f"must be one of {list(FIGURE_FORMATS)}", figure_format)
+    if replay:
+        check_replay_meshes(scenario, package_dirs)
+    return pairs
+
+
+@dataclass
+class _Runs:
+    """The runs of one :func:`run_scenario` call and what each wrote."""
+
+    out: Path
+    say: Callable[[str], None]
+    phase: Callable[[str], None]
+    figures: bool
+    replay: bool
+    progress: bool
+    figure_format: str
+    package_dirs: tuple[str, ...]
+    thresholds: tuple
+    many: bool
+    held: Interrupts | None = None
+    jobs: OutputJobs | None = None
+    done: list[tuple[str, Path, Path, Metrics, Fault | None]] = field(default_factory=list)
+    traces: list = field(default_factory=list)  # small summaries for the comparison
+
+    def one(self, scenario: Scenario, team, law: str, comp: bool | str, step_callback) -> bool:
+        """Simulate one (law, compensation), save it and queue its figures and replay.
+
+        Returns:
+            False when a signal interrupted the run (the remaining runs are skipped).
+        """
+        held, say = self.held, self.say
+        sc = scenario.with_run(law=law, compensate=comp)
+        label = f"{sc.name}_{law}" + ("_age" if comp == "age" else "_comp" if comp else "")
+        held.forwarded = False
+        loop = assemble(sc, team)
+        record = simulate(sc, progress=self.progress, callback=step_callback, loop=loop)
+        meta = record.meta
+        record_path = self.out / f"{label}.npz"
+        took = f"{meta.wall_time:.1f} s ({meta.dynamics})"
+        say(f"{label}: {meta.status} in {took} -> {record_path}")
+        folder = ensure_folder(self.out / label)
+        self._save_and_queue(record, record_path, label, folder)
+        self.done.append((label, record_path, folder, compute_metrics(record), meta.fault))
+        del record  # the queued jobs keep what they need
+        _say_faults(say, meta)
+        _say_jobs(self.phase, self.jobs)
+        if meta.status == Status.INTERRUPTED:
+            held.requested = held.requested or meta.interrupted_by
+            say(
+                f"  interrupted by {meta.interrupted_by}: partial record kept, "
+                "remaining runs skipped"
+            )
+            return False
+        return True
+
+    def _save_and_queue(self, record: Record, record_path: Path, label: str, folder: Path) -> None:
+        """Save the record; queue its figures and replay (skipped once a signal came)."""
+        held, jobs = self.held, self.jobs
+        draw = self.figures and not held.requested
+        t0 = time.perf_counter()
+        record.save(record_path)
+        self.phase(f"  saved {record_path.name} in {time.perf_counter() - t0:.1f} s")
+        sent = sendable(record, record_path)
+        if draw and not held.requested:  # a signal during the save skips the figures
+            jobs.add((label, "figures"), sent, folder, self.figure_format, self.thresholds)
+        if self.replay and not held.requested:  # here: the helper draws figures meanwhile
+            jobs.add((label, "replay"), record, folder / "replay.html", list(self.package_dirs),
+                     here=True)  # fmt: skip
+        if draw and self.many:
+            from toolkit.viz.compare import trace
+
+            self.traces.append(trace(record, label))
+
+    def finish(self) -> tuple[tuple[RunOutput, ...], tuple[Path, ...]]:
+        """Draw the comparison, wait for the output jobs; ``(runs, comparison figures)``."""
+        held, jobs = self.held, self.jobs
+        if self.figures and not held.requested and len(self.traces) > 1:
+            jobs.add(("", "comparison"), self.traces, self.out, self.figure_format)
         jobs.work(stopped=lambda: bool(held.requested))
-        _say_jobs(phase, jobs)
+        _say_jobs(self.phase, jobs)
         results = {job.key: job.result for job in jobs.done if job.result is not None}
         runs = [
             RunOutput(label, path, folder, metrics, fault,
                       (path, *results.get((label, "figures"), ()),
                        *results.get((label, "replay"), ())))
-            for label, path, folder, metrics, fault in done
+            for label, path, folder, metrics, fault in self.done
         ]  # fmt: skip
-        comparison = list(results.get(("", "comparison"), ()))
+        comparison = tuple(results.get(("", "comparison"), ()))
         if held.requested and (not runs or runs[-1].metrics.status != "interrupted"):
-            say(f"interrupted by {held.requested}: written files kept, remaining runs skipped")
-        metrics_path = out / "metrics.json"
-        _write_text(
-            metrics_path,
-            json.dumps(
-                _json_safe(
-                    {
-                        r.label: {
-                            **r.metrics.to_dict(),
-                            "fault": None if r.fault is None else r.fault.to_dict(),
-                        }
-                        for r in runs
-                    }
-                ),
-                indent=2,
-                allow_nan=False,
-            ),
-        )
-        report_path = out / "report.md"
-        from toolkit.report import render_report
+            self.say(f"interrupted by {held.requested}: written files kept, remaining runs skipped")
+        return tuple(runs), comparison
 
-        _write_text(report_path, render_report(scenario, runs, out, comparison))
-    return RunSummary(tuple(runs), metrics_path, report_path, held.requested, tuple(comparison))
+
+def _metrics_json(runs: Sequence[RunOutput]) -> str:
+    """``metrics.json``: each run's metrics and fault, strict JSON."""
+    table = {
+        r.label: {**r.metrics.to_dict(), "fault": None if r.fault is None else r.fault.to_dict()}
+        for r in runs
+    }
+    return json.dumps(_json_safe(table), indent=2, allow_nan=False)
 
 
 FIGURE_FORMATS = ("png", "svg", "pdf")
@@ -339,7 +402,7 @@ def check_replay_meshes(scenario: Scenario, package_dirs: Sequence[str] = ()) ->
     Raises:
         MeshPathError: naming the first mesh refused and the allowed roots.
     """
-    from toolkit.sim.loop import load_follower
+    from toolkit.sim.assemble import load_follower
     from toolkit.viz.meshes import check_meshes
 
     for i in range(len(scenario.followers)):

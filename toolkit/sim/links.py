@@ -17,13 +17,18 @@ import numpy as np
 
 from toolkit.channel.packets import PacketChannel
 from toolkit.control.graph import CommunicationGraph
+from toolkit.control.leader import Exosystem
 from toolkit.control.observer import LEVELS, DistributedObserver
 from toolkit.sim.channel import DelayLine
 
 
 def packet_channel(scenario, observer: DistributedObserver, block: int = 1) -> PacketChannel:
-    """The timestamped-packet channel of ``observer``'s edges (:mod:`toolkit.channel.packets`)."""
-    leader = scenario.leader.exosystem()
+    """The timestamped-packet channel of ``observer``'s edges (:mod:`toolkit.channel.packets`).
+
+    The leader's ``S`` and ``v0`` are those of the observer's exosystem (the team's one
+    instance, :mod:`toolkit.sim.assemble`).
+    """
+    leader = observer.leader
     return PacketChannel(
         scenario.channel,
         [f.name for f in scenario.followers],
@@ -40,10 +45,21 @@ def packet_channel(scenario, observer: DistributedObserver, block: int = 1) -> P
     )
 
 
-def make_observer(scenario, graph: CommunicationGraph) -> DistributedObserver:
-    """The observer of ``graph``; with timestamped packets the receivers advance them."""
+def make_observer(
+    scenario, graph: CommunicationGraph, leader: Exosystem | None = None
+) -> DistributedObserver:
+    """The observer of ``graph``; with timestamped packets the receivers advance them.
+
+    Args:
+        scenario: The run's scenario.
+        graph: One edge set.
+        leader: The leader exosystem to share (the assembled team's); default built
+            from ``scenario.leader``.
+    """
     comp = scenario.observer.compensate and not scenario.packet_mode
-    return DistributedObserver(graph, scenario.leader.exosystem(), comp)
+    if leader is None:
+        leader = scenario.leader.exosystem()
+    return DistributedObserver(graph, leader, comp)
 
 
 def min_delay(scenario, observer: DistributedObserver) -> float:

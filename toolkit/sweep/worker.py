@@ -128,7 +128,7 @@ def _materialize(data: dict[str, Any], base_dir: str) -> Any:
     if all(s == 1.0 for s in scales):
         return scenario
     from toolkit.plant.scaling import scale_urdf_masses
-    from toolkit.sim.loop import load_follower
+    from toolkit.sim.assemble import load_follower
 
     for i, s in enumerate(scales):
         if isinstance(s, bool) or not isinstance(s, (int, float)) or not 0 < s < math.inf:

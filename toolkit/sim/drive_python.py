@@ -1,0 +1,150 @@
+"""The Python ``aba`` path: RK4 steps with Pinocchio's ``aba`` called from Python.
+
+Each step's four stages alternate one forward-dynamics call (plant side) with one
+compiled stage of the laws (:mod:`toolkit.sim.kernels`); the observer side comes
+block after block from the run's :class:`~toolkit.sim.stream.ReferenceStream`.
+A model-based law evaluates its nominal terms between the two halves of each stage.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+
+import numpy as np
+
+from toolkit.control.laws.layout import START
+from toolkit.plant.nominal import NominalModel
+from toolkit.sim import kernels
+from toolkit.sim.meta import Fault, FaultKind
+from toolkit.sim.stepping import Outcome, Stepping
+
+
+def nominal_stages(nominal: NominalModel, buf: kernels.StageBuffers) -> tuple[Callable, Callable]:
+    """``(stage, stage_mid)`` of a model-based law: the nominal terms are evaluated at the
+    stage state between :func:`kernels.advance` and :func:`kernels.finish`."""
+    advance, finish, ok = kernels.advance, kernels.finish, kernels.OK
+    qs, qds, work = buf.qs, buf.qds, buf.work
+    nominal.bind(buf.nominal)
+    fill = nominal.fill
+
+    def stage(which, work_, ipar, qdd, RE, s, rec, row):
+        code = advance(which, work_, ipar, qdd)
+        if code != ok:
+            return code
+        fill(qs, qds, work)
+        return finish(which, work_, ipar, RE, s, rec, row)
+
+    def stage_mid(which, work_, ipar, qdd, RE, s):
+        return stage(which, work_, ipar, qdd, RE, s, RE, -1)
+
+    return stage, stage_mid
+
+
+def stages(st: Stepping) -> tuple[Callable, Callable]:
+    """``(stage, stage_mid)`` of the run: the compiled kernels, or with the nominal model."""
+    if st.loop.nominal is not None:
+        return nominal_stages(st.loop.nominal, st.buf)
+    return kernels.stage, kernels.stage_mid
+
+
+def run_python(st: Stepping, stage: Callable, stage_mid: Callable) -> Outcome:
+    """The run on the Python ``aba`` path, block after block, to the horizon, a fault or a stop.
+
+    Args:
+        st: The prepared run.
+        stage: The compiled stage that ends a step and records (see :func:`stages`).
+        stage_mid: The compiled mid-step stage.
+
+    Returns:
+        How it ended; ``wall`` is when the loop proper started (compiled code loaded).
+    """
+    out = Outcome(None, 0, 0, time.perf_counter())
+    try:
+        k0, B, RE, eta_b, v_b = st.stream.next_block(st.n_steps)
+        buf = st.buf
+        code = stage(START, buf.work, buf.iparams, buf.tau_aba, RE, 0, st.rec, 0)
+        if code != -1:
+            out.fault = st.fault(code, 0.0)
+        else:
+            out.rows_done = 1
+        out.wall = time.perf_counter()  # the loop proper: compiled code is loaded by now
+        while out.fault is None and not st.stop.requested:
+            _record_observer_side(st, k0, B, eta_b, v_b)
+            if B == 0:
+                break
+            _run_block(st, stage, stage_mid, k0, B, RE, out)
+            if st.bar is not None:
+                st.bar.update(out.k_done - st.bar.n)
+            if out.fault is not None or st.stop.requested or out.k_done >= st.n_steps:
+                break
+            k0, B, RE, eta_b, v_b = st.stream.next_block(st.n_steps)
+    except KeyboardInterrupt:
+        st.stop.requested = st.stop.requested or "SIGINT"
+    return out
+
+
+def _record_observer_side(st: Stepping, k0: int, B: int, eta_b, v_b) -> None:
+    """Record the estimates and leader states of a block's step times that are record rows."""
+    every = st.every
+    ks = np.arange(k0, k0 + B + 1)
+    sel = ks % every == 0
+    rows = ks[sel] // every
+    st.rec_eta[rows] = eta_b[sel]
+    st.rec_v[rows] = v_b[sel]
+
+
+def _run_block(st: Stepping, stage, stage_mid, k0: int, B: int, RE, out: Outcome) -> None:
+    """Step through one block of ``B`` steps from step ``k0``; ``out`` follows the progress."""
+    aba, model, data, _ = st.loop.plant.forward_dynamics_call()
+    buf, h, every, rec = st.buf, st.h, st.every, st.rec
+    work, ipar, tau_aba = buf.work, buf.iparams, buf.tau_aba
+    Xq, Xqd, Xsq, Xsqd = buf.q, buf.qd, buf.qs, buf.qds
+    COMBINE, STAGE2, STAGE3, STAGE4 = (
+        kernels.COMBINE,
+        kernels.STAGE2,
+        kernels.STAGE3,
+        kernels.STAGE4,
+    )
+    for j in range(B):
+        s = 2 * j
+        k = k0 + j
+        try:
+            qdd = aba(model, data, Xq, Xqd, tau_aba)
+            c2 = stage_mid(STAGE2, work, ipar, qdd, RE, s + 1)
+            if c2 != -1:
+                out.fault = st.fault(c2, (k + 0.5) * h)
+                return
+            qdd = aba(model, data, Xsq, Xsqd, tau_aba)
+            c3 = stage_mid(STAGE3, work, ipar, qdd, RE, s + 1)
+            if c3 != -1:
+                out.fault = st.fault(c3, (k + 0.5) * h)
+                return
+            qdd = aba(model, data, Xsq, Xsqd, tau_aba)
+            c4 = stage_mid(STAGE4, work, ipar, qdd, RE, s + 2)
+            if c4 != -1:
+                out.fault = st.fault(c4, (k + 1) * h)
+                return
+            qdd = aba(model, data, Xsq, Xsqd, tau_aba)
+        except Exception as exc:
+            what = f"the plant raised {type(exc).__name__}: {exc}"
+            out.fault = Fault(FaultKind.PLANT, k * h, what)
+            return
+        row = (k + 1) // every if (k + 1) % every == 0 else -1
+        c1 = stage(COMBINE, work, ipar, qdd, RE, s + 2, rec, row)
+        if c1 != -1:
+            entry = st.fault(c1, (k + 1) * h)
+            if entry.kind == FaultKind.SATURATION and st.continue_saturation:
+                st.faults.append(entry)
+            else:
+                out.fault = entry
+                return
+        out.k_done = k + 1
+        if row >= 0:
+            out.rows_done = row + 1
+            st.on_row(row)
+        if st.stop.requested:
+            return
+
+
+__all__ = ["nominal_stages", "run_python", "stages"]

@@ -1,0 +1,224 @@
+"""What the three stepping drivers share: one run's buffers, its outcome, its faults.
+
+:func:`prepare` turns an assembled :class:`~toolkit.sim.assemble.ClosedLoop` into
+a :class:`Stepping`: the packed laws and stage buffers (initial state set), the
+record buffers, the observer stream and the callback and progress bookkeeping.
+A driver (:mod:`toolkit.sim.drive_python`, :mod:`toolkit.sim.drive_native`,
+:mod:`toolkit.sim.drive_sampled`) steps it and returns an :class:`Outcome`;
+:func:`collect_signals` turns the buffers into the record's signals.
+"""
+
+from __future__ import annotations
+
+import tempfile
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from toolkit.control.laws.layout import PER_JOINT_SIGNALS, decode_fault, record_width
+from toolkit.interrupts import Interrupts
+from toolkit.sim import controllers, kernels
+from toolkit.sim.assemble import ClosedLoop
+from toolkit.sim.meta import Fault, FaultKind
+from toolkit.sim.stream import ReferenceStream
+
+STREAM_BYTES = 256 * 2**20
+"""Record buffers larger than this are streamed to an unlinked file on disk."""
+
+
+def record_buffer(shape: tuple[int, int]) -> np.ndarray:
+    """A zeroed float buffer; memory-mapped to an anonymous temporary file when large."""
+    if shape[0] * shape[1] * 8 <= STREAM_BYTES:
+        return np.zeros(shape)
+    fh = tempfile.TemporaryFile(prefix="elteam-record-")  # noqa: SIM115 - lives with the map
+    fh.truncate(shape[0] * shape[1] * 8)
+    return np.memmap(fh, dtype=np.float64, mode="r+", shape=shape)
+
+
+@dataclass
+class Stepping:
+    """One run, ready to step.
+
+    Attributes:
+        loop: The assembled closed loop.
+        packed: The laws packed for the compiled kernels (:func:`controllers.pack`).
+        buf: The stage buffers (state, work arrays), initial state set.
+        stream: The observers' side, block after block.
+        rec: Per-step record rows. Shape (rows, record width).
+        rec_eta: Recorded estimates. Shape (rows, n, m).
+        rec_v: Recorded leader states. Shape (rows, m).
+        stop: The run's signal handler (``stop.requested`` ends the run).
+        callback: ``callback(t, q)`` for the live view, or ``None``.
+        cb_every: Call the callback every this many record rows (0: never).
+        bar: The tqdm progress bar, or ``None``.
+        faults: Faults recorded so far (continued saturations, then the stopping one).
+    """
+
+    loop: ClosedLoop
+    packed: Any
+    buf: kernels.StageBuffers
+    stream: ReferenceStream
+    rec: np.ndarray
+    rec_eta: np.ndarray
+    rec_v: np.ndarray
+    stop: Interrupts
+    callback: Callable[[float, np.ndarray], None] | None
+    cb_every: int
+    bar: Any = None
+    faults: list[Fault] = field(default_factory=list)
+
+    @property
+    def h(self) -> float:
+        """Step [s]."""
+        return self.loop.scenario.sim.step
+
+    @property
+    def n_steps(self) -> int:
+        """Steps to the horizon."""
+        return self.loop.scenario.sim.n_steps
+
+    @property
+    def every(self) -> int:
+        """Record every this many steps."""
+        return self.loop.scenario.sim.record_every
+
+    @property
+    def nv(self) -> int:
+        """Joints of the team."""
+        return self.loop.plant.nv
+
+    @property
+    def continue_saturation(self) -> bool:
+        """A saturation fault is recorded and the run goes on (``on_fault = "continue"``)."""
+        return self.loop.scenario.sim.on_fault == "continue"
+
+    def on_row(self, row: int) -> None:
+        """Hand the callback record row ``row`` when it is one of its rows."""
+        if self.cb_every and row % self.cb_every == 0:
+            self.callback(row * self.every * self.h, self.rec[row, : self.nv].copy())
+
+    def fault(self, code: int, t: float) -> Fault:
+        """The fault of a compiled-stage return code at time ``t`` [s]."""
+        return stage_fault(self.loop, code, t)
+
+
+@dataclass
+class Outcome:
+    """How a driver's stepping ended.
+
+    Attributes:
+        fault: The fault that stopped the run, or ``None``.
+        k_done: Steps completed.
+        rows_done: Record rows written.
+        wall: ``time.perf_counter()`` when the loop proper started.
+        meas: With sampled-data control, what the laws measured ``(q, q')``, else ``None``.
+    """
+
+    fault: Fault | None
+    k_done: int
+    rows_done: int
+    wall: float
+    meas: tuple[np.ndarray, np.ndarray] | None = None
+
+
+def prepare(
+    loop: ClosedLoop,
+    stop: Interrupts,
+    progress: bool = False,
+    callback: Callable[[float, np.ndarray], None] | None = None,
+) -> Stepping:
+    """Pack the laws, set the initial state, allocate the record and start the stream."""
+    sc, plant = loop.scenario, loop.plant
+    h, every = sc.sim.step, sc.sim.record_every
+    n, m, nv = loop.observer.n, loop.observer.m, plant.nv
+    _, _, _, scale = plant.forward_dynamics_call()
+    max_sat = sc.sim.max_saturation if sc.sim.max_saturation is not None else np.inf
+    packed = controllers.pack(
+        loop.law,
+        loop.follower_laws,
+        loop.offsets,
+        loop.input_offsets,
+        effort=plant.effort_limit,
+        h=h,
+        scale=scale,
+        max_saturation=max_sat,
+    )
+    buf = kernels.StageBuffers(packed)
+    buf.q[:] = np.concatenate([f.q0 for f in sc.followers])
+    buf.qd[:] = np.concatenate([f.qd0 for f in sc.followers])
+    n_rows = sc.sim.n_steps // every + 1
+    rec = record_buffer((n_rows, record_width(nv, n, len(loop.law.signals))))
+    rec_eta = record_buffer((n_rows, n * m)).reshape(n_rows, n, m)
+    rec_v = record_buffer((n_rows, m))
+    stream = ReferenceStream(loop)
+    cb_every = max(1, round(1.0 / (30.0 * every * h))) if callback is not None else 0
+    bar = _progress_bar(loop) if progress else None
+    return Stepping(loop, packed, buf, stream, rec, rec_eta, rec_v, stop, callback, cb_every, bar)
+
+
+def _progress_bar(loop: ClosedLoop):
+    """A tqdm bar over the run's steps."""
+    from tqdm import tqdm
+
+    sc = loop.scenario
+    return tqdm(
+        total=sc.sim.n_steps,
+        unit="step",
+        unit_scale=True,
+        mininterval=0.5,
+        leave=False,
+        desc=f"{sc.name}:{sc.controller.law}" + (":comp" if sc.observer.compensate else ""),
+    )
+
+
+def collect_signals(st: Stepping, outcome: Outcome) -> dict[str, np.ndarray]:
+    """The record's signals: the buffers' first ``rows_done`` rows, by name.
+
+    A buffer streamed to disk is handed on as a view, not copied into memory.
+    """
+    rows, nv, rec = outcome.rows_done, st.nv, st.rec
+    law = st.loop.law
+    signals = {"t": np.arange(rows) * (st.every * st.h)}
+    take = (lambda a: a) if isinstance(rec, np.memmap) else np.copy
+    for k, name in enumerate((*PER_JOINT_SIGNALS, *(sig.name for sig in law.signals))):
+        signals[name] = take(rec[:rows, k * nv : (k + 1) * nv])
+    signals["W_norm"] = take(rec[:rows, (len(PER_JOINT_SIGNALS) + len(law.signals)) * nv :])
+    if outcome.meas is not None:  # what the sampled laws measured (held between samples)
+        signals["q_meas"], signals["qd_meas"] = (take(x[:rows]) for x in outcome.meas)
+    signals["eta"] = take(st.rec_eta[:rows])
+    signals["v"] = take(st.rec_v[:rows])
+    signals["q_leader"] = signals["v"] @ st.stream.F_flat.T
+    return signals
+
+
+_FAULT_KINDS = {
+    "barrier": FaultKind.BARRIER,
+    "non_finite": FaultKind.NON_FINITE,
+    "saturation": FaultKind.SATURATION,
+}
+
+
+def stage_fault(loop: ClosedLoop, code: int, t: float) -> Fault:
+    """Fault entry for a compiled-stage return code (see ``layout.decode_fault``)."""
+    kind, joint = decode_fault(code, int(loop.offsets[-1]))
+    if kind == "barrier":
+        return joint_fault(loop, FaultKind.BARRIER, t, joint, "Z1 reached its barrier")
+    if kind == "non_finite":
+        what = "the state became non-finite (diverging gains?)"
+        return joint_fault(loop, FaultKind.NON_FINITE, t, joint, what)
+    limit = loop.scenario.sim.max_saturation
+    what = f"the torque command stayed beyond the effort limit for more than {limit} s"
+    return joint_fault(loop, _FAULT_KINDS[kind], t, joint, what)
+
+
+def joint_fault(loop: ClosedLoop, kind: FaultKind, t: float, flat_joint: int, what: str) -> Fault:
+    """A fault of flat joint ``flat_joint``, naming its follower and its joint."""
+    i = int(np.searchsorted(loop.offsets, flat_joint, side="right") - 1)
+    name = loop.scenario.followers[i].name
+    joint = flat_joint - int(loop.offsets[i])
+    return Fault(kind, float(t), f"{name} joint {joint + 1}: {what}", name, joint)
+
+
+__all__ = ["STREAM_BYTES", "Outcome", "Stepping", "collect_signals", "prepare", "record_buffer"]
