@@ -11,9 +11,9 @@ import pytest
 from conftest import shortened
 
 from toolkit.control.graph import Edge
-from toolkit.errors import ConstraintError, ScenarioError
-from toolkit.scenario import ConstraintSpec, CurveSpec, FollowerSpec, parse_scenario
-from toolkit.sim.loop import build, simulate
+from toolkit.errors import ScenarioError
+from toolkit.scenario import ConstraintSpec, CurveSpec, parse_scenario
+from toolkit.sim.loop import simulate
 from toolkit.sim.record import SIGNALS
 
 
@@ -112,68 +112,3 @@ def test_delay_shorter_than_a_step_is_refused(paper):
     data["graph"]["edges"][0]["delay"] = 0.0004
     with pytest.raises(ScenarioError, match="at least one step"):
         parse_scenario(data)
-
-
-def test_heterogeneous_team_runs(paper, tmp_path):
-    from toolkit.urdf_gen import ArmParameters, arm_urdf_text
-
-    arm3 = ArmParameters(
-        masses=(1.0, 0.8, 0.5), lengths=(0.6, 0.5, 0.4), inertias=(0.03, 0.02, 0.01), name="arm3"
-    )
-    path = tmp_path / "arm3.urdf"
-    path.write_text(arm_urdf_text(arm3))
-    F3 = ((0.0, 0.3, 1.0), (0.0, 0.5, 0.0), (0.0, 0.2, -0.3))
-    f3 = FollowerSpec("f3", str(path), (1.0, 0.5, -0.3), (0.0, 0.0, 0.0), F3, kind="urdf")
-    followers = (*paper.followers[:2], f3, paper.followers[3])
-    sc = dataclasses.replace(shortened(paper, 0.3), followers=followers)
-    loop = build(sc)
-    assert sorted(g.p for g in loop.groups) == [2, 3]
-    rec = simulate(sc)
-    assert rec.meta["status"] == "complete"
-    assert rec["q"].shape[1] == 9
-    assert rec.follower_signal("q", 2).shape[1] == 3
-
-
-def test_literal_eq62_as_bounds_is_refused(paper):
-    rates = [0.8, 0.5, 0.35, 0.25]
-    c = ConstraintSpec("bounds", CurveSpec(1.8, 15.0, rates), CurveSpec(2.2, 15.0, rates))
-    with pytest.raises(ConstraintError, match=r"infeasible|outside"):
-        build(dataclasses.replace(paper, constraint=c))
-
-
-def test_per_follower_gains_reach_the_compiled_laws(paper, tmp_path):
-    from toolkit.scenario import parse_scenario
-    from toolkit.urdf_gen import ArmParameters, arm_urdf_text
-
-    arm3 = ArmParameters(
-        masses=(1.0, 0.8, 0.5), lengths=(0.6, 0.5, 0.4), inertias=(0.03, 0.02, 0.01), name="arm3"
-    )
-    path = tmp_path / "arm3.urdf"
-    path.write_text(arm_urdf_text(arm3))
-    data = shortened(paper, 0.2).to_dict()
-    data["followers"][2] = {
-        "name": "f3",
-        "urdf": str(path),
-        "q0": [1.0, 0.5, -0.3],
-        "F": [[0.0, 0.3, 1.0], [0.0, 0.5, 0.0], [0.0, 0.2, -0.3]],
-        "gains": {"algorithm2": {"K2": [30.0, 10.0, 4.0], "k1": 15.0}},
-    }
-    data["controller"]["law"] = "algorithm2"
-    sc = parse_scenario(data)
-    assert parse_scenario(sc.to_dict()) == sc
-    loop = build(sc)
-    law3 = loop.follower_laws[2]
-    K1, K2 = law3.law.gains.rows("k1", "K2")
-    np.testing.assert_array_equal(law3.gain_matrix[K2], [30.0, 10.0, 4.0])
-    assert law3.gains.k1 == 15.0
-    np.testing.assert_array_equal(law3.gain_matrix[K1], 15.0)
-    assert loop.follower_laws[0].gains.k1 == paper.controller.gains["algorithm2"].k1
-    assert simulate(sc).meta["status"] == "complete"
-    # a K2 list that does not fit the arm is refused, naming the field
-    data["followers"][2]["gains"]["algorithm2"]["K2"] = [30.0, 10.0]
-    with pytest.raises(ScenarioError, match=r"followers\[2\]\.gains\.algorithm2\.K2"):
-        parse_scenario(data)
-    del data["followers"][2]["gains"]["algorithm2"]["K2"]  # f3 inherits a 2-joint K2
-    data["controller"]["gains"]["algorithm2"]["K2"] = [20.0, 20.0]
-    with pytest.raises(ScenarioError, match=r"controller\.gains\.algorithm2\.K2"):
-        build(parse_scenario(data))

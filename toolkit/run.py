@@ -219,25 +219,23 @@ def run_scenario(
         helper = OutputJobs(helper if figures or replay else False)
     with Interrupts(second_raises=True) as held, helper as jobs:
         runs.held, runs.jobs = held, jobs
-
-        def step_callback(t, q):
-            held.forward()  # a signal that came while the run was being built
-            if callback is not None:
-                callback(t, q)
-
-        if team is None and pairs and not held.requested:
-            team = assemble_team(scenario)
-        for law, comp in pairs:
-            if held.requested or not runs.one(scenario, team, law, comp, step_callback):
-                break
+        runs.run_all(scenario, pairs, team, callback)
         outputs, comparison = runs.finish()
-        metrics_path = out / "metrics.json"
-        _write_text(metrics_path, _metrics_json(outputs))
-        report_path = out / "report.md"
-        from toolkit.report import render_report
-
-        _write_text(report_path, render_report(scenario, outputs, out, comparison))
+        metrics_path, report_path = _write_summary(out, scenario, outputs, comparison)
     return RunSummary(outputs, metrics_path, report_path, held.requested, comparison)
+
+
+def _write_summary(
+    out: Path, scenario: Scenario, runs: Sequence[RunOutput], comparison: Sequence[Path]
+) -> tuple[Path, Path]:
+    """Write ``metrics.json`` and ``report.md``; their paths."""
+    metrics_path = out / "metrics.json"
+    _write_text(metrics_path, _metrics_json(runs))
+    report_path = out / "report.md"
+    from toolkit.report import render_report
+
+    _write_text(report_path, render_report(scenario, list(runs), out, list(comparison)))
+    return metrics_path, report_path
 
 
 def _checked_request(
@@ -276,6 +274,21 @@ class _Runs:
     jobs: OutputJobs | None = None
     done: list[tuple[str, Path, Path, Metrics, Fault | None]] = field(default_factory=list)
     traces: list = field(default_factory=list)  # small summaries for the comparison
+
+    def run_all(self, scenario: Scenario, pairs, team: Team | None, callback) -> None:
+        """Assemble the team (unless given) and run each (law, compensation) in turn."""
+        held = self.held
+
+        def step_callback(t, q):
+            held.forward()  # a signal that came while the run was being built
+            if callback is not None:
+                callback(t, q)
+
+        if team is None and pairs and not held.requested:
+            team = assemble_team(scenario)
+        for law, comp in pairs:
+            if held.requested or not self.one(scenario, team, law, comp, step_callback):
+                break
 
     def one(self, scenario: Scenario, team, law: str, comp: bool | str, step_callback) -> bool:
         """Simulate one (law, compensation), save it and queue its figures and replay.
