@@ -30,24 +30,23 @@ import numpy as np
 
 from toolkit.interrupts import Interrupts as _Interrupts
 from toolkit.scenario import Scenario
-from toolkit.sim.assemble import (
-    DEFAULT_SPACING,
-    ClosedLoop,
-    Team,
-    assemble,
-    assemble_team,
-    default_placements,
-    group_by_joint_count,
-    load_follower,
-)
+from toolkit.sim.assemble import DEFAULT_SPACING as DEFAULT_SPACING
+from toolkit.sim.assemble import ClosedLoop as ClosedLoop
+from toolkit.sim.assemble import Team as Team
+from toolkit.sim.assemble import assemble as assemble
 from toolkit.sim.assemble import assemble as build
+from toolkit.sim.assemble import assemble_team as assemble_team
+from toolkit.sim.assemble import default_placements as default_placements
+from toolkit.sim.assemble import group_by_joint_count as group_by_joint_count
+from toolkit.sim.assemble import load_follower as load_follower
 from toolkit.sim.drive_native import choose_path, run_native
 from toolkit.sim.drive_python import run_python, stages
 from toolkit.sim.drive_sampled import run_sampled_loop
 from toolkit.sim.record import Record
-from toolkit.sim.run_meta import run_meta, team_meta
+from toolkit.sim.run_meta import run_meta
+from toolkit.sim.run_meta import team_meta as team_meta
 from toolkit.sim.stepping import Outcome, Stepping, collect_signals, prepare
-from toolkit.sim.stream import ReferenceStream as _ReferenceStream
+from toolkit.sim.stream import ReferenceStream as _ReferenceStream  # noqa: F401 - the bench's name
 
 
 def simulate(
@@ -111,17 +110,4 @@ def _drive(st: Stepping, native) -> Outcome:
     return run_python(st, stage, stage_mid)
 
 
-__all__ = [
-    "DEFAULT_SPACING",
-    "ClosedLoop",
-    "Team",
-    "_ReferenceStream",
-    "assemble",
-    "assemble_team",
-    "build",
-    "default_placements",
-    "group_by_joint_count",
-    "load_follower",
-    "simulate",
-    "team_meta",
-]
+__all__ = ["simulate"]

@@ -245,7 +245,7 @@ class NativeLoop:
     blocks run one after the other.
 
     Args:
-        stream: The loop's observer stream (``toolkit.sim.loop._ReferenceStream``): its
+        stream: The loop's observer stream (:class:`~toolkit.sim.stream.ReferenceStream`): its
             observer, channel, propagators and state are used, its blocks are not.
         work, iparams: The stage's work array and integer parameters.
         dynamics: The plant's kernel handle (``TeamPlant.native_dynamics()``).
