@@ -292,32 +292,33 @@ class RunMeta(_View):
         """
         t = signals.get("t")
         if t is not None:
-            if t.ndim != 1:
-                raise RecordError(f"signal 't' must be 1-D, has shape {t.shape}")
-            if not np.isfinite(t).all() or np.any(np.diff(t) < 0):
-                raise RecordError("signal 't' must be finite and non-decreasing")
+            _check_time(t)
         T = None if t is None else t.shape[0]
-        n, nv = len(self.followers), self.nv
         for name, a in signals.items():
-            if a.ndim == 0 or (T is not None and a.shape[0] != T):
-                raise RecordError(f"signal {name!r} has shape {a.shape}; expected {T} samples")
-            want = {"W_norm": (n,), "eta": (n, None), "v": (None,)}.get(name)
-            if name in PER_JOINT or name in {s["name"] for s in self.law_signals}:
-                want = (nv,)
-            if want is None:
-                continue
-            rest = a.shape[1:]
-            if len(rest) != len(want) or any(
-                w is not None and w != r for w, r in zip(want, rest, strict=True)
-            ):
-                shape = ", ".join("m" if w is None else str(w) for w in want)
-                raise RecordError(
-                    f"signal {name!r} has shape {a.shape}, expected (T, {shape}) for "
-                    f"{n} followers with {nv} joints (joint_offsets)"
-                )
+            self._check_signal(name, a, T)
         eta, v = signals.get("eta"), signals.get("v")
         if eta is not None and v is not None and eta.shape[2] != v.shape[1]:
             raise RecordError(f"signals 'eta' {eta.shape} and 'v' {v.shape} disagree on m")
+
+    def _check_signal(self, name: str, a: np.ndarray, T: int | None) -> None:
+        """One signal's shape: ``T`` samples, and the columns its name implies."""
+        n, nv = len(self.followers), self.nv
+        if a.ndim == 0 or (T is not None and a.shape[0] != T):
+            raise RecordError(f"signal {name!r} has shape {a.shape}; expected {T} samples")
+        want = {"W_norm": (n,), "eta": (n, None), "v": (None,)}.get(name)
+        if name in PER_JOINT or name in {s["name"] for s in self.law_signals}:
+            want = (nv,)
+        if want is None:
+            return
+        rest = a.shape[1:]
+        if len(rest) != len(want) or any(
+            w is not None and w != r for w, r in zip(want, rest, strict=True)
+        ):
+            shape = ", ".join("m" if w is None else str(w) for w in want)
+            raise RecordError(
+                f"signal {name!r} has shape {a.shape}, expected (T, {shape}) for "
+                f"{n} followers with {nv} joints (joint_offsets)"
+            )
 
     def to_dict(self) -> dict[str, Any]:
         """Plain JSON form (``extra`` keys at the top level), read back by :meth:`from_dict`."""
@@ -327,3 +328,11 @@ class RunMeta(_View):
     def replace(self, **changes: Any) -> RunMeta:
         """A checked copy with some fields changed (raw JSON values accepted)."""
         return RunMeta.from_dict({**self.to_dict(), **{k: _plain(v) for k, v in changes.items()}})
+
+
+def _check_time(t: np.ndarray) -> None:
+    """The ``t`` signal: 1-D, finite and non-decreasing."""
+    if t.ndim != 1:
+        raise RecordError(f"signal 't' must be 1-D, has shape {t.shape}")
+    if not np.isfinite(t).all() or np.any(np.diff(t) < 0):
+        raise RecordError("signal 't' must be finite and non-decreasing")
