@@ -112,3 +112,15 @@ def test_parse_sizes():
     for bad in ("4,x", "0", "-2", "2.5"):
         with pytest.raises(ScenarioError, match="--sizes: must be team sizes"):
             bench.parse_sizes(bad, "--sizes")
+
+
+def test_an_extra_law_reuses_the_team(monkeypatch):
+    """Extra laws share the bench team's assembly: one team per bench team, not per law."""
+    import toolkit.sim.assemble as assembly
+
+    built = []
+    real = assembly.assemble_team
+    monkeypatch.setattr(assembly, "assemble_team", lambda sc: built.append(sc.name) or real(sc))
+    sc = bench.arm_team(2, 0.02)
+    _run_team("2-link", sc, 1, 100, lambda _: None, False, ("algorithm1", "pd"))
+    assert built == [sc.name]

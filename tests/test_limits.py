@@ -103,7 +103,8 @@ def test_a_delay_far_beyond_the_horizon_keeps_at_most_the_horizon_of_packets():
 import json, sys
 import numpy as np
 from toolkit.scenario import load_scenario, parse_scenario
-from toolkit.sim.loop import _ReferenceStream, build, simulate
+from toolkit.sim.loop import build, simulate
+from toolkit.sim.stream import ReferenceStream
 
 d = load_scenario().to_dict()
 d["sim"] = {**d["sim"], "horizon": 0.2}
@@ -114,7 +115,7 @@ for delay in (1e6, 1.0):
     ]
     sc = parse_scenario(d)
     runs.append(simulate(sc))
-ring = _ReferenceStream(build(sc)).channel.buffer.nbytes
+ring = ReferenceStream(build(sc)).channel.buffer.nbytes
 diff = max(float(np.max(np.abs(runs[0][k] - runs[1][k]))) for k in ("q", "eta"))
 print(json.dumps([str(runs[0].meta.status), ring, diff]))
 """

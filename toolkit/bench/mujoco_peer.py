@@ -135,13 +135,14 @@ def run_mujoco_compiled(loop, mj_model, n_steps: int) -> Outcome:
     """MuJoCo RK4 with the toolkit's compiled laws, sampled once per step.
 
     References and envelopes come from the toolkit's block observer
-    (``_ReferenceStream``), the laws from one :func:`toolkit.sim.kernels.evaluate_at`
+    (:class:`~toolkit.sim.stream.ReferenceStream`), the laws from one
+    :func:`toolkit.sim.kernels.evaluate_at`
     call per step on the toolkit's work array.
     """
     import mujoco
 
     from toolkit.sim import controllers, kernels
-    from toolkit.sim.loop import _ReferenceStream
+    from toolkit.sim.stream import ReferenceStream
 
     sc, plant = loop.scenario, loop.plant
     h = sc.sim.step
@@ -170,7 +171,7 @@ def run_mujoco_compiled(loop, mj_model, n_steps: int) -> Outcome:
     qs, qds = buf.qs, buf.qds
     evaluate = kernels.evaluate_at
     step = mujoco.mj_step
-    stream = _ReferenceStream(loop)
+    stream = ReferenceStream(loop)
     done = 0
     t0 = time.perf_counter()
     while done < n_steps:

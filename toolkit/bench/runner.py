@@ -129,7 +129,7 @@ def _run_team(
     :class:`~toolkit.sim.loop.ClosedLoop` (a 256-arm merged Pinocchio model's
     ``Data`` alone takes about 8 GiB and 20 s to create).
     """
-    from toolkit.sim.loop import build
+    from toolkit.sim.assemble import assemble as build
 
     every = sc.sim.record_every
     n, n_steps = len(sc.followers), _steps(sc)
@@ -149,7 +149,7 @@ def _run_team(
 
 def _first_rows(run: _Team, with_mujoco: bool, extra_laws: Sequence[str]) -> None:
     """After the first toolkit run: the rows, the extra laws' loops and the MuJoCo model."""
-    from toolkit.sim.loop import build
+    from toolkit.sim.assemble import assemble as build
 
     sc, loop, info = run.sc, run.loop, run.info
     n, h, n_steps = len(sc.followers), sc.sim.step, _steps(sc)
@@ -158,7 +158,8 @@ def _first_rows(run: _Team, with_mujoco: bool, extra_laws: Sequence[str]) -> Non
     rows = {v: Row(run.team, n, nv, v, n_steps, h) for v in VARIANTS}
     for law in extra_laws:
         rows[law_variant(law)] = Row(run.team, n, nv, law_variant(law), n_steps, h)
-        run.others[law] = (sc.with_run(law=law), build(sc.with_run(law=law)))
+        other = sc.with_run(law=law)
+        run.others[law] = (other, build(other, team=loop.team))  # same team, another law
         rows[law_variant(law)].note = run.others[law][1].law.origin
     rows[NAIVE].steps = run.naive_steps
     rows[NAIVE].tolerance = NAIVE_TOL
@@ -230,7 +231,7 @@ def _finish(run: _Team, with_mujoco: bool) -> None:
 
 def _warm_up() -> None:
     """Load the numba caches (and compile if cold) before anything is timed."""
-    from toolkit.sim.loop import build
+    from toolkit.sim.assemble import assemble as build
 
     sc = arm_team(2, 0.01)
     run_toolkit(sc)

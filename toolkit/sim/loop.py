@@ -46,7 +46,6 @@ from toolkit.sim.record import Record
 from toolkit.sim.run_meta import run_meta
 from toolkit.sim.run_meta import team_meta as team_meta
 from toolkit.sim.stepping import Outcome, Stepping, collect_signals, prepare
-from toolkit.sim.stream import ReferenceStream as _ReferenceStream  # noqa: F401 - the bench's name
 
 
 def simulate(
