@@ -69,11 +69,6 @@ def test_an_unknown_compensation_choice_is_refused_naming_it_and_the_choices(pap
     assert all(c in str(err.value) for c in COMPENSATION_CHOICES)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="variants() raises a plain ValueError, while run_scenario's docstring promises a "
-    "ScenarioError for an unknown compensation choice (and errors derive from ToolkitError)",
-)
 def test_an_unknown_compensation_choice_is_a_scenario_error(paper, tmp_path):
     with pytest.raises(ScenarioError):
         run_scenario(paper, tmp_path / "o", compensation="sometimes")
@@ -115,12 +110,6 @@ def test_an_unknown_law_is_refused_naming_it(paper, tmp_path):
     assert not list(tmp_path.rglob("*.npz"))
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="the laws are checked one by one as their runs start: with a typo in the second "
-    "law the first is simulated and written, then the call fails without metrics.json or "
-    "report.md (the name and figure format are checked before anything is written)",
-)
 def test_an_unknown_second_law_is_refused_before_the_first_runs(paper, tmp_path):
     sc = shortened(paper, 0.01)
     with pytest.raises(ScenarioError, match="unknown law"):

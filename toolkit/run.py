@@ -133,8 +133,8 @@ def variants(
 ) -> list[tuple[str, bool | str]]:
     """The (law, compensate) pairs a run covers (compensate: ``False``, ``True`` or ``"age"``)."""
     if compensation not in COMPENSATION_CHOICES:
-        raise ValueError(
-            f"compensation must be one of {COMPENSATION_CHOICES}, got {compensation!r}"
+        raise ScenarioError(
+            "compensation", f"must be one of {list(COMPENSATION_CHOICES)}", compensation
         )
     # "on" keeps the scenario's way of advancing packets (e^{S T}, or "age")
     on = "age" if scenario.observer.advance == "age" else True
@@ -248,6 +248,8 @@ def _checked_request(
 ) -> list[tuple[str, bool | str]]:
     """The (law, compensate) pairs to run, after the checks made before anything runs."""
     pairs = variants(scenario, laws, compensation)
+    for law, comp in pairs:  # every law named, before the first run writes anything
+        scenario.with_run(law=law, compensate=comp)
     _checked_label(scenario.name)
     if figure_format not in FIGURE_FORMATS:
         raise ScenarioError("--format", f"must be one of {list(FIGURE_FORMATS)}", figure_format)
