@@ -4,11 +4,12 @@ from __future__ import annotations
 
 import dataclasses
 
+import conftest
 import pytest
 from conftest import shortened
 
 from toolkit.interrupts import Interrupts
-from toolkit.plant.native import NATIVE, PYTHON_ABA, dynamics_path, library
+from toolkit.plant.native import NATIVE, PYTHON_ABA
 from toolkit.scenario import parse_scenario
 from toolkit.sim import drive_native
 from toolkit.sim.assemble import assemble
@@ -16,20 +17,10 @@ from toolkit.sim.drive_native import choose_path, run_native
 from toolkit.sim.stepping import prepare
 
 
-@pytest.fixture
-def on_path(monkeypatch):
-    def switch(mode: str) -> None:
-        monkeypatch.setenv(library.ENV_NATIVE, mode)
-        library.reset()
-
-    yield switch
-    library.reset()
-
-
 def native_or_skip(on_path) -> None:
+    """Ask for the native path (conftest's ``on_path``), and skip unless the shim is built."""
     on_path("1")
-    if dynamics_path() != NATIVE:
-        pytest.skip(f"the native path is off here ({library.path_reason()})")
+    conftest.native_or_skip()
 
 
 def _prepared(sc):
