@@ -12,6 +12,7 @@ from typing import NamedTuple
 import numpy as np
 import pytest
 
+from toolkit.control.graph import Edge
 from toolkit.control.laws import FollowerContext, get_law
 from toolkit.control.network import RBFNetwork
 from toolkit.scenario import NetworkSpec, Scenario, load_scenario
@@ -125,6 +126,18 @@ def paper_metrics(law: str, comp: bool = False, **kw) -> Metrics:
 
 
 # ----------------------------------------------------------------------- the paper scenario
+
+
+#: The paper team's graph with zero-delay edges (one of them in a cycle) and one delay that is not
+#: a whole number of steps: the edge cases of the delay lines.
+ZERO_AND_FRACTIONAL_EDGES = (
+    Edge("leader", "f1", 0.0),
+    Edge("leader", "f2", 0.0123),
+    Edge("f1", "f3", 0.0),
+    Edge("f2", "f4", 0.2),
+    Edge("f3", "f4", 0.0),
+    Edge("f4", "f3", 0.0),
+)
 
 
 def shortened(scenario: Scenario, horizon: float, step: float | None = None, **sim) -> Scenario:

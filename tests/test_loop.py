@@ -8,9 +8,8 @@ import signal
 
 import numpy as np
 import pytest
-from conftest import shortened
+from conftest import ZERO_AND_FRACTIONAL_EDGES, shortened
 
-from toolkit.control.graph import Edge
 from toolkit.errors import ScenarioError
 from toolkit.scenario import ConstraintSpec, CurveSpec, parse_scenario
 from toolkit.sim.loop import simulate
@@ -94,14 +93,7 @@ def test_sigint_leaves_a_valid_partial_record(paper):
 
 
 def test_fractional_and_zero_delays_run(paper):
-    edges = (
-        Edge("leader", "f1", 0.0),
-        Edge("leader", "f2", 0.0123),
-        Edge("f1", "f3", 0.0),
-        Edge("f2", "f4", 0.2),
-        Edge("f3", "f4", 0.0),
-        Edge("f4", "f3", 0.0),
-    )
+    edges = ZERO_AND_FRACTIONAL_EDGES
     rec = simulate(dataclasses.replace(shortened(paper, 0.3), edges=edges))
     assert rec.meta["status"] == "complete"
     assert np.isfinite(rec["eta"]).all()

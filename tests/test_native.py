@@ -14,7 +14,7 @@ import dataclasses
 import numpy as np
 import pinocchio
 import pytest
-from conftest import native_or_skip, shortened
+from conftest import ZERO_AND_FRACTIONAL_EDGES, native_or_skip, shortened
 
 from toolkit.bench import ur5_team
 from toolkit.control.graph import Edge
@@ -125,14 +125,7 @@ def test_paths_agree_on_a_mixed_team(on_path, law, compensate):
 
 def test_paths_agree_with_zero_delay_edges_and_faults(paper, on_path):
     native_or_skip()
-    edges = (
-        Edge("leader", "f1", 0.0),
-        Edge("leader", "f2", 0.0123),
-        Edge("f1", "f3", 0.0),
-        Edge("f2", "f4", 0.2),
-        Edge("f3", "f4", 0.0),
-        Edge("f4", "f3", 0.0),
-    )
+    edges = ZERO_AND_FRACTIONAL_EDGES
     python, native = records(dataclasses.replace(shortened(paper, 0.5), edges=edges), on_path)
     assert_same_run(python, native)  # the zero-delay solve sums in another order: round-off
 
