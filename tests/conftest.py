@@ -14,9 +14,9 @@ import pytest
 
 from toolkit.control.graph import Edge
 from toolkit.control.laws import FollowerContext, get_law
-from toolkit.control.network import RBFNetwork
+from toolkit.control.rbf import RBFNetwork
+from toolkit.records.metrics import Metrics
 from toolkit.scenario import NetworkSpec, Scenario, load_scenario
-from toolkit.sim.metrics import Metrics
 
 
 @pytest.fixture(scope="module")

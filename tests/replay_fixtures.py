@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from toolkit.sim.record import Record
+from toolkit.records.record import Record
 from toolkit.viz import replay
 from toolkit.viz.meshes import import_meshcat
 from toolkit.viz.replay import build_scene

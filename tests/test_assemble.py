@@ -13,12 +13,12 @@ import pytest
 from conftest import shortened
 
 from toolkit.errors import ConstraintError, ScenarioError
+from toolkit.records.record import SIGNALS
 from toolkit.scenario import ConstraintSpec, CurveSpec, FollowerSpec, load_scenario, parse_scenario
 from toolkit.scenario.leader import LeaderSpec
 from toolkit.sim import assemble as assemble_mod
 from toolkit.sim.assemble import assemble, assemble_team, default_placements, group_by_joint_count
 from toolkit.sim.loop import build, simulate
-from toolkit.sim.record import SIGNALS
 
 
 @pytest.fixture

@@ -13,10 +13,10 @@ from toolkit.channel.delay import ConstantDelay, SineDelay, UniformDelay
 from toolkit.channel.loss import GilbertElliott
 from toolkit.channel.packets import PacketChannel, edge_store
 from toolkit.channel.spec import EdgeChannel
+from toolkit.records.record import Record
 from toolkit.scenario import parse_scenario
 from toolkit.sim.links import packet_channel
 from toolkit.sim.loop import build, simulate
-from toolkit.sim.record import Record
 
 JITTER = {"kind": "uniform", "low": 0.3, "high": 0.7}
 LOSS = {"kind": "bernoulli", "p": 0.2}

@@ -134,7 +134,7 @@ def _one_line_error(err: str) -> str:
 def _tiny_record(tmp_path):
     import numpy as np
 
-    from toolkit.sim.record import Record
+    from toolkit.records.record import Record
 
     rec = Record(
         {"t": np.zeros(1), "q": np.zeros((1, 2))},

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from toolkit.sim.record import Record
+from toolkit.records.record import Record
 from toolkit.viz.compare import plot_comparison, trace, write_comparison
 from toolkit.viz.plotting import BUCKETS
 

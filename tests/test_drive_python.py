@@ -8,11 +8,11 @@ from conftest import shortened
 
 from toolkit.interrupts import Interrupts
 from toolkit.plant.native import library
+from toolkit.records.meta import FaultKind
 from toolkit.sim import kernels
 from toolkit.sim.assemble import assemble
 from toolkit.sim.drive_python import run_python, stages
 from toolkit.sim.loop import simulate
-from toolkit.sim.meta import FaultKind
 from toolkit.sim.stepping import collect_signals, prepare
 
 

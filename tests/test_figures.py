@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from toolkit.claims import PAPER_THRESHOLDS
-from toolkit.sim.record import Record
+from toolkit.records.record import Record
 from toolkit.viz import figures
 from toolkit.viz.figures import (
     FIGURES,

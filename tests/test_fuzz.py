@@ -29,9 +29,9 @@ from hypothesis import strategies as st
 
 from toolkit.errors import ToolkitError
 from toolkit.plant.team import TeamPlant
+from toolkit.records.record import SIGNALS
 from toolkit.scenario import parse_scenario
 from toolkit.sim import loop
-from toolkit.sim.record import SIGNALS
 
 MAX_EXAMPLES = 600
 OUTCOMES: collections.Counter[str] = collections.Counter()

@@ -32,9 +32,9 @@ from toolkit.cli import main
 from toolkit.errors import RecordError, RobotModelError, ScenarioError, ToolkitError
 from toolkit.plant.robot import load_robot
 from toolkit.plant.sources import resolve_robot
+from toolkit.records.record import Record
 from toolkit.scenario import load_scenario, parse_scenario
 from toolkit.sim.loop import build, simulate
-from toolkit.sim.record import Record
 from toolkit.urdf_gen import TABLE2, arm_urdf_text
 from toolkit.viz.meshes import MeshPathError, resolve_mesh_uri
 

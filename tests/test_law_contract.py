@@ -39,7 +39,7 @@ from toolkit.errors import GainError, ScenarioError
 from toolkit.plant.sources import resolve_robot
 from toolkit.scenario import NetworkSpec, load_scenario, parse_scenario
 from toolkit.sim import controllers, kernels
-from toolkit.sim.channel import DelayLine
+from toolkit.sim.delay_line import DelayLine
 from toolkit.sim.loop import build, simulate
 
 EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "my_law.py"

@@ -10,7 +10,7 @@ import pytest
 from conftest import context
 
 from toolkit.control.laws import rbf
-from toolkit.control.network import RBFNetwork
+from toolkit.control.rbf import RBFNetwork
 from toolkit.errors import ControllerError
 from toolkit.scenario import NetworkSpec
 

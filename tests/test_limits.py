@@ -25,8 +25,8 @@ from toolkit.cli import main
 from toolkit.errors import RecordError, RobotModelError, ScenarioError, ToolkitError
 from toolkit.limits import ENV_BUDGET, format_bytes, memory_budget, parse_size
 from toolkit.plant.robot import load_robot
+from toolkit.records.record import Record
 from toolkit.scenario import load_scenario, parse_scenario
-from toolkit.sim.record import Record
 
 ROOT = Path(__file__).resolve().parents[1]
 CAP = int(1.5 * 2**30)
@@ -270,7 +270,7 @@ import numpy as np
 from toolkit.cli import main
 from toolkit.scenario import load_scenario, parse_scenario
 from toolkit.sim.loop import simulate
-from toolkit.sim.record import Record
+from toolkit.records.record import Record
 
 d = load_scenario().to_dict()
 d["sim"] = {{**d["sim"], "horizon": 0.02, "record_every": 4}}

@@ -11,9 +11,9 @@ import pytest
 from conftest import ZERO_AND_FRACTIONAL_EDGES, shortened
 
 from toolkit.errors import ScenarioError
+from toolkit.records.record import SIGNALS
 from toolkit.scenario import ConstraintSpec, CurveSpec, parse_scenario
 from toolkit.sim.loop import simulate
-from toolkit.sim.record import SIGNALS
 
 
 def test_short_run_records_every_signal(paper):

@@ -6,8 +6,7 @@ import numpy as np
 import pytest
 
 from toolkit.errors import ScenarioError
-from toolkit.scenario import load_scenario, parse_scenario
-from toolkit.sim.metrics import (
+from toolkit.records.metrics import (
     MIN_WINDOW_SAMPLES,
     compute_metrics,
     format_metrics,
@@ -15,7 +14,8 @@ from toolkit.sim.metrics import (
     metrics_rows,
     window_starts,
 )
-from toolkit.sim.record import Record
+from toolkit.records.record import Record
+from toolkit.scenario import load_scenario, parse_scenario
 
 
 def _record(

@@ -18,7 +18,7 @@ from hypothesis import strategies as st
 from toolkit.control.graph import LEADER, CommunicationGraph, Edge
 from toolkit.control.leader import Exosystem
 from toolkit.control.observer import LEVELS, DistributedObserver
-from toolkit.sim.channel import DelayLine
+from toolkit.sim.delay_line import DelayLine
 
 W = 0.1 * math.pi
 S = np.array([[0, W, 0], [-W, 0, 0], [0, 0, 0]])

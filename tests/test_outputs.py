@@ -14,8 +14,8 @@ from conftest import shortened
 
 from toolkit import outputs
 from toolkit.outputs import OutputJobs, helper_wanted
+from toolkit.records.record import Record
 from toolkit.run import run_scenario
-from toolkit.sim.record import Record
 
 
 def _two_laws(paper, horizon: float = 1.0):

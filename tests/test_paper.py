@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from toolkit.records.metrics import compute_metrics
 from toolkit.sim.loop import simulate
-from toolkit.sim.metrics import compute_metrics
 
 pytestmark = pytest.mark.slow
 

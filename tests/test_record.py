@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from toolkit.errors import RecordError
-from toolkit.sim import record as record_module
-from toolkit.sim.record import Record
+from toolkit.records import record as record_module
+from toolkit.records.record import Record
 
 
 def _record() -> Record:

@@ -25,11 +25,11 @@ from conftest import shortened
 
 from toolkit.cli import main
 from toolkit.plant.team import TeamPlant
+from toolkit.records.metrics import compute_metrics
+from toolkit.records.record import SIGNALS, Record
 from toolkit.run import run_scenario
 from toolkit.scenario import parse_scenario
 from toolkit.sim.loop import simulate
-from toolkit.sim.metrics import compute_metrics
-from toolkit.sim.record import SIGNALS, Record
 from toolkit.urdf_gen import TABLE2, arm_urdf_text
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -13,9 +13,9 @@ import pytest
 from conftest import shortened
 
 from toolkit.errors import ScenarioError
+from toolkit.records.record import Record
 from toolkit.run import COMPENSATION_CHOICES, FIGURE_FORMATS, RunSummary, run_scenario, variants
 from toolkit.scenario import ConstraintSpec, CurveSpec
-from toolkit.sim.record import Record
 
 SHORT = 0.2
 """Horizon of the runs [s]."""

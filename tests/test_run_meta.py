@@ -4,8 +4,8 @@ from __future__ import annotations
 
 from conftest import shortened
 
+from toolkit.records.meta import Fault, FaultKind, RunMeta, Status
 from toolkit.sim.assemble import assemble, assemble_team
-from toolkit.sim.meta import Fault, FaultKind, RunMeta, Status
 from toolkit.sim.run_meta import run_meta, run_status, team_meta, versions
 from toolkit.sim.stepping import Outcome
 

@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 
 from toolkit.errors import ScenarioError
+from toolkit.records.metrics import compute_metrics
 from toolkit.scenario import parse_scenario
 from toolkit.sim.loop import simulate
-from toolkit.sim.metrics import compute_metrics
 
 
 @pytest.fixture(scope="module")

@@ -12,7 +12,7 @@ from toolkit.channel.packets import PacketChannel
 from toolkit.control.graph import Edge
 from toolkit.control.observer import LEVELS
 from toolkit.scenario import parse_scenario
-from toolkit.sim.channel import DelayLine
+from toolkit.sim.delay_line import DelayLine
 from toolkit.sim.links import ObserverLink, make_observer, min_delay
 
 

@@ -8,9 +8,9 @@ from conftest import shortened
 
 from toolkit.control.laws.layout import record_width
 from toolkit.interrupts import Interrupts
+from toolkit.records.meta import FaultKind
 from toolkit.sim import stepping
 from toolkit.sim.assemble import assemble
-from toolkit.sim.meta import FaultKind
 from toolkit.sim.stepping import Outcome, collect_signals, joint_fault, prepare, record_buffer
 
 

@@ -113,7 +113,7 @@ def test_other_sweep_in_the_same_folder_is_refused(tmp_path):
 
 
 def test_keep_records_saves_one_record_per_run(tmp_path):
-    from toolkit.sim.record import Record
+    from toolkit.records.record import Record
 
     spec = parse_sweep(small(horizon=0.05, replicates=1))
     run_sweep(spec, tmp_path, workers=0, keep_records=True, figures=False)

@@ -1,7 +1,7 @@
 """The paper's Section-4 claims, checked against measured metrics.
 
 Each claim of the paper's simulation section becomes one row of a table (claim,
-measured, met), computed from the same :class:`~toolkit.sim.metrics.Metrics` that
+measured, met), computed from the same :class:`~toolkit.records.metrics.Metrics` that
 ``elteam run`` prints, so the table in a report can never drift from the numbers.
 Where the paper gives no number ("the followers track the leader"), the bound
 this toolkit uses is written in the claim's text.
@@ -17,7 +17,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from toolkit.sim.metrics import Metrics, fmt
+from toolkit.records.metrics import Metrics, fmt
 from toolkit.viz.figures import Threshold
 
 Z1_BOUND = 0.1

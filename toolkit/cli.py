@@ -74,9 +74,9 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
 def _run(args: argparse.Namespace, jobs) -> int:
     _load_plugins(args.plugin)
+    from toolkit.records.metrics import format_metrics
     from toolkit.run import run_scenario
     from toolkit.scenario import load_scenario
-    from toolkit.sim.metrics import format_metrics
 
     scenario = load_scenario(args.scenario, trusted_dirs=args.package_dir)
     laws = _run_laws(args)
@@ -181,7 +181,7 @@ def _cmd_urdf(args: argparse.Namespace) -> int:
 
 def _cmd_replay(args: argparse.Namespace) -> int:
     from toolkit.files import check_file_target
-    from toolkit.sim.record import Record
+    from toolkit.records.record import Record
     from toolkit.viz import replay
 
     record = Record.load(args.results, signals=replay.REPLAY_SIGNALS)

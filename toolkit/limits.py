@@ -3,7 +3,7 @@
 Inputs are checked against it before anything is allocated for them: a scenario
 whose record, delay buffers and observer blocks would not fit
 (:func:`toolkit.sim.budget.estimate_memory`), a results file whose members would
-inflate beyond it (:meth:`toolkit.sim.record.Record.load`).
+inflate beyond it (:meth:`toolkit.records.record.Record.load`).
 
 The budget is the environment variable ``ELTEAM_MEMORY_BUDGET`` when it is set
 (bytes, or a size such as ``"12GiB"``, ``"800MB"``), else an eighth of this

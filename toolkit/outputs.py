@@ -91,7 +91,7 @@ class _SavedRecord:
 
 def _record(record: Any) -> Any:
     if isinstance(record, _SavedRecord):
-        from toolkit.sim.record import Record
+        from toolkit.records.record import Record
 
         return Record.load(record.path)
     return record

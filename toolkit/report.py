@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 from urllib.parse import quote
 
-from toolkit.sim.metrics import fmt, format_metrics, markdown_cell, markdown_table
+from toolkit.records.metrics import fmt, format_metrics, markdown_cell, markdown_table
 
 if TYPE_CHECKING:
     from toolkit.run import RunOutput

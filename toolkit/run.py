@@ -3,7 +3,7 @@
 For each law (and, if asked, with and without observer delay compensation)
 :func:`run_scenario` writes, into the output folder:
 
-* ``<name>_<law>[_comp].npz``: the results file (see :mod:`toolkit.sim.record`);
+* ``<name>_<law>[_comp].npz``: the results file (see :mod:`toolkit.records.record`);
 * ``<name>_<law>[_comp]/``: the figures, and ``replay.html`` (meshcat);
 
 and once for the whole run ``metrics.json`` and ``report.md``, with one metrics
@@ -34,12 +34,12 @@ from toolkit.errors import ScenarioError
 from toolkit.files import ensure_folder, write_text
 from toolkit.interrupts import Interrupts
 from toolkit.outputs import OutputJobs, replay_job, sendable
+from toolkit.records.meta import Fault, RunMeta, Status
+from toolkit.records.metrics import Metrics, compute_metrics
+from toolkit.records.record import Record
 from toolkit.scenario import Scenario
 from toolkit.sim.assemble import Team, assemble, assemble_team
 from toolkit.sim.loop import simulate
-from toolkit.sim.meta import Fault, RunMeta, Status
-from toolkit.sim.metrics import Metrics, compute_metrics
-from toolkit.sim.record import Record
 
 COMPENSATION_CHOICES = ("scenario", "off", "on", "both")
 

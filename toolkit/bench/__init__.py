@@ -15,7 +15,7 @@ interleaved, so that a change of machine load hits every variant alike):
   toolkit's parts: numpy RK4, one ``pinocchio.aba`` and one call of the law's
   kernel per arm per stage, and the observer through
   :class:`~toolkit.control.observer.DistributedObserver` and
-  :class:`~toolkit.sim.channel.DelayLine` step by step.
+  :class:`~toolkit.sim.delay_line.DelayLine` step by step.
 * ``mujoco + law per arm`` / ``mujoco + compiled law``: MuJoCo (``mjINT_RK4``,
   ``timestep = h``, no contacts, damping or armature) with the controller sampled
   once per step (MuJoCo holds ``ctrl`` over its RK4 step): the law's kernel

@@ -43,8 +43,8 @@ def _e2e_phases(out_dir: str) -> dict[str, float]:
     """What ``elteam run --law algorithm1`` does on the paper scenario, phase by phase [s]."""
     from toolkit.files import write_text
     from toolkit.outputs import replay_job
+    from toolkit.records.metrics import compute_metrics, format_metrics
     from toolkit.sim.loop import simulate
-    from toolkit.sim.metrics import compute_metrics, format_metrics
     from toolkit.viz.figures import write_figures
 
     out = Path(out_dir)

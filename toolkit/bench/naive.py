@@ -3,7 +3,7 @@
 Numpy RK4, one ``pinocchio.aba`` and one call of the law's kernel per arm per
 stage, and the observer through
 :class:`~toolkit.control.observer.DistributedObserver` and
-:class:`~toolkit.sim.channel.DelayLine` step by step. The per-arm pieces
+:class:`~toolkit.sim.delay_line.DelayLine` step by step. The per-arm pieces
 (:class:`Arm`, :class:`ArmLaw`, :class:`SteppedObserver`) also drive the MuJoCo
 peer's per-arm variant (:mod:`toolkit.bench.mujoco_peer`).
 """
@@ -19,7 +19,7 @@ import numpy as np
 
 from toolkit.bench.rows import Outcome
 from toolkit.control.observer import LEVELS
-from toolkit.sim.channel import DelayLine
+from toolkit.sim.delay_line import DelayLine
 
 NAIVE_ARM_STEPS = 2000
 """Naive loop budget: it runs ``NAIVE_ARM_STEPS / N`` steps (per-step cost is what counts)."""
@@ -29,7 +29,7 @@ class SteppedObserver:
     """The observers stepped one step at a time, as a user would drive them.
 
     ``xi`` moves by ``e^{(S - I) dt}``, the leader by ``e^{S dt}``; packets come
-    from a :class:`~toolkit.sim.channel.DelayLine`, and every step's estimate is
+    from a :class:`~toolkit.sim.delay_line.DelayLine`, and every step's estimate is
     pushed into it.
     """
 

@@ -12,5 +12,5 @@ One concept per module:
 
 With an ideal channel everywhere (constant delay, no loss, a packet every step)
 and no age-based compensation, the run keeps the interpolating
-:class:`toolkit.sim.channel.DelayLine`, bit for bit as before.
+:class:`toolkit.sim.delay_line.DelayLine`, bit for bit as before.
 """

@@ -10,8 +10,8 @@ from __future__ import annotations
 import sys
 import time
 
+from toolkit.records.meta import Fault, FaultKind
 from toolkit.sim import kernels
-from toolkit.sim.meta import Fault, FaultKind
 from toolkit.sim.stepping import Outcome, Stepping
 
 _NOTICES: set[str] = set()

@@ -15,8 +15,8 @@ import numpy as np
 
 from toolkit.control.laws.layout import START
 from toolkit.plant.nominal import NominalModel
+from toolkit.records.meta import Fault, FaultKind
 from toolkit.sim import kernels
-from toolkit.sim.meta import Fault, FaultKind
 from toolkit.sim.stepping import Outcome, Stepping
 
 

@@ -422,7 +422,7 @@ def evaluate_at(t, work, iparams, inputs):
 
 HOT_PATH_MODULES = (
     "toolkit.sim.kernels",
-    "toolkit.sim.channel",
+    "toolkit.sim.delay_line",
     "toolkit.sim.inputs",
     "toolkit.control.observer",
     "toolkit.control.laws.layout",

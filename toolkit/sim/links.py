@@ -5,7 +5,7 @@ switching topology, :mod:`toolkit.control.switching`). Each link's channel keeps
 the history of every follower's estimates (all links are pushed the same
 estimates), so switching to another link finds its packets ready:
 
-* an ideal network: the interpolating :class:`~toolkit.sim.channel.DelayLine`,
+* an ideal network: the interpolating :class:`~toolkit.sim.delay_line.DelayLine`,
   and the observer advances packets by ``e^{S T}`` itself when compensating;
 * otherwise the timestamped :class:`~toolkit.channel.packets.PacketChannel`,
   whose receivers hold and advance the packets.
@@ -19,7 +19,7 @@ from toolkit.channel.packets import PacketChannel
 from toolkit.control.graph import CommunicationGraph
 from toolkit.control.leader import Exosystem
 from toolkit.control.observer import LEVELS, DistributedObserver
-from toolkit.sim.channel import DelayLine
+from toolkit.sim.delay_line import DelayLine
 
 
 def packet_channel(scenario, observer: DistributedObserver, block: int = 1) -> PacketChannel:

@@ -8,7 +8,7 @@ This module only composes the others. Data flows one way::
 
 The plant is touched through one call, ``(q, q', tau) -> q''``. The control laws
 are handed only measurements ``(q, q')``, their own observer's output, and the
-packets their neighbours sent ``T`` ago through the :class:`~toolkit.sim.channel.DelayLine`.
+packets their neighbours sent ``T`` ago through the :class:`~toolkit.sim.delay_line.DelayLine`.
 
 Integration. ``(q, q', state)`` (``state``: the laws' adaptive state) is advanced
 by classical fixed-step RK4, with the control law evaluated at every stage (a
@@ -29,6 +29,7 @@ from collections.abc import Callable
 import numpy as np
 
 from toolkit.interrupts import Interrupts as _Interrupts
+from toolkit.records.record import Record
 from toolkit.scenario import Scenario
 from toolkit.sim.assemble import DEFAULT_SPACING as DEFAULT_SPACING
 from toolkit.sim.assemble import ClosedLoop as ClosedLoop
@@ -42,7 +43,6 @@ from toolkit.sim.assemble import load_follower as load_follower
 from toolkit.sim.drive_native import choose_path, run_native
 from toolkit.sim.drive_python import run_python, stages
 from toolkit.sim.drive_sampled import run_sampled_loop
-from toolkit.sim.record import Record
 from toolkit.sim.run_meta import run_meta
 from toolkit.sim.run_meta import team_meta as team_meta
 from toolkit.sim.stepping import Outcome, Stepping, collect_signals, prepare

@@ -40,7 +40,7 @@ from toolkit.control.laws.layout import (
 from toolkit.control.laws.native import vector
 from toolkit.control.observer import _estimate_block
 from toolkit.plant.native.kernel import accelerate
-from toolkit.sim.channel import _read_many
+from toolkit.sim.delay_line import _read_many
 from toolkit.sim.inputs import envelope_row, reference_row
 from toolkit.sim.kernels import advance, after_first_stage, laws_checked, stage_slot
 

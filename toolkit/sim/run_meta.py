@@ -14,8 +14,8 @@ from pathlib import Path
 
 import numpy as np
 
+from toolkit.records.meta import Status
 from toolkit.sim.assemble import ClosedLoop, Team
-from toolkit.sim.meta import Status
 from toolkit.sim.stepping import Outcome
 
 
@@ -74,7 +74,7 @@ def run_meta(
     wall: float,
     path: str,
 ) -> dict:
-    """The record's metadata (a plain dict; :class:`~toolkit.sim.meta.RunMeta` checks it).
+    """The record's metadata (a plain dict; :class:`~toolkit.records.meta.RunMeta` checks it).
 
     Args:
         loop: The closed loop that ran.

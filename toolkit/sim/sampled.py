@@ -51,8 +51,8 @@ from toolkit.control.laws.layout import (
     Q_R,
     R_Z1,
 )
+from toolkit.records.meta import Fault, FaultKind
 from toolkit.sim import kernels
-from toolkit.sim.meta import Fault, FaultKind
 from toolkit.sim.sensors import Sensors
 
 

@@ -19,9 +19,9 @@ import numpy as np
 
 from toolkit.control.laws.layout import PER_JOINT_SIGNALS, decode_fault, record_width
 from toolkit.interrupts import Interrupts
+from toolkit.records.meta import Fault, FaultKind
 from toolkit.sim import controllers, kernels
 from toolkit.sim.assemble import ClosedLoop
-from toolkit.sim.meta import Fault, FaultKind
 from toolkit.sim.stream import ReferenceStream
 
 STREAM_BYTES = 256 * 2**20

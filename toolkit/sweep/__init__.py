@@ -59,7 +59,7 @@ folder, runs whose id is in the table are skipped.
 
 Windows: every metric is taken over the base scenario's windows (its
 ``[metrics]`` table, by default fractions of the horizon; see
-:mod:`toolkit.sim.metrics`). The *tail* metrics are scalar forms of the
+:mod:`toolkit.records.metrics`). The *tail* metrics are scalar forms of the
 steady-state ones, over ``t >= tail_start`` (the steady window): ``rms_z1_tail``
 (RMS of Z1 [rad]), ``leader_error_tail`` (``max |q - q_leader|`` over every joint
 [rad]) and ``rms_leader_error_tail`` [rad]. The summary uses them.

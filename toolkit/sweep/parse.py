@@ -217,7 +217,7 @@ def _section(data: Mapping[str, Any], key: str) -> Mapping[str, Any]:
 
 
 def _metric_names() -> tuple[str, ...]:
-    from toolkit.sim.metrics import Metrics
+    from toolkit.records.metrics import Metrics
 
     return (*(f.name for f in dataclasses.fields(Metrics)), *TAIL_METRICS)
 

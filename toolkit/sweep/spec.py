@@ -164,7 +164,7 @@ class SweepSpec:
         the shape of a draw from the base scenario. Ragged values get no layout
         (they are written as JSON).
         """
-        from toolkit.sim.metrics import Metrics
+        from toolkit.records.metrics import Metrics
 
         joints = max(len(f.get("q0", ())) for f in self.base["followers"])
         per_joint = {f.name for f in dataclasses.fields(Metrics) if "list" in str(f.type)}

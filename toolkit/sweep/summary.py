@@ -245,8 +245,8 @@ def _cells(s: Mapping[str, Any]) -> list[str]:
 
 
 def _write_summary(out: Path, spec: SweepSpec, summary: SweepSummary) -> Path:
+    from toolkit.records.metrics import markdown_table
     from toolkit.report import md_text
-    from toolkit.sim.metrics import markdown_table
 
     path = out / SUMMARY
     text = f"# Sweep summary: {md_text(spec.name)}\n\n```\n{summary.text}\n```\n"

@@ -18,11 +18,11 @@ from typing import Any
 from toolkit.errors import ScenarioError, ToolkitError
 from toolkit.files import write_text
 from toolkit.interrupts import ignore_interrupts
+from toolkit.records.meta import Status
 from toolkit.scenario import parse_scenario
-from toolkit.sim.meta import Status
 
 TAIL_METRICS = ("tail_start", "rms_z1_tail", "leader_error_tail", "rms_leader_error_tail")
-"""Metrics the sweep computes besides :class:`~toolkit.sim.metrics.Metrics` fields."""
+"""Metrics the sweep computes besides :class:`~toolkit.records.metrics.Metrics` fields."""
 
 _SOURCE_KEYS = ("robot", "urdf", "urdf_text")
 
@@ -64,8 +64,8 @@ def run_task(task: RunTask) -> dict[str, Any]:
     t0 = time.perf_counter()
     row: dict[str, Any] = {"run_id": task.run_id}
     try:
+        from toolkit.records.metrics import compute_metrics
         from toolkit.sim.loop import simulate
-        from toolkit.sim.metrics import compute_metrics
 
         scenario = _materialize(task.data, task.base_dir)
         record = simulate(scenario)
@@ -101,7 +101,7 @@ def tail_metrics(metrics: Any) -> dict[str, float]:
     """Scalar steady-state metrics of a run (see the module docstring).
 
     Args:
-        metrics: The run's :class:`~toolkit.sim.metrics.Metrics`.
+        metrics: The run's :class:`~toolkit.records.metrics.Metrics`.
 
     Returns:
         ``tail_start`` [s] (the steady window's start), ``rms_z1_tail``,

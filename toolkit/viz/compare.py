@@ -30,7 +30,7 @@ from toolkit.viz.plotting import finish, log_axis, log_limits, new_figure, upper
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
 
-    from toolkit.sim.record import Record
+    from toolkit.records.record import Record
 
 COMPARISON_FIGURE = "compare"
 """File stem of the comparison figure."""

@@ -1,6 +1,6 @@
 """Figures of one run, drawn from its record alone (Section 4 of the paper, made readable).
 
-Every figure is made from a :class:`toolkit.sim.record.Record`, never from the
+Every figure is made from a :class:`toolkit.records.record.Record`, never from the
 simulator, so a saved results file can be plotted again at any time. One file
 per figure, one panel per joint index; followers keep one colour in every figure
 (their leader curve too), and labels name them plainly: "f4, joint 1".
@@ -53,7 +53,7 @@ if TYPE_CHECKING:
     from matplotlib.axes import Axes
     from matplotlib.figure import Figure
 
-    from toolkit.sim.record import Record
+    from toolkit.records.record import Record
 
 __all__ = [
     "DPI",

@@ -1,4 +1,4 @@
-"""Quick looks at any recorded signal (:meth:`toolkit.sim.record.Record.plot`)."""
+"""Quick looks at any recorded signal (:meth:`toolkit.records.record.Record.plot`)."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ from toolkit.viz.plotting import color, finish, line, linestyle, new_figure
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
 
-    from toolkit.sim.record import Record
+    from toolkit.records.record import Record
 
 
 def plot_signal(record: Record, name: str) -> Figure:
@@ -18,7 +18,7 @@ def plot_signal(record: Record, name: str) -> Figure:
 
     Args:
         record: Recorded run.
-        name: A signal of :data:`toolkit.sim.record.SIGNALS`, e.g. ``"qd"`` or ``"W_norm"``.
+        name: A signal of :data:`toolkit.records.record.SIGNALS`, e.g. ``"qd"`` or ``"W_norm"``.
 
     Returns:
         The figure.
@@ -26,7 +26,7 @@ def plot_signal(record: Record, name: str) -> Figure:
     Raises:
         KeyError: if the record has no such signal (the message lists those it has).
     """
-    from toolkit.sim.record import SIGNALS
+    from toolkit.records.record import SIGNALS
 
     if name not in record.signals or name == "t":
         raise KeyError(f"no signal {name!r}; the record has {sorted(set(record.signals) - {'t'})}")

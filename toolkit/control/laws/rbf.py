@@ -12,7 +12,7 @@ import numpy as np
 from numba import njit
 
 from toolkit.control.laws.base import FollowerContext
-from toolkit.control.network import RBFNetwork
+from toolkit.control.rbf import RBFNetwork
 from toolkit.errors import ControllerError
 
 

@@ -19,7 +19,7 @@ import numpy as np
 
 from toolkit.errors import ReplayError, RobotModelError
 from toolkit.plant.kinematics import PRISMATIC, Kinematics, LinkVisual, link_visuals
-from toolkit.sim.meta import RobotEntry
+from toolkit.records.meta import RobotEntry
 from toolkit.viz.meshes import import_meshcat, load_mesh_geometry, resolve_mesh_uri
 
 _DOCTYPE_RE = re.compile(r"<!\s*(DOCTYPE|ENTITY)", re.IGNORECASE)

@@ -273,7 +273,7 @@ def write_replay_html(
     the file's URL to open it paused at that time.
 
     Args:
-        record: The run's :class:`~toolkit.sim.record.Record`.
+        record: The run's :class:`~toolkit.records.record.Record`.
         out_path: Target ``.html`` file; written atomically (temporary file and
             rename), parent folders created.
         fps: Frame rate of the animation [frames/s].

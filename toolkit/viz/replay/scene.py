@@ -10,7 +10,7 @@ from typing import Any
 import numpy as np
 
 from toolkit.errors import RecordError, ReplayError
-from toolkit.sim.meta import RobotEntry, RunMeta
+from toolkit.records.meta import RobotEntry, RunMeta
 from toolkit.viz.meshes import import_meshcat
 from toolkit.viz.replay.arm import _ArmModel, _safe_name, _Visual
 from toolkit.viz.replay.camera import _fit_camera, _view_direction
@@ -157,7 +157,7 @@ def build_scene(
 
     Args:
         vis: A ``meshcat.Visualizer`` (any window: live server or static page).
-        record: A :class:`toolkit.sim.record.Record`, or a meta dict of the same
+        record: A :class:`toolkit.records.record.Record`, or a meta dict of the same
             form (``followers``, ``urdf``, ``robots``, ``base_placements``,
             ``edges``, optionally ``joint_offsets``) for a live view.
         package_dirs: Package roots for ``package://`` meshes, besides the roots

@@ -11,7 +11,7 @@ numeric arrays, each holding exactly the bytes its header declares, and in total
 (over the members asked for: a replay reads only ``t``, ``q`` and ``q_leader``)
 no more than the memory budget (:mod:`toolkit.limits`), so a lying or zip-bomb
 header is refused without allocating. The metadata is then checked against its
-schema (:class:`~toolkit.sim.meta.RunMeta`) and the signals' shapes against it.
+schema (:class:`~toolkit.records.meta.RunMeta`) and the signals' shapes against it.
 
 Per-joint signals are flat over the team, follower after follower, with
 ``joint_offsets`` telling where each follower's joints start.
@@ -33,7 +33,7 @@ from numpy.lib import format as npy_format
 from toolkit.errors import RecordError
 from toolkit.files import atomic_file
 from toolkit.limits import budget_hint, format_bytes, memory_budget
-from toolkit.sim.meta import PER_JOINT, Fault, FaultKind, RobotEntry, RunMeta, Status
+from toolkit.records.meta import PER_JOINT, Fault, FaultKind, RobotEntry, RunMeta, Status
 
 FORMAT = "elteam-record/1"
 
@@ -166,7 +166,7 @@ class Record:
     Attributes:
         signals: Arrays by name, see :data:`SIGNALS`. Time-major, ``T`` samples.
         meta: The checked metadata (a plain dict given here is checked and
-            converted), see :class:`~toolkit.sim.meta.RunMeta`.
+            converted), see :class:`~toolkit.records.meta.RunMeta`.
 
     Raises:
         RecordError: the metadata does not fit its schema or the signals' shapes.
@@ -298,7 +298,7 @@ class Record:
             RecordError: if the file is missing, not an archive of this format,
                 holds anything but plain numeric arrays (e.g. a pickled object),
                 would take more than the memory budget, or its metadata does not
-                fit the schema (:class:`~toolkit.sim.meta.RunMeta`).
+                fit the schema (:class:`~toolkit.records.meta.RunMeta`).
         """
         path = Path(path)
         if not path.is_file():

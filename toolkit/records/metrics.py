@@ -22,9 +22,9 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from toolkit.records.meta import FaultKind
+from toolkit.records.record import Record
 from toolkit.scenario import WINDOW_FRACTIONS
-from toolkit.sim.meta import FaultKind
-from toolkit.sim.record import Record
 
 MIN_WINDOW_SAMPLES = 100
 """Fewest recorded samples a window needs for its metrics; fewer give ``nan`` (n/a)."""

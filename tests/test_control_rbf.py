@@ -1,4 +1,4 @@
-"""Tests of toolkit.control.network: the Gaussian RBF network of eq. (65)-(66)."""
+"""Tests of toolkit.control.rbf: the Gaussian RBF network of eq. (65)-(66)."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
-from toolkit.control.network import RBFNetwork
+from toolkit.control.rbf import RBFNetwork
 from toolkit.errors import ControllerError
 
 

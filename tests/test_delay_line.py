@@ -1,4 +1,4 @@
-"""Tests of toolkit.sim.channel.DelayLine: Hermite reads, history, refusals."""
+"""Tests of toolkit.sim.delay_line.DelayLine: Hermite reads, history, refusals."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from toolkit.errors import ScenarioError
-from toolkit.sim.channel import STAGES, DelayLine
+from toolkit.sim.delay_line import STAGES, DelayLine
 
 LEVELS = 4
 
