@@ -11,16 +11,16 @@ import pytest
 from toolkit.errors import ScenarioError
 from toolkit.scenario import SimSpec, parse_scenario
 from toolkit.scenario.values import (
-    _int,
-    _known,
-    _mat,
-    _nested,
-    _num,
-    _str,
-    _strings,
-    _table,
-    _vec,
     field_names,
+    integer,
+    known_keys,
+    matrix,
+    nested,
+    number,
+    string,
+    strings,
+    subtable,
+    vector,
 )
 
 PI = math.pi
@@ -83,12 +83,12 @@ def test_malicious_or_bad_strings_refused(paper_data, text):
     ],
 )
 def test_pi_arithmetic(text, value):
-    assert _num(text, "x") == pytest.approx(value, rel=1e-15)
+    assert number(text, "x") == pytest.approx(value, rel=1e-15)
 
 
 @pytest.mark.parametrize("value", [3, 2.5, -1, 0])
 def test_plain_numbers_come_back_as_floats(value):
-    x = _num(value, "x")
+    x = number(value, "x")
     assert type(x) is float and x == value
 
 
@@ -108,28 +108,28 @@ def test_plain_numbers_come_back_as_floats(value):
 )
 def test_bad_numbers_are_refused_naming_the_field(value, words):
     with pytest.raises(ScenarioError) as info:
-        _num(value, "sim.step")
+        number(value, "sim.step")
     assert info.value.field == "sim.step"
     assert words in str(info.value)
     assert str(info.value).startswith("sim.step")
 
 
 def test_sign_flags():
-    assert _num("pi", "x", positive=True) == PI
-    assert _num(0, "x", nonneg=True) == 0.0
+    assert number("pi", "x", positive=True) == PI
+    assert number(0, "x", nonneg=True) == 0.0
     with pytest.raises(ScenarioError, match="> 0"):
-        _num(0, "x", positive=True)
+        number(0, "x", positive=True)
     with pytest.raises(ScenarioError, match=">= 0"):
-        _num("-pi", "x", nonneg=True)
+        number("-pi", "x", nonneg=True)
 
 
 # ----------------------------------------------------------------------- vectors and matrices
 
 
 def test_vectors():
-    assert _vec([1, "pi", -2.5], "v") == (1.0, PI, -2.5)
-    assert _vec([], "v") == ()
-    assert _vec([0, 0], "v", 2) == (0.0, 0.0)
+    assert vector([1, "pi", -2.5], "v") == (1.0, PI, -2.5)
+    assert vector([], "v") == ()
+    assert vector([0, 0], "v", 2) == (0.0, 0.0)
 
 
 @pytest.mark.parametrize(
@@ -144,32 +144,32 @@ def test_vectors():
 )
 def test_bad_vectors_name_the_entry(value, length, field):
     with pytest.raises(ScenarioError) as info:
-        _vec(value, "v", length)
+        vector(value, "v", length)
     assert info.value.field == field
 
 
 def test_matrices():
-    assert _mat([[1, 0], [0, "pi"]], "M", (2, 2)) == ((1.0, 0.0), (0.0, PI))
-    assert _mat([[1, 2, 3]], "M", (None, None)) == ((1.0, 2.0, 3.0),)
+    assert matrix([[1, 0], [0, "pi"]], "M", (2, 2)) == ((1.0, 0.0), (0.0, PI))
+    assert matrix([[1, 2, 3]], "M", (None, None)) == ((1.0, 2.0, 3.0),)
     with pytest.raises(ScenarioError) as info:
-        _mat([[1, 2], [3]], "M", (None, None))  # ragged: the width is the first row's
+        matrix([[1, 2], [3]], "M", (None, None))  # ragged: the width is the first row's
     assert info.value.field == "M[1]"
     with pytest.raises(ScenarioError, match="3 rows"):
-        _mat([[1], [2]], "M", (3, None))
+        matrix([[1], [2]], "M", (3, None))
     for bad in ([], "I", [1, 2]):
         with pytest.raises(ScenarioError) as info:
-            _mat(bad, "M", (None, None))
+            matrix(bad, "M", (None, None))
         assert info.value.field.startswith("M")
 
 
 def test_nested_scalars_per_follower_and_per_joint():
-    assert _nested("pi", "r") == PI
-    assert _nested([1, [2, 3]], "r") == [1.0, [2.0, 3.0]]
+    assert nested("pi", "r") == PI
+    assert nested([1, [2, 3]], "r") == [1.0, [2.0, 3.0]]
     with pytest.raises(ScenarioError) as info:
-        _nested([1, [2, [3]]], "r")
+        nested([1, [2, [3]]], "r")
     assert info.value.field == "r[1][1]"
     with pytest.raises(ScenarioError) as info:
-        _nested([1, -2], "r", nonneg=True)
+        nested([1, -2], "r", nonneg=True)
     assert info.value.field == "r[1]"
 
 
@@ -177,38 +177,38 @@ def test_nested_scalars_per_follower_and_per_joint():
 
 
 def test_strings_and_whole_numbers():
-    assert _str("f1", "name") == "f1"
-    assert _strings(["a", "b"], "joints") == ("a", "b")
-    assert _int(5, "n") == 5 and _int(0, "n", minimum=0) == 0
+    assert string("f1", "name") == "f1"
+    assert strings(["a", "b"], "joints") == ("a", "b")
+    assert integer(5, "n") == 5 and integer(0, "n", minimum=0) == 0
     for bad, field in [("", "name"), (3, "name")]:
         with pytest.raises(ScenarioError) as info:
-            _str(bad, "name")
+            string(bad, "name")
         assert info.value.field == field
     with pytest.raises(ScenarioError) as info:
-        _strings(["a", ""], "joints")
+        strings(["a", ""], "joints")
     assert info.value.field == "joints[1]"
     for bad in (True, 2.0, 0, 11, "3"):
         with pytest.raises(ScenarioError) as info:
-            _int(bad, "n", 1, 10)
+            integer(bad, "n", 1, 10)
         assert info.value.field == "n" and "[1, 10]" in str(info.value)
 
 
 def test_unknown_keys_name_the_key_and_list_the_known_ones():
-    _known({"a": 1}, "sec.", {"a", "b"})
+    known_keys({"a": 1}, "sec.", {"a", "b"})
     with pytest.raises(ScenarioError) as info:
-        _known({"a": 1, "zz": 2}, "sec.", {"a", "b"})
+        known_keys({"a": 1, "zz": 2}, "sec.", {"a", "b"})
     assert info.value.field == "sec.zz"
     assert "['a', 'b']" in str(info.value)
 
 
 def test_tables():
-    assert _table({"sim": {"step": 1}}, "sim") == {"step": 1}
-    assert _table({}, "sim", required=False) == {}
+    assert subtable({"sim": {"step": 1}}, "sim") == {"step": 1}
+    assert subtable({}, "sim", required=False) == {}
     with pytest.raises(ScenarioError, match="missing section") as info:
-        _table({}, "leader")
+        subtable({}, "leader")
     assert info.value.field == "leader"
     with pytest.raises(ScenarioError, match="must be a table, got int") as info:
-        _table({"leader": 3}, "leader", required=False)
+        subtable({"leader": 3}, "leader", required=False)
     assert info.value.field == "leader"
 
 

@@ -2,7 +2,7 @@
 
 Inputs are checked against it before anything is allocated for them: a scenario
 whose record, delay buffers and observer blocks would not fit
-(:func:`toolkit.sim.budget.estimate_memory`), a results file whose members would
+(:func:`toolkit.scenario.budget.estimate_memory`), a results file whose members would
 inflate beyond it (:meth:`toolkit.records.record.Record.load`).
 
 The budget is the environment variable ``ELTEAM_MEMORY_BUDGET`` when it is set
@@ -20,6 +20,7 @@ import re
 from toolkit.errors import ToolkitError
 
 __all__ = [
+    "CHUNK_NV",
     "ENV_BUDGET",
     "MAX_ROBOT_JOINTS",
     "MAX_TEAM_JOINTS",
@@ -38,6 +39,11 @@ bytes, 68 MB at 128 joints, 32 GB at 1000."""
 
 MAX_TEAM_JOINTS = 32_768
 """Most joints over a whole team."""
+
+CHUNK_NV = 64
+"""Largest joint count of one merged plant model used for forward dynamics
+(:class:`toolkit.plant.team.TeamPlant`): Pinocchio's ``Data`` of a chunk of ``c``
+joints takes about 32 c³ bytes, which the memory estimate counts."""
 
 ENV_BUDGET = "ELTEAM_MEMORY_BUDGET"
 """Environment variable that sets the memory budget."""

@@ -37,11 +37,9 @@ from toolkit.outputs import OutputJobs, replay_job, sendable
 from toolkit.records.meta import Fault, RunMeta, Status
 from toolkit.records.metrics import Metrics, compute_metrics
 from toolkit.records.record import Record
-from toolkit.scenario import Scenario
+from toolkit.scenario import COMPENSATION_CHOICES, Scenario
 from toolkit.sim.assemble import Team, assemble, assemble_team
 from toolkit.sim.loop import simulate
-
-COMPENSATION_CHOICES = ("scenario", "off", "on", "both")
 
 
 @dataclass(frozen=True)

@@ -21,6 +21,7 @@ from collections.abc import Sequence
 import numpy as np
 import pinocchio
 
+from toolkit.limits import CHUNK_NV
 from toolkit.plant.merge import (
     NAME_SEPARATOR,  # noqa: F401 (kept importable from here, as line_placements)
     check_gravity,
@@ -35,8 +36,6 @@ from toolkit.plant.robot import Robot
 
 __all__ = ["TeamPlant", "line_placements"]
 
-#: Largest joint count of one merged model used for forward dynamics.
-CHUNK_NV = 64
 #: Largest joint count of one model in the native shim (its Data is the shim's own).
 NATIVE_CHUNK_NV = 32
 

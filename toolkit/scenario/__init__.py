@@ -16,19 +16,34 @@ plain-data form:
 - :mod:`~toolkit.scenario.model`: :class:`~toolkit.scenario.model.Scenario` and its ``to_dict``;
 - :mod:`~toolkit.scenario.followers`: ``[[followers]]``, from one field table;
 - :mod:`~toolkit.scenario.graph`: ``[graph]`` edges, channels and schedule;
+- :mod:`~toolkit.scenario.channel`: the edge channel fields (delay, loss, send schedule, seed);
 - :mod:`~toolkit.scenario.leader`: ``[leader]`` and ``[leader.posture]``;
 - :mod:`~toolkit.scenario.constraint`: ``[constraint]``;
 - :mod:`~toolkit.scenario.controller`: ``[controller]``, gains, network, nominal model;
+- :mod:`~toolkit.scenario.sensor`: ``controller.rate`` and ``[controller.sensor]``;
 - :mod:`~toolkit.scenario.observer`: ``[observer]``;
 - :mod:`~toolkit.scenario.sim`: ``[sim]`` and ``[metrics]``;
-- :mod:`~toolkit.scenario.limits`: the size caps;
+- :mod:`~toolkit.scenario.budget`: what a run may take: the size caps and the memory estimate;
 - :mod:`~toolkit.scenario.values`: readers of numbers, vectors, strings.
 
-Every name is importable from :mod:`toolkit.scenario` itself.
+The names in ``__all__`` are importable from :mod:`toolkit.scenario` itself; the
+section parsers and value readers are public in their modules, for the package's own use.
 """
 
 from __future__ import annotations
 
+from toolkit.scenario.budget import (
+    MAX_EDGES,
+    MAX_FOLLOWERS,
+    MAX_LEADER_STATE,
+    MAX_LIST,
+    MAX_SCENARIO_BYTES,
+    MAX_STEPS,
+    MAX_WEIGHTS,
+    MemoryEstimate,
+    check_memory,
+    estimate_memory,
+)
 from toolkit.scenario.constraint import CONSTRAINT_KEYS, ConstraintSpec, CurveSpec
 from toolkit.scenario.controller import NOMINAL_KEYS, ControllerSpec, NetworkSpec, NominalSpec
 from toolkit.scenario.followers import (
@@ -40,21 +55,14 @@ from toolkit.scenario.followers import (
     FollowerSpec,
 )
 from toolkit.scenario.leader import LeaderSpec, PostureSpec
-from toolkit.scenario.limits import (
-    MAX_EDGES,
-    MAX_FOLLOWERS,
-    MAX_LEADER_STATE,
-    MAX_LIST,
-    MAX_SCENARIO_BYTES,
-    MAX_STEPS,
-    MAX_WEIGHTS,
-)
 from toolkit.scenario.load import load_scenario, parse_scenario, read_toml
 from toolkit.scenario.model import Scenario
-from toolkit.scenario.observer import ObserverSpec
+from toolkit.scenario.observer import COMPENSATION_CHOICES, ObserverSpec
+from toolkit.scenario.sensor import SensorSpec
 from toolkit.scenario.sim import WINDOW_FRACTIONS, MetricsSpec, SimSpec
 
 __all__ = [
+    "COMPENSATION_CHOICES",
     "CONSTRAINT_KEYS",
     "FOLLOWER_FIELDS",
     "FOLLOWER_KEYS",
@@ -75,13 +83,17 @@ __all__ = [
     "Field",
     "FollowerSpec",
     "LeaderSpec",
+    "MemoryEstimate",
     "MetricsSpec",
     "NetworkSpec",
     "NominalSpec",
     "ObserverSpec",
     "PostureSpec",
     "Scenario",
+    "SensorSpec",
     "SimSpec",
+    "check_memory",
+    "estimate_memory",
     "load_scenario",
     "parse_scenario",
     "read_toml",

@@ -8,7 +8,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from toolkit.errors import ScenarioError
-from toolkit.scenario.values import _known, _nested, field_names
+from toolkit.scenario.values import field_names, known_keys, nested
 
 CONSTRAINT_KEYS = {"envelope": ("ka", "kb"), "bounds": ("lower", "upper")}
 """TOML keys of the two curves of each constraint kind."""
@@ -45,18 +45,23 @@ class ConstraintSpec:
 def _parse_curve(t: Any, where: str) -> CurveSpec:
     if not isinstance(t, Mapping):
         raise ScenarioError(where, "must be a table with offset, amplitude, rate", t)
-    _known(t, where + ".", field_names(CurveSpec))
+    known_keys(t, where + ".", field_names(CurveSpec))
     vals = []
     for key in (f.name for f in dataclasses.fields(CurveSpec)):
-        vals.append(_nested(t.get(key, 0.0), f"{where}.{key}", nonneg=key == "rate"))
+        vals.append(nested(t.get(key, 0.0), f"{where}.{key}", nonneg=key == "rate"))
     return CurveSpec(*vals)
 
 
-def _parse_constraint(t: Mapping[str, Any]) -> ConstraintSpec:
+def parse_constraint(t: Mapping[str, Any]) -> ConstraintSpec:
+    """``[constraint]`` -> :class:`ConstraintSpec`, its curves checked.
+
+    Raises:
+        ScenarioError: naming the offending field.
+    """
     kind = t.get("kind", "envelope")
     if isinstance(kind, str) and kind in CONSTRAINT_KEYS:
         keys = CONSTRAINT_KEYS[kind]
-        _known(t, "constraint.", {"kind", *keys})
+        known_keys(t, "constraint.", {"kind", *keys})
     else:
         raise ScenarioError(
             "constraint.kind", "must be 'envelope' (on Z1) or 'bounds' (on q)", kind
@@ -71,7 +76,8 @@ def _parse_constraint(t: Mapping[str, Any]) -> ConstraintSpec:
     )
 
 
-def _constraint_dict(c: ConstraintSpec) -> dict[str, Any]:
+def constraint_dict(c: ConstraintSpec) -> dict[str, Any]:
+    """Plain-data form of ``[constraint]``, as :func:`parse_constraint` reads it back."""
     return {
         "kind": c.kind,
         **dict(

@@ -10,9 +10,9 @@ from typing import Any
 
 from toolkit.control.laws import Law, LawGains, available_laws, get_law
 from toolkit.errors import ControllerError, GainError, ScenarioError
-from toolkit.scenario.limits import MAX_LIST
-from toolkit.scenario.values import _int, _known, _num, _str, field_names
-from toolkit.sim.sensors import SensorSpec, parse_sensor
+from toolkit.scenario.budget import MAX_LIST
+from toolkit.scenario.sensor import SensorSpec, parse_sensor
+from toolkit.scenario.values import field_names, integer, known_keys, number, string
 
 
 @dataclass(frozen=True)
@@ -77,7 +77,7 @@ class ControllerSpec:
         rate: Sampled-data control [Hz]: each follower samples and computes its
             torque at this rate and holds it (zero-order hold); ``None``: the law
             is evaluated at every RK4 stage (continuous time).
-        sensor: Measurement errors the law sees (:mod:`toolkit.sim.sensors`).
+        sensor: Measurement errors the law sees (:mod:`toolkit.scenario.sensor`).
     """
 
     law: str
@@ -100,8 +100,12 @@ class ControllerSpec:
         return get_law(law).gains()
 
 
-def _law_named(name: Any, where: str) -> Law:
-    """The registered law ``name``, or a ScenarioError at ``where`` listing the registered ones."""
+def law_named(name: Any, where: str) -> Law:
+    """The registered law ``name``.
+
+    Raises:
+        ScenarioError: at ``where``, listing the registered laws, for any other name.
+    """
     if isinstance(name, str):
         try:
             return get_law(name)
@@ -115,22 +119,28 @@ def _law_named(name: Any, where: str) -> Law:
     )
 
 
-def _parse_controller(t: Mapping[str, Any]) -> ControllerSpec:
-    _known(t, "controller.", field_names(ControllerSpec))
+def parse_controller(t: Mapping[str, Any]) -> ControllerSpec:
+    """``[controller]`` -> :class:`ControllerSpec`: laws, gains, network, nominal model,
+    rate and sensor, each checked.
+
+    Raises:
+        ScenarioError: naming the offending field.
+    """
+    known_keys(t, "controller.", field_names(ControllerSpec))
     if "law" in t:
-        _law_named(t["law"], "controller.law")
+        law_named(t["law"], "controller.law")
     laws = t.get("laws", [t.get("law", "algorithm1")])
     if not isinstance(laws, list) or not laws:
         raise ScenarioError("controller.laws", "must be a non-empty list of law names", laws)
     for i, law in enumerate(laws):
-        _law_named(law, f"controller.laws[{i}]")
+        law_named(law, f"controller.laws[{i}]")
         if law in laws[:i]:
             raise ScenarioError(f"controller.laws[{i}]", "each law may be listed once", law)
     law = t.get("law", laws[0])
     gains = _parse_gains(t.get("gains", {}))
     network = _parse_network(t.get("network", {}))
-    nominal = NominalSpec(**_parse_nominal_fields(t.get("nominal", {}), "controller.nominal"))
-    rate = _num(t["rate"], "controller.rate", positive=True) if "rate" in t else None
+    nominal = NominalSpec(**parse_nominal_fields(t.get("nominal", {}), "controller.nominal"))
+    rate = number(t["rate"], "controller.rate", positive=True) if "rate" in t else None
     sensor = parse_sensor(t["sensor"]) if "sensor" in t else SensorSpec()
     return ControllerSpec(law, tuple(laws), gains, network, nominal, rate, sensor)
 
@@ -142,8 +152,8 @@ def _parse_gains(raw_gains: Any) -> dict[str, LawGains]:
     gains: dict[str, LawGains] = {}
     for name, table in raw_gains.items():
         where = f"controller.gains.{name}"
-        spec = _law_named(name, where)
-        gains[name] = spec.make_gains(**_gain_overrides(table, where, spec))
+        spec = law_named(name, where)
+        gains[name] = spec.make_gains(**gain_overrides(table, where, spec))
     return gains
 
 
@@ -151,13 +161,13 @@ def _parse_network(n: Any) -> NetworkSpec:
     """``[controller.network]``: the RBF network options."""
     if not isinstance(n, Mapping):
         raise ScenarioError("controller.network", "must be a table", n)
-    _known(n, "controller.network.", field_names(NetworkSpec))
+    known_keys(n, "controller.network.", field_names(NetworkSpec))
     centers = n.get("centers", "paper")
     if centers not in ("paper", "scaled"):
         raise ScenarioError("controller.network.centers", "must be 'paper' or 'scaled'", centers)
     network = NetworkSpec(
-        nodes=_int(n.get("nodes", 6), "controller.network.nodes"),
-        width=_num(n.get("width", 2.0), "controller.network.width", positive=True),
+        nodes=integer(n.get("nodes", 6), "controller.network.nodes"),
+        width=number(n.get("width", 2.0), "controller.network.width", positive=True),
         centers=centers,
     )
     if network.nodes > 10_000:
@@ -165,15 +175,22 @@ def _parse_network(n: Any) -> NetworkSpec:
     return network
 
 
-def _parse_nominal_fields(t: Any, where: str) -> dict[str, Any]:
-    """Validated fields of a ``[controller.nominal]`` table (or a follower's ``nominal``)."""
+def parse_nominal_fields(t: Any, where: str) -> dict[str, Any]:
+    """Validated fields of a ``[controller.nominal]`` table (or a follower's ``nominal``).
+
+    Returns:
+        The fields given, as :class:`NominalSpec` keywords.
+
+    Raises:
+        ScenarioError: for an unknown key, a bad value, or more than one model source.
+    """
     if not isinstance(t, Mapping):
         raise ScenarioError(where, "must be a table", t)
-    _known(t, where + ".", set(NOMINAL_KEYS))
+    known_keys(t, where + ".", set(NOMINAL_KEYS))
     out: dict[str, Any] = {}
     for key in ("robot", "urdf"):
         if key in t:
-            out[key] = _str(t[key], f"{where}.{key}")
+            out[key] = string(t[key], f"{where}.{key}")
     if "printed" in t:
         if not isinstance(t["printed"], bool):
             raise ScenarioError(f"{where}.printed", "must be true or false", t["printed"])
@@ -185,15 +202,22 @@ def _parse_nominal_fields(t: Any, where: str) -> dict[str, Any]:
         raise ScenarioError(where, f"give at most one of robot, urdf, printed, got {sources}")
     for key in ("mass_scale", "inertia_scale"):
         if key in t:
-            out[key] = _num(t[key], f"{where}.{key}", positive=True)
+            out[key] = number(t[key], f"{where}.{key}", positive=True)
     return out
 
 
-def _gain_overrides(g: Any, where: str, law: Law) -> dict[str, Any]:
-    """Validated gain fields of one law's table (any gain may be a list, one per joint)."""
+def gain_overrides(g: Any, where: str, law: Law) -> dict[str, Any]:
+    """Validated gain fields of one law's table (any gain may be a list, one per joint).
+
+    Returns:
+        ``{gain: value}``, a number or a tuple of at most :data:`MAX_LIST` numbers.
+
+    Raises:
+        ScenarioError: for an unknown gain or a value the law's gains refuse.
+    """
     if not isinstance(g, Mapping):
         raise ScenarioError(where, "must be a table", g)
-    _known(g, where + ".", {f.name for f in dataclasses.fields(law.gains)})
+    known_keys(g, where + ".", {f.name for f in dataclasses.fields(law.gains)})
     kw: dict[str, Any] = {}
     for key, value in g.items():
         if isinstance(value, list):
@@ -204,7 +228,7 @@ def _gain_overrides(g: Any, where: str, law: Law) -> dict[str, Any]:
             items = [(f"{where}.{key}", value)]
         parsed = []
         for field_name, v in items:
-            x = _num(v, field_name)
+            x = number(v, field_name)
             try:
                 law.make_gains(**{key: x})
             except GainError as exc:
@@ -214,7 +238,8 @@ def _gain_overrides(g: Any, where: str, law: Law) -> dict[str, Any]:
     return kw
 
 
-def _controller_dict(c: ControllerSpec) -> dict[str, Any]:
+def controller_dict(c: ControllerSpec) -> dict[str, Any]:
+    """Plain-data form of ``[controller]``, as :func:`parse_controller` reads it back."""
     return {
         "law": c.law,
         "laws": list(c.laws),

@@ -20,9 +20,9 @@ from typing import Any
 from toolkit.control.graph import LEADER
 from toolkit.control.laws.base import fits_joints
 from toolkit.errors import ScenarioError
-from toolkit.scenario.controller import _gain_overrides, _law_named, _parse_nominal_fields
-from toolkit.scenario.limits import MAX_FOLLOWERS
-from toolkit.scenario.values import _known, _mat, _num, _plain, _str, _strings, _vec
+from toolkit.scenario.budget import MAX_FOLLOWERS
+from toolkit.scenario.controller import gain_overrides, law_named, parse_nominal_fields
+from toolkit.scenario.values import known_keys, matrix, number, plain, string, strings, vector
 
 FOLLOWER_KINDS = ("urdf", "robot", "urdf_text")
 """TOML keys that give a follower's model: a file, a name, or URDF text."""
@@ -117,7 +117,7 @@ class Field:
             read so far, each read once: ``reading[name]``).
         keys: The TOML keys it reads (default: ``(name,)``).
         write: Its plain-data form in ``to_dict`` (``None``: written as the key ``name``
-            of ``values._plain``), a ``{key: value}`` mapping;
+            of ``values.plain``), a ``{key: value}`` mapping;
             unset values (``None``, empty) are left out.
         option: Its conversion into a ``resolve_robot`` keyword, or ``None`` if it is none.
     """
@@ -138,11 +138,11 @@ class Field:
         if self.write is not None:
             return self.write(spec)
         value = getattr(spec, self.name)
-        return {} if value is None or value == () else {self.name: _plain(value)}
+        return {} if value is None or value == () else {self.name: plain(value)}
 
 
 def _read_name(r: _Reading) -> str:
-    name = _str(r.table.get("name", f"f{r.i + 1}"), r.where + ".name")
+    name = string(r.table.get("name", f"f{r.i + 1}"), r.where + ".name")
     if name == LEADER:
         raise ScenarioError(
             r.where + ".name", f"{LEADER!r} is reserved for the virtual leader", name
@@ -152,7 +152,7 @@ def _read_name(r: _Reading) -> str:
 
 def _read_source(r: _Reading) -> str:
     kind = r["kind"]
-    source = _str(r.table[kind], f"{r.where}.{kind}")
+    source = string(r.table[kind], f"{r.where}.{kind}")
     if kind == "urdf_text" and not source.lstrip().startswith("<"):
         raise ScenarioError(f"{r.where}.urdf_text", "must be URDF XML (<robot ...>)", source)
     return source
@@ -173,7 +173,7 @@ def _read_q0(r: _Reading) -> tuple[float, ...]:
     joints = r["joints"]
     if "q0" not in r.table:
         raise ScenarioError(r.where + ".q0", "missing initial joint positions", None)
-    q0 = _vec(r.table["q0"], r.where + ".q0", None if joints is None else len(joints))
+    q0 = vector(r.table["q0"], r.where + ".q0", None if joints is None else len(joints))
     if not q0:
         raise ScenarioError(r.where + ".q0", "give one initial position per joint", [])
     return q0
@@ -181,21 +181,21 @@ def _read_q0(r: _Reading) -> tuple[float, ...]:
 
 def _read_qd0(r: _Reading) -> tuple[float, ...]:
     n = len(r["q0"])
-    return _vec(r.table.get("qd0", [0.0] * n), r.where + ".qd0", n)
+    return vector(r.table.get("qd0", [0.0] * n), r.where + ".qd0", n)
 
 
 def _read_F(r: _Reading) -> tuple[tuple[float, ...], ...] | None:
     f = r.table
-    return _mat(f["F"], r.where + ".F", (len(r["q0"]), None)) if "F" in f else None
+    return matrix(f["F"], r.where + ".F", (len(r["q0"]), None)) if "F" in f else None
 
 
 def _read_base(r: _Reading) -> tuple[tuple[float, ...], ...] | None:
-    return _mat(r.table["base"], r.where + ".base", (4, 4)) if "base" in r.table else None
+    return matrix(r.table["base"], r.where + ".base", (4, 4)) if "base" in r.table else None
 
 
 def _read_joints(r: _Reading) -> tuple[str, ...] | None:
     where = r.where + ".joints"
-    joints = _strings(r.table["joints"], where) if "joints" in r.table else None
+    joints = strings(r.table["joints"], where) if "joints" in r.table else None
     if joints is not None and not joints:
         raise ScenarioError(where, "keep at least one joint", [])
     if joints is not None and len(set(joints)) != len(joints):
@@ -208,7 +208,7 @@ def _read_lock(r: _Reading) -> tuple[tuple[str, float], ...]:
     raw_lock = r.table.get("lock", {})
     if not isinstance(raw_lock, Mapping):
         raise ScenarioError(where + ".lock", "must be a table {joint = value}", raw_lock)
-    lock = tuple((str(k), _num(v, f"{where}.lock.{k}")) for k, v in raw_lock.items())
+    lock = tuple((str(k), number(v, f"{where}.lock.{k}")) for k, v in raw_lock.items())
     joints = r["joints"]
     if joints is not None:
         for k, _ in lock:
@@ -221,7 +221,7 @@ def _read_lock(r: _Reading) -> tuple[tuple[str, float], ...]:
 
 def _read_package_dirs(r: _Reading) -> tuple[str, ...]:
     f = r.table
-    own = _strings(f["package_dirs"], r.where + ".package_dirs") if "package_dirs" in f else ()
+    own = strings(f["package_dirs"], r.where + ".package_dirs") if "package_dirs" in f else ()
     return own + tuple(d for d in r.common if d not in own)
 
 
@@ -230,8 +230,8 @@ def _limit_override(value: Any, where: str, key: str) -> float | tuple[float, ..
     if isinstance(value, list):
         if not value:
             raise ScenarioError(where, "give a number or a non-empty list of numbers", value)
-        return tuple(_num(v, f"{where}[{i}]", **kw) for i, v in enumerate(value))
-    return _num(value, where, **kw)
+        return tuple(number(v, f"{where}[{i}]", **kw) for i, v in enumerate(value))
+    return number(value, where, **kw)
 
 
 def _read_limit(key: str) -> Callable[[_Reading], float | tuple[float, ...] | None]:
@@ -251,8 +251,8 @@ def _read_gains(r: _Reading) -> tuple[tuple[str, tuple[tuple[str, Any], ...]], .
     q0, name = r["q0"], r["name"]
     own_gains = []
     for law_name, table in raw_gains.items():
-        law = _law_named(law_name, f"{where}.gains.{law_name}")
-        kw = _gain_overrides(table, f"{where}.gains.{law_name}", law)
+        law = law_named(law_name, f"{where}.gains.{law_name}")
+        kw = gain_overrides(table, f"{where}.gains.{law_name}", law)
         for key, value in kw.items():
             if not fits_joints(value, len(q0)):
                 raise ScenarioError(
@@ -265,7 +265,7 @@ def _read_gains(r: _Reading) -> tuple[tuple[str, tuple[tuple[str, Any], ...]], .
 
 
 def _read_nominal(r: _Reading) -> tuple[tuple[str, Any], ...]:
-    return tuple(_parse_nominal_fields(r.table.get("nominal", {}), f"{r.where}.nominal").items())
+    return tuple(parse_nominal_fields(r.table.get("nominal", {}), f"{r.where}.nominal").items())
 
 
 def _same(value: Any) -> Any:
@@ -290,9 +290,7 @@ FOLLOWER_FIELDS: tuple[Field, ...] = (
         "gains",
         _read_gains,
         write=lambda f: (
-            {"gains": {law: {k: _plain(v) for k, v in kv} for law, kv in f.gains}}
-            if f.gains
-            else {}
+            {"gains": {law: {k: plain(v) for k, v in kv} for law, kv in f.gains}} if f.gains else {}
         ),
     ),
     Field(
@@ -309,8 +307,17 @@ if tuple(_FIELD) != tuple(f.name for f in dataclasses.fields(FollowerSpec)):  # 
     raise AssertionError("FOLLOWER_FIELDS must list the FollowerSpec fields, in their order")
 
 
-def _parse_followers(value: Any, package_dirs: Any = ()) -> tuple[FollowerSpec, ...]:
-    common = _strings(list(package_dirs), "package_dirs") if package_dirs else ()
+def parse_followers(value: Any, package_dirs: Any = ()) -> tuple[FollowerSpec, ...]:
+    """``[[followers]]`` -> one :class:`FollowerSpec` per table, names unique.
+
+    Args:
+        value: The list of follower tables.
+        package_dirs: The scenario's top-level ``package_dirs``, added to each follower's.
+
+    Raises:
+        ScenarioError: naming the offending field.
+    """
+    common = strings(list(package_dirs), "package_dirs") if package_dirs else ()
     if not isinstance(value, list) or not value:
         raise ScenarioError("followers", "give at least one [[followers]] table", value)
     if len(value) > MAX_FOLLOWERS:
@@ -322,7 +329,7 @@ def _parse_followers(value: Any, package_dirs: Any = ()) -> tuple[FollowerSpec, 
         where = f"followers[{i}]"
         if not isinstance(f, Mapping):
             raise ScenarioError(where, "must be a table", f)
-        _known(f, where + ".", set(FOLLOWER_KEYS))
+        known_keys(f, where + ".", set(FOLLOWER_KEYS))
         r = _Reading(f, i, common)
         if r["name"] in seen:
             raise ScenarioError(where + ".name", "follower names must be unique", r["name"])
@@ -331,7 +338,13 @@ def _parse_followers(value: Any, package_dirs: Any = ()) -> tuple[FollowerSpec, 
     return tuple(out)
 
 
-def _follower_dict(f: FollowerSpec, with_F: bool) -> dict[str, Any]:
+def follower_dict(f: FollowerSpec, with_F: bool) -> dict[str, Any]:
+    """Plain-data form of one follower, as :func:`parse_followers` reads it back.
+
+    Args:
+        f: The follower.
+        with_F: Write its output map ``F`` (not under a posture leader, which makes it).
+    """
     out: dict[str, Any] = {}
     for field in FOLLOWER_FIELDS:
         if field.name != "F" or with_F:
@@ -339,13 +352,23 @@ def _follower_dict(f: FollowerSpec, with_F: bool) -> dict[str, Any]:
     return out
 
 
-def _check_package_dirs(
+def check_package_dirs(
     data: Mapping[str, Any],
     followers: tuple[FollowerSpec, ...],
     base_dir: str,
     trusted_dirs: Sequence[str | os.PathLike[str]],
 ) -> None:
-    """Refuse a package root outside the scenario's folder and the trusted folders."""
+    """Refuse a package root outside the scenario's folder and the trusted folders.
+
+    Args:
+        data: The scenario's plain data (its top-level ``package_dirs``).
+        followers: The team.
+        base_dir: The scenario's folder.
+        trusted_dirs: Further folders a package root may lie in.
+
+    Raises:
+        ScenarioError: at ``package_dirs`` or ``followers[i].package_dirs``.
+    """
     base = Path(base_dir).resolve()
     trusted = [base, *(Path(d).expanduser().resolve() for d in trusted_dirs)]
     common = set(data.get("package_dirs") or ())

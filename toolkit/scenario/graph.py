@@ -1,45 +1,54 @@
-"""The ``[graph]`` section: edges with their channels (:mod:`toolkit.channel`) and the
-switching schedule (:mod:`toolkit.control.switching`)."""
+"""The ``[graph]`` section: edges with their channels (read by :mod:`toolkit.scenario.channel`
+into :mod:`toolkit.channel` models) and the switching schedule
+(:mod:`toolkit.control.switching`)."""
 
 from __future__ import annotations
 
 from collections.abc import Mapping
 from typing import Any
 
-from toolkit.channel import spec as channel_spec
-from toolkit.channel.spec import ChannelSpec
+from toolkit.channel.spec import ChannelSpec, EdgeChannel
 from toolkit.control.graph import Edge
 from toolkit.control.switching import Switching
 from toolkit.errors import ScenarioError, ToolkitError
-from toolkit.scenario.limits import MAX_EDGES
-from toolkit.scenario.values import _known, _num, _str
+from toolkit.scenario.budget import MAX_EDGES
+from toolkit.scenario.channel import EDGE_KEYS, parse_edge_channel, parse_seed
+from toolkit.scenario.values import known_keys, number, string
 
 
-def _parse_edges(
+def parse_edges(
     t: Mapping[str, Any], step: float, n: int | None = None
 ) -> tuple[tuple[Edge, ...], ChannelSpec, tuple[tuple[float, tuple[Edge, ...]], ...], float | None]:
-    """Edges (each with its nominal delay), every edge's channel (:mod:`toolkit.channel`),
-    and the switching schedule's entries and period (:mod:`toolkit.control.switching`)."""
-    _known(t, "graph.", {"edges", "seed", "schedule", "schedule_period"} | channel_spec.EDGE_KEYS)
-    common = {k: t[k] for k in channel_spec.EDGE_KEYS if k in t}
-    default = channel_spec.parse_edge_channel(
-        common, "graph", step, channel_spec.EdgeChannel(), edge=False
-    )
-    seed = channel_spec.parse_seed(t, "graph.seed")
+    """``[graph]``: edges (each with its nominal delay), every edge's channel
+    (:mod:`toolkit.scenario.channel`), and the switching schedule's entries and period
+    (:mod:`toolkit.control.switching`).
+
+    Args:
+        t: The table.
+        step: Integrator step [s].
+        n: Followers (caps the edge count at ``n (n + 1)``), or ``None``.
+
+    Raises:
+        ScenarioError: naming the offending field.
+    """
+    known_keys(t, "graph.", {"edges", "seed", "schedule", "schedule_period"} | EDGE_KEYS)
+    common = {k: t[k] for k in EDGE_KEYS if k in t}
+    default = parse_edge_channel(common, "graph", step, EdgeChannel(), edge=False)
+    seed = parse_seed(t, "graph.seed")
     most = MAX_EDGES if n is None else min(MAX_EDGES, n * (n + 1))
-    channels: dict[tuple[str, str], channel_spec.EdgeChannel] = {}
+    channels: dict[tuple[str, str], EdgeChannel] = {}
     edges = _parse_edge_list(t.get("edges"), "graph.edges", step, default, most, channels)
     entries, period = _parse_schedule(t, step, default, most, channels)
-    return edges, channel_spec.ChannelSpec(seed, tuple(channels.items())), entries, period
+    return edges, ChannelSpec(seed, tuple(channels.items())), entries, period
 
 
 def _parse_edge_list(
     raw: Any,
     where_list: str,
     step: float,
-    default: channel_spec.EdgeChannel,
+    default: EdgeChannel,
     most: int,
-    channels: dict[tuple[str, str], channel_spec.EdgeChannel],
+    channels: dict[tuple[str, str], EdgeChannel],
 ) -> tuple[Edge, ...]:
     """A list of edges; each edge's channel goes into ``channels`` (one channel per edge)."""
     if not isinstance(raw, list) or not raw:
@@ -55,15 +64,15 @@ def _parse_edge_list(
             src, dst = e[0], e[1]
             own = {"delay": e[2]} if len(e) == 3 else {}
         elif isinstance(e, Mapping):
-            _known(e, where + ".", {"from", "to"} | channel_spec.EDGE_KEYS)
+            known_keys(e, where + ".", {"from", "to"} | EDGE_KEYS)
             src, dst = e.get("from"), e.get("to")
-            own = {k: e[k] for k in channel_spec.EDGE_KEYS if k in e}
+            own = {k: e[k] for k in EDGE_KEYS if k in e}
         else:
             raise ScenarioError(
                 where, 'must be ["from", "to"], ["from", "to", delay] or a table', e
             )
-        src, dst = _str(src, where + ".from"), _str(dst, where + ".to")
-        ch = channel_spec.parse_edge_channel(own, where, step, default)
+        src, dst = string(src, where + ".from"), string(dst, where + ".to")
+        ch = parse_edge_channel(own, where, step, default)
         try:
             edges.append(Edge(src, dst, ch.delay.nominal))
         except ToolkitError as exc:
@@ -78,9 +87,9 @@ def _parse_edge_list(
 def _parse_schedule(
     t: Mapping[str, Any],
     step: float,
-    default: channel_spec.EdgeChannel,
+    default: EdgeChannel,
     most: int,
-    channels: dict[tuple[str, str], channel_spec.EdgeChannel],
+    channels: dict[tuple[str, str], EdgeChannel],
 ) -> tuple[tuple[tuple[float, tuple[Edge, ...]], ...], float | None]:
     """``[[graph.schedule]]`` entries ``(at [s], edges)`` and ``graph.schedule_period`` [s]."""
     raw = t.get("schedule", [])
@@ -92,16 +101,16 @@ def _parse_schedule(
             raise ScenarioError(
                 "graph.schedule_period", "a period needs [[graph.schedule]] entries"
             )
-        period = _num(t["schedule_period"], "graph.schedule_period", positive=True)
+        period = number(t["schedule_period"], "graph.schedule_period", positive=True)
         if period < step:
             raise ScenarioError("graph.schedule_period", f"shorter than the step {step} s", period)
     entries: list[tuple[float, tuple[Edge, ...]]] = []
     for k, e in enumerate(raw):
         where = f"graph.schedule[{k}]"
-        _known(e, where + ".", {"at", "edges"})
+        known_keys(e, where + ".", {"at", "edges"})
         if "at" not in e:
             raise ScenarioError(where + ".at", "missing: the time [s] this edge set starts")
-        at = _num(e["at"], where + ".at", nonneg=True)
+        at = number(e["at"], where + ".at", nonneg=True)
         if entries and at <= entries[-1][0]:
             raise ScenarioError(
                 where + ".at",
@@ -119,9 +128,22 @@ def _parse_schedule(
     return tuple(entries), period
 
 
-def _switching(names, base, entries, period) -> Switching | None:
+def build_switching(names, base, entries, period) -> Switching | None:
     """The switching topology of a schedule, checked: every edge set valid, and every
-    follower reachable from the leader jointly (over the schedule, or over each period)."""
+    follower reachable from the leader jointly (over the schedule, or over each period).
+
+    Args:
+        names: Follower names.
+        base: The ``graph.edges`` set (before the first entry).
+        entries: ``(at [s], edges)`` of ``[[graph.schedule]]`` (see :func:`parse_edges`).
+        period: ``graph.schedule_period`` [s], or ``None``.
+
+    Returns:
+        The :class:`~toolkit.control.switching.Switching`, or ``None`` without a schedule.
+
+    Raises:
+        ScenarioError: at ``graph.schedule``.
+    """
     if not entries:
         return None
     sw = Switching(

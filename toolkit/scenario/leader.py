@@ -12,8 +12,8 @@ import numpy as np
 
 from toolkit.control.leader import Exosystem, posture_leader
 from toolkit.errors import ScenarioError, ToolkitError
-from toolkit.scenario.limits import MAX_LEADER_STATE
-from toolkit.scenario.values import _flat, _known, _mat, _nested, _num, _vec, field_names
+from toolkit.scenario.budget import MAX_LEADER_STATE
+from toolkit.scenario.values import field_names, flat, known_keys, matrix, nested, number, vector
 
 if TYPE_CHECKING:
     from toolkit.scenario.followers import FollowerSpec
@@ -68,7 +68,7 @@ def _posture_spec(t: Any, followers: tuple[FollowerSpec, ...]) -> PostureSpec:
     """The ``[leader.posture]`` table, checked (keys, values, frequency count, nominal)."""
     if not isinstance(t, Mapping):
         raise ScenarioError("leader.posture", "must be a table", t)
-    _known(t, "leader.posture.", field_names(PostureSpec))
+    known_keys(t, "leader.posture.", field_names(PostureSpec))
     for key in ("amplitude", "omega"):
         if key not in t:
             raise ScenarioError(f"leader.posture.{key}", "missing", None)
@@ -78,12 +78,12 @@ def _posture_spec(t: Any, followers: tuple[FollowerSpec, ...]) -> PostureSpec:
                 f"followers[{i}].F", "the output maps come from [leader.posture]; remove F", None
             )
     values = {
-        key: _nested(t[key], f"leader.posture.{key}")
+        key: nested(t[key], f"leader.posture.{key}")
         for key in ("amplitude", "omega", "phase")
         if key in t
     }
-    margin = _num(t.get("margin", PostureSpec.margin), "leader.posture.margin", nonneg=True)
-    freqs = len(set(_flat(values["omega"])))
+    margin = number(t.get("margin", PostureSpec.margin), "leader.posture.margin", nonneg=True)
+    freqs = len(set(flat(values["omega"])))
     if 2 * freqs + 1 > MAX_LEADER_STATE:
         raise ScenarioError(
             "leader.posture.omega",
@@ -108,7 +108,7 @@ def _posture_nominal(
             "leader.posture.nominal", f"give one list per follower ({len(followers)})", raw
         )
     return tuple(
-        _vec(r, f"leader.posture.nominal[{i}]", len(f.q0))
+        vector(r, f"leader.posture.nominal[{i}]", len(f.q0))
         for i, (r, f) in enumerate(zip(raw, followers, strict=True))
     )
 
@@ -139,9 +139,15 @@ def _parse_posture(
     return leader, followers
 
 
-def _parse_leader(
+def parse_leader(
     t: Mapping[str, Any], followers: tuple[FollowerSpec, ...]
 ) -> tuple[LeaderSpec, tuple[FollowerSpec, ...]]:
+    """``[leader]`` -> :class:`LeaderSpec`, with the followers (a posture leader gives
+    each its output map ``F``).
+
+    Raises:
+        ScenarioError: naming the offending field.
+    """
     if "posture" in t:
         others = sorted(k for k in t if k != "posture")
         if others:
@@ -149,7 +155,7 @@ def _parse_leader(
                 "leader.posture", f"give either [leader.posture] or S, v0, F, not both ({others})"
             )
         return _parse_posture(t["posture"], followers)
-    _known(t, "leader.", field_names(LeaderSpec))
+    known_keys(t, "leader.", field_names(LeaderSpec))
     for key in ("S", "v0", "F"):
         if key not in t:
             raise ScenarioError(f"leader.{key}", "missing", None)
@@ -157,10 +163,10 @@ def _parse_leader(
         raise ScenarioError(
             "leader.v0", f"the leader state has at most {MAX_LEADER_STATE} entries", len(t["v0"])
         )
-    v0 = _vec(t["v0"], "leader.v0")
+    v0 = vector(t["v0"], "leader.v0")
     m = len(v0)
-    S = _mat(t["S"], "leader.S", (m, m))
-    F = _mat(t["F"], "leader.F", (None, m))
+    S = matrix(t["S"], "leader.S", (m, m))
+    F = matrix(t["F"], "leader.F", (None, m))
     spec = LeaderSpec(S, v0, F)
     try:
         spec.exosystem()
@@ -169,9 +175,14 @@ def _parse_leader(
     return spec, followers
 
 
-def _check_output_maps(
+def check_output_maps(
     followers: tuple[FollowerSpec, ...], leader: LeaderSpec, m: int
 ) -> tuple[FollowerSpec, ...]:
+    """The followers, once every output map (own or the leader's) has shape ``(p_i, m)``.
+
+    Raises:
+        ScenarioError: at ``followers[i].F`` or ``leader.F``, with the expected shape.
+    """
     for i, f in enumerate(followers):
         F = leader.F if f.F is None else f.F
         where = f"followers[{i}].F" if f.F is not None else "leader.F"
@@ -193,7 +204,8 @@ def _posture_dict(p: PostureSpec) -> dict[str, Any]:
     return out
 
 
-def _leader_dict(leader: LeaderSpec) -> dict[str, Any]:
+def leader_dict(leader: LeaderSpec) -> dict[str, Any]:
+    """Plain-data form of ``[leader]``, as :func:`parse_leader` reads it back."""
     if leader.posture is not None:
         return {"posture": _posture_dict(leader.posture)}
     return {

@@ -12,18 +12,17 @@ from typing import Any
 
 from toolkit.control.graph import CommunicationGraph
 from toolkit.errors import ScenarioError, ToolkitError
-from toolkit.scenario.constraint import _parse_constraint
-from toolkit.scenario.controller import _parse_controller
-from toolkit.scenario.followers import _check_package_dirs, _parse_followers
-from toolkit.scenario.graph import _parse_edges, _switching
-from toolkit.scenario.leader import _check_output_maps, _parse_leader
-from toolkit.scenario.limits import MAX_SCENARIO_BYTES, _check_sizes
+from toolkit.scenario.budget import MAX_SCENARIO_BYTES, check_memory, check_sizes
+from toolkit.scenario.constraint import parse_constraint
+from toolkit.scenario.controller import parse_controller
+from toolkit.scenario.followers import check_package_dirs, parse_followers
+from toolkit.scenario.graph import build_switching, parse_edges
+from toolkit.scenario.leader import check_output_maps, parse_leader
 from toolkit.scenario.model import Scenario
-from toolkit.scenario.observer import _parse_observer
-from toolkit.scenario.sim import _parse_metrics, _parse_sim
-from toolkit.scenario.values import _known, _str, _table
-from toolkit.sim.budget import check_memory
-from toolkit.sim.sensors import parse_rate
+from toolkit.scenario.observer import parse_observer
+from toolkit.scenario.sensor import parse_rate
+from toolkit.scenario.sim import parse_metrics, parse_sim
+from toolkit.scenario.values import known_keys, string, subtable
 
 
 def load_scenario(
@@ -43,25 +42,34 @@ def load_scenario(
         text = resources.files("toolkit.scenarios").joinpath("paper.toml").read_text("utf-8")
         return parse_scenario(tomllib.loads(text), base_dir=".")
     path = Path(path)
-    if not path.is_file():
-        raise ScenarioError(str(path), "no such scenario file")
-    size = path.stat().st_size
-    if size > MAX_SCENARIO_BYTES:
-        raise ScenarioError(
-            str(path), f"{size} bytes, larger than a scenario file may be ({MAX_SCENARIO_BYTES})"
-        )
     return parse_scenario(
         read_toml(path), base_dir=str(path.resolve().parent), trusted_dirs=trusted_dirs
     )
 
 
-def read_toml(path: Path) -> dict[str, Any]:
-    """Parse a TOML file; any failure is one :class:`ScenarioError` naming the file.
+def read_toml(
+    path: str | os.PathLike[str], cap: int = MAX_SCENARIO_BYTES, what: str = "scenario file"
+) -> dict[str, Any]:
+    """Parse a TOML file of at most ``cap`` bytes; any failure is one :class:`ScenarioError`
+    naming the file.
 
-    Besides syntax errors this covers what Python's parser raises on hostile
-    input: a whole number of more than 4300 digits (``ValueError``) and nesting
-    too deep for the recursive parser (``RecursionError``).
+    The size is checked before anything is read. Besides syntax errors this covers
+    what Python's parser raises on hostile input: a whole number of more than 4300
+    digits (``ValueError``) and nesting too deep for the recursive parser
+    (``RecursionError``).
+
+    Args:
+        path: The file.
+        cap: Largest accepted size [bytes].
+        what: What the file is, for the messages (``"no such scenario file"``,
+            ``"... larger than a scenario file may be"``).
     """
+    path = Path(path)
+    if not path.is_file():
+        raise ScenarioError(str(path), f"no such {what}")
+    size = path.stat().st_size
+    if size > cap:
+        raise ScenarioError(str(path), f"{size} bytes, larger than a {what} may be ({cap})")
     try:
         return tomllib.loads(path.read_text("utf-8"))
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
@@ -91,7 +99,7 @@ def parse_scenario(
         ScenarioError: naming the offending field; also for errors of the
             graph, leader, constraint and gains, re-raised with their field.
     """
-    _known(
+    known_keys(
         data,
         "",
         {
@@ -108,31 +116,31 @@ def parse_scenario(
             "package_dirs",
         },
     )
-    name = _str(data.get("name", "scenario"), "name")
-    sim = _parse_sim(_table(data, "sim", required=False))
-    followers = _parse_followers(data.get("followers"), data.get("package_dirs", []))
-    _check_package_dirs(data, followers, base_dir, trusted_dirs)
-    edges, channel, entries, period = _parse_edges(_table(data, "graph"), sim.step, len(followers))
-    leader, followers = _parse_leader(_table(data, "leader"), followers)
+    name = string(data.get("name", "scenario"), "name")
+    sim = parse_sim(subtable(data, "sim", required=False))
+    followers = parse_followers(data.get("followers"), data.get("package_dirs", []))
+    check_package_dirs(data, followers, base_dir, trusted_dirs)
+    edges, channel, entries, period = parse_edges(subtable(data, "graph"), sim.step, len(followers))
+    leader, followers = parse_leader(subtable(data, "leader"), followers)
     m = len(leader.v0)
-    followers = _check_output_maps(followers, leader, m)
+    followers = check_output_maps(followers, leader, m)
     try:
         CommunicationGraph([f.name for f in followers], edges)
     except ToolkitError as exc:
         raise ScenarioError("graph", str(exc)) from exc
-    switching = _switching([f.name for f in followers], edges, entries, period)
-    constraint = _parse_constraint(_table(data, "constraint"))
-    controller = _parse_controller(_table(data, "controller"))
+    switching = build_switching([f.name for f in followers], edges, entries, period)
+    constraint = parse_constraint(subtable(data, "constraint"))
+    controller = parse_controller(subtable(data, "controller"))
     if controller.rate is not None:
         parse_rate(controller.rate, sim.step)  # at most 1/step, a whole number of steps
-    observer = _parse_observer(
-        _table(data, "observer", required=False),
+    observer = parse_observer(
+        subtable(data, "observer", required=False),
         len(followers),
         m,
         leader.v0 if leader.posture is not None else 0.0,
     )
-    _check_sizes(followers, controller)
-    metrics = _parse_metrics(_table(data, "metrics", required=False), sim.horizon)
+    check_sizes(followers, controller)
+    metrics = parse_metrics(subtable(data, "metrics", required=False), sim.horizon)
     scenario = Scenario(
         name,
         followers,

@@ -13,12 +13,12 @@ import numpy as np
 from toolkit.channel.spec import ChannelSpec
 from toolkit.control.graph import CommunicationGraph, Edge
 from toolkit.control.switching import Switching
-from toolkit.scenario.constraint import ConstraintSpec, _constraint_dict
-from toolkit.scenario.controller import ControllerSpec, _controller_dict, _law_named
-from toolkit.scenario.followers import FollowerSpec, _follower_dict
-from toolkit.scenario.leader import LeaderSpec, _leader_dict
-from toolkit.scenario.observer import ObserverSpec, _compensation, _observer_dict
-from toolkit.scenario.sim import MetricsSpec, SimSpec, _metrics_dict, _sim_dict
+from toolkit.scenario.constraint import ConstraintSpec, constraint_dict
+from toolkit.scenario.controller import ControllerSpec, controller_dict, law_named
+from toolkit.scenario.followers import FollowerSpec, follower_dict
+from toolkit.scenario.leader import LeaderSpec, leader_dict
+from toolkit.scenario.observer import ObserverSpec, observer_dict, parse_compensation
+from toolkit.scenario.sim import MetricsSpec, SimSpec, metrics_dict, sim_dict
 
 
 @dataclass(frozen=True)
@@ -71,10 +71,10 @@ class Scenario:
         """A copy with another law or observer compensation (``False``, ``True`` or ``"age"``)."""
         ctrl, obs = self.controller, self.observer
         if law is not None:
-            _law_named(law, "controller.law")
+            law_named(law, "controller.law")
             ctrl = dataclasses.replace(ctrl, law=law)
         if compensate is not None:
-            on, advance = _compensation(compensate, "compensate")
+            on, advance = parse_compensation(compensate, "compensate")
             obs = dataclasses.replace(obs, compensate=on, advance=advance)
         return dataclasses.replace(self, controller=ctrl, observer=obs)
 
@@ -103,16 +103,16 @@ class Scenario:
         it back."""
         return {
             "name": self.name,
-            "followers": [_follower_dict(f, self.leader.posture is None) for f in self.followers],
+            "followers": [follower_dict(f, self.leader.posture is None) for f in self.followers],
             "graph": {
                 "edges": self._edge_dicts(self.edges),
                 "seed": self.channel.seed,
                 **self._schedule_dict(),
             },
-            "leader": _leader_dict(self.leader),
-            "constraint": _constraint_dict(self.constraint),
-            "controller": _controller_dict(self.controller),
-            "observer": _observer_dict(self.observer),
-            "sim": _sim_dict(self.sim),
-            "metrics": _metrics_dict(self.metrics),
+            "leader": leader_dict(self.leader),
+            "constraint": constraint_dict(self.constraint),
+            "controller": controller_dict(self.controller),
+            "observer": observer_dict(self.observer),
+            "sim": sim_dict(self.sim),
+            "metrics": metrics_dict(self.metrics),
         }

@@ -9,7 +9,12 @@ from typing import Any
 import numpy as np
 
 from toolkit.errors import ScenarioError
-from toolkit.scenario.values import _known, _mat, _num, _vec
+from toolkit.scenario.values import known_keys, matrix, number, vector
+
+COMPENSATION_CHOICES = ("scenario", "off", "on", "both")
+"""What a run may ask of the observer compensation (``elteam run --compensation``): as
+the scenario says, off, on (the scenario's way of advancing packets), or off and on
+in turn (see :meth:`~toolkit.scenario.model.Scenario.with_run`)."""
 
 
 @dataclass(frozen=True)
@@ -40,24 +45,39 @@ class ObserverSpec:
         return "age" if self.mode == "age" else self.compensate
 
 
-def _parse_observer(t: Mapping[str, Any], n: int, m: int, default: Any = 0.0) -> ObserverSpec:
-    """``default``: eta0 when not given (the leader's v0 for a posture leader)."""
-    _known(t, "observer.", {"compensate", "eta0"})
-    comp, advance = _compensation(t.get("compensate", False), "observer.compensate")
+def parse_observer(t: Mapping[str, Any], n: int, m: int, default: Any = 0.0) -> ObserverSpec:
+    """``[observer]`` -> :class:`ObserverSpec`.
+
+    Args:
+        t: The table.
+        n: Followers.
+        m: Leader state size.
+        default: ``eta0`` when not given (the leader's ``v0`` for a posture leader).
+
+    Raises:
+        ScenarioError: naming the offending field.
+    """
+    known_keys(t, "observer.", {"compensate", "eta0"})
+    comp, advance = parse_compensation(t.get("compensate", False), "observer.compensate")
     raw = t.get("eta0", default if np.isscalar(default) else list(default))
     if isinstance(raw, list):
         if raw and isinstance(raw[0], list):
-            eta0 = _mat(raw, "observer.eta0", (n, m))
+            eta0 = matrix(raw, "observer.eta0", (n, m))
         else:
-            row = _vec(raw, "observer.eta0", m)
+            row = vector(raw, "observer.eta0", m)
             eta0 = (row,) * n
     else:
-        eta0 = ((_num(raw, "observer.eta0"),) * m,) * n
+        eta0 = ((number(raw, "observer.eta0"),) * m,) * n
     return ObserverSpec(comp, eta0, advance)
 
 
-def _compensation(value: Any, where: str) -> tuple[bool, str]:
-    """``compensate`` -> ``(on, advance)``: ``false``, ``true`` (= ``"nominal"``) or ``"age"``."""
+def parse_compensation(value: Any, where: str) -> tuple[bool, str]:
+    """``compensate`` -> ``(on, advance)``: ``false``, ``true`` (= ``"nominal"``) or ``"age"``
+    (also ``"nominal"`` and ``"none"``).
+
+    Raises:
+        ScenarioError: at ``where`` for anything else.
+    """
     if isinstance(value, bool):
         return value, "nominal"
     if value in ("nominal", "age"):
@@ -69,5 +89,6 @@ def _compensation(value: Any, where: str) -> tuple[bool, str]:
     )
 
 
-def _observer_dict(o: ObserverSpec) -> dict[str, Any]:
+def observer_dict(o: ObserverSpec) -> dict[str, Any]:
+    """Plain-data form of ``[observer]``, as :func:`parse_observer` reads it back."""
     return {"compensate": o.compensate_value, "eta0": [list(r) for r in o.eta0]}

@@ -8,8 +8,8 @@ from dataclasses import dataclass
 from typing import Any
 
 from toolkit.errors import ScenarioError
-from toolkit.scenario.limits import MAX_STEPS
-from toolkit.scenario.values import _int, _known, _num, field_names
+from toolkit.scenario.budget import MAX_STEPS
+from toolkit.scenario.values import field_names, integer, known_keys, number
 
 
 @dataclass(frozen=True)
@@ -75,11 +75,16 @@ WINDOW_FRACTIONS = {"transient": 0.15, "settled": 0.25, "steady": 0.5}
 """Default start of each metric window, as a fraction of the horizon."""
 
 
-def _parse_sim(t: Mapping[str, Any]) -> SimSpec:
-    _known(t, "sim.", field_names(SimSpec))
+def parse_sim(t: Mapping[str, Any]) -> SimSpec:
+    """``[sim]`` -> :class:`SimSpec`: a whole number of steps, at most :data:`MAX_STEPS`.
+
+    Raises:
+        ScenarioError: naming the offending field.
+    """
+    known_keys(t, "sim.", field_names(SimSpec))
     d = SimSpec()
-    horizon = _num(t.get("horizon", d.horizon), "sim.horizon", positive=True)
-    step = _num(t.get("step", d.step), "sim.step", positive=True)
+    horizon = number(t.get("horizon", d.horizon), "sim.horizon", positive=True)
+    step = number(t.get("step", d.step), "sim.step", positive=True)
     if horizon / step > MAX_STEPS:
         raise ScenarioError(
             "sim.horizon",
@@ -91,12 +96,12 @@ def _parse_sim(t: Mapping[str, Any]) -> SimSpec:
         raise ScenarioError("sim.horizon", f"must be a whole number of steps of {step} s", horizon)
     if step > 0.05:
         raise ScenarioError("sim.step", "must be at most 0.05 s for a stable RK4 closed loop", step)
-    dist = _num(t.get("disturbance", d.disturbance), "sim.disturbance", nonneg=True)
+    dist = number(t.get("disturbance", d.disturbance), "sim.disturbance", nonneg=True)
     if dist >= 1:
         raise ScenarioError("sim.disturbance", "must be below 1 (a fraction of the dynamics)", dist)
     max_sat = t.get("max_saturation")
     if max_sat is not None:
-        max_sat = _num(max_sat, "sim.max_saturation", positive=True)
+        max_sat = number(max_sat, "sim.max_saturation", positive=True)
     on_fault = t.get("on_fault", "stop")
     if on_fault not in ("stop", "continue"):
         raise ScenarioError("sim.on_fault", "must be 'stop' or 'continue'", on_fault)
@@ -106,22 +111,27 @@ def _parse_sim(t: Mapping[str, Any]) -> SimSpec:
         horizon=horizon,
         step=step,
         record_every=(
-            _int(t["record_every"], "sim.record_every", maximum=max(1, round(horizon / step)))
+            integer(t["record_every"], "sim.record_every", maximum=max(1, round(horizon / step)))
             if "record_every" in t
             else max(1, round(0.01 / step))
         ),
-        gravity=_num(t.get("gravity", d.gravity), "sim.gravity", nonneg=True),
+        gravity=number(t.get("gravity", d.gravity), "sim.gravity", nonneg=True),
         disturbance=dist,
     )
 
 
-def _parse_metrics(t: Mapping[str, Any], horizon: float) -> MetricsSpec:
-    _known(t, "metrics.", field_names(MetricsSpec))
+def parse_metrics(t: Mapping[str, Any], horizon: float) -> MetricsSpec:
+    """``[metrics]`` -> :class:`MetricsSpec`, every window starting before ``horizon`` [s].
+
+    Raises:
+        ScenarioError: naming the offending field.
+    """
+    known_keys(t, "metrics.", field_names(MetricsSpec))
     values = {}
     for key in WINDOW_FRACTIONS:
         if t.get(key) is None:
             continue
-        v = _num(t[key], f"metrics.{key}", nonneg=True)
+        v = number(t[key], f"metrics.{key}", nonneg=True)
         if v >= horizon:
             raise ScenarioError(
                 f"metrics.{key}",
@@ -133,9 +143,11 @@ def _parse_metrics(t: Mapping[str, Any], horizon: float) -> MetricsSpec:
     return MetricsSpec(**values)
 
 
-def _sim_dict(sim: SimSpec) -> dict[str, Any]:
+def sim_dict(sim: SimSpec) -> dict[str, Any]:
+    """Plain-data form of ``[sim]``, as :func:`parse_sim` reads it back."""
     return dataclasses.asdict(sim)
 
 
-def _metrics_dict(metrics: MetricsSpec) -> dict[str, Any]:
+def metrics_dict(metrics: MetricsSpec) -> dict[str, Any]:
+    """Plain-data form of ``[metrics]``: the windows given, as :func:`parse_metrics` reads."""
     return {k: v for k, v in dataclasses.asdict(metrics).items() if v is not None}

@@ -16,17 +16,32 @@ from collections.abc import Mapping
 from typing import Any
 
 from toolkit.errors import ScenarioError
-from toolkit.scenario.limits import MAX_FOLLOWERS, MAX_LIST
+from toolkit.scenario.budget import MAX_FOLLOWERS, MAX_LIST
 
 
-def _known(table: Mapping[str, Any], prefix: str, keys: set[str]) -> None:
+def known_keys(table: Mapping[str, Any], prefix: str, keys: set[str]) -> None:
+    """Refuse a key of ``table`` not in ``keys``.
+
+    Args:
+        table: The TOML table.
+        prefix: Prefix of the field names in errors, e.g. ``"sim."``.
+        keys: The keys the table may hold.
+
+    Raises:
+        ScenarioError: naming the first unknown key and listing the known ones.
+    """
     for k in table:
         if k not in keys:
             where = f"{prefix}{k}"
             raise ScenarioError(where, f"unknown field; expected one of {sorted(keys)}", table[k])
 
 
-def _table(data: Mapping[str, Any], key: str, required: bool = True) -> Mapping[str, Any]:
+def subtable(data: Mapping[str, Any], key: str, required: bool = True) -> Mapping[str, Any]:
+    """The table ``data[key]``; ``{}`` when absent and not ``required``.
+
+    Raises:
+        ScenarioError: for a missing required section or a value that is not a table.
+    """
     if key not in data:
         if required:
             raise ScenarioError(key, "missing section", None)
@@ -62,7 +77,19 @@ def _eval_expr(node: ast.AST) -> float:
     raise ValueError("only numbers, pi, + - * / ** are allowed")
 
 
-def _num(value: Any, where: str, *, positive: bool = False, nonneg: bool = False) -> float:
+def number(value: Any, where: str, *, positive: bool = False, nonneg: bool = False) -> float:
+    """A finite number: a TOML number or a short arithmetic string over ``pi``.
+
+    Args:
+        value: As written (``0.5``, ``"pi/5"``, ``"-2*pi/3"``).
+        where: Field name for errors.
+        positive: Require ``> 0``.
+        nonneg: Require ``>= 0``.
+
+    Raises:
+        ScenarioError: for booleans, non-numbers, unreadable expressions, nan or inf,
+            and values out of the required sign.
+    """
     if isinstance(value, bool):
         raise ScenarioError(where, "must be a number, got a boolean", value)
     if isinstance(value, int) and abs(value) > 2**1023:
@@ -87,55 +114,86 @@ def _num(value: Any, where: str, *, positive: bool = False, nonneg: bool = False
     return x
 
 
-def _vec(value: Any, where: str, length: int | None = None) -> tuple[float, ...]:
+def vector(value: Any, where: str, length: int | None = None) -> tuple[float, ...]:
+    """A list of numbers (see :func:`number`), of ``length`` entries if given. Shape (length,)."""
     if not isinstance(value, list):
         raise ScenarioError(where, "must be a list of numbers", value)
     if length is not None and len(value) != length:
         raise ScenarioError(where, f"must have {length} entries, got {len(value)}", value)
-    return tuple(_num(v, f"{where}[{i}]") for i, v in enumerate(value))
+    return tuple(number(v, f"{where}[{i}]") for i, v in enumerate(value))
 
 
-def _mat(
+def matrix(
     value: Any, where: str, shape: tuple[int | None, int | None]
 ) -> tuple[tuple[float, ...], ...]:
+    """A non-empty list of rows of numbers.
+
+    Args:
+        value: As written.
+        where: Field name for errors.
+        shape: ``(rows, cols)``; ``None`` leaves one free (the width is then the
+            first row's, and every row must have it).
+    """
     if not isinstance(value, list) or not value:
         raise ScenarioError(where, "must be a non-empty list of rows", value)
     rows, cols = shape
     if rows is not None and len(value) != rows:
         raise ScenarioError(where, f"must have {rows} rows, got {len(value)}", value)
     width = cols if cols is not None else (len(value[0]) if isinstance(value[0], list) else None)
-    return tuple(_vec(r, f"{where}[{i}]", width) for i, r in enumerate(value))
+    return tuple(vector(r, f"{where}[{i}]", width) for i, r in enumerate(value))
 
 
-def _str(value: Any, where: str) -> str:
+def string(value: Any, where: str) -> str:
+    """A non-empty string."""
     if not isinstance(value, str) or not value:
         raise ScenarioError(where, "must be a non-empty string", value)
     return value
 
 
-def _int(value: Any, where: str, minimum: int = 1, maximum: int = 2**62) -> int:
+def integer(value: Any, where: str, minimum: int = 1, maximum: int = 2**62) -> int:
+    """A whole number in ``[minimum, maximum]`` (not a boolean, not a float)."""
     if isinstance(value, bool) or not isinstance(value, int) or not minimum <= value <= maximum:
         raise ScenarioError(where, f"must be a whole number in [{minimum}, {maximum}]", value)
     return value
 
 
-def _strings(value: Any, where: str) -> tuple[str, ...]:
+def strings(value: Any, where: str) -> tuple[str, ...]:
+    """A list of non-empty strings."""
     if not isinstance(value, list):
         raise ScenarioError(where, "must be a list of strings", value)
-    return tuple(_str(v, f"{where}[{i}]") for i, v in enumerate(value))
+    return tuple(string(v, f"{where}[{i}]") for i, v in enumerate(value))
 
 
-def _plain(x: Any) -> Any:
-    if isinstance(x, tuple):
-        return [_plain(v) for v in x]
+def plain(x: Any) -> Any:
+    """``x`` with every tuple, at any depth of lists and tuples, as a list (for ``to_dict``)."""
+    if isinstance(x, (list, tuple)):
+        return [plain(v) for v in x]
     return x
 
 
-def _flat(value: Any) -> list[float]:
-    return [x for v in value for x in _flat(v)] if isinstance(value, list) else [value]
+def flat(value: Any) -> list[Any]:
+    """The scalars of a nested list (or tuple) in order; a scalar gives ``[value]``."""
+    if isinstance(value, (list, tuple)):
+        return [x for v in value for x in flat(v)]
+    return [value]
 
 
-def _nested(value: Any, where: str, nonneg: bool = False, depth: int = 0) -> Any:
+def nested(value: Any, where: str, nonneg: bool = False, depth: int = 0) -> Any:
+    """A per-follower number: a scalar, one per follower, or one list per follower.
+
+    Args:
+        value: As written.
+        where: Field name for errors.
+        nonneg: Require every number ``>= 0``.
+        depth: Nesting level of ``value`` (0 for the field itself).
+
+    Returns:
+        A float, or lists of floats of the same nesting.
+
+    Raises:
+        ScenarioError: for deeper nesting, more than :data:`MAX_FOLLOWERS` entries
+            (:data:`MAX_LIST` per follower), or a bad number.
+    """
     if isinstance(value, list):
         if depth >= 2:
             raise ScenarioError(
@@ -144,8 +202,8 @@ def _nested(value: Any, where: str, nonneg: bool = False, depth: int = 0) -> Any
         most = MAX_FOLLOWERS if depth == 0 else MAX_LIST
         if len(value) > most:
             raise ScenarioError(where, f"at most {most} entries", len(value))
-        return [_nested(v, f"{where}[{i}]", nonneg, depth + 1) for i, v in enumerate(value)]
-    return _num(value, where, nonneg=nonneg)
+        return [nested(v, f"{where}[{i}]", nonneg, depth + 1) for i, v in enumerate(value)]
+    return number(value, where, nonneg=nonneg)
 
 
 def field_names(spec: type) -> set[str]:

@@ -9,9 +9,10 @@ from __future__ import annotations
 
 import time
 
+from toolkit.scenario.sensor import parse_rate
 from toolkit.sim.assemble import per_joint
 from toolkit.sim.sampled import SampledDriver, run_sampled
-from toolkit.sim.sensors import Sensors, parse_rate
+from toolkit.sim.sensors import Sensors
 from toolkit.sim.stepping import Outcome, Stepping, record_buffer
 
 

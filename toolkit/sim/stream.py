@@ -11,8 +11,8 @@ from __future__ import annotations
 import numpy as np
 
 from toolkit.control.laws.layout import INPUT_ROWS
+from toolkit.scenario.budget import block_steps
 from toolkit.sim.assemble import ClosedLoop
-from toolkit.sim.budget import block_steps
 from toolkit.sim.inputs import envelope_table, input_rows
 from toolkit.sim.links import ObserverLink, make_observer, min_delay
 

@@ -67,12 +67,8 @@ def load_sweep(path: str | os.PathLike) -> SweepSpec:
     path = Path(path)
     if not path.is_file():
         raise ScenarioError(str(path), "no such sweep spec file")
-    size = path.stat().st_size
-    if size > MAX_SPEC_BYTES:
-        raise ScenarioError(
-            str(path), f"{size} bytes, larger than a sweep spec may be ({MAX_SPEC_BYTES})"
-        )
-    return parse_sweep(read_toml(path), base_dir=str(path.resolve().parent))
+    data = read_toml(path, MAX_SPEC_BYTES, "sweep spec")
+    return parse_sweep(data, base_dir=str(path.resolve().parent))
 
 
 def parse_sweep(data: Mapping[str, Any], base_dir: str = ".") -> SweepSpec:

@@ -1,5 +1,5 @@
 """The memory a run will need, from its scenario alone: the estimate against the arrays it
-predicts and against hand values, and the refusal naming a field (toolkit.sim.budget)."""
+predicts and against hand values, and the refusal naming a field (toolkit.scenario.budget)."""
 
 from __future__ import annotations
 
@@ -10,9 +10,9 @@ from conftest import shortened
 
 from toolkit.control.graph import Edge
 from toolkit.errors import ScenarioError
-from toolkit.limits import ENV_BUDGET
+from toolkit.limits import CHUNK_NV, ENV_BUDGET
 from toolkit.scenario import load_scenario, parse_scenario
-from toolkit.sim.budget import CHUNK_NV, MAX_BLOCK, block_steps, check_memory, estimate_memory
+from toolkit.scenario.budget import MAX_BLOCK, block_steps, check_memory, estimate_memory
 
 
 def test_budget_chunking_matches_the_team_plant():

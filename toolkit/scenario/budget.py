@@ -1,20 +1,29 @@
-"""The memory a run will need, estimated from its scenario before anything is allocated.
+"""What a scenario's run may take: the size caps and the memory estimate, checked at load.
 
-:func:`estimate_memory` adds up the large buffers of :func:`toolkit.sim.loop.simulate`:
+Both are checked while :func:`~toolkit.scenario.load.parse_scenario` reads a scenario,
+before any robot is loaded or any buffer allocated:
 
-* the **record**: every recorded signal over the horizon, counted twice (the
-  buffers and the signals copied out of them; the metrics' temporaries fit in
-  the second copy);
-* the **delay lines**: a ring of packets ``(n, 4, m)`` per step over the longest
-  follower-edge delay (at most the horizon: older packets are the initial history);
-* the **observer blocks**: the estimates, packets and references of one block of
-  ``B`` steps (see :func:`block_steps`), and the observer's ``n x n`` matrices;
-* the **plant**: Pinocchio's ``Data`` of each chunk of at most 64 joints
-  (:data:`toolkit.plant.team.CHUNK_NV`), 32 c³ bytes for its second-order
-  derivative tensors plus about 48 kB per joint.
+* the **size caps** (:data:`MAX_STEPS`, :data:`MAX_FOLLOWERS`, ...): the file, the
+  time grid, the team, the graph and the network, each checked where it is parsed,
+  and the joints and RBF weights of the whole team by :func:`check_sizes`. The
+  per-robot and per-team joint caps are shared with the plant side
+  (:mod:`toolkit.limits`);
+* the **memory estimate** (:func:`estimate_memory`), which adds up the large
+  buffers of :func:`toolkit.sim.loop.simulate`:
 
-:func:`check_memory` refuses a scenario whose total exceeds the memory budget
-(:func:`toolkit.limits.memory_budget`), naming the field to change.
+  * the **record**: every recorded signal over the horizon, counted twice (the
+    buffers and the signals copied out of them; the metrics' temporaries fit in
+    the second copy);
+  * the **delay lines**: a ring of packets ``(n, 4, m)`` per step over the longest
+    follower-edge delay (at most the horizon: older packets are the initial history);
+  * the **observer blocks**: the estimates, packets and references of one block of
+    ``B`` steps (see :func:`block_steps`), and the observer's ``n x n`` matrices;
+  * the **plant**: Pinocchio's ``Data`` of each chunk of at most 64 joints
+    (:data:`toolkit.limits.CHUNK_NV`), 32 c³ bytes for its second-order
+    derivative tensors plus about 48 kB per joint.
+
+  :func:`check_memory` refuses a scenario whose total exceeds the memory budget
+  (:func:`toolkit.limits.memory_budget`), naming the field to change.
 """
 
 from __future__ import annotations
@@ -25,24 +34,91 @@ from typing import TYPE_CHECKING, NamedTuple
 
 from toolkit.control.laws import get_law
 from toolkit.control.laws.layout import INPUT_ROWS
+from toolkit.control.observer import LEVELS
 from toolkit.errors import ScenarioError
-from toolkit.limits import ENV_BUDGET, format_bytes, memory_budget
+from toolkit.limits import (
+    CHUNK_NV,
+    ENV_BUDGET,
+    MAX_ROBOT_JOINTS,
+    MAX_TEAM_JOINTS,
+    format_bytes,
+    memory_budget,
+)
 
 if TYPE_CHECKING:
-    from toolkit.scenario import Scenario
+    from toolkit.scenario.controller import ControllerSpec
+    from toolkit.scenario.followers import FollowerSpec
+    from toolkit.scenario.model import Scenario
 
-__all__ = ["MemoryEstimate", "block_steps", "check_memory", "estimate_memory"]
+__all__ = [
+    "MAX_BLOCK",
+    "MAX_EDGES",
+    "MAX_FOLLOWERS",
+    "MAX_LEADER_STATE",
+    "MAX_LIST",
+    "MAX_SCENARIO_BYTES",
+    "MAX_STEPS",
+    "MAX_WEIGHTS",
+    "MemoryEstimate",
+    "block_steps",
+    "check_memory",
+    "check_sizes",
+    "estimate_memory",
+]
 
-CHUNK_NV = 64
-"""Joints per merged plant model (equal to :data:`toolkit.plant.team.CHUNK_NV`)."""
+MAX_STEPS = 50_000_000
+"""Largest accepted number of integrator steps (horizon / step)."""
+MAX_FOLLOWERS = 4096
+"""Largest accepted team size."""
+MAX_SCENARIO_BYTES = 16 * 2**20
+"""Largest accepted scenario file [bytes] (4096 followers take well under 1 MB)."""
+MAX_EDGES = 100_000
+"""Largest accepted number of graph edges."""
+MAX_LEADER_STATE = 129
+"""Largest accepted leader state size m (a posture leader has 2 per distinct frequency + 1)."""
+MAX_LIST = 1024
+"""Longest per-joint list (curve entries, K2) accepted for one follower."""
+MAX_WEIGHTS = 10_000_000
+"""Largest accepted total number of RBF weights, nodes times joints over the team."""
 
 MAX_BLOCK = 500
 """Most steps the observer side computes at once."""
 
-LEVELS = 4
-"""Derivative levels in a packet (as :data:`toolkit.control.observer.LEVELS`)."""
-
 _F = 8  # bytes per float
+
+
+def check_sizes(followers: tuple[FollowerSpec, ...], controller: ControllerSpec) -> None:
+    """Refuse a team too large to model, before any robot is loaded.
+
+    Args:
+        followers: The team.
+        controller: The controller section (its RBF network's node count).
+
+    Raises:
+        ScenarioError: for more than :data:`~toolkit.limits.MAX_ROBOT_JOINTS` joints in
+            one follower, :data:`~toolkit.limits.MAX_TEAM_JOINTS` over the team, or
+            :data:`MAX_WEIGHTS` RBF weights.
+    """
+    for i, f in enumerate(followers):
+        if len(f.q0) > MAX_ROBOT_JOINTS:
+            raise ScenarioError(
+                f"followers[{i}].q0",
+                f"{len(f.q0)} joints, more than {MAX_ROBOT_JOINTS} per follower",
+                len(f.q0),
+            )
+    nv = sum(len(f.q0) for f in followers)
+    if nv > MAX_TEAM_JOINTS:
+        raise ScenarioError(
+            "followers", f"{nv} joints over the team, more than {MAX_TEAM_JOINTS}", nv
+        )
+    weights = controller.network.nodes * nv
+    if weights > MAX_WEIGHTS:
+        raise ScenarioError(
+            "controller.network.nodes",
+            f"{controller.network.nodes} nodes for {nv} joints is {weights} RBF weights, above "
+            f"the limit {MAX_WEIGHTS:.0e}; use fewer nodes",
+            controller.network.nodes,
+        )
 
 
 class MemoryEstimate(NamedTuple):

@@ -1,0 +1,197 @@
+"""The graph's edge channels as a scenario writes them: delay, loss, send schedule, seed.
+
+``[graph]`` gives the defaults for every edge; an edge written as a table may
+override each of them::
+
+    [graph]
+    delay = { kind = "uniform", low = 0.3, high = 0.7 }   # or a number [s]
+    loss = { kind = "bernoulli", p = 0.2 }
+    send_rate = 100.0       # [Hz]; or send_every = 10 (steps)
+    seed = 7                # seeds every delay and loss draw
+    edges = [["leader", "f1"], { from = "f1", to = "f2", loss = { kind = "none" } }]
+
+These readers turn the fields into the models of :mod:`toolkit.channel`
+(:class:`~toolkit.channel.spec.EdgeChannel`, the delay and loss models), validation
+included. Every error is a one-line :class:`~toolkit.errors.ScenarioError` naming
+the field.
+"""
+
+from __future__ import annotations
+
+import itertools
+from collections.abc import Mapping
+from typing import Any
+
+from toolkit.channel.delay import (
+    RATE_LIMIT,
+    ConstantDelay,
+    DelayModel,
+    NormalDelay,
+    SineDelay,
+    TableDelay,
+    UniformDelay,
+)
+from toolkit.channel.loss import BernoulliLoss, GilbertElliott, LossModel, NoLoss
+from toolkit.channel.spec import DEFAULT_SEED, EdgeChannel
+from toolkit.errors import ScenarioError
+from toolkit.scenario.values import integer, known_keys, number, vector
+
+EDGE_KEYS = {"delay", "loss", "send_every", "send_rate"}
+"""Channel fields an edge table (or ``[graph]``, for every edge) may give."""
+
+
+def parse_delay(value: Any, where: str, step: float) -> DelayModel:
+    """A delay: a number [s] or a model table (see :mod:`toolkit.channel.delay`)."""
+    if not isinstance(value, Mapping):
+        d = number(value, where, nonneg=True)
+        if 0 < d < step * (1 - 1e-9):
+            raise ScenarioError(where, f"a non-zero delay must be at least one step ({step} s)", d)
+        return ConstantDelay(d)
+    kind = value.get("kind")
+    fields = {
+        "constant": {"value"},
+        "uniform": {"low", "high"},
+        "normal": {"mean", "std", "low", "high"},
+        "sine": {"mean", "amplitude", "period", "phase"},
+        "table": {"times", "delays"},
+    }
+    if kind not in fields:
+        raise ScenarioError(where + ".kind", f"must be one of {sorted(fields)}", kind)
+    known_keys(value, where + ".", fields[kind] | {"kind", "nominal"})
+    for key in sorted(fields[kind] - {"phase"}):
+        if key not in value:
+            raise ScenarioError(f"{where}.{key}", f"missing (a {kind} delay needs it)")
+    nominal = value.get("nominal")
+    nominal = None if nominal is None else number(nominal, where + ".nominal", nonneg=True)
+    if kind == "constant":
+        return parse_delay(value["value"], where + ".value", step)
+    if kind == "table":
+        times = vector(value["times"], where + ".times")
+        delays = vector(value["delays"], where + ".delays", len(times))
+        if not times:
+            raise ScenarioError(where + ".times", "give at least one time", value["times"])
+        if any(b <= a for a, b in itertools.pairwise(times)):
+            raise ScenarioError(where + ".times", "must be strictly increasing", list(times))
+        model: DelayModel = TableDelay(times, delays, nominal)
+    elif kind == "sine":
+        period = number(value["period"], where + ".period", positive=True)
+        phase = number(value.get("phase", 0.0), where + ".phase")
+        mean, amp = (
+            number(value["mean"], where + ".mean"),
+            number(value["amplitude"], where + ".amplitude"),
+        )
+        model = SineDelay(mean, amp, period, phase, nominal)
+    else:
+        low, high = number(value["low"], where + ".low"), number(value["high"], where + ".high")
+        if low > high:
+            raise ScenarioError(where, f"bounds inverted: low {low} > high {high}", [low, high])
+        if kind == "uniform":
+            model = UniformDelay(low, high, nominal)
+        else:
+            std = number(value["std"], where + ".std", positive=True)
+            model = NormalDelay(number(value["mean"], where + ".mean"), std, low, high, nominal)
+    lo = model.bounds[0]
+    if lo < 0:
+        raise ScenarioError(where, f"the delay goes negative (lowest {lo} s); keep it >= 0", lo)
+    if lo < step * (1 - 1e-9):
+        raise ScenarioError(
+            where, f"a time-varying delay must stay at least one step ({step} s); lowest {lo}", lo
+        )
+    rate = getattr(model, "max_rate", 0.0)
+    if rate >= RATE_LIMIT:
+        raise ScenarioError(
+            where,
+            f"|dT/dt| reaches {rate:.3g}; the neutral-type observer needs |dT/dt| < 1 "
+            "(slower or smaller variation)",
+            rate,
+        )
+    return model
+
+
+def parse_loss(value: Any, where: str) -> LossModel:
+    """A loss model table: ``kind = "none" | "bernoulli" | "gilbert"``."""
+    if not isinstance(value, Mapping):
+        raise ScenarioError(where, 'must be a table like { kind = "bernoulli", p = 0.1 }', value)
+    kind = value.get("kind")
+    fields = {"none": set(), "bernoulli": {"p"}, "gilbert": {"p_gb", "p_bg"}}
+    if kind not in fields:
+        raise ScenarioError(where + ".kind", f"must be one of {sorted(fields)}", kind)
+    optional = {"loss_good", "loss_bad"} if kind == "gilbert" else set()
+    known_keys(value, where + ".", fields[kind] | optional | {"kind"})
+    for key in sorted(fields[kind]):
+        if key not in value:
+            raise ScenarioError(f"{where}.{key}", f"missing (a {kind} loss needs it)")
+
+    def prob(key: str, lo_open: bool = False, hi_closed: bool = False, default=None) -> float:
+        p = number(value.get(key, default), f"{where}.{key}")
+        ok = (p > 0 if lo_open else p >= 0) and (p <= 1 if hi_closed else p < 1)
+        if not ok:
+            span = ("(0" if lo_open else "[0") + (", 1]" if hi_closed else ", 1)")
+            raise ScenarioError(f"{where}.{key}", f"a probability in {span}", p)
+        return p
+
+    if kind == "none":
+        return NoLoss()
+    if kind == "bernoulli":
+        return BernoulliLoss(prob("p"))
+    # p_bg > 0 and loss_good < 1: some packets always get through
+    return GilbertElliott(
+        prob("p_gb", hi_closed=True),
+        prob("p_bg", lo_open=True, hi_closed=True),
+        prob("loss_good", default=0.0),
+        prob("loss_bad", hi_closed=True, default=1.0),
+    )
+
+
+def parse_send(table: Mapping[str, Any], where: str, step: float, default: int = 1) -> int:
+    """Steps between two packets, from ``send_every`` [steps] or ``send_rate`` [Hz]."""
+    if "send_every" in table and "send_rate" in table:
+        raise ScenarioError(where + ".send_rate", "give send_every or send_rate, not both")
+    if "send_every" in table:
+        return integer(table["send_every"], where + ".send_every", 1, 10**9)
+    if "send_rate" not in table:
+        return default
+    rate = number(table["send_rate"], where + ".send_rate", positive=True)
+    period = 1.0 / rate
+    if period < step * (1 - 1e-9):
+        raise ScenarioError(
+            where + ".send_rate",
+            f"a send period of {period:.6g} s is shorter than the step {step} s; "
+            f"use at most {1.0 / step:g} Hz",
+            rate,
+        )
+    every = round(period / step)
+    if abs(every * step - period) > 1e-9 * max(period, 1.0):
+        raise ScenarioError(
+            where + ".send_rate",
+            f"the send period {period:.6g} s is not a whole number of steps ({step} s)",
+            rate,
+        )
+    return every
+
+
+def parse_edge_channel(
+    table: Mapping[str, Any], where: str, step: float, default: EdgeChannel, edge: bool = True
+) -> EdgeChannel:
+    """One edge's channel: its own fields over ``default`` (the ``[graph]`` ones).
+
+    ``edge=False`` parses the ``[graph]`` defaults themselves, where a zero delay
+    beside a loss model is fine (every edge may give its own delay).
+    """
+    delay = parse_delay(table["delay"], where + ".delay", step) if "delay" in table else None
+    loss = parse_loss(table["loss"], where + ".loss") if "loss" in table else default.loss
+    every = parse_send(table, where, step, default.send_every)
+    ch = EdgeChannel(default.delay if delay is None else delay, loss, every)
+    if edge and isinstance(ch.delay, ConstantDelay) and ch.delay.value == 0.0 and not ch.ideal:
+        raise ScenarioError(
+            where + ".delay",
+            "a zero-delay edge is an ideal link (an algebraic loop); give it a delay of at "
+            "least one step to model loss or a send rate",
+            0.0,
+        )
+    return ch
+
+
+def parse_seed(t: Mapping[str, Any], where: str) -> int:
+    """``graph.seed``: root of every channel draw (default 0)."""
+    return integer(t.get("seed", DEFAULT_SEED), where, 0, 2**63 - 1)
