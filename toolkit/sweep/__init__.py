@@ -32,7 +32,7 @@ keys, list indices, ``*`` (every element or key), or a follower name in the
 * ``graph.delay``: every edge's delay [s] (``0``, or at least one step), or a
   delay model table (``{ kind = "uniform", low = 0.3, high = 0.7 }``);
 * ``graph.loss``, ``graph.send_every``, ``graph.send_rate``: that channel field
-  of every edge (:mod:`toolkit.channel.spec`); ``graph.seed`` seeds the channel;
+  of every edge (:mod:`toolkit.scenario.channel`); ``graph.seed`` seeds the channel;
 * ``graph.topology``: a name from ``[topologies]``; its edges replace
   ``graph.edges`` (edges without their own delay keep the base's common delay,
   and a swept ``graph.delay`` is applied after the topology);

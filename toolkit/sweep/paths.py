@@ -38,7 +38,7 @@ def _select(node: Any, token: str, where: str) -> list[Any]:
 
 
 EDGE_PATHS = ("graph.delay", "graph.loss", "graph.send_every", "graph.send_rate")
-"""Sweep paths that set one channel field on every edge (see :mod:`toolkit.channel.spec`)."""
+"""Sweep paths that set one channel field on every edge (see :mod:`toolkit.scenario.channel`)."""
 
 
 def _leaves(data: dict[str, Any], path: str, where: str) -> list[tuple[Any, Any]]:
