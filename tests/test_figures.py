@@ -175,7 +175,7 @@ def test_one_panel_per_joint_index_labelled_plainly() -> None:
     fig = plot_z1(rec)
     titles = [ax.get_title(loc="left") for ax in fig.axes if ax.get_visible()]
     assert titles == ["joint 1", "joint 2", "joint 3"]
-    assert figures.joint_label(rec, 1, 0) == "f2, joint 1"
+    assert rec.joint_label(1, 0) == "f2, joint 1"
 
 
 def test_leader_drawn_once_when_shared_and_in_the_follower_colour_otherwise() -> None:
@@ -260,13 +260,10 @@ def test_weights_and_observer_figures() -> None:
     assert y0 == pytest.approx(np.sqrt(3), rel=1e-9)
 
 
-@pytest.mark.parametrize(
-    ("call", "args"),
-    [(figures._followers_with_joint, (3,)), (figures._followers_with_joint, (-1,))],
-)
-def test_bad_indices_raise(call, args) -> None:
+@pytest.mark.parametrize("joint", [3, -1])
+def test_bad_indices_raise(joint) -> None:
     with pytest.raises(ValueError):
-        call(make_record((2, 3), T=100), *args)
+        make_record((2, 3), T=100).followers_with_joint(joint)
 
 
 def test_import_does_not_load_matplotlib() -> None:

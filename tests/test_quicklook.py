@@ -1,5 +1,5 @@
 """Quick looks at any recorded signal: one panel per joint index, or one panel
-(toolkit.viz.quicklook, ``Record.plot``)."""
+(toolkit.viz.quicklook, also ``toolkit.viz.plot_signal`` and ``toolkit.plot_signal``)."""
 
 from __future__ import annotations
 
@@ -51,7 +51,11 @@ def test_time_itself_is_no_signal():
         plot_signal(make_record((2,), T=50), "t")
 
 
-def test_record_plot_is_the_quick_look():
+def test_the_quick_look_is_exported_by_viz_and_toolkit():
+    import toolkit
+    import toolkit.viz
+
+    assert toolkit.plot_signal is toolkit.viz.plot_signal is plot_signal
     rec = make_record((2, 3), T=200)
-    fig = rec.plot("qd")
+    fig = toolkit.viz.plot_signal(rec, "qd")
     assert len(visible(fig)) == 3

@@ -11,6 +11,7 @@ import pytest
 from toolkit.errors import RecordError
 from toolkit.records import record as record_module
 from toolkit.records.record import Record
+from toolkit.viz.quicklook import plot_signal
 
 
 def _record() -> Record:
@@ -143,7 +144,7 @@ def test_to_pandas_is_long_with_joint_names():
 
 
 def test_plot_quick_look():
-    fig = _team_record().plot("q")
+    fig = plot_signal(_team_record(), "q")
     assert [ax.get_title(loc="left") for ax in fig.axes if ax.get_visible()] == [
         "joint 1",
         "joint 2",

@@ -33,6 +33,8 @@ _EXPORTS = {
     "compute_metrics": "toolkit.records.metrics",
     "format_metrics": "toolkit.records.metrics",
     "run_scenario": "toolkit.run",
+    "RunOptions": "toolkit.run",
+    "plot_signal": "toolkit.viz.quicklook",
     "load_robot": "toolkit.plant.robot",
     "resolve_robot": "toolkit.plant.sources",
     "load_sweep": "toolkit.sweep",

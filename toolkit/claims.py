@@ -7,7 +7,9 @@ Where the paper gives no number ("the followers track the leader"), the bound
 this toolkit uses is written in the claim's text.
 
 A claim whose runs are missing (e.g. no sign-law run) or whose window is ``n/a``
-is reported with ``met = "n/a"``.
+is reported with ``met = "n/a"``. The paper's bounds are also drawn on the
+figures (:data:`PAPER_THRESHOLDS`, a :class:`Threshold` each): they are stated
+here, with the claims, and :mod:`toolkit.viz.figures` only draws them.
 """
 
 from __future__ import annotations
@@ -18,7 +20,26 @@ from dataclasses import dataclass
 from typing import Any
 
 from toolkit.records.metrics import Metrics, fmt
-from toolkit.viz.figures import Threshold
+
+
+@dataclass(frozen=True)
+class Threshold:
+    """A claim's bound drawn on a figure: ``|signal| < value`` for ``t >= start``.
+
+    Attributes:
+        signal: ``"Z1"`` or ``"Z2"``.
+        value: The bound [rad] or [rad/s].
+        start: Time from which it holds [s].
+        label: Legend text.
+        joint: Joint index (0-based) it applies to, or ``None`` for every joint.
+    """
+
+    signal: str
+    value: float
+    start: float
+    label: str
+    joint: int | None = None
+
 
 Z1_BOUND = 0.1
 """The paper: ``|Z1|`` below 0.1 rad after 3 s (Algorithm 1) [rad]."""

@@ -93,10 +93,10 @@ class Metrics:
 def window_starts(record: Record) -> dict[str, float]:
     """Start of each metric window [s]: ``transient``, ``settled``, ``steady``.
 
-    Read from the record's scenario (``meta["scenario"]["metrics"]`` and its
+    Read from the record's scenario (``meta.scenario["metrics"]`` and its
     horizon); a record without a scenario uses its last sample time as the horizon.
     """
-    sc = record.meta.get("scenario") or {}
+    sc = record.meta.scenario or {}
     horizon = (sc.get("sim") or {}).get("horizon")
     if horizon is None:
         horizon = float(record.t[-1]) if record.t.size else 0.0
@@ -109,11 +109,9 @@ def window_starts(record: Record) -> dict[str, float]:
 
 def _per_joint_index(record: Record, values: np.ndarray, reduce) -> list[float]:
     """Reduce a (T, nv) array per joint index k over followers that have joint k."""
-    off = record.meta.joint_offsets
-    p_max = max(off[i + 1] - off[i] for i in range(len(off) - 1))
     out = []
-    for k in range(p_max):
-        cols = [off[i] + k for i in range(len(off) - 1) if off[i] + k < off[i + 1]]
+    for k in range(record.max_joints):
+        cols = [record.column(i, k) for i in record.followers_with_joint(k)]
         enough = values.shape[0] >= MIN_WINDOW_SAMPLES
         out.append(float(reduce(values[:, cols])) if enough else float("nan"))
     return out

@@ -58,7 +58,7 @@ SIGNALS: dict[str, tuple[str, str]] = {
 """Recorded signals: name -> (description, unit). Per-joint unless stated: shape (T, nv).
 
 A law's own diagnostic signals are recorded too, per joint under their names;
-``meta["law_signals"]`` gives their units and descriptions."""
+``meta.law_signals`` gives their units and descriptions."""
 
 
 MAX_MEMBERS = 4096
@@ -204,6 +204,45 @@ class Record:
         """Per-joint signal ``name`` of follower ``i``. Shape (T, p_i)."""
         return self.signals[name][:, self.joints(i)]
 
+    @property
+    def nv(self) -> int:
+        """Joints over the team: the columns of a per-joint signal."""
+        return self.meta.nv
+
+    def n_joints(self, i: int) -> int:
+        """Joints of follower ``i`` (``p_i``)."""
+        s = self.joints(i)
+        return s.stop - s.start
+
+    @property
+    def max_joints(self) -> int:
+        """Most joints of any follower (0 for an empty team)."""
+        return max((self.n_joints(i) for i in range(len(self.meta.followers))), default=0)
+
+    def followers_with_joint(self, joint: int) -> list[int]:
+        """Followers having a joint ``joint`` (0-based), in team order.
+
+        Raises:
+            ValueError: for a negative ``joint``, or one that no follower has.
+        """
+        if joint < 0:
+            raise ValueError(f"joint must be >= 0 (0-based), got {joint}")
+        have = [i for i in range(len(self.meta.followers)) if self.n_joints(i) > joint]
+        if not have:
+            raise ValueError(
+                f"joint {joint} (0-based) exists for no follower; the team has at most "
+                f"{self.max_joints} joints"
+            )
+        return have
+
+    def column(self, i: int, joint: int) -> int:
+        """Column of joint ``joint`` (0-based) of follower ``i`` in per-joint signals."""
+        return self.joints(i).start + joint
+
+    def joint_label(self, i: int, joint: int) -> str:
+        """E.g. ``"f4, joint 1"``: follower ``i``'s name, ``joint`` (0-based) counted from 1."""
+        return f"{self.meta.followers[i]}, joint {joint + 1}"
+
     def to_pandas(self, signals: Sequence[str] | None = None) -> Any:
         """The per-joint signals as a long (tidy) :class:`pandas.DataFrame`.
 
@@ -232,13 +271,13 @@ class Record:
                 'Record.to_pandas needs pandas: pip install "elteam[pandas]" '
                 '(in a checkout: pip install -e ".[pandas]")'
             ) from exc
-        off = self.meta["joint_offsets"]
+        off = self.meta.joint_offsets
         nv, T = off[-1], self.t.shape[0]
         per_joint = [k for k, v in self.signals.items() if v.ndim == 2 and v.shape[1] == nv]
         names = signals if signals is not None else [*per_joint, "W_norm"]
         names = [k for k in names if k in self.signals or signals is not None]
         follower = np.repeat(np.arange(len(off) - 1), np.diff(off))
-        joint_names = self.meta.get("joint_names") or [f"joint_{k}" for k in range(nv)]
+        joint_names = self.meta.joint_names or [f"joint_{k}" for k in range(nv)]
         local = [str(n).split("/", 1)[-1] for n in joint_names]
         index = np.concatenate([np.arange(off[i + 1] - off[i]) + 1 for i in range(len(off) - 1)])
         cols: dict[str, Any] = {
@@ -258,16 +297,6 @@ class Record:
             else:
                 raise KeyError(f"signal {k!r} is not per joint (shape {v.shape})")
         return pd.DataFrame(cols)
-
-    def plot(self, signal: str) -> Any:
-        """A quick look at one signal: a :class:`matplotlib.figure.Figure`, one panel per joint.
-
-        Example: ``record.plot("qd").savefig("qd.png")``. See
-        :func:`toolkit.viz.quicklook.plot_signal`.
-        """
-        from toolkit.viz.quicklook import plot_signal
-
-        return plot_signal(self, signal)
 
     @property
     def complete(self) -> bool:

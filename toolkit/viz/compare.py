@@ -83,7 +83,7 @@ def trace(record: Record, label: str) -> RunTrace:
         d = np.asarray(sig["eta"]) - np.asarray(sig["v"])[:, None, :]
         _, obs = upper_envelope(t, _team_max(np.sqrt((d * d).sum(axis=2))))
     meta = record.meta
-    return RunTrace(label, str(meta["law"]), bool(meta["compensate"]), tc, z1, tau, obs)
+    return RunTrace(label, str(meta.law), bool(meta.compensate), tc, z1, tau, obs)
 
 
 def _law_colors(traces: Sequence[RunTrace]) -> dict[str, str]:

@@ -26,7 +26,6 @@ from __future__ import annotations
 
 import re
 from collections.abc import Sequence
-from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -38,8 +37,9 @@ from toolkit.viz.plotting import (
     band,
     color,
     decimate_minmax,
+    figure_title,
     finish,
-    law_label,
+    joint_panel,
     line,
     linestyle,
     log_axis,
@@ -53,12 +53,12 @@ if TYPE_CHECKING:
     from matplotlib.axes import Axes
     from matplotlib.figure import Figure
 
+    from toolkit.claims import Threshold
     from toolkit.records.record import Record
 
 __all__ = [
     "DPI",
     "FIGURES",
-    "Threshold",
     "decimate_minmax",
     "follower_file_names",
     "minmax_indices",
@@ -82,66 +82,7 @@ CHATTER_BUCKETS = 250
 averaged over about ``horizon / 250`` (80 ms on 20 s), the torque the arm feels."""
 
 
-@dataclass(frozen=True)
-class Threshold:
-    """A claim's bound drawn on a figure: ``|signal| < value`` for ``t >= start``.
-
-    Attributes:
-        signal: ``"Z1"`` or ``"Z2"``.
-        value: The bound [rad] or [rad/s].
-        start: Time from which it holds [s].
-        label: Legend text.
-        joint: Joint index (0-based) it applies to, or ``None`` for every joint.
-    """
-
-    signal: str
-    value: float
-    start: float
-    label: str
-    joint: int | None = None
-
-
 # --------------------------------------------------------------------------- helpers
-
-
-def _n_joints(record: Record, i: int) -> int:
-    s = record.joints(i)
-    return s.stop - s.start
-
-
-def _max_joints(record: Record) -> int:
-    return max((_n_joints(record, i) for i in range(len(record.followers))), default=0)
-
-
-def _followers_with_joint(record: Record, joint: int) -> list[int]:
-    """Followers having a joint ``joint`` (0-based); raises if none has."""
-    if joint < 0:
-        raise ValueError(f"joint must be >= 0 (0-based), got {joint}")
-    have = [i for i in range(len(record.followers)) if _n_joints(record, i) > joint]
-    if not have:
-        raise ValueError(
-            f"joint {joint} (0-based) exists for no follower; the team has at most "
-            f"{_max_joints(record)} joints"
-        )
-    return have
-
-
-def _column(record: Record, i: int, joint: int) -> int:
-    return record.joints(i).start + joint
-
-
-def joint_label(record: Record, i: int, joint: int) -> str:
-    """E.g. ``"f4, joint 1"`` (joint 1-based)."""
-    return f"{record.followers[i]}, joint {joint + 1}"
-
-
-def _title(record: Record, what: str) -> str:
-    return f"{what}: {law_label(record.meta)}"
-
-
-def _panel(ax: Axes, joint: int, ylabel: str) -> None:
-    ax.set_title(f"joint {joint + 1}", fontsize=9, loc="left")
-    ax.set_ylabel(ylabel)
 
 
 def _thresholds(ax: Axes, ths: Sequence[Threshold], signal: str, joint: int, t_end: float) -> list:
@@ -168,15 +109,15 @@ def plot_tracking(record: Record) -> Figure:
     Returns:
         The figure: one panel per joint index, positions [rad] against time [s].
     """
-    p = _max_joints(record)
+    p = record.max_joints
     fig, axes = new_figure(p)
     t = record.t
     for j, ax in enumerate(axes):
-        have = _followers_with_joint(record, j)
-        leaders = [record["q_leader"][:, _column(record, i, j)] for i in have]
+        have = record.followers_with_joint(j)
+        leaders = [record["q_leader"][:, record.column(i, j)] for i in have]
         shared = all(np.array_equal(leaders[0], y, equal_nan=True) for y in leaders)
         for i, y_l in zip(have, leaders, strict=True):
-            c = _column(record, i, j)
+            c = record.column(i, j)
             name = record.followers[i]
             line(ax, t, record["q"][:, c], color=color(i), ls=linestyle(i), label=name)
             if not shared:
@@ -184,22 +125,22 @@ def plot_tracking(record: Record) -> Figure:
                      label=f"leader of {record.followers[i]}")  # fmt: skip
         if shared:
             line(ax, t, leaders[0], color="black", ls=(0, (4, 2)), label="leader")
-        _panel(ax, j, "q [rad]")
-    return finish(fig, axes, _title(record, "Joint positions and leader"))
+        joint_panel(ax, j, "q [rad]")
+    return finish(fig, axes, figure_title(record.meta, "Joint positions and leader"))
 
 
 def _magnitude_figure(
     record: Record, signal: str, unit: str, ths: Sequence[Threshold], barrier: bool
 ) -> Figure:
-    p = _max_joints(record)
+    p = record.max_joints
     fig, axes = new_figure(p)
     t = record.t
     t_end = float(t[-1]) if t.size else 0.0
     for j, ax in enumerate(axes):
         curves = []
-        have = _followers_with_joint(record, j)
+        have = record.followers_with_joint(j)
         for i in have:
-            c = _column(record, i, j)
+            c = record.column(i, j)
             tc, hi = upper_envelope(t, np.abs(record[signal][:, c]))
             ax.plot(tc, hi, color=color(i), ls=linestyle(i), lw=1.0, label=record.followers[i])
             curves.append(hi)
@@ -208,17 +149,18 @@ def _magnitude_figure(
         curves += _thresholds(ax, ths, signal, j, t_end)
         log_axis(ax)
         log_limits(ax, curves)
-        _panel(ax, j, f"|{signal}| [{unit}]")
+        joint_panel(ax, j, f"|{signal}| [{unit}]")
     what = {"Z1": "Tracking error |Z1| = |q - q_r|", "Z2": "Velocity error |Z2| = |q' - r|"}
     window = plotting.envelope_window(t)
-    return finish(fig, axes, _title(record, what[signal]) + f" (running max over {window:.2g} s)")
+    title = figure_title(record.meta, what[signal]) + f" (running max over {window:.2g} s)"
+    return finish(fig, axes, title)
 
 
 def _barriers(ax: Axes, record: Record, have: Sequence[int], joint: int) -> list[np.ndarray]:
     """The nearest barrier ``min(ka, kb)`` of each follower; once, in black, when shared."""
     t = record.t
     bounds = [np.minimum(record["ka"][:, c], record["kb"][:, c])
-              for c in (_column(record, i, joint) for i in have)]  # fmt: skip
+              for c in (record.column(i, joint) for i in have)]  # fmt: skip
     shared = all(np.allclose(bounds[0], b, rtol=1e-12, atol=0) for b in bounds)
     out = []
     for k, (i, b) in enumerate(zip(have, bounds, strict=True)):
@@ -280,14 +222,14 @@ def chatters(record: Record, start: float | None = None) -> bool:
 
 def _saturation(ax: Axes, record: Record, have: Sequence[int], joint: int) -> None:
     """Dotted effort limits; named in a corner instead when far outside the data."""
-    limits = record.meta.get("effort_limit")
+    limits = record.meta.effort_limit
     if limits is None:
         return
-    peak = max(float(np.nanmax(np.abs(record["tau"][:, _column(record, i, joint)]), initial=0))
+    peak = max(float(np.nanmax(np.abs(record["tau"][:, record.column(i, joint)]), initial=0))
                for i in have)  # fmt: skip
     seen: list[float] = []
     for i in have:
-        c = _column(record, i, joint)
+        c = record.column(i, joint)
         lim = limits[c] if c < len(limits) else None
         if lim is None or not np.isfinite(lim) or any(np.isclose(lim, s) for s in seen):
             continue
@@ -315,25 +257,25 @@ def plot_torques(record: Record) -> Figure:
     Returns:
         The figure, ``tau`` [N·m] against time [s].
     """
-    p = _max_joints(record)
+    p = record.max_joints
     t = record.t
     zoom = chatters(record)
     fig, axes = new_figure(2 * p if zoom else p, columns=2 if zoom else None)
     mains = axes[::2] if zoom else axes
     for j, ax in enumerate(mains):
-        have = _followers_with_joint(record, j)
+        have = record.followers_with_joint(j)
         for i in have:
-            band(ax, t, record["tau"][:, _column(record, i, j)], color=color(i),
+            band(ax, t, record["tau"][:, record.column(i, j)], color=color(i),
                  label=record.followers[i], ls=linestyle(i), buckets=CHATTER_BUCKETS if zoom
                  else plotting.BUCKETS, alpha=0.05 if zoom else 0.22)  # fmt: skip
         _saturation(ax, record, have, j)
-        _panel(ax, j, "τ [N·m]")
+        joint_panel(ax, j, "τ [N·m]")
         if zoom:
             zax = axes[2 * j + 1]
             t0 = float(t[-1]) / 2
             sel = (t >= t0) & (t <= t0 + ZOOM_SPAN)
             for i in have:
-                zax.plot(t[sel], record["tau"][sel, _column(record, i, j)], color=color(i),
+                zax.plot(t[sel], record["tau"][sel, record.column(i, j)], color=color(i),
                          lw=0.7, ls=linestyle(i), marker=".", ms=2)  # fmt: skip
             zax.set_title(f"joint {j + 1}, zoom on {t0:g}-{t0 + ZOOM_SPAN:g} s (raw samples)",
                           fontsize=9, loc="left")  # fmt: skip
@@ -342,7 +284,7 @@ def plot_torques(record: Record) -> Figure:
     what = "Applied torque (band: min-max per time bucket, line: bucket mean)"
     if zoom:
         what = "Chattering torque (band: min-max per time bucket, line: bucket mean; right: zoom)"
-    title = _title(record, what)
+    title = figure_title(record.meta, what)
     return finish(fig, axes, title)
 
 
@@ -357,7 +299,7 @@ def plot_weights(record: Record) -> Figure:
     for i, name in enumerate(record.followers):
         line(ax, t, record["W_norm"][:, i], color=color(i), ls=linestyle(i), label=name)
     ax.set_ylabel("‖Ŵ_i‖_F [-]")
-    return finish(fig, [ax], _title(record, "Network weight norms"))
+    return finish(fig, [ax], figure_title(record.meta, "Network weight norms"))
 
 
 def observer_error(record: Record) -> np.ndarray:
@@ -387,7 +329,8 @@ def plot_observer_error(record: Record) -> Figure:
     log_limits(ax, curves)
     ax.set_ylabel("‖η_i − v‖ [-]")
     window = plotting.envelope_window(t)
-    return finish(fig, [ax], _title(record, f"Observer error (running max over {window:.2g} s)"))
+    title = figure_title(record.meta, f"Observer error (running max over {window:.2g} s)")
+    return finish(fig, [ax], title)
 
 
 # --------------------------------------------------------------------------- batch

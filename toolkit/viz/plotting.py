@@ -24,6 +24,8 @@ if TYPE_CHECKING:
     from matplotlib.axes import Axes
     from matplotlib.figure import Figure
 
+    from toolkit.records.meta import RunMeta
+
 MAX_POINTS = 4000
 """Most points drawn per line."""
 
@@ -290,17 +292,28 @@ def log_axis(ax: Axes) -> None:
     ax.yaxis.set_minor_locator(NullLocator())  # minor log ticks cost most of a draw
 
 
-def law_label(meta: dict) -> str:
+def law_label(meta: RunMeta) -> str:
     """E.g. ``"Algorithm 1, delay-compensated (partial: fault)"``."""
-    law = meta.get("law")
+    law = meta.law
     text = LAW_NAMES.get(law, str(law) if law is not None else "unknown law")
-    comp = meta.get("compensate")
+    comp = meta.compensate
     if comp is not None:
         text += ", delay-compensated" if comp else ", uncompensated"
-    status = meta.get("status")
+    status = meta.status
     if status != "complete":
         text += " (partial)" if status is None else f" (partial: {status})"
     return text
+
+
+def figure_title(meta: RunMeta, what: str) -> str:
+    """A figure's title: ``what`` and the run's :func:`law_label`."""
+    return f"{what}: {law_label(meta)}"
+
+
+def joint_panel(ax: Axes, joint: int, ylabel: str) -> None:
+    """Name the panel of joint ``joint`` (0-based, shown from 1) and its y axis."""
+    ax.set_title(f"joint {joint + 1}", fontsize=9, loc="left")
+    ax.set_ylabel(ylabel)
 
 
 def save(fig: Figure, fmt: str, dpi: int) -> bytes:
