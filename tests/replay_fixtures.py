@@ -103,7 +103,7 @@ def team_record(
 
 
 def static_scene(record: Record, **kwargs):
-    window = replay._StaticWindow()
+    window = replay.StaticWindow()
     vis = import_meshcat().Visualizer(window=window)
     return window, vis, build_scene(vis, record, **kwargs)
 

@@ -42,7 +42,7 @@ from toolkit.viz.replay.animation import (
     build_animation,
     frame_indices,
 )
-from toolkit.viz.replay.html import _StaticWindow, check_self_contained, write_replay_html
+from toolkit.viz.replay.html import StaticWindow, check_self_contained, write_replay_html
 from toolkit.viz.replay.live import LiveView
 from toolkit.viz.replay.scene import (
     BACKGROUND_BOTTOM,
@@ -64,13 +64,20 @@ from toolkit.viz.replay.server import (
 )
 
 __all__ = [
+    "BACKGROUND_BOTTOM",
+    "BACKGROUND_TOP",
     "DEFAULT_FPS",
+    "FLOOR_RGBA",
+    "GHOST_RGBA",
+    "GRAPH_RGBA",
+    "LOOPBACK",
     "PALETTE",
     "REPLAY_SIGNALS",
     "LiveView",
     "ReplayError",
     "ReplayServer",
     "Scene",
+    "StaticWindow",
     "build_animation",
     "build_scene",
     "check_self_contained",
@@ -81,13 +88,3 @@ __all__ = [
     "stop_servers",
     "write_replay_html",
 ]
-
-_MODULE_NAMES = (  # kept importable from toolkit.viz.replay, as when it was one module
-    BACKGROUND_BOTTOM,
-    BACKGROUND_TOP,
-    FLOOR_RGBA,
-    GHOST_RGBA,
-    GRAPH_RGBA,
-    LOOPBACK,
-    _StaticWindow,
-)

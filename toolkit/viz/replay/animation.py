@@ -10,7 +10,7 @@ import numpy as np
 from toolkit.errors import ReplayError
 from toolkit.plant.kinematics import FIXED, PRISMATIC
 from toolkit.viz.meshes import import_meshcat
-from toolkit.viz.replay.arm import _ArmModel
+from toolkit.viz.replay.arm import ArmModel
 from toolkit.viz.replay.scene import Scene
 
 DEFAULT_FPS = 30.0
@@ -95,7 +95,7 @@ def build_animation(scene: Scene, record: Any, fps: float = DEFAULT_FPS) -> Any:
     frames = ((t[idx] - t[0]) * fps).tolist()
     anim = Animation(default_framerate=fps)
 
-    def add(paths: dict[str, str], model: _ArmModel, qq: np.ndarray) -> None:
+    def add(paths: dict[str, str], model: ArmModel, qq: np.ndarray) -> None:
         xyzquat = model.kinematics.relative_xyzquat(qq)  # (F, L, 7), in each parent's frame
         for k, (link, motion) in enumerate(zip(model.tree.names, model.tree.motions, strict=True)):
             if motion == FIXED:

@@ -59,20 +59,29 @@ def _rot_x(angle: float) -> np.ndarray:
     return T
 
 
-def _safe_name(name: str) -> str:
-    """A meshcat path component (no '/', not empty)."""
+def node_name(name: str) -> str:
+    """``name`` as one meshcat path component: ``'/'`` becomes ``'_'``, never empty."""
     out = str(name).replace("/", "_").strip() or "_"
     return out
 
 
 @dataclass(frozen=True)
-class _Visual:
-    geometry: Any  # meshcat geometry
-    transform: np.ndarray  # (4, 4) in the link frame, geometry conventions included
+class Visual:
+    """One visual of a link, ready for meshcat.
+
+    Attributes:
+        geometry: The meshcat geometry (box, sphere, cylinder or mesh).
+        transform: Its placement in the link frame, three.js conventions (cylinder
+            axis, mesh scale) folded in. Shape (4, 4).
+        rgba: The URDF's colour, or ``None`` when it names none.
+    """
+
+    geometry: Any
+    transform: np.ndarray
     rgba: tuple[float, float, float, float] | None
 
 
-class _ArmModel:
+class ArmModel:
     """One URDF for display: its links' kinematics (Pinocchio), visuals and meshcat paths.
 
     Args:
@@ -114,26 +123,26 @@ class _ArmModel:
         self.link_rel: dict[str, str] = {}
         for link, parent in zip(self.tree.names, self.tree.parents, strict=True):
             above = self.link_rel[self.tree.names[parent]] + "/" if parent >= 0 else ""
-            self.link_rel[link] = above + _safe_name(link)
+            self.link_rel[link] = above + node_name(link)
         self._mesh_cache: dict[Path, Any] = {}
-        self.visuals: dict[str, list[_Visual]] = {
+        self.visuals: dict[str, list[Visual]] = {
             link: [self._visual(v) for v in vs] for link, vs in described.items()
         }
 
-    def _visual(self, v: LinkVisual) -> _Visual:
+    def _visual(self, v: LinkVisual) -> Visual:
         """Meshcat geometry of one visual, with three.js conventions folded into its transform."""
         mg = import_meshcat().geometry
 
         if v.kind == "box":
-            return _Visual(mg.Box(list(v.size)), v.origin, v.rgba)
+            return Visual(mg.Box(list(v.size)), v.origin, v.rgba)
         if v.kind == "sphere":
-            return _Visual(mg.Sphere(v.size[0]), v.origin, v.rgba)
+            return Visual(mg.Sphere(v.size[0]), v.origin, v.rgba)
         if v.kind == "cylinder":  # URDF cylinders lie along z, three.js ones along y
-            return _Visual(mg.Cylinder(*v.size), v.origin @ _rot_x(math.pi / 2), v.rgba)
+            return Visual(mg.Cylinder(*v.size), v.origin @ _rot_x(math.pi / 2), v.rgba)
         path = resolve_mesh_uri(v.filename, self.urdf_dir, self.package_dirs)
         if path not in self._mesh_cache:
             self._mesh_cache[path] = load_mesh_geometry(path)
-        return _Visual(self._mesh_cache[path], v.origin @ np.diag([*v.scale, 1.0]), v.rgba)
+        return Visual(self._mesh_cache[path], v.origin @ np.diag([*v.scale, 1.0]), v.rgba)
 
     def link_poses(self, q: np.ndarray) -> dict[str, np.ndarray]:
         """Every link's pose in the base frame. q shape (F, nv) -> {link: (F, 4, 4)}."""
@@ -166,6 +175,7 @@ class _ArmModel:
         return out
 
     def colours(self) -> list[tuple[float, float, float, float]]:
+        """The URDF's own colours (RGBA in 0-1), one per visual that names one."""
         return [v.rgba for vs in self.visuals.values() for v in vs if v.rgba is not None]
 
 

@@ -7,10 +7,11 @@ from collections.abc import Sequence
 
 import numpy as np
 
-_VIEWER_FOV_DEG = 75.0  # meshcat's default perspective camera (vertical field of view)
+VIEWER_FOV_DEG = 75.0
+"""Vertical field of view of meshcat's default perspective camera [deg]."""
 
 
-def _view_direction(clouds: Sequence[np.ndarray], aspect: float = 4.0 / 3.0) -> np.ndarray:
+def view_direction(clouds: Sequence[np.ndarray], aspect: float = 4.0 / 3.0) -> np.ndarray:
     """Viewing direction (camera towards scene) that shows every follower best.
 
     Candidate directions (azimuth every 15°, elevation 20°, 35° or 50°) are
@@ -36,7 +37,7 @@ def _view_direction(clouds: Sequence[np.ndarray], aspect: float = 4.0 / 3.0) -> 
         for az in np.arange(-90.0, 270.0, 15.0):
             e, a = math.radians(elev), math.radians(az)
             fwd = -np.array([math.cos(e) * math.cos(a), math.cos(e) * math.sin(a), math.sin(e)])
-            right, up = _camera_axes(fwd)
+            right, up = camera_axes(fwd)
             proj = [np.stack([c @ right, c @ up, c @ fwd], axis=-1) for c in clouds]
             allp = np.concatenate([p.reshape(-1, 3) for p in proj])
             plo, phi = allp[:, :2].min(axis=0), allp[:, :2].max(axis=0)
@@ -64,22 +65,30 @@ def _view_direction(clouds: Sequence[np.ndarray], aspect: float = 4.0 / 3.0) -> 
     return best[1]
 
 
-def _camera_axes(fwd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def camera_axes(fwd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The page's right and up directions for a camera looking along ``fwd``.
+
+    Args:
+        fwd: Unit viewing direction, shape (3,), not vertical.
+
+    Returns:
+        ``(right, up)``, unit vectors of shape (3,), with ``up`` towards +z.
+    """
     right = np.cross(fwd, [0.0, 0.0, 1.0])
     right /= np.linalg.norm(right)
     return right, np.cross(right, fwd)
 
 
-def _fit_camera(
+def fit_camera(
     points: np.ndarray, fwd: np.ndarray, aspect: float = 4.0 / 3.0
 ) -> tuple[np.ndarray, np.ndarray]:
     """Target and camera position [m] that keep ``points`` (K, 3) in the perspective view."""
     lo, hi = points.min(axis=0), points.max(axis=0)
     target = (lo + hi) / 2.0
-    right, up = _camera_axes(fwd)
+    right, up = camera_axes(fwd)
     rel = points - target
     # a point is in view when |lateral offset| <= tan(half field of view) * its depth
-    tan_v = math.tan(math.radians(_VIEWER_FOV_DEG) / 2.0)
+    tan_v = math.tan(math.radians(VIEWER_FOV_DEG) / 2.0)
     tan_h = tan_v * aspect
     depth = rel @ fwd
     need = np.maximum(np.abs(rel @ right) / tan_h, np.abs(rel @ up) / tan_v) - depth

@@ -14,7 +14,7 @@ from toolkit.errors import ReplayError
 from toolkit.files import write_bytes
 from toolkit.viz.meshes import import_meshcat
 from toolkit.viz.replay.animation import DEFAULT_FPS, build_animation
-from toolkit.viz.replay.scene import _meta_of, build_scene
+from toolkit.viz.replay.scene import meta_of, build_scene
 
 _CSP = (
     "default-src 'none'; script-src 'unsafe-inline' 'unsafe-eval'; style-src 'unsafe-inline'; "
@@ -116,10 +116,10 @@ def _packb(obj: Any, single: bool = False) -> bytes:
     return msgpack.packb(obj, use_bin_type=True, use_single_float=single, default=ext)
 
 
-class _StaticWindow:
+class StaticWindow:
     """A meshcat window that keeps the commands instead of sending them to a server.
 
-    ``Visualizer(window=_StaticWindow())`` builds a scene without opening any
+    ``Visualizer(window=StaticWindow())`` builds a scene without opening any
     socket; :meth:`get_scene` (what ``Visualizer.static_html`` calls) returns the
     self-contained page. Later commands on the same path replace earlier ones;
     floats are packed in single precision, and each mesh file's content is stored
@@ -288,8 +288,8 @@ def write_replay_html(
     """
     meshcat = import_meshcat()
     out = Path(out_path)
-    names = ", ".join(_meta_of(record).followers)
-    window = _StaticWindow(title=f"elteam replay: {names}")
+    names = ", ".join(meta_of(record).followers)
+    window = StaticWindow(title=f"elteam replay: {names}")
     vis = meshcat.Visualizer(window=window)
     scene = build_scene(vis, record, package_dirs, trust_record_paths=trust_record_paths)
     anim = build_animation(scene, record, fps)

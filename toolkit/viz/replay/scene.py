@@ -12,8 +12,8 @@ import numpy as np
 from toolkit.errors import RecordError, ReplayError
 from toolkit.records.meta import RobotEntry, RunMeta
 from toolkit.viz.meshes import import_meshcat
-from toolkit.viz.replay.arm import _ArmModel, _safe_name, _Visual
-from toolkit.viz.replay.camera import _fit_camera, _view_direction
+from toolkit.viz.replay.arm import ArmModel, node_name, Visual
+from toolkit.viz.replay.camera import fit_camera, view_direction
 
 PALETTE: tuple[tuple[float, float, float, float], ...] = (
     (0.12, 0.47, 0.71, 1.0),  # blue
@@ -81,10 +81,10 @@ class Scene:
     camera_target: np.ndarray
     camera_position: np.ndarray
     joint_offsets: list[int]
-    models: list[_ArmModel] = field(default_factory=list, repr=False)
+    models: list[ArmModel] = field(default_factory=list, repr=False)
 
 
-def _meta_of(record: Any) -> RunMeta:
+def meta_of(record: Any) -> RunMeta:
     """The record's checked metadata (a meta dict, e.g. a live view's, is checked here)."""
     meta = record.meta if hasattr(record, "meta") else record
     if not isinstance(meta, Mapping):
@@ -98,7 +98,7 @@ def _meta_of(record: Any) -> RunMeta:
     return meta
 
 
-def _identity_colours(models: Sequence[_ArmModel]) -> list[tuple[tuple, dict]]:
+def _identity_colours(models: Sequence[ArmModel]) -> list[tuple[tuple, dict]]:
     """Per follower: its identifying colour and a map old rgba -> new rgba for recolouring."""
     used: list[tuple] = []
     palette = [p for p in PALETTE]
@@ -134,7 +134,7 @@ def _identity_colours(models: Sequence[_ArmModel]) -> list[tuple[tuple, dict]]:
     return out
 
 
-def _visual_rgba(v: _Visual, identity: tuple, recolour: dict) -> tuple:
+def _visual_rgba(v: Visual, identity: tuple, recolour: dict) -> tuple:
     if "*" in recolour:
         return recolour["*"]
     if v.rgba is None:
@@ -175,7 +175,7 @@ def build_scene(
         ReplayError: The metadata is incomplete or a URDF cannot be displayed.
         MeshPathError: A mesh reference is refused (outside the allowed roots).
     """
-    meta = _meta_of(record)
+    meta = meta_of(record)
     names = list(meta.followers)
     models, offsets, bases = _load_arms(meta, names, package_dirs, trust_record_paths)
     q, q_leader = _pose_signals(record, offsets)
@@ -211,12 +211,12 @@ def build_scene(
 
 def _load_arms(
     meta: RunMeta, names: list[str], package_dirs: Sequence[str], trust_record_paths: bool
-) -> tuple[list[_ArmModel], list[int], list[np.ndarray]]:
+) -> tuple[list[ArmModel], list[int], list[np.ndarray]]:
     """Each follower's display model, the joint offsets and the base placements, checked."""
     n = len(names)
     robots = list(meta.robots or [RobotEntry() for _ in names])
     models = [
-        _ArmModel(text, robot, package_dirs, name, trust_record_paths)
+        ArmModel(text, robot, package_dirs, name, trust_record_paths)
         for text, robot, name in zip(meta.urdf, robots, names, strict=True)
     ]
     offsets = list(meta.joint_offsets)
@@ -255,7 +255,7 @@ def _first_finite(a: np.ndarray) -> np.ndarray:
 def _framing_points(
     q: Any,
     q_leader: Any,
-    models: Sequence[_ArmModel],
+    models: Sequence[ArmModel],
     bases: Sequence[np.ndarray],
     offsets: Sequence[int],
 ) -> tuple[list[np.ndarray], list[np.ndarray]]:
@@ -310,7 +310,7 @@ def _frame(
     top = max(float(c[..., 2].max()) for c in clouds)
     extent = float(np.ptp(np.concatenate([c.reshape(-1, 3) for c in clouds]), axis=0).max())
     extent = max(extent, 0.5)
-    fwd = _view_direction(clouds)
+    fwd = view_direction(clouds)
     # leader marker: above the team, a little behind it as seen from the camera
     back = np.array([fwd[0], fwd[1], 0.0])
     back = back / np.linalg.norm(back) if np.linalg.norm(back) > 1e-9 else back
@@ -318,14 +318,14 @@ def _frame(
     every = np.concatenate(
         [c.reshape(-1, 3) for c in clouds] + list(ghost_points) + [origins, leader[None]]
     )
-    target, cam = _fit_camera(every, fwd)
+    target, cam = fit_camera(every, fwd)
     return _Frame(origins, extent, leader, every, target, cam)
 
 
 def _draw_arms(
     vis: Any,
     names: Sequence[str],
-    models: Sequence[_ArmModel],
+    models: Sequence[ArmModel],
     bases: Sequence[np.ndarray],
     offsets: Sequence[int],
     q0: np.ndarray,
@@ -343,7 +343,7 @@ def _draw_arms(
     for i, (name, model, base) in enumerate(zip(names, models, bases, strict=True)):
         identity, recolour = identities[i]
         colors[name] = tuple(float(c) for c in identity)
-        node = _safe_name(name)
+        node = node_name(name)
         cols = slice(offsets[i], offsets[i + 1])
         for group, qq, paths in (
             ("team", q0, link_paths),
@@ -364,7 +364,7 @@ def _draw_arms(
     return link_paths, ghost_paths, colors
 
 
-def _draw_visuals(root: Any, model: _ArmModel, own: bool, identity: tuple, recolour: dict) -> None:
+def _draw_visuals(root: Any, model: ArmModel, own: bool, identity: tuple, recolour: dict) -> None:
     """The visuals of every link below ``root``: in their colours, or as a translucent ghost."""
     mg = import_meshcat().geometry
 
