@@ -76,7 +76,7 @@ def main() -> None:
         record = toolkit.simulate(sc)
         rows.append(dataclasses.replace(toolkit.compute_metrics(record), law=label))
         traces.append(trace(record, label))
-        print(f"{label}: {record.meta['status']}", flush=True)
+        print(f"{label}: {record.meta.status}", flush=True)
     print(toolkit.format_metrics(rows, markdown=True))
     for path in write_comparison(traces, args.out):
         print(f"wrote {path}")

@@ -64,7 +64,7 @@ def test_a_whole_run_builds_the_exosystem_once_with_packets_or_switching(count_e
     for sc in (packets, switching):
         count_exosystems.clear()
         rec = simulate(sc)
-        assert rec.meta["status"] == "complete"
+        assert rec.meta.status == "complete"
         assert len(count_exosystems) == 1, sc.packet_mode
 
 
@@ -157,7 +157,7 @@ def test_heterogeneous_team_runs(paper, tmp_path):
     loop = build(sc)
     assert sorted(g.p for g in loop.groups) == [2, 3]
     rec = simulate(sc)
-    assert rec.meta["status"] == "complete"
+    assert rec.meta.status == "complete"
     assert rec["q"].shape[1] == 9
     assert rec.follower_signal("q", 2).shape[1] == 3
 
@@ -196,7 +196,7 @@ def test_per_follower_gains_reach_the_compiled_laws(paper, tmp_path):
     assert law3.gains.k1 == 15.0
     np.testing.assert_array_equal(law3.gain_matrix[K1], 15.0)
     assert loop.follower_laws[0].gains.k1 == paper.controller.gains["algorithm2"].k1
-    assert simulate(sc).meta["status"] == "complete"
+    assert simulate(sc).meta.status == "complete"
     # a K2 list that does not fit the arm is refused, naming the field
     data["followers"][2]["gains"]["algorithm2"]["K2"] = [30.0, 10.0]
     with pytest.raises(ScenarioError, match=r"followers\[2\]\.gains\.algorithm2\.K2"):

@@ -165,5 +165,5 @@ def test_networked_records_are_bit_identical_on_the_pool_on_dask_and_in_process(
         seeds.append(a["eta"])
     assert not np.array_equal(seeds[0], seeds[1])  # the seed matters
     rec = Record.load(files[0])
-    again = simulate(parse_scenario(rec.meta["scenario"]))
+    again = simulate(parse_scenario(rec.meta.scenario))
     assert np.array_equal(again["q"], rec["q"]) and np.array_equal(again["eta"], rec["eta"])

@@ -41,7 +41,7 @@ def test_a_run_reaches_its_horizon_and_equals_simulate(paper, python_path):
     assert out.fault is None and out.k_done == 100 and out.rows_done == 101
     got = collect_signals(st, out)
     rec = simulate(sc)
-    assert rec.meta["dynamics"] == "python-aba"
+    assert rec.meta.dynamics == "python-aba"
     for name in ("q", "qd", "tau", "Z1", "eta", "v"):
         assert np.array_equal(got[name], rec[name]), name
 

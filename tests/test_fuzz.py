@@ -218,36 +218,36 @@ def plant_raising_at(call: int | None):
 
 def check_record(rec, sc) -> str:
     meta = rec.meta
-    status = meta["status"]
+    status = meta.status
     assert status in ("complete", "fault"), status
     T = len(rec.t)
     for name in SIGNALS:
         assert rec[name].shape[0] == T, name
     every = sc.sim.record_every
     if status == "complete":
-        assert meta["fault"] is None and meta["partial"] is False
-        assert meta["steps_done"] == sc.sim.n_steps
+        assert meta.fault is None and meta.partial is False
+        assert meta.steps_done == sc.sim.n_steps
         assert sc.sim.n_steps // every + 1 == T
-        assert all(f["kind"] == "saturation" for f in meta["faults"])  # on_fault = continue
-        outcome = "complete" + ("+continued" if meta["faults"] else "")
+        assert all(f.kind == "saturation" for f in meta.faults)  # on_fault = continue
+        outcome = "complete" + ("+continued" if meta.faults else "")
     else:
-        fault = meta["fault"]
-        assert meta["partial"] is True and fault in meta["faults"]
-        assert fault["kind"] in FAULT_KINDS
-        assert set(fault) >= {"kind", "time", "follower", "joint", "message"}
-        assert 0.0 <= fault["time"] <= sc.sim.horizon + 1e-12
-        assert T >= 1 and rec.t[-1] <= fault["time"] + 1e-12
-        if fault["kind"] != "plant":
-            assert fault["follower"] in meta["followers"] and fault["joint"] in (0, 1)
-        outcome = f"fault:{fault['kind']}"
+        fault = meta.fault
+        assert meta.partial is True and fault in meta.faults
+        assert fault.kind in FAULT_KINDS
+        assert set(fault.to_dict()) >= {"kind", "time", "follower", "joint", "message"}
+        assert 0.0 <= fault.time <= sc.sim.horizon + 1e-12
+        assert T >= 1 and rec.t[-1] <= fault.time + 1e-12
+        if fault.kind != "plant":
+            assert fault.follower in meta.followers and fault.joint in (0, 1)
+        outcome = f"fault:{fault.kind}"
     # the state and the reference are always finite in the record
     for name in STATE:
         assert np.isfinite(rec[name]).all(), name
     # any other non-finite sample must be marked: a non_finite fault, samples before it only
     bad = [name for name in SIGNALS if not np.isfinite(rec[name]).all()]
     if bad:
-        assert status == "fault" and meta["fault"]["kind"] == "non_finite", (status, bad)
-        assert rec.t[-1] < meta["fault"]["time"], bad
+        assert status == "fault" and meta.fault.kind == "non_finite", (status, bad)
+        assert rec.t[-1] < meta.fault.time, bad
         OUTCOMES[MARKED] += 1
     return outcome
 

@@ -310,16 +310,16 @@ def test_closed_loop_agrees_with_the_naive_loop(team, name):
     sc = team.with_run(law=name)
     assert sc.sim.horizon > 2 * max(e.delay for e in sc.edges)
     rec = simulate(sc)
-    assert rec.meta["status"] == "complete", rec.meta["fault"]
+    assert rec.meta.status == "complete", rec.meta.fault
     q_naive, diag_naive = naive_loop(sc)
     np.testing.assert_allclose(rec["q"][-1], q_naive, rtol=0, atol=1e-9)
     law = get_law(name)
     for k, signal in enumerate(law.signal_names):  # recorded, as the law computes them
         assert rec[signal].shape == rec["q"].shape, signal
         np.testing.assert_allclose(rec[signal][-1], diag_naive[k], rtol=1e-7, atol=1e-9)
-    assert [s["name"] for s in rec.meta["law_signals"]] == [s.name for s in law.signals]
-    assert rec.meta["model_based"] is law.needs_nominal
-    assert (rec.meta["nominal"] is not None) is law.needs_nominal
+    assert [s["name"] for s in rec.meta.law_signals] == [s.name for s in law.signals]
+    assert rec.meta.model_based is law.needs_nominal
+    assert (rec.meta.nominal is not None) is law.needs_nominal
 
 
 def test_the_closed_loop_tells_the_laws_apart(team):

@@ -19,7 +19,7 @@ from toolkit.sim.loop import simulate
 def test_short_run_records_every_signal(paper):
     sc = shortened(paper, 0.2)
     rec = simulate(sc)
-    assert rec.meta["status"] == "complete"
+    assert rec.meta.status == "complete"
     T = 201
     assert rec.t.shape == (T,)
     assert np.isclose(rec.t[-1], 0.2)
@@ -37,7 +37,7 @@ def test_short_run_records_every_signal(paper):
     np.testing.assert_allclose(
         rec["q_leader"][:, 0], np.pi / 6 * np.cos(w * rec.t) + np.pi / 2, atol=1e-12
     )
-    assert rec.meta["urdf"][0].lstrip().startswith("<")
+    assert rec.meta.urdf[0].lstrip().startswith("<")
 
 
 def test_record_decimation(paper):
@@ -57,13 +57,13 @@ def test_barrier_reached_is_a_recorded_fault_not_nan(paper):
     followers = tuple(dataclasses.replace(f, q0=(0.0, 0.0)) for f in paper.followers)
     sc = dataclasses.replace(shortened(paper, 2.0), constraint=c, followers=followers)
     rec = simulate(sc)
-    assert rec.meta["status"] == "fault"
-    fault = rec.meta["fault"]
-    assert fault["kind"] == "barrier"
-    assert fault["follower"] in {"f1", "f2", "f3", "f4"}
-    assert fault["joint"] in (0, 1)
-    assert 0 < fault["time"] < 2.0
-    assert rec.t[-1] <= fault["time"] + 1e-12
+    assert rec.meta.status == "fault"
+    fault = rec.meta.fault
+    assert fault.kind == "barrier"
+    assert fault.follower in {"f1", "f2", "f3", "f4"}
+    assert fault.joint in (0, 1)
+    assert 0 < fault.time < 2.0
+    assert rec.t[-1] <= fault.time + 1e-12
     for name in SIGNALS:
         assert np.isfinite(rec[name]).all(), name
     # every recorded sample is strictly inside the envelope
@@ -82,8 +82,8 @@ def test_sigint_leaves_a_valid_partial_record(paper):
             os.kill(os.getpid(), signal.SIGINT)
 
     rec = simulate(sc, callback=interrupt)
-    assert rec.meta["status"] == "interrupted"
-    assert rec.meta["interrupted_by"] == "SIGINT"
+    assert rec.meta.status == "interrupted"
+    assert rec.meta.interrupted_by == "SIGINT"
     # the run stops within one step of the signal
     t_signal = next(t for t in seen if t >= 0.05)
     assert t_signal <= rec.t[-1] <= t_signal + 2 * sc.sim.step
@@ -95,7 +95,7 @@ def test_sigint_leaves_a_valid_partial_record(paper):
 def test_fractional_and_zero_delays_run(paper):
     edges = ZERO_AND_FRACTIONAL_EDGES
     rec = simulate(dataclasses.replace(shortened(paper, 0.3), edges=edges))
-    assert rec.meta["status"] == "complete"
+    assert rec.meta.status == "complete"
     assert np.isfinite(rec["eta"]).all()
 
 

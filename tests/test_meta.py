@@ -83,9 +83,8 @@ def test_current_files_load_into_typed_fields(tmp_path):
     assert isinstance(meta.robots[0], RobotEntry) and meta.robots[0].package_dirs == ()
     assert meta.joint_offsets == (0, 2, 4) and meta.nv == 4
     assert np.array_equal(np.array(meta.base_placements[1]), np.eye(4))
-    # the dict view, for code written against the old form
-    assert meta["status"] == "fault" and meta.get("law") == "algorithm1"
-    assert meta["fault"]["kind"] == "barrier" and set(meta.fault) >= {"kind", "time", "message"}
+    assert meta.status == "fault" and meta.law == "algorithm1"
+    assert meta.fault.kind == "barrier" and set(meta.fault.to_dict()) >= {"kind", "time", "message"}
 
 
 def test_round_trip_is_exact(tmp_path):
@@ -110,7 +109,7 @@ def test_unknown_keys_are_kept_in_extra_and_written_back(tmp_path):
     meta = {**good_meta(), "future_flag": True, "diagnostics": ["s_hat", "theta"]}
     rec = Record.load(write_raw(tmp_path / "new.npz", meta))
     assert rec.meta.extra == {"future_flag": True, "diagnostics": ["s_hat", "theta"]}
-    assert rec.meta["diagnostics"] == ["s_hat", "theta"]
+    assert rec.meta.extra["diagnostics"] == ["s_hat", "theta"]
     back = Record.load(rec.save(tmp_path / "again.npz"))
     assert back.meta.extra == rec.meta.extra
 

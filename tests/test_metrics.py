@@ -100,7 +100,7 @@ def test_scenario_windows_are_used_and_named_in_headers():
 
 def test_default_windows_are_fractions_of_the_horizon():
     rec = _record(horizon=8.0)
-    rec.meta["scenario"]["sim"]["horizon"] = 8.0
+    rec.meta.scenario["sim"]["horizon"] = 8.0
     assert window_starts(rec) == {"transient": 1.2, "settled": 2.0, "steady": 4.0}
     header, _ = metrics_rows([compute_metrics(rec)])
     assert "RMS Z1 [rad] t≥4 s" in header
@@ -109,7 +109,7 @@ def test_default_windows_are_fractions_of_the_horizon():
 def test_window_with_too_few_samples_is_na():
     # a 10 s record at 100 Hz and a steady window at 9.5 s: 51 samples, below the minimum
     rec = _record(horizon=10.0, windows={"steady": 9.5, "settled": 9.0})
-    rec.meta["scenario"]["sim"]["horizon"] = 10.0
+    rec.meta.scenario["sim"]["horizon"] = 10.0
     n = int(np.count_nonzero(rec.t >= 9.5 - 1e-12))
     assert n < MIN_WINDOW_SAMPLES
     m = compute_metrics(rec)
@@ -181,5 +181,5 @@ def test_crossings_of_a_law_without_barrier_are_counted_from_the_record():
     assert m.barrier_violations == 3
     assert np.isclose(m.min_barrier_margin, -0.5)
     fault = {"kind": "barrier", "time": 1.0, "follower": "a", "joint": 0, "message": "x"}
-    faulted = Record(rec.signals, {**rec.meta, "fault": fault})
+    faulted = Record(rec.signals, {**rec.meta.to_dict(), "fault": fault})
     assert compute_metrics(faulted).barrier_violations == 4

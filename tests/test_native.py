@@ -66,11 +66,11 @@ def records(sc, on_path):
 
 
 def assert_same_run(python, native) -> None:
-    assert python.meta["dynamics"] == PYTHON_ABA
-    assert python.meta["status"] == native.meta["status"]
-    assert python.meta["steps_done"] == native.meta["steps_done"]
-    assert python.meta["fault"] == native.meta["fault"]
-    assert python.meta["faults"] == native.meta["faults"]
+    assert python.meta.dynamics == PYTHON_ABA
+    assert python.meta.status == native.meta.status
+    assert python.meta.steps_done == native.meta.steps_done
+    assert python.meta.fault == native.meta.fault
+    assert python.meta.faults == native.meta.faults
     for name in SIGNALS:
         a, b = np.asarray(python[name]), np.asarray(native[name])
         assert a.shape == b.shape, name
@@ -85,7 +85,7 @@ def test_paths_agree_on_the_paper_team(paper, on_path, law, compensate):
     sc = shortened(paper, 1.6).with_run(law=law, compensate=compensate)  # four blocks
     python, native = records(sc, on_path)
     model_based = law == "computed_torque"
-    assert native.meta["dynamics"] == (PYTHON_ABA if model_based else NATIVE)
+    assert native.meta.dynamics == (PYTHON_ABA if model_based else NATIVE)
     assert_same_run(python, native)
 
 
@@ -138,7 +138,7 @@ def test_a_fault_stops_both_paths_at_the_same_step(paper, on_path):
     followers = tuple(dataclasses.replace(f, q0=(0.0, 0.0)) for f in paper.followers)
     sc = dataclasses.replace(shortened(paper, 2.0), constraint=c, followers=followers)
     python, native = records(sc, on_path)
-    assert native.meta["status"] == "fault" and native.meta["fault"]["kind"] == "barrier"
+    assert native.meta.status == "fault" and native.meta.fault.kind == "barrier"
     assert_same_run(python, native)
 
 
@@ -149,8 +149,8 @@ def test_saturation_faults_continue_alike(paper, on_path):
     )
     sc = dataclasses.replace(paper, sim=sim).with_run(law="algorithm2")
     python, native = records(sc, on_path)
-    assert len(native.meta["faults"]) > 0
-    assert native.meta["status"] == "complete"
+    assert len(native.meta.faults) > 0
+    assert native.meta.status == "complete"
     assert_same_run(python, native)
 
 
@@ -190,11 +190,11 @@ def test_a_failing_shim_is_a_plant_fault_where_the_python_path_has_it(paper, at_
     failing_shim(monkeypatch, at_call)
     sc = shortened(paper, 1.2)
     rec = simulate(sc)
-    fault = rec.meta["fault"]
-    assert rec.meta["dynamics"] == NATIVE and fault["kind"] == "plant"
+    fault = rec.meta.fault
+    assert rec.meta.dynamics == NATIVE and fault.kind == "plant"
     step = (at_call - 1) // 4  # the Python path calls aba 4 times per step, from step 0
-    assert fault["time"] == pytest.approx(step * sc.sim.step)
-    assert rec.meta["steps_done"] == step and len(rec.t) == step + 1
+    assert fault.time == pytest.approx(step * sc.sim.step)
+    assert rec.meta.steps_done == step and len(rec.t) == step + 1
     assert np.isfinite(rec["q"]).all()
 
 
@@ -203,4 +203,4 @@ def test_sampled_data_control_runs_on_the_python_path(paper, on_path):
     on_path("auto")
     controller = dataclasses.replace(paper.controller, rate=200.0)
     rec = simulate(dataclasses.replace(shortened(paper, 0.05), controller=controller))
-    assert rec.meta["dynamics"] == PYTHON_ABA  # the native block has no zero-order hold
+    assert rec.meta.dynamics == PYTHON_ABA  # the native block has no zero-order hold

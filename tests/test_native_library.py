@@ -59,7 +59,7 @@ def test_forcing_the_fallback_skips_the_build(on_path, monkeypatch):
     assert dynamics_path() == PYTHON_ABA
     assert library.shim() is None
     rec = simulate(arm_team(2, 0.01))
-    assert rec.meta["dynamics"] == PYTHON_ABA
+    assert rec.meta.dynamics == PYTHON_ABA
 
 
 def test_no_compiler_falls_back_with_one_notice(on_path, monkeypatch, capsys):

@@ -123,7 +123,7 @@ def test_model_free_runs_build_no_nominal_model_and_say_so():
     loop = build(sc)
     assert loop.nominal is None
     rec = simulate(sc)
-    assert rec.meta["model_based"] is False and rec.meta["nominal"] is None
+    assert rec.meta.model_based is False and rec.meta.nominal is None
     rec = simulate(dataclasses.replace(sc).with_run(law="computed_torque"))
-    assert rec.meta["model_based"] is True and len(rec.meta["nominal"]) == 4
+    assert rec.meta.model_based is True and len(rec.meta.nominal) == 4
     assert NominalSpec().describe() == {"printed": False, "mass_scale": 1.0}

@@ -28,7 +28,7 @@ def runs(paper):
 
 def test_every_run_completes_without_barrier_violation(runs):
     for (law, comp), (rec, m) in runs.items():
-        assert rec.meta["status"] == "complete", (law, comp, rec.meta["fault"])
+        assert rec.meta.status == "complete", (law, comp, rec.meta.fault)
         assert m.barrier_violations == 0
         assert m.min_barrier_margin > 0
 

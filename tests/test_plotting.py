@@ -8,6 +8,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from toolkit.records.meta import RunMeta
 from toolkit.viz.plotting import (
     FORMATS,
     LINESTYLES,
@@ -154,7 +155,7 @@ def test_colours_and_line_styles_cycle_per_follower():
     ],
 )  # fmt: skip
 def test_law_labels(meta, label):
-    assert law_label(meta) == label
+    assert law_label(RunMeta(**meta)) == label
 
 
 def test_new_figure_lays_out_the_panels_and_hides_the_spare_one():

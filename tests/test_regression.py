@@ -36,7 +36,7 @@ def test_the_golden_file_says_where_it_comes_from(golden):
 @pytest.mark.parametrize("comp", [False, True])
 def test_paper_records_are_unchanged(paper, golden, law, comp):
     rec = simulate(paper.with_run(law=law, compensate=comp))
-    assert rec.meta["status"] == "complete"
+    assert rec.meta.status == "complete"
     rows = np.searchsorted(rec.t, golden["t"] - 1e-9)
     np.testing.assert_allclose(rec.t[rows], golden["t"], atol=1e-12)
     want = golden[f"{law}_{'comp' if comp else 'plain'}"]
@@ -56,7 +56,7 @@ def test_the_ideal_channel_gives_the_records_of_before_timestamped_packets(paper
     assert "c6febcc" in str(want["note"])
     rec = simulate(shortened(paper, 4.0).with_run(law=law, compensate=comp))
     key = f"{law}_{'comp' if comp else 'plain'}"
-    assert not rec.meta["channel"]["packets"]
+    assert not rec.meta.extra["channel"]["packets"]
     for name in ("q", "qd", "tau", "eta", "v"):
         got = np.asarray(rec[name])[::20]
         np.testing.assert_allclose(got, want[f"{key}_{name}"], rtol=0, atol=1e-12, err_msg=name)

@@ -106,25 +106,25 @@ def heavy_arm(tmp_path: Path, on_fault: str = "stop", horizon: float = 1.0) -> d
 def check_kept_up_to_fault(rec: Record, kind: str) -> dict:
     """The record stops at its fault, which says when, who, which joint and what."""
     meta = rec.meta
-    assert meta["status"] == "fault"
-    assert meta["partial"] is True
-    fault = meta["fault"]
-    assert set(fault) >= FAULT_KEYS
-    assert fault["kind"] == kind, fault
-    assert fault in meta["faults"]
-    assert isinstance(fault["message"], str) and fault["message"]
-    horizon = meta["scenario"]["sim"]["horizon"]
-    assert 0.0 <= fault["time"] < horizon
+    assert meta.status == "fault"
+    assert meta.partial is True
+    fault = meta.fault
+    assert set(fault.to_dict()) >= FAULT_KEYS
+    assert fault.kind == kind, fault
+    assert fault in meta.faults
+    assert isinstance(fault.message, str) and fault.message
+    horizon = meta.scenario["sim"]["horizon"]
+    assert 0.0 <= fault.time < horizon
     if kind != "plant":
-        assert fault["follower"] in meta["followers"]
-        assert fault["joint"] in (0, 1)
-        assert fault["message"].startswith(f"{fault['follower']} joint {fault['joint'] + 1}")
+        assert fault.follower in meta.followers
+        assert fault.joint in (0, 1)
+        assert fault.message.startswith(f"{fault.follower} joint {fault.joint + 1}")
     # every sample up to the fault, and none after it
     T = len(rec.t)
     assert T >= 1
-    assert rec.t[-1] <= fault["time"] + 1e-12
-    step = meta["step"] * meta["record_every"]
-    assert fault["time"] - rec.t[-1] <= step + 1e-12
+    assert rec.t[-1] <= fault.time + 1e-12
+    step = meta.step * meta.record_every
+    assert fault.time - rec.t[-1] <= step + 1e-12
     for name in SIGNALS:
         assert rec[name].shape[0] == T, name
     # the state itself is always finite in the record
@@ -135,8 +135,8 @@ def check_kept_up_to_fault(rec: Record, kind: str) -> dict:
 
 def round_trip(rec: Record, tmp_path: Path) -> Record:
     back = Record.load(rec.save(tmp_path / "r.npz"))
-    assert back.meta["fault"] == rec.meta["fault"]
-    assert back.meta["faults"] == rec.meta["faults"]
+    assert back.meta.fault == rec.meta.fault
+    assert back.meta.faults == rec.meta.faults
     for name in SIGNALS:
         np.testing.assert_array_equal(back[name], rec[name])
     return back
@@ -148,15 +148,15 @@ def round_trip(rec: Record, tmp_path: Path) -> Record:
 def test_diverging_gains_stop_with_a_non_finite_fault(tmp_path):
     rec = simulate(parse_scenario(diverging_gains()))
     fault = check_kept_up_to_fault(rec, "non_finite")
-    assert "non-finite" in fault["message"]
-    assert rec.meta["steps_done"] < 500  # long before the 1 s horizon
+    assert "non-finite" in fault.message
+    assert rec.meta.steps_done < 500  # long before the 1 s horizon
     round_trip(rec, tmp_path)
 
 
 def test_no_non_finite_sample_before_a_non_finite_fault():
     """A diverging W_hat is caught before it reaches the torques or the record."""
     rec = simulate(parse_scenario(diverging_gains()))
-    assert rec.meta["fault"]["kind"] == "non_finite"
+    assert rec.meta.fault.kind == "non_finite"
     for name in SIGNALS:
         assert np.isfinite(rec[name]).all(), name
 
@@ -178,11 +178,11 @@ def test_envelope_too_tight_is_a_barrier_fault_kept_on_disk(tmp_path):
 def test_saturation_longer_than_max_saturation_is_a_fault(tmp_path):
     rec = simulate(parse_scenario(heavy_arm(tmp_path)))
     fault = check_kept_up_to_fault(rec, "saturation")
-    assert fault["follower"] == "f1"
-    assert 0.2 - 1e-9 <= fault["time"] <= 0.21
-    assert "0.2 s" in fault["message"]
+    assert fault.follower == "f1"
+    assert 0.2 - 1e-9 <= fault.time <= 0.21
+    assert "0.2 s" in fault.message
     # the joint was saturated over the last 0.2 s of the record
-    j = fault["joint"]
+    j = fault.joint
     last = rec.t >= rec.t[-1] - 0.19
     assert np.all(np.abs(rec["tau_cmd"][last, j]) > 50.0)
     np.testing.assert_allclose(np.abs(rec["tau"][last, j]), 50.0)
@@ -191,17 +191,17 @@ def test_saturation_longer_than_max_saturation_is_a_fault(tmp_path):
 def test_on_fault_continue_records_saturation_and_reaches_the_horizon(tmp_path):
     rec = simulate(parse_scenario(heavy_arm(tmp_path, on_fault="continue")))
     meta = rec.meta
-    assert meta["status"] == "complete" and meta["partial"] is False
-    assert meta["fault"] is None
-    assert np.isclose(rec.t[-1], 1.0) and meta["steps_done"] == 500
-    faults = meta["faults"]
+    assert meta.status == "complete" and meta.partial is False
+    assert meta.fault is None
+    assert np.isclose(rec.t[-1], 1.0) and meta.steps_done == 500
+    faults = meta.faults
     assert len(faults) >= 2
     for f in faults:
-        assert set(f) >= FAULT_KEYS and f["kind"] == "saturation"
-        assert f["follower"] == "f1" and f["joint"] in (0, 1)
-    times = [f["time"] for f in faults]
+        assert set(f.to_dict()) >= FAULT_KEYS and f.kind == "saturation"
+        assert f.follower == "f1" and f.joint in (0, 1)
+    times = [f.time for f in faults]
     assert times == sorted(times) and times[0] >= 0.2 - 1e-9
-    assert round_trip(rec, tmp_path).meta["faults"] == faults
+    assert round_trip(rec, tmp_path).meta.faults == faults
 
 
 def raising_plant(monkeypatch, at_call: int) -> None:
@@ -235,9 +235,9 @@ def test_pinocchio_raising_is_a_plant_fault(monkeypatch, tmp_path):
     raising_plant(monkeypatch, at_call=4 * 10 + 2)  # inside step 10 (4 calls per step)
     rec = simulate(parse_scenario(tiny()))
     fault = check_kept_up_to_fault(rec, "plant")
-    assert "RuntimeError" in fault["message"] and "simulated Pinocchio failure" in fault["message"]
-    assert fault["time"] == pytest.approx(10 * 2e-3)
-    assert len(rec.t) == 11 and rec.meta["steps_done"] == 10  # steps 0..9 kept, and t = 0
+    assert "RuntimeError" in fault.message and "simulated Pinocchio failure" in fault.message
+    assert fault.time == pytest.approx(10 * 2e-3)
+    assert len(rec.t) == 11 and rec.meta.steps_done == 10  # steps 0..9 kept, and t = 0
     round_trip(rec, tmp_path)
 
 
@@ -291,7 +291,7 @@ def test_cli_run_exits_nonzero_and_names_the_fault(kind, tmp_path, capsys, monke
     if kind != "plant":
         assert "f1 joint" in err or "f2 joint" in err
     rec = Record.load(next(out.glob("*.npz")))
-    assert rec.meta["fault"]["kind"] == kind
+    assert rec.meta.fault.kind == kind
     metrics = json.loads((out / "metrics.json").read_text(), parse_constant=_no_nan)
     assert next(iter(metrics.values()))["fault"]["kind"] == kind
 
@@ -358,7 +358,7 @@ def check_results_folder(out: Path) -> list[Record]:
     assert leftovers == [], leftovers
     records = [Record.load(p) for p in sorted(out.glob("*.npz"))]
     for rec in records:
-        assert rec.meta["partial"] is (rec.meta["status"] != "complete")
+        assert rec.meta.partial is (rec.meta.status != "complete")
         for name in SIGNALS:
             assert rec[name].shape[0] == len(rec.t), name
             assert np.isfinite(rec[name]).all(), name
@@ -367,9 +367,9 @@ def check_results_folder(out: Path) -> list[Record]:
         data = json.loads(metrics.read_text(), parse_constant=_no_nan)
         assert set(data) <= {p.stem for p in out.glob("*.npz")}
         for rec in records:
-            label = f"paper_{rec.meta['law']}"
+            label = f"paper_{rec.meta.law}"
             if label in data:
-                assert data[label]["status"] == rec.meta["status"]
+                assert data[label]["status"] == rec.meta.status
     report = out / "report.md"
     if report.exists():
         assert report.read_text().startswith("# Run report")
@@ -416,11 +416,11 @@ def test_signal_to_a_running_elteam_run_leaves_no_torn_file(sig, tmp_path):
     assert proc.returncode == 130, err
     assert "interrupted" in err and "Traceback" not in err
     records = check_results_folder(out)
-    assert [r.meta["status"] for r in records] == ["complete", "interrupted"]
+    assert [r.meta.status for r in records] == ["complete", "interrupted"]
     first, second = records
-    assert first.meta["law"] == "algorithm1" and np.isclose(first.t[-1], 60.0)
-    assert second.meta["partial"] is True
-    assert second.meta["interrupted_by"] == sig.name
+    assert first.meta.law == "algorithm1" and np.isclose(first.t[-1], 60.0)
+    assert second.meta.partial is True
+    assert second.meta.interrupted_by == sig.name
     assert 0 < second.t[-1] < 60.0
     assert (out / "metrics.json").is_file() and (out / "report.md").is_file()
 
@@ -465,7 +465,7 @@ def test_signal_while_a_record_is_saved_finishes_the_file_then_stops(
     assert summary.interrupted == sig.name
     assert [r.label for r in summary.runs] == ["paper_algorithm1"]  # the second run skipped
     records = check_results_folder(out)
-    assert [r.meta["status"] for r in records] == ["complete"]
+    assert [r.meta.status for r in records] == ["complete"]
     assert not list((out / "paper_algorithm1").glob("*.png"))  # figures skipped, not torn
 
 
@@ -489,8 +489,8 @@ def test_signal_while_a_run_is_built_interrupts_that_run(
     summary = run_scenario(short_paper(paper), out, figures=False, replay=False)
     assert summary.interrupted == sig.name
     records = check_results_folder(out)
-    assert [r.meta["status"] for r in records] == ["complete", "interrupted"]
-    assert records[1].meta["interrupted_by"] == sig.name
+    assert [r.meta.status for r in records] == ["complete", "interrupted"]
+    assert records[1].meta.interrupted_by == sig.name
     assert records[1].t[-1] < 1.0  # stopped after its first block, not at the horizon
 
 
@@ -528,7 +528,7 @@ def test_scenario_name_cannot_lead_out_of_the_output_folder(paper, tmp_path):
 def test_two_second_run_is_bit_identical(paper):
     sc = shortened(paper, 2.0).with_run(law="algorithm2", compensate=True)
     a, b = simulate(sc), simulate(sc)
-    assert a.meta["status"] == b.meta["status"] == "complete"
+    assert a.meta.status == b.meta.status == "complete"
     assert set(a.signals) == set(b.signals) == set(SIGNALS) | {"t"}
     for name in a.signals:
         assert a[name].dtype == b[name].dtype, name
@@ -543,6 +543,6 @@ def test_loaded_scenario_runs_identically_through_the_file(paper, tmp_path):
     sc = shortened(paper, 0.5).with_run(law="algorithm2", compensate=True)
     rec = simulate(sc)
     back = Record.load(rec.save(tmp_path / "r.npz"))
-    again = simulate(parse_scenario(back.meta["scenario"]))
+    again = simulate(parse_scenario(back.meta.scenario))
     for name in SIGNALS:
         assert np.array_equal(again[name], rec[name]), name

@@ -26,7 +26,7 @@ def test_scene_layout_and_colours() -> None:
         assert scene.ghost_paths[name]["link_2"].startswith(f"/meshcat/ghosts/{name}/")
     paths = {key[1] for key in window._commands}
     assert "/meshcat/graph/edges" in paths and "/meshcat/graph/leader" in paths
-    assert sum(p.startswith("/meshcat/graph/arrows/") for p in paths) == len(rec.meta["edges"])
+    assert sum(p.startswith("/meshcat/graph/arrows/") for p in paths) == len(rec.meta.edges)
     # ghosts are translucent
     ghost = next(
         v for k, v in window._commands.items() if k[0] == "set_object" and "/ghosts/" in k[1]

@@ -142,7 +142,7 @@ def test_a_short_run_writes_records_metrics_and_report(paper, tmp_path):
         assert (run.metrics.law, run.metrics.status) == (law, "complete")
         assert run.metrics.duration == pytest.approx(SHORT)
         record = Record.load(run.record_path)
-        assert (record.meta["law"], record.meta["status"]) == (law, "complete")
+        assert (record.meta.law, record.meta.status) == (law, "complete")
         assert record.t[-1] == pytest.approx(SHORT)
     metrics = no_nan(summary.metrics_path.read_text())
     assert list(metrics) == labels
@@ -194,7 +194,7 @@ def test_faults_are_reported_and_the_next_law_still_runs(paper, tmp_path):
         assert metrics[run.label]["fault"] == run.fault.to_dict()
         assert metrics[run.label]["status"] == "fault"
         assert f"  fault: {run.fault.message} at t = {run.fault.time:.3f} s" in lines
-        assert Record.load(run.record_path).meta["status"] == "fault"
+        assert Record.load(run.record_path).meta.status == "fault"
     assert "barrier" in summary.report_path.read_text()
 
 

@@ -36,7 +36,7 @@ def sampled(data: dict, horizon: float, rate=None, sensor=None, every: int = 1) 
 
 def test_zoh_torques_are_constant_between_samples(paper_data):
     rec = simulate(parse_scenario(sampled(paper_data, 1.0, rate=50.0)))
-    assert rec.meta["status"] == "complete" and rec.meta["sampled"]
+    assert rec.meta.status == "complete" and rec.meta.extra["sampled"]
     tau = rec["tau_cmd"]  # one row per step; a sample every 20 steps
     assert tau.shape[0] == 1001
     windows = tau[:1000].reshape(50, 20, -1)

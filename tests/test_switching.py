@@ -45,8 +45,8 @@ def test_the_graph_switches_and_the_estimates_stay_continuous(paper_data):
     sc = parse_scenario(d)
     assert parse_scenario(sc.to_dict()) == sc
     rec = simulate(sc)
-    assert rec.meta["status"] == "complete"
-    held = rec.meta["switching"]
+    assert rec.meta.status == "complete"
+    held = rec.meta.extra["switching"]
     assert held["every_interval"] and held["jointly"] and held["periodic"]
     eta = rec["eta"]
     steps = np.abs(np.diff(eta, axis=0)).max(axis=(1, 2))
@@ -68,7 +68,7 @@ def test_jointly_reachable_halves_are_accepted_and_reported(paper_data):
     text = " ".join(_network(sc))
     assert "held jointly over each period" in text and "f2, f4 unreached" in text
     rec = simulate(sc)
-    assert rec.meta["status"] == "complete"
+    assert rec.meta.status == "complete"
 
 
 BAD = [

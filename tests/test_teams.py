@@ -65,7 +65,7 @@ def envelope_margin(rec) -> float:
 def per_follower(rec, name: str, t_from: float = 5.0) -> dict[str, float]:
     late = rec["t"] >= t_from
     out = {}
-    for i, f in enumerate(rec.meta["followers"]):
+    for i, f in enumerate(rec.meta.followers):
         Z1 = rec.follower_signal("Z1", i)
         err = rec.follower_signal("q", i) - rec.follower_signal("q_leader", i)
         out[f] = {
@@ -306,7 +306,7 @@ def own_arm_team(tmp_path: Path) -> dict:
 def test_user_urdf_team_runs(tmp_path: Path) -> None:
     sc = parse_scenario(own_arm_team(tmp_path), base_dir=str(tmp_path))
     rec = simulate(sc.with_run(law="algorithm2"))
-    assert rec.meta["status"] == "complete", rec.meta["fault"]
+    assert rec.meta.status == "complete", rec.meta.fault
     assert rec["q"].shape[1] == 3 + 2 + 3
     assert envelope_margin(rec) > 0.05
 
@@ -332,7 +332,7 @@ def test_ur5_team_stays_inside_its_envelopes(law: str) -> None:
         ("u4", "u1", 0.2),
     ]
     rec = simulate(sc)
-    assert rec.meta["status"] == "complete", rec.meta["fault"]
+    assert rec.meta.status == "complete", rec.meta.fault
     assert rec["t"][-1] == pytest.approx(10.0)
     assert envelope_margin(rec) > 0.05  # no violation, and not close
     assert max(per_follower(rec, "rms").values()) < 0.005
@@ -345,7 +345,7 @@ def test_ur5_team_stays_inside_its_envelopes(law: str) -> None:
 def test_mixed_team_tracks(law: str, bound: float) -> None:
     sc = load_scenario(EXAMPLES / "mixed_team.toml").with_run(law=law)
     rec = simulate(sc)
-    assert rec.meta["status"] == "complete", rec.meta["fault"]
+    assert rec.meta.status == "complete", rec.meta.fault
     assert rec["t"][-1] == pytest.approx(10.0)
     assert envelope_margin(rec) > 0.05
     rms = per_follower(rec, "rms")
@@ -364,7 +364,7 @@ def test_own_arm_example_runs(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -
     sc = load_scenario(own_arm.write_inputs(tmp_path))
     for law in sc.controller.laws:
         rec = simulate(sc.with_run(law=law))
-        assert rec.meta["status"] == "complete", rec.meta["fault"]
+        assert rec.meta.status == "complete", rec.meta.fault
         assert envelope_margin(rec) > 0.05
         assert max(per_follower(rec, "rms").values()) < 0.005
     monkeypatch.setattr(sys, "argv", ["own_arm.py", "--out", str(tmp_path / "o"), "--no-replay"])

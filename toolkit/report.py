@@ -138,7 +138,7 @@ def _run_section(r: RunOutput, root: Path) -> list[str]:
                f"({_link(r.record_path, root)}).")  # fmt: skip
     if r.fault:
         out.append("")
-        out.append(f"Fault: {md_text(r.fault['message'])} at t = {r.fault['time']:.3f} s.")
+        out.append(f"Fault: {md_text(r.fault.message)} at t = {r.fault.time:.3f} s.")
     shown = [p for p in r.files if p.stem in KEY_FIGURES and p.suffix in (".png", ".svg")]
     out.append("")
     for p in shown:

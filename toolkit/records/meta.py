@@ -20,9 +20,9 @@ i.e. a default and a checker defined below (``_str``, ``_bool``, ``_int``,
 ``_float``, ``_strings``, ``_json`` ...), which receives the raw JSON value and
 the field name and returns the stored value or raises ``RecordError``.
 
-The objects also read like the dicts they replace (``meta["status"]``,
-``fault.get("kind")``, ``{**meta}``), for code written against the old form;
-new code uses the attributes.
+The fields are read as attributes (``meta.status``, ``meta.fault.kind``; a key
+of a newer version as ``meta.extra["key"]``); :meth:`RunMeta.to_dict` gives the
+plain JSON form.
 """
 
 from __future__ import annotations
@@ -31,7 +31,7 @@ import dataclasses
 import enum
 import itertools
 import math
-from collections.abc import Callable, Iterator, Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -190,29 +190,14 @@ def _count(value: Any, where: str) -> int:
     return _int(value, where, 1)
 
 
-# --------------------------------------------------------------------- mapping view
+# --------------------------------------------------------------------- schema base
 
 
-class _View(Mapping):
-    """Read-only ``obj[name]`` access to the fields (and ``extra`` keys)."""
+class _View:
+    """Base of the schema dataclasses: the names of their fields."""
 
     def _names(self) -> tuple[str, ...]:
         return tuple(f.name for f in dataclasses.fields(self) if f.name != "extra")
-
-    def __getitem__(self, key: str) -> Any:
-        if key in self._names():
-            return getattr(self, key)
-        extra = getattr(self, "extra", None) or {}
-        if key in extra:
-            return extra[key]
-        raise KeyError(key)
-
-    def __iter__(self) -> Iterator[str]:
-        yield from self._names()
-        yield from getattr(self, "extra", None) or {}
-
-    def __len__(self) -> int:
-        return len(self._names()) + len(getattr(self, "extra", None) or {})
 
 
 def _from_dict(cls: type, data: Any, where: str) -> dict[str, Any]:

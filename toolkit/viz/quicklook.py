@@ -4,7 +4,15 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING
 
-from toolkit.viz.plotting import color, figure_title, finish, joint_panel, line, linestyle, new_figure
+from toolkit.viz.plotting import (
+    color,
+    figure_title,
+    finish,
+    joint_panel,
+    line,
+    linestyle,
+    new_figure,
+)
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure

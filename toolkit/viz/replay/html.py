@@ -14,7 +14,7 @@ from toolkit.errors import ReplayError
 from toolkit.files import write_bytes
 from toolkit.viz.meshes import import_meshcat
 from toolkit.viz.replay.animation import DEFAULT_FPS, build_animation
-from toolkit.viz.replay.scene import meta_of, build_scene
+from toolkit.viz.replay.scene import build_scene, meta_of
 
 _CSP = (
     "default-src 'none'; script-src 'unsafe-inline' 'unsafe-eval'; style-src 'unsafe-inline'; "

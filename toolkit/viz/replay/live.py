@@ -48,7 +48,7 @@ class LiveView:
             self._vis = self._server.visualizer()
             self.scene = build_scene(
                 self._vis,
-                dict(meta),
+                meta,
                 package_dirs,
                 ghosts=True,
                 trust_record_paths=trust_record_paths,

@@ -12,7 +12,7 @@ import numpy as np
 from toolkit.errors import RecordError, ReplayError
 from toolkit.records.meta import RobotEntry, RunMeta
 from toolkit.viz.meshes import import_meshcat
-from toolkit.viz.replay.arm import ArmModel, node_name, Visual
+from toolkit.viz.replay.arm import ArmModel, Visual, node_name
 from toolkit.viz.replay.camera import fit_camera, view_direction
 
 PALETTE: tuple[tuple[float, float, float, float], ...] = (
@@ -87,7 +87,7 @@ class Scene:
 def meta_of(record: Any) -> RunMeta:
     """The record's checked metadata (a meta dict, e.g. a live view's, is checked here)."""
     meta = record.meta if hasattr(record, "meta") else record
-    if not isinstance(meta, Mapping):
+    if not isinstance(meta, RunMeta | Mapping):
         raise ReplayError("expected a Record or its meta dict")
     try:
         meta = RunMeta.from_dict(meta)
