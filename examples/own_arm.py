@@ -114,7 +114,7 @@ def main() -> None:
     out = Path(args.out)
     scenario = toolkit.load_scenario(write_inputs(out, args.horizon))
     summary = toolkit.run_scenario(
-        scenario, out, figures=False, replay=not args.no_replay, progress=True
+        scenario, toolkit.RunOptions(out, figures=False, replay=not args.no_replay, progress=True)
     )
     print(toolkit.format_metrics([r.metrics for r in summary.runs]))
     raise SystemExit(0 if summary.ok else 1)

@@ -225,27 +225,31 @@ def count_teams(monkeypatch):
 
 
 def test_run_scenario_assembles_the_team_once_for_every_run(paper, tmp_path, count_teams):
-    from toolkit.run import run_scenario
+    from toolkit.run import RunOptions, run_scenario
 
     summary = run_scenario(
         shortened(paper, 0.05),
-        tmp_path / "out",
-        laws=["algorithm2", "pd"],
-        compensation="both",
-        figures=False,
-        replay=False,
+        RunOptions(
+            tmp_path / "out",
+            laws=["algorithm2", "pd"],
+            compensation="both",
+            figures=False,
+            replay=False,
+        ),
     )
     assert len(summary.runs) == 4 and summary.ok
     assert count_teams == ["paper"]
 
 
 def test_run_scenario_reuses_a_team_it_is_given(paper, tmp_path, count_teams):
-    from toolkit.run import run_scenario
+    from toolkit.run import RunOptions, run_scenario
 
     sc = shortened(paper, 0.05)
     team = assemble_team(sc)
     count_teams.clear()
-    run_scenario(sc, tmp_path / "out", laws=["pd"], figures=False, replay=False, team=team)
+    run_scenario(
+        sc, RunOptions(tmp_path / "out", laws=["pd"], figures=False, replay=False, team=team)
+    )
     assert count_teams == []
 
 

@@ -271,5 +271,5 @@ def test_a_refused_mesh_stops_the_run_before_it_simulates(tmp_path, monkeypatch)
     monkeypatch.setattr(toolkit.run, "simulate", never)
     out = tmp_path / "out"
     with pytest.raises(MeshPathError, match=r"missing\.stl"):
-        toolkit.run.run_scenario(load_scenario(path), out, figures=False)
+        toolkit.run.run_scenario(load_scenario(path), toolkit.run.RunOptions(out, figures=False))
     assert not out.exists()

@@ -15,7 +15,7 @@ from conftest import shortened
 from toolkit import outputs
 from toolkit.outputs import OutputJobs, helper_wanted
 from toolkit.records.record import Record
-from toolkit.run import run_scenario
+from toolkit.run import RunOptions, run_scenario
 
 
 def _two_laws(paper, horizon: float = 1.0):
@@ -34,8 +34,8 @@ def _digests(folder: Path, suffix: str) -> dict[str, str]:
 
 def test_helper_and_main_process_write_the_same_files(paper, tmp_path):
     sc = _two_laws(paper)
-    with_helper = run_scenario(sc, tmp_path / "a", replay=True, helper=True)
-    alone = run_scenario(sc, tmp_path / "b", replay=True, helper=False)
+    with_helper = run_scenario(sc, RunOptions(tmp_path / "a", replay=True, helper=True))
+    alone = run_scenario(sc, RunOptions(tmp_path / "b", replay=True, helper=False))
     assert [r.label for r in with_helper.runs] == ["paper_algorithm1", "paper_sign"]
     assert [[p.relative_to(tmp_path / "a") for p in r.files] for r in with_helper.runs] == [
         [p.relative_to(tmp_path / "b") for p in r.files] for r in alone.runs

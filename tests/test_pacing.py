@@ -58,7 +58,7 @@ def test_slow_simulation_is_never_delayed():
 
 def test_every_law_of_a_run_is_paced(tmp_path):
     """The callback ``elteam run --view`` gets, for two laws: both are paced to real time."""
-    from toolkit.run import run_scenario
+    from toolkit.run import RunOptions, run_scenario
     from toolkit.scenario import load_scenario
 
     text = (ROOT / "examples" / "two_followers.toml").read_text()
@@ -77,7 +77,9 @@ def test_every_law_of_a_run_is_paced(tmp_path):
         seen.append(t)
         pace(t)
 
-    run_scenario(scenario, tmp_path / "out", figures=False, replay=False, callback=callback)
+    run_scenario(
+        scenario, RunOptions(tmp_path / "out", figures=False, replay=False, callback=callback)
+    )
     assert 0.0 not in seen  # a pacer that restarts only at t = 0 paced the first law alone
     assert pace.runs == 2
     # each law took (at least) its 0.5 s of simulated time on the wall clock

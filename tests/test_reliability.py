@@ -27,7 +27,7 @@ from toolkit.cli import main
 from toolkit.plant.team import TeamPlant
 from toolkit.records.metrics import compute_metrics
 from toolkit.records.record import SIGNALS, Record
-from toolkit.run import run_scenario
+from toolkit.run import RunOptions, run_scenario
 from toolkit.scenario import parse_scenario
 from toolkit.sim.loop import simulate
 from toolkit.urdf_gen import TABLE2, arm_urdf_text
@@ -461,7 +461,7 @@ def test_signal_while_a_record_is_saved_finishes_the_file_then_stops(
 
     monkeypatch.setattr(Record, "save", save_with_signal)
     out = tmp_path / "out"
-    summary = run_scenario(short_paper(paper), out, figures=True, replay=False)
+    summary = run_scenario(short_paper(paper), RunOptions(out, figures=True, replay=False))
     assert summary.interrupted == sig.name
     assert [r.label for r in summary.runs] == ["paper_algorithm1"]  # the second run skipped
     records = check_results_folder(out)
@@ -486,7 +486,7 @@ def test_signal_while_a_run_is_built_interrupts_that_run(
 
     monkeypatch.setattr(toolkit.run, "assemble", build_with_signal)
     out = tmp_path / "out"
-    summary = run_scenario(short_paper(paper), out, figures=False, replay=False)
+    summary = run_scenario(short_paper(paper), RunOptions(out, figures=False, replay=False))
     assert summary.interrupted == sig.name
     records = check_results_folder(out)
     assert [r.meta.status for r in records] == ["complete", "interrupted"]
@@ -517,7 +517,7 @@ def test_scenario_name_cannot_lead_out_of_the_output_folder(paper, tmp_path):
 
     for name in ("../escape", "/abs", ".hidden", "a\\b", "x" * 101):
         with pytest.raises(ScenarioError, match="plain file name"):
-            run_scenario(dataclasses.replace(paper, name=name), tmp_path / "o")
+            run_scenario(dataclasses.replace(paper, name=name), RunOptions(tmp_path / "o"))
     assert not (tmp_path / "escape_algorithm1.npz").exists()
     assert not (tmp_path / "o").exists()
 

@@ -9,7 +9,7 @@ from conftest import paper_metrics as _metrics
 from markdown_it import MarkdownIt
 
 from toolkit.claims import paper_claims
-from toolkit.run import run_scenario
+from toolkit.run import RunOptions, run_scenario
 from toolkit.scenario import load_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -72,7 +72,7 @@ def hostile_run(tmp_path_factory):
     path = tmp / "s.toml"
     path.write_text(text)
     sc = load_scenario(path)
-    summary = run_scenario(sc, tmp / "out", laws=["algorithm2"], replay=True)
+    summary = run_scenario(sc, RunOptions(tmp / "out", laws=["algorithm2"], replay=True))
     return summary, tmp / "out"
 
 
@@ -109,8 +109,7 @@ def test_scenario_names_are_escaped_in_markdown_and_html(hostile_run):
 
 
 def test_paper_report_has_the_claims_table(tmp_path):
-    from toolkit.report import render_report
-    from toolkit.run import RunOutput
+    from toolkit.report import RunOutput, render_report
 
     runs = [
         RunOutput(f"paper_{m.law}", tmp_path / f"paper_{m.law}.npz", tmp_path, m, None, ())

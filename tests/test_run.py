@@ -14,8 +14,9 @@ from conftest import shortened
 
 from toolkit.errors import ScenarioError
 from toolkit.records.record import Record
-from toolkit.run import COMPENSATION_CHOICES, FIGURE_FORMATS, RunSummary, run_scenario, variants
+from toolkit.run import COMPENSATION_CHOICES, RunOptions, RunSummary, run_scenario, variants
 from toolkit.scenario import ConstraintSpec, CurveSpec
+from toolkit.viz.plotting import FORMATS
 
 SHORT = 0.2
 """Horizon of the runs [s]."""
@@ -71,7 +72,7 @@ def test_an_unknown_compensation_choice_is_refused_naming_it_and_the_choices(pap
 
 def test_an_unknown_compensation_choice_is_a_scenario_error(paper, tmp_path):
     with pytest.raises(ScenarioError):
-        run_scenario(paper, tmp_path / "o", compensation="sometimes")
+        run_scenario(paper, RunOptions(tmp_path / "o", compensation="sometimes"))
 
 
 # ----------------------------------------------------------------------------- refusals
@@ -82,7 +83,7 @@ def test_an_unknown_compensation_choice_is_a_scenario_error(paper, tmp_path):
 )
 def test_a_name_that_is_no_plain_file_name_is_refused_with_its_value(paper, tmp_path, name):
     with pytest.raises(ScenarioError, match="plain file name") as err:
-        run_scenario(dataclasses.replace(paper, name=name), tmp_path / "o")
+        run_scenario(dataclasses.replace(paper, name=name), RunOptions(tmp_path / "o"))
     assert err.value.field == "name" and err.value.value == name
     assert not (tmp_path / "o").exists()  # refused before anything is written
 
@@ -90,22 +91,26 @@ def test_a_name_that_is_no_plain_file_name_is_refused_with_its_value(paper, tmp_
 def test_a_name_of_100_characters_is_a_plain_file_name(paper, tmp_path):
     name = "n" * 100
     sc = dataclasses.replace(shortened(paper, 0.01), name=name)
-    summary = run_scenario(sc, tmp_path, laws=["algorithm1"], figures=False, replay=False)
+    summary = run_scenario(
+        sc, RunOptions(tmp_path, laws=["algorithm1"], figures=False, replay=False)
+    )
     assert summary.runs[0].record_path == tmp_path / f"{name}_algorithm1.npz"
     assert summary.runs[0].record_path.is_file()
 
 
 def test_an_unknown_figure_format_is_refused_before_anything_is_written(paper, tmp_path):
     with pytest.raises(ScenarioError) as err:
-        run_scenario(paper, tmp_path / "o", figure_format="jpg")
+        run_scenario(paper, RunOptions(tmp_path / "o", figure_format="jpg"))
     assert err.value.field == "--format" and err.value.value == "jpg"
-    assert all(f in str(err.value) for f in FIGURE_FORMATS)
+    assert all(f in str(err.value) for f in FORMATS)
     assert not (tmp_path / "o").exists()
 
 
 def test_an_unknown_law_is_refused_naming_it(paper, tmp_path):
     with pytest.raises(ScenarioError, match="unknown law") as err:
-        run_scenario(paper, tmp_path / "o", laws=["algorithm9"], figures=False, replay=False)
+        run_scenario(
+            paper, RunOptions(tmp_path / "o", laws=["algorithm9"], figures=False, replay=False)
+        )
     assert err.value.value == "algorithm9"
     assert not list(tmp_path.rglob("*.npz"))
 
@@ -113,8 +118,10 @@ def test_an_unknown_law_is_refused_naming_it(paper, tmp_path):
 def test_an_unknown_second_law_is_refused_before_the_first_runs(paper, tmp_path):
     sc = shortened(paper, 0.01)
     with pytest.raises(ScenarioError, match="unknown law"):
-        run_scenario(sc, tmp_path / "o", laws=["algorithm1", "algorithm9"], figures=False,
-                     replay=False)  # fmt: skip
+        run_scenario(
+            sc, RunOptions(tmp_path / "o", laws=["algorithm1", "algorithm9"], figures=False,
+                           replay=False)
+        )  # fmt: skip
     assert not (tmp_path / "o").exists()
 
 
@@ -126,7 +133,8 @@ def test_a_short_run_writes_records_metrics_and_report(paper, tmp_path):
     lines: list[str] = []
     laws = ["algorithm1", "algorithm2"]
     summary = run_scenario(
-        shortened(paper, SHORT), out, laws=laws, figures=False, replay=False, log=lines.append
+        shortened(paper, SHORT),
+        RunOptions(out, laws=laws, figures=False, replay=False, log=lines.append),
     )
     assert isinstance(summary, RunSummary)
     labels = ["paper_algorithm1", "paper_algorithm2"]
@@ -163,14 +171,15 @@ def test_a_short_run_writes_records_metrics_and_report(paper, tmp_path):
 def test_both_compensations_are_run_and_labelled(paper, tmp_path):
     sc = shortened(paper, 0.05).with_run(compensate="age")
     summary = run_scenario(
-        sc, tmp_path, laws=["algorithm2"], compensation="both", figures=False, replay=False
+        sc,
+        RunOptions(tmp_path, laws=["algorithm2"], compensation="both", figures=False, replay=False),
     )
     assert [r.label for r in summary.runs] == ["paper_algorithm2", "paper_algorithm2_age"]
     plain, age = (Record.load(r.record_path).meta for r in summary.runs)
     assert plain["compensate"] is False and age["compensate"] is True
     assert [r.metrics.compensate for r in summary.runs] == [False, True]
-    on = run_scenario(shortened(paper, 0.05), tmp_path / "on", laws=["sign"], compensation="on",
-                      figures=False, replay=False)  # fmt: skip
+    on = run_scenario(shortened(paper, 0.05), RunOptions(tmp_path / "on", laws=["sign"],
+                      compensation="on", figures=False, replay=False))  # fmt: skip
     assert [r.label for r in on.runs] == ["paper_sign_comp"]
 
 
@@ -178,11 +187,13 @@ def test_faults_are_reported_and_the_next_law_still_runs(paper, tmp_path):
     lines: list[str] = []
     summary = run_scenario(
         barrier_fault(paper),
-        tmp_path,
-        laws=["algorithm1", "algorithm2"],
-        figures=False,
-        replay=False,
-        log=lines.append,
+        RunOptions(
+            tmp_path,
+            laws=["algorithm1", "algorithm2"],
+            figures=False,
+            replay=False,
+            log=lines.append,
+        ),
     )
     assert not summary.ok and summary.interrupted is None
     assert [r.label for r in summary.runs] == ["paper_algorithm1", "paper_algorithm2"]
@@ -203,11 +214,7 @@ def test_faults_a_run_continues_past_are_each_said_once(paper, tmp_path):
     lines: list[str] = []
     summary = run_scenario(
         shortened(paper, 0.03, **sim),
-        tmp_path,
-        laws=["algorithm2"],
-        figures=False,
-        replay=False,
-        log=lines.append,
+        RunOptions(tmp_path, laws=["algorithm2"], figures=False, replay=False, log=lines.append),
     )
     (run,) = summary.runs
     assert summary.ok and run.fault is None and run.metrics.status == "complete"
@@ -221,18 +228,20 @@ def test_progress_says_the_path_and_each_phase(paper, tmp_path):
     lines: list[str] = []
     run_scenario(
         shortened(paper, 0.02),
-        tmp_path,
-        laws=["algorithm1"],
-        figures=False,
-        replay=False,
-        progress=True,
-        log=lines.append,
+        RunOptions(
+            tmp_path,
+            laws=["algorithm1"],
+            figures=False,
+            replay=False,
+            progress=True,
+            log=lines.append,
+        ),
     )
     assert lines[0].startswith("forward dynamics: ")
     assert any(ln.startswith("  saved paper_algorithm1.npz in ") for ln in lines)
     quiet: list[str] = []
-    run_scenario(shortened(paper, 0.02), tmp_path / "q", laws=["algorithm1"], figures=False,
-                 replay=False, log=quiet.append)  # fmt: skip
+    run_scenario(shortened(paper, 0.02), RunOptions(tmp_path / "q", laws=["algorithm1"],
+                 figures=False, replay=False, log=quiet.append))  # fmt: skip
     assert not any(ln.startswith(("forward dynamics", "  saved")) for ln in quiet)
 
 
@@ -240,11 +249,13 @@ def test_the_callback_sees_each_run_from_its_start(paper, tmp_path):
     seen: list[float] = []
     run_scenario(
         shortened(paper, 0.2),
-        tmp_path,
-        laws=["algorithm1", "sign"],
-        figures=False,
-        replay=False,
-        callback=lambda t, _q: seen.append(t),
+        RunOptions(
+            tmp_path,
+            laws=["algorithm1", "sign"],
+            figures=False,
+            replay=False,
+            callback=lambda t, _q: seen.append(t),
+        ),
     )
     restarts = [k for k in range(1, len(seen)) if seen[k] < seen[k - 1]]
     assert len(restarts) == 1  # time runs forward within a run, and starts again once
@@ -256,11 +267,7 @@ def test_the_callback_sees_each_run_from_its_start(paper, tmp_path):
 def test_figures_are_written_in_the_format_asked(paper, tmp_path):
     summary = run_scenario(
         shortened(paper, SHORT, record_every=4),
-        tmp_path,
-        laws=["algorithm2"],
-        replay=False,
-        figure_format="svg",
-        helper=False,
+        RunOptions(tmp_path, laws=["algorithm2"], replay=False, figure_format="svg", helper=False),
     )
     (run,) = summary.runs
     figures = run.files[1:]

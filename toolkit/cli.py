@@ -16,6 +16,7 @@ Errors are one line on stderr, never a traceback; the exit codes are in
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import errno
 import os
 import sys
@@ -65,24 +66,29 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
     # started first, so that the helper imports matplotlib while this process imports
     # numba and Pinocchio
-    jobs = OutputJobs(None if not (args.no_figures and args.no_replay) else False)
-    try:
+    with OutputJobs(None if not (args.no_figures and args.no_replay) else False) as jobs:
         return _run(args, jobs)
-    finally:
-        jobs.close()
 
 
 def _run(args: argparse.Namespace, jobs) -> int:
     _load_plugins(args.plugin)
     from toolkit.records.metrics import format_metrics
-    from toolkit.run import run_scenario
+    from toolkit.run import RunOptions, run_scenario
     from toolkit.scenario import load_scenario
 
     scenario = load_scenario(args.scenario, trusted_dirs=args.package_dir)
-    laws = _run_laws(args)
-    for law in laws or ():
-        scenario.with_run(law=law)  # an unknown name is an error before anything runs
-    callback = team = None
+    options = RunOptions(  # checked here: an unknown law is an error before anything runs
+        args.out,
+        laws=_run_laws(args),
+        compensation=args.compensation,
+        figures=not args.no_figures,
+        replay=not args.no_replay,
+        progress=not args.quiet,
+        log=_say,
+        package_dirs=args.package_dir or (),
+        figure_format=args.format,
+        helper=jobs,
+    )
     if args.view:  # the team is assembled once: for the view, then for every run
         from toolkit.sim.assemble import assemble_team
         from toolkit.sim.run_meta import team_meta
@@ -98,21 +104,8 @@ def _run(args: argparse.Namespace, jobs) -> int:
             pace(t)
             view.update(t, q, force=True)
 
-    summary = run_scenario(
-        scenario,
-        args.out,
-        laws=laws,
-        compensation=args.compensation,
-        figures=not args.no_figures,
-        replay=not args.no_replay,
-        progress=not args.quiet,
-        callback=callback,
-        log=_say,
-        package_dirs=args.package_dir,
-        figure_format=args.format,
-        helper=jobs,
-        team=team,
-    )
+        options = dataclasses.replace(options, callback=callback, team=team)
+    summary = run_scenario(scenario, options)
     print()
     print(format_metrics([r.metrics for r in summary.runs]))
     print()

@@ -9,6 +9,8 @@ from __future__ import annotations
 import argparse
 from collections.abc import Callable, Mapping
 
+from toolkit.viz.plotting import FORMATS
+
 __all__ = ["build_parser"]
 
 _Command = Callable[[str, str], argparse.ArgumentParser]
@@ -129,9 +131,7 @@ def _add_run(command: _Command) -> argparse.ArgumentParser:
         choices=("scenario", "off", "on", "both"),
         help="observer delay compensation: as the scenario says, off, on, or both",
     )
-    r.add_argument(
-        "--format", default="png", choices=("png", "svg", "pdf"), help="file format of the figures"
-    )
+    r.add_argument("--format", default="png", choices=FORMATS, help="file format of the figures")
     r.add_argument("--no-figures", action="store_true", help="skip the matplotlib figures")
     r.add_argument("--no-replay", action="store_true", help="skip the meshcat replay.html")
     r.add_argument(

@@ -301,11 +301,6 @@ class OutputJobs:
 
     # -- the main process
 
-    @property
-    def has_helper(self) -> bool:
-        """True while a helper process was started (it may not be ready yet)."""
-        return self._proc is not None and self._proc.proc.poll() is None
-
     def add(self, key: tuple[str, str], *args: Any, here: bool = False) -> None:
         """Queue a job, ``JOBS[key[1]](*args)``, for the helper.
 

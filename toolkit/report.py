@@ -11,18 +11,41 @@ never as HTML.
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
 from urllib.parse import quote
 
-from toolkit.records.metrics import fmt, format_metrics, markdown_cell, markdown_table
+from toolkit.records.meta import Fault
+from toolkit.records.metrics import Metrics, fmt, format_metrics, markdown_cell, markdown_table
 
 if TYPE_CHECKING:
-    from toolkit.run import RunOutput
     from toolkit.scenario import Scenario
 
 KEY_FIGURES = ("z1", "torques")
 """Figures embedded in the report for every run (the others are linked)."""
+
+
+@dataclass(frozen=True)
+class RunOutput:
+    """What one run wrote: one section of the report (:func:`toolkit.run.run_scenario`
+    returns one per run in its :class:`~toolkit.run.RunSummary`).
+
+    Attributes:
+        label: ``<name>_<law>`` plus ``_comp`` with delay compensation (``_age`` by age).
+        record_path: The results file.
+        folder: Folder of the figures and the replay.
+        metrics: Figures of merit.
+        fault: The fault that stopped the run, or ``None``.
+        files: Every file written for this run.
+    """
+
+    label: str
+    record_path: Path
+    folder: Path
+    metrics: Metrics
+    fault: Fault | None
+    files: tuple[Path, ...]
 
 
 def md_text(text: object) -> str:
@@ -87,7 +110,7 @@ def render_report(
 
     Args:
         scenario: The scenario that was run.
-        runs: What each run wrote (:class:`toolkit.run.RunOutput`).
+        runs: What each run wrote.
         root: The output folder (the report's folder): figure links are relative to it.
         comparison: Figures comparing the runs, embedded first.
 

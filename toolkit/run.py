@@ -22,6 +22,7 @@ signal stops at once (files still complete or absent).
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
@@ -30,39 +31,21 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from toolkit.errors import ScenarioError
+from toolkit.errors import ControllerError, ScenarioError
 from toolkit.files import ensure_folder, write_text
 from toolkit.interrupts import Interrupts
-from toolkit.outputs import OutputJobs, replay_job, sendable
+from toolkit.outputs import OutputJobs, sendable
 from toolkit.records.meta import Fault, RunMeta, Status
 from toolkit.records.metrics import Metrics, compute_metrics
 from toolkit.records.record import Record
+from toolkit.report import RunOutput, render_report
 from toolkit.scenario import Scenario
 from toolkit.sim.assemble import Team, assemble, assemble_team
 from toolkit.sim.loop import simulate
+from toolkit.viz.plotting import FORMATS
 
 COMPENSATION_CHOICES = ("scenario", "off", "on", "both")
-
-
-@dataclass(frozen=True)
-class RunOutput:
-    """What one run wrote.
-
-    Attributes:
-        label: ``<name>_<law>`` plus ``_comp`` with delay compensation (``_age`` by age).
-        record_path: The results file.
-        folder: Folder of the figures and the replay.
-        metrics: Figures of merit.
-        fault: The fault that stopped the run, or ``None``.
-        files: Every file written for this run.
-    """
-
-    label: str
-    record_path: Path
-    folder: Path
-    metrics: Metrics
-    fault: Fault | None
-    files: tuple[Path, ...]
+"""The ``compensation`` choices of :class:`RunOptions` (``--compensation``)."""
 
 
 @dataclass(frozen=True)
@@ -88,11 +71,6 @@ class RunSummary:
     def ok(self) -> bool:
         """True when every run completed without a fault."""
         return all(r.metrics.status == "complete" for r in self.runs)
-
-
-def _write_text(path: Path, text: str) -> None:
-    """Write ``text`` atomically: complete or absent, no temporary file left behind."""
-    write_text(path, text)
 
 
 def _json_safe(value):
@@ -128,14 +106,93 @@ def _checked_label(name: str) -> str:
     return name
 
 
-def variants(
-    scenario: Scenario, laws: Sequence[str] | None, compensation: str
-) -> list[tuple[str, bool | str]]:
-    """The (law, compensate) pairs a run covers (compensate: ``False``, ``True`` or ``"age"``)."""
+def _checked_compensation(compensation: str) -> str:
     if compensation not in COMPENSATION_CHOICES:
         raise ScenarioError(
             "compensation", f"must be one of {list(COMPENSATION_CHOICES)}", compensation
         )
+    return compensation
+
+
+def _checked_law(name: str) -> str:
+    """``name`` if it is a registered law (``--plugin`` files already loaded)."""
+    from toolkit.control.laws import available_laws, get_law
+
+    try:
+        get_law(name)
+    except (ControllerError, TypeError):
+        raise ScenarioError(
+            "controller.law",
+            f"unknown law; registered: {list(available_laws())} (a plug-in's law needs "
+            "--plugin FILE, toolkit.load_plugin or an installed elteam.laws entry point)",
+            name,
+        ) from None
+    return name
+
+
+@dataclass(frozen=True)
+class RunOptions:
+    """What :func:`run_scenario` runs and writes; checked once, when made.
+
+    Attributes:
+        out_dir: Output folder, created if missing.
+        laws: Laws to run; default the scenario's ``controller.laws``.
+        compensation: ``"scenario"`` (as the scenario says), ``"off"``, ``"on"`` or
+            ``"both"`` (:data:`COMPENSATION_CHOICES`).
+        figures: Write the matplotlib figures.
+        replay: Write a self-contained meshcat ``replay.html`` per run.
+        progress: Show a progress bar per run, and a line per phase (compiling,
+            saving, figures, replay) with its time.
+        callback: Passed to :func:`~toolkit.sim.loop.simulate` (live view); it is
+            called from ``t = 0`` again at the start of every run.
+        log: Called with one line per run and per fault (and the phase lines
+            when ``progress``).
+        package_dirs: Further package roots for the replay's ``package://`` meshes.
+        figure_format: One of :data:`toolkit.viz.plotting.FORMATS` (``"png"``,
+            ``"svg"``, ``"pdf"``).
+        helper: Draw figures and replays in a helper process while the next run
+            simulates (:mod:`toolkit.outputs`); default, on a machine with two or
+            more cores unless ``ELTEAM_HELPER=0``. The files are the same either way.
+            An :class:`~toolkit.outputs.OutputJobs` started earlier (the CLI starts
+            it first thing, so that the helper's imports overlap the main process's)
+            is used, and closed by whoever started it.
+        team: The scenario's assembled team (:func:`~toolkit.sim.assemble.assemble_team`,
+            e.g. the live view's); default assembled by :func:`run_scenario`. Every
+            run reuses it.
+
+    Raises:
+        ScenarioError: for an unknown law (field ``controller.law``), compensation
+            choice (``compensation``) or figure format (``--format``).
+    """
+
+    out_dir: str | os.PathLike = "results"
+    laws: Sequence[str] | None = None
+    compensation: str = "scenario"
+    figures: bool = True
+    replay: bool = True
+    progress: bool = False
+    callback: Callable[[float, object], None] | None = None
+    log: Callable[[str], None] | None = None
+    package_dirs: Sequence[str] = ()
+    figure_format: str = "png"
+    helper: bool | OutputJobs | None = None
+    team: Team | None = None
+
+    def __post_init__(self) -> None:
+        _checked_compensation(self.compensation)
+        if self.laws is not None:
+            object.__setattr__(self, "laws", tuple(_checked_law(law) for law in self.laws))
+        if self.figure_format not in FORMATS:
+            raise ScenarioError("--format", f"must be one of {list(FORMATS)}", self.figure_format)
+        object.__setattr__(self, "out_dir", Path(self.out_dir))
+        object.__setattr__(self, "package_dirs", tuple(self.package_dirs or ()))
+
+
+def variants(
+    scenario: Scenario, laws: Sequence[str] | None, compensation: str
+) -> list[tuple[str, bool | str]]:
+    """The (law, compensate) pairs a run covers (compensate: ``False``, ``True`` or ``"age"``)."""
+    _checked_compensation(compensation)
     # "on" keeps the scenario's way of advancing packets (e^{S T}, or "age")
     on = "age" if scenario.observer.advance == "age" else True
     comps = {
@@ -147,79 +204,47 @@ def variants(
     return [(law, c) for c in comps for law in (laws or scenario.controller.laws)]
 
 
-def run_scenario(
-    scenario: Scenario,
-    out_dir: str | os.PathLike = "results",
-    *,
-    laws: Sequence[str] | None = None,
-    compensation: str = "scenario",
-    figures: bool = True,
-    replay: bool = True,
-    progress: bool = False,
-    callback: Callable[[float, object], None] | None = None,
-    log: Callable[[str], None] | None = None,
-    package_dirs: Sequence[str] = (),
-    figure_format: str = "png",
-    helper: bool | OutputJobs | None = None,
-    team: Team | None = None,
-) -> RunSummary:
+def run_scenario(scenario: Scenario, options: RunOptions | None = None) -> RunSummary:
     """Simulate ``scenario`` under each law and write records, figures, metrics, report.
 
     Args:
         scenario: The experiment.
-        out_dir: Output folder, created if missing.
-        laws: Laws to run; default the scenario's ``controller.laws``.
-        compensation: ``"scenario"`` (as the scenario says), ``"off"``, ``"on"`` or
-            ``"both"``.
-        figures: Write the matplotlib figures.
-        replay: Write a self-contained meshcat ``replay.html`` per run.
-        progress: Show a progress bar per run, and a line per phase (compiling,
-            saving, figures, replay) with its time.
-        callback: Passed to :func:`~toolkit.sim.loop.simulate` (live view); it is
-            called from ``t = 0`` again at the start of every run.
-        log: Called with one line per run and per fault (and the phase lines
-            when ``progress``).
-        package_dirs: Further package roots for the replay's ``package://`` meshes.
-        figure_format: ``"png"``, ``"svg"`` or ``"pdf"``.
-        helper: Draw figures and replays in a helper process while the next run
-            simulates (:mod:`toolkit.outputs`); default, on a machine with two or
-            more cores unless ``ELTEAM_HELPER=0``. The files are the same either way.
-            An :class:`~toolkit.outputs.OutputJobs` started earlier (the CLI starts
-            it first thing, so that the helper's imports overlap the main process's)
-            is used and closed.
-        team: The scenario's assembled team (:func:`~toolkit.sim.assemble.assemble_team`,
-            e.g. the live view's); default assembled here. Every run reuses it.
+        options: What to run and write (default :class:`RunOptions()`: every law of
+            the scenario, figures and replays, into ``results``).
 
     Raises:
         MeshPathError: with ``replay``, a mesh of a follower is refused; this is
-            checked before anything is simulated or written.
+            checked on the assembled team, before anything is simulated or written.
         OutputError: if ``out_dir`` is a file or cannot be created.
-        ScenarioError: for an unknown law, compensation choice or figure format.
+        ScenarioError: for a scenario name that is no plain file name.
     """
-    out = Path(out_dir)
-    say = log or (lambda _line: None)
-    pairs = _checked_request(scenario, laws, compensation, figure_format, replay, package_dirs)
-    ensure_folder(out)
+    opts = options if options is not None else RunOptions()
+    _checked_label(scenario.name)
+    pairs = variants(scenario, opts.laws, opts.compensation)
+    planned = [(law, comp, scenario.with_run(law=law, compensate=comp)) for law, comp in pairs]
     from toolkit.claims import PAPER_THRESHOLDS, is_paper
 
+    say = opts.log or (lambda _line: None)
     runs = _Runs(
-        out,
+        opts,
         say,
-        say if progress else (lambda _line: None),  # progress lines only with progress
-        figures,
-        replay,
-        progress,
-        figure_format,
-        tuple(package_dirs),
+        say if opts.progress else (lambda _line: None),  # progress lines only with progress
         PAPER_THRESHOLDS if is_paper(scenario) else (),
         many=len(pairs) > 1,
     )
     _say_if_compiling(runs.phase)
-    if not isinstance(helper, OutputJobs):
-        helper = OutputJobs(helper if figures or replay else False)
-    with Interrupts(second_raises=True) as held, helper as jobs:
+    given = isinstance(opts.helper, OutputJobs)  # then its creator closes it
+    drawing = opts.figures or opts.replay
+    jobs = opts.helper if given else OutputJobs(opts.helper if drawing else False)
+    with Interrupts(second_raises=True) as held, contextlib.nullcontext(jobs) if given else jobs:
         runs.held, runs.jobs = held, jobs
-        runs.run_all(scenario, pairs, team, callback)
+        team = opts.team
+        if team is None and planned and not held.requested:
+            team = assemble_team(scenario)
+        if opts.replay and team is not None:  # a refused mesh, before anything is written
+            check_replay_meshes(team, opts.package_dirs)
+        out = ensure_folder(opts.out_dir)
+        runs.run_all(planned, team)
         outputs, comparison = runs.finish()
         metrics_path, report_path = _write_summary(out, scenario, outputs, comparison)
     return RunSummary(outputs, metrics_path, report_path, held.requested, comparison)
@@ -229,47 +254,18 @@ def _write_summary(
     out: Path, scenario: Scenario, runs: Sequence[RunOutput], comparison: Sequence[Path]
 ) -> tuple[Path, Path]:
     """Write ``metrics.json`` and ``report.md``; their paths."""
-    metrics_path = out / "metrics.json"
-    _write_text(metrics_path, _metrics_json(runs))
-    report_path = out / "report.md"
-    from toolkit.report import render_report
-
-    _write_text(report_path, render_report(scenario, list(runs), out, list(comparison)))
-    return metrics_path, report_path
-
-
-def _checked_request(
-    scenario: Scenario,
-    laws: Sequence[str] | None,
-    compensation: str,
-    figure_format: str,
-    replay: bool,
-    package_dirs: Sequence[str],
-) -> list[tuple[str, bool | str]]:
-    """The (law, compensate) pairs to run, after the checks made before anything runs."""
-    pairs = variants(scenario, laws, compensation)
-    for law, comp in pairs:  # every law named, before the first run writes anything
-        scenario.with_run(law=law, compensate=comp)
-    _checked_label(scenario.name)
-    if figure_format not in FIGURE_FORMATS:
-        raise ScenarioError("--format", f"must be one of {list(FIGURE_FORMATS)}", figure_format)
-    if replay:
-        check_replay_meshes(scenario, package_dirs)
-    return pairs
+    metrics_path = write_text(out / "metrics.json", _metrics_json(runs))
+    report = render_report(scenario, list(runs), out, list(comparison))
+    return metrics_path, write_text(out / "report.md", report)
 
 
 @dataclass
 class _Runs:
     """The runs of one :func:`run_scenario` call and what each wrote."""
 
-    out: Path
+    opts: RunOptions
     say: Callable[[str], None]
     phase: Callable[[str], None]
-    figures: bool
-    replay: bool
-    progress: bool
-    figure_format: str
-    package_dirs: tuple[str, ...]
     thresholds: tuple
     many: bool
     held: Interrupts | None = None
@@ -277,38 +273,35 @@ class _Runs:
     done: list[tuple[str, Path, Path, Metrics, Fault | None]] = field(default_factory=list)
     traces: list = field(default_factory=list)  # small summaries for the comparison
 
-    def run_all(self, scenario: Scenario, pairs, team: Team | None, callback) -> None:
-        """Assemble the team (unless given) and run each (law, compensation) in turn."""
-        held = self.held
+    def run_all(self, planned: Sequence[tuple[str, bool | str, Scenario]], team: Team | None):
+        """Run each planned (law, compensation, its scenario) in turn, on ``team``."""
+        held, callback = self.held, self.opts.callback
 
         def step_callback(t, q):
             held.forward()  # a signal that came while the run was being built
             if callback is not None:
                 callback(t, q)
 
-        if team is None and pairs and not held.requested:
-            team = assemble_team(scenario)
-        for law, comp in pairs:
-            if held.requested or not self.one(scenario, team, law, comp, step_callback):
+        for law, comp, sc in planned:
+            if held.requested or not self.one(sc, team, law, comp, step_callback):
                 break
 
-    def one(self, scenario: Scenario, team, law: str, comp: bool | str, step_callback) -> bool:
+    def one(self, sc: Scenario, team: Team, law: str, comp: bool | str, step_callback) -> bool:
         """Simulate one (law, compensation), save it and queue its figures and replay.
 
         Returns:
             False when a signal interrupted the run (the remaining runs are skipped).
         """
-        held, say = self.held, self.say
-        sc = scenario.with_run(law=law, compensate=comp)
+        held, say, out = self.held, self.say, Path(self.opts.out_dir)
         label = f"{sc.name}_{law}" + ("_age" if comp == "age" else "_comp" if comp else "")
         held.forwarded = False
         loop = assemble(sc, team)
-        record = simulate(sc, progress=self.progress, callback=step_callback, loop=loop)
+        record = simulate(sc, progress=self.opts.progress, callback=step_callback, loop=loop)
         meta = record.meta
-        record_path = self.out / f"{label}.npz"
+        record_path = out / f"{label}.npz"
         took = f"{meta.wall_time:.1f} s ({meta.dynamics})"
         say(f"{label}: {meta.status} in {took} -> {record_path}")
-        folder = ensure_folder(self.out / label)
+        folder = ensure_folder(out / label)
         self._save_and_queue(record, record_path, label, folder)
         self.done.append((label, record_path, folder, compute_metrics(record), meta.fault))
         del record  # the queued jobs keep what they need
@@ -325,16 +318,16 @@ class _Runs:
 
     def _save_and_queue(self, record: Record, record_path: Path, label: str, folder: Path) -> None:
         """Save the record; queue its figures and replay (skipped once a signal came)."""
-        held, jobs = self.held, self.jobs
-        draw = self.figures and not held.requested
+        held, jobs, opts = self.held, self.jobs, self.opts
+        draw = opts.figures and not held.requested
         t0 = time.perf_counter()
         record.save(record_path)
         self.phase(f"  saved {record_path.name} in {time.perf_counter() - t0:.1f} s")
         sent = sendable(record, record_path)
         if draw and not held.requested:  # a signal during the save skips the figures
-            jobs.add((label, "figures"), sent, folder, self.figure_format, self.thresholds)
-        if self.replay and not held.requested:  # here: the helper draws figures meanwhile
-            jobs.add((label, "replay"), record, folder / "replay.html", list(self.package_dirs),
+            jobs.add((label, "figures"), sent, folder, opts.figure_format, self.thresholds)
+        if opts.replay and not held.requested:  # here: the helper draws figures meanwhile
+            jobs.add((label, "replay"), record, folder / "replay.html", list(opts.package_dirs),
                      here=True)  # fmt: skip
         if draw and self.many:
             from toolkit.viz.compare import trace
@@ -343,9 +336,9 @@ class _Runs:
 
     def finish(self) -> tuple[tuple[RunOutput, ...], tuple[Path, ...]]:
         """Draw the comparison, wait for the output jobs; ``(runs, comparison figures)``."""
-        held, jobs = self.held, self.jobs
-        if self.figures and not held.requested and len(self.traces) > 1:
-            jobs.add(("", "comparison"), self.traces, self.out, self.figure_format)
+        held, jobs, opts = self.held, self.jobs, self.opts
+        if opts.figures and not held.requested and len(self.traces) > 1:
+            jobs.add(("", "comparison"), self.traces, Path(opts.out_dir), opts.figure_format)
         jobs.work(stopped=lambda: bool(held.requested))
         _say_jobs(self.phase, jobs)
         results = {job.key: job.result for job in jobs.done if job.result is not None}
@@ -368,10 +361,6 @@ def _metrics_json(runs: Sequence[RunOutput]) -> str:
         for r in runs
     }
     return json.dumps(_json_safe(table), indent=2, allow_nan=False)
-
-
-FIGURE_FORMATS = ("png", "svg", "pdf")
-"""Formats of the figures (``--format``)."""
 
 
 def _say_if_compiling(say: Callable[[str], None]) -> None:
@@ -411,21 +400,19 @@ def _say_faults(say: Callable[[str], None], meta: RunMeta) -> None:
             say(f"  fault (continued): {f.message} at t = {f.time:.3f} s")
 
 
-def check_replay_meshes(scenario: Scenario, package_dirs: Sequence[str] = ()) -> None:
+def check_replay_meshes(team: Team, package_dirs: Sequence[str] = ()) -> None:
     """Resolve every follower's visual meshes as the replay will, before any run.
+
+    Args:
+        team: The assembled team (:func:`~toolkit.sim.assemble.assemble_team`): its
+            robots are the models the runs and their replays use.
+        package_dirs: Further package roots for ``package://`` meshes.
 
     Raises:
         MeshPathError: naming the first mesh refused and the allowed roots.
     """
-    from toolkit.sim.assemble import load_follower
     from toolkit.viz.meshes import check_meshes
 
-    for i in range(len(scenario.followers)):
-        robot = load_follower(scenario, i, validate=False)
+    for robot in team.robots:
         if "<mesh" in robot.urdf_text:
             check_meshes(robot.urdf_text, robot.urdf_dir, [*robot.package_dirs, *package_dirs])
-
-
-def _write_replay(record: Record, path: Path, package_dirs: Sequence[str] = ()) -> list[Path]:
-    """Write ``replay.html`` of our own fresh ``record`` (nothing without replay support)."""
-    return replay_job(record, path, package_dirs)
