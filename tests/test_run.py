@@ -176,7 +176,7 @@ def test_both_compensations_are_run_and_labelled(paper, tmp_path):
     )
     assert [r.label for r in summary.runs] == ["paper_algorithm2", "paper_algorithm2_age"]
     plain, age = (Record.load(r.record_path).meta for r in summary.runs)
-    assert plain["compensate"] is False and age["compensate"] is True
+    assert plain.compensate is False and age.compensate is True
     assert [r.metrics.compensate for r in summary.runs] == [False, True]
     on = run_scenario(shortened(paper, 0.05), RunOptions(tmp_path / "on", laws=["sign"],
                       compensation="on", figures=False, replay=False))  # fmt: skip

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from toolkit.errors import ScenarioError
-from toolkit.report import _network
+from toolkit.report import network_lines
 from toolkit.scenario import parse_scenario
 from toolkit.sim.loop import simulate
 
@@ -65,7 +65,7 @@ def test_jointly_reachable_halves_are_accepted_and_reported(paper_data):
     held = sc.switching.assumption()
     assert not held["every_interval"] and held["jointly"]
     assert held["per_interval"][0]["unreachable"] == ["f2", "f4"]
-    text = " ".join(_network(sc))
+    text = " ".join(network_lines(sc))
     assert "held jointly over each period" in text and "f2, f4 unreached" in text
     rec = simulate(sc)
     assert rec.meta.status == "complete"

@@ -48,12 +48,16 @@ class ScenarioError(ToolkitError, ValueError):
     def __init__(self, field: str, message: str, value: Any = None) -> None:
         self.field = field
         self.value = value
-        shown = "" if value is None else f" (got {_short(value)})"
+        shown = "" if value is None else f" (got {short_repr(value)})"
         super().__init__(f"{field}: {message}{shown}")
 
 
-def _short(value: Any, limit: int = 80) -> str:
-    # reprlib: a huge offending value (a list of 10^6 rows) is never repr'd in full
+def short_repr(value: Any, limit: int = 80) -> str:
+    """The repr of an offending value for an error message, at most ``limit`` characters.
+
+    Built with :mod:`reprlib`, so a huge value (a list of 10^6 rows) is never
+    repr'd in full.
+    """
     text = _REPR.repr(value)
     return text if len(text) <= limit else text[: limit - 3] + "..."
 
@@ -121,7 +125,7 @@ class GainError(ControllerError):
         self.law = law
         self.field = field
         self.value = value
-        super().__init__(f"{law}: gain {field} = {_short(value)}: {message}")
+        super().__init__(f"{law}: gain {field} = {short_repr(value)}: {message}")
 
 
 class PluginError(ControllerError):

@@ -72,8 +72,9 @@ def _windows(scenario: Scenario) -> str:
     )
 
 
-def _network(scenario: Scenario) -> list[str]:
-    """What the network and the topology were, and which form of Assumption 1 held."""
+def network_lines(scenario: Scenario) -> list[str]:
+    """The report's lines on the network and the topology: what they were, and which form
+    of Assumption 1 held (empty for an ideal, fixed network)."""
     out = []
     if not scenario.channel.ideal or scenario.observer.mode == "age":
         advance = {"none": "nothing", "nominal": "e^{S T}", "age": "e^{S age}"}
@@ -134,7 +135,7 @@ def render_report(
         _windows(scenario),
         "",
     ]
-    lines += _network(scenario)
+    lines += network_lines(scenario)
     if is_paper(scenario) and runs:
         claims = paper_claims([r.metrics for r in runs])
         lines += [

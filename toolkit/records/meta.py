@@ -37,7 +37,7 @@ from typing import Any
 
 import numpy as np
 
-from toolkit.errors import RecordError, _short
+from toolkit.errors import RecordError, short_repr
 
 __all__ = ["PER_JOINT", "Fault", "FaultKind", "RobotEntry", "RunMeta", "Status"]
 
@@ -46,7 +46,7 @@ MAX_EXTRA_DEPTH = 32
 
 
 def _bad(where: str, problem: str, value: Any) -> RecordError:
-    return RecordError(f"metadata field {where!r}: {problem} (got {_short(value)})")
+    return RecordError(f"metadata field {where!r}: {problem} (got {short_repr(value)})")
 
 
 # --------------------------------------------------------------------- checkers
