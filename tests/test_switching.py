@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from toolkit.errors import ScenarioError
-from toolkit.report import _network
+from toolkit.report import network_lines
 from toolkit.scenario import parse_scenario
 from toolkit.sim.loop import simulate
 
@@ -45,8 +45,8 @@ def test_the_graph_switches_and_the_estimates_stay_continuous(paper_data):
     sc = parse_scenario(d)
     assert parse_scenario(sc.to_dict()) == sc
     rec = simulate(sc)
-    assert rec.meta["status"] == "complete"
-    held = rec.meta["switching"]
+    assert rec.meta.status == "complete"
+    held = rec.meta.extra["switching"]
     assert held["every_interval"] and held["jointly"] and held["periodic"]
     eta = rec["eta"]
     steps = np.abs(np.diff(eta, axis=0)).max(axis=(1, 2))
@@ -65,10 +65,10 @@ def test_jointly_reachable_halves_are_accepted_and_reported(paper_data):
     held = sc.switching.assumption()
     assert not held["every_interval"] and held["jointly"]
     assert held["per_interval"][0]["unreachable"] == ["f2", "f4"]
-    text = " ".join(_network(sc))
+    text = " ".join(network_lines(sc))
     assert "held jointly over each period" in text and "f2, f4 unreached" in text
     rec = simulate(sc)
-    assert rec.meta["status"] == "complete"
+    assert rec.meta.status == "complete"
 
 
 BAD = [

@@ -11,18 +11,41 @@ never as HTML.
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
 from urllib.parse import quote
 
-from toolkit.records.metrics import fmt, format_metrics, markdown_cell, markdown_table
+from toolkit.records.meta import Fault
+from toolkit.records.metrics import Metrics, fmt, format_metrics, markdown_cell, markdown_table
 
 if TYPE_CHECKING:
-    from toolkit.run import RunOutput
     from toolkit.scenario import Scenario
 
 KEY_FIGURES = ("z1", "torques")
 """Figures embedded in the report for every run (the others are linked)."""
+
+
+@dataclass(frozen=True)
+class RunOutput:
+    """What one run wrote: one section of the report (:func:`toolkit.run.run_scenario`
+    returns one per run in its :class:`~toolkit.run.RunSummary`).
+
+    Attributes:
+        label: ``<name>_<law>`` plus ``_comp`` with delay compensation (``_age`` by age).
+        record_path: The results file.
+        folder: Folder of the figures and the replay.
+        metrics: Figures of merit.
+        fault: The fault that stopped the run, or ``None``.
+        files: Every file written for this run.
+    """
+
+    label: str
+    record_path: Path
+    folder: Path
+    metrics: Metrics
+    fault: Fault | None
+    files: tuple[Path, ...]
 
 
 def md_text(text: object) -> str:
@@ -49,8 +72,9 @@ def _windows(scenario: Scenario) -> str:
     )
 
 
-def _network(scenario: Scenario) -> list[str]:
-    """What the network and the topology were, and which form of Assumption 1 held."""
+def network_lines(scenario: Scenario) -> list[str]:
+    """The report's lines on the network and the topology: what they were, and which form
+    of Assumption 1 held (empty for an ideal, fixed network)."""
     out = []
     if not scenario.channel.ideal or scenario.observer.mode == "age":
         advance = {"none": "nothing", "nominal": "e^{S T}", "age": "e^{S age}"}
@@ -87,7 +111,7 @@ def render_report(
 
     Args:
         scenario: The scenario that was run.
-        runs: What each run wrote (:class:`toolkit.run.RunOutput`).
+        runs: What each run wrote.
         root: The output folder (the report's folder): figure links are relative to it.
         comparison: Figures comparing the runs, embedded first.
 
@@ -111,7 +135,7 @@ def render_report(
         _windows(scenario),
         "",
     ]
-    lines += _network(scenario)
+    lines += network_lines(scenario)
     if is_paper(scenario) and runs:
         claims = paper_claims([r.metrics for r in runs])
         lines += [
@@ -138,7 +162,7 @@ def _run_section(r: RunOutput, root: Path) -> list[str]:
                f"({_link(r.record_path, root)}).")  # fmt: skip
     if r.fault:
         out.append("")
-        out.append(f"Fault: {md_text(r.fault['message'])} at t = {r.fault['time']:.3f} s.")
+        out.append(f"Fault: {md_text(r.fault.message)} at t = {r.fault.time:.3f} s.")
     shown = [p for p in r.files if p.stem in KEY_FIGURES and p.suffix in (".png", ".svg")]
     out.append("")
     for p in shown:
