@@ -11,14 +11,15 @@ import pytest
 from toolkit import xmlsafe
 from toolkit.errors import RobotOptionError
 from toolkit.plant.adapt import (
-    _apply_overrides,
-    _armature,
-    _convert_continuous,
-    _lock_values,
-    _locked_as_fixed,
-    _locked_joints,
-    _movable_order,
-    _Recipe,
+    Recipe,
+    RobotOverrides,
+    apply_limit_overrides,
+    convert_continuous,
+    lock_values,
+    locked_as_fixed,
+    locked_joints,
+    movable_order,
+    total_armature,
 )
 
 INERTIAL = (
@@ -44,25 +45,25 @@ def chain(types: tuple[str, ...] = ("revolute", "prismatic", "revolute")) -> str
     return f'<robot name="arm">{links}{joints}</robot>'
 
 
-def recipe(**kwargs) -> _Recipe:
-    return _Recipe(text=chain(), source="arm.urdf", name=None, **kwargs)
+def recipe(**kwargs) -> Recipe:
+    return Recipe(text=chain(), source="arm.urdf", name=None, overrides=RobotOverrides(**kwargs))
 
 
 ORDER = ["j1", "j2", "j3"]
 
 
-def test_movable_order_follows_pinocchio() -> None:
+def testmovable_order_follows_pinocchio() -> None:
     text = chain(("revolute", "fixed", "continuous"))
-    assert _movable_order(xmlsafe.parse(text), text) == ["j1", "j3"]
+    assert movable_order(xmlsafe.parse(text), text) == ["j1", "j3"]
     # unparsable by Pinocchio: the XML order is returned, the later checks report
     broken = text.replace('<child link="l3"/>', '<child link="nowhere"/>')
-    assert _movable_order(xmlsafe.parse(broken), broken) == ["j1", "j3"]
+    assert movable_order(xmlsafe.parse(broken), broken) == ["j1", "j3"]
 
 
-def test_locked_joints_from_lock_and_joints() -> None:
-    assert _locked_joints(recipe(lock=(("j2", 0.3),)), ORDER) == {"j2": 0.3}
-    assert _locked_joints(recipe(joints=("j3", "j1")), ORDER) == {"j2": None}
-    assert _locked_joints(recipe(joints=("j1",), lock=(("j2", 0.1),)), ORDER) == {
+def testlocked_joints_from_lock_and_joints() -> None:
+    assert locked_joints(recipe(lock=(("j2", 0.3),)), ORDER) == {"j2": 0.3}
+    assert locked_joints(recipe(joints=("j3", "j1")), ORDER) == {"j2": None}
+    assert locked_joints(recipe(joints=("j1",), lock=(("j2", 0.1),)), ORDER) == {
         "j2": 0.1,
         "j3": None,
     }
@@ -88,15 +89,15 @@ def test_locked_joints_from_lock_and_joints() -> None:
         ({"joints": ()}, "joints", "every movable joint would be locked"),
     ],
 )
-def test_locked_joints_refusals(kwargs: dict, option: str, match: str) -> None:
+def testlocked_joints_refusals(kwargs: dict, option: str, match: str) -> None:
     with pytest.raises(RobotOptionError, match=match) as info:
-        _locked_joints(recipe(**kwargs), ORDER)
+        locked_joints(recipe(**kwargs), ORDER)
     assert info.value.option == option
 
 
-def test_convert_continuous_keeps_a_given_range() -> None:
+def testconvert_continuous_keeps_a_given_range() -> None:
     root = xmlsafe.parse(chain(("continuous", "revolute")))
-    _convert_continuous(root)
+    convert_continuous(root)
     j1 = root.find("joint")
     assert j1.get("type") == "revolute"
     assert float(j1.find("limit").get("lower")) == -math.pi
@@ -105,14 +106,14 @@ def test_convert_continuous_keeps_a_given_range() -> None:
         '<axis xyz="0 0 1"/>', '<axis xyz="0 0 1"/><limit lower="-0.5" upper="2" effort="3"/>'
     )
     root = xmlsafe.parse(ranged)
-    _convert_continuous(root)
+    convert_continuous(root)
     limit = root.find("joint").find("limit")
     assert (limit.get("lower"), limit.get("upper"), limit.get("effort")) == ("-0.5", "2", "3")
 
 
-def test_apply_overrides_scalar_and_per_joint() -> None:
+def testapply_limit_overrides_scalar_and_per_joint() -> None:
     root = xmlsafe.parse(chain())
-    _apply_overrides(root, ["j1", "j3"], (("effort", 7), ("lower", [-0.2, -0.3])), "arm.urdf")
+    apply_limit_overrides(root, ["j1", "j3"], (("effort", 7), ("lower", [-0.2, -0.3])), "arm.urdf")
     limits = {j.get("name"): j.find("limit") for j in root.findall("joint")}
     assert limits["j1"].get("effort") == "7.0" and limits["j3"].get("effort") == "7.0"
     assert limits["j2"].get("effort") == "5"  # not kept: untouched
@@ -128,37 +129,38 @@ def test_apply_overrides_scalar_and_per_joint() -> None:
         ((("upper", math.nan),), "upper of joint 'j1' must be finite, got nan"),
     ],
 )
-def test_apply_overrides_refusals(overrides: tuple, match: str) -> None:
+def testapply_limit_overrides_refusals(overrides: tuple, match: str) -> None:
     with pytest.raises(RobotOptionError, match=match):
-        _apply_overrides(xmlsafe.parse(chain()), ORDER, overrides, "arm.urdf")
+        apply_limit_overrides(xmlsafe.parse(chain()), ORDER, overrides, "arm.urdf")
 
 
 def test_armature_adds_to_the_model() -> None:
     model = pinocchio.buildModelFromXML(chain())
-    np.testing.assert_array_equal(_armature(0.5, model, "arm.urdf"), model.armature + 0.5)
+    np.testing.assert_array_equal(total_armature(0.5, model, "arm.urdf"), model.armature + 0.5)
     np.testing.assert_array_equal(
-        _armature((0.1, 0.2, 0.3), model, "arm.urdf"), model.armature + np.array([0.1, 0.2, 0.3])
+        total_armature((0.1, 0.2, 0.3), model, "arm.urdf"),
+        model.armature + np.array([0.1, 0.2, 0.3]),
     )
     with pytest.raises(RobotOptionError, match=r"\(3: \['j1', 'j2', 'j3'\]\), got 2"):
-        _armature((0.1, 0.2), model, "arm.urdf")
+        total_armature((0.1, 0.2), model, "arm.urdf")
     with pytest.raises(RobotOptionError, match=r"finite and >= 0 \[kg·m²\], got \[-1.0"):
-        _armature(-1.0, model, "arm.urdf")
+        total_armature(-1.0, model, "arm.urdf")
 
 
-def test_lock_values_default_and_range() -> None:
+def testlock_values_default_and_range() -> None:
     model = pinocchio.buildModelFromXML(chain().replace('lower="-1"', 'lower="0.25"', 1))
-    assert _lock_values(model, {"j1": None, "j2": None, "j3": 0.5}, "arm.urdf") == {
+    assert lock_values(model, {"j1": None, "j2": None, "j3": 0.5}, "arm.urdf") == {
         "j1": 0.25,  # 0 clipped into [0.25, 1]
         "j2": 0.0,
         "j3": 0.5,
     }
     with pytest.raises(RobotOptionError, match=r"'j2' locked at 3.0, outside its limits"):
-        _lock_values(model, {"j2": 3.0}, "arm.urdf")
+        lock_values(model, {"j2": 3.0}, "arm.urdf")
 
 
-def test_locked_as_fixed_moves_the_origin() -> None:
+def testlocked_as_fixed_moves_the_origin() -> None:
     text = chain()
-    fixed = _locked_as_fixed(xmlsafe.parse(text), {"j1": math.pi / 2, "j2": 0.25})
+    fixed = locked_as_fixed(xmlsafe.parse(text), {"j1": math.pi / 2, "j2": 0.25})
     joints = {j.get("name"): j for j in xmlsafe.parse(fixed).findall("joint")}
     assert [joints[n].get("type") for n in ORDER] == ["fixed", "fixed", "revolute"]
     assert joints["j1"].find("limit") is None and joints["j1"].find("axis") is None
@@ -179,3 +181,26 @@ def test_locked_as_fixed_moves_the_origin() -> None:
         d_full.oMi[full.njoints - 1].homogeneous,
         atol=1e-12,
     )
+
+
+def test_robot_overrides_are_normalised_and_type_checked() -> None:
+    given = RobotOverrides(
+        joints=["j1"], lock={"j2": 1}, effort=[5, 6], armature=0, package_dirs=[]
+    )
+    assert given == RobotOverrides(
+        joints=("j1",), lock=(("j2", 1.0),), effort=(5.0, 6.0), armature=0.0
+    )
+    assert hash(given) == hash(
+        RobotOverrides(joints=("j1",), lock=(("j2", 1.0),), effort=(5.0, 6.0), armature=0.0)
+    )
+    assert given.limits == (("effort", (5.0, 6.0)),) and given.adapts
+    assert not RobotOverrides(armature=0.1).adapts
+    for kwargs, option in [
+        ({"effort": "strong"}, "effort"),
+        ({"lock": {"j1": "up"}}, "lock"),
+        ({"joints": "j1"}, "joints"),
+        ({"package_dirs": "meshes"}, "package_dirs"),
+    ]:
+        with pytest.raises(RobotOptionError) as info:
+            RobotOverrides(**kwargs)
+        assert info.value.option == option

@@ -11,7 +11,7 @@ import pytest
 from toolkit.errors import RobotModelError
 from toolkit.plant.kinematics import Kinematics, link_visuals
 from toolkit.plant.robot import load_robot
-from toolkit.plant.sources import resolve_robot
+from toolkit.plant.sources import RobotOverrides, resolve_robot
 from toolkit.urdf_gen import TABLE2, arm_urdf_text
 
 BEFORE = Path(__file__).parent / "data" / "replay_link_poses_before_pinocchio.json"
@@ -54,7 +54,7 @@ def test_paper_arm_links_follow_the_closed_form(params) -> None:
 @pytest.mark.parametrize("name", ["ur5", "panda"])
 def test_link_placements_agree_with_the_replays_old_kinematic_tree(name: str) -> None:
     ref = json.loads(BEFORE.read_text())["robots"][name]
-    kin = Kinematics(resolve_robot(name, **ref["options"]))
+    kin = Kinematics(resolve_robot(name, overrides=RobotOverrides(**ref["options"])))
     poses = kin.link_poses(np.array(ref["q"]))
     assert set(poses) == set(ref["links"])
     for link, old in ref["links"].items():
@@ -142,7 +142,10 @@ def test_link_visuals_read_shapes_offsets_and_colours() -> None:
 
 def test_a_frame_tree_with_a_loop_is_refused_not_walked_forever() -> None:
     # pinocchio.buildReducedModel may leave a frame that is its own parent (locked fingers)
-    robot = resolve_robot("panda", lock={"panda_finger_joint1": 0.02, "panda_finger_joint2": 0.02})
+    robot = resolve_robot(
+        "panda",
+        overrides=RobotOverrides(lock={"panda_finger_joint1": 0.02, "panda_finger_joint2": 0.02}),
+    )
     frames = robot.model.frames
     if not any(frames[i].parentFrame == i for i in range(1, len(frames))):
         pytest.skip("this Pinocchio keeps the reduced model's frame tree whole")

@@ -17,7 +17,7 @@ from toolkit.plant.robot import (
     RobotOptionError,
     load_robot,
 )
-from toolkit.plant.sources import resolve_robot, robot_names
+from toolkit.plant.sources import RobotOverrides, resolve_robot, robot_names
 from toolkit.urdf_gen import TABLE2, ArmParameters, arm_urdf_text
 
 PANDA_ARM = [f"panda_joint{k}" for k in range(1, 8)]
@@ -107,7 +107,7 @@ def test_fixed_joints_are_merged() -> None:
 
 
 def test_lock_gripper_fingers_with_reduced_model() -> None:
-    panda = resolve_robot("panda", lock=FINGERS)
+    panda = resolve_robot("panda", overrides=RobotOverrides(lock=FINGERS))
     assert panda.joint_names == tuple(PANDA_ARM)
     assert panda.locked == FINGERS
     # the URDF kept for the replay has exactly the model's movable joints and dynamics
@@ -115,12 +115,15 @@ def test_lock_gripper_fingers_with_reduced_model() -> None:
     assert list(display.names) == list(panda.model.names)
     assert same_dynamics(display, panda.model) < 1e-12
     # the locked value matters: the fingers' bodies sit at q = 0.02 m
-    other = resolve_robot("panda", lock={"panda_finger_joint1": 0.0, "panda_finger_joint2": 0.04})
+    other = resolve_robot(
+        "panda",
+        overrides=RobotOverrides(lock={"panda_finger_joint1": 0.0, "panda_finger_joint2": 0.04}),
+    )
     assert same_dynamics(other.model, panda.model) > 1e-9
 
 
 def test_joints_keeps_a_subset_and_locks_the_rest_at_zero_clipped() -> None:
-    arm = resolve_robot("panda", joints=["panda_joint2", "panda_joint1"])
+    arm = resolve_robot("panda", overrides=RobotOverrides(joints=["panda_joint2", "panda_joint1"]))
     assert arm.joint_names == ("panda_joint1", "panda_joint2")  # model order
     locked = arm.locked
     assert locked["panda_joint3"] == 0.0
@@ -129,37 +132,43 @@ def test_joints_keeps_a_subset_and_locks_the_rest_at_zero_clipped() -> None:
 
 
 def test_joints_and_lock_combine() -> None:
-    arm = resolve_robot("ur5", joints=["shoulder_pan_joint"], lock={"elbow_joint": 1.0})
+    arm = resolve_robot(
+        "ur5", overrides=RobotOverrides(joints=["shoulder_pan_joint"], lock={"elbow_joint": 1.0})
+    )
     assert arm.nv == 1 and arm.locked["elbow_joint"] == 1.0
 
 
 def test_bad_joint_names_list_the_models_joints() -> None:
     with pytest.raises(RobotOptionError, match="'panda_joint9' is not a movable joint") as info:
-        resolve_robot("panda", joints=[*PANDA_ARM, "panda_joint9"])
+        resolve_robot("panda", overrides=RobotOverrides(joints=[*PANDA_ARM, "panda_joint9"]))
     assert info.value.option == "joints" and "panda_finger_joint1" in str(info.value)
     assert "panda_finger_joint2" in info.value.choices
     with pytest.raises(RobotOptionError, match="cannot lock 'panda_hand_joint'") as info:
-        resolve_robot("panda", lock={"panda_hand_joint": 0.0})  # a fixed joint
+        resolve_robot(
+            "panda", overrides=RobotOverrides(lock={"panda_hand_joint": 0.0})
+        )  # a fixed joint
     assert info.value.option == "lock"
     with pytest.raises(RobotOptionError, match="listed twice"):
-        resolve_robot("panda", joints=["panda_joint1", "panda_joint1"])
+        resolve_robot("panda", overrides=RobotOverrides(joints=["panda_joint1", "panda_joint1"]))
     with pytest.raises(RobotOptionError, match="both kept"):
-        resolve_robot("panda", joints=["panda_joint1"], lock={"panda_joint1": 0.0})
+        resolve_robot(
+            "panda", overrides=RobotOverrides(joints=["panda_joint1"], lock={"panda_joint1": 0.0})
+        )
     with pytest.raises(RobotOptionError, match="every movable joint would be locked"):
-        resolve_robot("follower_1", lock={"joint_1": 0.0, "joint_2": 0.0})
+        resolve_robot("follower_1", overrides=RobotOverrides(lock={"joint_1": 0.0, "joint_2": 0.0}))
 
 
 def test_lock_value_outside_the_limits_is_refused() -> None:
     with pytest.raises(
         RobotOptionError, match=r"locked at 0\.5, outside its limits \[0\.0, 0\.04\]"
     ):
-        resolve_robot("panda", lock={"panda_finger_joint1": 0.5})
+        resolve_robot("panda", overrides=RobotOverrides(lock={"panda_finger_joint1": 0.5}))
 
 
 def test_lock_when_pinocchio_cannot_reduce_by_name() -> None:
     # SO-100 has a joint and a link both named "gripper": buildReducedModel refuses it,
     # the fixed-joint URDF gives the same model
-    so100 = resolve_robot("so100", lock={"gripper": 0.3})
+    so100 = resolve_robot("so100", overrides=RobotOverrides(lock={"gripper": 0.3}))
     assert so100.nv == 5 and "gripper" not in so100.joint_names
     full = resolve_robot("so100")
     q = np.r_[np.zeros(5), 0.3]
@@ -169,7 +178,7 @@ def test_lock_when_pinocchio_cannot_reduce_by_name() -> None:
 
 
 def test_locked_robot_pickles() -> None:
-    panda = resolve_robot("panda", lock=FINGERS, name="p")
+    panda = resolve_robot("panda", name="p", overrides=RobotOverrides(lock=FINGERS))
     back = pickle.loads(pickle.dumps(panda))
     assert back.name == "p" and back.joint_names == panda.joint_names
     assert back.locked == FINGERS and back.package_dirs == panda.package_dirs
@@ -194,7 +203,9 @@ def test_continuous_without_range_gets_pi_and_effort_override() -> None:
     # double_pendulum_continuous: lower = upper = 0, effort = velocity = 0 in the URDF
     with pytest.raises(RobotModelError, match=r"effort limit is 0\.0.*effort = "):
         resolve_robot("double_pendulum_continuous")
-    robot = resolve_robot("double_pendulum_continuous", effort=5.0, velocity=[8.0, 9.0])
+    robot = resolve_robot(
+        "double_pendulum_continuous", overrides=RobotOverrides(effort=5.0, velocity=[8.0, 9.0])
+    )
     np.testing.assert_allclose(robot.limits.lower, [-math.pi, -math.pi])
     np.testing.assert_allclose(robot.limits.upper, [math.pi, math.pi])
     np.testing.assert_array_equal(robot.limits.effort, [5.0, 5.0])
@@ -203,17 +214,20 @@ def test_continuous_without_range_gets_pi_and_effort_override() -> None:
 
 def test_limit_overrides_for_double_pendulum() -> None:
     with pytest.raises(RobotModelError, match="leave no range"):
-        resolve_robot("double_pendulum", effort=5.0, velocity=10.0)
+        resolve_robot("double_pendulum", overrides=RobotOverrides(effort=5.0, velocity=10.0))
     robot = resolve_robot(
-        "double_pendulum", effort=[5.0, 2.0], velocity=10.0, lower=-3.0, upper=3.0
+        "double_pendulum",
+        overrides=RobotOverrides(effort=[5.0, 2.0], velocity=10.0, lower=-3.0, upper=3.0),
     )
     np.testing.assert_array_equal(robot.limits.effort, [5.0, 2.0])
     np.testing.assert_array_equal(robot.limits.lower, [-3.0, -3.0])
     with pytest.raises(RobotOptionError, match="one per kept joint") as info:
-        resolve_robot("double_pendulum", effort=[5.0, 2.0, 1.0], velocity=10.0)
+        resolve_robot(
+            "double_pendulum", overrides=RobotOverrides(effort=[5.0, 2.0, 1.0], velocity=10.0)
+        )
     assert info.value.option == "effort"
     with pytest.raises(RobotOptionError, match="must be finite and > 0"):
-        resolve_robot("follower_1", effort=-1.0)
+        resolve_robot("follower_1", overrides=RobotOverrides(effort=-1.0))
 
 
 # --------------------------------------------------------------------------- package dirs
@@ -221,11 +235,15 @@ def test_limit_overrides_for_double_pendulum() -> None:
 
 def test_package_dirs_are_resolved_against_base_dir(tmp_path: Path) -> None:
     (tmp_path / "meshes_root").mkdir()
-    robot = resolve_robot("ur5", package_dirs=["meshes_root"], base_dir=tmp_path)
+    robot = resolve_robot(
+        "ur5", base_dir=tmp_path, overrides=RobotOverrides(package_dirs=["meshes_root"])
+    )
     assert robot.package_dirs[0] == str((tmp_path / "meshes_root").resolve())
     assert Path(robot.package_dirs[1]).name == "example-robot-data"
     with pytest.raises(RobotOptionError, match="not a folder") as info:
-        resolve_robot("follower_1", package_dirs=["nowhere"], base_dir=tmp_path)
+        resolve_robot(
+            "follower_1", base_dir=tmp_path, overrides=RobotOverrides(package_dirs=["nowhere"])
+        )
     assert info.value.option == "package_dirs"
 
 

@@ -8,7 +8,7 @@ import pytest
 
 from toolkit.errors import RobotModelError
 from toolkit.plant import urdf_checks
-from toolkit.plant.urdf_checks import _check_structure, _parse, _read_urdf
+from toolkit.plant.urdf_checks import check_structure, parse_urdf, read_urdf
 
 INERTIAL = (
     '<inertial><mass value="{mass}"/>'
@@ -39,15 +39,15 @@ def urdf(
 
 def refusal(text: str, **kwargs) -> str:
     with pytest.raises(RobotModelError) as info:
-        _check_structure(_parse(text, "arm.urdf"), "arm.urdf", **kwargs)
+        check_structure(parse_urdf(text, "arm.urdf"), "arm.urdf", **kwargs)
     message = str(info.value)
     assert "arm.urdf" in message
     return message
 
 
 def test_a_valid_description_passes() -> None:
-    _check_structure(_parse(urdf(), "arm.urdf"), "arm.urdf")
-    _check_structure(_parse(urdf("prismatic"), "arm.urdf"), "arm.urdf")
+    check_structure(parse_urdf(urdf(), "arm.urdf"), "arm.urdf")
+    check_structure(parse_urdf(urdf("prismatic"), "arm.urdf"), "arm.urdf")
 
 
 def test_unknown_joint_type() -> None:
@@ -153,31 +153,31 @@ def test_non_finite_mass() -> None:
 
 def test_parse_refusals() -> None:
     with pytest.raises(RobotModelError, match="malformed XML at line 1"):
-        _parse("<robot><link></robot>", "arm.urdf")
+        parse_urdf("<robot><link></robot>", "arm.urdf")
     with pytest.raises(RobotModelError, match=r"root element is <sdf>, expected <robot>"):
-        _parse("<sdf/>", "arm.urdf")
+        parse_urdf("<sdf/>", "arm.urdf")
     with pytest.raises(RobotModelError, match="declares a <!DOCTYPE>"):
-        _parse('<!DOCTYPE robot []><robot name="x"/>', "arm.urdf")
+        parse_urdf('<!DOCTYPE robot []><robot name="x"/>', "arm.urdf")
 
 
 def test_count_limits(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setattr(urdf_checks, "MAX_URDF_ELEMENTS", 2)
     with pytest.raises(RobotModelError, match="3 <joint> and <link> elements, more than 2"):
-        _parse(urdf(), "arm.urdf")
+        parse_urdf(urdf(), "arm.urdf")
     monkeypatch.setattr(urdf_checks, "MAX_URDF_BYTES", 10)
     with pytest.raises(RobotModelError, match="characters, larger than a URDF may be"):
-        _parse(urdf(), "arm.urdf")
+        parse_urdf(urdf(), "arm.urdf")
 
 
 def test_read_refusals(tmp_path) -> None:
     with pytest.raises(RobotModelError, match="URDF file not found"):
-        _read_urdf(tmp_path / "missing.urdf", "missing.urdf")
+        read_urdf(tmp_path / "missing.urdf", "missing.urdf")
     with pytest.raises(RobotModelError, match="is not a file"):
-        _read_urdf(tmp_path, "folder")
+        read_urdf(tmp_path, "folder")
     bad = tmp_path / "latin1.urdf"
     bad.write_bytes(b"<robot name='\xe9'/>")
     with pytest.raises(RobotModelError, match=r"is not UTF-8 text \(byte 13\)"):
-        _read_urdf(bad, "latin1.urdf")
+        read_urdf(bad, "latin1.urdf")
     good = tmp_path / "arm.urdf"
     good.write_text(urdf(), encoding="utf-8")
-    assert _read_urdf(good, "arm.urdf") == urdf()
+    assert read_urdf(good, "arm.urdf") == urdf()

@@ -35,6 +35,7 @@ _EXPORTS = {
     "run_scenario": "toolkit.run",
     "load_robot": "toolkit.plant.robot",
     "resolve_robot": "toolkit.plant.sources",
+    "RobotOverrides": "toolkit.plant.adapt",
     "load_sweep": "toolkit.sweep",
     "run_sweep": "toolkit.sweep",
     "TeamPlant": "toolkit.plant.team",

@@ -3,6 +3,7 @@
 This package and :mod:`toolkit.urdf_gen` are the only places that import Pinocchio.
 """
 
+from toolkit.plant.adapt import RobotOverrides
 from toolkit.plant.robot import (
     BUILTIN_ROBOTS,
     JointLimits,
@@ -18,6 +19,7 @@ __all__ = [
     "JointLimits",
     "Robot",
     "RobotOptionError",
+    "RobotOverrides",
     "TeamPlant",
     "line_placements",
     "load_robot",

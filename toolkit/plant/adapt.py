@@ -1,10 +1,18 @@
 """How :func:`~toolkit.plant.sources.resolve_robot` adapts a description: joints kept or
 locked, continuous joints made revolute, limits overridden, armature added.
+
+:class:`RobotOverrides` says what to adapt (a follower's scenario options, checked for
+their types once); :class:`Recipe` is a description with its overrides, from which
+:func:`toolkit.plant.robot.assemble` builds (and rebuilds, on unpickling) a robot. The
+functions below are its steps, in the order ``assemble`` runs them.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
+import os
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -15,12 +23,124 @@ from lxml import etree
 from toolkit import xmlsafe
 from toolkit.errors import RobotOptionError
 
+__all__ = [
+    "LIMIT_FIELDS",
+    "Recipe",
+    "RobotOverrides",
+    "apply_limit_overrides",
+    "convert_continuous",
+    "lock_values",
+    "locked_as_fixed",
+    "locked_joints",
+    "movable_order",
+    "total_armature",
+]
+
 #: Limit fields :func:`~toolkit.plant.sources.resolve_robot` can override.
 LIMIT_FIELDS = ("effort", "velocity", "lower", "upper")
+#: Source label of the errors :class:`RobotOverrides` raises itself (no model is known yet).
+OVERRIDES_SOURCE = "RobotOverrides"
+
+Numbers = float | tuple[float, ...]
+
+
+def _numbers(option: str, value: Any) -> Numbers | None:
+    """``value`` as a float or a tuple of floats (``None`` stays ``None``)."""
+    if value is None:
+        return None
+    try:
+        if np.isscalar(value):
+            return float(value)
+        return tuple(float(v) for v in value)
+    except (TypeError, ValueError) as exc:
+        raise RobotOptionError(
+            OVERRIDES_SOURCE,
+            option,
+            f"{option} must be a number or a sequence of numbers, got {value!r}",
+            value,
+        ) from exc
 
 
 @dataclass(frozen=True)
-class _Recipe:
+class RobotOverrides:
+    """How to adapt a robot description: a follower's scenario options.
+
+    Built from plain values (lists, a ``{joint: value}`` mapping, path-likes) and
+    stored normalised (tuples of str and float), so it is hashable and pickles.
+    The types are checked here, once; what needs the model (joint names, counts,
+    ranges) is checked when the robot is assembled, with the model's name in the
+    message.
+
+    Attributes:
+        joints: Movable joints to keep, or ``None`` for all. The others are
+            locked (at their ``lock`` value, else 0 clipped into their limits).
+        lock: ``(joint, value)`` pairs: joints locked at a value [rad] or [m]
+            (a mapping is accepted).
+        package_dirs: Package roots for ``package://`` meshes, relative to the
+            ``base_dir`` of :func:`~toolkit.plant.sources.resolve_robot` or absolute
+            (recorded for the replay).
+        effort: Effort limit override [N·m]: one number, or one per kept joint.
+        velocity: Velocity limit override [rad/s], idem.
+        lower: Lower position limit override [rad], idem.
+        upper: Upper position limit override [rad], idem.
+        armature: Reflected rotor inertia added to each kept joint [kg·m²], idem.
+
+    Raises:
+        RobotOptionError: A value of the wrong type (``option`` names the field).
+    """
+
+    joints: tuple[str, ...] | None = None
+    lock: tuple[tuple[str, float], ...] = ()
+    package_dirs: tuple[str, ...] = ()
+    effort: Numbers | None = None
+    velocity: Numbers | None = None
+    lower: Numbers | None = None
+    upper: Numbers | None = None
+    armature: Numbers | None = None
+
+    def __post_init__(self) -> None:
+        norm = object.__setattr__
+        if self.joints is not None:
+            if isinstance(self.joints, str):
+                raise RobotOptionError(
+                    OVERRIDES_SOURCE, "joints", "joints must be a list of joint names", self.joints
+                )
+            norm(self, "joints", tuple(str(j) for j in self.joints))
+        lock = self.lock.items() if isinstance(self.lock, Mapping) else self.lock
+        try:
+            norm(self, "lock", tuple((str(k), float(v)) for k, v in lock))
+        except (TypeError, ValueError) as exc:
+            raise RobotOptionError(
+                OVERRIDES_SOURCE,
+                "lock",
+                f"lock must map joint names to numbers, got {self.lock!r}",
+                self.lock,
+            ) from exc
+        if isinstance(self.package_dirs, (str, os.PathLike)):
+            raise RobotOptionError(
+                OVERRIDES_SOURCE,
+                "package_dirs",
+                "package_dirs must be a list of folders",
+                self.package_dirs,
+            )
+        norm(self, "package_dirs", tuple(str(d) for d in self.package_dirs))
+        for option in (*LIMIT_FIELDS, "armature"):
+            norm(self, option, _numbers(option, getattr(self, option)))
+
+    @property
+    def limits(self) -> tuple[tuple[str, Numbers], ...]:
+        """The given limit overrides, ``(field, value)`` pairs in :data:`LIMIT_FIELDS` order."""
+        pairs = ((f, getattr(self, f)) for f in LIMIT_FIELDS)
+        return tuple((f, v) for f, v in pairs if v is not None)
+
+    @property
+    def adapts(self) -> bool:
+        """Whether joints are kept, locked or their limits overridden (armature aside)."""
+        return self.joints is not None or bool(self.lock) or bool(self.limits)
+
+
+@dataclass(frozen=True)
+class Recipe:
     """How a robot was made, so that it pickles and rebuilds exactly.
 
     Attributes:
@@ -29,12 +149,9 @@ class _Recipe:
         name: Robot name.
         default_name: Name when neither ``name`` nor ``<robot name>`` is given.
         convert_continuous: Turn ``continuous`` joints into ``revolute`` ones.
-        joints: Movable joints to keep, or ``None`` for all.
-        lock: ``(joint, value)`` pairs to lock.
-        overrides: ``(field, value)`` pairs of limit overrides.
-        armature: Armature per kept joint (or one for all) [kg·m²], or ``None``.
+        overrides: Joints kept and locked, limit overrides and armature; its
+            ``package_dirs`` are absolute.
         urdf_dir: Folder of the URDF file, or ``None``.
-        package_dirs: Package roots for ``package://`` meshes (absolute).
     """
 
     text: str
@@ -42,16 +159,17 @@ class _Recipe:
     name: str | None
     default_name: str = "robot"
     convert_continuous: bool = False
-    joints: tuple[str, ...] | None = None
-    lock: tuple[tuple[str, float], ...] = ()
-    overrides: tuple[tuple[str, Any], ...] = ()
-    armature: float | tuple[float, ...] | None = None
+    overrides: RobotOverrides = dataclasses.field(default_factory=RobotOverrides)
     urdf_dir: str | None = None
-    package_dirs: tuple[str, ...] = ()
 
 
-def _movable_order(root: etree._Element, text: str) -> list[str]:
-    """Movable joint names (revolute, prismatic, continuous) in Pinocchio's velocity order."""
+def movable_order(root: etree._Element, text: str) -> list[str]:
+    """Movable joint names (revolute, prismatic, continuous) in Pinocchio's velocity order.
+
+    Args:
+        root: The parsed ``<robot>``.
+        text: Its URDF text (for Pinocchio; if Pinocchio cannot build it, the XML order).
+    """
     xml = [
         j.get("name")
         for j in root.findall("joint")
@@ -64,12 +182,26 @@ def _movable_order(root: etree._Element, text: str) -> list[str]:
     return [n for n in names if n in xml] + [n for n in xml if n not in names]
 
 
-def _locked_joints(recipe: _Recipe, order: list[str]) -> dict[str, float | None]:
-    """Joints to lock: ``{name: value}``; ``None`` means the default value."""
+def locked_joints(recipe: Recipe, order: list[str]) -> dict[str, float | None]:
+    """Joints to lock, from the recipe's ``joints`` and ``lock``, checked against ``order``.
+
+    Args:
+        recipe: The description and its overrides (``source`` names it in errors).
+        order: The movable joints (:func:`movable_order`).
+
+    Returns:
+        ``{name: value}`` [rad] or [m]; ``None`` means the default value
+        (:func:`lock_values`).
+
+    Raises:
+        RobotOptionError: A joint that is not movable, listed twice, both kept and
+            locked, a non-finite lock value, or every joint locked.
+    """
     src = recipe.source
+    joints, lock = recipe.overrides.joints, recipe.overrides.lock
     known = f"the model's movable joints are {order}"
     locked: dict[str, float | None] = {}
-    for name, value in recipe.lock:
+    for name, value in lock:
         if name not in order:
             raise RobotOptionError(
                 src, "lock", f"cannot lock {name!r}: not a movable joint; {known}", name, order
@@ -77,9 +209,9 @@ def _locked_joints(recipe: _Recipe, order: list[str]) -> dict[str, float | None]
         if not math.isfinite(value):
             raise RobotOptionError(src, "lock", f"lock value of {name!r} must be finite", value)
         locked[name] = value
-    if recipe.joints is not None:
+    if joints is not None:
         seen: set[str] = set()
-        for name in recipe.joints:
+        for name in joints:
             if name not in order:
                 raise RobotOptionError(
                     src, "joints", f"{name!r} is not a movable joint; {known}", name, order
@@ -95,15 +227,16 @@ def _locked_joints(recipe: _Recipe, order: list[str]) -> dict[str, float | None]
             if name not in seen:
                 locked.setdefault(name, None)
     if len(locked) == len(order):
-        option = "joints" if recipe.joints is not None else "lock"
+        option = "joints" if joints is not None else "lock"
         raise RobotOptionError(
             src, option, f"every movable joint would be locked; keep at least one of {order}"
         )
     return locked
 
 
-def _convert_continuous(root: etree._Element) -> None:
-    """Continuous joints -> revolute, limits from the URDF if it gives a range, else ±π."""
+def convert_continuous(root: etree._Element) -> None:
+    """Make continuous joints revolute, in place: limits from the URDF if it gives a range,
+    else ±π [rad]."""
     for joint in root.findall("joint"):
         if joint.get("type") != "continuous":
             continue
@@ -120,9 +253,23 @@ def _convert_continuous(root: etree._Element) -> None:
             limit.set("upper", repr(math.pi))
 
 
-def _apply_overrides(
+def apply_limit_overrides(
     root: etree._Element, kept: list[str], overrides: tuple[tuple[str, Any], ...], src: str
 ) -> None:
+    """Write limit overrides into the kept joints' ``<limit>``, in place.
+
+    Args:
+        root: The parsed ``<robot>``.
+        kept: The kept movable joints, in velocity order.
+        overrides: ``(field, value)`` pairs (:attr:`RobotOverrides.limits`): a field of
+            :data:`LIMIT_FIELDS` and one number for all, or one per kept joint
+            ([N·m], [rad/s], [rad]).
+        src: Source label for messages.
+
+    Raises:
+        RobotOptionError: An unknown field, a wrong count, or a value that is not
+            finite (or, for effort and velocity, not positive).
+    """
     joints = {j.get("name"): j for j in root.findall("joint")}
     for field, value in overrides:
         if field not in LIMIT_FIELDS:
@@ -151,7 +298,19 @@ def _apply_overrides(
             limit.set(field, repr(v))
 
 
-def _armature(value: float | tuple[float, ...], model: pinocchio.Model, src: str) -> np.ndarray:
+def total_armature(
+    value: float | tuple[float, ...], model: pinocchio.Model, src: str
+) -> np.ndarray:
+    """The model's armature plus ``value`` [kg·m²], shape (nv,).
+
+    Args:
+        value: One number for every joint, or one per joint (velocity order).
+        model: The built model.
+        src: Source label for messages.
+
+    Raises:
+        RobotOptionError: A wrong count, or a negative or non-finite value.
+    """
     names = [str(n) for n in model.names[1:]]
     arr = np.full(model.nv, float(value)) if np.isscalar(value) else np.asarray(value, float)
     if arr.shape != (model.nv,):
@@ -170,10 +329,22 @@ def _armature(value: float | tuple[float, ...], model: pinocchio.Model, src: str
     return np.asarray(model.armature, dtype=float) + arr
 
 
-def _lock_values(
+def lock_values(
     model: pinocchio.Model, locked: dict[str, float | None], src: str
 ) -> dict[str, float]:
-    """Resolve default lock values (0 clipped into the limits) and check given ones."""
+    """Resolve default lock values (0 clipped into the limits) and check given ones.
+
+    Args:
+        model: The full (unreduced) model.
+        locked: ``{name: value or None}`` (:func:`locked_joints`).
+        src: Source label for messages.
+
+    Returns:
+        ``{name: value}`` [rad] or [m].
+
+    Raises:
+        RobotOptionError: A given value outside the joint's limits.
+    """
     out = {}
     for name, value in locked.items():
         iq = model.idx_qs[model.getJointId(name)]
@@ -198,8 +369,16 @@ def _floats(text: str | None, default: tuple[float, ...]) -> np.ndarray:
     return np.array([float(v) for v in text.split()], dtype=float)
 
 
-def _locked_as_fixed(root: etree._Element, values: dict[str, float]) -> str:
-    """URDF text with each locked joint written as a fixed joint at its value."""
+def locked_as_fixed(root: etree._Element, values: dict[str, float]) -> str:
+    """URDF text with each locked joint written as a fixed joint at its value.
+
+    Args:
+        root: The parsed ``<robot>`` (not modified).
+        values: ``{name: value}`` [rad] or [m] (:func:`lock_values`).
+
+    Returns:
+        The text; ``<mimic>`` tags are dropped.
+    """
     root = xmlsafe.parse(etree.tostring(root))
     for joint in root.findall("joint"):
         for mimic in joint.findall("mimic"):

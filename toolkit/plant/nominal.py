@@ -21,6 +21,7 @@ import numpy as np
 import pinocchio
 
 from toolkit.errors import ScenarioError
+from toolkit.plant.adapt import RobotOverrides
 from toolkit.plant.robot import BUILTIN_ROBOTS, Robot, RobotOptionError
 from toolkit.plant.sources import resolve_robot
 from toolkit.plant.team import TeamPlant
@@ -36,7 +37,7 @@ class NominalFollower(NamedTuple):
         p: Its joints.
         source: Its own robot description (robot name, URDF path or text).
         kind: ``"robot"``, ``"urdf"`` or ``"urdf_text"``.
-        options: Its own ``resolve_robot`` options (joints, lock, limits, armature).
+        overrides: Its own robot options (joints, lock, limits, armature).
         spec: The nominal fields: ``robot``, ``urdf``, ``printed``, ``mass_scale``,
             ``inertia_scale`` (attributes, as ``toolkit.scenario.NominalSpec``).
         where: Scenario field of the spec, for error messages.
@@ -46,7 +47,7 @@ class NominalFollower(NamedTuple):
     p: int
     source: str
     kind: str
-    options: dict[str, Any]
+    overrides: RobotOverrides
     spec: Any
     where: str
 
@@ -88,7 +89,7 @@ def _load(f: NominalFollower, base_dir: str) -> Robot | ArmParameters:
             robot = resolve_robot(spec.urdf, "urdf", name=f"nominal_{f.name}", base_dir=base_dir)
         else:
             robot = resolve_robot(
-                f.source, f.kind, name=f"nominal_{f.name}", base_dir=base_dir, **f.options
+                f.source, f.kind, name=f"nominal_{f.name}", base_dir=base_dir, overrides=f.overrides
             )
     except RobotOptionError as exc:
         raise ScenarioError(f.where, str(exc), exc.value) from exc

@@ -9,7 +9,8 @@ Two entry points:
   ``follower_4``, the Table-2 arms, which keep priority) or an
   `example-robot-data <https://github.com/Gepetto/example-robot-data>`_ name
   (``ur5``, ``panda``, ``so100``, ``kinova``, ``z1``, ``xarm7``,
-  ``double_pendulum``, …), and it adapts the description before the checks:
+  ``double_pendulum``, …), and it adapts the description before the checks, as its
+  :class:`~toolkit.plant.adapt.RobotOverrides` say:
 
   - ``joints=[...]`` keeps only these movable joints, ``lock={name: value}``
     locks joints at a value [rad] or [m]. Locked joints are removed with
@@ -70,20 +71,16 @@ from lxml import etree
 
 from toolkit.errors import RobotModelError, RobotOptionError
 from toolkit.plant.adapt import (
-    _apply_overrides,
-    _armature,
-    _convert_continuous,
-    _lock_values,
-    _locked_as_fixed,
-    _locked_joints,
-    _movable_order,
-    _Recipe,
+    Recipe,
+    apply_limit_overrides,
+    convert_continuous,
+    lock_values,
+    locked_as_fixed,
+    locked_joints,
+    movable_order,
+    total_armature,
 )
-from toolkit.plant.urdf_checks import (
-    _check_structure,
-    _parse,
-    _read_urdf,
-)
+from toolkit.plant.urdf_checks import check_structure, parse_urdf, read_urdf
 from toolkit.urdf_gen import TABLE2, ArmParameters
 
 __all__ = [
@@ -91,9 +88,11 @@ __all__ = [
     "JointLimits",
     "Robot",
     "RobotOptionError",
+    "assemble",
     "load_robot",
 ]
 
+#: Source label of a robot given as URDF text.
 TEXT_SOURCE = "<text>"
 #: Source kinds :func:`~toolkit.plant.sources.resolve_robot` accepts.
 KINDS = ("robot", "urdf", "urdf_text")
@@ -158,7 +157,7 @@ class Robot:
         urdf_dir: str | None = None,
         package_dirs: Sequence[str] = (),
         locked: Mapping[str, float] | None = None,
-        recipe: _Recipe | None = None,
+        recipe: Recipe | None = None,
     ) -> None:
         """Wrap a checked model; build one with :func:`load_robot` or ``resolve_robot``.
 
@@ -179,7 +178,7 @@ class Robot:
         self._urdf_dir = urdf_dir
         self._package_dirs = tuple(str(p) for p in package_dirs)
         self._locked = dict(locked or {})
-        self._recipe = recipe or _Recipe(urdf_text, source, name, urdf_dir=urdf_dir)
+        self._recipe = recipe or Recipe(urdf_text, source, name, urdf_dir=urdf_dir)
         self._joint_names = tuple(str(n) for n in model.names[1:])
         self._limits = JointLimits(
             lower=np.array(model.lowerPositionLimit),
@@ -265,7 +264,7 @@ class Robot:
 
     def __reduce__(self):
         """Pickle by recipe (Pinocchio objects are rebuilt on unpickling)."""
-        return (_rebuild_from_recipe, (self._recipe,))
+        return (assemble, (self._recipe,))
 
 
 def _reach(model: pinocchio.Model) -> float:
@@ -281,14 +280,6 @@ def _reach(model: pinocchio.Model) -> float:
         d = dist[frame.parentJoint] + float(np.linalg.norm(frame.placement.translation))
         best = max(best, d)
     return best
-
-
-def _rebuild_robot(urdf_text: str, name: str, source: str) -> Robot:
-    return _build(urdf_text, source, name)
-
-
-def _rebuild_from_recipe(recipe: _Recipe) -> Robot:
-    return _assemble(recipe)
 
 
 def load_robot(source: str | os.PathLike[str], *, name: str | None = None) -> Robot:
@@ -310,7 +301,7 @@ def load_robot(source: str | os.PathLike[str], *, name: str | None = None) -> Ro
     if isinstance(source, str) and source.lstrip().startswith("<"):
         return _build(source.lstrip(), TEXT_SOURCE, name)
     path = Path(source)
-    text = _read_urdf(path, str(source))
+    text = read_urdf(path, str(source))
     return _build(
         text, str(source), name, default_name=path.stem, urdf_dir=str(path.resolve().parent)
     )
@@ -323,8 +314,8 @@ def _build(
     default_name: str = "robot",
     urdf_dir: str | None = None,
 ) -> Robot:
-    recipe = _Recipe(text, source, name, default_name, urdf_dir=urdf_dir)
-    return _assemble(recipe)
+    recipe = Recipe(text, source, name, default_name, urdf_dir=urdf_dir)
+    return assemble(recipe)
 
 
 def _build_model(text: str, source: str) -> pinocchio.Model:
@@ -343,39 +334,42 @@ def _build_model(text: str, source: str) -> pinocchio.Model:
     return model
 
 
-def _assemble(recipe: _Recipe) -> Robot:
-    """Parse, adapt, check and build a robot from its recipe (Properties 1 and 2 unchecked)."""
-    src = recipe.source
-    root = _parse(recipe.text, src)
+def assemble(recipe: Recipe) -> Robot:
+    """Parse, adapt, check and build a robot from its recipe (Properties 1 and 2 unchecked).
+
+    :func:`load_robot` and :func:`~toolkit.plant.sources.resolve_robot` build their
+    robots with it, and a robot unpickles through it.
+
+    Raises:
+        RobotModelError: The description is unusable (see the module docstring).
+        RobotOptionError: An override does not fit the model.
+    """
+    src, overrides = recipe.source, recipe.overrides
+    root = parse_urdf(recipe.text, src)
     has_continuous = any(j.get("type") == "continuous" for j in root.findall("joint"))
-    adapted = bool(
-        (recipe.convert_continuous and has_continuous)
-        or recipe.joints is not None
-        or recipe.lock
-        or recipe.overrides
-    )
+    adapted = bool((recipe.convert_continuous and has_continuous) or overrides.adapts)
     values: dict[str, float] = {}
     if not adapted:  # the text as given (resolve_robot only adds hints to the messages)
-        _check_structure(root, src, hint=recipe.convert_continuous)
+        check_structure(root, src, hint=recipe.convert_continuous)
         text = recipe.text
         model = _build_model(text, src)
     else:
-        order = _movable_order(root, recipe.text)
-        locked = _locked_joints(recipe, order)
+        order = movable_order(root, recipe.text)
+        locked = locked_joints(recipe, order)
         if recipe.convert_continuous:
-            _convert_continuous(root)
+            convert_continuous(root)
         kept = [n for n in order if n not in locked]
-        _apply_overrides(root, kept, recipe.overrides, src)
-        _check_structure(root, src, locked=locked, hint=True)
+        apply_limit_overrides(root, kept, overrides.limits, src)
+        check_structure(root, src, locked=locked, hint=True)
         full_text = etree.tostring(root, encoding="unicode")
         full = _build_model(full_text, src)
-        values = _lock_values(full, locked, src)
+        values = lock_values(full, locked, src)
         if values:
             ids = [full.getJointId(n) for n in values]
             q_ref = pinocchio.neutral(full)
             for n, v in values.items():
                 q_ref[full.idx_qs[full.getJointId(n)]] = v
-            text = _locked_as_fixed(root, values)
+            text = locked_as_fixed(root, values)
             try:
                 model = pinocchio.buildReducedModel(full, ids, q_ref)
             except ValueError:
@@ -385,8 +379,8 @@ def _assemble(recipe: _Recipe) -> Robot:
                 model = _build_model(text, src)
         else:
             model, text = full, full_text
-    if recipe.armature is not None:
-        model.armature = _armature(recipe.armature, model, src)
+    if overrides.armature is not None:
+        model.armature = total_armature(overrides.armature, model, src)
     robot_name = recipe.name or root.get("name") or recipe.default_name
     model.name = robot_name
     robot = Robot(
@@ -395,7 +389,7 @@ def _assemble(recipe: _Recipe) -> Robot:
         text,
         src,
         urdf_dir=recipe.urdf_dir,
-        package_dirs=recipe.package_dirs,
+        package_dirs=overrides.package_dirs,
         locked=values,
         recipe=recipe,
     )

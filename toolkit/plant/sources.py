@@ -5,26 +5,19 @@ Properties 1 and 2 by :mod:`toolkit.plant.validate`.
 
 from __future__ import annotations
 
+import dataclasses
 import os
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from pathlib import Path
-
-import numpy as np
 
 from toolkit.errors import RobotModelError, RobotOptionError
 from toolkit.plant import validate as _validation
-from toolkit.plant.adapt import LIMIT_FIELDS, _Recipe
-from toolkit.plant.robot import (
-    BUILTIN_ROBOTS,
-    KINDS,
-    TEXT_SOURCE,
-    Robot,
-    _assemble,
-)
-from toolkit.plant.urdf_checks import _read_urdf
+from toolkit.plant.adapt import Recipe, RobotOverrides
+from toolkit.plant.robot import BUILTIN_ROBOTS, KINDS, TEXT_SOURCE, Robot, assemble
+from toolkit.plant.urdf_checks import read_urdf
 from toolkit.urdf_gen import arm_urdf_text
 
-__all__ = ["VALIDATION_SAMPLES", "resolve_robot", "robot_names"]
+__all__ = ["VALIDATION_SAMPLES", "RobotOverrides", "resolve_robot", "robot_names"]
 
 #: States sampled by the Property 1 and 2 checks of :func:`resolve_robot`.
 VALIDATION_SAMPLES = 20
@@ -117,14 +110,7 @@ def resolve_robot(
     *,
     name: str | None = None,
     base_dir: str | os.PathLike[str] = ".",
-    joints: Sequence[str] | None = None,
-    lock: Mapping[str, float] | None = None,
-    package_dirs: Sequence[str | os.PathLike[str]] = (),
-    effort: float | Sequence[float] | None = None,
-    velocity: float | Sequence[float] | None = None,
-    lower: float | Sequence[float] | None = None,
-    upper: float | Sequence[float] | None = None,
-    armature: float | Sequence[float] | None = None,
+    overrides: RobotOverrides | None = None,
     validate: bool = True,
 ) -> Robot:
     """Load a follower from a robot name, a URDF file or URDF text, and adapt it.
@@ -139,16 +125,8 @@ def resolve_robot(
         kind: ``"robot"``, ``"urdf"`` or ``"urdf_text"``.
         name: Robot name; default the URDF's ``<robot name>``.
         base_dir: Folder relative paths (URDF, package roots) are resolved against.
-        joints: Movable joints to keep, or ``None`` for all. The others are
-            locked (at their ``lock`` value, else 0 clipped into their limits).
-        lock: Joints to lock, with their values [rad] or [m].
-        package_dirs: Package roots for ``package://`` meshes (recorded for the
-            replay; an example-robot-data robot adds its own root).
-        effort: Effort limit override [N·m], one number or one per kept joint.
-        velocity: Velocity limit override [rad/s], idem.
-        lower: Lower position limit override [rad], idem.
-        upper: Upper position limit override [rad], idem.
-        armature: Reflected rotor inertia added to each kept joint [kg·m²], idem.
+        overrides: Joints kept and locked, limit and armature overrides, package
+            roots (an example-robot-data robot adds its own root); ``None``: none.
         validate: Check Properties 1 and 2 on :data:`VALIDATION_SAMPLES` states.
 
     Returns:
@@ -163,30 +141,20 @@ def resolve_robot(
     """
     if kind not in KINDS:
         raise RobotOptionError(str(source), "kind", f"kind must be one of {KINDS}", kind)
+    overrides = RobotOverrides() if overrides is None else overrides
     base = Path(base_dir)
-    pkgs = _package_roots(source, package_dirs, base)
+    pkgs = _package_roots(source, overrides.package_dirs, base)
     text, label, default_name, urdf_dir = _description(source, kind, base, pkgs)
-    overrides = tuple(
-        (f, v if np.isscalar(v) else tuple(v))
-        for f, v in zip(LIMIT_FIELDS, (effort, velocity, lower, upper), strict=True)
-        if v is not None
-    )
-    recipe = _Recipe(
+    recipe = Recipe(
         text,
         label,
         name,
         default_name,
         convert_continuous=True,
-        joints=None if joints is None else tuple(str(j) for j in joints),
-        lock=tuple((str(k), float(v)) for k, v in (lock or {}).items()),
-        overrides=overrides,
-        armature=None
-        if armature is None
-        else (float(armature) if np.isscalar(armature) else tuple(float(a) for a in armature)),
+        overrides=dataclasses.replace(overrides, package_dirs=tuple(pkgs)),
         urdf_dir=urdf_dir,
-        package_dirs=tuple(pkgs),
     )
-    robot = _assemble(recipe)
+    robot = assemble(recipe)
     if validate:
         _validate(robot)
     return robot
@@ -226,14 +194,14 @@ def _description(
                 _unknown_robot(str(source))
             path, pkg_root = found
             label, default_name = str(path), source
-            text = _read_urdf(path, label)
+            text = read_urdf(path, label)
             urdf_dir = str(path.parent)
             if str(pkg_root) not in pkgs:
                 pkgs.append(str(pkg_root))
     elif kind == "urdf":
         path = Path(source) if Path(source).is_absolute() else base / source
         label, default_name = str(path), path.stem
-        text = _read_urdf(path, label)
+        text = read_urdf(path, label)
         urdf_dir = str(path.resolve().parent)
     else:
         text, label, default_name = str(source).lstrip(), TEXT_SOURCE, "robot"

@@ -17,6 +17,8 @@ from toolkit import xmlsafe
 from toolkit.errors import RobotModelError
 from toolkit.limits import MAX_ROBOT_JOINTS
 
+__all__ = ["MAX_URDF_BYTES", "MAX_URDF_ELEMENTS", "check_structure", "parse_urdf", "read_urdf"]
+
 _MOVABLE = ("revolute", "prismatic")
 _KNOWN_TYPES = ("revolute", "prismatic", "fixed", "continuous", "floating", "planar")
 #: Relative tolerance of the triangle-inequality check (URDF values are rounded).
@@ -27,7 +29,17 @@ MAX_URDF_ELEMENTS = 4096
 MAX_URDF_BYTES = 16 * 2**20
 
 
-def _read_urdf(path: Path, label: str) -> str:
+def read_urdf(path: Path, label: str) -> str:
+    """The text of a URDF file, checked to exist, be a file, fit the size cap and be UTF-8.
+
+    Args:
+        path: The file.
+        label: Its name in messages (the path as the user gave it).
+
+    Raises:
+        RobotModelError: Missing, not a file, larger than :data:`MAX_URDF_BYTES`,
+            unreadable or not UTF-8.
+    """
     if not path.exists():
         raise RobotModelError(
             label,
@@ -56,7 +68,18 @@ def _read_urdf(path: Path, label: str) -> str:
         ) from exc
 
 
-def _parse(text: str, source: str) -> etree._Element:
+def parse_urdf(text: str, source: str) -> etree._Element:
+    """Parse URDF text safely (no DTD, no entities) into its ``<robot>`` element.
+
+    Args:
+        text: The URDF XML.
+        source: Label for messages.
+
+    Raises:
+        RobotModelError: Too large, malformed XML (line and column named), a
+            ``<!DOCTYPE>``, a root other than ``<robot>``, or more joints and links
+            than a follower may have.
+    """
     if len(text) > MAX_URDF_BYTES:
         raise RobotModelError(
             source, f"{len(text)} characters, larger than a URDF may be ({MAX_URDF_BYTES})"
@@ -178,10 +201,10 @@ def _check_inertial(link: etree._Element, source: str, moved: bool) -> None:
         )
 
 
-def _check_structure(
+def check_structure(
     root: etree._Element, source: str, locked: Collection[str] = (), hint: bool = False
 ) -> None:
-    """Check joints, limits and inertias.
+    """Check joints, limits and inertias of a parsed URDF.
 
     Args:
         root: The parsed ``<robot>``.
@@ -189,6 +212,9 @@ def _check_structure(
         locked: Names of joints locked by the caller: their type and limits are
             not checked and they do not count as movable.
         hint: Also name the scenario override fields in limit messages.
+
+    Raises:
+        RobotModelError: The first problem found, named with its line and fix.
     """
     link_names = {link.get("name") for link in root.findall("link")}
     locked = frozenset(locked)

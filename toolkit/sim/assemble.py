@@ -28,6 +28,7 @@ from toolkit.control.laws.layout import INPUT_ROWS
 from toolkit.control.leader import Exosystem
 from toolkit.control.observer import LEVELS, DistributedObserver
 from toolkit.errors import ScenarioError
+from toolkit.plant.adapt import RobotOverrides
 from toolkit.plant.nominal import NominalModel
 from toolkit.plant.robot import Robot, RobotOptionError
 from toolkit.plant.sources import resolve_robot
@@ -62,8 +63,8 @@ def load_follower(scenario: Scenario, i: int, validate: bool = True) -> Robot:
             spec.kind,
             name=spec.name,
             base_dir=scenario.base_dir,
+            overrides=RobotOverrides(**spec.robot_options()),
             validate=validate,
-            **spec.robot_options(),
         )
     except RobotOptionError as exc:
         option = spec.kind if exc.option in ("robot", "kind") else exc.option

@@ -18,6 +18,7 @@ from toolkit.control.laws.layout import FollowerSlots, PackedLayout, pack_layout
 from toolkit.control.laws.native import law_address, team_address
 from toolkit.control.laws.team import team_evaluator
 from toolkit.errors import GainError, ScenarioError
+from toolkit.plant.adapt import RobotOverrides
 from toolkit.plant.nominal import NominalFollower, NominalModel
 from toolkit.plant.robot import Robot
 from toolkit.scenario import Scenario
@@ -69,10 +70,9 @@ def nominal_model(
         own = dict(spec.nominal)
         nominal = dataclasses.replace(scenario.controller.nominal, **own)
         where = f"followers[{i}].nominal" if own else "controller.nominal"
+        overrides = RobotOverrides(**spec.robot_options())
         described.append(
-            NominalFollower(
-                spec.name, robot.nv, spec.source, spec.kind, spec.robot_options(), nominal, where
-            )
+            NominalFollower(spec.name, robot.nv, spec.source, spec.kind, overrides, nominal, where)
         )
     return NominalModel(described, placements, scenario.sim.gravity, scenario.base_dir)
 
