@@ -31,13 +31,14 @@ from pathlib import Path
 
 from toolkit.sweep import (
     RunTask,
+    SweepOptions,
     local_dask_cluster,
     parse_sweep,
     process_pool,
     run_sweep,
     run_task,
 )
-from toolkit.sweep.table import _Table
+from toolkit.sweep.table import RunTable
 
 PROBES = 8
 """Runs submitted one at a time to probe the per-run overhead."""
@@ -69,14 +70,18 @@ def measure(label: str, executor, workers: int, runs: int, horizon: float, submi
     stamps: list[tuple[float, dict]] = []
     with tempfile.TemporaryDirectory() as tmp:
         run_sweep(
-            spec(2 * workers, 0.2, "warmup"), Path(tmp) / "w", executor=executor, figures=False
+            spec(2 * workers, 0.2, "warmup"),
+            Path(tmp) / "w",
+            SweepOptions(executor=executor, figures=False),
         )
         res = run_sweep(
             spec(runs, horizon, "timed"),
             Path(tmp) / "t",
-            executor=executor,
-            figures=False,
-            on_row=lambda row: stamps.append((time.perf_counter(), row)),
+            SweepOptions(
+                executor=executor,
+                figures=False,
+                on_row=lambda row: stamps.append((time.perf_counter(), row)),
+            ),
         )
     n = len(stamps)
     worker = sum(r["worker_time"] for _, r in stamps) / n
@@ -155,7 +160,7 @@ def main() -> None:
     plans = list(s.runs())
     expand = (time.perf_counter() - t) / len(plans)
     with tempfile.TemporaryDirectory() as tmp:
-        table = _Table(Path(tmp) / "runs.csv", s.columns)
+        table = RunTable(Path(tmp) / "runs.csv", s.columns)
         row = trials["process pool, 1"][0]["row"]
         t = time.perf_counter()
         for _ in range(200):

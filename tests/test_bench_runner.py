@@ -10,7 +10,7 @@ import json
 import pytest
 
 from toolkit import bench
-from toolkit.bench.runner import _run_team
+from toolkit.bench.runner import run_team
 from toolkit.cli import main
 from toolkit.errors import ScenarioError
 
@@ -20,9 +20,8 @@ CHECKED = (bench.NAIVE, bench.MJ_PER_ARM, bench.MJ_COMPILED)
 @pytest.fixture(scope="module")
 def result() -> dict:
     """Both team kinds, N = 2, 0.05 s, 1 repeat."""
-    return bench.run_bench(
-        (2,), (2,), repeats=1, horizon=0.05, e2e=False, memory=False, say=lambda _line: None
-    )
+    options = bench.BenchOptions((2,), (2,), repeats=1, horizon=0.05, e2e=False, memory=False)
+    return bench.run_bench(options, say=lambda _line: None)
 
 
 def test_every_variant_matches_the_toolkit(result):
@@ -85,7 +84,7 @@ def test_one_team_with_an_extra_law_and_no_mujoco():
     """The split runner: rows made on the first repeat, filled on every repeat, noted once."""
     sc = bench.arm_team(2, 0.02)
     lines = []
-    rows, info = _run_team("2-link", sc, 2, 100, lines.append, False, ("algorithm1",))
+    rows, info = run_team("2-link", sc, 2, 100, lines.append, False, ("algorithm1",))
     assert [r.variant for r in rows] == [*bench.VARIANTS, "toolkit, algorithm1"]
     assert lines == ["  arm2x2: repeat 1/2", "  arm2x2: repeat 2/2"]
     assert info["team"] == "2-link" and info["n"] == 2 and info["nv"] == 4
@@ -122,5 +121,5 @@ def test_an_extra_law_reuses_the_team(monkeypatch):
     real = assembly.assemble_team
     monkeypatch.setattr(assembly, "assemble_team", lambda sc: built.append(sc.name) or real(sc))
     sc = bench.arm_team(2, 0.02)
-    _run_team("2-link", sc, 1, 100, lambda _: None, False, ("algorithm1", "pd"))
+    run_team("2-link", sc, 1, 100, lambda _: None, False, ("algorithm1", "pd"))
     assert built == [sc.name]

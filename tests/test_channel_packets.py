@@ -133,7 +133,7 @@ def test_the_ideal_channel_keeps_todays_path(paper_data):
 
 @pytest.mark.slow
 def test_networked_records_are_bit_identical_on_the_pool_on_dask_and_in_process(tmp_path):
-    from toolkit.sweep import parse_sweep, run_sweep
+    from toolkit.sweep import SweepOptions, parse_sweep, run_sweep
 
     spec = parse_sweep(
         {
@@ -152,8 +152,12 @@ def test_networked_records_are_bit_identical_on_the_pool_on_dask_and_in_process(
             "grid": {"graph.seed": [1, 2]},
         }
     )
-    pool = run_sweep(spec, tmp_path / "pool", workers=2, keep_records=True, figures=False)
-    dask = run_sweep(spec, tmp_path / "dask", dask_local=1, keep_records=True, figures=False)
+    pool = run_sweep(
+        spec, tmp_path / "pool", SweepOptions(workers=2, keep_records=True, figures=False)
+    )
+    dask = run_sweep(
+        spec, tmp_path / "dask", SweepOptions(dask_local=1, keep_records=True, figures=False)
+    )
     assert (pool.done, dask.done, pool.failed, dask.failed) == (2, 2, 0, 0)
     files = sorted((tmp_path / "pool" / "records").glob("*.npz"))
     assert len(files) == 2

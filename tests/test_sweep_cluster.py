@@ -13,7 +13,7 @@ import sys
 
 from test_sweep import small
 
-from toolkit.sweep import local_dask_cluster, parse_sweep, run_sweep
+from toolkit.sweep import SweepOptions, local_dask_cluster, parse_sweep, run_sweep
 
 
 def test_local_dask_cluster_binds_loopback_only_with_tls_and_no_http():
@@ -89,7 +89,9 @@ def test_a_client_without_the_credentials_cannot_submit_work_to_a_dask_local_swe
         attempts.append(json.loads(proc.stdout.strip().splitlines()[-1]))
 
     res = run_sweep(
-        spec, tmp_path / "out", dask_local=1, figures=False, log=lines.append, on_row=attack
+        spec,
+        tmp_path / "out",
+        SweepOptions(dask_local=1, figures=False, log=lines.append, on_row=attack),
     )
     assert len(attempts[0]) == 3
     assert all(v.startswith("refused") for v in attempts[0].values()), attempts

@@ -11,7 +11,7 @@ import pytest
 from test_sweep import small
 
 from toolkit.errors import ScenarioError
-from toolkit.sweep import default_workers, parse_sweep, read_table, run_sweep
+from toolkit.sweep import SweepOptions, default_workers, parse_sweep, read_table, run_sweep
 
 TIMES = ("wall_time", "worker_time")
 
@@ -25,8 +25,8 @@ def raw_rows(folder: Path) -> list[dict[str, str]]:
 
 def test_process_pool_and_dask_give_identical_tables(tmp_path):
     spec = parse_sweep(small())
-    pool = run_sweep(spec, tmp_path / "pool", workers=2, figures=False)
-    dask = run_sweep(spec, tmp_path / "dask", dask_local=2, figures=False)
+    pool = run_sweep(spec, tmp_path / "pool", SweepOptions(workers=2, figures=False))
+    dask = run_sweep(spec, tmp_path / "dask", SweepOptions(dask_local=2, figures=False))
     assert (pool.done, pool.failed, dask.done, dask.failed) == (8, 0, 8, 0)
     assert dask.engine.startswith("dask tls://127.0.0.1:")
     a, b = raw_rows(tmp_path / "pool"), raw_rows(tmp_path / "dask")
@@ -46,16 +46,16 @@ def test_process_pool_and_dask_give_identical_tables(tmp_path):
 def test_a_bad_engine_choice_is_refused_naming_it(tmp_path, choice, field):
     spec = parse_sweep(small(horizon=0.05, replicates=1))
     with pytest.raises(ScenarioError) as err:
-        run_sweep(spec, tmp_path, figures=False, **choice)
+        run_sweep(spec, tmp_path, SweepOptions(figures=False, **choice))
     assert err.value.field == field
     assert read_table(tmp_path / "runs.csv") == []  # nothing ran
 
 
 def test_a_sweep_with_nothing_left_starts_no_engine(tmp_path):
     spec = parse_sweep(small(horizon=0.05, replicates=1))
-    assert run_sweep(spec, tmp_path, workers=0, figures=False).done == 4
+    assert run_sweep(spec, tmp_path, SweepOptions(workers=0, figures=False)).done == 4
     # an impossible choice is never looked at: every run is in the table already
-    again = run_sweep(spec, tmp_path, workers=-1, figures=False)
+    again = run_sweep(spec, tmp_path, SweepOptions(workers=-1, figures=False))
     assert (again.done, again.skipped, again.engine) == (0, 4, "inline")
 
 

@@ -13,7 +13,7 @@ import pytest
 from test_sweep import small
 
 from toolkit.errors import ScenarioError
-from toolkit.sweep import parse_sweep, read_table, run_sweep
+from toolkit.sweep import SweepOptions, parse_sweep, read_table, run_sweep
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -35,20 +35,22 @@ def test_interrupted_sweep_resumes_without_redoing_runs(tmp_path):
             raise Stop
 
     with pytest.raises(Stop):
-        run_sweep(spec, tmp_path, workers=0, on_row=stop_after_three, figures=False)
+        run_sweep(spec, tmp_path, SweepOptions(workers=0, on_row=stop_after_three, figures=False))
     first = (tmp_path / "runs.csv").read_text().splitlines()
     assert [r["run_id"] for r in read_table(tmp_path / "runs.csv")] == seen
     with (tmp_path / "runs.csv").open("a") as fh:  # a crash mid-write leaves a torn line
         fh.write(f"{seen[0][:8]},0,7,0.5,algo")
     again: list[str] = []
-    res = run_sweep(spec, tmp_path, workers=0, on_row=lambda r: again.append(r["run_id"]))
+    res = run_sweep(
+        spec, tmp_path, SweepOptions(workers=0, on_row=lambda r: again.append(r["run_id"]))
+    )
     assert (res.skipped, res.done) == (3, 5)
     assert set(again).isdisjoint(seen)
     rows = read_table(tmp_path / "runs.csv")
     assert sorted(r["run_id"] for r in rows) == sorted(p.run_id for p in spec.runs())
     assert (tmp_path / "runs.csv").read_text().splitlines()[:4] == first  # rows untouched
     # a third call has nothing to do
-    assert run_sweep(spec, tmp_path, workers=0, figures=False).done == 0
+    assert run_sweep(spec, tmp_path, SweepOptions(workers=0, figures=False)).done == 0
 
 
 def test_sigint_stops_the_cli_and_a_rerun_finishes(tmp_path):
@@ -84,7 +86,7 @@ def test_faulting_runs_are_recorded_and_the_sweep_goes_on(tmp_path):
             "grid": {"constraint.*.rate": [0.8, 20.0], "constraint.*.amplitude": [15.0, 0.0]},
         }
     )
-    res = run_sweep(spec, tmp_path, workers=0)
+    res = run_sweep(spec, tmp_path, SweepOptions(workers=0))
     assert (res.done, res.failed, res.lost) == (4, 3, 0)
     rows = {(r["constraint.*.rate"], r["constraint.*.amplitude"]): r for r in res_rows(tmp_path)}
     assert rows[0.8, 15.0]["status"] == "complete"
@@ -107,16 +109,20 @@ def res_rows(folder: Path) -> list[dict]:
 
 
 def test_other_sweep_in_the_same_folder_is_refused(tmp_path):
-    run_sweep(parse_sweep(small(horizon=0.05, replicates=1)), tmp_path, workers=0, figures=False)
+    run_sweep(
+        parse_sweep(small(horizon=0.05, replicates=1)),
+        tmp_path,
+        SweepOptions(workers=0, figures=False),
+    )
     with pytest.raises(ScenarioError, match="another base scenario"):
-        run_sweep(parse_sweep(small(horizon=0.1)), tmp_path, workers=0)
+        run_sweep(parse_sweep(small(horizon=0.1)), tmp_path, SweepOptions(workers=0))
 
 
 def test_keep_records_saves_one_record_per_run(tmp_path):
     from toolkit.records.record import Record
 
     spec = parse_sweep(small(horizon=0.05, replicates=1))
-    run_sweep(spec, tmp_path, workers=0, keep_records=True, figures=False)
+    run_sweep(spec, tmp_path, SweepOptions(workers=0, keep_records=True, figures=False))
     files = sorted((tmp_path / "records").glob("*.npz"))
     assert [f.stem for f in files] == sorted(p.run_id for p in spec.runs())
     assert Record.load(files[0]).meta["status"] == "complete"
@@ -127,7 +133,9 @@ def test_keep_records_saves_one_record_per_run(tmp_path):
 
 def _one_run(tmp_path: Path, **kw):
     return run_sweep(
-        parse_sweep(small(horizon=0.05, replicates=1)), tmp_path, workers=0, figures=False, **kw
+        parse_sweep(small(horizon=0.05, replicates=1)),
+        tmp_path,
+        SweepOptions(workers=0, figures=False, **kw),
     )
 
 
@@ -224,5 +232,5 @@ def test_plans_are_made_as_runs_are_submitted(tmp_path, monkeypatch):
         raise Stop
 
     with pytest.raises(Stop):
-        run_sweep(spec, tmp_path, workers=0, figures=False, on_row=stop)
+        run_sweep(spec, tmp_path, SweepOptions(workers=0, figures=False, on_row=stop))
     assert calls[0] <= 2

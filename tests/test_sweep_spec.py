@@ -1,4 +1,5 @@
-"""Sweep specs: expansion, special paths, field errors, limits (sweep.spec, .parse, .paths)."""
+"""Sweep specs: expansion, special paths, field errors, limits (sweep.spec, .parse); the
+dotted paths into a scenario, setting values and random draws (sweep.spec)."""
 
 from __future__ import annotations
 
@@ -12,6 +13,7 @@ from test_sweep import small
 from toolkit.cli import main
 from toolkit.errors import ScenarioError
 from toolkit.sweep import load_sweep, parse_sweep
+from toolkit.sweep.spec import RandomAxis, axis_key, digest, draw_axis, path_leaves, set_path
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -122,3 +124,93 @@ def test_a_huge_spec_file_is_refused_before_it_is_parsed(tmp_path):
 def test_old_metric_names_say_what_they_became():
     with pytest.raises(ScenarioError, match="renamed 'rms_z1_steady'"):
         parse_sweep({"name": "x", "base": "paper", "metrics": ["rms_z1_after_10s"]})
+
+
+# ----------------------------------------------------------------------------- paths
+
+
+def data():
+    return {
+        "sim": {"horizon": 1.0},
+        "graph": {"edges": [{"from": "leader", "to": "f1", "delay": 0.5}]},
+        "followers": [
+            {"name": "f1", "q0": [0.1, 0.2]},
+            {"name": "f2", "q0": [0.3, 0.4]},
+        ],
+        "controller": {"gains": {"algorithm1": {"k1": 1.0}, "sign": {"k1": 2.0, "k2": 3.0}}},
+    }
+
+
+def test_selection_by_index_name_and_star():
+    d = data()
+    assert [c[k] for c, k in path_leaves(d, "followers.1.q0", "w")] == [[0.3, 0.4]]
+    assert [c[k] for c, k in path_leaves(d, "followers.f1.q0", "w")] == [[0.1, 0.2]]
+    assert len(path_leaves(d, "followers.*.q0", "w")) == 2
+    assert [c[k] for c, k in path_leaves(d, "controller.gains.*.k2", "w")] == [3.0]
+    assert [c[k] for c, k in path_leaves(d, "graph.delay", "w")] == [0.5]
+
+
+@pytest.mark.parametrize(
+    ("path", "match"),
+    [
+        ("sim.nothing", "no such scenario field 'nothing'"),
+        ("followers.7.q0", "index 7 out of range"),
+        ("followers.f9.q0", "no entry named 'f9'"),
+        ("sim.horizon.x", "not a table or list"),
+        ("sim..horizon", "not a dotted path"),
+        ("sim.mass_scale", "mass_scale is a follower field"),
+    ],
+)
+def test_a_bad_path_says_what_is_wrong_where(path, match):
+    with pytest.raises(ScenarioError, match=match) as info:
+        path_leaves(data(), path, f'grid."{path}"')
+    assert info.value.field == f'grid."{path}"'
+
+
+def test_apply_sets_every_match_with_its_own_copy():
+    d = data()
+    set_path(d, "followers.*.q0", [0.0, 0.0], {})
+    d["followers"][0]["q0"][0] = 9.0
+    assert d["followers"][1]["q0"] == [0.0, 0.0]
+
+
+def test_apply_of_a_topology_replaces_the_edges():
+    d = data()
+    chain = ({"from": "leader", "to": "f2", "delay": 0.1},)
+    set_path(d, "graph.topology", "chain", {"chain": chain})
+    assert d["graph"]["edges"] == [{"from": "leader", "to": "f2", "delay": 0.1}]
+    with pytest.raises(ScenarioError, match="unknown topology"):
+        set_path(d, "graph.topology", "ring", {"chain": chain})
+
+
+def test_draws_keep_shapes_and_repeat_with_the_seed():
+    axis = RandomAxis("followers.*.q0", "normal", (0.1,))
+    a, b = data(), data()
+    drawn_a = draw_axis(a, axis, np.random.default_rng(3))
+    drawn_b = draw_axis(b, axis, np.random.default_rng(3))
+    assert drawn_a == drawn_b and np.shape(drawn_a) == (2, 2)
+    assert a["followers"][0]["q0"] != [0.1, 0.2]  # drawn into the data
+    u = draw_axis(
+        data(), RandomAxis("sim.horizon", "uniform", (2.0, 3.0)), np.random.default_rng(0)
+    )
+    assert 2.0 <= u <= 3.0
+    c = draw_axis(data(), RandomAxis("sim.horizon", "choice", (5.0, 6.0)), np.random.default_rng(0))
+    assert c in (5.0, 6.0)
+
+
+def test_a_numeric_draw_of_text_is_refused():
+    d = data()
+    d["sim"]["mode"] = "fast"
+    with pytest.raises(ScenarioError, match="needs a numeric field"):
+        draw_axis(d, RandomAxis("sim.mode", "normal", (0.1,)), np.random.default_rng(0))
+
+
+def test_keys_and_digests_are_stable():
+    assert axis_key(RandomAxis("a.b", "normal", (1.0,))) == axis_key(
+        RandomAxis("a.b", "uniform", (0, 1))
+    )
+    assert axis_key(RandomAxis("a.b", "normal", (1.0,))) != axis_key(
+        RandomAxis("a.c", "normal", (1.0,))
+    )
+    assert digest({"b": 1, "a": [1, 2]}) == digest({"a": [1, 2], "b": 1})
+    assert len(digest([1.0])) == 64

@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from toolkit.sweep import parse_sweep, read_table, run_sweep, summarize
+from toolkit.sweep import SweepOptions, parse_sweep, read_table, run_sweep, summarize
 from toolkit.sweep.summary import FactorTable
 
 NAN = math.nan
@@ -135,7 +135,7 @@ def test_list_values_are_real_columns_and_the_summary_has_the_factor_table(tmp_p
     )
     assert spec.layout["max_z1_transient"] == (2,)
     assert spec.layout["followers.*.q0"] == (4, 2)
-    result = run_sweep(spec, tmp_path, workers=0)
+    result = run_sweep(spec, tmp_path, SweepOptions(workers=0))
     df = pd.read_csv(tmp_path / "runs.csv")
     assert {"max_z1_transient[1]", "max_z1_transient[2]", "followers.*.q0[4][2]"} <= set(df)
     assert df["max_z1_transient[2]"].dtype == float

@@ -9,7 +9,7 @@ import pytest
 
 from toolkit.errors import ScenarioError
 from toolkit.files import UnsafePathError
-from toolkit.sweep.table import _resume, _Table, read_table, shape_of, table_columns
+from toolkit.sweep.table import RunTable, read_table, resume_table, shape_of, table_columns
 
 COLUMNS = ("run_id", "status", "fault_kind", "q0", "rms", "law")
 
@@ -28,7 +28,7 @@ def test_list_columns_get_one_real_column_per_element():
 
 def test_rows_read_back_as_written(tmp_path):
     path = tmp_path / "runs.csv"
-    table = _Table(path, COLUMNS, {"q0": (2,)})
+    table = RunTable(path, COLUMNS, {"q0": (2,)})
     table.write(
         {"run_id": "0a", "status": "complete", "q0": [0.1, -0.2], "rms": 1e-3, "law": "sign"}
     )
@@ -51,7 +51,7 @@ def test_rows_read_back_as_written(tmp_path):
 
 def test_non_finite_numbers_and_booleans_survive(tmp_path):
     path = tmp_path / "runs.csv"
-    table = _Table(path, ("run_id", "x", "flag"))
+    table = RunTable(path, ("run_id", "x", "flag"))
     table.write({"run_id": "r", "x": float("nan"), "flag": True})
     table.close()
     (row,) = read_table(path)
@@ -60,13 +60,13 @@ def test_non_finite_numbers_and_booleans_survive(tmp_path):
 
 def test_a_torn_last_line_is_ignored_then_cut_on_reopen(tmp_path):
     path = tmp_path / "runs.csv"
-    table = _Table(path, ("run_id", "status"))
+    table = RunTable(path, ("run_id", "status"))
     table.write({"run_id": "a", "status": "complete"})
     table.close()
     with path.open("a") as fh:
         fh.write("b,compl")  # a crash mid-row: no newline
     assert [r["run_id"] for r in read_table(path)] == ["a"]
-    table = _Table(path, ("run_id", "status"))  # reopening cuts the torn line
+    table = RunTable(path, ("run_id", "status"))  # reopening cuts the torn line
     table.write({"run_id": "c", "status": "complete"})
     table.close()
     assert path.read_text().splitlines() == ["run_id,status", "a,complete", "c,complete"]
@@ -74,9 +74,9 @@ def test_a_torn_last_line_is_ignored_then_cut_on_reopen(tmp_path):
 
 def test_a_table_of_other_columns_is_refused(tmp_path):
     path = tmp_path / "runs.csv"
-    _Table(path, ("run_id", "status")).close()
+    RunTable(path, ("run_id", "status")).close()
     with pytest.raises(ScenarioError, match="other axes or metrics") as info:
-        _Table(path, ("run_id", "status", "extra"))
+        RunTable(path, ("run_id", "status", "extra"))
     assert info.value.value == ["run_id", "status"]
 
 
@@ -90,14 +90,14 @@ def test_resume_drops_crashes_malformed_rows_and_repeated_ids(tmp_path):
         "c,error,extra cell\n"
         "d,fault\n"
     )
-    assert _resume(path, ["run_id", "status"]) == {"a", "d"}
+    assert resume_table(path, ["run_id", "status"]) == {"a", "d"}
     assert path.read_text().splitlines() == ["run_id,status", "a,complete", "d,fault"]
 
 
 def test_resume_of_a_missing_or_empty_table_is_empty(tmp_path):
-    assert _resume(tmp_path / "runs.csv", ["run_id", "status"]) == set()
+    assert resume_table(tmp_path / "runs.csv", ["run_id", "status"]) == set()
     (tmp_path / "runs.csv").write_text("")
-    assert _resume(tmp_path / "runs.csv", ["run_id", "status"]) == set()
+    assert resume_table(tmp_path / "runs.csv", ["run_id", "status"]) == set()
 
 
 def test_a_symlinked_table_is_neither_read_nor_written(tmp_path):
@@ -108,5 +108,5 @@ def test_a_symlinked_table_is_neither_read_nor_written(tmp_path):
     with pytest.raises(UnsafePathError):
         read_table(link)
     with pytest.raises(UnsafePathError):
-        _Table(link, ("run_id", "status"))
+        RunTable(link, ("run_id", "status"))
     assert target.read_text() == "run_id,status\nx,complete\n"

@@ -9,7 +9,7 @@ import pytest
 from test_sweep import small
 
 from toolkit.plant.scaling import scale_urdf_masses
-from toolkit.sweep import RunTask, parse_sweep, read_table, run_sweep, run_task
+from toolkit.sweep import RunTask, SweepOptions, parse_sweep, read_table, run_sweep, run_task
 
 
 def test_mass_scale_is_model_mismatch_in_the_plant(tmp_path):
@@ -35,11 +35,11 @@ def test_crashed_runs_are_written_then_redone_on_resume(tmp_path, monkeypatch):
 
     with monkeypatch.context() as m:
         m.setattr(toolkit.sim.loop, "simulate", broken)
-        res = run_sweep(spec, tmp_path, workers=0, figures=False)
+        res = run_sweep(spec, tmp_path, SweepOptions(workers=0, figures=False))
     assert (res.done, res.failed) == (4, 4)
     rows = read_table(tmp_path / "runs.csv")
     assert {(r["status"], r["fault_kind"]) for r in rows} == {("crash", "RuntimeError")}
-    res = run_sweep(spec, tmp_path, workers=0, figures=False)
+    res = run_sweep(spec, tmp_path, SweepOptions(workers=0, figures=False))
     assert (res.skipped, res.done, res.failed) == (0, 4, 0)
     rows = read_table(tmp_path / "runs.csv")
     assert len(rows) == 4 and {r["status"] for r in rows} == {"complete"}

@@ -217,7 +217,7 @@ def _cmd_replay(args: argparse.Namespace) -> int:
 
 
 def _cmd_sweep(args: argparse.Namespace) -> int:
-    from toolkit.sweep import describe, load_sweep, run_sweep
+    from toolkit.sweep import SweepOptions, describe, load_sweep, run_sweep
 
     spec = load_sweep(args.spec)
     if args.dry_run:
@@ -227,13 +227,15 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     result = run_sweep(
         spec,
         out,
-        workers=args.workers,
-        scheduler=args.scheduler,
-        dask_local=args.dask_local,
-        keep_records=args.keep_records,
-        progress=not args.quiet,
-        figures=not args.no_figures,
-        log=print,
+        SweepOptions(
+            workers=args.workers,
+            scheduler=args.scheduler,
+            dask_local=args.dask_local,
+            keep_records=args.keep_records,
+            progress=not args.quiet,
+            figures=not args.no_figures,
+            log=print,
+        ),
     )
     print()
     if result.summary is not None:
@@ -264,7 +266,7 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         sizes = bench.parse_sizes(args.sizes, "--sizes")
     if args.ur5_sizes is not None:
         ur5 = bench.parse_sizes(args.ur5_sizes, "--ur5-sizes")
-    result = bench.run_bench(
+    options = bench.BenchOptions(
         sizes,
         ur5,
         repeats=args.repeats or repeats,
@@ -272,8 +274,8 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         e2e=extras and not args.no_extras,
         memory=extras and not args.no_extras,
         extra_laws=tuple(args.law or ()),
-        say=lambda line: print(line, file=sys.stderr, flush=True),
     )
+    result = bench.run_bench(options, say=lambda line: print(line, file=sys.stderr, flush=True))
     print(bench.format_report(result))
     print(f"\nwrote {bench.save_json(result, args.json)}")
     return 0 if all(c["ok"] for c in result["checks"]) else 1

@@ -46,7 +46,8 @@ The package, one concern per module:
 * :mod:`~toolkit.bench.report`: the printout and the JSON file;
 * :mod:`~toolkit.bench.e2e` and :mod:`~toolkit.bench.memory`: the end-to-end
   breakdown and the peak memory;
-* :mod:`~toolkit.bench.runner`: :func:`run_bench`, behind ``elteam bench``.
+* :mod:`~toolkit.bench.runner`: :func:`run_bench` (what it runs: :class:`BenchOptions`),
+  behind ``elteam bench``.
 
 Every public name is re-exported here (``from toolkit.bench import run_bench``).
 """
@@ -98,7 +99,7 @@ from toolkit.bench.rows import (
     law_variant,
     targets,
 )
-from toolkit.bench.runner import DEFAULT_REPEATS, parse_sizes, run_bench
+from toolkit.bench.runner import DEFAULT_REPEATS, BenchOptions, parse_sizes, run_bench, run_team
 from toolkit.bench.teams import (
     ARM_SIZES,
     LONG_HORIZON,
@@ -135,6 +136,7 @@ __all__ = [
     "TOOLKIT",
     "UR5_SIZES",
     "VARIANTS",
+    "BenchOptions",
     "Outcome",
     "Row",
     "arm_team",
@@ -160,6 +162,7 @@ __all__ = [
     "run_mujoco_per_arm",
     "run_naive",
     "run_native_floor",
+    "run_team",
     "run_toolkit",
     "save_json",
     "targets",

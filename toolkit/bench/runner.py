@@ -1,8 +1,9 @@
 """The runner behind ``elteam bench``: every variant on every team, interleaved, as plain data.
 
 :func:`run_bench` warms the compiled kernels up, then times each team
-(:func:`_run_team`): the team is built once, and each repeat runs every variant
-on it in turn, so that a change of machine load hits every variant alike.
+(:func:`run_team`): the team is built once, and each repeat runs every variant
+on it in turn, so that a change of machine load hits every variant alike. What it
+runs is a :class:`BenchOptions`.
 """
 
 from __future__ import annotations
@@ -61,6 +62,44 @@ from toolkit.bench.teams import (
 from toolkit.scenario import Scenario
 
 DEFAULT_REPEATS = 3
+"""Timed runs per variant of a full ``elteam bench`` (the median is reported)."""
+
+
+@dataclass(frozen=True)
+class BenchOptions:
+    """What :func:`run_bench` runs (defaults: the full ``elteam bench``).
+
+    Attributes:
+        arm_sizes: 2-link team sizes.
+        ur5_sizes: UR5 team sizes.
+        repeats: Timed runs per variant (median reported).
+        horizon: Simulated time per run [s]; ``None``: 2 s for 2-link teams up to
+            64 arms, 1 s for 256 arms and UR5 teams.
+        naive_budget: The naive loop runs ``naive_budget / N`` steps.
+        e2e: Also time ``elteam run`` end to end.
+        memory: Also measure the peak memory of a 256-arm × 20 s run.
+        extra_laws: Registered laws (e.g. from a plug-in) to time as well, each with
+            ``simulate()`` on every team (rows ``toolkit, <law>``).
+    """
+
+    arm_sizes: tuple[int, ...] = ARM_SIZES
+    ur5_sizes: tuple[int, ...] = UR5_SIZES
+    repeats: int = DEFAULT_REPEATS
+    horizon: float | None = None
+    naive_budget: int = NAIVE_ARM_STEPS
+    e2e: bool = True
+    memory: bool = True
+    extra_laws: tuple[str, ...] = ()
+
+    def __post_init__(self) -> None:
+        for name in ("arm_sizes", "ur5_sizes", "extra_laws"):
+            object.__setattr__(self, name, tuple(getattr(self, name)))
+
+    def horizon_of(self, team: str, n: int) -> float:
+        """Simulated time of a run of team kind ``team`` with ``n`` arms [s]."""
+        if self.horizon is not None:
+            return self.horizon
+        return LONG_HORIZON if team == "2-link" and n <= 64 else SHORT_HORIZON
 
 
 def _steps(sc: Scenario) -> int:
@@ -110,7 +149,7 @@ class _Team:
     mj: Any = None
 
 
-def _run_team(
+def run_team(
     team: str,
     sc: Scenario,
     repeats: int,
@@ -120,6 +159,19 @@ def _run_team(
     extra_laws: Sequence[str] = (),
 ) -> tuple[list[Row], dict]:
     """Time every variant on one team, ``repeats`` times, interleaved.
+
+    Args:
+        team: ``"2-link"`` or ``"ur5"``.
+        sc: The team's scenario.
+        repeats: Timed runs per variant.
+        naive_budget: The naive loop runs ``naive_budget / N`` steps.
+        say: Progress lines.
+        with_mujoco: Also time the MuJoCo variants.
+        extra_laws: Other registered laws to time.
+
+    Returns:
+        The rows (:data:`~toolkit.bench.rows.VARIANTS` order, then the extra laws)
+        and the team's entry of ``result["teams"]``.
 
     ``extra_laws`` adds a ``toolkit, <law>`` row per law: ``simulate()`` of the same
     team with that law.
@@ -241,55 +293,34 @@ def _warm_up() -> None:
         run_mujoco_compiled(loop, mj, 5)
 
 
-def run_bench(
-    arm_sizes: Sequence[int] = ARM_SIZES,
-    ur5_sizes: Sequence[int] = UR5_SIZES,
-    *,
-    repeats: int = DEFAULT_REPEATS,
-    horizon: float | None = None,
-    naive_budget: int = NAIVE_ARM_STEPS,
-    e2e: bool = True,
-    memory: bool = True,
-    extra_laws: Sequence[str] = (),
-    say: Callable[[str], None] = print,
-) -> dict:
+def run_bench(options: BenchOptions | None = None, *, say: Callable[[str], None] = print) -> dict:
     """Run the benchmark and return its results as plain data (what ``--json`` saves).
 
     Args:
-        arm_sizes: 2-link team sizes.
-        ur5_sizes: UR5 team sizes.
-        repeats: Timed runs per variant (median reported).
-        horizon: Simulated time per run [s]; default 2 s for 2-link teams up to 64
-            arms, 1 s for 256 arms and UR5 teams.
-        naive_budget: The naive loop runs ``naive_budget / N`` steps.
-        e2e: Also time ``elteam run`` end to end.
-        memory: Also measure the peak memory of a 256-arm × 20 s run.
-        extra_laws: Registered laws (e.g. from a plug-in) to time as well, each with
-            ``simulate()`` on every team (rows ``toolkit, <law>``).
+        options: Teams, repeats, horizon and extras (default: the full benchmark).
         say: Progress lines.
 
     Returns:
         ``{"meta", "rows", "teams", "checks", "targets", "end_to_end", "peak_memory",
         "notes"}``; ``"_rows"`` holds the :class:`Row` objects (not saved).
     """
+    o = options or BenchOptions()
     with_mj = mujoco_available()
     _warm_up()
     rows: list[Row] = []
     teams = []
-    plan = [("2-link", n, arm_team) for n in arm_sizes] + [("ur5", n, ur5_team) for n in ur5_sizes]
+    plan = [("2-link", n, arm_team) for n in o.arm_sizes]
+    plan += [("ur5", n, ur5_team) for n in o.ur5_sizes]
     for team, n, make in plan:
-        H = (
-            horizon
-            if horizon is not None
-            else (LONG_HORIZON if team == "2-link" and n <= 64 else SHORT_HORIZON)
-        )
-        say(f"{team} x {n}: {H} s simulated, {repeats} repeat(s)")
-        r, info = _run_team(team, make(n, H), repeats, naive_budget, say, with_mj, extra_laws)
+        H = o.horizon_of(team, n)
+        say(f"{team} x {n}: {H} s simulated, {o.repeats} repeat(s)")
+        sc = make(n, H)
+        r, info = run_team(team, sc, o.repeats, o.naive_budget, say, with_mj, o.extra_laws)
         rows += r
         teams.append(info)
         gc.collect()
     result: dict[str, Any] = {
-        "meta": _meta(repeats, with_mj),
+        "meta": _meta(o.repeats, with_mj),
         "rows": [row_dict(r) for r in rows],
         "teams": teams,
         "checks": checks(rows, teams),
@@ -300,9 +331,9 @@ def run_bench(
     }
     if not with_mj:
         result["notes"].append(f"MuJoCo rows {MUJOCO_HINT}.")
-    if e2e:
+    if o.e2e:
         result["end_to_end"] = end_to_end(say)
-    if memory:
+    if o.memory:
         say(f"  peak memory: {MEMORY_ARMS} arms x {MEMORY_HORIZON} s")
         result["peak_memory"] = peak_memory()
     result["_rows"] = rows

@@ -65,9 +65,9 @@ steady-state ones, over ``t >= tail_start`` (the steady window): ``rms_z1_tail``
 [rad]) and ``rms_leader_error_tail`` [rad]. The summary uses them.
 
 Example:
-    >>> from toolkit.sweep import load_sweep, run_sweep
+    >>> from toolkit.sweep import SweepOptions, load_sweep, run_sweep
     >>> spec = load_sweep("examples/delay_study.toml")
-    >>> result = run_sweep(spec, "sweeps/delay_study", workers=2, progress=True)
+    >>> result = run_sweep(spec, "sweeps/delay_study", SweepOptions(workers=2, progress=True))
     >>> print(result.summary.text)
 """
 
@@ -79,7 +79,7 @@ from toolkit.sweep.cluster import close_worker_http, local_dask_cluster
 from toolkit.sweep.engines import CONNECT_TIMEOUT, default_workers, process_pool
 from toolkit.sweep.parse import RENAMED_METRICS, load_sweep, parse_sweep
 from toolkit.sweep.plots import FIGURES, write_sweep_figures
-from toolkit.sweep.runner import MANIFEST, RECORDS, SweepResult, run_sweep
+from toolkit.sweep.runner import MANIFEST, RECORDS, SweepOptions, SweepResult, run_sweep
 from toolkit.sweep.spec import (
     DEFAULT_METRICS,
     MAX_AXIS_VALUES,
@@ -115,6 +115,7 @@ __all__ = [
     "RandomAxis",
     "RunPlan",
     "RunTask",
+    "SweepOptions",
     "SweepResult",
     "SweepSpec",
     "SweepSummary",

@@ -13,33 +13,44 @@ from typing import Any
 
 from toolkit.errors import ScenarioError
 from toolkit.sweep.cluster import close_worker_http, local_dask_cluster
-from toolkit.sweep.worker import RunTask, _worker_init, run_task
+from toolkit.sweep.worker import RunTask, run_task, worker_init
 
 
-class _Engine:
-    """Runs tasks: ``submit``, ``wait_any``, ``capacity`` (tasks kept in flight)."""
+class Engine:
+    """Runs a sweep's tasks: ``submit``, ``wait_any``, ``capacity`` (tasks kept in flight).
+
+    Attributes:
+        name: What it is, for the log and :attr:`~toolkit.sweep.runner.SweepResult.engine`.
+        workers: How many runs it does at once.
+    """
 
     name = "engine"
     workers = 1
 
     def submit(self, task: RunTask) -> Any:
+        """Start :func:`~toolkit.sweep.worker.run_task` on ``task``; its future."""
         raise NotImplementedError
 
     def wait_any(self, futures: Sequence[Any]) -> list[Any]:
+        """Block until at least one of ``futures`` is done; the done ones."""
         raise NotImplementedError
 
     def capacity(self) -> int:
+        """How many tasks to keep in flight (twice the workers, plus two)."""
         return 2 * self.workers + 2
 
     def cancel(self, futures: Sequence[Any]) -> None:
+        """Cancel the runs of ``futures`` (those not started yet, at least)."""
         for f in futures:
             f.cancel()
 
     def close(self) -> None:
-        pass
+        """Release what the engine started (nothing here)."""
 
 
-class _InlineEngine(_Engine):
+class InlineEngine(Engine):
+    """Runs each task in this process as it is submitted (``workers=0``)."""
+
     name = "inline"
 
     def submit(self, task: RunTask) -> Future:
@@ -54,7 +65,7 @@ class _InlineEngine(_Engine):
         return 1
 
 
-class _PoolEngine(_Engine):
+class _PoolEngine(Engine):
     def __init__(self, executor: Executor, workers: int, own: bool) -> None:
         self.executor, self.workers, self.own = executor, workers, own
         self.name = f"process pool ({workers} workers)"
@@ -70,7 +81,7 @@ class _PoolEngine(_Engine):
             self.executor.shutdown(wait=True, cancel_futures=True)
 
 
-class _DaskEngine(_Engine):
+class _DaskEngine(Engine):
     def __init__(self, client: Any, cluster: Any = None, own: bool = False) -> None:
         self.client, self.cluster, self.own = client, cluster, own
         self._checked = 0.0
@@ -119,7 +130,7 @@ def process_pool(workers: int | None = None) -> ProcessPoolExecutor:
     methods = multiprocessing.get_all_start_methods()
     ctx = multiprocessing.get_context("forkserver" if "forkserver" in methods else "spawn")
     return ProcessPoolExecutor(
-        max_workers=workers or default_workers(), mp_context=ctx, initializer=_worker_init
+        max_workers=workers or default_workers(), mp_context=ctx, initializer=worker_init
     )
 
 
@@ -148,13 +159,31 @@ def _connect(address: str) -> Any:
         ) from exc
 
 
-def _engine(
+def make_engine(
     workers: int | None,
     scheduler: str | None,
     dask_local: int | None,
     executor: Any,
     say: Callable[[str], None] = lambda _line: None,
-) -> _Engine:
+) -> Engine:
+    """The engine chosen by at most one of the four (:class:`~toolkit.sweep.runner.SweepOptions`).
+
+    Args:
+        workers: Local process pool size (``0``: :class:`InlineEngine`).
+        scheduler: Address of a running Dask scheduler (a warning unless ``tls://``).
+        dask_local: Workers of a loopback Dask cluster started here.
+        executor: An existing ``concurrent.futures`` executor or Dask client (not
+            closed by the engine).
+        say: Called with warnings.
+
+    Returns:
+        The engine; with none chosen, a pool of :func:`default_workers` workers.
+
+    Raises:
+        ScenarioError: More than one chosen (field ``engine``), ``workers < 0``
+            (``--workers``), ``dask_local < 1`` (``--dask-local``), or an
+            unreachable scheduler (``--scheduler``).
+    """
     chosen = [x is not None for x in (workers, scheduler, dask_local, executor)]
     if sum(chosen) > 1:
         raise ScenarioError(
@@ -182,7 +211,7 @@ def _engine(
         close_worker_http(client)
         return _DaskEngine(client, cluster, own=True)
     if workers == 0:
-        return _InlineEngine()
+        return InlineEngine()
     if workers is not None and workers < 0:
         raise ScenarioError("--workers", "must be >= 0 (0: run in this process)", workers)
     n = workers or default_workers()

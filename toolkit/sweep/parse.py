@@ -16,19 +16,22 @@ import numpy as np
 
 from toolkit.errors import ScenarioError
 from toolkit.scenario import load_scenario, parse_scenario, read_toml
-from toolkit.sweep.paths import _apply, _digest, _draw, _leaves
 from toolkit.sweep.spec import (
-    _DISTRIBUTIONS,
-    _TIME_COLUMNS,
     DEFAULT_METRICS,
+    DISTRIBUTIONS,
     MAX_AXIS_VALUES,
     MAX_DEPTH,
     MAX_INT,
     MAX_RUNS,
     MAX_SPEC_BYTES,
+    TIME_COLUMNS,
     GridAxis,
     RandomAxis,
     SweepSpec,
+    digest,
+    draw_axis,
+    path_leaves,
+    set_path,
 )
 from toolkit.sweep.worker import TAIL_METRICS
 
@@ -151,7 +154,7 @@ def _parse_set(
         _check_plain(value, where)
         if path == "graph.topology":
             raise ScenarioError(where, "set the edges with [topologies] and a one-value grid")
-        _apply(base, path, value, topologies, where)
+        set_path(base, path, value, topologies, where)
         fixed.append((path, value))
     _validate(base, scenario_dir, "set")
     return fixed
@@ -172,12 +175,12 @@ def _parse_grid(
             raise ScenarioError(where, "must be a non-empty list of values", values)
         if len(values) > MAX_AXIS_VALUES:
             raise ScenarioError(where, f"at most {MAX_AXIS_VALUES} values", len(values))
-        if len({_digest(v) for v in values}) != len(values):
+        if len({digest(v) for v in values}) != len(values):
             raise ScenarioError(where, "values must be distinct", values)
         for k, v in enumerate(values):
             _check_plain(v, f"{where}[{k}]")
             trial = copy.deepcopy(base)
-            _apply(trial, path, v, topologies, f"{where}[{k}]")
+            set_path(trial, path, v, topologies, f"{where}[{k}]")
             _validate(trial, scenario_dir, f"{where}[{k}]")
         grid.append(GridAxis(path, tuple(values)))
     n_runs = math.prod(len(a.values) for a in grid) * reps
@@ -203,8 +206,8 @@ def _parse_random_axes(
         if path == "graph.topology":
             raise ScenarioError(where, "sweep topologies on the grid", dist)
         axis = _parse_random(path, dist, where)
-        _leaves(base, path, where)  # the path must exist
-        _draw(copy.deepcopy(base), axis, np.random.default_rng(0), where)
+        path_leaves(base, path, where)  # the path must exist
+        draw_axis(copy.deepcopy(base), axis, np.random.default_rng(0), where)
         random.append(axis)
     return random
 
@@ -237,7 +240,7 @@ def _parse_metrics(value: Any) -> tuple[str, ...]:
             )
         if m not in known:
             raise ScenarioError(f"metrics[{i}]", f"unknown metric; choose from {list(known)}", m)
-        if m not in out and m not in _TIME_COLUMNS and m != "status":
+        if m not in out and m not in TIME_COLUMNS and m != "status":
             out.append(m)
     for m in ("rms_z1_tail", "leader_error_tail", "barrier_violations"):  # the summary's
         if m not in out:
@@ -276,7 +279,7 @@ def _parse_topologies(t: Mapping[str, Any], base: dict[str, Any]) -> dict[str, t
 
 
 def _parse_random(path: str, dist: Any, where: str) -> RandomAxis:
-    if not isinstance(dist, Mapping) or len(dist) != 1 or next(iter(dist)) not in _DISTRIBUTIONS:
+    if not isinstance(dist, Mapping) or len(dist) != 1 or next(iter(dist)) not in DISTRIBUTIONS:
         raise ScenarioError(
             where, "must be one of {normal = STD}, {uniform = [LO, HI]}, {choice = [...]}", dist
         )
@@ -338,6 +341,3 @@ def _validate(data: dict[str, Any], base_dir: str, where: str) -> None:
     except ScenarioError as exc:
         message = str(exc).removeprefix(f"{exc.field}: ")
         raise ScenarioError(f"{where}: {exc.field}", message) from exc
-
-
-# ----------------------------------------------------------------------------- paths

@@ -10,7 +10,7 @@ from typing import Any
 import numpy as np
 
 from toolkit.sweep.spec import SweepSpec
-from toolkit.sweep.summary import _axis_value, _stats, _tail_start
+from toolkit.sweep.summary import axis_value, run_stats, tail_start
 
 FIGURES = ("error_vs_delay.png", "violations_vs_disturbance.png")
 """Figure files a sweep may write."""
@@ -52,8 +52,8 @@ def _error_vs_delay(
     groups = sorted(
         {
             (
-                str(_axis_value(spec, r, "controller.law")),
-                bool(_axis_value(spec, r, "observer.compensate")),
+                str(axis_value(spec, r, "controller.law")),
+                bool(axis_value(spec, r, "observer.compensate")),
             )
             for r in rows
         }
@@ -63,10 +63,10 @@ def _error_vs_delay(
         sel = [
             r
             for r in rows
-            if str(_axis_value(spec, r, "controller.law")) == law
-            and bool(_axis_value(spec, r, "observer.compensate")) == comp
+            if str(axis_value(spec, r, "controller.law")) == law
+            and bool(axis_value(spec, r, "observer.compensate")) == comp
         ]
-        stats = [_stats([r for r in sel if r.get("graph.delay") == d]) for d in delays]
+        stats = [run_stats([r for r in sel if r.get("graph.delay") == d]) for d in delays]
         label = f"{law}, {'compensated' if comp else 'uncompensated'}"
         style = {"marker": "s", "ls": "-"} if comp else {"marker": "o", "ls": "-.", "mfc": "none"}
         for ax, key in zip(axes, ("leader_error", "rms_z1"), strict=True):
@@ -74,7 +74,7 @@ def _error_vs_delay(
             ax.plot(delays, y, color=colors[law], label=label, **style)
             y95 = [s[f"{key}_p95"] for s in stats]
             ax.plot(delays, y95, color=colors[law], ls=":", lw=1, alpha=0.7)
-    tail = _tail_start(spec)
+    tail = tail_start(spec)
     for ax, title in zip(
         axes,
         (f"max |q - q_leader|, t >= {tail:g} s [rad]", f"RMS of Z1, t >= {tail:g} s [rad]"),
@@ -102,11 +102,11 @@ def _violations_vs_disturbance(
 
     fig = Figure(figsize=(6, 4.2), layout="constrained")
     ax = fig.subplots()
-    laws = sorted({str(_axis_value(spec, r, "controller.law")) for r in rows})
+    laws = sorted({str(axis_value(spec, r, "controller.law")) for r in rows})
     for law in laws:
-        sel = [r for r in rows if str(_axis_value(spec, r, "controller.law")) == law]
+        sel = [r for r in rows if str(axis_value(spec, r, "controller.law")) == law]
         xs, bins = _disturbance_bins(spec, sel)
-        stats = [_stats(b) for b in bins]
+        stats = [run_stats(b) for b in bins]
         (line,) = ax.plot(
             xs, [s["violation_rate"] for s in stats], "o-", label=f"{law}: barrier violations"
         )

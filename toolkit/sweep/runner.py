@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import json
 import os
@@ -13,15 +14,55 @@ from typing import Any
 
 from toolkit.errors import ScenarioError
 from toolkit.files import FolderLock, make_dir, refuse_symlink, write_text
-from toolkit.sweep.engines import _engine, _InlineEngine
+from toolkit.sweep.engines import Engine, InlineEngine, make_engine
 from toolkit.sweep.plots import FIGURES, write_sweep_figures
 from toolkit.sweep.spec import RunPlan, SweepSpec
-from toolkit.sweep.summary import SUMMARY, SweepSummary, _succeeded, _write_summary, summarize
-from toolkit.sweep.table import TABLE, _resume, _Table, read_table
+from toolkit.sweep.summary import SUMMARY, SweepSummary, succeeded, summarize, write_summary
+from toolkit.sweep.table import TABLE, RunTable, read_table, resume_table
 from toolkit.sweep.worker import RunTask
 
 MANIFEST = "sweep.json"
+"""The sweep's manifest in its folder: name, base fingerprint, columns, the spec."""
 RECORDS = "records"
+"""Folder of the kept records (``--keep-records``) in a sweep folder."""
+
+
+@dataclass(frozen=True)
+class SweepOptions:
+    """How :func:`run_sweep` runs a sweep: the engine, what it keeps, what it reports.
+
+    Choose the engine with at most one of ``workers`` (a local process pool;
+    ``0`` runs in this process; default: one worker per CPU), ``scheduler``
+    (the address of a running Dask scheduler, e.g. ``"tls://10.0.0.5:8786"``,
+    secured as docs/sweeps.md says; its workers need ``elteam`` installed and any
+    URDF files at the same paths), ``dask_local`` (a loopback-only Dask cluster of
+    that many workers, over TLS with per-cluster credentials, see
+    :mod:`toolkit.sweep.cluster`), or ``executor`` (an existing
+    ``concurrent.futures`` executor or Dask client, not closed by the sweep). The
+    choice is checked when an engine is started, i.e. only if a run is left.
+
+    Attributes:
+        workers: Local pool size.
+        scheduler: Dask scheduler address.
+        dask_local: Workers of a loopback Dask cluster.
+        executor: An existing executor or Dask client.
+        keep_records: Save each run's full record as ``records/<run_id>.npz``
+            (workers write it; on a remote cluster the folder must be shared).
+        progress: Show a tqdm bar (runs done, failed, remaining, ETA).
+        figures: Write the summary plots.
+        log: Called with progress lines.
+        on_row: Called with each row after it is written.
+    """
+
+    workers: int | None = None
+    scheduler: str | None = None
+    dask_local: int | None = None
+    executor: Any = None
+    keep_records: bool = False
+    progress: bool = False
+    figures: bool = True
+    log: Callable[[str], None] | None = None
+    on_row: Callable[[dict[str, Any]], None] | None = None
 
 
 @dataclass(frozen=True)
@@ -60,45 +101,16 @@ class SweepResult:
 
 
 def run_sweep(
-    spec: SweepSpec,
-    out_dir: str | os.PathLike,
-    *,
-    workers: int | None = None,
-    scheduler: str | None = None,
-    dask_local: int | None = None,
-    executor: Any = None,
-    keep_records: bool = False,
-    progress: bool = False,
-    figures: bool = True,
-    log: Callable[[str], None] | None = None,
-    on_row: Callable[[dict[str, Any]], None] | None = None,
+    spec: SweepSpec, out_dir: str | os.PathLike, options: SweepOptions | None = None
 ) -> SweepResult:
     """Run every run of ``spec`` not yet in ``out_dir/runs.csv``, then summarise.
-
-    Choose the engine with at most one of ``workers`` (a local process pool;
-    ``0`` runs in this process; default: one worker per CPU), ``scheduler``
-    (the address of a running Dask scheduler, e.g. ``"tls://10.0.0.5:8786"``,
-    secured as docs/sweeps.md says; its workers need ``elteam`` installed and any
-    URDF files at the same paths),
-    ``dask_local`` (a loopback-only Dask cluster of that many workers, over TLS
-    with per-cluster credentials, see :mod:`toolkit.sweep.cluster`), or
-    ``executor`` (an existing ``concurrent.futures`` executor or Dask client, not
-    closed here).
 
     Args:
         spec: The sweep.
         out_dir: Output folder: ``runs.csv``, ``sweep.json``, ``summary.md``, figures
             and, with ``keep_records``, ``records/<run_id>.npz``.
-        workers: Local pool size.
-        scheduler: Dask scheduler address.
-        dask_local: Workers of a loopback Dask cluster.
-        executor: An existing executor or Dask client.
-        keep_records: Save each run's full record (workers write it; on a remote
-            cluster the folder must be shared).
-        progress: Show a tqdm bar (runs done, failed, remaining, ETA).
-        figures: Write the summary plots.
-        log: Called with progress lines.
-        on_row: Called with each row after it is written.
+        options: The engine and what to keep and report (default: a local pool of
+            one worker per CPU, figures, no records, no progress bar).
 
     Raises:
         ScenarioError: for a bad engine choice or an output folder that holds
@@ -110,16 +122,7 @@ def run_sweep(
     for entry in (TABLE, MANIFEST, SUMMARY, RECORDS, FolderLock.NAME, *FIGURES):
         refuse_symlink(out / entry)
     with FolderLock(out, "sweep"):
-        return _run_locked(
-            spec,
-            out,
-            (workers, scheduler, dask_local, executor),
-            keep_records=keep_records,
-            progress=progress,
-            figures=figures,
-            say=log or (lambda _line: None),
-            on_row=on_row,
-        )
+        return _run_locked(spec, out, options or SweepOptions())
 
 
 @dataclass
@@ -132,56 +135,61 @@ class _Tally:
     interrupted: bool = False
 
 
-def _run_locked(
-    spec: SweepSpec,
-    out: Path,
-    engine_choice: tuple,
-    *,
-    keep_records: bool,
-    progress: bool,
-    figures: bool,
-    say: Callable[[str], None],
-    on_row: Callable[[dict[str, Any]], None] | None,
-) -> SweepResult:
+@dataclass
+class _Loop:
+    """What the run loop writes to and reports through."""
+
+    table: RunTable
+    records_dir: str | None
+    done_ids: set[str]
+    planned: int
+    say: Callable[[str], None]
+    on_row: Callable[[dict[str, Any]], None] | None
+    tally: _Tally = dataclasses.field(default_factory=_Tally)
+    bar: Any = None
+
+
+def _run_locked(spec: SweepSpec, out: Path, options: SweepOptions) -> SweepResult:
     """:func:`run_sweep` once the output folder is checked and locked."""
     _check_manifest(spec, out)
+    say = options.log or (lambda _line: None)
     table_path = out / TABLE
-    done_ids = _resume(table_path, spec.table_header)
+    done_ids = resume_table(table_path, spec.table_header)
     resumed = frozenset(done_ids)
     # counted, not planned: the plans are made one by one as the runs are submitted
     planned = max(0, spec.n_runs - len(done_ids))
-    records_dir = str(make_dir(out / RECORDS).resolve()) if keep_records else None
-    table = _Table(table_path, spec.columns, spec.layout)
+    records_dir = str(make_dir(out / RECORDS).resolve()) if options.keep_records else None
+    table = RunTable(table_path, spec.columns, spec.layout)
+    loop = _Loop(table, records_dir, done_ids, planned, say, options.on_row)
     seen_ids: set[str] = set()
     all_planned = [False]
-    tally = _Tally()
     t0 = time.perf_counter()
     engine = None
-    bar = None
     todo = _plans(spec, done_ids, seen_ids, all_planned)
     first = next(todo, None)  # an engine is started only if a run is left
     todo = itertools.chain([first] if first is not None else [], todo)
     try:
-        engine = _engine(*engine_choice, say=say) if first is not None else _InlineEngine()
+        engine = _start_engine(options, say) if first is not None else InlineEngine()
         startup = time.perf_counter() - t0
         say(
             f"{spec.name}: {spec.n_runs} runs, {len(done_ids)} already done, {planned} to run "
             f"on {engine.name}"
         )
-        if progress and first is not None:
+        if options.progress and first is not None:
             from tqdm import tqdm
 
-            bar = tqdm(total=planned, unit="run", desc=spec.name, dynamic_ncols=True)
-            bar.set_postfix(failed=0, left=planned)
+            loop.bar = tqdm(total=planned, unit="run", desc=spec.name, dynamic_ncols=True)
+            loop.bar.set_postfix(failed=0, left=planned)
         t_run = time.perf_counter()
-        _feed(spec, engine, todo, records_dir, table, done_ids, tally, bar, planned, say, on_row)
+        _feed(spec, engine, todo, loop)
         elapsed = time.perf_counter() - t_run
     finally:
-        if bar is not None:
-            bar.close()
+        if loop.bar is not None:
+            loop.bar.close()
         table.close()
         if engine is not None:
             engine.close()
+    tally = loop.tally
     if tally.interrupted:
         say(f"interrupted: {tally.done} runs written; rerun the same command to resume")
     # the rows of this spec's runs (or, if it stopped early, the ones it got to), one per id
@@ -189,8 +197,8 @@ def _run_locked(
     rows = _rows_of(table_path, ids)
     skipped = len(resumed & ids)
     summary = summarize(spec, rows)
-    files = [_write_summary(out, spec, summary)]
-    if figures:
+    files = [write_summary(out, spec, summary)]
+    if options.figures:
         files += write_sweep_figures(spec, rows, out)
     return SweepResult(
         out_dir=out,
@@ -209,6 +217,12 @@ def _run_locked(
     )
 
 
+def _start_engine(options: SweepOptions, say: Callable[[str], None]) -> Engine:
+    """The engine ``options`` choose (checked here: only when a run is left)."""
+    o = options
+    return make_engine(o.workers, o.scheduler, o.dask_local, o.executor, say=say)
+
+
 def _plans(
     spec: SweepSpec, done_ids: set[str], seen_ids: set[str], all_planned: list[bool]
 ) -> Iterator[RunPlan]:
@@ -220,24 +234,13 @@ def _plans(
     all_planned[0] = True
 
 
-def _feed(
-    spec: SweepSpec,
-    engine: Any,
-    todo: Iterator[RunPlan],
-    records_dir: str | None,
-    table: _Table,
-    done_ids: set[str],
-    tally: _Tally,
-    bar: Any,
-    planned: int,
-    say: Callable[[str], None],
-    on_row: Callable[[dict[str, Any]], None] | None,
-) -> None:
+def _feed(spec: SweepSpec, engine: Engine, todo: Iterator[RunPlan], loop: _Loop) -> None:
     """Keep the engine full until ``todo`` is empty; write each row as its run ends.
 
     Ctrl-C (or SIGTERM) stops the loop: the runs in flight are cancelled and
     counted as lost.
     """
+    tally, bar, say = loop.tally, loop.bar, loop.say
     pending: dict[Any, RunPlan] = {}
     try:
         while True:
@@ -245,7 +248,9 @@ def _feed(
                 plan = next(todo, None)
                 if plan is None:
                     break
-                task = RunTask(plan.run_id, plan.data, spec.base_dir, spec.metrics, records_dir)
+                task = RunTask(
+                    plan.run_id, plan.data, spec.base_dir, spec.metrics, loop.records_dir
+                )
                 pending[engine.submit(task)] = plan
             if not pending:
                 break
@@ -259,7 +264,7 @@ def _feed(
                     continue
                 if res["status"] == "interrupted":
                     tally.lost += 1
-                    if isinstance(engine, _InlineEngine):
+                    if isinstance(engine, InlineEngine):
                         raise KeyboardInterrupt
                     continue
                 row = {
@@ -269,16 +274,16 @@ def _feed(
                     **dict(plan.values),
                     **res,
                 }
-                table.write(row)
-                done_ids.add(plan.run_id)
+                loop.table.write(row)
+                loop.done_ids.add(plan.run_id)
                 tally.done += 1
-                tally.failed += not _succeeded(res)
+                tally.failed += not succeeded(res)
                 if bar is not None:
-                    left = planned - tally.done - tally.lost
+                    left = loop.planned - tally.done - tally.lost
                     bar.set_postfix(failed=tally.failed, left=left, refresh=False)
                     bar.update(1)
-                if on_row is not None:
-                    on_row(row)
+                if loop.on_row is not None:
+                    loop.on_row(row)
     except KeyboardInterrupt:
         tally.interrupted = True
         tally.lost += len(pending)
@@ -316,6 +321,3 @@ def _check_manifest(spec: SweepSpec, out: Path) -> None:
                 old.get("name"),
             )
     write_text(path, json.dumps(manifest, indent=2))
-
-
-# ----------------------------------------------------------------------------- summary

@@ -12,7 +12,7 @@ import numpy as np
 
 from toolkit.files import write_text
 from toolkit.sweep.spec import SweepSpec
-from toolkit.sweep.table import _cell
+from toolkit.sweep.table import format_cell
 
 SUMMARY = "summary.md"
 
@@ -98,8 +98,8 @@ def factor_table(spec: SweepSpec, rows: Sequence[Mapping[str, Any]], metric: str
     keys = sorted(
         {
             (
-                str(_axis_value(spec, r, "controller.law")),
-                _comp_label(_axis_value(spec, r, "observer.compensate")),
+                str(axis_value(spec, r, "controller.law")),
+                _comp_label(axis_value(spec, r, "observer.compensate")),
             )
             for r in rows
         }
@@ -109,13 +109,13 @@ def factor_table(spec: SweepSpec, rows: Sequence[Mapping[str, Any]], metric: str
         sel = [
             r
             for r in rows
-            if str(_axis_value(spec, r, "controller.law")) == law
-            and _comp_label(_axis_value(spec, r, "observer.compensate")) == comp
+            if str(axis_value(spec, r, "controller.law")) == law
+            and _comp_label(axis_value(spec, r, "observer.compensate")) == comp
         ]
         cells = [f"{law}, {comp}"]
         for d in delays:
             cell = [r for r in sel if d is None or r.get("graph.delay") == d]
-            vals = [r.get(metric) for r in cell if _succeeded(r)]
+            vals = [r.get(metric) for r in cell if succeeded(r)]
             vals = [v for v in vals if isinstance(v, (int, float)) and math.isfinite(v)]
             cells.append(_g(float(np.median(vals))) if vals else "n/a")
         body.append(tuple(cells))
@@ -123,7 +123,7 @@ def factor_table(spec: SweepSpec, rows: Sequence[Mapping[str, Any]], metric: str
         "law, compensation",
         *(("all runs",) if delays == [None] else (_delay_label(d) for d in delays)),
     )
-    title = f"{FACTOR_METRICS[metric]}, t >= {_tail_start(spec):g} s [rad], over successful runs"
+    title = f"{FACTOR_METRICS[metric]}, t >= {tail_start(spec):g} s [rad], over successful runs"
     return FactorTable(metric, title, head, tuple(body))
 
 
@@ -140,7 +140,7 @@ def _delay_label(d: Any) -> str:
     return f"T = {d:g} s"
 
 
-def _tail_start(spec: SweepSpec) -> float:
+def tail_start(spec: SweepSpec) -> float:
     """Start of the base scenario's steady window [s] (the tail metrics' window)."""
     from toolkit.scenario import WINDOW_FRACTIONS
 
@@ -149,13 +149,22 @@ def _tail_start(spec: SweepSpec) -> float:
     return float(given) if given is not None else WINDOW_FRACTIONS["steady"] * horizon
 
 
-def _succeeded(row: Mapping[str, Any]) -> bool:
-    """Completed, and no fault recorded (no barrier violation, saturation, ...)."""
+def succeeded(row: Mapping[str, Any]) -> bool:
+    """Whether a run's row is a success: completed, and no fault recorded (no barrier
+    violation, saturation, ...)."""
     return row.get("status") == "complete" and not row.get("fault_kind")
 
 
-def _stats(rows: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
-    ok = [r for r in rows if _succeeded(r)]
+def run_stats(rows: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
+    """Counts and rates of a set of rows, and error percentiles over the successful ones.
+
+    Returns:
+        ``runs``, ``success_rate``, ``violation_rate`` (barrier faults), and the
+        median and 95th percentile of ``rms_z1_tail`` and ``leader_error_tail``
+        [rad] (``rms_z1_median``, ``rms_z1_p95``, ``leader_error_median``,
+        ``leader_error_p95``); NaN when there is nothing to take them over.
+    """
+    ok = [r for r in rows if succeeded(r)]
 
     def pct(key: str, q: float) -> float:
         vals = [r[key] for r in ok if isinstance(r.get(key), (int, float))]
@@ -178,16 +187,16 @@ def _stats(rows: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
 
 def summarize(spec: SweepSpec, rows: Sequence[Mapping[str, Any]]) -> SweepSummary:
     """Success rate and error percentiles, overall and per value of each grid axis."""
-    tail = _tail_start(spec)
+    tail = tail_start(spec)
     axes = []
     for a in spec.grid:
         out = []
         for v in a.values:
-            key = _cell(v)
-            sel = [r for r in rows if _cell(r.get(a.path)) == key]
-            out.append({"value": v, **_stats(sel)})
+            key = format_cell(v)
+            sel = [r for r in rows if format_cell(r.get(a.path)) == key]
+            out.append({"value": v, **run_stats(sel)})
         axes.append(AxisSummary(a.path, tuple(out)))
-    overall = _stats(rows)
+    overall = run_stats(rows)
     factors = tuple(factor_table(spec, rows, m) for m in FACTOR_METRICS) if rows else ()
     text = "\n\n".join([_format_summary(spec, overall, axes, tail), *(f.text() for f in factors)])
     return SweepSummary(len(rows), overall["success_rate"], tail, tuple(axes), text, factors)
@@ -216,7 +225,7 @@ def _format_summary(
     lines = [["(all)", "", *_cells(overall)]]
     for a in axes:
         for r in a.rows:
-            lines.append([a.path, _cell(r["value"]), *_cells(r)])
+            lines.append([a.path, format_cell(r["value"]), *_cells(r)])
     widths = [max(len(h), *(len(r[i]) for r in lines)) for i, h in enumerate(header)]
 
     def fmt(cells: Sequence[str]) -> str:
@@ -244,7 +253,8 @@ def _cells(s: Mapping[str, Any]) -> list[str]:
     ]
 
 
-def _write_summary(out: Path, spec: SweepSpec, summary: SweepSummary) -> Path:
+def write_summary(out: Path, spec: SweepSpec, summary: SweepSummary) -> Path:
+    """Write ``summary.md`` (the summary text and the factor tables) into ``out``; its path."""
     from toolkit.records.metrics import markdown_table
     from toolkit.report import md_text
 
@@ -255,6 +265,7 @@ def _write_summary(out: Path, spec: SweepSpec, summary: SweepSummary) -> Path:
     return write_text(path, text)
 
 
-def _axis_value(spec: SweepSpec, row: Mapping[str, Any], path: str) -> Any:
+def axis_value(spec: SweepSpec, row: Mapping[str, Any], path: str) -> Any:
+    """A run's value at ``path``: the row's when the path is swept, else the base scenario's."""
     swept = path in (a.path for a in spec.grid) or path in (a.path for a in spec.random)
     return row.get(path) if swept else spec.base_value(path)

@@ -41,7 +41,9 @@ TABLE = "runs.csv"
 _INDEX = re.compile(r"^(.*?)((?:\[\d+\])+)$")
 
 
-def _cell(v: Any) -> str:
+def format_cell(v: Any) -> str:
+    """One value as a CSV cell: ``""`` for ``None``, ``true``/``false``, ``repr`` of a
+    float (exact), one-line text, else compact JSON (lists, tables)."""
     if v is None:
         return ""
     if isinstance(v, bool):
@@ -109,12 +111,21 @@ def _flatten(v: Any, shape: tuple[int, ...]) -> list[str]:
     if v is None:
         return [""] * size
     if isinstance(v, list) and _rectangular(v) and np.asarray(v, dtype=object).shape == shape:
-        return [_cell(x) for x in np.asarray(v, dtype=object).reshape(-1).tolist()]
-    return [_cell(v), *[""] * (size - 1)]  # does not fit the layout: JSON in the first cell
+        return [format_cell(x) for x in np.asarray(v, dtype=object).reshape(-1).tolist()]
+    return [format_cell(v), *[""] * (size - 1)]  # does not fit the layout: JSON in the first cell
 
 
-class _Table:
-    """Append-only CSV: header once, one flushed and fsynced line per run."""
+class RunTable:
+    """``runs.csv`` open for appending: header once, one flushed and fsynced line per run.
+
+    Args:
+        path: The table file (opened without following symbolic links).
+        columns: Logical columns (:attr:`~toolkit.sweep.spec.SweepSpec.columns`).
+        layout: Shape of each list column (:attr:`~toolkit.sweep.spec.SweepSpec.layout`).
+
+    Raises:
+        ScenarioError: The file exists with another header (another sweep's table).
+    """
 
     def __init__(
         self,
@@ -151,13 +162,15 @@ class _Table:
         os.fsync(self._fh.fileno())
 
     def write(self, row: Mapping[str, Any]) -> None:
+        """Append one run's row (missing columns are empty), flushed and fsynced."""
         cells: list[str] = []
         for c in self.columns:
             shape = self.layout.get(c, ())
-            cells += _flatten(row.get(c), shape) if shape else [_cell(row.get(c))]
+            cells += _flatten(row.get(c), shape) if shape else [format_cell(row.get(c))]
         self._write(cells)
 
     def close(self) -> None:
+        """Close the file."""
         self._fh.close()
 
 
@@ -227,8 +240,10 @@ def read_table(path: str | os.PathLike) -> list[dict[str, Any]]:
     return rows
 
 
-def _resume(path: Path, columns: Sequence[str]) -> set[str]:
-    """Ids of the runs already in the table.
+def resume_table(path: Path, columns: Sequence[str]) -> set[str]:
+    """Ids of the runs already in the table (none if it is missing or empty).
+
+    ``columns`` is the expected header (:attr:`~toolkit.sweep.spec.SweepSpec.table_header`).
 
     Rewrites the table without ``crash`` rows (so they are redone), malformed rows,
     and repeated run ids (the first row of an id is kept).

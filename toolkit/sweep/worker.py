@@ -174,6 +174,6 @@ def _cached_urdf(text: str) -> str:
     return str(path)
 
 
-def _worker_init() -> None:
+def worker_init() -> None:
     """Pool workers ignore Ctrl-C between runs (the parent stops the sweep)."""
     ignore_interrupts()
