@@ -220,13 +220,14 @@ def test_plans_are_made_as_runs_are_submitted(tmp_path, monkeypatch):
 
     spec = parse_sweep(small(horizon=0.02, replicates=20_000, random={}))
     calls = [0]
-    original = sweep_module.SweepSpec._plan
+    original = sweep_module.SweepSpec.runs
 
-    def counting(self, *args):
-        calls[0] += 1
-        return original(self, *args)
+    def counting(self):
+        for plan in original(self):
+            calls[0] += 1
+            yield plan
 
-    monkeypatch.setattr(sweep_module.SweepSpec, "_plan", counting)
+    monkeypatch.setattr(sweep_module.SweepSpec, "runs", counting)
 
     def stop(_row):
         raise Stop

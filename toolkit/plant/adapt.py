@@ -25,6 +25,7 @@ from toolkit.errors import RobotOptionError
 
 __all__ = [
     "LIMIT_FIELDS",
+    "OVERRIDES_SOURCE",
     "Recipe",
     "RobotOverrides",
     "apply_limit_overrides",

@@ -85,6 +85,8 @@ from toolkit.urdf_gen import TABLE2, ArmParameters
 
 __all__ = [
     "BUILTIN_ROBOTS",
+    "KINDS",
+    "TEXT_SOURCE",
     "JointLimits",
     "Robot",
     "RobotOptionError",

@@ -3,8 +3,8 @@
 The follower schema is one table, :data:`FOLLOWER_FIELDS`: one :class:`Field` per
 :class:`FollowerSpec` attribute, in the dataclass's own order, saying which TOML
 keys it reads, how it is parsed, how :meth:`~toolkit.scenario.model.Scenario.to_dict`
-writes it back, and whether it is a keyword of
-:func:`toolkit.plant.sources.resolve_robot`. Parsing, the unknown-key check,
+writes it back, and whether it is a field of
+:class:`toolkit.plant.adapt.RobotOverrides`. Parsing, the unknown-key check,
 ``to_dict`` and :meth:`FollowerSpec.robot_options` are all driven by it.
 """
 
@@ -86,7 +86,7 @@ class FollowerSpec:
         return dict(dict(self.gains).get(law, ()))
 
     def robot_options(self) -> dict[str, Any]:
-        """Keyword arguments of :func:`toolkit.plant.sources.resolve_robot` for this follower."""
+        """This follower's :class:`toolkit.plant.adapt.RobotOverrides` fields, as keywords."""
         return {
             f.name: f.option(getattr(self, f.name)) for f in FOLLOWER_FIELDS if f.option is not None
         }
@@ -119,7 +119,7 @@ class Field:
         write: Its plain-data form in ``to_dict`` (``None``: written as the key ``name``
             of ``values._plain``), a ``{key: value}`` mapping;
             unset values (``None``, empty) are left out.
-        option: Its conversion into a ``resolve_robot`` keyword, or ``None`` if it is none.
+        option: Its conversion into a ``RobotOverrides`` field, or ``None`` if it is none.
     """
 
     name: str

@@ -107,8 +107,23 @@ from toolkit.sweep.table import TABLE, TEXT_COLUMNS, read_table, shape_of, table
 from toolkit.sweep.worker import TAIL_METRICS, RunTask, run_task, tail_metrics
 
 __all__ = [
+    "CONNECT_TIMEOUT",
+    "DEFAULT_METRICS",
+    "FACTOR_METRICS",
+    "FIGURES",
+    "MANIFEST",
+    "MAX_AXIS_VALUES",
+    "MAX_DEPTH",
+    "MAX_INT",
+    "MAX_RUNS",
+    "MAX_SPEC_BYTES",
+    "RECORDS",
+    "RENAMED_METRICS",
     "SPECIAL_PATHS",
+    "SUMMARY",
+    "TABLE",
     "TAIL_METRICS",
+    "TEXT_COLUMNS",
     "AxisSummary",
     "FactorTable",
     "GridAxis",
@@ -119,45 +134,28 @@ __all__ = [
     "SweepResult",
     "SweepSpec",
     "SweepSummary",
+    "close_worker_http",
+    "default_workers",
+    "describe",
     "factor_table",
     "load_sweep",
     "local_dask_cluster",
     "parse_sweep",
+    "process_pool",
     "read_table",
     "run_sweep",
     "run_task",
+    "shape_of",
     "summarize",
+    "table_columns",
+    "tail_metrics",
+    "write_sweep_figures",
 ]
-
-_MODULE_NAMES = (  # kept importable from toolkit.sweep, as when it was one module
-    CONNECT_TIMEOUT,
-    DEFAULT_METRICS,
-    FACTOR_METRICS,
-    FIGURES,
-    MANIFEST,
-    MAX_AXIS_VALUES,
-    MAX_DEPTH,
-    MAX_INT,
-    MAX_RUNS,
-    MAX_SPEC_BYTES,
-    RECORDS,
-    RENAMED_METRICS,
-    SUMMARY,
-    TABLE,
-    TEXT_COLUMNS,
-    close_worker_http,
-    default_workers,
-    describe,
-    process_pool,
-    shape_of,
-    table_columns,
-    tail_metrics,
-    write_sweep_figures,
-)
 
 
 def __getattr__(name: str) -> Any:
-    # the plant side (and Pinocchio) is imported only when mass scaling is asked for
+    # scale_urdf_masses (the plant's, not in __all__): the plant side (and Pinocchio) is
+    # imported only when mass scaling is asked for
     if name == "scale_urdf_masses":
         from toolkit.plant.scaling import scale_urdf_masses
 
