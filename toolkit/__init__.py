@@ -37,6 +37,7 @@ _EXPORTS = {
     "plot_signal": "toolkit.viz.quicklook",
     "load_robot": "toolkit.plant.robot",
     "resolve_robot": "toolkit.plant.sources",
+    "RobotOverrides": "toolkit.plant.adapt",
     "load_sweep": "toolkit.sweep",
     "run_sweep": "toolkit.sweep",
     "TeamPlant": "toolkit.plant.team",

@@ -65,9 +65,9 @@ steady-state ones, over ``t >= tail_start`` (the steady window): ``rms_z1_tail``
 [rad]) and ``rms_leader_error_tail`` [rad]. The summary uses them.
 
 Example:
-    >>> from toolkit.sweep import load_sweep, run_sweep
+    >>> from toolkit.sweep import SweepOptions, load_sweep, run_sweep
     >>> spec = load_sweep("examples/delay_study.toml")
-    >>> result = run_sweep(spec, "sweeps/delay_study", workers=2, progress=True)
+    >>> result = run_sweep(spec, "sweeps/delay_study", SweepOptions(workers=2, progress=True))
     >>> print(result.summary.text)
 """
 
@@ -79,7 +79,7 @@ from toolkit.sweep.cluster import close_worker_http, local_dask_cluster
 from toolkit.sweep.engines import CONNECT_TIMEOUT, default_workers, process_pool
 from toolkit.sweep.parse import RENAMED_METRICS, load_sweep, parse_sweep
 from toolkit.sweep.plots import FIGURES, write_sweep_figures
-from toolkit.sweep.runner import MANIFEST, RECORDS, SweepResult, run_sweep
+from toolkit.sweep.runner import MANIFEST, RECORDS, SweepOptions, SweepResult, run_sweep
 from toolkit.sweep.spec import (
     DEFAULT_METRICS,
     MAX_AXIS_VALUES,
@@ -107,56 +107,55 @@ from toolkit.sweep.table import TABLE, TEXT_COLUMNS, read_table, shape_of, table
 from toolkit.sweep.worker import TAIL_METRICS, RunTask, run_task, tail_metrics
 
 __all__ = [
+    "CONNECT_TIMEOUT",
+    "DEFAULT_METRICS",
+    "FACTOR_METRICS",
+    "FIGURES",
+    "MANIFEST",
+    "MAX_AXIS_VALUES",
+    "MAX_DEPTH",
+    "MAX_INT",
+    "MAX_RUNS",
+    "MAX_SPEC_BYTES",
+    "RECORDS",
+    "RENAMED_METRICS",
     "SPECIAL_PATHS",
+    "SUMMARY",
+    "TABLE",
     "TAIL_METRICS",
+    "TEXT_COLUMNS",
     "AxisSummary",
     "FactorTable",
     "GridAxis",
     "RandomAxis",
     "RunPlan",
     "RunTask",
+    "SweepOptions",
     "SweepResult",
     "SweepSpec",
     "SweepSummary",
+    "close_worker_http",
+    "default_workers",
+    "describe",
     "factor_table",
     "load_sweep",
     "local_dask_cluster",
     "parse_sweep",
+    "process_pool",
     "read_table",
     "run_sweep",
     "run_task",
+    "shape_of",
     "summarize",
+    "table_columns",
+    "tail_metrics",
+    "write_sweep_figures",
 ]
-
-_MODULE_NAMES = (  # kept importable from toolkit.sweep, as when it was one module
-    CONNECT_TIMEOUT,
-    DEFAULT_METRICS,
-    FACTOR_METRICS,
-    FIGURES,
-    MANIFEST,
-    MAX_AXIS_VALUES,
-    MAX_DEPTH,
-    MAX_INT,
-    MAX_RUNS,
-    MAX_SPEC_BYTES,
-    RECORDS,
-    RENAMED_METRICS,
-    SUMMARY,
-    TABLE,
-    TEXT_COLUMNS,
-    close_worker_http,
-    default_workers,
-    describe,
-    process_pool,
-    shape_of,
-    table_columns,
-    tail_metrics,
-    write_sweep_figures,
-)
 
 
 def __getattr__(name: str) -> Any:
-    # the plant side (and Pinocchio) is imported only when mass scaling is asked for
+    # scale_urdf_masses (the plant's, not in __all__): the plant side (and Pinocchio) is
+    # imported only when mass scaling is asked for
     if name == "scale_urdf_masses":
         from toolkit.plant.scaling import scale_urdf_masses
 
