@@ -137,3 +137,36 @@ def test_draws_come_from_the_generator_only():
 def test_plain_forms(model, plain):
     assert model.to_dict() == plain
     assert list(model.to_dict()) == list(plain)  # the fields in order
+
+
+def tail_excess_mean(std: float, alpha: float) -> float:
+    """``E[X - low | X > low]`` of a normal ``alpha`` σ below ``low`` (no upper bound):
+    ``σ (φ(α)/Q(α) - α)``, with the Mills ratio through ``erfcx`` (exact in the tail)."""
+    from scipy.special import erfcx
+
+    return std * (math.sqrt(2 / math.pi) / erfcx(alpha / math.sqrt(2)) - alpha)
+
+
+@pytest.mark.parametrize("sigmas", [8.0, 40.0])
+@pytest.mark.parametrize("side", [1, -1])
+def test_a_mean_far_outside_the_bounds_draws_near_the_near_bound(sigmas, side):
+    # before: the CDF rounded both bounds to 0 (or 1) and every packet got the far bound
+    std, near = 0.01, 0.5
+    mean = near - side * sigmas * std  # side 1: mean below low; -1: above high
+    far = near + side * 20 * std
+    d = NormalDelay(mean, std, min(near, far), max(near, far))
+    x = d.sample(np.zeros(N), stream(5, "e", 0))
+    excess = side * (x - near)
+    want = tail_excess_mean(std, sigmas)  # about σ/α: the exponential tail
+    assert np.all(np.isfinite(x)) and excess.min() >= 0 and excess.max() < 20 * want
+    assert abs(excess.mean() - want) < 5 * want / math.sqrt(N)
+    np.testing.assert_array_equal(x, d.sample(np.zeros(N), stream(5, "e", 0)))
+
+
+def test_bounds_around_the_mean_draw_as_the_plain_inverse_cdf():
+    from scipy.special import ndtr, ndtri
+
+    d = NormalDelay(0.5, 0.1, 0.3, 0.8)
+    u = stream(6, "e", 0).uniform(ndtr(-2.0), ndtr(3.0), 500)
+    want = np.clip(0.5 + 0.1 * ndtri(u), 0.3, 0.8)
+    np.testing.assert_array_equal(d.sample(np.zeros(500), stream(6, "e", 0)), want)

@@ -191,19 +191,53 @@ class NormalDelay:
         return self.mean if self.nominal_value is None else self.nominal_value
 
     def sample(self, t_sent: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-        """Delay of each packet [s] by inverse-CDF sampling of the truncated normal."""
+        """Delay of each packet [s] by inverse-CDF sampling of the truncated normal.
+
+        One uniform draw per packet. When ``[low, high]`` holds the mean, the CDF
+        is inverted directly; when the interval lies wholly on one side of the
+        mean, in log space on the tail side (:func:`left_tail_quantile`), which
+        stays exact however many standard deviations away the interval is (the
+        plain CDF rounds to 0 or 1 beyond about 8 σ).
+        """
         from scipy.special import ndtr, ndtri
 
-        a = ndtr((self.low - self.mean) / self.std)
-        b = ndtr((self.high - self.mean) / self.std)
-        u = rng.uniform(a, b, np.shape(t_sent))
-        return np.clip(self.mean + self.std * ndtri(u), self.low, self.high)
+        alpha = (self.low - self.mean) / self.std
+        beta = (self.high - self.mean) / self.std
+        if alpha <= 0.0 <= beta:
+            u = rng.uniform(ndtr(alpha), ndtr(beta), np.shape(t_sent))
+            return np.clip(self.mean + self.std * ndtri(u), self.low, self.high)
+        v = rng.random(np.shape(t_sent))  # the same stream use as rng.uniform
+        if beta < 0.0:
+            z = left_tail_quantile(alpha, beta, v)
+        else:  # the right tail, mirrored onto the left one
+            z = -left_tail_quantile(-beta, -alpha, 1.0 - v)
+        return np.clip(self.mean + self.std * z, self.low, self.high)
 
     def to_dict(self) -> dict:
         """Plain form, as written in a scenario."""
         return _plain(
             "normal", self.nominal_value, mean=self.mean, std=self.std, low=self.low, high=self.high
         )
+
+
+def left_tail_quantile(alpha: float, beta: float, v: np.ndarray) -> np.ndarray:
+    """Quantile ``v`` of the standard normal truncated to ``[alpha, beta]``, ``beta <= 0``.
+
+    Computed from the log-CDF (``log_ndtr``, ``ndtri_exp``), anchored at ``beta``:
+    ``u = Φ(β) (1 - (1 - Φ(α)/Φ(β)) (1 - v))``, exact in relative terms even where
+    ``Φ`` underflows (``beta`` 40 σ below the mean).
+
+    Args:
+        alpha, beta: The standardized bounds, ``alpha <= beta <= 0``.
+        v: Uniform draws in ``[0, 1]``, any shape; ``v = 0`` gives ``alpha``.
+
+    Returns:
+        The truncated standard normal quantiles, shape of ``v``.
+    """
+    from scipy.special import log_ndtr, ndtri_exp
+
+    la, lb = log_ndtr(alpha), log_ndtr(beta)
+    return ndtri_exp(lb + np.log1p(np.expm1(la - lb) * (1.0 - v)))
 
 
 DelayModel = ConstantDelay | SineDelay | TableDelay | UniformDelay | NormalDelay
