@@ -9,7 +9,7 @@ import threading
 
 import pytest
 
-from toolkit.interrupts import STOP_SIGNALS, Interrupts, ignore_interrupts
+from toolkit.interrupts import STOP_SIGNALS, Interrupted, Interrupts, ignore_interrupts
 
 
 @pytest.mark.parametrize("sig", STOP_SIGNALS)
@@ -93,3 +93,15 @@ def test_ignore_interrupts_sets_sig_ign_here():
         assert signal.getsignal(signal.SIGINT) is signal.SIG_IGN
     finally:
         signal.signal(signal.SIGINT, before)
+
+
+@pytest.mark.parametrize("sig", STOP_SIGNALS)
+def test_on_signal_is_told_at_once_and_the_step_raises_the_interrupt_after(sig):
+    told: list[str] = []
+    with Interrupts(on_signal=told.append) as stop:
+        signal.raise_signal(sig)
+        assert told == [signal.Signals(sig).name]  # from the handler, before the block goes on
+    with pytest.raises(Interrupted, match=signal.Signals(sig).name) as err:
+        stop.raise_if_requested()
+    assert isinstance(err.value, KeyboardInterrupt) and err.value.signal == told[0]
+    Interrupts().raise_if_requested()  # no signal: nothing raised

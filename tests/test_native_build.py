@@ -6,6 +6,7 @@ Tests that need Pinocchio's headers skip without them, as the build would fall b
 
 from __future__ import annotations
 
+import hashlib
 import os
 import stat
 import sys
@@ -132,7 +133,11 @@ def test_a_build_is_made_once_then_found_in_the_cache(tmp_path, private_cache, m
     assert stat.S_IMODE(path.stat().st_mode) == 0o700
     assert build.build_library(say=said.append) == (path, 0.0)  # cached: no second build
     assert len(said) == 1 and len((tmp_path / "calls").read_text().splitlines()) == 1
-    assert sorted(p.name for p in private_cache.iterdir()) == [path.name, path.name + ".lock"]
+    names = [path.name, path.name + ".lock", path.name + ".sha256"]
+    assert sorted(p.name for p in private_cache.iterdir()) == names
+    digest = hashlib.sha256(b"not a real library").hexdigest()
+    assert (private_cache / names[2]).read_text().strip() == digest
+    assert stat.S_IMODE((private_cache / names[2]).stat().st_mode) == 0o600
 
 
 def test_a_failed_build_says_why_and_leaves_nothing_behind(tmp_path, private_cache, monkeypatch):

@@ -84,7 +84,7 @@ def unloadable(tmp_path, monkeypatch):
     """The build "succeeds" with a file that is no shared library."""
     bad = tmp_path / "elteam_shim_bad.so"
     bad.write_text("not an ELF file")
-    monkeypatch.setattr(library, "build_library", lambda say=None: (bad, 0.0))
+    monkeypatch.setattr(library, "build_library", lambda say=None, **_: (bad, 0.0))
     return bad
 
 

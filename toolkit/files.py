@@ -10,6 +10,9 @@ Files appended to in place (a sweep's ``runs.csv``) are opened with
 :func:`open_nofollow`, folders an output goes into are made with
 :func:`make_dir`, which refuse symbolic links, and :class:`FolderLock` keeps two
 writers out of one folder.
+
+What is loaded back from a cache (the native shim, plug-in kernels) lives in a
+:func:`private_cache` folder, and is trusted only if :func:`owner_only` says so.
 """
 
 from __future__ import annotations
@@ -248,3 +251,71 @@ def check_file_target(path: str | os.PathLike[str]) -> Path:
         raise OutputError(path, "is a folder; name a file to write, e.g. replay.html inside it")
     ensure_folder(path.parent)
     return path
+
+
+def owner_only(path: str | os.PathLike[str], kind: str = "file") -> str:
+    """Why ``path`` may not be trusted as the effective user's own ("" when it may).
+
+    Trusted: a ``kind`` (``"file"`` or ``"dir"``) that is no symbolic link, is owned
+    by the effective user and is writable by neither its group nor others, so that
+    nobody else can have put it there or changed it (what is loaded from a cache).
+
+    Returns:
+        One line naming the path and what is wrong with it, or ``""``.
+    """
+    try:
+        st = os.lstat(path)
+    except OSError as exc:
+        return f"{path} cannot be examined ({exc.strerror or exc})"
+    mode = stat.S_IMODE(st.st_mode)
+    if stat.S_ISLNK(st.st_mode):
+        return f"{path} is a symbolic link"
+    if not (stat.S_ISDIR if kind == "dir" else stat.S_ISREG)(st.st_mode):
+        return f"{path} is not a {'folder' if kind == 'dir' else 'regular file'}"
+    if st.st_uid != os.geteuid():
+        return f"{path} belongs to uid {st.st_uid}, not to this user (uid {os.geteuid()})"
+    if mode & 0o022:
+        return f"{path} is writable by its group or by others (mode {mode:o})"
+    return ""
+
+
+_PRIVATE_TEMP: dict[str, Path] = {}
+
+
+def private_cache(name: str) -> tuple[Path, str]:
+    """The per-user cache folder ``$XDG_CACHE_HOME/elteam/<name>`` (default root
+    ``~/.cache``), made with mode 0700 and checked with :func:`owner_only`.
+
+    When ``elteam`` or ``<name>`` there fails the check (another user's, writable by
+    group or others, a symbolic link) or cannot be made, nothing in it is used: a fresh
+    private temporary folder stands in for this process (removed at exit).
+
+    Returns:
+        ``(folder, reason)``: the cache folder and ``""``, or the stand-in and why the
+        cache was bypassed (one line naming the offending folder).
+    """
+    root = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
+    top, folder = root / "elteam", root / "elteam" / name
+    reason = ""
+    try:
+        root.mkdir(parents=True, exist_ok=True)
+        for path in (top, folder):
+            with contextlib.suppress(FileExistsError):
+                path.mkdir(mode=0o700)
+            reason = owner_only(path, "dir")
+            if reason:
+                break
+    except OSError as exc:
+        reason = f"{folder} cannot be made ({exc.strerror or exc})"
+    if not reason:
+        with contextlib.suppress(OSError):
+            folder.chmod(0o700)
+        return folder, ""
+    if name not in _PRIVATE_TEMP:
+        import atexit
+        import shutil
+
+        temp = Path(tempfile.mkdtemp(prefix=f"elteam-{name}-"))
+        atexit.register(shutil.rmtree, temp, ignore_errors=True)
+        _PRIVATE_TEMP[name] = temp
+    return _PRIVATE_TEMP[name], reason

@@ -5,7 +5,9 @@ A run must never be lost to a signal: the stepping loop
 record marked ``interrupted``; around it, :func:`toolkit.run.run_scenario` holds
 the first signal until a run can take it, and lets a second one stop at once.
 A sweep's pool workers ignore Ctrl-C between runs (:func:`ignore_interrupts`):
-the parent stops the sweep.
+the parent stops the sweep. A step that cannot be held for a later stop (the
+build of the native shim, a minute of g++) stops at once: its ``on_signal``
+callback ends the child process, and the step then raises :class:`Interrupted`.
 
 Handlers are installed from the main thread only (Python allows no other); in
 another thread :class:`Interrupts` is a no-op context.
@@ -22,11 +24,27 @@ from __future__ import annotations
 
 import signal
 import threading
+from collections.abc import Callable
 
-__all__ = ["STOP_SIGNALS", "Interrupts", "ignore_interrupts"]
+__all__ = ["STOP_SIGNALS", "Interrupted", "Interrupts", "ignore_interrupts"]
 
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 """The signals that ask for a stop."""
+
+
+class Interrupted(KeyboardInterrupt):
+    """A stop signal ended a step at once (e.g. the build of the native shim).
+
+    A :class:`KeyboardInterrupt`, so it ends the process as Ctrl-C does (``elteam``
+    exits 130) wherever nothing else takes it.
+
+    Attributes:
+        signal: Name of the signal (``"SIGINT"``, ``"SIGTERM"``).
+    """
+
+    def __init__(self, signal: str) -> None:
+        self.signal = signal
+        super().__init__(signal)
 
 
 class Interrupts:
@@ -35,6 +53,8 @@ class Interrupts:
     Args:
         second_raises: A second signal raises :class:`KeyboardInterrupt` at once
             (the first is only noted). Off: every signal is only noted.
+        on_signal: Called from the handler with the signal's name at every signal,
+            e.g. to end a child process at once; it must not raise.
 
     Attributes:
         requested: Name of the last signal received (``"SIGINT"``, ``"SIGTERM"``),
@@ -42,15 +62,20 @@ class Interrupts:
         forwarded: :meth:`forward` has passed the request on.
     """
 
-    def __init__(self, *, second_raises: bool = False) -> None:
+    def __init__(
+        self, *, second_raises: bool = False, on_signal: Callable[[str], None] | None = None
+    ) -> None:
         self.requested: str | None = None
         self.forwarded = False
         self._second_raises = second_raises
+        self._on_signal = on_signal
         self._old: dict[int, object] = {}
 
     def _handler(self, signum, frame) -> None:
         again = self.requested is not None
         self.requested = signal.Signals(signum).name
+        if self._on_signal is not None:
+            self._on_signal(self.requested)
         if again and self._second_raises:
             raise KeyboardInterrupt(self.requested)
 
@@ -64,6 +89,11 @@ class Interrupts:
         for s, old in self._old.items():
             signal.signal(s, old)
         return False
+
+    def raise_if_requested(self) -> None:
+        """Raise :class:`Interrupted` if a signal came (after the context, handlers restored)."""
+        if self.requested is not None:
+            raise Interrupted(self.requested)
 
     def forward(self) -> None:
         """Re-raise a noted signal once, e.g. from inside a run's stepping loop."""

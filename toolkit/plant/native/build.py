@@ -5,11 +5,17 @@ site-packages, and ``cmeel-eigen`` adds Eigen's headers there. The shim is compi
 with g++ (or ``$CXX``) against them, on first use:
 
 * into ``$XDG_CACHE_HOME/elteam/native`` (default ``~/.cache/elteam/native``), a folder
-  made private (mode 0700);
+  made private (mode 0700); one that is not the user's own, or is writable by group
+  or others, is not used (the shim is built into a private temporary folder);
 * named by a hash of the shim's source, the ``pin`` version, the compiler's version
   and the command line, so a new Pinocchio or a changed shim builds anew;
 * under a file lock, so parallel sweep workers build it once: the others wait for
-  the lock and load the finished library.
+  the lock and load the finished library;
+* checked before it is loaded: the library and its ``<name>.sha256`` sidecar (written
+  after the library is renamed into place) must be the user's own and writable by
+  nobody else, and the library's sha256 the sidecar's; one that fails is built again;
+* through a temporary file removed whatever happens (a killed build's is swept by the
+  next one); Ctrl-C or SIGTERM stops the compiler at once (:func:`compile_interruptibly`).
 
 The build takes about a minute on two cores; :func:`build_library` says so once
 before it starts.
@@ -23,6 +29,7 @@ import importlib.metadata
 import importlib.util
 import os
 import shutil
+import signal
 import subprocess
 import sys
 import time
@@ -30,6 +37,8 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 
 from toolkit.errors import ToolkitError
+from toolkit.files import owner_only, private_cache
+from toolkit.interrupts import Interrupts
 
 SOURCE = Path(__file__).with_name("shim.cpp")
 """The shim's C++ source."""
@@ -130,13 +139,57 @@ def command(cxx: str, prefix: Path, out: Path, source: Path | None = None) -> li
 
 
 def cache_dir() -> Path:
-    """The private folder built shims are kept in (created with mode 0700)."""
-    root = os.environ.get(ENV_CACHE) or str(Path.home() / ".cache")
-    folder = Path(root) / "elteam" / "native"
-    folder.mkdir(mode=0o700, parents=True, exist_ok=True)
-    with contextlib.suppress(OSError):  # a folder made by someone else stays as it is
-        folder.chmod(0o700)
-    return folder
+    """The private folder built shims are kept in (``private_cache("native")``: mode
+    0700, the user's own; a private temporary folder when the cache fails that check)."""
+    return private_cache("native")[0]
+
+
+def digest_path(library: Path) -> Path:
+    """The sidecar holding the library's sha256 (``<name>.sha256``)."""
+    return library.with_name(library.name + ".sha256")
+
+
+def _sha256(path: Path) -> str:
+    fd = os.open(path, os.O_RDONLY | getattr(os, "O_NOFOLLOW", 0))
+    with os.fdopen(fd, "rb") as f:
+        return hashlib.file_digest(f, "sha256").hexdigest()
+
+
+def write_digest(library: Path) -> Path:
+    """Write the sidecar of ``library`` (its sha256, mode 0600), atomically; its path."""
+    sidecar = digest_path(library)
+    tmp = library.with_name(f".{sidecar.name}.{os.getpid()}.tmp")
+    try:
+        fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC | os.O_EXCL, 0o600)
+        with os.fdopen(fd, "w") as f:
+            f.write(_sha256(library) + "\n")
+        os.replace(tmp, sidecar)
+    finally:
+        tmp.unlink(missing_ok=True)
+    return sidecar
+
+
+def library_problem(library: Path) -> str:
+    """Why the cached ``library`` may not be loaded ("" when it may).
+
+    It must exist, it and its sidecar must be the user's own and writable by nobody
+    else (:func:`~toolkit.files.owner_only`), and its sha256 must be the sidecar's:
+    a library truncated or changed after it was built fails.
+    """
+    if not os.path.lexists(library):
+        return "is not built yet"
+    for path in (library, digest_path(library)):
+        problem = owner_only(path)
+        if problem:
+            return problem
+    try:
+        recorded = digest_path(library).read_text(encoding="ascii").strip()
+        actual = _sha256(library)
+    except (OSError, UnicodeDecodeError) as exc:
+        return f"{library} cannot be checked ({exc})"
+    if recorded != actual:
+        return f"{library} is not the library that was built (its sha256 differs)"
+    return ""
 
 
 def _compiler_version(cxx: str) -> str:
@@ -187,11 +240,23 @@ def library_path() -> Path:
     return cache_dir() / f"elteam_shim_{library_key(cxx, prefix)}.so"
 
 
-def build_library(say: Callable[[str], None] | None = None) -> tuple[Path, float]:
-    """The built shim, compiled first if it is not cached yet.
+def _stderr(line: str) -> None:
+    print(line, file=sys.stderr, flush=True)
+
+
+def build_library(
+    say: Callable[[str], None] | None = None, *, stale: str = ""
+) -> tuple[Path, float]:
+    """The built shim, checked (:func:`library_problem`), compiled first if it is not
+    cached yet or fails its check.
+
+    A cache folder that is not private (see :func:`~toolkit.files.private_cache`) is
+    not used: the shim is built into a private temporary folder, with a notice.
 
     Args:
-        say: Told once, before a build starts (default: print to stderr).
+        say: Told of a build before it starts, and why (default: print to stderr).
+        stale: Why the cached library must be built again although it passed its
+            check (it is not the shim, or another version of it).
 
     Returns:
         ``(path, seconds)``: the library, and how long the build took (0 if cached).
@@ -199,41 +264,110 @@ def build_library(say: Callable[[str], None] | None = None) -> tuple[Path, float
     Raises:
         NativeBuildError: for a missing compiler or headers, or a failed build (with
             the compiler's output).
+        Interrupted: Ctrl-C or SIGTERM during the build (the compiler is stopped at
+            once, nothing is cached).
     """
     cxx = compiler()
     prefix = cmeel_prefix()
-    folder = cache_dir()
+    say = say or _stderr
+    folder, bypassed = private_cache("native")
+    if bypassed:
+        say(
+            f"elteam: not using the native cache ({bypassed}); building the shim into a "
+            "private temporary folder for this process"
+        )
     target = folder / f"elteam_shim_{library_key(cxx, prefix)}.so"
-    if target.is_file():
+    if not stale and not library_problem(target):
         return target, 0.0
     with _locked(folder / (target.name + ".lock")):
-        if target.is_file():  # another process built it while this one waited
+        problem = stale or library_problem(target)
+        if not problem:  # another process built it while this one waited
             return target, 0.0
-        say = say or (lambda line: print(line, file=sys.stderr, flush=True))
+        _sweep(target, time.time())
+        if os.path.lexists(target):
+            say(f"elteam: the cached shim cannot be used ({problem}); building it again")
         say(
             "elteam: building the native forward dynamics (Pinocchio's C++ aba, g++; once, "
             f"about a minute; cached in {folder}) ..."
         )
-        tmp = folder / f"{target.stem}.{os.getpid()}.tmp.so"
         t0 = time.perf_counter()
-        try:
-            proc = subprocess.run(
-                command(cxx, prefix, tmp),
-                capture_output=True,
-                text=True,
-                timeout=BUILD_TIMEOUT,
-                check=False,
-            )
-        except (OSError, subprocess.SubprocessError) as exc:
-            tmp.unlink(missing_ok=True)
-            raise NativeBuildError(f"the compiler did not run: {exc}") from exc
-        if proc.returncode != 0 or not tmp.is_file():
-            tmp.unlink(missing_ok=True)
-            log = (proc.stderr or proc.stdout)[-4000:]
-            last = log.strip().splitlines()[-1] if log.strip() else ""
-            raise NativeBuildError(
-                f"the shim did not compile (exit {proc.returncode}): {last}", log
-            )
-        tmp.chmod(0o700)
-        os.replace(tmp, target)
+        _build(cxx, prefix, target)
         return target, time.perf_counter() - t0
+
+
+def _sweep(target: Path, since: float) -> None:
+    """Remove the temporary files of earlier builds of ``target`` (killed ones), older
+    than ``since`` [s since the epoch]: only the lock holder builds, so they are stale."""
+    patterns = (f"{target.stem}.*.tmp.so", f".{digest_path(target).name}.*.tmp")
+    for pattern in patterns:
+        for old in target.parent.glob(pattern):
+            with contextlib.suppress(OSError):
+                if old.lstat().st_mtime < since:
+                    old.unlink()
+
+
+def _build(cxx: str, prefix: Path, target: Path) -> None:
+    """Compile into a temporary file (removed whatever happens), rename it to ``target``,
+    then write its digest."""
+    tmp = target.with_name(f"{target.stem}.{os.getpid()}.tmp.so")
+    try:
+        code, log = compile_interruptibly(command(cxx, prefix, tmp))
+        if code != 0 or not tmp.is_file():
+            log = log[-4000:]
+            last = log.strip().splitlines()[-1] if log.strip() else ""
+            raise NativeBuildError(f"the shim did not compile (exit {code}): {last}", log)
+        tmp.chmod(0o700)
+        digest_path(target).unlink(missing_ok=True)
+        os.replace(tmp, target)
+        write_digest(target)
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
+def _kill_group(proc: subprocess.Popen) -> None:
+    if proc.returncode is None:
+        with contextlib.suppress(OSError):
+            os.killpg(proc.pid, signal.SIGKILL)
+
+
+def compile_interruptibly(argv: list[str], timeout: float | None = None) -> tuple[int, str]:
+    """Run a compiler in its own process group; ``(exit code, output)``.
+
+    The first Ctrl-C or SIGTERM kills the whole group (the compiler's own children
+    too) at once, and :class:`~toolkit.interrupts.Interrupted` is raised once it is
+    gone. A compiler running beyond ``timeout`` (default :data:`BUILD_TIMEOUT`) is
+    killed too.
+
+    Raises:
+        NativeBuildError: the compiler did not start, or ran too long.
+        Interrupted: a stop signal came.
+    """
+    running: list[subprocess.Popen] = []
+    with Interrupts(on_signal=lambda _name: [_kill_group(p) for p in running]) as stop:
+        try:
+            proc = subprocess.Popen(
+                argv,
+                stdin=subprocess.DEVNULL,
+                stdout=subprocess.PIPE,
+                stderr=subprocess.STDOUT,
+                text=True,
+                errors="replace",
+                start_new_session=True,
+            )
+        except OSError as exc:
+            raise NativeBuildError(f"the compiler did not run: {exc}") from exc
+        running.append(proc)
+        try:
+            if stop.requested:  # it came while the compiler was starting
+                _kill_group(proc)
+            out, _ = proc.communicate(timeout=timeout or BUILD_TIMEOUT)
+        except subprocess.TimeoutExpired as exc:
+            raise NativeBuildError(
+                f"the compiler did not finish in {timeout or BUILD_TIMEOUT:.0f} s"
+            ) from exc
+        finally:
+            if proc.returncode is None:
+                _kill_group(proc)
+                proc.communicate()
+    stop.raise_if_requested()
+    return proc.returncode, out or ""

@@ -7,7 +7,8 @@ Which forward-dynamics path a run takes is decided here, once per process
   calls Pinocchio's C++ ``aba`` directly;
 * ``"python-aba"``: the Python binding ``pinocchio.aba``, called from the Python loop,
   when the environment variable ``ELTEAM_NATIVE=0`` asks for it, or, with one notice,
-  when the shim cannot be built (no compiler, no headers).
+  when the shim cannot be built (no compiler, no headers) or what was built cannot be
+  loaded (a library that is not the shim is built again once first).
 
 ``ELTEAM_NATIVE=1`` requires the native path: a failed build is then an error.
 """
@@ -54,9 +55,25 @@ class Shim:
     def __init__(self, path, build_seconds: float = 0.0) -> None:
         t0 = time.perf_counter()
         lib = ctypes.CDLL(str(path))
+        try:
+            self._bind(lib, path)
+        except AttributeError as exc:  # a shared library, but not the shim
+            raise NativeBuildError(f"{path} is not the elteam shim ({exc})") from exc
+        self.lib = lib
+        self.path = path
+        self.aba_address = int(ctypes.cast(lib.elteam_aba, ctypes.c_void_p).value)
+        self.build_seconds = build_seconds
+        self.load_seconds = time.perf_counter() - t0
+
+    @staticmethod
+    def _bind(lib: ctypes.CDLL, path) -> None:
+        """Check the shim's version and declare its functions' signatures."""
         lib.elteam_shim_version.restype = ctypes.c_int
-        if lib.elteam_shim_version() != SHIM_VERSION:
-            raise NativeBuildError(f"{path} is another version of the shim")
+        version = lib.elteam_shim_version()
+        if version != SHIM_VERSION:
+            raise NativeBuildError(
+                f"{path} is another version of the shim ({version}, not {SHIM_VERSION})"
+            )
         lib.elteam_new.restype = ctypes.c_void_p
         lib.elteam_add.argtypes = [ctypes.c_void_p, ctypes.c_char_p, ctypes.c_long]
         lib.elteam_add.restype = ctypes.c_long
@@ -67,11 +84,6 @@ class Shim:
         dp = ctypes.POINTER(ctypes.c_double)
         lib.elteam_aba.argtypes = [ctypes.c_void_p, dp, dp, dp, dp]
         lib.elteam_aba.restype = ctypes.c_int
-        self.lib = lib
-        self.path = path
-        self.aba_address = int(ctypes.cast(lib.elteam_aba, ctypes.c_void_p).value)
-        self.build_seconds = build_seconds
-        self.load_seconds = time.perf_counter() - t0
 
     def models(self, texts: Sequence[bytes]) -> ModelHandle:
         """A handle on the models (``Model.saveToString()`` texts), chunk after chunk."""
@@ -154,8 +166,7 @@ def _decide(say: Callable[[str], None]) -> _State:
     if mode in ("0", "off", "no", "false"):
         return _State(PYTHON_ABA, None, f"{ENV_NATIVE}={mode}")
     try:
-        path, seconds = build_library(say)
-        shim = Shim(path, seconds)
+        shim = _load(say)
     except (NativeBuildError, OSError) as exc:
         if mode in ("1", "on", "yes", "true"):
             raise NativePathError(
@@ -168,6 +179,18 @@ def _decide(say: Callable[[str], None]) -> _State:
         )
         return _State(PYTHON_ABA, None, str(exc))
     return _State(NATIVE, shim, "")
+
+
+def _load(say: Callable[[str], None]) -> Shim:
+    """Build (if needed) and load the shim; a library that passes the cache's checks but
+    is not the shim (or not its version) is built again, once."""
+    path, seconds = build_library(say)
+    try:
+        return Shim(path, seconds)
+    except (NativeBuildError, OSError) as exc:
+        stale = str(exc)
+    path, seconds = build_library(say, stale=stale)
+    return Shim(path, seconds)
 
 
 def shim() -> Shim | None:
