@@ -140,3 +140,144 @@ def test_the_shim_is_loaded_on_the_native_path():
     assert dynamics_path() == NATIVE and library.path_reason() == ""
     assert shim.path.is_file() and shim.aba_address != 0
     assert shim.build_seconds >= 0 and shim.load_seconds >= 0
+
+
+# ------------------------------------------ what the cache holds is checked before dlopen
+
+
+@pytest.fixture(scope="module")
+def real_shim():
+    """The shim, built once for these tests (in the user's cache, as any run would)."""
+    from toolkit.plant.native.build import build_library
+
+    try:
+        return build_library(say=lambda _line: None)[0]
+    except NativeBuildError as exc:
+        pytest.skip(str(exc))
+
+
+ELVES = {
+    # a shared library that is not the shim; its constructor leaves a mark when loaded
+    "not_shim": "#include <cstdio>\n#include <cstdlib>\n"
+    "__attribute__((constructor)) static void mark() {\n"
+    '  if (const char *p = std::getenv("ELTEAM_TEST_MARK")) std::fclose(std::fopen(p, "w"));\n}\n'
+    'extern "C" int not_the_shim() { return 0; }\n',
+    "old_shim": 'extern "C" int elteam_shim_version() { return 99; }\n',
+}
+
+
+@pytest.fixture(scope="module")
+def elves(tmp_path_factory):
+    """Tiny shared objects built with g++: ``not_shim.so``, ``old_shim.so``."""
+    import shutil
+    import subprocess
+
+    if shutil.which("g++") is None:
+        pytest.skip("no g++ to build the test libraries")
+    folder = tmp_path_factory.mktemp("elves")
+    for name, text in ELVES.items():
+        (folder / f"{name}.cpp").write_text(text)
+        argv = ["g++", "-shared", "-fPIC", "-o", f"{name}.so", f"{name}.cpp"]
+        subprocess.run(argv, cwd=folder, check=True, capture_output=True)
+    return folder
+
+
+@pytest.fixture
+def cache(tmp_path, monkeypatch, on_path, real_shim):
+    """A fresh cache, and a stand-in compiler whose "build" is a copy of ``real_shim``;
+    ``(cache folder, library path, folder of the compiler's call log)``."""
+    from test_native_build import fake_compiler
+
+    from toolkit.plant.native.build import library_path
+
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
+    monkeypatch.setenv("ELTEAM_TEST_MARK", str(tmp_path / "mark"))
+    monkeypatch.setenv("CXX", fake_compiler(tmp_path, copy=real_shim))
+    on_path("auto")
+    target = library_path()
+    return target.parent, target, tmp_path
+
+
+def plant(target, source) -> None:
+    """Put ``source`` in the cache as ``target``, with a valid digest."""
+    import shutil
+
+    from toolkit.plant.native.build import write_digest
+
+    shutil.copyfile(source, target)
+    target.chmod(0o700)
+    write_digest(target)
+
+
+def built(folder) -> int:
+    from test_native_build import calls
+
+    return calls(folder)
+
+
+@pytest.mark.parametrize("spoil", ["truncated", "digest-mismatch", "group-writable"])
+def test_a_spoiled_cached_shim_is_rebuilt_not_loaded(cache, real_shim, capsys, spoil):
+    import os
+
+    _, target, log = cache
+    plant(target, real_shim)
+    if spoil == "truncated":  # before: Bus error on every run, never rebuilt
+        target.write_bytes(real_shim.read_bytes()[:4096])
+    elif spoil == "digest-mismatch":
+        with open(target, "ab") as f:
+            f.write(b"\0")
+    else:
+        os.chmod(target, 0o770)
+    assert dynamics_path() == NATIVE and library.shim().path == target
+    assert built(log) == 1 and target.read_bytes() == real_shim.read_bytes()
+    assert "the cached shim cannot be used" in capsys.readouterr().err
+
+
+def test_a_library_planted_in_a_group_writable_cache_is_never_loaded(cache, elves, capsys):
+    folder, target, log = cache
+    plant(target, elves / "not_shim.so")
+    folder.chmod(0o775)
+    assert dynamics_path() == NATIVE and library.shim().path.parent != folder
+    assert not (log / "mark").exists()  # the planted library's constructor never ran
+    err = capsys.readouterr().err
+    assert "not using the native cache" in err and "writable by its group" in err
+
+
+@pytest.mark.parametrize(
+    ("planted", "why"),
+    [("not_shim.so", "is not the elteam shim"), ("old_shim.so", "another version of the shim")],
+)
+def test_a_wrong_library_in_the_cache_is_rebuilt_once(cache, elves, capsys, planted, why):
+    _, target, log = cache
+    plant(target, elves / planted)  # the user's own file, so it is loaded: not the shim
+    assert dynamics_path() == NATIVE and library.path_reason() == ""
+    assert built(log) == 1 and library.shim().path == target
+    err = capsys.readouterr().err
+    assert why in err and "building it again" in err and "unavailable" not in err
+
+
+@pytest.mark.parametrize("planted", ["not_shim.so", "old_shim.so"])
+def test_a_build_that_is_not_the_shim_falls_back_with_one_notice(
+    cache, elves, monkeypatch, capsys, planted
+):
+    from test_native_build import fake_compiler
+
+    log = cache[2]
+    monkeypatch.setenv("CXX", fake_compiler(log, copy=elves / planted))
+    library.reset()
+    assert dynamics_path() == PYTHON_ABA and library.shim() is None
+    assert built(log) == 2  # the build, and one more after the load failed
+    err = capsys.readouterr().err
+    assert err.count("native forward dynamics unavailable") == 1 and "Error" not in err
+
+
+def test_a_build_that_is_not_the_shim_is_an_error_when_native_is_required(
+    cache, elves, monkeypatch, on_path
+):
+    from test_native_build import fake_compiler
+
+    log = cache[2]
+    monkeypatch.setenv("CXX", fake_compiler(log, copy=elves / "not_shim.so"))
+    on_path("1")
+    with pytest.raises(NativePathError, match="is not the elteam shim"):
+        dynamics_path()

@@ -15,6 +15,7 @@ Which forward-dynamics path a run takes is decided here, once per process
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import os
 import sys
@@ -57,8 +58,12 @@ class Shim:
         lib = ctypes.CDLL(str(path))
         try:
             self._bind(lib, path)
-        except AttributeError as exc:  # a shared library, but not the shim
-            raise NativeBuildError(f"{path} is not the elteam shim ({exc})") from exc
+        except (AttributeError, NativeBuildError) as exc:  # a shared library, not the shim
+            _close(lib)  # else loading the rebuilt file at this path gets this one again
+            if isinstance(exc, NativeBuildError):
+                raise
+            why = str(exc).replace(f"{path}: ", "")
+            raise NativeBuildError(f"{path} is not the elteam shim ({why})") from exc
         self.lib = lib
         self.path = path
         self.aba_address = int(ctypes.cast(lib.elteam_aba, ctypes.c_void_p).value)
@@ -88,6 +93,14 @@ class Shim:
     def models(self, texts: Sequence[bytes]) -> ModelHandle:
         """A handle on the models (``Model.saveToString()`` texts), chunk after chunk."""
         return ModelHandle(self, texts)
+
+
+def _close(lib: ctypes.CDLL) -> None:
+    """``dlclose`` a library that is not to be used (the loader keeps it by path)."""
+    import _ctypes
+
+    with contextlib.suppress(AttributeError, OSError):
+        _ctypes.dlclose(lib._handle)
 
 
 class ModelHandle:
