@@ -13,7 +13,7 @@ import pytest
 import toolkit
 from toolkit.cli import main
 from toolkit.control.laws import available_laws, describe_laws, get_law, load_plugin, registry
-from toolkit.errors import PluginError
+from toolkit.errors import ControllerError, PluginError
 
 EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "my_law.py"
 
@@ -131,7 +131,7 @@ def test_a_plugin_that_reaches_the_plant_through_toolkit_is_refused(tmp_path, cl
 PROBE = """
 import json, sys
 from toolkit.control.laws import load_plugin
-from toolkit.errors import PluginError
+from toolkit.errors import ControllerError, PluginError
 try:
     load_plugin(sys.argv[1])
     out = "loaded"
@@ -236,3 +236,92 @@ def test_static_checker_sees_every_kind_of_import():
     bad = registry.forbidden_imports(src, "toolkit.control.probe")
     assert bad == ["pinocchio", "toolkit.plant", "toolkit.plant.robot", "toolkit.plant.team",
                    "toolkit.simulate"]  # fmt: skip
+
+
+# ------------------------------------------------------------- plug-ins that misbehave
+
+
+def test_a_plugin_calling_sys_exit_is_a_plugin_error_naming_it(tmp_path, capsys, clean):
+    path = write_law(tmp_path, "quitter", tail="import sys\nsys.exit(3)")
+    with pytest.raises(PluginError, match=r"sys\.exit\(3\)") as err:
+        load_plugin(path)
+    assert str(path) in str(err.value) and "quitter" not in available_laws()
+    assert main(["laws", "--plugin", str(path)]) == 2  # before: elteam exited 3, silently
+    err = capsys.readouterr().err
+    assert err.startswith("elteam: error:") and str(path) in err and "sys.exit(3)" in err
+
+
+@pytest.mark.parametrize("data", [b"\xff\xfe not text\n", b"# -*- coding: klingon -*-\nx = 1\n"])
+def test_a_plugin_that_is_not_text_is_a_one_line_error(tmp_path, capsys, data):
+    path = tmp_path / "binary.py"
+    path.write_bytes(data)
+    with pytest.raises(PluginError, match="is not Python source text"):
+        load_plugin(path)
+    assert main(["laws", "--plugin", str(path)]) == 2
+    err = capsys.readouterr().err
+    assert len(err.strip().splitlines()) == 1 and "is not Python source text" in err
+
+
+def test_plugin_kernels_cache_in_the_private_folder_not_beside_the_file(
+    tmp_path, clean, monkeypatch
+):
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
+    folder = tmp_path / "plugins"
+    folder.mkdir()
+    (law,) = load_plugin(write_law(folder, "cached_law"))
+    private = tmp_path / "cache" / "elteam" / "plugins"
+    assert law.kernel._cache._cache_path.startswith(str(private))
+    assert list(private.rglob("*.nbi")) and not list(folder.rglob("*.nb*"))  # numba's files
+    assert oct(private.stat().st_mode & 0o777) == oct(0o700)
+
+
+def test_a_plugin_cache_writable_by_others_is_not_used(tmp_path, clean, monkeypatch, capsys):
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
+    monkeypatch.setattr(registry, "_CACHE_NOTICE", [])
+    shared = tmp_path / "cache" / "elteam" / "plugins"
+    shared.mkdir(parents=True)
+    shared.chmod(0o777)
+    (law,) = load_plugin(write_law(tmp_path, "uncached_law"))
+    assert not law.kernel._cache._cache_path.startswith(str(shared))
+    assert not list(shared.rglob("*")) and "writable by its group" in capsys.readouterr().err
+
+
+def test_an_unknown_law_names_why_its_entry_point_failed(tmp_path, clean, monkeypatch):
+    pkg = tmp_path / "site"
+    pkg.mkdir()
+    (pkg / "elteam_broken.py").write_text("raise RuntimeError('needs a licence server')\n")
+    write_law(pkg, "leaky_ep", imports="import pinocchio  # noqa: F401", file="elteam_leaky_ep")
+    dist = pkg / "elteam_broken-1.0.dist-info"
+    dist.mkdir()
+    (dist / "METADATA").write_text("Metadata-Version: 2.1\nName: elteam-broken\nVersion: 1.0\n")
+    (dist / "entry_points.txt").write_text(
+        "[elteam.laws]\nbroken = elteam_broken:LAW\nleaky_ep = elteam_leaky_ep:LAW\n"
+    )
+    monkeypatch.syspath_prepend(str(pkg))
+    monkeypatch.setattr(registry, "_entry_points_loaded", False)
+    monkeypatch.setattr(registry, "_ENTRY_POINTS", {})
+    with pytest.raises(ControllerError, match="unknown law 'broken'") as err:
+        get_law("broken")
+    assert "its entry point 'broken' did not load" in str(err.value)
+    assert "needs a licence server" in str(err.value)
+    with pytest.raises(ControllerError, match="pinocchio"):
+        get_law("leaky_ep")
+    with pytest.raises(ControllerError, match="entry points that did not load: broken"):
+        get_law("no_such_law")
+
+
+def test_the_fresh_interpreter_probe_does_not_import_the_working_folder(
+    tmp_path, clean, monkeypatch
+):
+    import pinocchio  # noqa: F401  (the plant is loaded: the probe runs)
+
+    mark = tmp_path / "imported"
+    planted = tmp_path / "cwd"
+    planted.mkdir()
+    (planted / "struct.py").write_text(
+        f"open({str(mark)!r}, 'w').write('planted')\nraise ImportError('planted struct')\n"
+    )
+    monkeypatch.chdir(planted)
+    monkeypatch.setattr(sys, "path", ["", str(planted), *sys.path])  # as python -c in there
+    (law,) = load_plugin(write_law(tmp_path, "probed_law"))
+    assert law.name == "probed_law" and not mark.exists()

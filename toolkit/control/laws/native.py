@@ -74,7 +74,9 @@ def law_kernel(fn: Callable) -> Dispatcher:
     """Compile ``fn`` as a law kernel: ``njit(LAW_SIGNATURE, cache=True)``.
 
     The machine code is cached next to the source file (or, if that folder is
-    not writable, in numba's user-wide cache), so a law compiles once. If no
+    not writable, in numba's user-wide cache), so a law compiles once; a plug-in's
+    kernels cache in the private plug-in folder instead (see
+    :mod:`~toolkit.control.laws.registry`). If no
     cache folder can be written at all, the kernel is compiled without a cache
     and a warning says how to give it one (``NUMBA_CACHE_DIR``).
     """

@@ -11,6 +11,11 @@ Laws come from three places:
   (``[project.entry-points."elteam.laws"] my_law = "my_pkg.laws:LAW"``), loaded on
   the first lookup.
 
+A plug-in's numba kernels (``@njit(cache=True)``) cache in the private per-user folder
+``$XDG_CACHE_HOME/elteam/plugins`` (mode 0700, the user's own; see
+:func:`toolkit.files.private_cache`), never beside the plug-in file: numba loads its cache
+index with pickle, so it must be a file nobody else can have written.
+
 A law never sees the plant. A plug-in (or a module calling :func:`register_law`)
 that imports Pinocchio or the plant side is refused: its source is checked
 statically, and the modules loaded while it is imported are checked too (in a
@@ -35,6 +40,7 @@ from pathlib import Path
 
 from toolkit.control.laws.base import Law
 from toolkit.errors import ControllerError, PluginError
+from toolkit.files import private_cache
 
 ENTRY_POINT_GROUP = "elteam.laws"
 """Entry-point group of installed law packages; each entry is a Law (or a module of them)."""
@@ -136,7 +142,10 @@ def _watch_imports() -> Iterator[set[str]]:
 _PROBE = """
 import importlib, importlib.util, json, sys
 spec = json.loads(sys.argv[1])
-sys.path[:] = spec["path"]
+stdlib = [p for p in sys.path if "-packages" not in p]  # -I: no working folder here
+sys.path[:] = stdlib + [p for p in spec["path"] if p and p not in stdlib]
+from numba.core import config
+config.CACHE_DIR = spec["cache"]
 roots = tuple(spec["forbidden"])
 import toolkit.control.laws
 if spec["kind"] == "file":
@@ -160,15 +169,60 @@ def _probe(kind: str, target: str, module: str) -> list[str]:
             "module": module,
             "forbidden": FORBIDDEN,
             "path": sys.path,
+            "cache": str(plugin_cache_dir()),
         }
     )
-    out = subprocess.run(
-        [sys.executable, "-c", _PROBE, spec], capture_output=True, text=True, timeout=300
+    out = subprocess.run(  # -I: a struct.py in the working folder is not imported
+        [sys.executable, "-I", "-c", _PROBE, spec], capture_output=True, text=True, timeout=300
     )
     if out.returncode != 0:
         tail = (out.stderr.strip().splitlines() or ["no output"])[-1]
         raise PluginError(target, f"cannot be imported: {tail}")
     return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+_CACHE_NOTICE: list[str] = []
+
+
+def plugin_cache_dir() -> Path:
+    """The private folder plug-in kernels cache in (``private_cache("plugins")``; a
+    private temporary folder, said once on stderr, when the cache fails its check)."""
+    folder, reason = private_cache("plugins")
+    if reason and not _CACHE_NOTICE:
+        _CACHE_NOTICE.append(reason)
+        print(
+            f"elteam: not caching plug-in kernels on disk ({reason}); they compile anew "
+            "in each process",
+            file=sys.stderr,
+            flush=True,
+        )
+    return folder
+
+
+@contextlib.contextmanager
+def _kernel_cache() -> Iterator[None]:
+    """Kernels decorated inside the block cache in :func:`plugin_cache_dir` (numba fixes a
+    dispatcher's cache folder when it is decorated)."""
+    from numba.core import config
+
+    old = config.CACHE_DIR
+    config.CACHE_DIR = str(plugin_cache_dir())
+    try:
+        yield
+    finally:
+        config.CACHE_DIR = old
+
+
+def _read_source(source: str, data: bytes) -> str:
+    """The text of a plug-in, decoded as Python does (UTF-8 or its coding cookie)."""
+    try:
+        return importlib.util.decode_source(data)
+    except (UnicodeDecodeError, SyntaxError, LookupError) as exc:
+        raise PluginError(source, f"is not Python source text ({_one_line(exc)})") from exc
+
+
+def _one_line(exc: BaseException) -> str:
+    return " ".join(str(exc).split()) or type(exc).__name__
 
 
 def _refuse(source: str, names: list[str]) -> PluginError:
@@ -258,7 +312,7 @@ def load_plugin(path: str | Path) -> tuple[Law, ...]:
         return tuple(_LAWS[n] for n in _PLUGINS[key] if n in _LAWS)
     if p.stat().st_size > MAX_PLUGIN_BYTES:
         raise PluginError(str(path), f"larger than a plug-in may be ({MAX_PLUGIN_BYTES} bytes)")
-    text = p.read_text("utf-8")
+    text = _read_source(str(path), p.read_bytes())
     module = f"elteam_plugin_{p.stem}_{hashlib.sha1(key.encode()).hexdigest()[:8]}"
     _check_source(str(path), text, module)
     spec = importlib.util.spec_from_file_location(module, p)
@@ -288,11 +342,17 @@ def _import_guarded(
     before_laws = set(_LAWS)
     before = _loaded_forbidden()
     try:
-        with _watch_imports() as imported:
+        with _kernel_cache(), _watch_imports() as imported:
             run()
     except PluginError:
         _rollback(module, before_laws)
         raise
+    except SystemExit as exc:  # else elteam would end, silently, with the plug-in's code
+        _rollback(module, before_laws)
+        raise PluginError(
+            source,
+            f"called sys.exit({exc.code!r}) while being imported; a plug-in only defines laws",
+        ) from exc
     except Exception as exc:
         _rollback(module, before_laws)
         advice = ""
@@ -342,14 +402,17 @@ def load_entry_points() -> dict[str, str]:
         try:
             found = importlib.util.find_spec(ep.module)
             if found is not None and found.origin and found.origin.endswith(".py"):
-                _check_source(source, Path(found.origin).read_text("utf-8"), ep.module)
+                text = _read_source(source, Path(found.origin).read_bytes())
+                _check_source(source, text, ep.module)
             names = _import_guarded(source, ep.module, ep.load, ("module", ep.module), source)
             value = ep.load()
             if isinstance(value, Law) and value.name not in _LAWS:
                 register_law(value, origin=source)
             _ENTRY_POINTS[ep.name] = f"ok: {', '.join(names)}"
-        except (PluginError, ControllerError, ImportError) as exc:
+        except (PluginError, ControllerError) as exc:
             _ENTRY_POINTS[ep.name] = f"failed: {exc}"
+        except Exception as exc:  # find_spec, ep.load: the package itself is broken
+            _ENTRY_POINTS[ep.name] = f"failed: {type(exc).__name__}: {_one_line(exc)}"
     return dict(_ENTRY_POINTS)
 
 
@@ -362,8 +425,16 @@ def get_law(name: str) -> Law:
     if name not in _LAWS:
         load_entry_points()
     if name not in _LAWS:
+        failed = {k: v for k, v in _ENTRY_POINTS.items() if v.startswith("failed")}
+        why = ""
+        if name in failed:
+            why = f"; its entry point {name!r} did not load: {failed[name][len('failed: ') :]}"
+        elif failed:
+            why = "; entry points that did not load: " + ", ".join(
+                f"{k} ({v[len('failed: ') :]})" for k, v in failed.items()
+            )
         raise ControllerError(
-            f"unknown law {name!r}; registered: {list(_LAWS)} (load a plug-in file with "
+            f"unknown law {name!r}{why}; registered: {list(_LAWS)} (load a plug-in file with "
             "--plugin FILE or toolkit.load_plugin)"
         )
     return _LAWS[name]
