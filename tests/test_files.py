@@ -18,6 +18,8 @@ from toolkit.files import (
     ensure_folder,
     make_dir,
     open_nofollow,
+    owner_only,
+    private_cache,
     refuse_symlink,
     write_bytes,
     write_text,
@@ -158,3 +160,34 @@ def test_the_lock_is_released_on_exit_and_reusable(tmp_path):
     lock.release()  # idempotent
     with FolderLock(tmp_path):
         pass
+
+
+def test_owner_only_names_what_may_not_be_trusted(tmp_path, monkeypatch):
+    mine = tmp_path / "mine"
+    mine.write_text("x")
+    mine.chmod(0o644)
+    assert owner_only(mine) == "" and owner_only(tmp_path, "dir") == ""
+    mine.chmod(0o664)
+    assert "writable by its group or by others (mode 664)" in owner_only(mine)
+    mine.chmod(0o646)
+    assert "mode 646" in owner_only(mine)
+    link = tmp_path / "link"
+    link.symlink_to(mine)
+    assert "symbolic link" in owner_only(link) and "not a folder" in owner_only(mine, "dir")
+    assert "cannot be examined" in owner_only(tmp_path / "missing")
+    uid = os.geteuid()
+    monkeypatch.setattr(os, "geteuid", lambda: uid + 1)
+    assert f"belongs to uid {uid}" in owner_only(tmp_path, "dir")
+
+
+def test_private_cache_is_made_private_or_bypassed_with_the_reason(tmp_path, monkeypatch):
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
+    folder, reason = private_cache("things")
+    assert folder == tmp_path / "elteam" / "things" and reason == ""
+    assert stat.S_IMODE(folder.stat().st_mode) == 0o700
+    assert stat.S_IMODE((tmp_path / "elteam").stat().st_mode) == 0o700
+    (tmp_path / "elteam").chmod(0o777)  # anyone could swap "things" for their own folder
+    other, reason = private_cache("things")
+    assert other != folder and str(tmp_path / "elteam") in reason
+    assert stat.S_IMODE(other.stat().st_mode) == 0o700 and not list(other.iterdir())
+    assert private_cache("things")[0] == other  # one stand-in per process
