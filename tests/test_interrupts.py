@@ -105,3 +105,15 @@ def test_on_signal_is_told_at_once_and_the_step_raises_the_interrupt_after(sig):
         stop.raise_if_requested()
     assert isinstance(err.value, KeyboardInterrupt) and err.value.signal == told[0]
     Interrupts().raise_if_requested()  # no signal: nothing raised
+
+
+def test_an_ignored_signal_stays_ignored_when_asked():
+    old = signal.signal(signal.SIGINT, signal.SIG_IGN)  # a sweep's pool worker
+    try:
+        with Interrupts(keep_ignored=True) as stop:
+            assert signal.getsignal(signal.SIGINT) == signal.SIG_IGN
+            signal.raise_signal(signal.SIGINT)
+            signal.raise_signal(signal.SIGTERM)
+        assert stop.requested == "SIGTERM" and signal.getsignal(signal.SIGINT) == signal.SIG_IGN
+    finally:
+        signal.signal(signal.SIGINT, old)

@@ -55,6 +55,8 @@ class Interrupts:
             (the first is only noted). Off: every signal is only noted.
         on_signal: Called from the handler with the signal's name at every signal,
             e.g. to end a child process at once; it must not raise.
+        keep_ignored: Leave a signal that is ignored on entry ignored (Ctrl-C in a
+            sweep's pool worker: the parent stops the sweep).
 
     Attributes:
         requested: Name of the last signal received (``"SIGINT"``, ``"SIGTERM"``),
@@ -63,12 +65,17 @@ class Interrupts:
     """
 
     def __init__(
-        self, *, second_raises: bool = False, on_signal: Callable[[str], None] | None = None
+        self,
+        *,
+        second_raises: bool = False,
+        on_signal: Callable[[str], None] | None = None,
+        keep_ignored: bool = False,
     ) -> None:
         self.requested: str | None = None
         self.forwarded = False
         self._second_raises = second_raises
         self._on_signal = on_signal
+        self._keep_ignored = keep_ignored
         self._old: dict[int, object] = {}
 
     def _handler(self, signum, frame) -> None:
@@ -82,7 +89,8 @@ class Interrupts:
     def __enter__(self) -> Interrupts:
         if threading.current_thread() is threading.main_thread():
             for s in STOP_SIGNALS:
-                self._old[s] = signal.signal(s, self._handler)
+                if not (self._keep_ignored and signal.getsignal(s) == signal.SIG_IGN):
+                    self._old[s] = signal.signal(s, self._handler)
         return self
 
     def __exit__(self, *exc: object) -> bool:

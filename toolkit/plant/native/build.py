@@ -335,7 +335,8 @@ def compile_interruptibly(argv: list[str], timeout: float | None = None) -> tupl
 
     The first Ctrl-C or SIGTERM kills the whole group (the compiler's own children
     too) at once, and :class:`~toolkit.interrupts.Interrupted` is raised once it is
-    gone. A compiler running beyond ``timeout`` (default :data:`BUILD_TIMEOUT`) is
+    gone (a signal this process ignores, Ctrl-C in a sweep's worker, stays ignored).
+    A compiler running beyond ``timeout`` (default :data:`BUILD_TIMEOUT`) is
     killed too.
 
     Raises:
@@ -343,7 +344,12 @@ def compile_interruptibly(argv: list[str], timeout: float | None = None) -> tupl
         Interrupted: a stop signal came.
     """
     running: list[subprocess.Popen] = []
-    with Interrupts(on_signal=lambda _name: [_kill_group(p) for p in running]) as stop:
+
+    def stop_now(_name: str) -> None:
+        for p in running:
+            _kill_group(p)
+
+    with Interrupts(on_signal=stop_now, keep_ignored=True) as stop:
         try:
             proc = subprocess.Popen(
                 argv,
