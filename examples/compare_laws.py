@@ -73,7 +73,7 @@ def main() -> None:
         scenario = scenario.with_run(compensate=args.compensation == "on")
     rows, traces = [], []
     for label, sc in variants(scenario):
-        record = toolkit.simulate(sc)
+        record = toolkit.run_once(sc)
         rows.append(dataclasses.replace(toolkit.compute_metrics(record), law=label))
         traces.append(trace(record, label))
         print(f"{label}: {record.meta['status']}", flush=True)

@@ -75,10 +75,10 @@ class Inputs:
             code = (
                 "import dataclasses\n"
                 "from toolkit.scenario import load_scenario\n"
-                "from toolkit.sim.loop import simulate\n"
+                "from toolkit.sim.loop import run_once\n"
                 "sc = load_scenario().with_run(law='algorithm1')\n"
                 "sc = dataclasses.replace(sc, sim=dataclasses.replace(sc.sim, horizon=0.05))\n"
-                f"simulate(sc).save({str(path)!r})\n"
+                f"run_once(sc).save({str(path)!r})\n"
             )
             env = dict(os.environ, PYTHONPATH=self.tree)
             subprocess.run([sys.executable, "-c", code], check=True, env=env)

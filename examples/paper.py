@@ -24,7 +24,7 @@ def main() -> None:
     )
     metrics = []
     for law in scenario.controller.laws:
-        record = toolkit.simulate(
+        record = toolkit.run_once(
             scenario.with_run(law=law, compensate=args.compensate), progress=True
         )
         metrics.append(toolkit.compute_metrics(record))

@@ -18,7 +18,7 @@ from toolkit.scenario import ConstraintSpec, CurveSpec, FollowerSpec, load_scena
 from toolkit.scenario.leader import LeaderSpec
 from toolkit.sim import assemble as assemble_mod
 from toolkit.sim.assemble import assemble, assemble_team, default_placements, group_by_joint_count
-from toolkit.sim.loop import build, simulate
+from toolkit.sim.loop import build, run_once, simulate
 
 
 @pytest.fixture
@@ -38,7 +38,7 @@ def count_exosystems(monkeypatch):
 def test_the_leader_exosystem_is_built_once_per_assembly(paper, count_exosystems):
     loop = assemble(shortened(paper, 0.1))
     assert len(count_exosystems) == 1
-    assert loop.observer.leader is loop.leader is loop.team.leader
+    assert loop.observer.leader is loop.team.leader
 
 
 def _packets_and_switching():
@@ -63,7 +63,7 @@ def test_a_whole_run_builds_the_exosystem_once_with_packets_or_switching(count_e
     assert packets.packet_mode and switching.switching is not None
     for sc in (packets, switching):
         count_exosystems.clear()
-        rec = simulate(sc)
+        rec = run_once(sc)
         assert rec.meta["status"] == "complete"
         assert len(count_exosystems) == 1, sc.packet_mode
 
@@ -74,7 +74,7 @@ def test_a_team_is_reused_across_laws_and_compensation(paper):
     a = assemble(sc.with_run(law="algorithm2", compensate=True), team)
     b = assemble(sc.with_run(law="pd"), team)
     assert a.team is b.team is team
-    assert a.plant is b.plant is team.plant
+    assert a.team.plant is b.team.plant is team.plant
     assert a.law.name == "algorithm2" and b.law.name == "pd"
     assert a.observer.compensate and not b.observer.compensate
 
@@ -84,8 +84,8 @@ def test_a_run_on_a_reused_team_gives_the_same_record(paper):
     team = assemble_team(sc)
     assemble(sc.with_run(law="pd"), team)  # another run on the team first
     run = sc.with_run(law="algorithm2")
-    a = simulate(run, loop=assemble(run, team))
-    b = simulate(run)
+    a = simulate(assemble(run, team))
+    b = run_once(run)
     for name in SIGNALS:
         assert np.array_equal(a[name], b[name]), name
 
@@ -108,10 +108,10 @@ def test_team_fits_ignores_only_the_controller_and_the_compensation(paper):
 def test_the_loop_reads_its_team(paper):
     loop = build(shortened(paper, 0.1))
     team = loop.team
-    assert loop.groups is team.groups and loop.envelope is team.envelope
-    np.testing.assert_array_equal(loop.offsets, [0, 2, 4, 6, 8])
-    assert loop.input_offsets == team.input_offsets
-    assert loop.joint_labels[:3] == ["f1 joint 1", "f1 joint 2", "f2 joint 1"]
+    assert loop.team.groups is team.groups and loop.team.envelope is team.envelope
+    np.testing.assert_array_equal(loop.team.offsets, [0, 2, 4, 6, 8])
+    assert loop.team.input_offsets == team.input_offsets
+    assert loop.team.joint_labels[:3] == ["f1 joint 1", "f1 joint 2", "f2 joint 1"]
     assert len(team.robots) == 4 and len(team.placements) == 4
 
 
@@ -155,8 +155,8 @@ def test_heterogeneous_team_runs(paper, tmp_path):
     followers = (*paper.followers[:2], f3, paper.followers[3])
     sc = dataclasses.replace(shortened(paper, 0.3), followers=followers)
     loop = build(sc)
-    assert sorted(g.p for g in loop.groups) == [2, 3]
-    rec = simulate(sc)
+    assert sorted(g.p for g in loop.team.groups) == [2, 3]
+    rec = run_once(sc)
     assert rec.meta["status"] == "complete"
     assert rec["q"].shape[1] == 9
     assert rec.follower_signal("q", 2).shape[1] == 3
@@ -196,7 +196,7 @@ def test_per_follower_gains_reach_the_compiled_laws(paper, tmp_path):
     assert law3.gains.k1 == 15.0
     np.testing.assert_array_equal(law3.gain_matrix[K1], 15.0)
     assert loop.follower_laws[0].gains.k1 == paper.controller.gains["algorithm2"].k1
-    assert simulate(sc).meta["status"] == "complete"
+    assert run_once(sc).meta["status"] == "complete"
     # a K2 list that does not fit the arm is refused, naming the field
     data["followers"][2]["gains"]["algorithm2"]["K2"] = [30.0, 10.0]
     with pytest.raises(ScenarioError, match=r"followers\[2\]\.gains\.algorithm2\.K2"):

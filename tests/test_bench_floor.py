@@ -20,7 +20,7 @@ def test_toolkit_run_is_the_record(team):
     sc, loop = team
     out, q, path = run_toolkit(sc, loop, with_path=True)
     assert out.steps == sc.sim.n_steps == 20
-    assert q.shape == (21, loop.plant.nv)  # record_every = 1: t = 0 and 20 steps
+    assert q.shape == (21, loop.team.plant.nv)  # record_every = 1: t = 0 and 20 steps
     assert np.array_equal(out.q, q[-1])
     assert out.total >= out.wall > 0
     assert path in ("native", "python-aba")
@@ -33,7 +33,7 @@ def test_floors_take_every_step(team):
     out = run_floor(loop, 7)
     assert out.steps == 7 and out.q is None and out.wall > 0 and out.total is None
     native = run_native_floor(loop, 7)
-    if loop.plant.native_dynamics() is None:
+    if loop.team.plant.native_dynamics() is None:
         assert native is None
     else:
         assert native.steps == 7 and native.q is None and native.wall > 0

@@ -30,7 +30,7 @@ def test_model_is_pinocchio_dynamics(make, how):
     loop = build(make(2, 0.02))
     model, source = mujoco_peer.mujoco_model(loop)
     assert source == how
-    assert model.nv == loop.plant.nv and model.opt.timestep == loop.scenario.sim.step
+    assert model.nv == loop.team.plant.nv and model.opt.timestep == loop.scenario.sim.step
     assert mujoco_peer.mujoco_model_error(loop, model) <= MODEL_TOL
 
 

@@ -16,7 +16,7 @@ from toolkit.channel.spec import EdgeChannel
 from toolkit.records.record import Record
 from toolkit.scenario import parse_scenario
 from toolkit.sim.links import packet_channel
-from toolkit.sim.loop import build, simulate
+from toolkit.sim.loop import build, run_once
 
 JITTER = {"kind": "uniform", "low": 0.3, "high": 0.7}
 LOSS = {"kind": "bernoulli", "p": 0.2}
@@ -82,7 +82,7 @@ def test_a_leader_packet_advanced_by_its_age_is_the_leader_state(paper_data):
 @pytest.mark.slow
 def test_age_based_estimates_under_jitter_and_loss_match_constant_delay(paper_data):
     def errors(d):
-        rec = simulate(parse_scenario(d))
+        rec = run_once(parse_scenario(d))
         k = np.searchsorted(rec.t, 15.0 - 1e-9)
         return np.abs(rec["eta"][k] - rec["v"][k]).max(axis=1)  # per follower
 
@@ -98,11 +98,11 @@ def test_age_based_estimates_under_jitter_and_loss_match_constant_delay(paper_da
 
 def test_the_same_networked_scenario_gives_a_bit_identical_record(paper_data):
     d = networked(paper_data, 1.5, comp="age", seed=11)
-    a, b = simulate(parse_scenario(d)), simulate(parse_scenario(copy.deepcopy(d)))
+    a, b = run_once(parse_scenario(d)), run_once(parse_scenario(copy.deepcopy(d)))
     for name in ("q", "qd", "tau", "eta"):
         assert np.array_equal(a[name], b[name])
     d["graph"]["seed"] = 12
-    c = simulate(parse_scenario(d))
+    c = run_once(parse_scenario(d))
     assert not np.array_equal(a["eta"], c["eta"])
 
 
@@ -165,5 +165,5 @@ def test_networked_records_are_bit_identical_on_the_pool_on_dask_and_in_process(
         seeds.append(a["eta"])
     assert not np.array_equal(seeds[0], seeds[1])  # the seed matters
     rec = Record.load(files[0])
-    again = simulate(parse_scenario(rec.meta["scenario"]))
+    again = run_once(parse_scenario(rec.meta["scenario"]))
     assert np.array_equal(again["q"], rec["q"]) and np.array_equal(again["eta"], rec["eta"])

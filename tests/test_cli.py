@@ -337,9 +337,9 @@ def test_first_run_says_it_compiles_and_every_phase_has_a_line(tmp_path, capsys,
 def test_compiled_cache_is_ready_after_a_run(tmp_path):
     from toolkit.scenario import load_scenario
     from toolkit.sim.kernels import compiled_cache_ready
-    from toolkit.sim.loop import simulate
+    from toolkit.sim.loop import run_once
 
-    simulate(load_scenario(_scenario(tmp_path)).with_run(law="algorithm2"))  # compiles or loads
+    run_once(load_scenario(_scenario(tmp_path)).with_run(law="algorithm2"))  # compiles or loads
     assert compiled_cache_ready() is True
 
 

@@ -12,7 +12,7 @@ from toolkit.records.meta import FaultKind
 from toolkit.sim import kernels
 from toolkit.sim.assemble import assemble
 from toolkit.sim.drive_python import run_python, stages
-from toolkit.sim.loop import simulate
+from toolkit.sim.loop import run_once
 from toolkit.sim.stepping import collect_signals, prepare
 
 
@@ -40,7 +40,7 @@ def test_a_run_reaches_its_horizon_and_equals_simulate(paper, python_path):
     out = run_python(st, *stages(st))
     assert out.fault is None and out.k_done == 100 and out.rows_done == 101
     got = collect_signals(st, out)
-    rec = simulate(sc)
+    rec = run_once(sc)
     assert rec.meta["dynamics"] == "python-aba"
     for name in ("q", "qd", "tau", "Z1", "eta", "v"):
         assert np.array_equal(got[name], rec[name]), name
@@ -48,7 +48,7 @@ def test_a_run_reaches_its_horizon_and_equals_simulate(paper, python_path):
 
 def test_a_plant_exception_is_a_plant_fault_at_its_step(paper, monkeypatch):
     loop = assemble(shortened(paper, 0.1))
-    aba, model, data, scale = loop.plant.forward_dynamics_call()
+    aba, model, data, scale = loop.team.plant.forward_dynamics_call()
     calls = []
 
     def failing(*args):
@@ -57,7 +57,9 @@ def test_a_plant_exception_is_a_plant_fault_at_its_step(paper, monkeypatch):
             raise RuntimeError("no convergence")
         return aba(*args)
 
-    monkeypatch.setattr(loop.plant, "forward_dynamics_call", lambda: (failing, model, data, scale))
+    monkeypatch.setattr(
+        loop.team.plant, "forward_dynamics_call", lambda: (failing, model, data, scale)
+    )
     st = prepare(loop, Interrupts())
     out = run_python(st, *stages(st))
     assert out.fault.kind == FaultKind.PLANT

@@ -1,15 +1,24 @@
-"""The sampled-data driver (toolkit.sim.drive_sampled): zero-order hold of the laws."""
+"""The sampled-data driver (toolkit.sim.drive_sampled): zero-order hold of the laws,
+sensor noise, quantisation."""
 
 from __future__ import annotations
 
+import copy
 import dataclasses
+import tomllib
+from importlib import resources
 
 import numpy as np
+import pytest
 from conftest import shortened
 
+from toolkit.errors import ScenarioError
 from toolkit.interrupts import Interrupts
+from toolkit.records.metrics import compute_metrics
+from toolkit.scenario import parse_scenario
 from toolkit.sim.assemble import assemble
 from toolkit.sim.drive_sampled import run_sampled_loop
+from toolkit.sim.loop import run_once
 from toolkit.sim.stepping import collect_signals, prepare
 
 
@@ -29,3 +38,94 @@ def test_a_sampled_run_holds_what_the_laws_measured(paper):
     np.testing.assert_array_equal(signals["q_meas"][0], signals["q"][0])
     assert not np.array_equal(signals["q_meas"][10], signals["q_meas"][0])
     assert "qd_meas" in signals
+
+
+@pytest.fixture(scope="module")
+def paper_data() -> dict:
+    text = resources.files("toolkit.scenarios").joinpath("paper.toml").read_text("utf-8")
+    d = tomllib.loads(text)
+    d["controller"]["law"] = "algorithm2"
+    return d
+
+
+def sampled(data: dict, horizon: float, rate=None, sensor=None, every: int = 1) -> dict:
+    d = copy.deepcopy(data)
+    d["sim"]["horizon"] = horizon
+    d["sim"]["record_every"] = every
+    if rate is not None:
+        d["controller"]["rate"] = rate
+    if sensor is not None:
+        d["controller"]["sensor"] = sensor
+    return d
+
+
+def test_zoh_torques_are_constant_between_samples(paper_data):
+    rec = run_once(parse_scenario(sampled(paper_data, 1.0, rate=50.0)))
+    assert rec.meta["status"] == "complete" and rec.meta["sampled"]
+    tau = rec["tau_cmd"]  # one row per step; a sample every 20 steps
+    assert tau.shape[0] == 1001
+    windows = tau[:1000].reshape(50, 20, -1)
+    assert np.array_equal(windows, np.repeat(windows[:, :1], 20, axis=1))  # held
+    assert np.all(np.any(np.diff(windows[:, 0], axis=0) != 0, axis=1))  # and re-sampled
+    applied = rec["tau"][:1000].reshape(50, 20, -1)
+    assert np.array_equal(applied, np.repeat(applied[:, :1], 20, axis=1))
+
+
+def test_the_law_sees_noisy_quantised_measurements(paper_data):
+    sensor = {"q_std": 2e-3, "qd_std": 0.02, "q_quantum": 1e-3, "seed": 4}
+    rec = run_once(parse_scenario(sampled(paper_data, 2.0, rate=100.0, sensor=sensor)))
+    q_meas, qd_meas = rec["q_meas"], rec["qd_meas"]
+    at = np.arange(0, 2000, 10)  # sample rows: what the law measured there
+    steps = np.round(q_meas / 1e-3)
+    np.testing.assert_allclose(q_meas, steps * 1e-3, rtol=0, atol=1e-12)  # encoder grid
+    err_q = (q_meas - rec["q"])[at]
+    err_qd = (qd_meas - rec["qd"])[at]
+    want_q = np.sqrt(2e-3**2 + 1e-3**2 / 12)
+    assert abs(err_q.std() / want_q - 1) < 0.1 and abs(err_q.mean()) < 3e-4
+    assert abs(err_qd.std() / 0.02 - 1) < 0.1
+    held = q_meas[:2000].reshape(200, 10, -1)
+    assert np.array_equal(held, np.repeat(held[:, :1], 10, axis=1))
+
+
+def test_sampling_at_every_step_tracks_like_the_continuous_law(paper_data):
+    cont = compute_metrics(run_once(parse_scenario(sampled(paper_data, 20.0, every=10))))
+    zoh = compute_metrics(run_once(parse_scenario(sampled(paper_data, 20.0, 1000.0, every=10))))
+    assert abs(zoh.rms_z1_steady / cont.rms_z1_steady - 1) < 0.01
+
+
+def test_sensor_noise_is_seeded(paper_data):
+    sensor = {"q_std": 1e-3, "seed": 9}
+    a = run_once(parse_scenario(sampled(paper_data, 0.5, rate=200.0, sensor=sensor)))
+    b = run_once(parse_scenario(sampled(paper_data, 0.5, rate=200.0, sensor=sensor)))
+    assert np.array_equal(a["q"], b["q"]) and np.array_equal(a["q_meas"], b["q_meas"])
+    c = run_once(
+        parse_scenario(sampled(paper_data, 0.5, rate=200.0, sensor={**sensor, "seed": 10}))
+    )
+    assert not np.array_equal(a["q_meas"], c["q_meas"])
+
+
+def test_sampled_fields_round_trip(paper_data):
+    sensor = {"q_std": [1e-3, [1e-3, 2e-3], 0.0, 0.0], "q_quantum": 1e-4, "seed": 2}
+    sc = parse_scenario(sampled(paper_data, 1.0, rate=250.0, sensor=sensor))
+    assert parse_scenario(sc.to_dict()) == sc and sc.controller.sampled
+    assert not parse_scenario(paper_data).controller.sampled
+
+
+BAD = [
+    ({"rate": 2000.0}, "controller.rate"),  # above 1 / step
+    ({"rate": 300.0}, "controller.rate"),  # 3.33 steps per sample
+    ({"rate": 0.0}, "controller.rate"),
+    ({"sensor": {"q_std": -1e-3}}, "controller.sensor.q_std"),
+    ({"sensor": {"qd_std": "nan"}}, "controller.sensor.qd_std"),
+    ({"sensor": {"bias": 1.0}}, "controller.sensor.bias"),
+    ({"sensor": {"seed": 1.5}}, "controller.sensor.seed"),
+]
+
+
+@pytest.mark.parametrize(("fields", "field"), BAD, ids=[str(f) for f, _ in BAD])
+def test_bad_sampling_input_names_the_field(paper_data, fields, field):
+    d = copy.deepcopy(paper_data)
+    d["controller"].update(fields)
+    with pytest.raises(ScenarioError) as info:
+        parse_scenario(d)
+    assert info.value.field == field and "\n" not in str(info.value), str(info.value)

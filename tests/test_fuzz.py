@@ -271,7 +271,7 @@ def test_fuzzed_scenarios_load_run_and_record_safely(case):
         OUTCOMES[f"refused:{type(exc).__name__}"] += 1
         return
     with plant_raising_at(fail_at):
-        rec = loop.simulate(sc)
+        rec = loop.run_once(sc)
     OUTCOMES[check_record(rec, sc)] += 1
 
 

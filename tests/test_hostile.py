@@ -34,7 +34,7 @@ from toolkit.plant.robot import load_robot
 from toolkit.plant.sources import resolve_robot
 from toolkit.records.record import Record
 from toolkit.scenario import load_scenario, parse_scenario
-from toolkit.sim.loop import build, simulate
+from toolkit.sim.loop import build, run_once
 from toolkit.urdf_gen import TABLE2, arm_urdf_text
 from toolkit.viz.meshes import MeshPathError, resolve_mesh_uri
 
@@ -245,7 +245,7 @@ def small_record() -> Record:
     data["constraint"]["ka"]["rate"] = data["constraint"]["kb"]["rate"] = 0.8
     data["observer"]["eta0"] = 0.0
     data["sim"].update(horizon=0.02, record_every=10)
-    return simulate(parse_scenario(data))
+    return run_once(parse_scenario(data))
 
 
 @pytest.fixture

@@ -32,7 +32,7 @@ from toolkit.sim import kernels
 sc = toolkit.load_scenario()
 sc = dataclasses.replace(sc, sim=dataclasses.replace(sc.sim, horizon=0.01))
 for law in ("sliding_mode", "algorithm2", "computed_torque"):
-    assert toolkit.simulate(sc.with_run(law=law)).meta["status"] == "complete"
+    assert toolkit.run_once(sc.with_run(law=law)).meta["status"] == "complete"
 stats = {f.__name__: sum(f.stats.cache_misses.values()) for f in
          (kernels.stage, kernels.advance, kernels.finish)}
 print(json.dumps(stats))

@@ -40,7 +40,7 @@ from toolkit.plant.sources import resolve_robot
 from toolkit.scenario import NetworkSpec, load_scenario, parse_scenario
 from toolkit.sim import controllers, kernels
 from toolkit.sim.delay_line import DelayLine
-from toolkit.sim.loop import build, simulate
+from toolkit.sim.loop import build, run_once
 
 EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "my_law.py"
 load_plugin(EXAMPLE)
@@ -244,7 +244,7 @@ def naive_loop(sc):
         model = robot.model  # its own model: not the toolkit's team plant
         model.gravity = pinocchio.Motion(np.array([0, 0, -sc.sim.gravity]), np.zeros(3))
         fl = loop.follower_laws[i]
-        env = loop.envelope.take(np.arange(loop.offsets[i], loop.offsets[i + 1]))
+        env = loop.team.envelope.take(np.arange(loop.team.offsets[i], loop.team.offsets[i + 1]))
         arms.append((model, model.createData(), fl, env, sc.output_map(i), robot.limits.effort))
     eta0 = np.array(sc.observer.eta0)
     xi, v = obs.initial_innovation(eta0), leader.v0.copy()
@@ -309,7 +309,7 @@ def team():
 def test_closed_loop_agrees_with_the_naive_loop(team, name):
     sc = team.with_run(law=name)
     assert sc.sim.horizon > 2 * max(e.delay for e in sc.edges)
-    rec = simulate(sc)
+    rec = run_once(sc)
     assert rec.meta["status"] == "complete", rec.meta["fault"]
     q_naive, diag_naive = naive_loop(sc)
     np.testing.assert_allclose(rec["q"][-1], q_naive, rtol=0, atol=1e-9)
@@ -328,7 +328,7 @@ def test_the_closed_loop_tells_the_laws_apart(team):
     assert [f.source for f in team.followers] == ["follower_1", "follower_2"]
     finals = {}
     for name in ("algorithm1", "pd", "computed_torque"):
-        rec = simulate(team.with_run(law=name))
+        rec = run_once(team.with_run(law=name))
         assert np.abs(rec["tau_cmd"]).max() < 50.0  # below the effort limit
         finals[name] = rec["q"][-1]
     assert np.abs(finals["algorithm1"] - finals["pd"]).max() > 1e-3

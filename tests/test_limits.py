@@ -103,7 +103,7 @@ def test_a_delay_far_beyond_the_horizon_keeps_at_most_the_horizon_of_packets():
 import json, sys
 import numpy as np
 from toolkit.scenario import load_scenario, parse_scenario
-from toolkit.sim.loop import build, simulate
+from toolkit.sim.loop import build, run_once
 from toolkit.sim.stream import ReferenceStream
 
 d = load_scenario().to_dict()
@@ -114,7 +114,7 @@ for delay in (1e6, 1.0):
         {**e, "delay": delay if e["from"] != "leader" else 0.5} for e in d["graph"]["edges"]
     ]
     sc = parse_scenario(d)
-    runs.append(simulate(sc))
+    runs.append(run_once(sc))
 ring = ReferenceStream(build(sc)).channel.buffer.nbytes
 diff = max(float(np.max(np.abs(runs[0][k] - runs[1][k]))) for k in ("q", "eta"))
 print(json.dumps([str(runs[0].meta.status), ring, diff]))
@@ -208,9 +208,9 @@ def _record_with_member(path: Path, name: str, rows: int) -> Path:
     """The paper's 0.01 s record plus (or with ``q`` replaced by) zeros of ``rows x 8`` floats."""
     sc = load_scenario()
     sc = parse_scenario({**sc.to_dict(), "sim": {**sc.to_dict()["sim"], "horizon": 0.01}})
-    from toolkit.sim.loop import simulate
+    from toolkit.sim.loop import run_once
 
-    rec = simulate(sc)
+    rec = run_once(sc)
     rec.save(path)
     with zipfile.ZipFile(path) as zf:
         members = {i.filename: zf.read(i) for i in zf.infolist() if i.filename != name}
@@ -269,12 +269,12 @@ import sys
 import numpy as np
 from toolkit.cli import main
 from toolkit.scenario import load_scenario, parse_scenario
-from toolkit.sim.loop import simulate
+from toolkit.sim.loop import run_once
 from toolkit.records.record import Record
 
 d = load_scenario().to_dict()
 d["sim"] = {{**d["sim"], "horizon": 0.02, "record_every": 4}}
-rec = simulate(parse_scenario(d))
+rec = run_once(parse_scenario(d))
 rec.signals["t"] = np.linspace(0.0, 3e6, rec.t.size)
 rec.save({str(tmp_path / "long.npz")!r})
 sys.exit(main(["replay", {str(tmp_path / "long.npz")!r}, "--html", {str(tmp_path / "r.html")!r}]))

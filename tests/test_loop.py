@@ -13,12 +13,12 @@ from conftest import ZERO_AND_FRACTIONAL_EDGES, shortened
 from toolkit.errors import ScenarioError
 from toolkit.records.record import SIGNALS
 from toolkit.scenario import ConstraintSpec, CurveSpec, parse_scenario
-from toolkit.sim.loop import simulate
+from toolkit.sim.loop import run_once
 
 
 def test_short_run_records_every_signal(paper):
     sc = shortened(paper, 0.2)
-    rec = simulate(sc)
+    rec = run_once(sc)
     assert rec.meta["status"] == "complete"
     T = 201
     assert rec.t.shape == (T,)
@@ -41,13 +41,13 @@ def test_short_run_records_every_signal(paper):
 
 
 def test_record_decimation(paper):
-    rec = simulate(shortened(paper, 0.2, record_every=10))
+    rec = run_once(shortened(paper, 0.2, record_every=10))
     np.testing.assert_allclose(rec.t, np.arange(21) * 0.01, atol=1e-12)
 
 
 def test_same_scenario_gives_bit_identical_record(paper):
     sc = shortened(paper, 0.1).with_run(law="algorithm2")
-    a, b = simulate(sc), simulate(sc)
+    a, b = run_once(sc), run_once(sc)
     for name in SIGNALS:
         assert np.array_equal(a[name], b[name]), name
 
@@ -56,7 +56,7 @@ def test_barrier_reached_is_a_recorded_fault_not_nan(paper):
     c = ConstraintSpec("envelope", CurveSpec(0.05, 0.0, 0.0), CurveSpec(0.05, 0.0, 0.0))
     followers = tuple(dataclasses.replace(f, q0=(0.0, 0.0)) for f in paper.followers)
     sc = dataclasses.replace(shortened(paper, 2.0), constraint=c, followers=followers)
-    rec = simulate(sc)
+    rec = run_once(sc)
     assert rec.meta["status"] == "fault"
     fault = rec.meta["fault"]
     assert fault["kind"] == "barrier"
@@ -81,7 +81,7 @@ def test_sigint_leaves_a_valid_partial_record(paper):
         if t >= 0.05 and len(seen) < 100:
             os.kill(os.getpid(), signal.SIGINT)
 
-    rec = simulate(sc, callback=interrupt)
+    rec = run_once(sc, callback=interrupt)
     assert rec.meta["status"] == "interrupted"
     assert rec.meta["interrupted_by"] == "SIGINT"
     # the run stops within one step of the signal
@@ -94,7 +94,7 @@ def test_sigint_leaves_a_valid_partial_record(paper):
 
 def test_fractional_and_zero_delays_run(paper):
     edges = ZERO_AND_FRACTIONAL_EDGES
-    rec = simulate(dataclasses.replace(shortened(paper, 0.3), edges=edges))
+    rec = run_once(dataclasses.replace(shortened(paper, 0.3), edges=edges))
     assert rec.meta["status"] == "complete"
     assert np.isfinite(rec["eta"]).all()
 

@@ -22,7 +22,7 @@ from toolkit.control.laws import BUILTIN_LAWS
 from toolkit.plant import TeamPlant, resolve_robot
 from toolkit.plant.native import NATIVE, PYTHON_ABA
 from toolkit.scenario import FollowerSpec
-from toolkit.sim.loop import simulate
+from toolkit.sim.loop import run_once
 
 SIGNALS = ("q", "qd", "tau", "tau_cmd", "Z1", "Z2", "r", "eta", "v", "W_norm", "ka", "kb")
 
@@ -61,7 +61,7 @@ def records(sc, on_path):
     out = {}
     for mode in ("0", "auto"):
         on_path(mode)
-        out[mode] = simulate(sc)
+        out[mode] = run_once(sc)
     return out["0"], out["auto"]
 
 
@@ -189,7 +189,7 @@ def test_a_failing_shim_is_a_plant_fault_where_the_python_path_has_it(paper, at_
     native_or_skip()
     failing_shim(monkeypatch, at_call)
     sc = shortened(paper, 1.2)
-    rec = simulate(sc)
+    rec = run_once(sc)
     fault = rec.meta["fault"]
     assert rec.meta["dynamics"] == NATIVE and fault["kind"] == "plant"
     step = (at_call - 1) // 4  # the Python path calls aba 4 times per step, from step 0
@@ -202,5 +202,5 @@ def test_sampled_data_control_runs_on_the_python_path(paper, on_path):
     native_or_skip()
     on_path("auto")
     controller = dataclasses.replace(paper.controller, rate=200.0)
-    rec = simulate(dataclasses.replace(shortened(paper, 0.05), controller=controller))
+    rec = run_once(dataclasses.replace(shortened(paper, 0.05), controller=controller))
     assert rec.meta["dynamics"] == PYTHON_ABA  # the native block has no zero-order hold

@@ -10,7 +10,7 @@ from toolkit.interrupts import Interrupts
 from toolkit.plant.native import NATIVE, dynamics_path, library
 from toolkit.sim import kernels
 from toolkit.sim.assemble import assemble
-from toolkit.sim.drive_native import choose_path
+from toolkit.sim.drive_native import native_loop
 from toolkit.sim.native_block import PLANT, NativeLoop
 from toolkit.sim.stepping import prepare
 
@@ -30,7 +30,7 @@ def _pair(paper, horizon=0.2):
     sc = shortened(paper, horizon)
     a = prepare(assemble(sc), Interrupts())
     b = prepare(assemble(sc), Interrupts())
-    _, block = choose_path(a)
+    block = native_loop(a)
     assert isinstance(block, NativeLoop)
     return sc, a, block, b
 

@@ -21,7 +21,7 @@ from toolkit.plant.native import (
     NativePathError,
     dynamics_path,
 )
-from toolkit.sim.loop import simulate
+from toolkit.sim.loop import run_once
 
 
 def random_states(model, count: int, seed: int):
@@ -58,7 +58,7 @@ def test_forcing_the_fallback_skips_the_build(on_path, monkeypatch):
     on_path("0")
     assert dynamics_path() == PYTHON_ABA
     assert library.shim() is None
-    rec = simulate(arm_team(2, 0.01))
+    rec = run_once(arm_team(2, 0.01))
     assert rec.meta["dynamics"] == PYTHON_ABA
 
 

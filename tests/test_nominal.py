@@ -12,7 +12,7 @@ from conftest import shortened
 from toolkit.errors import ScenarioError
 from toolkit.plant.validate import paper_eq61
 from toolkit.scenario import NominalSpec, load_scenario, parse_scenario
-from toolkit.sim.loop import build, simulate
+from toolkit.sim.loop import build, run_once
 from toolkit.urdf_gen import TABLE2
 
 
@@ -42,7 +42,7 @@ def full(M: np.ndarray) -> np.ndarray:
 
 def test_the_default_nominal_model_is_the_arm_but_not_the_plants_model():
     loop = build(parse_scenario(paper_with()))
-    nominal, plant = loop.nominal, loop.plant
+    nominal, plant = loop.nominal, loop.team.plant
     plant_models = [plant.model, *(m for m, _ in plant.chunks), *(r.model for r in plant.robots)]
     assert nominal.models and all(
         m is not pm for m in nominal.models for pm in plant_models
@@ -60,20 +60,20 @@ def test_the_default_nominal_model_is_the_arm_but_not_the_plants_model():
 def test_changing_the_nominal_model_leaves_the_plant_alone():
     loop = build(parse_scenario(paper_with({"mass_scale": 1.2})))
     plain = build(parse_scenario(paper_with()))
-    for q, qd in states(loop.plant.nv, seed=1):
+    for q, qd in states(loop.team.plant.nv, seed=1):
         M, h = loop.nominal.terms(q, qd)
         M0, h0 = plain.nominal.terms(q, qd)
         # masses and inertias scaled together: M and h are linear in them
         np.testing.assert_allclose(full(M), 1.2 * full(M0), rtol=1e-12, atol=1e-12)
         np.testing.assert_allclose(h, 1.2 * h0, rtol=1e-12, atol=1e-12)
         np.testing.assert_allclose(
-            plant_terms(loop.plant, q, qd)[0], plant_terms(plain.plant, q, qd)[0], rtol=0
+            plant_terms(loop.team.plant, q, qd)[0], plant_terms(plain.team.plant, q, qd)[0], rtol=0
         )
 
 
 def test_the_printed_eq61_nominal_model():
     loop = build(parse_scenario(paper_with({"printed": True})))
-    for q, qd in states(loop.plant.nv, seed=2):
+    for q, qd in states(loop.team.plant.nv, seed=2):
         M, h = loop.nominal.terms(q, qd)
         for i, params in enumerate(TABLE2):
             sl = slice(2 * i, 2 * i + 2)
@@ -122,8 +122,8 @@ def test_model_free_runs_build_no_nominal_model_and_say_so():
     sc = shortened(load_scenario(), 0.02)
     loop = build(sc)
     assert loop.nominal is None
-    rec = simulate(sc)
+    rec = run_once(sc)
     assert rec.meta["model_based"] is False and rec.meta["nominal"] is None
-    rec = simulate(dataclasses.replace(sc).with_run(law="computed_torque"))
+    rec = run_once(dataclasses.replace(sc).with_run(law="computed_torque"))
     assert rec.meta["model_based"] is True and len(rec.meta["nominal"]) == 4
     assert NominalSpec().describe() == {"printed": False, "mass_scale": 1.0}

@@ -403,12 +403,12 @@ def test_teams_without_a_delayed_follower_edge_run_on_the_sparse_path(n, shape, 
     """No delayed follower-to-follower edge: the sparse scatter (n >= 32) has E = 0."""
     from toolkit.control import observer as observer_module
     from toolkit.scenario import parse_scenario
-    from toolkit.sim.loop import simulate
+    from toolkit.sim.loop import run_once
 
     scenario = parse_scenario(_wide_team(n, shape))
-    sparse = simulate(scenario)
+    sparse = run_once(scenario)
     assert sparse.meta.status == "complete"
     monkeypatch.setattr(observer_module, "SPARSE_FROM", 10**9)  # the dense reference
-    dense = simulate(scenario)
+    dense = run_once(scenario)
     for name in ("eta", "q", "Z1"):
         np.testing.assert_allclose(sparse[name], dense[name], rtol=1e-12, atol=1e-12)

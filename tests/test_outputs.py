@@ -152,9 +152,9 @@ def test_helper_is_chosen_by_env_and_by_a_free_core(monkeypatch):
 
 
 def test_large_records_are_loaded_by_the_helper_not_sent(paper, tmp_path, monkeypatch):
-    from toolkit.sim.loop import simulate
+    from toolkit.sim.loop import run_once
 
-    rec = simulate(shortened(paper, 0.2).with_run(law="algorithm1"))
+    rec = run_once(shortened(paper, 0.2).with_run(law="algorithm1"))
     path = rec.save(tmp_path / "r.npz")
     assert outputs.sendable(rec, path) is rec
     monkeypatch.setattr(outputs, "SEND_RECORD_BYTES", 10)

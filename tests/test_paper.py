@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from toolkit.records.metrics import compute_metrics
-from toolkit.sim.loop import simulate
+from toolkit.sim.loop import run_once
 
 pytestmark = pytest.mark.slow
 
@@ -21,7 +21,7 @@ def runs(paper):
         ("algorithm1", True),
         ("algorithm2", True),
     ]:
-        rec = simulate(paper.with_run(law=law, compensate=comp))
+        rec = run_once(paper.with_run(law=law, compensate=comp))
         out[law, comp] = (rec, compute_metrics(rec))
     return out
 

@@ -68,7 +68,7 @@ def test_a_plugin_file_registers_its_laws(tmp_path, clean):
     assert law.origin == f"plugin {path}"
     assert "stiff" in available_laws() and "a test law" in describe_laws()
     assert load_plugin(path) == (law,)  # loaded once: not run again
-    rec = toolkit.simulate(_short_paper().with_run(law="stiff"))
+    rec = toolkit.run_once(_short_paper().with_run(law="stiff"))
     assert rec.meta["status"] == "complete" and rec.meta["law_origin"] == law.origin
 
 

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 from conftest import shortened
 
-from toolkit.sim.loop import simulate
+from toolkit.sim.loop import run_once
 
 GOLDEN = Path(__file__).parent / "data" / "paper_q_golden.npz"
 
@@ -35,7 +35,7 @@ def test_the_golden_file_says_where_it_comes_from(golden):
 @pytest.mark.parametrize("law", ["algorithm1", "algorithm2", "sign"])
 @pytest.mark.parametrize("comp", [False, True])
 def test_paper_records_are_unchanged(paper, golden, law, comp):
-    rec = simulate(paper.with_run(law=law, compensate=comp))
+    rec = run_once(paper.with_run(law=law, compensate=comp))
     assert rec.meta["status"] == "complete"
     rows = np.searchsorted(rec.t, golden["t"] - 1e-9)
     np.testing.assert_allclose(rec.t[rows], golden["t"], atol=1e-12)
@@ -54,7 +54,7 @@ def test_the_ideal_channel_gives_the_records_of_before_timestamped_packets(paper
     with np.load(IDEAL, allow_pickle=False) as data:
         want = {k: data[k] for k in data.files}
     assert "c6febcc" in str(want["note"])
-    rec = simulate(shortened(paper, 4.0).with_run(law=law, compensate=comp))
+    rec = run_once(shortened(paper, 4.0).with_run(law=law, compensate=comp))
     key = f"{law}_{'comp' if comp else 'plain'}"
     assert not rec.meta["channel"]["packets"]
     for name in ("q", "qd", "tau", "eta", "v"):

@@ -29,7 +29,7 @@ from toolkit.records.metrics import compute_metrics
 from toolkit.records.record import SIGNALS, Record
 from toolkit.run import run_scenario
 from toolkit.scenario import parse_scenario
-from toolkit.sim.loop import simulate
+from toolkit.sim.loop import run_once
 from toolkit.urdf_gen import TABLE2, arm_urdf_text
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -146,7 +146,7 @@ def round_trip(rec: Record, tmp_path: Path) -> Record:
 
 
 def test_diverging_gains_stop_with_a_non_finite_fault(tmp_path):
-    rec = simulate(parse_scenario(diverging_gains()))
+    rec = run_once(parse_scenario(diverging_gains()))
     fault = check_kept_up_to_fault(rec, "non_finite")
     assert "non-finite" in fault["message"]
     assert rec.meta["steps_done"] < 500  # long before the 1 s horizon
@@ -155,14 +155,14 @@ def test_diverging_gains_stop_with_a_non_finite_fault(tmp_path):
 
 def test_no_non_finite_sample_before_a_non_finite_fault():
     """A diverging W_hat is caught before it reaches the torques or the record."""
-    rec = simulate(parse_scenario(diverging_gains()))
+    rec = run_once(parse_scenario(diverging_gains()))
     assert rec.meta["fault"]["kind"] == "non_finite"
     for name in SIGNALS:
         assert np.isfinite(rec[name]).all(), name
 
 
 def test_exploding_plant_is_a_non_finite_fault_with_every_sample_finite(tmp_path):
-    rec = simulate(parse_scenario(exploding_plant()))
+    rec = run_once(parse_scenario(exploding_plant()))
     check_kept_up_to_fault(rec, "non_finite")
     for name in SIGNALS:
         assert np.isfinite(rec[name]).all(), name
@@ -170,13 +170,13 @@ def test_exploding_plant_is_a_non_finite_fault_with_every_sample_finite(tmp_path
 
 
 def test_envelope_too_tight_is_a_barrier_fault_kept_on_disk(tmp_path):
-    rec = round_trip(simulate(parse_scenario(tight_envelope())), tmp_path)
+    rec = round_trip(run_once(parse_scenario(tight_envelope())), tmp_path)
     check_kept_up_to_fault(rec, "barrier")
     assert np.all(-rec["ka"] < rec["Z1"]) and np.all(rec["Z1"] < rec["kb"])
 
 
 def test_saturation_longer_than_max_saturation_is_a_fault(tmp_path):
-    rec = simulate(parse_scenario(heavy_arm(tmp_path)))
+    rec = run_once(parse_scenario(heavy_arm(tmp_path)))
     fault = check_kept_up_to_fault(rec, "saturation")
     assert fault["follower"] == "f1"
     assert 0.2 - 1e-9 <= fault["time"] <= 0.21
@@ -189,7 +189,7 @@ def test_saturation_longer_than_max_saturation_is_a_fault(tmp_path):
 
 
 def test_on_fault_continue_records_saturation_and_reaches_the_horizon(tmp_path):
-    rec = simulate(parse_scenario(heavy_arm(tmp_path, on_fault="continue")))
+    rec = run_once(parse_scenario(heavy_arm(tmp_path, on_fault="continue")))
     meta = rec.meta
     assert meta["status"] == "complete" and meta["partial"] is False
     assert meta["fault"] is None
@@ -233,7 +233,7 @@ def raising_plant(monkeypatch, at_call: int) -> None:
 
 def test_pinocchio_raising_is_a_plant_fault(monkeypatch, tmp_path):
     raising_plant(monkeypatch, at_call=4 * 10 + 2)  # inside step 10 (4 calls per step)
-    rec = simulate(parse_scenario(tiny()))
+    rec = run_once(parse_scenario(tiny()))
     fault = check_kept_up_to_fault(rec, "plant")
     assert "RuntimeError" in fault["message"] and "simulated Pinocchio failure" in fault["message"]
     assert fault["time"] == pytest.approx(10 * 2e-3)
@@ -527,7 +527,7 @@ def test_scenario_name_cannot_lead_out_of_the_output_folder(paper, tmp_path):
 
 def test_two_second_run_is_bit_identical(paper):
     sc = shortened(paper, 2.0).with_run(law="algorithm2", compensate=True)
-    a, b = simulate(sc), simulate(sc)
+    a, b = run_once(sc), run_once(sc)
     assert a.meta["status"] == b.meta["status"] == "complete"
     assert set(a.signals) == set(b.signals) == set(SIGNALS) | {"t"}
     for name in a.signals:
@@ -541,8 +541,8 @@ def test_two_second_run_is_bit_identical(paper):
 
 def test_loaded_scenario_runs_identically_through_the_file(paper, tmp_path):
     sc = shortened(paper, 0.5).with_run(law="algorithm2", compensate=True)
-    rec = simulate(sc)
+    rec = run_once(sc)
     back = Record.load(rec.save(tmp_path / "r.npz"))
-    again = simulate(parse_scenario(back.meta["scenario"]))
+    again = run_once(parse_scenario(back.meta["scenario"]))
     for name in SIGNALS:
         assert np.array_equal(again[name], rec[name]), name

@@ -256,8 +256,8 @@ def test_build_paper_scenario(scenario):
     from toolkit.sim.loop import build
 
     loop = build(scenario)
-    assert loop.observer.n == 4 and loop.plant.nv == 8
-    np.testing.assert_array_equal(loop.offsets, [0, 2, 4, 6, 8])
+    assert loop.observer.n == 4 and loop.team.plant.nv == 8
+    np.testing.assert_array_equal(loop.team.offsets, [0, 2, 4, 6, 8])
 
 
 @pytest.mark.parametrize(
@@ -283,7 +283,9 @@ def test_per_follower_per_joint_curves(paper_data):
 
     d = mutate(paper_data, "constraint/ka/rate", [[0.8, 0.7], 0.5, 0.35, 0.25])
     loop = build(parse_scenario(d))
-    np.testing.assert_allclose(loop.envelope.ka.rate, [0.8, 0.7, 0.5, 0.5, 0.35, 0.35, 0.25, 0.25])
+    np.testing.assert_allclose(
+        loop.team.envelope.ka.rate, [0.8, 0.7, 0.5, 0.5, 0.35, 0.35, 0.25, 0.25]
+    )
 
 
 # ----------------------------------------------------------------------- the docs

@@ -24,9 +24,9 @@ def test_budget_chunking_matches_the_team_plant():
 def test_the_estimate_bounds_the_record_it_predicts():
     sc = load_scenario()
     sc = parse_scenario({**sc.to_dict(), "sim": {**sc.to_dict()["sim"], "horizon": 0.2}})
-    from toolkit.sim.loop import simulate
+    from toolkit.sim.loop import run_once
 
-    rec = simulate(sc)
+    rec = run_once(sc)
     recorded = sum(a.nbytes for a in rec.signals.values())
     est = estimate_memory(sc)
     assert recorded <= est.record <= 3 * recorded
@@ -53,10 +53,10 @@ def test_a_run_beyond_the_budget_is_refused_naming_the_field(monkeypatch):
 
 @pytest.mark.parametrize("record_every", [1, 3])
 def test_the_record_part_is_twice_the_signals_recorded(paper, record_every):
-    from toolkit.sim.loop import simulate
+    from toolkit.sim.loop import run_once
 
     sc = shortened(paper, 0.2, record_every=record_every)
-    rec = simulate(sc)
+    rec = run_once(sc)
     recorded = sum(a.nbytes for name, a in rec.signals.items() if name != "t")
     assert estimate_memory(sc).record == 2 * recorded  # the buffers and their copies
 

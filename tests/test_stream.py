@@ -36,7 +36,7 @@ def test_the_leader_state_follows_its_exosystem(paper):
     stream = ReferenceStream(loop)
     k0, B, _, _, v = stream.next_block(sc.sim.n_steps)
     times = (k0 + np.arange(B + 1)) * sc.sim.step
-    np.testing.assert_allclose(v, loop.leader.state(times), atol=1e-12)
+    np.testing.assert_allclose(v, loop.team.leader.state(times), atol=1e-12)
 
 
 def test_the_first_estimates_are_eta0_and_the_flat_output_maps_are_F(paper):

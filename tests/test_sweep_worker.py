@@ -34,7 +34,7 @@ def test_crashed_runs_are_written_then_redone_on_resume(tmp_path, monkeypatch):
         raise RuntimeError("out of memory")
 
     with monkeypatch.context() as m:
-        m.setattr(toolkit.sim.loop, "simulate", broken)
+        m.setattr(toolkit.sim.loop, "run_once", broken)
         res = run_sweep(spec, tmp_path, workers=0, figures=False)
     assert (res.done, res.failed) == (4, 4)
     rows = read_table(tmp_path / "runs.csv")

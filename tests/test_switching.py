@@ -12,7 +12,7 @@ import pytest
 from toolkit.errors import ScenarioError
 from toolkit.report import _network
 from toolkit.scenario import parse_scenario
-from toolkit.sim.loop import simulate
+from toolkit.sim.loop import run_once
 
 PAPER = [["leader", "f1"], ["leader", "f2"], ["f1", "f3"], ["f2", "f4"], ["f3", "f4"], ["f4", "f3"]]
 CHAIN = [["leader", "f1"], ["f1", "f2"], ["f2", "f3"], ["f3", "f4"]]
@@ -44,7 +44,7 @@ def test_the_graph_switches_and_the_estimates_stay_continuous(paper_data):
     d = scheduled(paper_data, 16.0, [(0.0, PAPER), (1.3, CHAIN)], period=2.6, every=1)
     sc = parse_scenario(d)
     assert parse_scenario(sc.to_dict()) == sc
-    rec = simulate(sc)
+    rec = run_once(sc)
     assert rec.meta["status"] == "complete"
     held = rec.meta["switching"]
     assert held["every_interval"] and held["jointly"] and held["periodic"]
@@ -55,7 +55,7 @@ def test_the_graph_switches_and_the_estimates_stay_continuous(paper_data):
     err = np.abs(eta[-1] - rec["v"][-1]).max()
     assert err < 1e-4  # every interval reaches everyone, delays compensated: eta -> v
     # the chain really is used: f2 hears f1, not the leader, from 1.3 s to 2.6 s
-    plain = simulate(parse_scenario(scheduled(paper_data, 16.0, [(0.0, PAPER)], every=1)))
+    plain = run_once(parse_scenario(scheduled(paper_data, 16.0, [(0.0, PAPER)], every=1)))
     assert np.abs(plain["eta"][2000] - eta[2000]).max() > 1e-6
 
 
@@ -67,7 +67,7 @@ def test_jointly_reachable_halves_are_accepted_and_reported(paper_data):
     assert held["per_interval"][0]["unreachable"] == ["f2", "f4"]
     text = " ".join(_network(sc))
     assert "held jointly over each period" in text and "f2, f4 unreached" in text
-    rec = simulate(sc)
+    rec = run_once(sc)
     assert rec.meta["status"] == "complete"
 
 

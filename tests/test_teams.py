@@ -30,7 +30,7 @@ import pytest
 from toolkit.control.leader import LeaderError, LeaderLimitError, posture_leader
 from toolkit.errors import ScenarioError
 from toolkit.scenario import load_scenario, parse_scenario
-from toolkit.sim.loop import build, default_placements, simulate
+from toolkit.sim.loop import build, default_placements, run_once
 from toolkit.urdf_gen import ArmParameters, arm_urdf_text
 
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
@@ -131,7 +131,7 @@ def test_posture_scenario_gives_each_follower_its_own_F() -> None:
     np.testing.assert_allclose(np.array(sc.observer.eta0), [v0, v0])  # eta0 defaults to v0
     assert parse_scenario(sc.to_dict()) == sc
     loop = build(sc)
-    assert sorted(g.p for g in loop.groups) == [2, 6]
+    assert sorted(g.p for g in loop.team.groups) == [2, 6]
 
 
 # --------------------------------------------------------------------------- bad input
@@ -245,14 +245,14 @@ def test_scenario_options_reach_the_robot(tmp_path: Path) -> None:
     sc = parse_scenario(data, base_dir=str(tmp_path))
     assert parse_scenario(sc.to_dict(), base_dir=str(tmp_path)) == sc
     loop = build(sc)
-    panda, pendulum = loop.plant.robots
+    panda, pendulum = loop.team.plant.robots
     assert panda.nv == 7 and panda.locked["panda_finger_joint2"] == 0.01
     np.testing.assert_array_equal(panda.limits.effort, 20.0)
     np.testing.assert_allclose(panda.model.armature, 0.02)
     assert panda.package_dirs[0] == str((tmp_path / "meshes").resolve())
     np.testing.assert_array_equal(pendulum.limits.upper, [3.0, 3.0])
     # the merged plant has the armature too
-    np.testing.assert_allclose(loop.plant.model.armature[:7], 0.02)
+    np.testing.assert_allclose(loop.team.plant.model.armature[:7], 0.02)
 
 
 # --------------------------------------------------------------------------- layout
@@ -261,15 +261,15 @@ def test_scenario_options_reach_the_robot(tmp_path: Path) -> None:
 def test_default_grid_keeps_arms_apart() -> None:
     sc = parse_scenario(team([{"name": f"u{k}", "robot": "ur5", "q0": UR5_Q0} for k in range(4)]))
     loop = build(sc)
-    bases = [b[:3, 3] for b in loop.plant.base_placements]
-    reach = [r.reach for r in loop.plant.robots]
+    bases = [b[:3, 3] for b in loop.team.plant.base_placements]
+    reach = [r.reach for r in loop.team.plant.robots]
     for i in range(4):
         for j in range(i + 1, 4):
             assert np.linalg.norm(bases[i] - bases[j]) >= reach[i] + reach[j] + 0.5 - 1e-12
     assert np.linalg.norm(bases[1] - bases[0]) < 3.5  # UR5s are not spaced like 2 m arms
     # the paper's Table-2 arms (reach 2.0 m) keep their 4.5 m grid
     paper = build(load_scenario())
-    assert paper.plant.base_placements[1][0, 3] == pytest.approx(4.5)
+    assert paper.team.plant.base_placements[1][0, 3] == pytest.approx(4.5)
     assert default_placements(2)[1][0, 3] == 4.5
     assert default_placements(2, 1.0)[1][0, 3] == 1.0
 
@@ -305,7 +305,7 @@ def own_arm_team(tmp_path: Path) -> dict:
 
 def test_user_urdf_team_runs(tmp_path: Path) -> None:
     sc = parse_scenario(own_arm_team(tmp_path), base_dir=str(tmp_path))
-    rec = simulate(sc.with_run(law="algorithm2"))
+    rec = run_once(sc.with_run(law="algorithm2"))
     assert rec.meta["status"] == "complete", rec.meta["fault"]
     assert rec["q"].shape[1] == 3 + 2 + 3
     assert envelope_margin(rec) > 0.05
@@ -317,7 +317,7 @@ def test_example_scenarios_load_and_build() -> None:
         loop = build(sc)  # robots, posture limits, envelope feasibility
         assert sc.sim.horizon == 10.0 and sc.sim.record_every in (10, 20)
         assert sc.controller.network.centers == "scaled"
-        assert loop.plant.n_robots == 4
+        assert loop.team.plant.n_robots == 4
 
 
 @pytest.mark.slow
@@ -331,7 +331,7 @@ def test_ur5_team_stays_inside_its_envelopes(law: str) -> None:
         ("u3", "u4", 0.2),
         ("u4", "u1", 0.2),
     ]
-    rec = simulate(sc)
+    rec = run_once(sc)
     assert rec.meta["status"] == "complete", rec.meta["fault"]
     assert rec["t"][-1] == pytest.approx(10.0)
     assert envelope_margin(rec) > 0.05  # no violation, and not close
@@ -344,7 +344,7 @@ def test_ur5_team_stays_inside_its_envelopes(law: str) -> None:
 @pytest.mark.parametrize(("law", "bound"), [("algorithm1", 0.003), ("algorithm2", 0.001)])
 def test_mixed_team_tracks(law: str, bound: float) -> None:
     sc = load_scenario(EXAMPLES / "mixed_team.toml").with_run(law=law)
-    rec = simulate(sc)
+    rec = run_once(sc)
     assert rec.meta["status"] == "complete", rec.meta["fault"]
     assert rec["t"][-1] == pytest.approx(10.0)
     assert envelope_margin(rec) > 0.05
@@ -363,7 +363,7 @@ def test_own_arm_example_runs(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -
         sys.path.remove(str(EXAMPLES))
     sc = load_scenario(own_arm.write_inputs(tmp_path))
     for law in sc.controller.laws:
-        rec = simulate(sc.with_run(law=law))
+        rec = run_once(sc.with_run(law=law))
         assert rec.meta["status"] == "complete", rec.meta["fault"]
         assert envelope_margin(rec) > 0.05
         assert max(per_follower(rec, "rms").values()) < 0.005

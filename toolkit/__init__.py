@@ -5,8 +5,9 @@ module (``toolkit.control.*``) never pulls in the plant side or Pinocchio.
 
 Example:
     >>> import toolkit
-    >>> scenario = toolkit.load_scenario()            # the paper scenario
-    >>> record = toolkit.simulate(scenario.with_run(law="algorithm2"))
+    >>> scenario = toolkit.load_scenario().with_run(law="algorithm2")  # the paper's
+    >>> loop = toolkit.assemble(scenario)    # checked and built once (reusable)
+    >>> record = toolkit.simulate(loop)      # toolkit.run_once(scenario) does both
     >>> print(toolkit.format_metrics([toolkit.compute_metrics(record)]))
 """
 
@@ -25,6 +26,8 @@ _EXPORTS = {
     "load_scenario": "toolkit.scenario",
     "parse_scenario": "toolkit.scenario",
     "simulate": "toolkit.sim.loop",
+    "run_once": "toolkit.sim.loop",
+    "assemble": "toolkit.sim.assemble",
     "build": "toolkit.sim.loop",
     "Record": "toolkit.records.record",
     "RunMeta": "toolkit.records.meta",

@@ -25,6 +25,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import sys
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -39,6 +40,7 @@ from toolkit.records.metrics import Metrics, compute_metrics
 from toolkit.records.record import Record
 from toolkit.scenario import Scenario
 from toolkit.sim.assemble import Team, assemble, assemble_team
+from toolkit.sim.drive_native import model_based_note
 from toolkit.sim.loop import simulate
 
 COMPENSATION_CHOICES = ("scenario", "off", "on", "both")
@@ -303,8 +305,9 @@ class _Runs:
         label = f"{sc.name}_{law}" + ("_age" if comp == "age" else "_comp" if comp else "")
         held.forwarded = False
         loop = assemble(sc, team)
-        record = simulate(sc, progress=self.progress, callback=step_callback, loop=loop)
+        record = simulate(loop, progress=self.progress, callback=step_callback)
         meta = record.meta
+        _say_dynamics_note(meta)
         record_path = self.out / f"{label}.npz"
         took = f"{meta.wall_time:.1f} s ({meta.dynamics})"
         say(f"{label}: {meta.status} in {took} -> {record_path}")
@@ -400,6 +403,21 @@ def _say_jobs(say: Callable[[str], None], jobs: OutputJobs) -> None:
             what = f"{len(job.result)} {job.result[0].suffix.lstrip('.')} figures"
         where = " (helper process)" if job.where == "helper" else ""
         say(f"  {label + ': ' if label else ''}{what} in {job.seconds:.1f} s{where}")
+
+
+_NOTES_SAID: set[str] = set()
+
+
+def _say_dynamics_note(meta: RunMeta) -> None:
+    """Say once per process, on stderr, that a model-based law falls back to the Python
+    ``aba`` path (the record's ``meta.dynamics_note``, set by the simulator's driver
+    table); the other fallbacks are documented (sampled-data, switching, packets) or
+    were said when the path was decided (the native shim)."""
+    note = meta.dynamics_note
+    if not note or note in _NOTES_SAID or meta.law is None or note != model_based_note(meta.law):
+        return
+    _NOTES_SAID.add(note)
+    print(f"elteam: {note}", file=sys.stderr, flush=True)
 
 
 def _say_faults(say: Callable[[str], None], meta: RunMeta) -> None:

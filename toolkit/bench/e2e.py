@@ -44,7 +44,7 @@ def _e2e_phases(out_dir: str) -> dict[str, float]:
     from toolkit.files import write_text
     from toolkit.outputs import replay_job
     from toolkit.records.metrics import compute_metrics, format_metrics
-    from toolkit.sim.loop import simulate
+    from toolkit.sim.loop import run_once
     from toolkit.viz.figures import write_figures
 
     out = Path(out_dir)
@@ -54,7 +54,7 @@ def _e2e_phases(out_dir: str) -> dict[str, float]:
     sc = load_scenario().with_run(law="algorithm1")
     ph["load scenario"] = time.perf_counter() - t
     t = time.perf_counter()
-    rec = simulate(sc)
+    rec = run_once(sc)
     total = time.perf_counter() - t
     ph["simulate: setup (build, numba cache load)"] = total - rec.meta.wall_time
     ph["simulate: step loop (20 000 steps)"] = rec.meta.wall_time

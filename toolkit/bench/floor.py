@@ -24,10 +24,10 @@ def run_toolkit(sc: Scenario, loop=None, with_path: bool = False):
     Raises:
         RuntimeError: if the run did not complete.
     """
-    from toolkit.sim.loop import simulate
+    from toolkit.sim.loop import run_once, simulate
 
     t0 = time.perf_counter()
-    rec = simulate(sc, loop=loop)
+    rec = run_once(sc) if loop is None else simulate(loop)
     total = time.perf_counter() - t0
     if not rec.complete:
         raise RuntimeError(f"{sc.name}: toolkit run ended {rec.meta.status}: {rec.meta.fault}")
@@ -41,10 +41,10 @@ def run_native_floor(loop, n_steps: int) -> Outcome | None:
     Python ``aba`` path)."""
     from toolkit.plant.native.kernel import aba_floor
 
-    dyn = loop.plant.native_dynamics()
+    dyn = loop.team.plant.native_dynamics()
     if dyn is None:
         return None
-    nv = loop.plant.nv
+    nv = loop.team.plant.nv
     q = np.concatenate([f.q0 for f in loop.scenario.followers]).astype(float)
     qd, tau, out = np.zeros(nv), np.zeros(nv), np.zeros(nv)
     aba_floor(dyn.aba, dyn.handle, q, qd, tau, out, 1)  # compiled (or loaded) before timing
@@ -58,8 +58,8 @@ def run_native_floor(loop, n_steps: int) -> Outcome | None:
 
 def run_floor(loop, n_steps: int) -> Outcome:
     """``n_steps`` × 4 bare ``pinocchio.aba`` calls on the merged team model."""
-    aba, model, data, _ = loop.plant.forward_dynamics_call()
-    nv = loop.plant.nv
+    aba, model, data, _ = loop.team.plant.forward_dynamics_call()
+    nv = loop.team.plant.nv
     X = np.zeros(3 * nv)
     q, qd, tau = X[:nv], X[nv : 2 * nv], X[2 * nv :]
     q[:] = np.concatenate([f.q0 for f in loop.scenario.followers])

@@ -27,7 +27,7 @@ _MEMORY_RUN = """
 import dataclasses, json, time
 from toolkit.bench.memory import rss_mib
 from toolkit.bench.teams import arm_team
-from toolkit.sim.loop import simulate
+from toolkit.sim.loop import run_once
 sc = arm_team({n}, {horizon})
 sc = dataclasses.replace(sc, sim=dataclasses.replace(sc.sim, record_every={every}))
 seen = []
@@ -35,7 +35,7 @@ def first_block(t, q):
     if not seen:
         seen.append(rss_mib())
 t0 = time.perf_counter()
-rec = simulate(sc, callback=first_block)
+rec = run_once(sc, callback=first_block)
 total = time.perf_counter() - t0
 assert rec.complete, rec.meta.status
 print(json.dumps({{"loop": rec.meta.wall_time, "total": total, "rss_loop_mib": seen[0]}}))

@@ -46,7 +46,7 @@ def mujoco_model(loop) -> tuple[Any, str]:
 
     from toolkit.plant.mjcf import team_mjcf
 
-    sc, plant = loop.scenario, loop.plant
+    sc, plant = loop.scenario, loop.team.plant
     builtin = {f"follower_{k + 1}": p for k, p in enumerate(TABLE2)}
     arms = None
     if all(f.kind == "robot" and f.source in builtin for f in sc.followers):
@@ -76,10 +76,10 @@ def mujoco_model_error(loop, mj_model, samples: int = 20, seed: int = 0) -> floa
     """
     import mujoco
 
-    aba, model, data, _ = loop.plant.forward_dynamics_call()
+    aba, model, data, _ = loop.team.plant.forward_dynamics_call()
     d = mujoco.MjData(mj_model)
     rng = np.random.default_rng(seed)
-    nv = loop.plant.nv
+    nv = loop.team.plant.nv
     worst = 0.0
     for _ in range(samples):
         q, qd, tau = (
@@ -103,7 +103,7 @@ def run_mujoco_per_arm(loop, mj_model, n_steps: int) -> Outcome:
     """
     import mujoco
 
-    sc, plant = loop.scenario, loop.plant
+    sc, plant = loop.scenario, loop.team.plant
     h = sc.sim.step
     scale = plant.forward_dynamics_call()[3]
     effort = np.asarray(plant.effort_limit, dtype=float)
@@ -144,15 +144,15 @@ def run_mujoco_compiled(loop, mj_model, n_steps: int) -> Outcome:
     from toolkit.sim import controllers, kernels
     from toolkit.sim.stream import ReferenceStream
 
-    sc, plant = loop.scenario, loop.plant
+    sc, plant = loop.scenario, loop.team.plant
     h = sc.sim.step
     scale = plant.forward_dynamics_call()[3]
     effort = np.asarray(plant.effort_limit, dtype=float)
     packed = controllers.pack(
         loop.law,
         loop.follower_laws,
-        loop.offsets,
-        loop.input_offsets,
+        loop.team.offsets,
+        loop.team.input_offsets,
         effort=effort,
         h=h,
         scale=scale,

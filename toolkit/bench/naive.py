@@ -95,19 +95,19 @@ def arms_of(loop) -> list[Arm]:
     """One single-arm plant per follower (same gravity and disturbance), and its law."""
     from toolkit.plant.team import TeamPlant
 
-    sc, plant = loop.scenario, loop.plant
+    sc, plant = loop.scenario, loop.team.plant
     arms = []
     for i, robot in enumerate(plant.robots):
         own = TeamPlant([robot], gravity=plant.gravity, disturbance=plant.disturbance)
         aba, model, data, _ = own.forward_dynamics_call()
-        a, b = int(loop.offsets[i]), int(loop.offsets[i + 1])
+        a, b = int(loop.team.offsets[i]), int(loop.team.offsets[i + 1])
         arms.append(
             Arm(
                 i,
                 slice(a, b),
                 loop.follower_laws[i],
                 sc.output_map(i),
-                loop.envelope.take(np.arange(a, b)),
+                loop.team.envelope.take(np.arange(a, b)),
                 np.array(robot.limits.effort, dtype=float),
                 aba,
                 model,
@@ -158,7 +158,7 @@ def run_naive(loop, n_steps: int) -> Outcome:
     Same mathematics as :func:`~toolkit.sim.loop.simulate` (the law at every RK4
     stage, the observer read at stage times), so the final state agrees to round-off.
     """
-    sc, plant = loop.scenario, loop.plant
+    sc, plant = loop.scenario, loop.team.plant
     h = sc.sim.step
     scale = plant.forward_dynamics_call()[3]
     arms = arms_of(loop)

@@ -153,7 +153,7 @@ def _first_rows(run: _Team, with_mujoco: bool, extra_laws: Sequence[str]) -> Non
 
     sc, loop, info = run.sc, run.loop, run.info
     n, h, n_steps = len(sc.followers), sc.sim.step, _steps(sc)
-    nv = loop.plant.nv
+    nv = loop.team.plant.nv
     info["nv"] = nv
     rows = {v: Row(run.team, n, nv, v, n_steps, h) for v in VARIANTS}
     for law in extra_laws:

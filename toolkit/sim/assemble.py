@@ -181,11 +181,6 @@ class _Group:
     input_start: int = 0  # where the group's input blocks start in an input row
 
     @property
-    def F_T(self) -> np.ndarray:
-        """``F`` transposed, shape (g, m, p)."""
-        return self.F.transpose(0, 2, 1)
-
-    @property
     def p(self) -> int:
         """Joints per follower."""
         return int(self.joints.shape[1])
@@ -244,6 +239,9 @@ class Team:
 class ClosedLoop:
     """Everything :func:`~toolkit.sim.loop.simulate` runs: a team and one run's laws.
 
+    What is the team's (plant, offsets, groups, envelope, leader, ...) is read from
+    ``loop.team``.
+
     Attributes:
         team: The law-independent part (:func:`assemble_team`).
         scenario: The scenario (with its law and compensation choice).
@@ -259,41 +257,6 @@ class ClosedLoop:
     law: Law
     follower_laws: list[FollowerLaw]
     nominal: NominalModel | None = None
-
-    @property
-    def plant(self) -> TeamPlant:
-        """Team plant (plant side)."""
-        return self.team.plant
-
-    @property
-    def groups(self) -> list[_Group]:
-        """Followers by joint count."""
-        return self.team.groups
-
-    @property
-    def envelope(self) -> ErrorEnvelope | OutputBounds:
-        """Constraint over all joints."""
-        return self.team.envelope
-
-    @property
-    def offsets(self) -> np.ndarray:
-        """Start of each follower's joints in flat vectors. Shape (n + 1,)."""
-        return self.team.offsets
-
-    @property
-    def input_offsets(self) -> list[int]:
-        """Start of each follower's (10, p) block in an input row."""
-        return self.team.input_offsets
-
-    @property
-    def leader(self) -> Exosystem:
-        """The team's leader exosystem (the one shared instance)."""
-        return self.team.leader
-
-    @property
-    def joint_labels(self) -> list[str]:
-        """``"<follower> joint <k>"`` per flat joint."""
-        return self.team.joint_labels
 
 
 def assemble_team(scenario: Scenario) -> Team:

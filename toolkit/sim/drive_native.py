@@ -1,20 +1,24 @@
 """The native path: whole blocks of RK4 steps in compiled code (:mod:`toolkit.sim.native_block`).
 
-:func:`choose_path` says which forward-dynamics path a run takes; :func:`run_native`
-steps it block after block on the native path, handing the live view its samples
-in time (a block runs in pieces of one callback period).
+:data:`DRIVER` is the native block's row of the driver table
+(:data:`toolkit.sim.loop.DRIVERS`): :meth:`NativeBlockDriver.supports` says whether a
+run can take this path (and if not, why), :func:`run_native` steps it block after
+block, handing the live view its samples in time (a block runs in pieces of one
+callback period).
 """
 
 from __future__ import annotations
 
-import sys
 import time
 
+from toolkit.plant.native import ENV_NATIVE, NATIVE, dynamics_path
+from toolkit.plant.native.library import path_reason
 from toolkit.records.meta import Fault, FaultKind
 from toolkit.sim import kernels
+from toolkit.sim.assemble import ClosedLoop
 from toolkit.sim.stepping import Outcome, Stepping
 
-_NOTICES: set[str] = set()
+# toolkit.sim.native_block (the compiled block) is imported when a run takes it
 
 _PLANT_FAILED = "the plant (Pinocchio's aba in the native shim) failed"
 
@@ -22,41 +26,64 @@ _STAGE_TIME = {kernels.STAGE2: 0.5, kernels.STAGE3: 0.5, kernels.STAGE4: 1.0}
 """When each mid-step stage is evaluated, in steps after the step's start."""
 
 
-def choose_path(st: Stepping):
-    """``(path, native)``: the forward-dynamics path of this run, and the native block
-    (``None`` on the Python ``aba`` path). A model-based law runs on the Python path."""
-    from toolkit.plant.native import NATIVE, PYTHON_ABA, dynamics_path
+def model_based_note(law: str) -> str:
+    """The fallback note of a model-based law on a process that runs the native path."""
+    return (
+        f"{law} is model-based; its nominal model is evaluated from Python, "
+        "so it runs on the Python aba path"
+    )
 
-    if dynamics_path() != NATIVE:
-        return PYTHON_ABA, None
-    loop, stream = st.loop, st.stream
-    sc = loop.scenario
-    if sc.controller.sampled or len(stream.links) > 1 or stream.channel is None:
-        # sampled-data control, switching topologies and timestamped packets are the
-        # Python path's (the native block reads one interpolating delay line)
-        return PYTHON_ABA, None
-    if loop.nominal is not None:
-        _say_model_based(sc.controller.law)
-        return PYTHON_ABA, None
+
+class NativeBlockDriver:
+    """The native block: the laws, the observers and Pinocchio's C++ ``aba`` compiled
+    together (:mod:`toolkit.sim.native_block`)."""
+
+    name = "native block"
+    path = NATIVE
+
+    def supports(self, loop: ClosedLoop) -> str | None:
+        """``None`` for a continuous, model-free run on one ideal delay line in a process
+        whose native shim is built; else why not.
+
+        Raises:
+            NativePathError: under ``ELTEAM_NATIVE=1`` when the shim cannot be built.
+        """
+        if dynamics_path() != NATIVE:
+            reason = path_reason()
+            if reason.startswith(ENV_NATIVE):
+                return f"{reason} chose the Python aba path"
+            return f"the native shim could not be built: {reason}"
+        sc = loop.scenario
+        # the native block reads one interpolating delay line and evaluates the laws
+        # at every stage: the other cases are the Python path's
+        if sc.controller.sampled:
+            return "sampled-data control runs on the Python path"
+        if sc.switching is not None and sc.switching.edge_sets:
+            return "a switching topology runs on the Python path"
+        if sc.packet_mode:
+            return "timestamped packets run on the Python path"
+        if loop.nominal is not None:
+            return model_based_note(sc.controller.law)
+        return None
+
+    def run(self, st: Stepping) -> Outcome:
+        """The run on the native path (see :func:`run_native`)."""
+        return run_native(st, native_loop(st))
+
+
+DRIVER = NativeBlockDriver()
+"""The native block's row of :data:`toolkit.sim.loop.DRIVERS`."""
+
+
+def native_loop(st: Stepping):
+    """The compiled block's arrays (a :class:`~toolkit.sim.native_block.NativeLoop`) for a
+    prepared run the native block supports."""
     from toolkit.sim.native_block import NativeLoop
 
-    dynamics = loop.plant.native_dynamics()
-    kind, curves = stream.envelope
+    dynamics = st.loop.team.plant.native_dynamics()
+    kind, curves = st.stream.envelope
     buf = st.buf
-    return NATIVE, NativeLoop(stream, buf.work, buf.iparams, dynamics, kind, curves, st.every)
-
-
-def _say_model_based(name: str) -> None:
-    """Say once per law that a model-based law runs on the Python path."""
-    if name in _NOTICES:
-        return
-    _NOTICES.add(name)
-    print(
-        f"elteam: {name} is model-based; its nominal model is evaluated from Python, "
-        "so it runs on the Python aba path",
-        file=sys.stderr,
-        flush=True,
-    )
+    return NativeLoop(st.stream, buf.work, buf.iparams, dynamics, kind, curves, st.every)
 
 
 def run_native(st: Stepping, native) -> Outcome:
@@ -64,10 +91,11 @@ def run_native(st: Stepping, native) -> Outcome:
 
     Args:
         st: The prepared run.
-        native: Its :class:`~toolkit.sim.native_block.NativeLoop` (:func:`choose_path`).
+        native: Its :class:`~toolkit.sim.native_block.NativeLoop` (:func:`native_loop`).
 
     Returns:
-        How it ended; ``wall`` is when the loop proper started (compiled code loaded).
+        How it ended; ``wall_start`` is when the loop proper started (compiled code
+        loaded).
     """
     from toolkit.sim.native_block import PLANT
 
@@ -82,7 +110,7 @@ def run_native(st: Stepping, native) -> Outcome:
             out.fault, out.rows_done = Fault(FaultKind.PLANT, 0.0, _PLANT_FAILED), 1
             return out
         out.rows_done = 1
-        out.wall = time.perf_counter()  # the loop proper: compiled code is loaded by now
+        out.wall_start = time.perf_counter()  # the loop proper: compiled code is loaded by now
         while not st.stop.requested and B > 0:
             _run_block(st, native, k0, B, out)
             if st.bar is not None:
@@ -138,4 +166,4 @@ def _piece_fault(st: Stepping, code: int, which: int, out: Outcome) -> bool:
     return False
 
 
-__all__ = ["choose_path", "run_native"]
+__all__ = ["DRIVER", "NativeBlockDriver", "model_based_note", "native_loop", "run_native"]

@@ -4,6 +4,7 @@ Each step's four stages alternate one forward-dynamics call (plant side) with on
 compiled stage of the laws (:mod:`toolkit.sim.kernels`); the observer side comes
 block after block from the run's :class:`~toolkit.sim.stream.ReferenceStream`.
 A model-based law evaluates its nominal terms between the two halves of each stage.
+:data:`DRIVER` is this path's row of the driver table (:data:`toolkit.sim.loop.DRIVERS`).
 """
 
 from __future__ import annotations
@@ -14,9 +15,11 @@ from collections.abc import Callable
 import numpy as np
 
 from toolkit.control.laws.layout import START
+from toolkit.plant.native import PYTHON_ABA
 from toolkit.plant.nominal import NominalModel
 from toolkit.records.meta import Fault, FaultKind
 from toolkit.sim import kernels
+from toolkit.sim.assemble import ClosedLoop
 from toolkit.sim.stepping import Outcome, Stepping
 
 
@@ -57,7 +60,8 @@ def run_python(st: Stepping, stage: Callable, stage_mid: Callable) -> Outcome:
         stage_mid: The compiled mid-step stage.
 
     Returns:
-        How it ended; ``wall`` is when the loop proper started (compiled code loaded).
+        How it ended; ``wall_start`` is when the loop proper started (compiled code
+        loaded).
     """
     out = Outcome(None, 0, 0, time.perf_counter())
     try:
@@ -68,7 +72,7 @@ def run_python(st: Stepping, stage: Callable, stage_mid: Callable) -> Outcome:
             out.fault = st.fault(code, 0.0)
         else:
             out.rows_done = 1
-        out.wall = time.perf_counter()  # the loop proper: compiled code is loaded by now
+        out.wall_start = time.perf_counter()  # the loop proper: compiled code is loaded by now
         while out.fault is None and not st.stop.requested:
             _record_observer_side(st, k0, B, eta_b, v_b)
             if B == 0:
@@ -84,6 +88,28 @@ def run_python(st: Stepping, stage: Callable, stage_mid: Callable) -> Outcome:
     return out
 
 
+class PythonAbaDriver:
+    """The Python loop: Pinocchio's ``aba`` called from Python between compiled stages;
+    every continuous-time run can take it."""
+
+    name = "Python aba loop"
+    path = PYTHON_ABA
+
+    def supports(self, loop: ClosedLoop) -> str | None:
+        """``None`` unless the control is sampled-data (that is the sampled driver's)."""
+        if loop.scenario.controller.sampled:
+            return "sampled-data control holds its torque between samples"
+        return None
+
+    def run(self, st: Stepping) -> Outcome:
+        """The run on the Python ``aba`` path (see :func:`run_python`)."""
+        return run_python(st, *stages(st))
+
+
+DRIVER = PythonAbaDriver()
+"""The Python ``aba`` path's row of :data:`toolkit.sim.loop.DRIVERS`."""
+
+
 def _record_observer_side(st: Stepping, k0: int, B: int, eta_b, v_b) -> None:
     """Record the estimates and leader states of a block's step times that are record rows."""
     every = st.every
@@ -96,7 +122,7 @@ def _record_observer_side(st: Stepping, k0: int, B: int, eta_b, v_b) -> None:
 
 def _run_block(st: Stepping, stage, stage_mid, k0: int, B: int, RE, out: Outcome) -> None:
     """Step through one block of ``B`` steps from step ``k0``; ``out`` follows the progress."""
-    aba, model, data, _ = st.loop.plant.forward_dynamics_call()
+    aba, model, data, _ = st.loop.team.plant.forward_dynamics_call()
     buf, h, every, rec = st.buf, st.h, st.every, st.rec
     work, ipar, tau_aba = buf.work, buf.iparams, buf.tau_aba
     Xq, Xqd, Xsq, Xsqd = buf.q, buf.qd, buf.qs, buf.qds
@@ -147,4 +173,4 @@ def _run_block(st: Stepping, stage, stage_mid, k0: int, B: int, RE, out: Outcome
             return
 
 
-__all__ = ["nominal_stages", "run_python", "stages"]
+__all__ = ["DRIVER", "PythonAbaDriver", "nominal_stages", "run_python", "stages"]

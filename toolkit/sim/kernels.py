@@ -286,9 +286,9 @@ def after_first_stage(which, work, iparams, inputs, rec, row):
     ``row >= 0``) and, after ``COMBINE``, the saturation timers; see :func:`stage`."""
     first = which in (COMBINE, START)
     if first and row >= 0:
-        _record(rec[row], work, iparams, inputs)
+        record_row(rec[row], work, iparams, inputs)
     if which == COMBINE:
-        return _count_saturation(work, iparams)
+        return count_saturation(work, iparams)
     return OK
 
 
@@ -318,7 +318,7 @@ def _apply_torque(which, slot, work, iparams):
 
 
 @njit(cache=True)
-def _record(r, work, iparams, inputs):
+def record_row(r, work, iparams, inputs):
     """Write one record row (see ``layout.PER_JOINT_SIGNALS``)."""
     n = iparams[H_N]
     nv = iparams[H_NV]
@@ -354,7 +354,7 @@ def _record(r, work, iparams, inputs):
 
 
 @njit(cache=True)
-def _count_saturation(work, iparams):
+def count_saturation(work, iparams):
     """Advance each joint's saturation timer; ``-2 - nv - c`` for the first one too long."""
     nv = iparams[H_NV]
     p0 = iparams[H_PARAMS]

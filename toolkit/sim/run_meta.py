@@ -31,7 +31,8 @@ def team_meta(loop: ClosedLoop | Team) -> dict:
         ``base_placements``, ``edges``, ``urdf`` (texts), ``robots`` (name, source,
         ``urdf_dir`` and ``package_dirs`` for mesh lookup).
     """
-    plant, sc = loop.plant, loop.scenario
+    team = loop if isinstance(loop, Team) else loop.team
+    plant, sc = team.plant, loop.scenario
     robots = []
     for r in plant.robots:
         urdf_dir = getattr(r, "urdf_dir", None)
@@ -47,7 +48,7 @@ def team_meta(loop: ClosedLoop | Team) -> dict:
         )
     return {
         "followers": [f.name for f in sc.followers],
-        "joint_offsets": [int(x) for x in loop.offsets],
+        "joint_offsets": [int(x) for x in team.offsets],
         "joint_names": list(plant.joint_names),
         "effort_limit": [float(x) for x in plant.effort_limit],
         "base_placements": [np.asarray(b).tolist() for b in plant.base_placements],
@@ -73,6 +74,7 @@ def run_meta(
     interrupted_by: str | None,
     wall: float,
     path: str,
+    path_note: str | None = None,
 ) -> dict:
     """The record's metadata (a plain dict; :class:`~toolkit.records.meta.RunMeta` checks it).
 
@@ -83,6 +85,8 @@ def run_meta(
         interrupted_by: ``"SIGINT"``/``"SIGTERM"`` when a signal stopped it, else ``None``.
         wall: Wall time of the stepping loop [s].
         path: The forward-dynamics path it ran on.
+        path_note: Why it did not run on the native block (the driver table's
+            fallback reason), or ``None``.
     """
     sc, law = loop.scenario, loop.law
     status = run_status(outcome, interrupted_by)
@@ -108,6 +112,7 @@ def run_meta(
         "steps_done": outcome.k_done,
         "wall_time": wall,
         "dynamics": path,
+        "dynamics_note": path_note,
         "step": sc.sim.step,
         "record_every": sc.sim.record_every,
         "scenario": sc.to_dict(),

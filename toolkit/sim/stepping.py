@@ -3,9 +3,10 @@
 :func:`prepare` turns an assembled :class:`~toolkit.sim.assemble.ClosedLoop` into
 a :class:`Stepping`: the packed laws and stage buffers (initial state set), the
 record buffers, the observer stream and the callback and progress bookkeeping.
-A driver (:mod:`toolkit.sim.drive_python`, :mod:`toolkit.sim.drive_native`,
-:mod:`toolkit.sim.drive_sampled`) steps it and returns an :class:`Outcome`;
-:func:`collect_signals` turns the buffers into the record's signals.
+A :class:`Driver` (:mod:`toolkit.sim.drive_native`, :mod:`toolkit.sim.drive_python`,
+:mod:`toolkit.sim.drive_sampled`; the table is :data:`toolkit.sim.loop.DRIVERS`)
+steps it and returns an :class:`Outcome`; :func:`collect_signals` turns the
+buffers into the record's signals.
 """
 
 from __future__ import annotations
@@ -13,7 +14,7 @@ from __future__ import annotations
 import tempfile
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -87,7 +88,7 @@ class Stepping:
     @property
     def nv(self) -> int:
         """Joints of the team."""
-        return self.loop.plant.nv
+        return self.loop.team.plant.nv
 
     @property
     def continue_saturation(self) -> bool:
@@ -112,15 +113,35 @@ class Outcome:
         fault: The fault that stopped the run, or ``None``.
         k_done: Steps completed.
         rows_done: Record rows written.
-        wall: ``time.perf_counter()`` when the loop proper started.
+        wall_start: ``time.perf_counter()`` when the loop proper started (the run's
+            ``wall_time`` is measured from it).
         meas: With sampled-data control, what the laws measured ``(q, q')``, else ``None``.
     """
 
     fault: Fault | None
     k_done: int
     rows_done: int
-    wall: float
+    wall_start: float
     meas: tuple[np.ndarray, np.ndarray] | None = None
+
+
+class Driver(Protocol):
+    """One way of stepping a prepared run: a row of :data:`toolkit.sim.loop.DRIVERS`.
+
+    Attributes:
+        name: What it is called in a fallback note (e.g. ``"native block"``).
+        path: The forward-dynamics path it runs, as the record's ``meta.dynamics``
+            says it (``"native"`` or ``"python-aba"``).
+    """
+
+    name: str
+    path: str
+
+    def supports(self, loop: ClosedLoop) -> str | None:
+        """``None`` when it can run ``loop``, else why not (one line, for the record)."""
+
+    def run(self, st: Stepping) -> Outcome:
+        """Step the prepared run to its horizon, a fault or a stop request."""
 
 
 def prepare(
@@ -130,7 +151,7 @@ def prepare(
     callback: Callable[[float, np.ndarray], None] | None = None,
 ) -> Stepping:
     """Pack the laws, set the initial state, allocate the record and start the stream."""
-    sc, plant = loop.scenario, loop.plant
+    sc, plant = loop.scenario, loop.team.plant
     h, every = sc.sim.step, sc.sim.record_every
     n, m, nv = loop.observer.n, loop.observer.m, plant.nv
     _, _, _, scale = plant.forward_dynamics_call()
@@ -138,8 +159,8 @@ def prepare(
     packed = controllers.pack(
         loop.law,
         loop.follower_laws,
-        loop.offsets,
-        loop.input_offsets,
+        loop.team.offsets,
+        loop.team.input_offsets,
         effort=plant.effort_limit,
         h=h,
         scale=scale,
@@ -202,7 +223,7 @@ _FAULT_KINDS = {
 
 def stage_fault(loop: ClosedLoop, code: int, t: float) -> Fault:
     """Fault entry for a compiled-stage return code (see ``layout.decode_fault``)."""
-    kind, joint = decode_fault(code, int(loop.offsets[-1]))
+    kind, joint = decode_fault(code, int(loop.team.offsets[-1]))
     if kind == "barrier":
         return joint_fault(loop, FaultKind.BARRIER, t, joint, "Z1 reached its barrier")
     if kind == "non_finite":
@@ -215,10 +236,18 @@ def stage_fault(loop: ClosedLoop, code: int, t: float) -> Fault:
 
 def joint_fault(loop: ClosedLoop, kind: FaultKind, t: float, flat_joint: int, what: str) -> Fault:
     """A fault of flat joint ``flat_joint``, naming its follower and its joint."""
-    i = int(np.searchsorted(loop.offsets, flat_joint, side="right") - 1)
+    i = int(np.searchsorted(loop.team.offsets, flat_joint, side="right") - 1)
     name = loop.scenario.followers[i].name
-    joint = flat_joint - int(loop.offsets[i])
+    joint = flat_joint - int(loop.team.offsets[i])
     return Fault(kind, float(t), f"{name} joint {joint + 1}: {what}", name, joint)
 
 
-__all__ = ["STREAM_BYTES", "Outcome", "Stepping", "collect_signals", "prepare", "record_buffer"]
+__all__ = [
+    "STREAM_BYTES",
+    "Driver",
+    "Outcome",
+    "Stepping",
+    "collect_signals",
+    "prepare",
+    "record_buffer",
+]

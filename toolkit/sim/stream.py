@@ -52,7 +52,7 @@ class ReferenceStream:
         self.obs = obs
         h = sc.sim.step
         self.h = h
-        leader = loop.leader  # the team's one exosystem
+        leader = loop.team.leader  # the team's one exosystem
         # one observer per edge set: the graph's, or each of a switching schedule's
         observers = [obs]
         self.switches: list[tuple[int, int]] = [(0, 0)]
@@ -74,17 +74,17 @@ class ReferenceStream:
         self.obs = link.obs
         self.xi = link.innovation(0, eta0, self.v)
         # F per flat joint and the follower each joint belongs to
-        nv = int(loop.offsets[-1])
+        nv = int(loop.team.offsets[-1])
         self.F_flat = np.zeros((nv, m))
         self.owner = np.zeros(nv, dtype=int)
         for i in range(n):
-            sl = slice(loop.offsets[i], loop.offsets[i + 1])
+            sl = slice(loop.team.offsets[i], loop.team.offsets[i + 1])
             self.F_flat[sl] = sc.output_map(i)
             self.owner[sl] = i
         self.nv = nv
-        self.offsets = np.asarray(loop.offsets, dtype=np.int64)
-        self.input_offsets = np.asarray(loop.input_offsets, dtype=np.int64)
-        self.envelope = envelope_table(loop.envelope, nv)
+        self.offsets = np.asarray(loop.team.offsets, dtype=np.int64)
+        self.input_offsets = np.asarray(loop.team.input_offsets, dtype=np.int64)
+        self.envelope = envelope_table(loop.team.envelope, nv)
         self.k0 = 0
         first = link.estimate_at(0, self.xi, self.v)
         for each in self.links:

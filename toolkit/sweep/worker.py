@@ -65,10 +65,10 @@ def run_task(task: RunTask) -> dict[str, Any]:
     row: dict[str, Any] = {"run_id": task.run_id}
     try:
         from toolkit.records.metrics import compute_metrics
-        from toolkit.sim.loop import simulate
+        from toolkit.sim.loop import run_once
 
         scenario = _materialize(task.data, task.base_dir)
-        record = simulate(scenario)
+        record = run_once(scenario)
         m = compute_metrics(record)
         metrics = {**m.to_dict(), **tail_metrics(m)}
         meta = record.meta
