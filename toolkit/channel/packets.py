@@ -29,6 +29,7 @@ packet a block reads was sent before it starts), so the block structure of
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -65,39 +66,67 @@ def edge_store(ch: EdgeChannel, name: str, seed: int, step: float, n_steps: int)
     return ReceiverStore(sent, sent + delay / step, lost, initial=int(sent[0]) - every)
 
 
+@dataclass(frozen=True, eq=False)
+class PacketEdges:
+    """The observer edges a :class:`PacketChannel` carries packets on.
+
+    Attributes:
+        names: Follower names, in team order. Length n.
+        f_source: Sending follower of each delayed follower edge. Shape (E_f,).
+        f_target: Receiving follower of each. Shape (E_f,).
+        l_target: Receiving follower of each leader edge. Shape (E_l,).
+    """
+
+    names: list[str]
+    f_source: np.ndarray
+    f_target: np.ndarray
+    l_target: np.ndarray
+
+
+@dataclass(frozen=True)
+class PacketTiming:
+    """How a :class:`PacketChannel` is read over the run.
+
+    Attributes:
+        step: Integrator step ``h`` [s].
+        n_steps: Steps of the run.
+        block: Most steps per observer block.
+        mode: How a receiver advances a held packet: ``"none"``, ``"nominal"`` or
+            ``"age"`` (see the module docstring).
+    """
+
+    step: float
+    n_steps: int
+    block: int = 1
+    mode: str = "none"
+
+
 class PacketChannel:
     """Per-edge packet inputs of the observers, block by block.
 
     Args:
         spec: Every edge's channel and the seed.
-        names: Follower names, in team order.
-        f_source: Sending follower of each delayed follower edge. Shape (E_f,).
-        f_target: Receiving follower of each. Shape (E_f,).
-        l_target: Receiving follower of each leader edge. Shape (E_l,).
+        edges: The observer's edges (senders, receivers, follower names).
         S: Leader matrix. Shape (m, m).
         v0: Leader state at ``t = 0``. Shape (m,).
         eta0: Initial estimates. Shape (n, m).
-        step: Integrator step ``h`` [s].
-        n_steps: Steps of the run.
-        block: Most steps per observer block.
-        mode: ``"none"``, ``"nominal"`` or ``"age"`` (see the module docstring).
+        timing: Step, horizon, block length and the receivers' advance mode.
+
+    Raises:
+        ValueError: for an unknown ``timing.mode``.
     """
 
     def __init__(
         self,
         spec: ChannelSpec,
-        names: list[str],
-        f_source: np.ndarray,
-        f_target: np.ndarray,
-        l_target: np.ndarray,
+        edges: PacketEdges,
         S: np.ndarray,
         v0: np.ndarray,
         eta0: np.ndarray,
-        step: float,
-        n_steps: int,
-        block: int,
-        mode: str,
+        timing: PacketTiming,
     ) -> None:
+        mode, step, n_steps = timing.mode, timing.step, timing.n_steps
+        names, f_source, f_target = edges.names, edges.f_source, edges.f_target
         if mode not in MODES:
             raise ValueError(f"PacketChannel: mode must be one of {MODES}, got {mode!r}")
         self.mode = mode
@@ -112,7 +141,7 @@ class PacketChannel:
         self.S_powers = np.stack([np.linalg.matrix_power(self.S, k) for k in range(self.levels)])
         self.f_source = np.asarray(f_source, dtype=np.int64)
         f_ch = [spec.of(names[j], names[i]) for j, i in zip(f_source, f_target, strict=True)]
-        l_ch = [spec.of("leader", names[i]) for i in l_target]
+        l_ch = [spec.of("leader", names[i]) for i in edges.l_target]
         self.f_stores = [
             edge_store(c, edge_name(names[j], names[i]), spec.seed, step, n_steps)
             for c, j, i in zip(f_ch, f_source, f_target, strict=True)
@@ -122,7 +151,7 @@ class PacketChannel:
             None
             if c.delay.bounds[1] == 0.0
             else edge_store(c, edge_name("leader", names[i]), spec.seed, step, n_steps)
-            for c, i in zip(l_ch, l_target, strict=True)
+            for c, i in zip(l_ch, edges.l_target, strict=True)
         ]
         self.min_delay = min((c.delay.bounds[0] for c in f_ch), default=math.inf)
         stores = self.f_stores + [s for s in self.l_stores if s is not None]
@@ -132,7 +161,7 @@ class PacketChannel:
         self._nominal_l = self._transitions(np.array(nominal[1]))
         n = np.asarray(eta0).shape[0]
         # a packet sent before t = 0 is the initial history: the ring spans the horizon at most
-        self.size = min(math.ceil(self.max_age), n_steps) + 2 * int(block) + 4
+        self.size = min(math.ceil(self.max_age), n_steps) + 2 * int(timing.block) + 4
         self.ring = np.zeros((self.size, n, self.levels, m))
         self.initial = np.zeros((n, self.levels, m))
         self.initial[:, 0] = eta0

@@ -99,6 +99,20 @@ class DistributedObserver:
         graph: Communication graph with per-edge delays.
         leader: The exosystem; ``S`` is known to every follower (Remark 2).
         compensate: Advance each packet by ``e^{S T}`` before use.
+
+    Attributes:
+        follower_edges: The delayed follower edges (zero-delay ones are solved for).
+        leader_edges: The leader's edges.
+        A_powers, S_powers: ``(S - I)^k`` and ``S^k`` for k < 4. Shape (4, m, m).
+        advance_f: Receiver-side advance of each delayed follower edge's packet,
+            ``e^{S T}`` with compensation, else the identity. Shape (E_f, m, m).
+        leader_map: What a leader edge receives as a function of ``v(t)``:
+            ``e^{-S T}`` (``v(t - T)``), or the identity with compensation.
+            Shape (E_l, m, m).
+        has_zero_delay: Some follower edges have zero delay; then the read-out is
+            multiplied by ``zero_delay_solve`` over the followers.
+        zero_delay_solve: ``(I - A_0)^-1``, ``A_0`` the zero-delay edges' weights.
+            Shape (n, n).
     """
 
     def __init__(self, graph: CommunicationGraph, leader: Exosystem, compensate: bool = False):
@@ -131,27 +145,27 @@ class DistributedObserver:
         self.follower_edges = EdgeSet(np.array(tgt, int), np.array(src, int), np.array(dly))
         self.leader_edges = EdgeSet(np.array(lt, int), np.full(len(lt), -1), np.array(ld))
         self._a0 = a0
-        self._solve = np.linalg.inv(np.eye(n) - a0)
+        self.zero_delay_solve = np.linalg.inv(np.eye(n) - a0)
         # weights that scatter edge packets onto their targets. Shapes (n, E): dense
         # for small teams, sparse from SPARSE_FROM on (never dense first: n E floats)
         self._scatter_f = _scatter_matrix(n, np.array(tgt, int), graph.d)
         self._scatter_l = _scatter_matrix(n, np.array(lt, int), graph.d)
         # receiver-side advance of each packet, identity without compensation. Shape (E, m, m).
         eye = np.eye(m)
-        self._advance_f = np.array(
+        self.advance_f = np.array(
             [leader.transition(T) if compensate else eye for T in dly]
         ).reshape(len(dly), m, m)
         # leader packets v(t - T) = e^{-S T} v(t); compensated, v(t).
-        self._leader_map = np.array(
+        self.leader_map = np.array(
             [eye if compensate else leader.transition(-T) for T in ld]
         ).reshape(len(ld), m, m)
 
         # transposed stacks for batched matmuls
         self._A_stack_T = np.ascontiguousarray(self.A_powers.reshape(LEVELS * m, m).T)
         self._S_stack_T = np.ascontiguousarray(self.S_powers.reshape(LEVELS * m, m).T)
-        self._advance_f_T = np.ascontiguousarray(self._advance_f.transpose(0, 2, 1))
-        self._leader_map_T = np.ascontiguousarray(self._leader_map.transpose(0, 2, 1))
-        self._has_zero_delay = bool(np.any(a0))
+        self._advance_f_T = np.ascontiguousarray(self.advance_f.transpose(0, 2, 1))
+        self._leader_map_T = np.ascontiguousarray(self.leader_map.transpose(0, 2, 1))
+        self.has_zero_delay = bool(np.any(a0))
 
     def propagator(self, dt: float) -> np.ndarray:
         """Exact transition of ``xi`` over ``dt`` [s]: ``e^{(S - I) dt}``. Shape (m, m)."""
@@ -200,7 +214,7 @@ class DistributedObserver:
         S = E_obs.shape[0]
         out = np.empty((S, self.n, LEVELS, self.m))
         fe, le = self.follower_edges, self.leader_edges
-        _estimate_block(
+        estimate_block_kernel(
             np.ascontiguousarray(xi0, dtype=float),
             E_obs,
             np.ascontiguousarray(v0, dtype=float),
@@ -209,15 +223,15 @@ class DistributedObserver:
             self.S_powers,
             fe.target,
             self.graph.d[fe.target],
-            self._advance_f,
+            self.advance_f,
             np.ascontiguousarray(follower_packets),
             le.target,
             self.graph.d[le.target],
-            self._leader_map,
+            self.leader_map,
             out,
         )
-        if self._has_zero_delay:
-            out = _scatter(self._solve, out)
+        if self.has_zero_delay:
+            out = _scatter(self.zero_delay_solve, out)
         return out
 
     def estimate_received(
@@ -300,16 +314,33 @@ class DistributedObserver:
         """
         own = _apply_levels(self._A_stack_T, np.asarray(xi, dtype=float))
         total = own + self._received(follower_packets, leader_packets, slice(None))
-        if self._has_zero_delay:
-            total = _scatter(self._solve, total)
+        if self.has_zero_delay:
+            total = _scatter(self.zero_delay_solve, total)
         return total
 
 
 @njit(cache=True)
-def _estimate_block(
+def estimate_block_kernel(
     xi0, E_obs, v0, E_leader, A_pow, S_pow, f_tgt, f_w, f_adv, fpk, l_tgt, l_w, l_map, out
 ):
-    """Compiled read-out of ``eta^(k)`` at every time of a block (see ``estimate_block``)."""
+    """Compiled read-out of ``eta^(k)`` at every time of a block, before the zero-delay
+    solve (:meth:`DistributedObserver.estimate_block` calls it; so does the native block).
+
+    Args:
+        xi0: Innovation state at the block start. Shape (n, m).
+        E_obs: ``e^{(S - I)(t_s - t_0)}`` per time. Shape (S, m, m).
+        v0: Leader state at the block start. Shape (m,).
+        E_leader: ``e^{S (t_s - t_0)}`` per time. Shape (S, m, m).
+        A_pow, S_pow: ``DistributedObserver.A_powers``, ``S_powers``. Shape (4, m, m).
+        f_tgt: Target follower of each delayed follower edge. Shape (E_f,).
+        f_w: Its weight ``d_i``. Shape (E_f,).
+        f_adv: ``DistributedObserver.advance_f``. Shape (E_f, m, m).
+        fpk: Follower packets as sent, per time and edge. Shape (S, E_f, 4, m).
+        l_tgt: Target follower of each leader edge. Shape (E_l,).
+        l_w: Its weight ``d_i``. Shape (E_l,).
+        l_map: ``DistributedObserver.leader_map``. Shape (E_l, m, m).
+        out: Written: ``eta^(k)(t_s)``. Shape (S, n, 4, m).
+    """
     S, n, levels, m = out.shape
     x = np.empty(m)
     y = np.empty(m)

@@ -186,18 +186,6 @@ def _nonneg_float(value: Any, where: str) -> float:
     return _float(value, where, 0.0)
 
 
-MAX_NOTE = 2000
-"""Longest free-text note accepted in metadata (``dynamics_note``) [characters]."""
-
-
-def _note(value: Any, where: str) -> str:
-    """A one-paragraph note: a string of at most :data:`MAX_NOTE` characters."""
-    text = _str(value, where)
-    if len(text) > MAX_NOTE:
-        raise _bad(where, f"must be at most {MAX_NOTE} characters", value)
-    return text
-
-
 def _count(value: Any, where: str) -> int:
     return _int(value, where, 1)
 
@@ -442,7 +430,7 @@ class RunMeta(_View):
     steps_done: int | None = field(default=None, metadata=_check(_int))
     wall_time: float | None = field(default=None, metadata=_check(_nonneg_float))
     dynamics: str | None = field(default=None, metadata=_check(_str))
-    dynamics_note: str | None = field(default=None, metadata=_check(_note))
+    dynamics_note: str | None = field(default=None, metadata=_check(_str))
     step: float | None = field(default=None, metadata=_check(_positive_step))
     record_every: int | None = field(default=None, metadata=_check(_count))
     scenario: dict | None = field(default=None, metadata=_check(_object))

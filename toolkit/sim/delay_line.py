@@ -115,9 +115,7 @@ class DelayLine:
         """
         u = np.ascontiguousarray(u, dtype=float)
         out = np.empty((u.size, self.source.size, self.levels, self.buffer.shape[-1]))
-        _read_many(
-            self.buffer, self.source, self.delay / self.step, u, self.step, self.history, out
-        )
+        read_many(self.buffer, self.source, self.delay / self.step, u, self.step, self.history, out)
         return out
 
     def push_many(self, k0: int, packets: np.ndarray) -> None:
@@ -150,8 +148,19 @@ class DelayLine:
 
 
 @njit(cache=True)
-def _read_many(buffer, source, lag, u, h, history, out):
-    """Hermite reads of ``buffer`` at steps ``u - lag`` for every edge (see ``read_at``)."""
+def read_many(buffer, source, lag, u, h, history, out):
+    """Hermite reads of ``buffer`` at steps ``u - lag`` for every edge (``DelayLine.read_at``
+    calls it; so does the native block).
+
+    Args:
+        buffer: The ring of pushed packets. Shape (size, n, L, m).
+        source: Sending follower of each edge. Shape (E,).
+        lag: Each edge's delay in steps ``T_e / h``. Shape (E,).
+        u: Receive times in steps. Shape (S,).
+        h: Step [s] (the Hermite weights of the derivative levels).
+        history: What an edge receives before ``t = 0``. Shape (E, L - 1, m).
+        out: Written: the packets received. Shape (S, E, L, m).
+    """
     size = buffer.shape[0]
     levels = buffer.shape[2]
     m = buffer.shape[3]

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from toolkit.channel.packets import PacketChannel
+from toolkit.channel.packets import PacketChannel, PacketEdges, PacketTiming
 from toolkit.control.graph import CommunicationGraph
 from toolkit.control.leader import Exosystem
 from toolkit.control.observer import LEVELS, DistributedObserver
@@ -29,20 +29,15 @@ def packet_channel(scenario, observer: DistributedObserver, block: int = 1) -> P
     instance, :mod:`toolkit.sim.assemble`).
     """
     leader = observer.leader
-    return PacketChannel(
-        scenario.channel,
+    edges = PacketEdges(
         [f.name for f in scenario.followers],
         observer.follower_edges.source,
         observer.follower_edges.target,
         observer.leader_edges.target,
-        leader.S,
-        leader.v0,
-        np.array(scenario.observer.eta0, dtype=float),
-        scenario.sim.step,
-        scenario.sim.n_steps,
-        block,
-        scenario.observer.mode,
     )
+    timing = PacketTiming(scenario.sim.step, scenario.sim.n_steps, block, scenario.observer.mode)
+    eta0 = np.array(scenario.observer.eta0, dtype=float)
+    return PacketChannel(scenario.channel, edges, leader.S, leader.v0, eta0, timing)
 
 
 def make_observer(

@@ -18,6 +18,8 @@ operation (the two paths agree bit for bit on teams without zero-delay edges).
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 from numba import njit
 
@@ -38,9 +40,9 @@ from toolkit.control.laws.layout import (
     START,
 )
 from toolkit.control.laws.native import vector
-from toolkit.control.observer import _estimate_block
+from toolkit.control.observer import estimate_block_kernel
 from toolkit.plant.native.kernel import accelerate
-from toolkit.sim.delay_line import _read_many
+from toolkit.sim.delay_line import read_many
 from toolkit.sim.inputs import envelope_row, reference_row
 from toolkit.sim.kernels import advance, after_first_stage, laws_checked, stage_slot
 
@@ -48,31 +50,80 @@ PLANT = 5
 """``which`` of :func:`run_steps`'s result when the plant (the shim) failed."""
 
 
+class ObserverArrays(NamedTuple):
+    """The observer side of a block as the compiled code reads it: one argument (numba
+    takes a ``NamedTuple`` of arrays and scalars and caches the code compiled for it).
+
+    Shapes: ``n`` followers, ``m`` leader states, ``E_f`` delayed follower edges,
+    ``E_l`` leader edges, ``B`` the longest block, 4 levels ``eta^(k)``.
+    """
+
+    xi: np.ndarray
+    """Innovation state at the block start. Shape (n, m)."""
+    v: np.ndarray
+    """Leader state at the block start. Shape (m,)."""
+    E_obs: np.ndarray
+    """``e^{(S - I) s h / 2}`` per half step ``s``. Shape (2B + 1, m, m)."""
+    E_leader: np.ndarray
+    """``e^{S s h / 2}`` per half step. Shape (2B + 1, m, m)."""
+    A_pow: np.ndarray
+    """``(S - I)^k``. Shape (4, m, m)."""
+    S_pow: np.ndarray
+    """``S^k``. Shape (4, m, m)."""
+    f_tgt: np.ndarray
+    """Target follower of each delayed follower edge. Shape (E_f,)."""
+    f_w: np.ndarray
+    """Its weight ``d_i``. Shape (E_f,)."""
+    f_adv: np.ndarray
+    """Receiver-side advance of its packets. Shape (E_f, m, m)."""
+    f_src: np.ndarray
+    """Its sending follower. Shape (E_f,)."""
+    lag: np.ndarray
+    """Its delay in steps. Shape (E_f,)."""
+    h: float
+    """Step [s]."""
+    history: np.ndarray
+    """What each edge receives before ``t = 0``. Shape (E_f, 3, m)."""
+    l_tgt: np.ndarray
+    """Target follower of each leader edge. Shape (E_l,)."""
+    l_w: np.ndarray
+    """Its weight ``d_i``. Shape (E_l,)."""
+    l_map: np.ndarray
+    """What it receives as a function of ``v(t)``. Shape (E_l, m, m)."""
+    solve: np.ndarray
+    """``(I - A_0)^-1`` of the zero-delay edges. Shape (n, n)."""
+    has_zero: bool
+    """Some follower edges have zero delay (apply ``solve``)."""
+    ring: np.ndarray
+    """The delay line's ring of packets (read and written). Shape (size, n, 4, m)."""
+    pending: np.ndarray
+    """The packet of the block's first step, stored when the block ends. Shape (n, 4, m)."""
+
+
 @njit(cache=True)
 def _estimate_at(s, u, obs, fpk, u1, est1):
     """The observers' ``eta^(k)`` at half step ``s`` of the block (time ``u h``) into
     ``est1[0]``, as ``DistributedObserver.estimate_block`` computes it."""
-    (xi0, v0, E_obs, E_leader, A_pow, S_pow, f_tgt, f_w, f_adv, f_src, lag, h, history) = obs[:13]
-    l_tgt, l_w, l_map, solve, has_zero, ring = obs[13:19]
     u1[0] = u
-    _read_many(ring, f_src, lag, u1, h, history, fpk)
-    _estimate_block(
-        xi0,
-        E_obs[s : s + 1],
-        v0,
-        E_leader[s : s + 1],
-        A_pow,
-        S_pow,
-        f_tgt,
-        f_w,
-        f_adv,
+    read_many(obs.ring, obs.f_src, obs.lag, u1, obs.h, obs.history, fpk)
+    estimate_block_kernel(
+        obs.xi,
+        obs.E_obs[s : s + 1],
+        obs.v,
+        obs.E_leader[s : s + 1],
+        obs.A_pow,
+        obs.S_pow,
+        obs.f_tgt,
+        obs.f_w,
+        obs.f_adv,
         fpk,
-        l_tgt,
-        l_w,
-        l_map,
+        obs.l_tgt,
+        obs.l_w,
+        obs.l_map,
         est1,
     )
-    if has_zero:  # zero-delay edges: one linear solve over the followers
+    if obs.has_zero:  # zero-delay edges: one linear solve over the followers
+        solve = obs.solve
         n, levels, m = est1.shape[1], est1.shape[2], est1.shape[3]
         tmp = est1[0].copy()
         for i in range(n):
@@ -88,7 +139,7 @@ def _estimate_at(s, u, obs, fpk, u1, est1):
 def observe_steps(k0, B, obs, every, v_steps, rec_eta, rec_v, fpk, u1, est1):
     """The observers at the block's ``B + 1`` step times, into the channel's ring buffer.
 
-    The packet of the block's first step goes to ``obs[19]`` instead: the Python path
+    The packet of the block's first step goes to ``obs.pending`` instead: the Python path
     reads a whole block's packets before it stores the block's own, so during the block
     that slot still holds the previous block's estimate of the same instant (equal to
     round-off). :meth:`NativeLoop.finish_block` stores it.
@@ -96,13 +147,13 @@ def observe_steps(k0, B, obs, every, v_steps, rec_eta, rec_v, fpk, u1, est1):
     Args:
         k0: First step of the block.
         B: Steps in the block.
-        obs: The observer's arrays (see ``NativeLoop``).
+        obs: The observer's arrays (:class:`ObserverArrays`).
         every: Steps per record row.
         v_steps: Leader state at the step times. Shape (B + 1, m).
         rec_eta, rec_v: Record of ``eta_i`` and ``v``. Shapes (rows, n, m), (rows, m).
         fpk, u1, est1: Scratch of shapes (1, E_f, 4, m), (1,), (1, n, 4, m).
     """
-    ring, pending = obs[18], obs[19]
+    ring, pending = obs.ring, obs.pending
     size = ring.shape[0]
     for j in range(B + 1):
         k = k0 + j
@@ -126,9 +177,9 @@ def _inputs(s, k0, obs, ref, row, fpk, u1, est1):
     F, offsets, input_offsets, kind, curves, h = ref
     u = k0 + 0.5 * s
     if s == 0:  # the block's first step time: held back until the block ends
-        est = obs[19]
+        est = obs.pending
     elif s % 2 == 0:  # a step time: its estimates are in the ring already
-        ring = obs[18]
+        ring = obs.ring
         est = ring[(k0 + s // 2) % ring.shape[0]]
     else:
         _estimate_at(s, u, obs, fpk, u1, est1)
@@ -192,7 +243,7 @@ def run_steps(j0, j1, k0, work, iparams, obs, ref, dyn, every, rec, scratch):
         j1: One past the last step to run (at most the block's length).
         k0: The block's first step.
         work, iparams: The stage's work array and integer parameters.
-        obs: The observer's arrays (see ``NativeLoop``).
+        obs: The observer's arrays (:class:`ObserverArrays`).
         ref: ``(F, offsets, input_offsets, kind, curves, h)`` for the input rows.
         dyn: ``(aba address, model handle, effort (nv,), scale)``, the plant's physics.
         every: Steps per record row.
@@ -260,28 +311,28 @@ class NativeLoop:
         self.work, self.iparams = work, iparams
         self.every = int(every)
         n, m, E = obs.n, obs.m, len(fe.target)
-        self._head = [
-            np.ascontiguousarray(stream.xi, dtype=float),
-            np.ascontiguousarray(stream.v, dtype=float),
-            stream.E_obs,
-            stream.E_leader,
-            obs.A_powers,
-            obs.S_powers,
-            fe.target,
-            obs.graph.d[fe.target],
-            obs._advance_f,
-            ch.source,
-            ch.delay / ch.step,
-            float(ch.step),
-            ch.history,
-            le.target,
-            obs.graph.d[le.target],
-            obs._leader_map,
-            np.ascontiguousarray(obs._solve, dtype=float),
-            bool(obs._has_zero_delay),
-            ch.buffer,
-            np.zeros((n, ch.levels, m)),
-        ]
+        self.arrays = ObserverArrays(
+            xi=np.ascontiguousarray(stream.xi, dtype=float),
+            v=np.ascontiguousarray(stream.v, dtype=float),
+            E_obs=stream.E_obs,
+            E_leader=stream.E_leader,
+            A_pow=obs.A_powers,
+            S_pow=obs.S_powers,
+            f_tgt=fe.target,
+            f_w=obs.graph.d[fe.target],
+            f_adv=obs.advance_f,
+            f_src=ch.source,
+            lag=ch.delay / ch.step,
+            h=float(ch.step),
+            history=ch.history,
+            l_tgt=le.target,
+            l_w=obs.graph.d[le.target],
+            l_map=obs.leader_map,
+            solve=np.ascontiguousarray(obs.zero_delay_solve, dtype=float),
+            has_zero=bool(obs.has_zero_delay),
+            ring=ch.buffer,
+            pending=np.zeros((n, ch.levels, m)),
+        )
         self.ref = (
             stream.F_flat,
             stream.offsets,
@@ -302,10 +353,13 @@ class NativeLoop:
             np.zeros((1, n, ch.levels, m)),
         )
 
-    def _obs(self) -> tuple:
-        self._head[0] = np.ascontiguousarray(self.stream.xi, dtype=float)
-        self._head[1] = np.ascontiguousarray(self.stream.v, dtype=float)
-        return tuple(self._head)
+    def _obs(self) -> ObserverArrays:
+        """The observer arrays with the stream's current state."""
+        self.arrays = self.arrays._replace(
+            xi=np.ascontiguousarray(self.stream.xi, dtype=float),
+            v=np.ascontiguousarray(self.stream.v, dtype=float),
+        )
+        return self.arrays
 
     def observe(self, n_steps: int, rec_eta: np.ndarray, rec_v: np.ndarray) -> tuple[int, int]:
         """The observers at the next block's step times (into the channel and the record).
@@ -352,5 +406,5 @@ class NativeLoop:
         S = 2 * B + 1
         st.xi, st.v = st.xi @ st.E_obs[S - 1].T, self._v[-1]
         ch = st.channel
-        ch.buffer[st.k0 % ch.size] = self._head[19]  # the packet held back (see observe_steps)
+        ch.buffer[st.k0 % ch.size] = self.arrays.pending  # the packet held back (see observe_steps)
         st.k0 += B

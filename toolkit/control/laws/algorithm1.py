@@ -11,7 +11,6 @@ from dataclasses import dataclass
 
 from toolkit.control.laws import rbf
 from toolkit.control.laws.base import Law, LawGains, gain
-from toolkit.control.laws.blf import blf_errors
 from toolkit.control.laws.layout import D_Z1, D_Z2
 from toolkit.control.laws.native import law_kernel
 
@@ -35,9 +34,7 @@ def algorithm1(t, q, qd, ref, env, gains, consts, state, nominal, tau, dstate, d
     """Algorithm 1 for one follower (see the module docstring)."""
     p = q.shape[0]
     nodes = consts.shape[0]
-    z, phi, xs = work[: 4 * p], work[4 * p : 4 * p + nodes], work[4 * p + nodes :]
-    blf_errors(q, qd, ref, env, gains, K1, BETA, diag, z, xs)
-    rbf.features(z, consts, phi)
+    phi, xs = rbf.blf_features(q, qd, ref, env, gains, K1, BETA, consts, diag, work)
     for j in range(p):
         z2 = diag[D_Z2, j]
         tau[j] = -gains[K2, j] * z2 - xs[j] * diag[D_Z1, j] - rbf.output(state, phi, j, p)

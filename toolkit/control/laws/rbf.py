@@ -12,6 +12,7 @@ import numpy as np
 from numba import njit
 
 from toolkit.control.laws.base import FollowerContext
+from toolkit.control.laws.blf import blf_errors
 from toolkit.control.rbf import RBFNetwork
 from toolkit.errors import ControllerError
 
@@ -40,6 +41,30 @@ def weights_size(p: int, consts: np.ndarray) -> int:
 def features_scratch(p: int, consts: np.ndarray) -> int:
     """Scratch of the laws using :func:`features`: ``z`` (4 p), ``phi`` (l) and ``X`` (p)."""
     return 5 * p + consts.shape[0]
+
+
+@njit(cache=True, inline="always")
+def blf_features(q, qd, ref, env, gains, k1_row, beta_row, consts, diag, work):
+    """The prologue of the paper's BLF laws (Algorithms 1 and 2, the sign variant).
+
+    The BLF terms of every joint (:func:`toolkit.control.laws.blf.blf_errors`: ``Z1,
+    Z2, r`` into ``diag``), then the network's features at ``z = [q, q', r, r']``.
+
+    Args:
+        q, qd, ref, env, gains, consts, diag, work: The law kernel's arguments
+            (``work`` is the :func:`features_scratch` scratch).
+        k1_row, beta_row: The rows of ``k1`` and ``beta`` in ``gains``.
+
+    Returns:
+        ``(phi, X)``: the features (l,) and each joint's barrier weight (p,), views of
+        ``work``.
+    """
+    p = q.shape[0]
+    nodes = consts.shape[0]
+    z, phi, xs = work[: 4 * p], work[4 * p : 4 * p + nodes], work[4 * p + nodes :]
+    blf_errors(q, qd, ref, env, gains, k1_row, beta_row, diag, z, xs)
+    features(z, consts, phi)
+    return phi, xs
 
 
 @njit(cache=True, inline="always")
