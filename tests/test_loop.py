@@ -10,10 +10,13 @@ import numpy as np
 import pytest
 from conftest import ZERO_AND_FRACTIONAL_EDGES, shortened
 
+import toolkit.sim.loop
 from toolkit.errors import ScenarioError
 from toolkit.records.record import SIGNALS
 from toolkit.scenario import ConstraintSpec, CurveSpec, parse_scenario
-from toolkit.sim.loop import run_once
+from toolkit.sim import drive_python, drive_sampled
+from toolkit.sim.assemble import assemble
+from toolkit.sim.loop import DRIVERS, choose_driver, run_once, simulate
 
 
 def test_short_run_records_every_signal(paper):
@@ -104,3 +107,41 @@ def test_delay_shorter_than_a_step_is_refused(paper):
     data["graph"]["edges"][0]["delay"] = 0.0004
     with pytest.raises(ScenarioError, match="at least one step"):
         parse_scenario(data)
+
+
+def test_simulate_takes_the_assembled_loop_only(paper):
+    sc = shortened(paper, 0.05)
+    rec = simulate(assemble(sc))
+    assert rec.meta["status"] == "complete" and rec.meta["scenario"] == sc.to_dict()
+    with pytest.raises(TypeError, match="run_once"):
+        simulate(sc)
+
+
+def test_the_first_driver_that_supports_the_loop_runs_and_the_fallback_is_noted(paper, on_path):
+    on_path("0")
+    loop = assemble(shortened(paper, 0.05))
+    driver, note = choose_driver(loop)
+    assert driver is drive_python.DRIVER and note == "ELTEAM_NATIVE=0 chose the Python aba path"
+    sampled = dataclasses.replace(
+        shortened(paper, 0.05), controller=dataclasses.replace(paper.controller, rate=100.0)
+    )
+    driver, _ = choose_driver(assemble(sampled))
+    assert driver is drive_sampled.DRIVER
+    rec = simulate(loop)
+    assert rec.meta.dynamics == "python-aba"
+    assert rec.meta.dynamics_note == "ELTEAM_NATIVE=0 chose the Python aba path"
+    assert [d.path for d in DRIVERS] == ["native", "python-aba", "python-aba"]
+
+
+def test_no_driver_for_the_loop_is_an_error_naming_every_refusal(paper, monkeypatch):
+    loop = assemble(shortened(paper, 0.05))
+
+    class Never:
+        name, path = "never", "python-aba"
+
+        def supports(self, loop):
+            return "it never does"
+
+    monkeypatch.setattr(toolkit.sim.loop, "DRIVERS", (Never(),))
+    with pytest.raises(ValueError, match="never: it never does"):
+        choose_driver(loop)

@@ -105,6 +105,16 @@ def test_a_minimal_old_file_still_loads(tmp_path):
     assert rec.meta.base_placements is None and rec.meta.extra == {}
 
 
+def test_the_dynamics_note_is_optional_and_checked(tmp_path):
+    """Why a run left the native block: absent in older files, a string when present."""
+    assert Record.load(write_raw(tmp_path / "old.npz", good_meta())).meta.dynamics_note is None
+    note = "sampled-data control runs on the Python path"
+    meta = {**good_meta(), "dynamics": "python-aba", "dynamics_note": note}
+    assert Record.load(write_raw(tmp_path / "new.npz", meta)).meta.dynamics_note == note
+    with pytest.raises(RecordError, match="dynamics_note"):
+        Record.load(write_raw(tmp_path / "bad.npz", {**meta, "dynamics_note": 3}))
+
+
 def test_unknown_keys_are_kept_in_extra_and_written_back(tmp_path):
     """A field of a newer version (e.g. a law's declared signals) survives a round trip."""
     meta = {**good_meta(), "future_flag": True, "diagnostics": ["s_hat", "theta"]}

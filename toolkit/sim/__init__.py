@@ -1,1 +1,35 @@
-"""Simulation: delay channel, fixed-step closed loop, records and metrics."""
+"""Simulation: a scenario's closed loop assembled once, then stepped with RK4 into a record.
+
+:func:`toolkit.sim.assemble.assemble` turns a scenario into a
+:class:`~toolkit.sim.assemble.ClosedLoop`; :func:`~toolkit.sim.loop.simulate` steps it
+with the first driver of :data:`~toolkit.sim.loop.DRIVERS` that supports it (the
+native block, the sampled-data loop, the Python ``aba`` loop) and returns the
+:class:`~toolkit.records.record.Record`; :func:`~toolkit.sim.loop.run_once` does both.
+Nothing here prints: what a caller should say is in the record's metadata.
+
+The names below are loaded lazily (importing a submodule, say the compiled stage,
+does not import the whole loop).
+"""
+
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
+_EXPORTS = {
+    "DRIVERS": "toolkit.sim.loop",
+    "ClosedLoop": "toolkit.sim.assemble",
+    "Team": "toolkit.sim.assemble",
+    "assemble_team": "toolkit.sim.assemble",
+    "choose_driver": "toolkit.sim.loop",
+    "run_once": "toolkit.sim.loop",
+    "simulate": "toolkit.sim.loop",
+}
+
+__all__ = sorted(_EXPORTS)
+
+
+def __getattr__(name: str) -> Any:
+    if name in _EXPORTS:
+        return getattr(importlib.import_module(_EXPORTS[name]), name)
+    raise AttributeError(f"module 'toolkit.sim' has no attribute {name!r}")
