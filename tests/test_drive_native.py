@@ -57,3 +57,21 @@ def test_a_native_run_reaches_its_horizon_with_callbacks_in_time(paper, on_path)
     out = run_native(st, native_loop(st))
     assert out.fault is None and out.k_done == 200 and out.rows_done == 201
     assert seen == pytest.approx([k * 0.033 for k in range(1, 7)])
+
+
+def test_a_shim_that_cannot_be_built_is_the_note_or_with_native_required_an_error(
+    paper, on_path, monkeypatch, tmp_path
+):
+    import toolkit.plant.native.library as library
+    from toolkit.plant.native import NativePathError
+
+    bad = tmp_path / "elteam_shim_bad.so"
+    bad.write_text("not an ELF file")
+    monkeypatch.setattr(library, "build_library", lambda say=None: (bad, 0.0))
+    loop = assemble(shortened(paper, 0.05))
+    on_path("auto")
+    note = DRIVER.supports(loop)
+    assert note.startswith("the native shim could not be built: ") and str(bad) in note
+    on_path("1")
+    with pytest.raises(NativePathError, match="ELTEAM_NATIVE=1"):
+        DRIVER.supports(loop)
