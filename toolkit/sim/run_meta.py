@@ -74,7 +74,7 @@ def run_meta(
     interrupted_by: str | None,
     wall: float,
     path: str,
-    path_note: str | None = None,
+    dynamics_note: str | None = None,
 ) -> dict:
     """The record's metadata (a plain dict; :class:`~toolkit.records.meta.RunMeta` checks it).
 
@@ -85,7 +85,7 @@ def run_meta(
         interrupted_by: ``"SIGINT"``/``"SIGTERM"`` when a signal stopped it, else ``None``.
         wall: Wall time of the stepping loop [s].
         path: The forward-dynamics path it ran on.
-        path_note: Why it did not run on the native block (the driver table's
+        dynamics_note: Why it did not run on the native block (the driver table's
             fallback reason), or ``None``.
     """
     sc, law = loop.scenario, loop.law
@@ -112,7 +112,7 @@ def run_meta(
         "steps_done": outcome.k_done,
         "wall_time": wall,
         "dynamics": path,
-        "dynamics_note": path_note,
+        "dynamics_note": dynamics_note,
         "step": sc.sim.step,
         "record_every": sc.sim.record_every,
         "scenario": sc.to_dict(),
