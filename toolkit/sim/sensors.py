@@ -2,7 +2,7 @@
 
 ``controller.rate`` [Hz] makes each follower sample its measurements and
 compute its torque at that rate, holding the torque between samples
-(zero-order hold; see :mod:`toolkit.sim.sampled`). ``[controller.sensor]``
+(zero-order hold; see :mod:`toolkit.sim.drive_sampled`). ``[controller.sensor]``
 adds measurement errors to what the law sees::
 
     [controller]
