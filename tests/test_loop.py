@@ -10,15 +10,18 @@ import numpy as np
 import pytest
 from conftest import ZERO_AND_FRACTIONAL_EDGES, shortened
 
+import toolkit.sim.loop
 from toolkit.errors import ScenarioError
 from toolkit.records.record import SIGNALS
 from toolkit.scenario import ConstraintSpec, CurveSpec, parse_scenario
-from toolkit.sim.loop import simulate
+from toolkit.sim import drive_python, drive_sampled
+from toolkit.sim.assemble import assemble
+from toolkit.sim.loop import DRIVERS, choose_driver, run_once, simulate
 
 
 def test_short_run_records_every_signal(paper):
     sc = shortened(paper, 0.2)
-    rec = simulate(sc)
+    rec = run_once(sc)
     assert rec.meta.status == "complete"
     T = 201
     assert rec.t.shape == (T,)
@@ -41,13 +44,13 @@ def test_short_run_records_every_signal(paper):
 
 
 def test_record_decimation(paper):
-    rec = simulate(shortened(paper, 0.2, record_every=10))
+    rec = run_once(shortened(paper, 0.2, record_every=10))
     np.testing.assert_allclose(rec.t, np.arange(21) * 0.01, atol=1e-12)
 
 
 def test_same_scenario_gives_bit_identical_record(paper):
     sc = shortened(paper, 0.1).with_run(law="algorithm2")
-    a, b = simulate(sc), simulate(sc)
+    a, b = run_once(sc), run_once(sc)
     for name in SIGNALS:
         assert np.array_equal(a[name], b[name]), name
 
@@ -56,7 +59,7 @@ def test_barrier_reached_is_a_recorded_fault_not_nan(paper):
     c = ConstraintSpec("envelope", CurveSpec(0.05, 0.0, 0.0), CurveSpec(0.05, 0.0, 0.0))
     followers = tuple(dataclasses.replace(f, q0=(0.0, 0.0)) for f in paper.followers)
     sc = dataclasses.replace(shortened(paper, 2.0), constraint=c, followers=followers)
-    rec = simulate(sc)
+    rec = run_once(sc)
     assert rec.meta.status == "fault"
     fault = rec.meta.fault
     assert fault.kind == "barrier"
@@ -81,7 +84,7 @@ def test_sigint_leaves_a_valid_partial_record(paper):
         if t >= 0.05 and len(seen) < 100:
             os.kill(os.getpid(), signal.SIGINT)
 
-    rec = simulate(sc, callback=interrupt)
+    rec = run_once(sc, callback=interrupt)
     assert rec.meta.status == "interrupted"
     assert rec.meta.interrupted_by == "SIGINT"
     # the run stops within one step of the signal
@@ -94,7 +97,7 @@ def test_sigint_leaves_a_valid_partial_record(paper):
 
 def test_fractional_and_zero_delays_run(paper):
     edges = ZERO_AND_FRACTIONAL_EDGES
-    rec = simulate(dataclasses.replace(shortened(paper, 0.3), edges=edges))
+    rec = run_once(dataclasses.replace(shortened(paper, 0.3), edges=edges))
     assert rec.meta.status == "complete"
     assert np.isfinite(rec["eta"]).all()
 
@@ -104,3 +107,41 @@ def test_delay_shorter_than_a_step_is_refused(paper):
     data["graph"]["edges"][0]["delay"] = 0.0004
     with pytest.raises(ScenarioError, match="at least one step"):
         parse_scenario(data)
+
+
+def test_simulate_takes_the_assembled_loop_only(paper):
+    sc = shortened(paper, 0.05)
+    rec = simulate(assemble(sc))
+    assert rec.meta.status == "complete" and rec.meta.scenario == sc.to_dict()
+    with pytest.raises(TypeError, match="run_once"):
+        simulate(sc)
+
+
+def test_the_first_driver_that_supports_the_loop_runs_and_the_fallback_is_noted(paper, on_path):
+    on_path("0")
+    loop = assemble(shortened(paper, 0.05))
+    driver, note = choose_driver(loop)
+    assert driver is drive_python.DRIVER and note == "ELTEAM_NATIVE=0 chose the Python aba path"
+    sampled = dataclasses.replace(
+        shortened(paper, 0.05), controller=dataclasses.replace(paper.controller, rate=100.0)
+    )
+    driver, _ = choose_driver(assemble(sampled))
+    assert driver is drive_sampled.DRIVER
+    rec = simulate(loop)
+    assert rec.meta.dynamics == "python-aba"
+    assert rec.meta.dynamics_note == "ELTEAM_NATIVE=0 chose the Python aba path"
+    assert [d.path for d in DRIVERS] == ["native", "python-aba", "python-aba"]
+
+
+def test_no_driver_for_the_loop_is_an_error_naming_every_refusal(paper, monkeypatch):
+    loop = assemble(shortened(paper, 0.05))
+
+    class Never:
+        name, path = "never", "python-aba"
+
+        def supports(self, loop):
+            return "it never does"
+
+    monkeypatch.setattr(toolkit.sim.loop, "DRIVERS", (Never(),))
+    with pytest.raises(ValueError, match="never: it never does"):
+        choose_driver(loop)

@@ -125,7 +125,7 @@ def test_keep_records_saves_one_record_per_run(tmp_path):
     run_sweep(spec, tmp_path, SweepOptions(workers=0, keep_records=True, figures=False))
     files = sorted((tmp_path / "records").glob("*.npz"))
     assert [f.stem for f in files] == sorted(p.run_id for p in spec.runs())
-    assert Record.load(files[0]).meta["status"] == "complete"
+    assert Record.load(files[0]).meta.status == "complete"
 
 
 # ----------------------------------------------------------------------------- shared folders

@@ -382,6 +382,9 @@ class RunMeta(_View):
         wall_time: Time of the step loop [s].
         dynamics: The forward-dynamics path that ran: ``"native"`` (the compiled block
             with Pinocchio's C++ ``aba``) or ``"python-aba"`` (the Python loop).
+        dynamics_note: Why the run did not take the native block (e.g. ``"sampled-data
+            control runs on the Python path"``), or ``None`` when it did (and in
+            records written before the note existed).
         step: Integrator step [s].
         record_every: Steps per recorded sample.
         scenario: The scenario in ``Scenario.to_dict`` form.
@@ -412,6 +415,7 @@ class RunMeta(_View):
     steps_done: int | None = field(default=None, metadata=_check(_int))
     wall_time: float | None = field(default=None, metadata=_check(_nonneg_float))
     dynamics: str | None = field(default=None, metadata=_check(_str))
+    dynamics_note: str | None = field(default=None, metadata=_check(_str))
     step: float | None = field(default=None, metadata=_check(_positive_step))
     record_every: int | None = field(default=None, metadata=_check(_count))
     scenario: dict | None = field(default=None, metadata=_check(_object))

@@ -1,11 +1,24 @@
 """Measurement errors applied: each follower's noise and encoder quantisation, per sample.
 
-The errors themselves are the scenario's ``[controller.sensor]``
-(:class:`toolkit.scenario.sensor.SensorSpec`, parsed with the sample rate in
-:mod:`toolkit.scenario.sensor`). The noise of follower ``f`` comes from its own
-stream (:func:`toolkit.channel.streams.stream` with ``f``'s name and ``SENSOR``),
-drawn up front for every sample of the run, so a record is bit-identical wherever
-it runs.
+``controller.rate`` [Hz] makes each follower sample its measurements and
+compute its torque at that rate, holding the torque between samples
+(zero-order hold; see :mod:`toolkit.sim.drive_sampled`). ``[controller.sensor]``
+adds measurement errors to what the law sees (:class:`toolkit.scenario.sensor.SensorSpec`,
+parsed with the sample rate in :mod:`toolkit.scenario.sensor`)::
+
+    [controller]
+    rate = 200.0                 # [Hz]; a whole number of steps per sample
+
+    [controller.sensor]
+    q_std = 1e-3                 # [rad], Gaussian; a number, one per follower or per joint
+    qd_std = [0.01, 0.02, 0.01, 0.01]   # [rad/s]
+    q_quantum = 1e-4             # [rad], encoder resolution (0: none)
+    seed = 3
+
+The noise of follower ``f`` comes from its own stream
+(:func:`toolkit.channel.streams.stream` with ``f``'s name and ``SENSOR``), drawn
+up front for every sample of the run, so a record is bit-identical wherever it
+runs. Sensor errors without ``controller.rate`` sample at every step.
 """
 
 from __future__ import annotations
