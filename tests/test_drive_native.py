@@ -67,7 +67,7 @@ def test_a_shim_that_cannot_be_built_is_the_note_or_with_native_required_an_erro
 
     bad = tmp_path / "elteam_shim_bad.so"
     bad.write_text("not an ELF file")
-    monkeypatch.setattr(library, "build_library", lambda say=None: (bad, 0.0))
+    monkeypatch.setattr(library, "build_library", lambda say=None, stale=None: (bad, 0.0))
     loop = assemble(shortened(paper, 0.05))
     on_path("auto")
     note = DRIVER.supports(loop)
