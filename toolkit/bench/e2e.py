@@ -31,15 +31,15 @@ import toolkit.cli, toolkit.run
 t1 = time.perf_counter()
 import toolkit.viz.figures, toolkit.viz.replay
 t2 = time.perf_counter()
-from toolkit.bench.e2e import _e2e_phases
-phases = _e2e_phases(sys.argv[1])
+from toolkit.bench.e2e import e2e_phases
+phases = e2e_phases(sys.argv[1])
 phases = {"import toolkit + pinocchio/numba/scipy": t1 - t0,
           "import matplotlib/meshcat (figures, replay)": t2 - t1, **phases}
 print(json.dumps(phases))
 """
 
 
-def _e2e_phases(out_dir: str) -> dict[str, float]:
+def e2e_phases(out_dir: str) -> dict[str, float]:
     """What ``elteam run --law algorithm1`` does on the paper scenario, phase by phase [s]."""
     from toolkit.files import write_text
     from toolkit.outputs import replay_job
