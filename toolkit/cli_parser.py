@@ -11,7 +11,7 @@ from collections.abc import Callable, Mapping
 
 from toolkit.viz.plotting import FORMATS
 
-__all__ = ["build_parser"]
+__all__ = ["MAX_FPS", "MAX_SEED", "MIN_FPS", "build_parser"]
 
 _Command = Callable[[str, str], argparse.ArgumentParser]
 """Makes a sub-command parser from its name and its one-line help."""
@@ -59,6 +59,36 @@ def _nonneg_int(text: str) -> int:
         raise argparse.ArgumentTypeError(f"must be a whole number, got {text!r}") from None
     if value < 0:
         raise argparse.ArgumentTypeError(f"must be 0 or more, got {value}")
+    return value
+
+
+MIN_FPS = 1.0
+"""Lowest accepted replay frame rate [frames/s]."""
+MAX_FPS = 240.0
+"""Highest accepted replay frame rate [frames/s] (the fastest common displays)."""
+MAX_SEED = 2**63 - 1
+"""Largest accepted seed (a seed is a whole number in [0, 2**63 - 1], as in a scenario)."""
+
+
+def _fps(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a number, got {text!r}") from None
+    if not MIN_FPS <= value <= MAX_FPS:
+        raise argparse.ArgumentTypeError(
+            f"must be a frame rate in [{MIN_FPS:g}, {MAX_FPS:g}] frames/s, got {text}"
+        )
+    return value
+
+
+def _seed(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a whole number, got {text!r}") from None
+    if not 0 <= value <= MAX_SEED:
+        raise argparse.ArgumentTypeError(f"must be a whole number in [0, 2**63 - 1], got {text}")
     return value
 
 
@@ -166,7 +196,9 @@ def _add_validate(command: _Command) -> argparse.ArgumentParser:
         help="URDF files or robot names, e.g. ur5 (default: the Table-2 followers)",
     )
     v.add_argument("--samples", type=_positive_int, default=1000, help="random states per check")
-    v.add_argument("--seed", type=int, default=0, help="seed of the random states")
+    v.add_argument(
+        "--seed", type=_seed, default=0, help="seed of the random states, in [0, 2**63 - 1]"
+    )
     return v
 
 
@@ -186,7 +218,7 @@ def _add_replay(command: _Command) -> argparse.ArgumentParser:
     )
     rp.add_argument("--serve", action="store_true", help="serve it live on 127.0.0.1")
     rp.add_argument(
-        "--fps", type=_positive_float, default=30.0, help="frame rate of the replay [1/s]"
+        "--fps", type=_fps, default=30.0, help="frame rate of the replay [1/s], in [1, 240]"
     )
     rp.add_argument(
         "--package-dir",
@@ -241,7 +273,8 @@ def _add_bench(command: _Command) -> argparse.ArgumentParser:
     b.add_argument(
         "--horizon",
         type=_positive_float,
-        help="simulated seconds per run [s] (default: 2 for 2-link teams, 1 for UR5)",
+        help="simulated seconds per run [s], in whole 1 ms steps "
+        "(default: 2 for 2-link teams, 1 for UR5)",
     )
     b.add_argument(
         "--no-extras", action="store_true", help="skip the end-to-end and peak-memory runs"

@@ -59,10 +59,17 @@ from toolkit.bench.teams import (
     arm_team,
     ur5_team,
 )
-from toolkit.scenario import Scenario
+from toolkit.errors import ScenarioError
+from toolkit.scenario import Scenario, check_memory
+from toolkit.scenario.sim import check_grid
+from toolkit.scenario.values import number
 
 DEFAULT_REPEATS = 3
 """Timed runs per variant of a full ``elteam bench`` (the median is reported)."""
+BENCH_STEP = 1e-3
+"""Integrator step of every benchmark team [s] (the paper scenario's)."""
+HORIZON_OPTION = "horizon (--horizon)"
+"""How an error names :attr:`BenchOptions.horizon` (the option of ``elteam bench``)."""
 
 
 @dataclass(frozen=True)
@@ -92,8 +99,19 @@ class BenchOptions:
     extra_laws: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
+        """Refuse a horizon that no scenario would take (see :func:`check_grid`).
+
+        Raises:
+            ScenarioError: naming :data:`HORIZON_OPTION`, for a horizon that is not a
+                finite number, not a whole number of :data:`BENCH_STEP` steps, or
+                more than :data:`~toolkit.scenario.budget.MAX_STEPS` of them.
+        """
         for name in ("arm_sizes", "ur5_sizes", "extra_laws"):
             object.__setattr__(self, name, tuple(getattr(self, name)))
+        if self.horizon is not None:
+            h = number(self.horizon, HORIZON_OPTION, positive=True)
+            check_grid(h, BENCH_STEP, HORIZON_OPTION)
+            object.__setattr__(self, "horizon", h)
 
     def horizon_of(self, team: str, n: int) -> float:
         """Simulated time of a run of team kind ``team`` with ``n`` arms [s]."""
@@ -305,16 +323,24 @@ def run_bench(options: BenchOptions | None = None, *, say: Callable[[str], None]
         "notes"}``; ``"_rows"`` holds the :class:`Row` objects (not saved).
     """
     o = options or BenchOptions()
-    with_mj = mujoco_available()
-    _warm_up()
     rows: list[Row] = []
     teams = []
     plan = [("2-link", n, arm_team) for n in o.arm_sizes]
     plan += [("ur5", n, ur5_team) for n in o.ur5_sizes]
-    for team, n, make in plan:
-        H = o.horizon_of(team, n)
+    scenarios = [make(n, o.horizon_of(team, n)) for team, n, make in plan]
+    if o.horizon is not None:  # the memory budget of a scenario, before anything runs
+        for (team, n, _), sc in zip(plan, scenarios, strict=True):
+            try:
+                check_memory(sc)
+            except ScenarioError as exc:
+                raise ScenarioError(
+                    HORIZON_OPTION, f"{o.horizon} s of {team} x {n}: {exc}", o.horizon
+                ) from exc
+    with_mj = mujoco_available()
+    _warm_up()
+    for (team, n, _), sc in zip(plan, scenarios, strict=True):
+        H = sc.sim.horizon
         say(f"{team} x {n}: {H} s simulated, {o.repeats} repeat(s)")
-        sc = make(n, H)
         r, info = run_team(team, sc, o.repeats, o.naive_budget, say, with_mj, o.extra_laws)
         rows += r
         teams.append(info)
@@ -367,8 +393,6 @@ def parse_sizes(text: str, option: str = "sizes") -> tuple[int, ...]:
     Raises:
         ScenarioError: naming ``option``, for an entry that is not a whole number >= 1.
     """
-    from toolkit.errors import ScenarioError
-
     out = []
     for x in text.split(","):
         if not x.strip():

@@ -32,18 +32,32 @@ from toolkit.channel.delay import (
     UniformDelay,
 )
 from toolkit.channel.loss import BernoulliLoss, GilbertElliott, LossModel, NoLoss
-from toolkit.channel.spec import DEFAULT_SEED, EdgeChannel
+from toolkit.channel.spec import DEFAULT_SEED, ChannelSpec, EdgeChannel
 from toolkit.errors import ScenarioError
+from toolkit.scenario.budget import MAX_STEPS
 from toolkit.scenario.values import integer, known_keys, number, vector
 
 EDGE_KEYS = {"delay", "loss", "send_every", "send_rate"}
 """Channel fields an edge table (or ``[graph]``, for every edge) may give."""
+
+MAX_DELAY = 1e6
+"""Longest accepted delay [s] (about 11.6 days), for every model's bounds, mean and
+nominal: far beyond any horizon (at most :data:`~toolkit.scenario.budget.MAX_STEPS`
+steps of at most 0.05 s, 2.5e6 s), and small enough that ``delay / step`` and
+``e^{S T}`` stay well inside floating point."""
+MAX_TIME = 1e9
+"""Largest accepted magnitude of a time in a delay model [s] (table times, sine
+period): about 32 years, far beyond any horizon."""
+MAX_SEND_EVERY = 10**9
+"""Most steps between two packets of an edge (``send_every``, or ``send_rate`` as steps)."""
 
 
 def parse_delay(value: Any, where: str, step: float) -> DelayModel:
     """A delay: a number [s] or a model table (see :mod:`toolkit.channel.delay`)."""
     if not isinstance(value, Mapping):
         d = number(value, where, nonneg=True)
+        if d > MAX_DELAY:
+            raise ScenarioError(where, f"a delay must be in [0, {MAX_DELAY:g}] s", d)
         if 0 < d < step * (1 - 1e-9):
             raise ScenarioError(where, f"a non-zero delay must be at least one step ({step} s)", d)
         return ConstantDelay(d)
@@ -62,12 +76,17 @@ def parse_delay(value: Any, where: str, step: float) -> DelayModel:
         if key not in value:
             raise ScenarioError(f"{where}.{key}", f"missing (a {kind} delay needs it)")
     nominal = value.get("nominal")
-    nominal = None if nominal is None else number(nominal, where + ".nominal", nonneg=True)
+    nominal = None if nominal is None else delay_value(nominal, where + ".nominal", nonneg=True)
     if kind == "constant":
         return parse_delay(value["value"], where + ".value", step)
     if kind == "table":
         times = vector(value["times"], where + ".times")
         delays = vector(value["delays"], where + ".delays", len(times))
+        for i, t in enumerate(times):
+            if abs(t) > MAX_TIME:
+                raise ScenarioError(
+                    f"{where}.times[{i}]", f"a time must be in [-{MAX_TIME:g}, {MAX_TIME:g}] s", t
+                )
         if not times:
             raise ScenarioError(where + ".times", "give at least one time", value["times"])
         if any(b <= a for a, b in itertools.pairwise(times)):
@@ -75,22 +94,32 @@ def parse_delay(value: Any, where: str, step: float) -> DelayModel:
         model: DelayModel = TableDelay(times, delays, nominal)
     elif kind == "sine":
         period = number(value["period"], where + ".period", positive=True)
+        if period > MAX_TIME:
+            raise ScenarioError(
+                where + ".period", f"a period must be in (0, {MAX_TIME:g}] s", period
+            )
         phase = number(value.get("phase", 0.0), where + ".phase")
         mean, amp = (
-            number(value["mean"], where + ".mean"),
-            number(value["amplitude"], where + ".amplitude"),
+            delay_value(value["mean"], where + ".mean"),
+            delay_value(value["amplitude"], where + ".amplitude"),
         )
         model = SineDelay(mean, amp, period, phase, nominal)
     else:
-        low, high = number(value["low"], where + ".low"), number(value["high"], where + ".high")
+        low = delay_value(value["low"], where + ".low")
+        high = delay_value(value["high"], where + ".high")
         if low > high:
             raise ScenarioError(where, f"bounds inverted: low {low} > high {high}", [low, high])
         if kind == "uniform":
             model = UniformDelay(low, high, nominal)
         else:
-            std = number(value["std"], where + ".std", positive=True)
-            model = NormalDelay(number(value["mean"], where + ".mean"), std, low, high, nominal)
-    lo = model.bounds[0]
+            std = delay_value(value["std"], where + ".std", positive=True)
+            mean = delay_value(value["mean"], where + ".mean")
+            model = NormalDelay(mean, std, low, high, nominal)
+    lo, hi = model.bounds
+    if hi > MAX_DELAY:
+        raise ScenarioError(
+            where, f"the delay reaches {hi:g} s; keep it in [0, {MAX_DELAY:g}] s", hi
+        )
     if lo < 0:
         raise ScenarioError(where, f"the delay goes negative (lowest {lo} s); keep it >= 0", lo)
     if lo < step * (1 - 1e-9):
@@ -106,6 +135,20 @@ def parse_delay(value: Any, where: str, step: float) -> DelayModel:
             rate,
         )
     return model
+
+
+def delay_value(value: Any, where: str, *, positive: bool = False, nonneg: bool = False) -> float:
+    """A number of a delay model (a delay, mean, amplitude or spread) [s], of magnitude
+    at most :data:`MAX_DELAY`.
+
+    Raises:
+        ScenarioError: naming ``where``, for a bad number or one beyond the range.
+    """
+    x = number(value, where, positive=positive, nonneg=nonneg)
+    if abs(x) > MAX_DELAY:
+        lo = "0" if positive or nonneg else f"-{MAX_DELAY:g}"
+        raise ScenarioError(where, f"must be in [{lo}, {MAX_DELAY:g}] s", x)
+    return x
 
 
 def parse_loss(value: Any, where: str) -> LossModel:
@@ -148,11 +191,18 @@ def parse_send(table: Mapping[str, Any], where: str, step: float, default: int =
     if "send_every" in table and "send_rate" in table:
         raise ScenarioError(where + ".send_rate", "give send_every or send_rate, not both")
     if "send_every" in table:
-        return integer(table["send_every"], where + ".send_every", 1, 10**9)
+        return integer(table["send_every"], where + ".send_every", 1, MAX_SEND_EVERY)
     if "send_rate" not in table:
         return default
     rate = number(table["send_rate"], where + ".send_rate", positive=True)
     period = 1.0 / rate
+    if not period <= MAX_SEND_EVERY * step:  # inf for a subnormal rate
+        raise ScenarioError(
+            where + ".send_rate",
+            f"a send period of {period:.6g} s is more than {MAX_SEND_EVERY:.0e} steps; "
+            f"give a rate in [{1.0 / (MAX_SEND_EVERY * step):g}, {1.0 / step:g}] Hz",
+            rate,
+        )
     if period < step * (1 - 1e-9):
         raise ScenarioError(
             where + ".send_rate",
@@ -195,3 +245,35 @@ def parse_edge_channel(
 def parse_seed(t: Mapping[str, Any], where: str) -> int:
     """``graph.seed``: root of every channel draw (default 0)."""
     return integer(t.get("seed", DEFAULT_SEED), where, 0, 2**63 - 1)
+
+
+def check_packet_history(spec: ChannelSpec, step: float, where: str = "graph.edges") -> None:
+    """Refuse a packet channel whose history would span more than :data:`MAX_STEPS` sends.
+
+    When any edge is not ideal, every edge carries timestamped packets, drawn up
+    front from before ``t = 0`` back over the edge's longest delay: one packet per
+    send over ``delay / (step * send_every)`` sends. That count is held to the
+    step-count cap of a run.
+
+    Args:
+        spec: Every edge's channel.
+        step: Integrator step [s].
+        where: Field name for errors.
+
+    Raises:
+        ScenarioError: naming the edge, its longest delay and the accepted range.
+    """
+    if spec.ideal:
+        return
+    for (src, dst), ch in spec.edges:
+        hi = ch.delay.bounds[1]
+        sends = hi / (step * ch.send_every)
+        if sends > MAX_STEPS:
+            raise ScenarioError(
+                where,
+                f"edge {src}->{dst}: a delay of up to {hi:g} s is {sends:.3g} packets of history "
+                f"on a packet channel (lossy, time-varying or rate-limited edges), above the "
+                f"limit {MAX_STEPS:.0e}; keep it at most "
+                f"{MAX_STEPS * step * ch.send_every:g} s",
+                hi,
+            )

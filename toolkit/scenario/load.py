@@ -132,7 +132,8 @@ def parse_scenario(
     constraint = parse_constraint(subtable(data, "constraint"))
     controller = parse_controller(subtable(data, "controller"))
     if controller.rate is not None:
-        parse_rate(controller.rate, sim.step)  # at most 1/step, a whole number of steps
+        # at most 1/step, a whole number of steps, one period within the horizon
+        parse_rate(controller.rate, sim.step, horizon=sim.horizon)
     observer = parse_observer(
         subtable(data, "observer", required=False),
         len(followers),

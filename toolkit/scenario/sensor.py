@@ -23,6 +23,7 @@ it runs. Sensor errors without ``controller.rate`` sample at every step.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
@@ -30,7 +31,25 @@ from typing import Any
 import numpy as np
 
 from toolkit.errors import ScenarioError
+from toolkit.scenario.budget import MAX_STEPS
 from toolkit.scenario.values import flat, integer, known_keys, nested, number, plain
+
+MAX_Q_STD = math.pi
+"""Largest accepted ``q_std`` [rad]: noise of half a turn carries no position left."""
+MAX_QD_STD = 1e3
+"""Largest accepted ``qd_std`` [rad/s]: two orders above any arm joint's top speed."""
+MIN_Q_QUANTUM = 1e-12
+"""Finest accepted non-zero ``q_quantum`` [rad]: below a 2^42-count encoder; ``q /
+q_quantum`` stays far inside floating point."""
+MAX_Q_QUANTUM = math.pi
+"""Coarsest accepted ``q_quantum`` [rad]: half a turn."""
+
+_RANGES = {
+    "q_std": (0.0, MAX_Q_STD, "rad"),
+    "qd_std": (0.0, MAX_QD_STD, "rad/s"),
+    "q_quantum": (MIN_Q_QUANTUM, MAX_Q_QUANTUM, "rad"),
+}
+"""Accepted ``(smallest non-zero, largest, unit)`` of each sensor error (0 is always fine)."""
 
 
 @dataclass(frozen=True)
@@ -70,7 +89,8 @@ class SensorSpec:
 
 
 def parse_sensor(t: Any, where: str = "controller.sensor") -> SensorSpec:
-    """``[controller.sensor]`` -> :class:`SensorSpec` (every value finite and >= 0).
+    """``[controller.sensor]`` -> :class:`SensorSpec`: every value 0 or in its range
+    (:data:`MAX_Q_STD`, :data:`MAX_QD_STD`, :data:`MIN_Q_QUANTUM` to :data:`MAX_Q_QUANTUM`).
 
     Raises:
         ScenarioError: naming the offending field.
@@ -81,23 +101,52 @@ def parse_sensor(t: Any, where: str = "controller.sensor") -> SensorSpec:
     values = {}
     for key in ("q_std", "qd_std", "q_quantum"):
         values[key] = nested(t.get(key, 0.0), f"{where}.{key}", nonneg=True)
+        check_range(values[key], f"{where}.{key}", *_RANGES[key])
     seed = integer(t.get("seed", 0), where + ".seed", 0, 2**63 - 1)
     return SensorSpec(values["q_std"], values["qd_std"], values["q_quantum"], seed)
 
 
-def parse_rate(value: Any, step: float, where: str = "controller.rate") -> int:
+def check_range(value: Any, where: str, low: float, high: float, unit: str) -> None:
+    """Refuse a number of ``value`` (a scalar or nested lists, as :func:`nested` gives)
+    that is neither 0 nor in ``[low, high]``.
+
+    Raises:
+        ScenarioError: naming the entry (``where[i][j]``) and the range.
+    """
+    if isinstance(value, list):
+        for i, v in enumerate(value):
+            check_range(v, f"{where}[{i}]", low, high, unit)
+        return
+    if value != 0 and not low <= value <= high:
+        span = f"(0, {high:g}]" if low == 0 else f"[{low:g}, {high:g}]"
+        raise ScenarioError(where, f"must be 0 or in {span} {unit}", value)
+
+
+def parse_rate(
+    value: Any, step: float, where: str = "controller.rate", horizon: float | None = None
+) -> int:
     """``controller.rate`` [Hz] -> steps per sample (at most ``1 / step``, a whole number).
 
     Args:
         value: The rate [Hz] as written.
         step: Integrator step [s].
         where: Field name for errors.
+        horizon: End time of the run [s]; if given, one sample period must fit in it.
 
     Raises:
-        ScenarioError: for a rate above ``1 / step`` or a period that is not a whole
-            number of steps.
+        ScenarioError: for a rate above ``1 / step``, a period longer than the
+            horizon (the law would sample once) or not a whole number of steps.
     """
     rate = number(value, where, positive=True)
+    longest = horizon if horizon is not None else MAX_STEPS * step
+    if not 1.0 / rate <= longest:  # 1 / rate is inf for a subnormal rate
+        raise ScenarioError(
+            where,
+            f"a sample period of {1.0 / rate:.6g} s is longer than the "
+            + ("horizon" if horizon is not None else f"longest run ({MAX_STEPS:.0e} steps)")
+            + f"; give a rate in [{1.0 / longest:g}, {1.0 / step:g}] Hz",
+            rate,
+        )
     if rate > (1.0 / step) * (1 + 1e-9):
         raise ScenarioError(
             where, f"above 1/step = {1.0 / step:g} Hz; sample at most once per step", rate

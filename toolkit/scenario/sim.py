@@ -11,6 +11,14 @@ from toolkit.errors import ScenarioError
 from toolkit.scenario.budget import MAX_STEPS
 from toolkit.scenario.values import field_names, integer, known_keys, number
 
+MIN_STEP = 1e-6
+"""Shortest accepted integrator step [s]: a microsecond, far below any arm's dynamics.
+
+With delays of at most :data:`toolkit.scenario.channel.MAX_DELAY` it keeps every delay
+below 10^12 steps, well inside a 64-bit step count."""
+MAX_STEP = 0.05
+"""Longest accepted integrator step [s]: above it the RK4 closed loop is not stable."""
+
 
 @dataclass(frozen=True)
 class SimSpec:
@@ -85,17 +93,7 @@ def parse_sim(t: Mapping[str, Any]) -> SimSpec:
     d = SimSpec()
     horizon = number(t.get("horizon", d.horizon), "sim.horizon", positive=True)
     step = number(t.get("step", d.step), "sim.step", positive=True)
-    if horizon / step > MAX_STEPS:
-        raise ScenarioError(
-            "sim.horizon",
-            f"{horizon} s at step {step} s is {horizon / step:.3g} steps, above the limit "
-            f"{MAX_STEPS:.0e}; shorten the horizon or enlarge the step",
-            horizon,
-        )
-    if abs(horizon / step - round(horizon / step)) > 1e-6:
-        raise ScenarioError("sim.horizon", f"must be a whole number of steps of {step} s", horizon)
-    if step > 0.05:
-        raise ScenarioError("sim.step", "must be at most 0.05 s for a stable RK4 closed loop", step)
+    check_grid(horizon, step)
     dist = number(t.get("disturbance", d.disturbance), "sim.disturbance", nonneg=True)
     if dist >= 1:
         raise ScenarioError("sim.disturbance", "must be below 1 (a fraction of the dynamics)", dist)
@@ -118,6 +116,51 @@ def parse_sim(t: Mapping[str, Any]) -> SimSpec:
         gravity=number(t.get("gravity", d.gravity), "sim.gravity", nonneg=True),
         disturbance=dist,
     )
+
+
+def check_grid(
+    horizon: float, step: float, where: str = "sim.horizon", step_where: str = "sim.step"
+) -> int:
+    """The number of steps of ``horizon`` [s] at ``step`` [s], checked.
+
+    The horizon must be a whole number of steps, at least one and at most
+    :data:`MAX_STEPS`; the step must lie in [:data:`MIN_STEP`, :data:`MAX_STEP`].
+
+    Args:
+        horizon: End time [s], finite and > 0.
+        step: Integrator step [s], finite and > 0.
+        where: Name of the horizon in errors (``"sim.horizon"``, or an option).
+        step_where: Name of the step in errors.
+
+    Raises:
+        ScenarioError: naming ``where`` or ``step_where``, with the accepted range.
+    """
+    ratio = horizon / step
+    if ratio > MAX_STEPS:
+        raise ScenarioError(
+            where,
+            f"{horizon} s at step {step} s is {ratio:.3g} steps, above the limit "
+            f"{MAX_STEPS:.0e}; shorten the horizon or enlarge the step",
+            horizon,
+        )
+    if abs(ratio - round(ratio)) > 1e-6:
+        raise ScenarioError(where, f"must be a whole number of steps of {step} s", horizon)
+    if step > MAX_STEP:
+        raise ScenarioError(
+            step_where, f"must be at most {MAX_STEP} s for a stable RK4 closed loop", step
+        )
+    if step < MIN_STEP:
+        raise ScenarioError(
+            step_where, f"must be in [{MIN_STEP:g}, {MAX_STEP}] s (at least a microsecond)", step
+        )
+    if round(ratio) < 1:
+        raise ScenarioError(
+            where,
+            f"must be at least one step ({step} s); give a horizon in [{step}, "
+            f"{MAX_STEPS * step:g}] s",
+            horizon,
+        )
+    return round(ratio)
 
 
 def parse_metrics(t: Mapping[str, Any], horizon: float) -> MetricsSpec:

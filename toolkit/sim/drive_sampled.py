@@ -62,7 +62,7 @@ from toolkit.scenario.sensor import parse_rate
 from toolkit.sim import kernels
 from toolkit.sim.assemble import ClosedLoop, per_joint
 from toolkit.sim.sensors import Sensors
-from toolkit.sim.stepping import Outcome, Stepping, record_buffer
+from toolkit.sim.stepping import Outcome, Stepping, joint_fault, record_buffer
 
 
 class ZeroOrderHold:
@@ -104,6 +104,7 @@ class ZeroOrderHold:
         self.state_dot = np.zeros(M - 2 * nv)
         self.q_meas = np.zeros(nv)
         self.qd_meas = np.zeros(nv)
+        self.overflow: str | None = None  # set when a measurement is not finite
         # where q_r of each flat joint sits in an input row, and each follower's state
         self.qr_index = np.zeros(nv, dtype=np.int64)
         self.states = []
@@ -119,6 +120,15 @@ class ZeroOrderHold:
         nv = self.nv
         qm, qdm = self.sensors.measure(k // self.r, self.X[:nv], self.X[nv : 2 * nv])
         self.q_meas[:], self.qd_meas[:] = qm, qdm
+        bad = ~(np.isfinite(qm) & np.isfinite(qdm))
+        if bad.any():  # the state itself is finite (checked after every step)
+            j = int(np.flatnonzero(bad)[0])
+            what = "q" if not np.isfinite(qm[j]) else "q'"
+            self.overflow = (
+                f"the measured {what} is not finite while the state is: a sensor overflow "
+                "(controller.sensor noise or quantum out of range)"
+            )
+            return -2 - j
         self.Xs[:] = self.X
         self.Xs[:nv], self.Xs[nv : 2 * nv] = qm, qdm
         if self.fill is not None:
@@ -262,6 +272,11 @@ def run_sampled(
             k = k0 + j
             if k % zoh.r == 0:
                 code = zoh.sample(k, RE[2 * j])
+                if code != OK and zoh.overflow is not None:
+                    fault = joint_fault(
+                        st.loop, FaultKind.NON_FINITE, k * h, -2 - code, zoh.overflow
+                    )
+                    return fault, k_done, rows_done
                 if code != OK:
                     return st.fault(code, k * h), k_done, rows_done
             if k % every == 0:
