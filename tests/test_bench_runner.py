@@ -123,3 +123,42 @@ def test_an_extra_law_reuses_the_team(monkeypatch):
     sc = bench.arm_team(2, 0.02)
     run_team("2-link", sc, 1, 100, lambda _: None, False, ("algorithm1", "pd"))
     assert built == [sc.name]
+
+
+# ------------------------------------------------- extreme horizons: one-line errors (issue 25)
+
+
+@pytest.mark.parametrize(
+    ("horizon", "words"),
+    [
+        (1e12, "above the limit"),
+        (1e308, "above the limit"),
+        (float("inf"), "finite"),
+        (1e-300, "at least one step"),
+        (0.0, "> 0"),
+        (0.0015, "whole number of steps"),
+    ],
+)
+def test_a_horizon_no_scenario_would_take_is_refused(horizon, words):
+    with pytest.raises(ScenarioError, match=words) as info:
+        bench.BenchOptions((4,), (), horizon=horizon)
+    assert info.value.field == "horizon (--horizon)"
+
+
+def test_the_bench_step_is_every_teams_step_and_one_step_is_a_horizon():
+    from toolkit.bench.runner import BENCH_STEP
+
+    assert bench.arm_team(2).sim.step == BENCH_STEP
+    assert bench.BenchOptions((4,), (), horizon=BENCH_STEP).horizon_of("2-link", 4) == BENCH_STEP
+    assert bench.BenchOptions((4,), ()).horizon is None
+
+
+def test_a_horizon_beyond_the_memory_budget_is_refused_before_anything_runs(monkeypatch):
+    import toolkit.bench.runner as runner
+
+    monkeypatch.setenv("ELTEAM_MEMORY_BUDGET", "1GiB")
+    monkeypatch.setattr(runner, "_warm_up", lambda: pytest.fail("ran before the check"))
+    options = bench.BenchOptions((4,), (), repeats=1, horizon=40_000.0, e2e=False, memory=False)
+    with pytest.raises(ScenarioError, match=r"2-link x 4: .*memory budget") as info:
+        bench.run_bench(options, say=lambda _line: None)
+    assert info.value.field == "horizon (--horizon)" and "\n" not in str(info.value)

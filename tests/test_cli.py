@@ -182,6 +182,23 @@ def _bad_cases(tmp_path):
             "--scheduler",
         ),
         "replay missing file": (["replay", str(tmp_path / "none.npz")], 2, "no such"),
+        # extreme option values (issue 25): each refused in one line naming the option
+        "replay --fps 1e308": (
+            ["replay", str(_tiny_record(tmp_path)), "--fps", "1e308"],
+            2,
+            "--fps: must be a frame rate in [1, 240]",
+        ),
+        "replay --fps 1e-300": (
+            ["replay", str(_tiny_record(tmp_path)), "--fps", "1e-300"],
+            2,
+            "--fps",
+        ),
+        "validate --seed -1": (["validate", "--seed", "-1"], 2, "--seed: must be a whole number"),
+        "validate --seed 2**63": (["validate", "--seed", str(2**63)], 2, "[0, 2**63 - 1]"),
+        "bench --quick --horizon 1e12": (["bench", "--quick", "--horizon", "1e12"], 2, "--horizon"),
+        "bench --horizon 1e308": (["bench", "--horizon", "1e308"], 2, "--horizon"),
+        "bench --horizon 1e-300": (["bench", "--horizon", "1e-300"], 2, "at least one step"),
+        "bench --horizon 0.0015": (["bench", "--horizon", "0.0015"], 2, "whole number of steps"),
     }
 
 
@@ -198,6 +215,14 @@ def _bad_cases(tmp_path):
         "run unknown option value",
         "sweep --scheduler malformed",
         "replay missing file",
+        "replay --fps 1e308",
+        "replay --fps 1e-300",
+        "validate --seed -1",
+        "validate --seed 2**63",
+        "bench --quick --horizon 1e12",
+        "bench --horizon 1e308",
+        "bench --horizon 1e-300",
+        "bench --horizon 0.0015",
     ],
 )
 def test_bad_arguments_give_one_line_and_exit_2(case, tmp_path, capsys):
@@ -208,6 +233,15 @@ def test_bad_arguments_give_one_line_and_exit_2(case, tmp_path, capsys):
     assert needle in line
     if case == "validate missing URDF":
         assert "unknown robot name" not in line
+
+
+def test_a_bench_horizon_beyond_the_memory_budget_is_one_line(capsys, monkeypatch):
+    """Within the step cap but not the memory budget: refused before anything runs."""
+    monkeypatch.setenv("ELTEAM_MEMORY_BUDGET", "1GiB")
+    rc, _, err = _cli(["bench", "--quick", "--horizon", "40000"], capsys)
+    assert rc == 2, err
+    line = _one_line_error(err)
+    assert "--horizon" in line and "memory budget" in line
 
 
 def test_unreachable_scheduler_is_one_line(tmp_path, capsys, monkeypatch):

@@ -129,3 +129,28 @@ def test_bad_sampling_input_names_the_field(paper_data, fields, field):
     with pytest.raises(ScenarioError) as info:
         parse_scenario(d)
     assert info.value.field == field and "\n" not in str(info.value), str(info.value)
+
+
+@pytest.mark.parametrize(
+    ("sensor", "what"),
+    [
+        ({"q_quantum": 5e-324}, "measured q "),  # q / q_quantum is inf
+        ({"q_quantum": [1e-320, 1e-4, 1e-4, 1e-4]}, "measured q "),
+    ],
+)
+def test_a_sensor_overflow_is_reported_as_one_not_as_a_barrier(paper_data, sensor, what):
+    """The scenario refuses such sensor errors; a spec made in code that bypasses the
+    check overflows the measurement, and the fault says so (not "Z1 reached its barrier")."""
+    from toolkit.scenario.sensor import SensorSpec
+
+    sc = parse_scenario(sampled(paper_data, 0.01, rate=1000.0))
+    with pytest.raises(ScenarioError):
+        parse_scenario(sampled(paper_data, 0.01, rate=1000.0, sensor=sensor))
+    spec = SensorSpec(**sensor)
+    sc = dataclasses.replace(sc, controller=dataclasses.replace(sc.controller, sensor=spec))
+    with np.errstate(over="ignore", invalid="ignore"):
+        rec = run_once(sc)
+    fault = rec.meta.fault
+    assert fault is not None and fault.kind == "non_finite" and fault.time == 0.0
+    assert fault.message.startswith("f1 joint 1: ") and what in fault.message
+    assert "sensor overflow" in fault.message and "barrier" not in fault.message

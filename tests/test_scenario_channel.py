@@ -211,3 +211,86 @@ def test_the_scenario_hands_its_graph_table_to_the_spec(paper_data):
     assert ch.seed == 9
     assert ch.of("leader", "f1").delay == UniformDelay(0.3, 0.7)
     assert ch.of("leader", "f2") == EdgeChannel(ConstantDelay(0.4), NoLoss(), 20)
+
+
+# ------------------------------------------------- extreme values: one-line errors (issue 25)
+
+BIG = 2**63
+
+
+@pytest.mark.parametrize(
+    ("graph", "field", "words"),
+    [
+        ({"delay": 1e308}, "graph.delay", "[0, 1e+06] s"),
+        ({"delay": 1e16}, "graph.delay", "[0, 1e+06] s"),
+        ({"delay": BIG}, "graph.delay", "[0, 1e+06] s"),
+        ({"delay": {"kind": "constant", "value": 1e16}}, "graph.delay.value", "1e+06"),
+        ({"delay": {"kind": "uniform", "low": 0.3, "high": 1e308}}, "graph.delay.high", "1e+06"),
+        (
+            {"delay": {"kind": "normal", "mean": 1e300, "std": 1.0, "low": 0.3, "high": 0.7}},
+            "graph.delay.mean",
+            "1e+06",
+        ),
+        (
+            {"delay": {"kind": "normal", "mean": 0.5, "std": 1e308, "low": 0.3, "high": 0.7}},
+            "graph.delay.std",
+            "1e+06",
+        ),
+        (
+            {"delay": {"kind": "sine", "mean": 1e16, "amplitude": 0.1, "period": 1.0}},
+            "graph.delay.mean",
+            "1e+06",
+        ),
+        (
+            {"delay": {"kind": "sine", "mean": 0.5, "amplitude": 0.1, "period": 1e308}},
+            "graph.delay.period",
+            "1e+09",
+        ),
+        (
+            {"delay": {"kind": "table", "times": [0.0, 1e308], "delays": [0.5, 0.5]}},
+            "graph.delay.times[1]",
+            "1e+09",
+        ),
+        (
+            {"delay": {"kind": "table", "times": [-1e16, 0.0], "delays": [0.5, 0.5]}},
+            "graph.delay.times[0]",
+            "1e+09",
+        ),
+        (
+            {"delay": {"kind": "table", "times": [0.0, 1e8], "delays": [0.5, 2e6]}},
+            "graph.delay",
+            "[0, 1e+06] s",
+        ),
+        (
+            {"delay": {"kind": "uniform", "low": 0.3, "high": 0.7, "nominal": 1e308}},
+            "graph.delay.nominal",
+            "1e+06",
+        ),
+        ({"send_rate": 1e-300}, "graph.send_rate", "1e+09 steps"),
+        ({"send_rate": 5e-324}, "graph.send_rate", "1e+09 steps"),
+        ({"send_rate": 1e308}, "graph.send_rate", "shorter than the step"),
+        ({"send_every": BIG}, "graph.send_every", "[1, 1000000000]"),
+        # every edge of a lossy channel keeps a packet per step over its delay
+        ({"delay": 1e6, "loss": {"kind": "bernoulli", "p": 0.1}}, "graph.edges", "5e+07"),
+    ],
+)
+def test_extreme_channel_values_are_one_line_errors(paper_data, graph, field, words):
+    d = copy.deepcopy(paper_data)
+    d["graph"].update(graph)
+    with pytest.raises(ScenarioError) as info:
+        parse_scenario(d)
+    assert info.value.field == field, info.value
+    assert words in str(info.value) and "\n" not in str(info.value)
+
+
+def test_the_longest_delay_is_accepted_and_its_line_is_bounded(paper_data):
+    from toolkit.scenario.budget import estimate_memory
+    from toolkit.scenario.channel import MAX_DELAY
+
+    d = copy.deepcopy(paper_data)
+    d["graph"]["delay"] = MAX_DELAY
+    sc = parse_scenario(d)  # an ideal line longer than the horizon holds the horizon
+    assert sc.edges[0].delay == MAX_DELAY
+    assert estimate_memory(sc).delay_lines < 2**30
+    d["graph"].update(delay=1e4, loss={"kind": "bernoulli", "p": 0.1})
+    assert parse_scenario(d).channel.of("leader", "f1").delay.value == 1e4

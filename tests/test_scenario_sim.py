@@ -79,6 +79,36 @@ def test_the_step_limit_is_inclusive(paper_data):
     assert parse_scenario(ok).sim.n_steps == MAX_STEPS
 
 
+@pytest.mark.parametrize(
+    ("fields", "field", "words"),
+    [
+        ({"horizon": 1e308}, "sim.horizon", "above the limit"),
+        ({"horizon": 2**63}, "sim.horizon", "above the limit"),
+        ({"horizon": 1e-10}, "sim.horizon", "at least one step"),
+        ({"horizon": 1e-296, "step": 1e-300}, "sim.step", "[1e-06, 0.05] s"),
+        ({"horizon": 1e-300, "step": 1e-300}, "sim.step", "[1e-06, 0.05] s"),
+        ({"horizon": 0.2, "step": 1e-300}, "sim.horizon", "above the limit"),
+        ({"horizon": 1e308, "step": 1e308}, "sim.step", "0.05"),
+    ],
+)
+def test_extreme_time_grids_are_one_line_errors(paper_data, fields, field, words):
+    d = copy.deepcopy(paper_data)
+    d["sim"] = fields
+    with pytest.raises(ScenarioError) as info:
+        parse_scenario(d)
+    assert info.value.field == field and words in str(info.value), info.value
+
+
+def test_check_grid_counts_the_steps_and_names_the_option():
+    from toolkit.scenario.sim import MIN_STEP, check_grid
+
+    assert check_grid(1e-3, 1e-3) == 1
+    assert check_grid(MAX_STEPS * MIN_STEP, MIN_STEP) == MAX_STEPS
+    with pytest.raises(ScenarioError, match="at least one step") as info:
+        check_grid(1e-300, 1e-3, "--horizon")
+    assert info.value.field == "--horizon"
+
+
 # ----------------------------------------------------------------------- [metrics]
 
 

@@ -146,8 +146,7 @@ def delay_value(value: Any, where: str, *, positive: bool = False, nonneg: bool 
     """
     x = number(value, where, positive=positive, nonneg=nonneg)
     if abs(x) > MAX_DELAY:
-        lo = "0" if positive or nonneg else f"-{MAX_DELAY:g}"
-        raise ScenarioError(where, f"must be in [{lo}, {MAX_DELAY:g}] s", x)
+        raise ScenarioError(where, f"must be at most {MAX_DELAY:g} s in magnitude", x)
     return x
 
 
