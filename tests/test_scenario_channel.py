@@ -270,8 +270,8 @@ BIG = 2**63
         ({"send_rate": 5e-324}, "graph.send_rate", "1e+09 steps"),
         ({"send_rate": 1e308}, "graph.send_rate", "shorter than the step"),
         ({"send_every": BIG}, "graph.send_every", "[1, 1000000000]"),
-        # every edge of a lossy channel keeps a packet per step over its delay
-        ({"delay": 1e6, "loss": {"kind": "bernoulli", "p": 0.1}}, "graph.edges", "5e+07"),
+        # a time-varying delay's packets are drawn up front over its spread
+        ({"delay": {"kind": "uniform", "low": 0.3, "high": 1e6}}, "graph.delay", "1e+06"),
     ],
 )
 def test_extreme_channel_values_are_one_line_errors(paper_data, graph, field, words):
@@ -292,5 +292,5 @@ def test_the_longest_delay_is_accepted_and_its_line_is_bounded(paper_data):
     sc = parse_scenario(d)  # an ideal line longer than the horizon holds the horizon
     assert sc.edges[0].delay == MAX_DELAY
     assert estimate_memory(sc).delay_lines < 2**30
-    d["graph"].update(delay=1e4, loss={"kind": "bernoulli", "p": 0.1})
-    assert parse_scenario(d).channel.of("leader", "f1").delay.value == 1e4
+    d["graph"].update(loss={"kind": "bernoulli", "p": 0.1})  # packets: only the horizon's
+    assert parse_scenario(d).channel.of("leader", "f1").delay.value == MAX_DELAY

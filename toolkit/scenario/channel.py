@@ -32,9 +32,8 @@ from toolkit.channel.delay import (
     UniformDelay,
 )
 from toolkit.channel.loss import BernoulliLoss, GilbertElliott, LossModel, NoLoss
-from toolkit.channel.spec import DEFAULT_SEED, ChannelSpec, EdgeChannel
+from toolkit.channel.spec import DEFAULT_SEED, EdgeChannel
 from toolkit.errors import ScenarioError
-from toolkit.scenario.budget import MAX_STEPS
 from toolkit.scenario.values import integer, known_keys, number, vector
 
 EDGE_KEYS = {"delay", "loss", "send_every", "send_rate"}
@@ -48,6 +47,9 @@ steps of at most 0.05 s, 2.5e6 s), and small enough that ``delay / step`` and
 MAX_TIME = 1e9
 """Largest accepted magnitude of a time in a delay model [s] (table times, sine
 period): about 32 years, far beyond any horizon."""
+MAX_SPREAD_STEPS = 10**6
+"""Most steps a time-varying delay may span, ``(high - low) / step``: an edge's packets
+are drawn up front, one per send over the horizon and this spread (1000 s at 1 ms)."""
 MAX_SEND_EVERY = 10**9
 """Most steps between two packets of an edge (``send_every``, or ``send_rate`` as steps)."""
 
@@ -125,6 +127,14 @@ def parse_delay(value: Any, where: str, step: float) -> DelayModel:
     if lo < step * (1 - 1e-9):
         raise ScenarioError(
             where, f"a time-varying delay must stay at least one step ({step} s); lowest {lo}", lo
+        )
+    if (hi - lo) / step > MAX_SPREAD_STEPS:
+        raise ScenarioError(
+            where,
+            f"the delay spans {lo:g} to {hi:g} s, {(hi - lo) / step:.3g} steps of packets drawn "
+            f"up front, above the limit {MAX_SPREAD_STEPS:.0e}; keep high - low at most "
+            f"{MAX_SPREAD_STEPS * step:g} s",
+            [lo, hi],
         )
     rate = getattr(model, "max_rate", 0.0)
     if rate >= RATE_LIMIT:
@@ -244,35 +254,3 @@ def parse_edge_channel(
 def parse_seed(t: Mapping[str, Any], where: str) -> int:
     """``graph.seed``: root of every channel draw (default 0)."""
     return integer(t.get("seed", DEFAULT_SEED), where, 0, 2**63 - 1)
-
-
-def check_packet_history(spec: ChannelSpec, step: float, where: str = "graph.edges") -> None:
-    """Refuse a packet channel whose history would span more than :data:`MAX_STEPS` sends.
-
-    When any edge is not ideal, every edge carries timestamped packets, drawn up
-    front from before ``t = 0`` back over the edge's longest delay: one packet per
-    send over ``delay / (step * send_every)`` sends. That count is held to the
-    step-count cap of a run.
-
-    Args:
-        spec: Every edge's channel.
-        step: Integrator step [s].
-        where: Field name for errors.
-
-    Raises:
-        ScenarioError: naming the edge, its longest delay and the accepted range.
-    """
-    if spec.ideal:
-        return
-    for (src, dst), ch in spec.edges:
-        hi = ch.delay.bounds[1]
-        sends = hi / (step * ch.send_every)
-        if sends > MAX_STEPS:
-            raise ScenarioError(
-                where,
-                f"edge {src}->{dst}: a delay of up to {hi:g} s is {sends:.3g} packets of history "
-                f"on a packet channel (lossy, time-varying or rate-limited edges), above the "
-                f"limit {MAX_STEPS:.0e}; keep it at most "
-                f"{MAX_STEPS * step * ch.send_every:g} s",
-                hi,
-            )

@@ -12,12 +12,7 @@ from toolkit.control.graph import Edge
 from toolkit.control.switching import Switching
 from toolkit.errors import ScenarioError, ToolkitError
 from toolkit.scenario.budget import MAX_EDGES
-from toolkit.scenario.channel import (
-    EDGE_KEYS,
-    check_packet_history,
-    parse_edge_channel,
-    parse_seed,
-)
+from toolkit.scenario.channel import EDGE_KEYS, parse_edge_channel, parse_seed
 from toolkit.scenario.values import known_keys, number, string
 
 
@@ -44,9 +39,7 @@ def parse_edges(
     channels: dict[tuple[str, str], EdgeChannel] = {}
     edges = _parse_edge_list(t.get("edges"), "graph.edges", step, default, most, channels)
     entries, period = _parse_schedule(t, step, default, most, channels)
-    spec = ChannelSpec(seed, tuple(channels.items()))
-    check_packet_history(spec, step)
-    return edges, spec, entries, period
+    return edges, ChannelSpec(seed, tuple(channels.items())), entries, period
 
 
 def _parse_edge_list(
