@@ -117,6 +117,19 @@ def parse_delay(value: Any, where: str, step: float) -> DelayModel:
             std = delay_value(value["std"], where + ".std", positive=True)
             mean = delay_value(value["mean"], where + ".mean")
             model = NormalDelay(mean, std, low, high, nominal)
+    check_delay_model(model, where, step)
+    return model
+
+
+def check_delay_model(model: DelayModel, where: str, step: float) -> None:
+    """Refuse a time-varying delay model out of range.
+
+    Its bounds must lie in [one step, :data:`MAX_DELAY`], its spread span at most
+    :data:`MAX_SPREAD_STEPS` steps, and its rate stay below ``|dT/dt| < 1``.
+
+    Raises:
+        ScenarioError: naming ``where``.
+    """
     lo, hi = model.bounds
     if hi > MAX_DELAY:
         raise ScenarioError(
@@ -144,7 +157,6 @@ def parse_delay(value: Any, where: str, step: float) -> DelayModel:
             "(slower or smaller variation)",
             rate,
         )
-    return model
 
 
 def delay_value(value: Any, where: str, *, positive: bool = False, nonneg: bool = False) -> float:
