@@ -39,11 +39,27 @@ from toolkit.scenario.values import integer, known_keys, number, vector
 EDGE_KEYS = {"delay", "loss", "send_every", "send_rate"}
 """Channel fields an edge table (or ``[graph]``, for every edge) may give."""
 
+MAX_DELAY = 1e6
+"""Longest accepted delay [s] (about 11.6 days), for every model's bounds, mean and
+nominal: far beyond any horizon (at most :data:`~toolkit.scenario.budget.MAX_STEPS`
+steps of at most 0.05 s, 2.5e6 s), and small enough that ``delay / step`` and
+``e^{S T}`` stay well inside floating point."""
+MAX_TIME = 1e9
+"""Largest accepted magnitude of a time in a delay model [s] (table times, sine
+period): about 32 years, far beyond any horizon."""
+MAX_SPREAD_STEPS = 10**6
+"""Most steps a time-varying delay may span, ``(high - low) / step``: an edge's packets
+are drawn up front, one per send over the horizon and this spread (1000 s at 1 ms)."""
+MAX_SEND_EVERY = 10**9
+"""Most steps between two packets of an edge (``send_every``, or ``send_rate`` as steps)."""
+
 
 def parse_delay(value: Any, where: str, step: float) -> DelayModel:
     """A delay: a number [s] or a model table (see :mod:`toolkit.channel.delay`)."""
     if not isinstance(value, Mapping):
         d = number(value, where, nonneg=True)
+        if d > MAX_DELAY:
+            raise ScenarioError(where, f"a delay must be in [0, {MAX_DELAY:g}] s", d)
         if 0 < d < step * (1 - 1e-9):
             raise ScenarioError(where, f"a non-zero delay must be at least one step ({step} s)", d)
         return ConstantDelay(d)
@@ -62,12 +78,17 @@ def parse_delay(value: Any, where: str, step: float) -> DelayModel:
         if key not in value:
             raise ScenarioError(f"{where}.{key}", f"missing (a {kind} delay needs it)")
     nominal = value.get("nominal")
-    nominal = None if nominal is None else number(nominal, where + ".nominal", nonneg=True)
+    nominal = None if nominal is None else delay_value(nominal, where + ".nominal", nonneg=True)
     if kind == "constant":
         return parse_delay(value["value"], where + ".value", step)
     if kind == "table":
         times = vector(value["times"], where + ".times")
         delays = vector(value["delays"], where + ".delays", len(times))
+        for i, t in enumerate(times):
+            if abs(t) > MAX_TIME:
+                raise ScenarioError(
+                    f"{where}.times[{i}]", f"a time must be in [-{MAX_TIME:g}, {MAX_TIME:g}] s", t
+                )
         if not times:
             raise ScenarioError(where + ".times", "give at least one time", value["times"])
         if any(b <= a for a, b in itertools.pairwise(times)):
@@ -75,27 +96,58 @@ def parse_delay(value: Any, where: str, step: float) -> DelayModel:
         model: DelayModel = TableDelay(times, delays, nominal)
     elif kind == "sine":
         period = number(value["period"], where + ".period", positive=True)
+        if period > MAX_TIME:
+            raise ScenarioError(
+                where + ".period", f"a period must be in (0, {MAX_TIME:g}] s", period
+            )
         phase = number(value.get("phase", 0.0), where + ".phase")
         mean, amp = (
-            number(value["mean"], where + ".mean"),
-            number(value["amplitude"], where + ".amplitude"),
+            delay_value(value["mean"], where + ".mean"),
+            delay_value(value["amplitude"], where + ".amplitude"),
         )
         model = SineDelay(mean, amp, period, phase, nominal)
     else:
-        low, high = number(value["low"], where + ".low"), number(value["high"], where + ".high")
+        low = delay_value(value["low"], where + ".low")
+        high = delay_value(value["high"], where + ".high")
         if low > high:
             raise ScenarioError(where, f"bounds inverted: low {low} > high {high}", [low, high])
         if kind == "uniform":
             model = UniformDelay(low, high, nominal)
         else:
-            std = number(value["std"], where + ".std", positive=True)
-            model = NormalDelay(number(value["mean"], where + ".mean"), std, low, high, nominal)
-    lo = model.bounds[0]
+            std = delay_value(value["std"], where + ".std", positive=True)
+            mean = delay_value(value["mean"], where + ".mean")
+            model = NormalDelay(mean, std, low, high, nominal)
+    check_delay_model(model, where, step)
+    return model
+
+
+def check_delay_model(model: DelayModel, where: str, step: float) -> None:
+    """Refuse a time-varying delay model out of range.
+
+    Its bounds must lie in [one step, :data:`MAX_DELAY`], its spread span at most
+    :data:`MAX_SPREAD_STEPS` steps, and its rate stay below ``|dT/dt| < 1``.
+
+    Raises:
+        ScenarioError: naming ``where``.
+    """
+    lo, hi = model.bounds
+    if hi > MAX_DELAY:
+        raise ScenarioError(
+            where, f"the delay reaches {hi:g} s; keep it in [0, {MAX_DELAY:g}] s", hi
+        )
     if lo < 0:
         raise ScenarioError(where, f"the delay goes negative (lowest {lo} s); keep it >= 0", lo)
     if lo < step * (1 - 1e-9):
         raise ScenarioError(
             where, f"a time-varying delay must stay at least one step ({step} s); lowest {lo}", lo
+        )
+    if (hi - lo) / step > MAX_SPREAD_STEPS:
+        raise ScenarioError(
+            where,
+            f"the delay spans {lo:g} to {hi:g} s, {(hi - lo) / step:.3g} steps of packets drawn "
+            f"up front, above the limit {MAX_SPREAD_STEPS:.0e}; keep high - low at most "
+            f"{MAX_SPREAD_STEPS * step:g} s",
+            [lo, hi],
         )
     rate = getattr(model, "max_rate", 0.0)
     if rate >= RATE_LIMIT:
@@ -105,7 +157,19 @@ def parse_delay(value: Any, where: str, step: float) -> DelayModel:
             "(slower or smaller variation)",
             rate,
         )
-    return model
+
+
+def delay_value(value: Any, where: str, *, positive: bool = False, nonneg: bool = False) -> float:
+    """A number of a delay model (a delay, mean, amplitude or spread) [s], of magnitude
+    at most :data:`MAX_DELAY`.
+
+    Raises:
+        ScenarioError: naming ``where``, for a bad number or one beyond the range.
+    """
+    x = number(value, where, positive=positive, nonneg=nonneg)
+    if abs(x) > MAX_DELAY:
+        raise ScenarioError(where, f"must be at most {MAX_DELAY:g} s in magnitude", x)
+    return x
 
 
 def parse_loss(value: Any, where: str) -> LossModel:
@@ -148,11 +212,18 @@ def parse_send(table: Mapping[str, Any], where: str, step: float, default: int =
     if "send_every" in table and "send_rate" in table:
         raise ScenarioError(where + ".send_rate", "give send_every or send_rate, not both")
     if "send_every" in table:
-        return integer(table["send_every"], where + ".send_every", 1, 10**9)
+        return integer(table["send_every"], where + ".send_every", 1, MAX_SEND_EVERY)
     if "send_rate" not in table:
         return default
     rate = number(table["send_rate"], where + ".send_rate", positive=True)
     period = 1.0 / rate
+    if not period <= MAX_SEND_EVERY * step:  # inf for a subnormal rate
+        raise ScenarioError(
+            where + ".send_rate",
+            f"a send period of {period:.6g} s is more than {MAX_SEND_EVERY:.0e} steps; "
+            f"give a rate in [{1.0 / (MAX_SEND_EVERY * step):g}, {1.0 / step:g}] Hz",
+            rate,
+        )
     if period < step * (1 - 1e-9):
         raise ScenarioError(
             where + ".send_rate",
