@@ -12,9 +12,16 @@ The receiver holds the last packet it received (:mod:`toolkit.channel.store`).
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from dataclasses import dataclass
 
 import numpy as np
+
+
+def chunk_sizes(count: int, chunk: int) -> Iterator[int]:
+    """Sizes of the consecutive chunks of ``count`` packets, ``chunk`` at most each."""
+    for start in range(0, count, chunk):
+        yield min(chunk, count - start)
 
 
 @dataclass(frozen=True)
@@ -31,6 +38,11 @@ class NoLoss:
     def lost(self, count: int, rng: np.random.Generator | None = None) -> np.ndarray:
         """Lost flags of ``count`` consecutive packets. Shape (count,)."""
         return np.zeros(count, dtype=bool)
+
+    def lost_chunks(self, count: int, rng=None, chunk: int = 4096) -> Iterator[np.ndarray]:
+        """The flags of :meth:`lost`, ``chunk`` packets at a time (the same flags)."""
+        for c in chunk_sizes(count, chunk):
+            yield np.zeros(c, dtype=bool)
 
     def to_dict(self) -> dict:
         """Plain form, as written in a scenario."""
@@ -53,6 +65,13 @@ class BernoulliLoss:
     def lost(self, count: int, rng: np.random.Generator) -> np.ndarray:
         """Lost flags of ``count`` consecutive packets. Shape (count,)."""
         return rng.random(count) < self.p
+
+    def lost_chunks(
+        self, count: int, rng: np.random.Generator, chunk: int = 4096
+    ) -> Iterator[np.ndarray]:
+        """The flags of :meth:`lost`, ``chunk`` packets at a time: the same draws, in order."""
+        for c in chunk_sizes(count, chunk):
+            yield rng.random(c) < self.p
 
     def to_dict(self) -> dict:
         """Plain form, as written in a scenario."""
@@ -99,6 +118,30 @@ class GilbertElliott:
                 state = u_state[k] >= self.p_bg if state else u_state[k] < self.p_gb
             bad[k] = state
         return u_loss < np.where(bad, self.loss_bad, self.loss_good)
+
+    def lost_chunks(
+        self, count: int, rng: np.random.Generator, chunk: int = 4096
+    ) -> Iterator[np.ndarray]:
+        """The flags of :meth:`lost`, ``chunk`` packets at a time, from the same draws.
+
+        :meth:`lost` draws ``count`` state uniforms, then ``count`` loss uniforms: the
+        loss uniforms come from a copy of the stream advanced past the state ones (one
+        64-bit output per double), and the chain's state carries over between chunks.
+        """
+        bits = type(rng.bit_generator)()
+        bits.state = rng.bit_generator.state
+        loss_rng = np.random.Generator(bits.advance(count))
+        state = None
+        for c in chunk_sizes(count, chunk):
+            u_state, u_loss = rng.random(c), loss_rng.random(c)
+            bad = np.empty(c, dtype=bool)
+            for k in range(c):
+                if state is None:
+                    state = bool(u_state[0] < self.bad_fraction)
+                else:
+                    state = u_state[k] >= self.p_bg if state else u_state[k] < self.p_gb
+                bad[k] = state
+            yield u_loss < np.where(bad, self.loss_bad, self.loss_good)
 
     def to_dict(self) -> dict:
         """Plain form, as written in a scenario."""

@@ -2,10 +2,11 @@
 
 Each sender broadcasts its estimate ``(eta, eta', eta'', eta''')`` at its send
 steps (the leader sends ``S^k v``). Every packet carries its send time ``t_s``.
-Its delay and whether it is lost are drawn up front from the edge's seeded
-streams; a :class:`~toolkit.channel.store.ReceiverStore` says which packet a
-receiver holds at any time (the newest by send time among those arrived; the
-last one received while later ones are lost). Before any arrives, a follower's
+Its delay and whether it is lost are drawn from the edge's seeded streams, in
+chunks as the run reaches them (:class:`LazyEdgeStore`: the same draws as
+drawing every packet at once, :func:`edge_store`); the receiver holds the
+newest packet by send time among those arrived (the last one received while
+later ones are lost), :mod:`toolkit.channel.store`. Before any arrives, a follower's
 receiver holds the sender's initial estimate with zero derivatives, and a
 leader edge a packet of the leader's (known) past.
 
@@ -24,6 +25,13 @@ eigenvalues, Assumption 3), for every stage and edge of a block at once.
 The shortest delay of the follower edges bounds the observer block (every
 packet a block reads was sent before it starts), so the block structure of
 :mod:`toolkit.sim.loop` is kept.
+
+Memory: an edge keeps only the packets that can still be held (those sent within
+its delay bound of the block being read, and of those the ones not overtaken);
+every follower's estimates are kept in one ring of :class:`PacketHistory`
+spanning the longest delay bound (not the longest hold), and a packet held longer
+(a loss burst, a slow send rate) is kept per edge. The links of a switching
+schedule share the edge stores and the ring.
 """
 
 from __future__ import annotations
@@ -34,15 +42,29 @@ from dataclasses import dataclass
 import numpy as np
 
 from toolkit.channel.spec import ChannelSpec, EdgeChannel
-from toolkit.channel.store import ReceiverStore
+from toolkit.channel.store import ARRIVAL_TOL, ReceiverStore
 from toolkit.channel.streams import DELAY, LOSS, edge_name, stream
+
+CHUNK = 4096
+"""Packets of one edge drawn at once."""
 
 MODES = ("none", "nominal", "age")
 """How a receiver advances a held packet."""
 
 
+def packet_range(ch: EdgeChannel, step: float, n_steps: int) -> tuple[int, int]:
+    """Indices ``(first, last)`` of an edge's packets (packet ``k`` is sent at step
+    ``k * send_every``): from far enough before ``t = 0`` that one has arrived by then,
+    to the last that can arrive within the horizon."""
+    every = ch.send_every
+    lo, hi = (b / step for b in ch.delay.bounds)
+    first = -(math.ceil(hi / every) + 1)
+    return first, max(math.floor((n_steps - lo) / every), first)  # later ones arrive after
+
+
 def edge_store(ch: EdgeChannel, name: str, seed: int, step: float, n_steps: int) -> ReceiverStore:
-    """Draw every packet of one edge over the horizon and build its receiver.
+    """Draw every packet of one edge over the horizon at once and build its receiver (the
+    reference :class:`LazyEdgeStore` is checked against; a run draws lazily).
 
     Packets are sent at multiples of ``ch.send_every`` steps, from far enough
     before ``t = 0`` that one has arrived by then (their values are the initial
@@ -57,13 +79,186 @@ def edge_store(ch: EdgeChannel, name: str, seed: int, step: float, n_steps: int)
         n_steps: Steps of the run.
     """
     every = ch.send_every
-    lo, hi = (b / step for b in ch.delay.bounds)
-    first = -(math.ceil(hi / every) + 1)
-    last = max(math.floor((n_steps - lo) / every), first)  # later ones arrive after the end
+    first, last = packet_range(ch, step, n_steps)
     sent = np.arange(first, last + 1, dtype=np.int64) * every
     delay = ch.delay.sample(sent * step, stream(seed, name, DELAY))
     lost = ch.loss.lost(sent.size, stream(seed, name, LOSS))
     return ReceiverStore(sent, sent + delay / step, lost, initial=int(sent[0]) - every)
+
+
+class LazyEdgeStore:
+    """The receiver of one edge, drawing its packets in chunks as reads reach them.
+
+    The same draws as :func:`edge_store` (the same streams consumed in the same order),
+    so the same packet is held at every time; but it keeps only what a later read can
+    still use. Reads are expected at non-decreasing times (a run's blocks): a packet
+    arrived by the earliest time of the last read is folded into one ``base`` packet
+    (the newest of them), a packet overtaken by one arriving no later is dropped, and a
+    packet arriving after the horizon is never kept. A read earlier than that starts
+    the draws over (correct, only slower).
+
+    Args:
+        ch: The edge's channel.
+        name: The edge's name (keys its streams).
+        seed: The scenario's channel seed.
+        step: Integrator step [s].
+        n_steps: Steps of the run (reads lie in ``[0, n_steps]``).
+        chunk: Packets drawn at once (default :data:`CHUNK`).
+    """
+
+    def __init__(
+        self,
+        ch: EdgeChannel,
+        name: str,
+        seed: int,
+        step: float,
+        n_steps: int,
+        chunk: int | None = None,
+    ) -> None:
+        self.ch, self.name, self.seed, self.step = ch, name, seed, step
+        self.chunk = int(CHUNK if chunk is None else chunk)
+        self.every = ch.send_every
+        self.first, self.last = packet_range(ch, step, n_steps)
+        self.initial = self.first * self.every - self.every
+        self.lo = ch.delay.bounds[0] / step  # [steps]
+        self.limit = n_steps + 2.0  # a packet arriving later is never read
+        self.restart(0.0)
+
+    def restart(self, floor: float) -> None:
+        """Start the draws over, for reads at ``floor`` [steps] or later."""
+        count = self.last - self.first + 1
+        self.delay_rng = stream(self.seed, self.name, DELAY)
+        self.losses = self.ch.loss.lost_chunks(count, stream(self.seed, self.name, LOSS), self.chunk)
+        self.next = self.first  # next packet index to draw
+        self.floor = float(floor)
+        self.base = self.initial  # newest packet arrived by the floor
+        self.arrival = np.zeros(0)  # kept packets, by arrival; their send steps increase
+        self.newest = np.zeros(0, dtype=np.int64)
+
+    @property
+    def kept(self) -> int:
+        """Packets kept now (beyond the base)."""
+        return int(self.arrival.size)
+
+    def _draw_through(self, u_max: float) -> None:
+        """Draw every packet that can arrive by ``u_max`` [steps]."""
+        need = u_max + 2.0 - self.lo  # a packet sent later arrives after u_max
+        while self.next <= self.last and self.next * self.every <= need:
+            c = min(self.chunk, self.last - self.next + 1)
+            sent = np.arange(self.next, self.next + c, dtype=np.int64) * self.every
+            delay = self.ch.delay.sample(sent * self.step, self.delay_rng)
+            lost = next(self.losses)
+            arrival = sent + delay / self.step
+            keep = ~lost & (arrival <= self.limit)
+            self._merge(sent[keep], arrival[keep])
+            self.next += c
+
+    def _merge(self, sent: np.ndarray, arrival: np.ndarray) -> None:
+        """Add packets (sent after every kept one) and keep the staircase above the floor."""
+        arr = np.concatenate([self.arrival, arrival])
+        snt = np.concatenate([self.newest, sent])
+        order = np.argsort(arr, kind="stable")
+        arr, snt = arr[order], snt[order]
+        run = np.maximum.accumulate(np.concatenate([[self.base], snt]))
+        new = run[1:] > run[:-1]  # not overtaken by a packet arriving no later
+        folded = np.searchsorted(arr, self.floor, "right")  # arrived by the floor
+        if folded:
+            self.base = int(run[folded])
+        new[:folded] = False
+        self.arrival, self.newest = arr[new], run[1:][new]
+
+    def release(self, floor: float) -> None:
+        """No read will come before ``floor`` [steps]: fold the packets arrived by then."""
+        if floor > self.floor:
+            self.floor = float(floor)
+            self._merge(self.newest[:0], self.arrival[:0])
+
+    def held(self, u: np.ndarray) -> np.ndarray:
+        """Send step of the packet held at each time ``u`` [steps]; then releases the
+        packets arrived by ``min(u)``. Shape as ``u``."""
+        u = np.asarray(u, dtype=float)
+        if u.size == 0:
+            return np.zeros(u.shape, dtype=np.int64)
+        first = float(u.min())
+        if first < self.floor:
+            self.restart(first)
+        self._draw_through(float(u.max()))
+        idx = np.searchsorted(self.arrival, u + ARRIVAL_TOL, "right") - 1
+        out = np.full(u.shape, self.base, dtype=np.int64)
+        got = idx >= 0
+        out[got] = self.newest[idx[got]]
+        self.release(first)
+        return out
+
+
+class PacketHistory:
+    """Every follower's estimates at the recent steps, shared by the links of a run.
+
+    A ring of ``size`` steps of ``(n, 4, m)`` estimates, and per follower edge the packet
+    it holds once that has left the ring (a hold longer than the ring: a loss burst or a
+    slow send rate). Updated once per push; the edge stores are shared too, one per edge.
+
+    Args:
+        eta0: Initial estimates (the history before ``t = 0``). Shape (n, m).
+        size: Steps the ring holds; longer than the longest follower-edge delay bound
+            plus a block.
+    """
+
+    def __init__(self, eta0: np.ndarray, size: int) -> None:
+        eta0 = np.asarray(eta0, dtype=float)
+        n, m = eta0.shape
+        self.size = int(size)
+        self.ring = np.zeros((self.size, n, 4, m))
+        self.initial = np.zeros((n, 4, m))
+        self.initial[:, 0] = eta0
+        self.stores: dict[str, LazyEdgeStore] = {}
+        self.sources: dict[str, int] = {}  # follower edges: their sending follower
+        self.held_k: dict[str, int] = {}
+        self.held_value: dict[str, np.ndarray] = {}
+        self.pushed = (0, -1)  # steps of the last push
+
+    def store(self, ch: EdgeChannel, name: str, seed: int, step: float, n_steps: int):
+        """The one :class:`LazyEdgeStore` of edge ``name``."""
+        if name not in self.stores:
+            self.stores[name] = LazyEdgeStore(ch, name, seed, step, n_steps)
+        return self.stores[name]
+
+    def follow(self, name: str, source: int) -> None:
+        """Keep the packet follower edge ``name`` (from follower ``source``) holds."""
+        self.sources[name] = int(source)
+        self.held_k.setdefault(name, np.iinfo(np.int64).min)
+        self.held_value.setdefault(name, self.initial[source].copy())
+
+    def push_many(self, k0: int, packets: np.ndarray) -> None:
+        """Store every follower's estimate at steps ``k0, k0 + 1, ...``. Shape (B, n, 4, m).
+
+        Then each follower edge keeps the packet it holds at the last step pushed (where
+        the next block starts) while that is still in the ring. A push repeating the last
+        one's steps (another link pushing the same estimates) does nothing.
+        """
+        last = k0 + packets.shape[0] - 1
+        if (k0, last) == self.pushed:
+            return
+        idx = (k0 + np.arange(packets.shape[0])) % self.size
+        self.ring[idx] = packets
+        self.pushed = (k0, last)
+        for name, src in self.sources.items():
+            k = int(self.stores[name].held(np.array([float(last)]))[0])
+            if k >= 0 and k != self.held_k[name] and k > last - self.size:
+                self.held_k[name] = k
+                self.held_value[name] = self.ring[k % self.size, src].copy()
+
+    def value(self, name: str, src: int, k: np.ndarray) -> np.ndarray:
+        """Follower ``src``'s packets sent at steps ``k`` as edge ``name`` reads them.
+        Shape (S, 4, m)."""
+        out = self.ring[k % self.size, src]
+        kept = k == self.held_k.get(name, np.iinfo(np.int64).min)
+        if kept.any():
+            out[kept] = self.held_value[name]
+        before = k < 0
+        if before.any():
+            out[before] = self.initial[src]
+        return out
 
 
 @dataclass(frozen=True, eq=False)
@@ -101,6 +296,14 @@ class PacketTiming:
     mode: str = "none"
 
 
+def ring_steps(spec: ChannelSpec, edges: list[tuple[str, str]], step: float, n_steps: int,
+               block: int) -> int:
+    """Steps of the :class:`PacketHistory` ring: the longest delay bound of the follower
+    ``edges`` (``(source, target)`` pairs), at most the horizon, plus two blocks."""
+    hi = max((spec.of(a, b).delay.bounds[1] for a, b in edges), default=0.0) / step
+    return min(math.ceil(hi), n_steps) + 2 * int(block) + 4
+
+
 class PacketChannel:
     """Per-edge packet inputs of the observers, block by block.
 
@@ -111,6 +314,9 @@ class PacketChannel:
         v0: Leader state at ``t = 0``. Shape (m,).
         eta0: Initial estimates. Shape (n, m).
         timing: Step, horizon, block length and the receivers' advance mode.
+        history: The estimates' history and edge stores shared with the other links of
+            the run (:class:`PacketHistory`); default one of this channel's own, its ring
+            sized by :func:`ring_steps`.
 
     Raises:
         ValueError: for an unknown ``timing.mode``.
@@ -124,6 +330,7 @@ class PacketChannel:
         v0: np.ndarray,
         eta0: np.ndarray,
         timing: PacketTiming,
+        history: PacketHistory | None = None,
     ) -> None:
         mode, step, n_steps = timing.mode, timing.step, timing.n_steps
         names, f_source, f_target = edges.names, edges.f_source, edges.f_target
@@ -140,31 +347,45 @@ class PacketChannel:
         self._eig = (V, lam, np.linalg.inv(V))
         self.S_powers = np.stack([np.linalg.matrix_power(self.S, k) for k in range(self.levels)])
         self.f_source = np.asarray(f_source, dtype=np.int64)
-        f_ch = [spec.of(names[j], names[i]) for j, i in zip(f_source, f_target, strict=True)]
+        pairs = [(names[j], names[i]) for j, i in zip(f_source, f_target, strict=True)]
+        if history is None:
+            history = PacketHistory(eta0, ring_steps(spec, pairs, step, n_steps, timing.block))
+        self.history = history
+        f_ch = [spec.of(a, b) for a, b in pairs]
         l_ch = [spec.of("leader", names[i]) for i in edges.l_target]
+        self.f_names = [edge_name(a, b) for a, b in pairs]
         self.f_stores = [
-            edge_store(c, edge_name(names[j], names[i]), spec.seed, step, n_steps)
-            for c, j, i in zip(f_ch, f_source, f_target, strict=True)
+            history.store(c, name, spec.seed, step, n_steps)
+            for c, name in zip(f_ch, self.f_names, strict=True)
         ]
+        for name, j in zip(self.f_names, self.f_source, strict=True):
+            history.follow(name, j)
         # leader edges with zero delay are ideal links: they deliver v(t) itself
         self.l_stores = [
             None
             if c.delay.bounds[1] == 0.0
-            else edge_store(c, edge_name("leader", names[i]), spec.seed, step, n_steps)
+            else history.store(c, edge_name("leader", names[i]), spec.seed, step, n_steps)
             for c, i in zip(l_ch, edges.l_target, strict=True)
         ]
         self.min_delay = min((c.delay.bounds[0] for c in f_ch), default=math.inf)
-        stores = self.f_stores + [s for s in self.l_stores if s is not None]
-        self.max_age = max((s.max_age(n_steps) for s in stores), default=0.0)  # [steps]
         nominal = [c.delay.nominal for c in f_ch], [c.delay.nominal for c in l_ch]
         self._nominal_f = self._transitions(np.array(nominal[0]))
         self._nominal_l = self._transitions(np.array(nominal[1]))
-        n = np.asarray(eta0).shape[0]
-        # a packet sent before t = 0 is the initial history: the ring spans the horizon at most
-        self.size = min(math.ceil(self.max_age), n_steps) + 2 * int(timing.block) + 4
-        self.ring = np.zeros((self.size, n, self.levels, m))
-        self.initial = np.zeros((n, self.levels, m))
-        self.initial[:, 0] = eta0
+
+    @property
+    def size(self) -> int:
+        """Steps the estimates' ring holds."""
+        return self.history.size
+
+    @property
+    def ring(self) -> np.ndarray:
+        """The estimates' ring. Shape (size, n, 4, m)."""
+        return self.history.ring
+
+    @property
+    def initial(self) -> np.ndarray:
+        """Every follower's packet before ``t = 0``. Shape (n, 4, m)."""
+        return self.history.initial
 
     def _transitions(self, dt: np.ndarray) -> np.ndarray:
         """``e^{S dt}`` for each ``dt`` [s]. Shape (len(dt), m, m).
@@ -181,8 +402,7 @@ class PacketChannel:
 
     def push_many(self, k0: int, packets: np.ndarray) -> None:
         """Store every follower's estimate at steps ``k0, k0 + 1, ...``. Shape (B, n, 4, m)."""
-        idx = (k0 + np.arange(packets.shape[0])) % self.size
-        self.ring[idx] = packets
+        self.history.push_many(k0, packets)
 
     def _advance(self, held: np.ndarray, u: np.ndarray, nominal: np.ndarray) -> np.ndarray:
         """The matrices a receiver advances its held packets by. Shape (S, m, m)."""
@@ -225,8 +445,7 @@ class PacketChannel:
         fpk = np.empty((u.size, held_f.shape[1], self.levels, self.m))
         for e in range(held_f.shape[1]):
             k = held_f[:, e]
-            src = self.f_source[e]
-            val = np.where((k < 0)[:, None, None], self.initial[src], self.ring[k % self.size, src])
+            val = self.history.value(self.f_names[e], self.f_source[e], k)
             adv = self._advance(k, u, self._nominal_f[e])
             fpk[:, e] = np.einsum("sab,skb->ska", adv, val)
         lpk = np.empty((u.size, held_l.shape[1], self.levels, self.m))

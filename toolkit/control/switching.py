@@ -16,6 +16,7 @@ A follower that hears nobody in an interval runs its observer open loop there
 from __future__ import annotations
 
 import math
+from collections.abc import Iterator
 from dataclasses import dataclass
 
 from toolkit.control.graph import CommunicationGraph, Edge
@@ -44,34 +45,52 @@ class Switching:
         sets = (self.base, *self.edge_sets)
         return [CommunicationGraph(self.followers, s, require_reachable=False) for s in sets]
 
-    def intervals(self, horizon: float) -> list[tuple[float, int]]:
-        """``(start [s], graph index)`` over ``[0, horizon]``; index 0 is the base set."""
-        out: list[tuple[float, int]] = []
+    def iter_intervals(self, horizon: float) -> Iterator[tuple[float, int]]:
+        """``(start [s], graph index)`` over ``[0, horizon]``, one at a time; index 0 is the
+        base set.
+
+        A periodic schedule's starts are ``c P + at`` for cycle ``c``: computed as they are
+        needed, so a fast period over a long horizon holds nothing but the cycle counter.
+        """
+        if not self.times or self.times[0] > 0:
+            yield (0.0, 0)
         if self.period is None:
-            if not self.times or self.times[0] > 0:
-                out.append((0.0, 0))
-            out += [(t, k + 1) for k, t in enumerate(self.times) if t < horizon]
-            return out
+            yield from ((t, k + 1) for k, t in enumerate(self.times) if t < horizon)
+            return
         P = self.period
-        if self.times[0] > 0:
-            out.append((0.0, 0))
         for c in range(math.ceil(horizon / P) + 1):
             for k, t in enumerate(self.times):
                 start = c * P + t
                 if start < horizon:
-                    out.append((start, k + 1))
-        return out
+                    yield (start, k + 1)
+
+    def intervals(self, horizon: float) -> list[tuple[float, int]]:
+        """``(start [s], graph index)`` over ``[0, horizon]`` as a list (see
+        :meth:`iter_intervals`, which a run uses)."""
+        return list(self.iter_intervals(horizon))
+
+    def iter_switch_steps(self, step: float, n_steps: int) -> Iterator[tuple[int, int]]:
+        """``(first step, graph index)`` of each interval on the step grid, one at a time.
+
+        Intervals rounding to the same step keep the last one; none starts at or after
+        ``n_steps``.
+        """
+        pending: tuple[int, int] | None = None
+        for start, g in self.iter_intervals(n_steps * step):
+            k = round(start / step)
+            if pending is not None and pending[0] == k:
+                pending = (k, g)
+            elif k < n_steps:
+                if pending is not None:
+                    yield pending
+                pending = (k, g)
+        if pending is not None:
+            yield pending
 
     def switch_steps(self, step: float, n_steps: int) -> list[tuple[int, int]]:
-        """``(first step, graph index)`` of each interval, on the step grid."""
-        out: list[tuple[int, int]] = []
-        for start, g in self.intervals(n_steps * step):
-            k = round(start / step)
-            if out and out[-1][0] == k:
-                out[-1] = (k, g)
-            elif k < n_steps:
-                out.append((k, g))
-        return out
+        """``(first step, graph index)`` of each interval, on the step grid, as a list (see
+        :meth:`iter_switch_steps`, which a run uses)."""
+        return list(self.iter_switch_steps(step, n_steps))
 
     def assumption(self) -> dict:
         """Which form of Assumption 1 held.

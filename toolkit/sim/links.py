@@ -1,32 +1,56 @@
 """One observer and the channel that feeds it: the observer side of one topology.
 
-A run has one :class:`ObserverLink` per edge set (one, or one per interval of a
-switching topology, :mod:`toolkit.control.switching`). Each link's channel keeps
-the history of every follower's estimates (all links are pushed the same
+A run has one :class:`ObserverLink` per edge set (one, or one per entry of a
+switching topology, :mod:`toolkit.control.switching`). The history of every
+follower's estimates is kept for every link (all links are pushed the same
 estimates), so switching to another link finds its packets ready:
 
 * an ideal network: the interpolating :class:`~toolkit.sim.delay_line.DelayLine`,
   and the observer advances packets by ``e^{S T}`` itself when compensating;
 * otherwise the timestamped :class:`~toolkit.channel.packets.PacketChannel`,
-  whose receivers hold and advance the packets.
+  whose receivers hold and advance the packets. The links of a schedule share one
+  :class:`~toolkit.channel.packets.PacketHistory` (:func:`packet_history`): one
+  ring of estimates and one store of draws per edge, whichever links use it.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from toolkit.channel.packets import PacketChannel, PacketEdges, PacketTiming
+from toolkit.channel.packets import (
+    PacketChannel,
+    PacketEdges,
+    PacketHistory,
+    PacketTiming,
+    ring_steps,
+)
 from toolkit.control.graph import CommunicationGraph
 from toolkit.control.leader import Exosystem
 from toolkit.control.observer import LEVELS, DistributedObserver
 from toolkit.sim.delay_line import DelayLine
 
 
-def packet_channel(scenario, observer: DistributedObserver, block: int = 1) -> PacketChannel:
+def packet_history(scenario, observers: list[DistributedObserver], block: int) -> PacketHistory:
+    """The estimates' history the packet channels of ``observers`` share: its ring spans
+    the longest delay bound of any of their follower edges."""
+    names = [f.name for f in scenario.followers]
+    pairs = [
+        (names[j], names[i])
+        for o in observers
+        for j, i in zip(o.follower_edges.source, o.follower_edges.target, strict=True)
+    ]
+    size = ring_steps(scenario.channel, pairs, scenario.sim.step, scenario.sim.n_steps, block)
+    return PacketHistory(np.array(scenario.observer.eta0, dtype=float), size)
+
+
+def packet_channel(
+    scenario, observer: DistributedObserver, block: int = 1, history: PacketHistory | None = None
+) -> PacketChannel:
     """The timestamped-packet channel of ``observer``'s edges (:mod:`toolkit.channel.packets`).
 
     The leader's ``S`` and ``v0`` are those of the observer's exosystem (the team's one
-    instance, :mod:`toolkit.sim.assemble`).
+    instance, :mod:`toolkit.sim.assemble`); ``history`` the one shared with the run's other
+    links (:func:`packet_history`), default the channel's own.
     """
     leader = observer.leader
     edges = PacketEdges(
@@ -37,7 +61,7 @@ def packet_channel(scenario, observer: DistributedObserver, block: int = 1) -> P
     )
     timing = PacketTiming(scenario.sim.step, scenario.sim.n_steps, block, scenario.observer.mode)
     eta0 = np.array(scenario.observer.eta0, dtype=float)
-    return PacketChannel(scenario.channel, edges, leader.S, leader.v0, eta0, timing)
+    return PacketChannel(scenario.channel, edges, leader.S, leader.v0, eta0, timing, history)
 
 
 def make_observer(
@@ -77,13 +101,23 @@ class ObserverLink:
         scenario: The run's scenario.
         observer: The observer of one edge set.
         block: Most steps per block.
+        history: With timestamped packets, the history shared with the run's other links
+            (:func:`packet_history`); default the link's own.
     """
 
-    def __init__(self, scenario, observer: DistributedObserver, block: int) -> None:
+    def __init__(
+        self,
+        scenario,
+        observer: DistributedObserver,
+        block: int,
+        history: PacketHistory | None = None,
+    ) -> None:
         self.obs = observer
         n, m = observer.n, observer.m
         eta0 = np.array(scenario.observer.eta0, dtype=float)
-        self.packets = packet_channel(scenario, observer, block) if scenario.packet_mode else None
+        self.packets = (
+            packet_channel(scenario, observer, block, history) if scenario.packet_mode else None
+        )
         self.channel = None
         if self.packets is None:
             init = np.zeros((n, LEVELS, m))
@@ -119,6 +153,12 @@ class ObserverLink:
         if self.packets is not None:  # timestamped packets, held and advanced by receivers
             return self.obs.estimate_received(xi, E_obs, *self.packets.received(u))
         return self.obs.estimate_block(xi, E_obs, v, E_leader, self.channel.read_at(u))
+
+    @property
+    def sink(self):
+        """What :meth:`push_many` stores into: the shared history with timestamped packets,
+        else the link's delay line (push each distinct sink once per block)."""
+        return self.packets.history if self.packets is not None else self.channel
 
     def push_many(self, k0: int, est: np.ndarray) -> None:
         """Store every follower's estimates at steps ``k0, k0 + 1, ...``. Shape (B, n, 4, m)."""

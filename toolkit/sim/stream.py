@@ -14,7 +14,7 @@ from toolkit.control.laws.layout import INPUT_ROWS
 from toolkit.scenario.budget import block_steps
 from toolkit.sim.assemble import ClosedLoop
 from toolkit.sim.inputs import envelope_table, input_rows
-from toolkit.sim.links import ObserverLink, make_observer, min_delay
+from toolkit.sim.links import ObserverLink, make_observer, min_delay, packet_history
 
 
 def _powers(E: np.ndarray, count: int) -> np.ndarray:
@@ -55,10 +55,10 @@ class ReferenceStream:
         leader = loop.team.leader  # the team's one exosystem
         # one observer per edge set: the graph's, or each of a switching schedule's
         observers = [obs]
-        self.switches: list[tuple[int, int]] = [(0, 0)]
+        switches = iter([(0, 0)])
         if sc.switching is not None:
             observers = [make_observer(sc, g, leader) for g in sc.switching.graphs()]
-            self.switches = sc.switching.switch_steps(h, sc.sim.n_steps)
+            switches = sc.switching.iter_switch_steps(h, sc.sim.n_steps)  # lazily: no list
         # a block holds (2B+1) n 4 m floats of estimates: capped near 32 MB
         shortest = min(min_delay(sc, o) for o in observers)
         self.block = block_steps(obs.n, obs.m, shortest, h, max_block)
@@ -67,9 +67,14 @@ class ReferenceStream:
         n, m = obs.n, obs.m
         eta0 = np.array(sc.observer.eta0, dtype=float)
         self.v = leader.v0.copy()
-        self.links = [ObserverLink(sc, o, self.block) for o in observers]
-        self.active = self.switches[0][1]
-        self.switches = self.switches[1:]
+        # one history of estimates and one store of draws per edge, whichever links use it
+        history = packet_history(sc, observers, self.block) if sc.packet_mode else None
+        self.links = [ObserverLink(sc, o, self.block, history) for o in observers]
+        sinks = {id(each.sink): each.sink for each in self.links}
+        self.sinks = list(sinks.values())
+        self.active = next(switches)[1]
+        self._switches = switches
+        self.next_switch = next(switches, None)  # (first step, graph index) of the next one
         link = self.links[self.active]
         self.obs = link.obs
         self.xi = link.innovation(0, eta0, self.v)
@@ -87,7 +92,7 @@ class ReferenceStream:
         self.envelope = envelope_table(loop.team.envelope, nv)
         self.k0 = 0
         first = link.estimate_at(0, self.xi, self.v)
-        for each in self.links:
+        for each in self.sinks:
             each.push_many(0, first[None])
         self.eta = first[:, 0]
 
@@ -98,7 +103,8 @@ class ReferenceStream:
 
     def _switch(self) -> None:
         """At a switching instant: the next observer takes over, its estimates continuous."""
-        _, g = self.switches.pop(0)
+        _, g = self.next_switch
+        self.next_switch = next(self._switches, None)
         self.active = g
         link = self.links[g]
         self.obs = link.obs
@@ -113,18 +119,18 @@ class ReferenceStream:
             of ``q_r`` and three derivatives, then the envelope), estimates ``eta`` and leader
             states ``v`` at the ``B + 1`` step times (shapes (B+1, n, m), (B+1, m)).
         """
-        if self.switches and self.switches[0][0] <= self.k0:
+        if self.next_switch is not None and self.next_switch[0] <= self.k0:
             self._switch()
         B = min(self.block, n_steps - self.k0)
-        if self.switches:
-            B = min(B, self.switches[0][0] - self.k0)
+        if self.next_switch is not None:
+            B = min(B, self.next_switch[0] - self.k0)
         S = 2 * B + 1
         m = self.obs.m
         k0 = self.k0
         u = k0 + 0.5 * np.arange(S)
         link = self.links[self.active]
         est = link.estimate_block(self.xi, self.E_obs[:S], self.v, self.E_leader[:S], u)
-        for each in self.links:
+        for each in self.sinks:
             each.push_many(k0, est[0::2])
         v = (self.E_leader[:S].reshape(S * m, m) @ self.v).reshape(S, m)
         RE = np.empty((S, INPUT_ROWS * self.nv))  # each follower's (10, p) input block
