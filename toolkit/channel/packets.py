@@ -128,7 +128,9 @@ class LazyEdgeStore:
         """Start the draws over, for reads at ``floor`` [steps] or later."""
         count = self.last - self.first + 1
         self.delay_rng = stream(self.seed, self.name, DELAY)
-        self.losses = self.ch.loss.lost_chunks(count, stream(self.seed, self.name, LOSS), self.chunk)
+        self.losses = self.ch.loss.lost_chunks(
+            count, stream(self.seed, self.name, LOSS), self.chunk
+        )
         self.next = self.first  # next packet index to draw
         self.floor = float(floor)
         self.base = self.initial  # newest packet arrived by the floor
@@ -296,8 +298,9 @@ class PacketTiming:
     mode: str = "none"
 
 
-def ring_steps(spec: ChannelSpec, edges: list[tuple[str, str]], step: float, n_steps: int,
-               block: int) -> int:
+def ring_steps(
+    spec: ChannelSpec, edges: list[tuple[str, str]], step: float, n_steps: int, block: int
+) -> int:
     """Steps of the :class:`PacketHistory` ring: the longest delay bound of the follower
     ``edges`` (``(source, target)`` pairs), at most the horizon, plus two blocks."""
     hi = max((spec.of(a, b).delay.bounds[1] for a, b in edges), default=0.0) / step
