@@ -16,9 +16,13 @@ parsed with the sample rate in :mod:`toolkit.scenario.sensor`)::
     seed = 3
 
 The noise of follower ``f`` comes from its own stream
-(:func:`toolkit.channel.streams.stream` with ``f``'s name and ``SENSOR``), drawn
-up front for every sample of the run, so a record is bit-identical wherever it
-runs. Sensor errors without ``controller.rate`` sample at every step.
+(:func:`toolkit.channel.streams.stream` with ``f``'s name and ``SENSOR``): all its
+``q`` noise over the run's samples, then all its ``q'`` noise, so a record is
+bit-identical wherever it runs. The noise is drawn as the run reaches it,
+:data:`CHUNK_SAMPLES` samples at a time (the ``q'`` stream skips the ``q`` draws
+first), and not at all for a follower whose standard deviations are zero: a run
+holds one chunk, however long. Sensor errors without ``controller.rate`` sample at
+every step.
 """
 
 from __future__ import annotations
@@ -27,6 +31,28 @@ import numpy as np
 
 from toolkit.channel.streams import SENSOR, stream
 from toolkit.scenario.sensor import SensorSpec
+
+CHUNK_SAMPLES = 4096
+"""Samples of noise drawn at once."""
+
+
+class _Stream:
+    """One follower's noise of one kind, ``(samples, p)`` rows drawn chunk by chunk."""
+
+    def __init__(self, seed: int, name: str, skip: int, p: int, std: np.ndarray) -> None:
+        self.seed, self.name, self.skip, self.p, self.std = seed, name, skip, p, std
+        self.rng: np.random.Generator | None = None
+
+    def rows(self, count: int) -> np.ndarray:
+        """The next ``count`` rows of noise. Shape (count, p)."""
+        if self.rng is None:
+            self.rng = stream(self.seed, self.name, SENSOR)
+            left = self.skip  # the draws this stream's rows follow (q before q')
+            while left:
+                c = min(left, CHUNK_SAMPLES * self.p)
+                self.rng.standard_normal(c)
+                left -= c
+        return self.rng.standard_normal((count, self.p)) * self.std
 
 
 class Sensors:
@@ -43,23 +69,82 @@ class Sensors:
     def __init__(
         self, spec: SensorSpec, names: list[str], offsets: np.ndarray, samples: int, per_joint
     ) -> None:
-        nv = int(offsets[-1])
-        q_std = per_joint(spec.q_std, offsets, "controller.sensor.q_std")
-        qd_std = per_joint(spec.qd_std, offsets, "controller.sensor.qd_std")
+        self.nv = int(offsets[-1])
+        self.samples = int(samples)
+        self.q_std = per_joint(spec.q_std, offsets, "controller.sensor.q_std")
+        self.qd_std = per_joint(spec.qd_std, offsets, "controller.sensor.qd_std")
         self.quantum = per_joint(spec.q_quantum, offsets, "controller.sensor.q_quantum")
-        self.noise_q = np.zeros((samples, nv))
-        self.noise_qd = np.zeros((samples, nv))
-        for i, name in enumerate(names):
-            sl = slice(int(offsets[i]), int(offsets[i + 1]))
-            rng = stream(spec.seed, name, SENSOR)
+        self.seed = spec.seed
+        self.names = list(names)
+        self.offsets = np.asarray(offsets, dtype=np.int64)
+        self.chunk = max(1, min(self.samples, CHUNK_SAMPLES))
+        self.restart()
+
+    def _streams(self) -> list[tuple[slice, _Stream | None, _Stream | None]]:
+        """Per follower: its joints, and its ``q`` and ``q'`` noise streams (``None``: zero)."""
+        out = []
+        for i, name in enumerate(self.names):
+            sl = slice(int(self.offsets[i]), int(self.offsets[i + 1]))
             p = sl.stop - sl.start
-            self.noise_q[:, sl] = rng.standard_normal((samples, p)) * q_std[sl]
-            self.noise_qd[:, sl] = rng.standard_normal((samples, p)) * qd_std[sl]
+            if not (np.any(self.q_std[sl]) or np.any(self.qd_std[sl])):
+                out.append((sl, None, None))  # no noise: nothing drawn
+                continue
+            q = _Stream(self.seed, name, 0, p, self.q_std[sl])
+            qd = _Stream(self.seed, name, self.samples * p, p, self.qd_std[sl])
+            out.append((sl, q, qd))
+        return out
+
+    def restart(self) -> None:
+        """Draw the noise from the first sample again."""
+        self.streams = self._streams()
+        self.start = -self.chunk  # first sample of the chunk held
+        self.block_q = np.zeros((self.chunk, self.nv))
+        self.block_qd = np.zeros((self.chunk, self.nv))
+
+    def _next_chunk(self) -> None:
+        self.start += self.chunk
+        count = min(self.chunk, self.samples - self.start)
+        for sl, q, qd in self.streams:
+            if q is not None:
+                self.block_q[:count, sl] = q.rows(count)
+                self.block_qd[:count, sl] = qd.rows(count)
+
+    def noise(self, sample: int) -> tuple[np.ndarray, np.ndarray]:
+        """The ``q`` and ``q'`` noise of sample ``sample``. Shapes (nv,).
+
+        Samples are drawn in order: a later one draws the chunks up to it, an earlier
+        one than the chunk held starts the draws over.
+        """
+        if sample < self.start:
+            self.restart()
+        while sample >= self.start + self.chunk:
+            self._next_chunk()
+        r = sample - self.start
+        return self.block_q[r], self.block_qd[r]
+
+    @property
+    def noise_q(self) -> np.ndarray:
+        """Every sample's ``q`` noise, drawn afresh (for inspection). Shape (samples, nv)."""
+        return self._all()[0]
+
+    @property
+    def noise_qd(self) -> np.ndarray:
+        """Every sample's ``q'`` noise, drawn afresh (for inspection). Shape (samples, nv)."""
+        return self._all()[1]
+
+    def _all(self) -> tuple[np.ndarray, np.ndarray]:
+        q, qd = np.zeros((self.samples, self.nv)), np.zeros((self.samples, self.nv))
+        for sl, sq, sqd in self._streams():
+            if sq is not None:
+                q[:, sl] = sq.rows(self.samples)
+                qd[:, sl] = sqd.rows(self.samples)
+        return q, qd
 
     def measure(self, sample: int, q: np.ndarray, qd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``(q, q')`` as measured at sample ``sample`` [rad], [rad/s]. Shapes (nv,)."""
-        qm = q + self.noise_q[sample]
+        noise_q, noise_qd = self.noise(sample)
+        qm = q + noise_q
         quant = self.quantum > 0
         if quant.any():
             qm[quant] = np.round(qm[quant] / self.quantum[quant]) * self.quantum[quant]
-        return qm, qd + self.noise_qd[sample]
+        return qm, qd + noise_qd
