@@ -32,6 +32,7 @@ import math
 from collections.abc import Sequence
 from typing import TYPE_CHECKING, NamedTuple
 
+from toolkit.channel.packets import CHUNK, packet_range
 from toolkit.control.laws import get_law
 from toolkit.control.laws.layout import INPUT_ROWS
 from toolkit.control.observer import LEVELS
@@ -59,6 +60,7 @@ __all__ = [
     "MAX_SCENARIO_BYTES",
     "MAX_STEPS",
     "MAX_WEIGHTS",
+    "NOISE_CHUNK",
     "MemoryEstimate",
     "block_steps",
     "check_memory",
@@ -83,6 +85,8 @@ MAX_WEIGHTS = 10_000_000
 
 MAX_BLOCK = 500
 """Most steps the observer side computes at once."""
+NOISE_CHUNK = 4096
+"""Samples of sensor noise a sampled run draws at once (:mod:`toolkit.sim.sensors`)."""
 
 _F = 8  # bytes per float
 
@@ -126,15 +130,24 @@ class MemoryEstimate(NamedTuple):
 
     Attributes:
         record: Recorded signals (buffers and copies).
-        delay_lines: Packet history of the delayed follower edges.
+        delay_lines: History of every follower's estimates: the interpolating delay line of
+            each edge set (ideal channel), or the one ring the packet channels share and
+            the packet each follower edge holds beyond it.
         observer: One block of the observer side and the observer's matrices.
         plant: Pinocchio data of the merged plant models.
+        packets: Timestamped packets kept per edge (those sent within its delay window of
+            the block being read) and the chunk being drawn.
+        links: The observer and channel of every further edge set of a schedule.
+        sensors: A sampled run's measurements (recorded) and its chunk of sensor noise.
     """
 
     record: int
     delay_lines: int
     observer: int
     plant: int
+    packets: int = 0
+    links: int = 0
+    sensors: int = 0
 
     @property
     def total(self) -> int:
@@ -171,6 +184,51 @@ def _plant_bytes(joint_counts: Sequence[int]) -> int:
     return total
 
 
+def _edge_sets(scenario: Scenario) -> list[tuple]:
+    """The edge sets a run builds one observer link for: the graph's, then each entry's."""
+    sw = scenario.switching
+    return [scenario.edges] if sw is None else [sw.base, *sw.edge_sets]
+
+
+def _packet_bytes(scenario: Scenario, edges: dict, block: int) -> tuple[int, int]:
+    """``(kept, transient)`` bytes of the timestamped packets of ``edges`` (name pairs ->
+    channel): each edge keeps at most the packets sent within its delay window ``hi - lo``
+    (at most the horizon: a packet arriving later is never kept) and a block, 16 bytes
+    each, plus a chunk being drawn; one edge at a time merges them (about 64 bytes each)."""
+    sim = scenario.sim
+    kept, largest = 0, 0
+    for ch in edges.values():
+        lo, hi = (b / sim.step for b in ch.delay.bounds)
+        first, last = packet_range(ch, sim.step, sim.n_steps)
+        window = math.ceil((min(hi - lo, sim.n_steps) + block + 4) / ch.send_every)
+        count = min(window, last - first + 1) + min(CHUNK, last - first + 1)
+        kept += 16 * count
+        largest = max(largest, count)
+    return kept, 64 * largest
+
+
+def _ring_bytes(scenario: Scenario, delays: list[float], block: int, pad: int) -> int:
+    """A ring of every follower's ``(4, m)`` packets over the longest of ``delays`` [s] (at
+    most the horizon), two blocks and ``pad`` steps."""
+    sim = scenario.sim
+    if not delays:
+        return 0
+    n, m = len(scenario.followers), len(scenario.leader.v0)
+    steps = math.ceil(min(max(delays) / sim.step, sim.n_steps)) + 2 * block + pad
+    return steps * n * LEVELS * m * _F
+
+
+def _sensor_bytes(scenario: Scenario, nv: int, rows: int) -> int:
+    """A sampled run records what its laws measured (``q`` and ``q'``, buffers and copies)
+    and holds one chunk of noise (:data:`NOISE_CHUNK` samples, the
+    chunk and its draws)."""
+    ctrl = scenario.controller
+    if not ctrl.sampled:
+        return 0
+    noise = 4 * min(NOISE_CHUNK, scenario.sim.n_steps + 1) * nv * _F if ctrl.sensor.active else 0
+    return 2 * 2 * rows * nv * _F + noise
+
+
 def estimate_memory(scenario: Scenario) -> MemoryEstimate:
     """The run's peak memory by part, from the scenario alone (see the module docstring)."""
     sim = scenario.sim
@@ -179,22 +237,57 @@ def estimate_memory(scenario: Scenario) -> MemoryEstimate:
     nv = sum(counts)
     m = len(scenario.leader.v0)
     names = {f.name for f in scenario.followers}
-    delays = [e.delay for e in scenario.edges if e.source in names and e.delay > 0]
-    e_f = len(delays)
+    sets = _edge_sets(scenario)
+    packets = scenario.packet_mode
+    of = scenario.channel.of
+
+    def follower_delays(edges) -> list[float]:
+        if packets:  # every follower edge; a ring spans the delay bound
+            return [of(e.source, e.target).delay.bounds[1] for e in edges if e.source in names]
+        return [e.delay for e in edges if e.source in names and e.delay > 0]
+
+    per_set = [follower_delays(es) for es in sets]
+    if packets:
+        lows = [of(e.source, e.target).delay.bounds[0] for es in sets for e in es
+                if e.source in names]  # fmt: skip
+    else:
+        lows = [d for ds in per_set for d in ds]
+    e_f = max(len(ds) for ds in per_set)
     rows = sim.n_steps // sim.record_every + 1
     # the laws' own signals are recorded per joint too
     ctrl = scenario.controller
     extra = max(len(get_law(name).signals) for name in {ctrl.law, *ctrl.laws})
     record = 2 * rows * ((12 + extra) * nv + n + n * m + m) * _F
-    block = block_steps(n, m, min(delays, default=math.inf), sim.step)
-    ring = min(max(delays, default=0.0) / sim.step, sim.n_steps) + 2 * block + 3 if delays else 0
-    delay_lines = math.ceil(ring) * n * LEVELS * m * _F + e_f * LEVELS * m * _F
+    block = block_steps(n, m, min(lows, default=math.inf), sim.step)
+    packet_part, links = 0, 0
+    if packets:  # one ring shared by the links, one store and held packet per edge
+        unique = {(e.source, e.target): of(e.source, e.target) for es in sets for e in es}
+        f_unique = [k for k in unique if k[0] in names]
+        delay_lines = _ring_bytes(scenario, [d for ds in per_set for d in ds], block, 4)
+        delay_lines += len(f_unique) * LEVELS * m * _F
+        stored = {k: c for k, c in unique.items() if k[0] in names or c.delay.bounds[1] > 0}
+        kept, transient = _packet_bytes(scenario, stored, block)
+        packet_part = kept + transient + 40 * CHUNK
+    else:  # one interpolating delay line per edge set
+        delay_lines = sum(
+            _ring_bytes(scenario, ds, block, 3) + len(ds) * LEVELS * m * _F for ds in per_set
+        )
+    for es in sets[1:]:  # each further link: its observer's matrices and edge transitions
+        links += (3 * n * n + 2 * n * len(es) + 3 * len(es) * m * m) * _F
     S = 2 * block + 1
     observer = (
         S * (2 * n * LEVELS * m + e_f * LEVELS * m + INPUT_ROWS * nv + 2 * m * m) * _F
         + 3 * n * n * _F
     )
-    return MemoryEstimate(int(record), int(delay_lines), int(observer), _plant_bytes(counts))
+    return MemoryEstimate(
+        int(record),
+        int(delay_lines),
+        int(observer),
+        _plant_bytes(counts),
+        int(packet_part),
+        int(links),
+        _sensor_bytes(scenario, nv, rows),
+    )
 
 
 _ADVICE = {
@@ -209,6 +302,18 @@ _ADVICE = {
     ),
     "observer": ("leader", "use a smaller leader state or fewer followers"),
     "plant": ("followers", "use fewer followers or arms with fewer joints"),
+    "packets": (
+        "graph.edges",
+        "an edge keeps the packets sent within its delay window (high - low, at most the "
+        "horizon) of every send; narrow the jitter window, send less often (send_every) or "
+        "use fewer edges",
+    ),
+    "links": ("graph.schedule", "each schedule entry keeps its own observer; use fewer entries"),
+    "sensors": (
+        "sim.record_every",
+        "a sampled run records what its laws measured; record less often (a larger "
+        "sim.record_every) or shorten sim.horizon",
+    ),
 }
 
 

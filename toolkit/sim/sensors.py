@@ -30,10 +30,11 @@ from __future__ import annotations
 import numpy as np
 
 from toolkit.channel.streams import SENSOR, stream
+from toolkit.scenario.budget import NOISE_CHUNK
 from toolkit.scenario.sensor import SensorSpec
 
-CHUNK_SAMPLES = 4096
-"""Samples of noise drawn at once."""
+CHUNK_SAMPLES = NOISE_CHUNK
+"""Samples of noise drawn at once (the figure the memory estimate counts)."""
 
 
 class _Stream:
