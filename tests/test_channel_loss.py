@@ -106,3 +106,20 @@ def test_plain_forms():
     assert GilbertElliott(0.05, 0.2).to_dict() == {
         "kind": "gilbert", "p_gb": 0.05, "p_bg": 0.2, "loss_good": 0.0, "loss_bad": 1.0
     }  # fmt: skip
+
+
+@pytest.mark.parametrize(
+    "model",
+    [NoLoss(), BernoulliLoss(0.3), GilbertElliott(0.05, 0.3, 0.1, 0.9), GilbertElliott(0.5, 1e-7)],
+    ids=["none", "bernoulli", "gilbert", "stuck"],
+)
+@pytest.mark.parametrize("count", [0, 1, 999, 1000, 2500])
+def test_losses_drawn_in_chunks_are_the_losses_drawn_at_once(model, count):
+    """A run draws each edge's losses a chunk at a time: the same flags, whatever the chunk
+    (a Gilbert chain's loss draws come after all its state draws in the stream)."""
+    whole = model.lost(count, stream(3, "f1->f2", 1))
+    chunks = list(model.lost_chunks(count, stream(3, "f1->f2", 1), 1000))
+    assert [c.size for c in chunks] == [1000] * (count // 1000) + [count % 1000] * (
+        count % 1000 > 0
+    )
+    np.testing.assert_array_equal(np.concatenate([np.zeros(0, bool), *chunks]), whole)

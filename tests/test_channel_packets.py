@@ -9,10 +9,18 @@ import copy
 import numpy as np
 import pytest
 
-from toolkit.channel.delay import ConstantDelay, SineDelay, UniformDelay
-from toolkit.channel.loss import GilbertElliott
-from toolkit.channel.packets import PacketChannel, edge_store
-from toolkit.channel.spec import EdgeChannel
+from toolkit.channel.delay import ConstantDelay, NormalDelay, SineDelay, UniformDelay
+from toolkit.channel.loss import BernoulliLoss, GilbertElliott
+from toolkit.channel.packets import (
+    LazyEdgeStore,
+    PacketChannel,
+    PacketEdges,
+    PacketHistory,
+    PacketTiming,
+    edge_store,
+    ring_steps,
+)
+from toolkit.channel.spec import ChannelSpec, EdgeChannel
 from toolkit.records.record import Record
 from toolkit.scenario import parse_scenario
 from toolkit.sim.links import packet_channel
@@ -57,6 +65,68 @@ def test_an_edge_store_covers_the_horizon(ch):
     assert held_end % ch.send_every == 0
     assert n_steps - hi - ch.send_every <= held_end <= n_steps - lo + 1e-9
     assert np.all(np.diff(store.held(np.linspace(0, n_steps, 501))) >= 0)
+
+
+LAZY = [
+    EdgeChannel(ConstantDelay(0.5)),
+    EdgeChannel(UniformDelay(0.3, 0.7), BernoulliLoss(0.3), send_every=7),
+    EdgeChannel(NormalDelay(0.1, 0.05, 0.02, 0.4), GilbertElliott(0.1, 0.3)),
+    EdgeChannel(SineDelay(0.2, 0.05, 3.0), GilbertElliott(0.5, 0.01), send_every=3),
+    EdgeChannel(UniformDelay(0.05, 9.0)),  # a delay bound far beyond the horizon
+]
+
+
+@pytest.mark.parametrize("ch", LAZY, ids=["constant", "uniform", "normal", "sine", "long"])
+@pytest.mark.parametrize("chunk", [5, 4096])
+def test_a_lazy_store_holds_what_drawing_every_packet_at_once_holds(ch, chunk):
+    """The same streams, drawn in chunks as blocks of reads reach them: the same packet
+    held at every time, while only the packets a later read can hold are kept."""
+    h, n_steps = 1e-3, 3000
+    full = edge_store(ch, "f1->f2", 5, h, n_steps)
+    lazy = LazyEdgeStore(ch, "f1->f2", 5, h, n_steps, chunk=chunk)
+    lo, hi = (b / h for b in ch.delay.bounds)
+    window = (min(hi - lo, n_steps) + 40 + 4) / ch.send_every + chunk
+    k0 = 0
+    while k0 < n_steps:
+        u = k0 + 0.5 * np.arange(2 * min(20, n_steps - k0) + 1)
+        np.testing.assert_array_equal(lazy.held(u), full.held(u))
+        assert lazy.kept <= window
+        k0 += 20
+    u = np.linspace(0, n_steps, 777)  # a read back in time starts the draws over
+    np.testing.assert_array_equal(lazy.held(u), full.held(u))
+
+
+def test_a_ring_shorter_than_a_loss_burst_keeps_the_held_packet():
+    """A Gilbert channel stuck in its bad state holds one packet for most of the run: the
+    ring spans the delay bound only, the held packet is kept for the edge, and the
+    receiver reads what a ring spanning the whole horizon would give."""
+    names = ["f1", "f2"]
+    bursty = EdgeChannel(UniformDelay(0.01, 0.02), GilbertElliott(0.2, 0.002))
+    spec = ChannelSpec(3, ((("f1", "f2"), bursty), (("f2", "f1"), bursty)))
+    edges = PacketEdges(names, np.array([0, 1]), np.array([1, 0]), np.zeros(0, np.int64))
+    S = np.array([[0.0, 1.0], [-1.0, 0.0]])
+    n_steps, block = 4000, 10
+    timing = PacketTiming(1e-3, n_steps, block, "age")
+    eta0 = np.array([[1.0, 0.0], [0.0, 1.0]])
+    assert ring_steps(spec, [("f1", "f2")], 1e-3, n_steps, block) == 20 + 2 * block + 4
+    short = PacketChannel(spec, edges, S, np.ones(2), eta0, timing)
+    long = PacketChannel(spec, edges, S, np.ones(2), eta0, timing,
+                         PacketHistory(eta0, n_steps + 2 * block + 4))  # fmt: skip
+    assert short.size == 44 and long.size > n_steps
+    rng = np.random.default_rng(0)
+    ages = []
+    first = rng.standard_normal((1, 2, 4, 2))
+    short.push_many(0, first)
+    long.push_many(0, first)
+    for k0 in range(0, n_steps, block):
+        u = k0 + 0.5 * np.arange(2 * block + 1)
+        a, b = short.received(u), long.received(u)
+        np.testing.assert_array_equal(a[0], b[0])
+        ages.append((u - long.held(u)[0][:, 0]).max())
+        est = rng.standard_normal((block + 1, 2, 4, 2))
+        short.push_many(k0, est)
+        long.push_many(k0, est)
+    assert max(ages) > 10 * short.size  # a hold far longer than the ring
 
 
 # ----------------------------------------------------------------------- age-based compensation

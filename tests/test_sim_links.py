@@ -86,3 +86,20 @@ def test_a_packet_link_holds_a_timestamped_channel(paper):
     age = paper.with_run(compensate="age")
     link = ObserverLink(age, make_observer(age, age.graph()), block=10)
     assert isinstance(link.packets, PacketChannel) and link.channel is None
+
+
+def test_the_links_of_a_schedule_share_one_history_and_one_store_per_edge(paper):
+    from toolkit.control.switching import Switching
+    from toolkit.sim.links import packet_history
+
+    age = paper.with_run(compensate="age")
+    names = tuple(f.name for f in age.followers)
+    half = age.edges[:4]
+    sw = Switching(names, age.edges, (0.0, 1.0), (half, age.edges), period=2.0)
+    observers = [make_observer(age, g) for g in sw.graphs()]
+    history = packet_history(age, observers, block=10)
+    links = [ObserverLink(age, o, 10, history) for o in observers]
+    assert {id(link.sink) for link in links} == {id(history)}  # one ring, pushed once
+    assert links[0].packets.f_stores[0] is links[2].packets.f_stores[0]  # the same draws
+    follower_edges = {(e.source, e.target) for e in age.edges if e.source != "leader"}
+    assert len(history.sources) == len(follower_edges)

@@ -97,3 +97,28 @@ def test_quantisation_error_is_at_most_half_a_step_and_comes_after_the_noise():
         steps = qm / quantum
         np.testing.assert_allclose(steps, np.round(steps), atol=1e-6)  # on the grid
         assert np.all(np.abs(qm - (q + s.noise_q[k])) <= quantum / 2 + 1e-12)
+
+
+def test_noise_drawn_a_chunk_at_a_time_is_the_noise_of_every_sample(monkeypatch):
+    """A run draws CHUNK_SAMPLES samples at a time (q' after skipping q): the same noise,
+    whatever the chunk; a sample before the chunk held starts the draws over."""
+    import toolkit.sim.sensors as sensors_module
+
+    spec = SensorSpec(q_std=[0.01, 0.0], qd_std=[0.0, [0.1, 0.2, 0.3]], seed=4)
+    whole = sensors(spec, samples=50)
+    monkeypatch.setattr(sensors_module, "CHUNK_SAMPLES", 7)
+    s = sensors(spec, samples=50)
+    assert s.chunk == 7
+    for k in [*range(50), 3, 49]:
+        q, qd = s.noise(k)
+        np.testing.assert_array_equal(q, whole.noise_q[k])
+        np.testing.assert_array_equal(qd, whole.noise_qd[k])
+
+
+def test_a_follower_without_noise_draws_nothing():
+    spec = SensorSpec(q_std=[0.0, 0.01], qd_std=0.0, seed=4)
+    s = sensors(spec, samples=10**9)  # a long run: nothing is drawn up front
+    assert s.streams[0][1] is None and s.streams[1][1] is not None
+    assert s.block_q.shape == (4096, 5)
+    q, _ = s.noise(3)
+    assert (q[:2] == 0).all() and (q[2:] != 0).all()

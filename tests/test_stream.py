@@ -59,3 +59,21 @@ def test_the_stream_ends_at_the_horizon(paper):
             break
         done += B
     assert done == sc.sim.n_steps
+
+
+def test_a_periodic_schedule_switches_without_a_list_over_the_horizon(paper):
+    """The switch steps come lazily (one ahead), however many the horizon holds."""
+    import dataclasses
+
+    from toolkit.control.switching import Switching
+
+    names = tuple(f.name for f in paper.followers)
+    sw = Switching(names, paper.edges, (0.0, 0.002), (paper.edges, paper.edges), period=0.004)
+    sc = dataclasses.replace(shortened(paper, 0.05), switching=sw)
+    stream = ReferenceStream(assemble(sc))
+    assert stream.next_switch == (2, 2) and len(stream.sinks) == 3  # delay lines per edge set
+    seen = []
+    while stream.k0 < sc.sim.n_steps:
+        k0, *_ = stream.next_block(sc.sim.n_steps)
+        seen.append((k0, stream.active))
+    assert seen[:4] == [(0, 1), (2, 2), (4, 1), (6, 2)] and len(seen) == 25

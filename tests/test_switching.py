@@ -88,3 +88,20 @@ def test_bad_schedules_name_the_field(paper_data, entries, period, field):
     with pytest.raises(ScenarioError) as info:
         parse_scenario(scheduled(paper_data, 4.0, entries, period))
     assert info.value.field == field and "\n" not in str(info.value), str(info.value)
+
+
+def test_switch_steps_come_one_at_a_time_by_period_arithmetic():
+    """A fast period over a long horizon: the first switches without building the rest."""
+    import itertools
+
+    from toolkit.control.graph import Edge
+    from toolkit.control.switching import Switching
+
+    base = (Edge("leader", "f1", 0.5),)
+    sw = Switching(("f1",), base, (0.0, 0.0013), (base, base), period=0.0026)
+    first = list(itertools.islice(sw.iter_switch_steps(1e-3, 10**12), 5))
+    assert first == [(0, 1), (1, 2), (3, 1), (4, 2), (5, 1)]
+    assert sw.switch_steps(1e-3, 6) == first
+    late = Switching(("f1",), base, (0.0025,), (base,))  # before its entry: the base set
+    assert late.switch_steps(1e-3, 10) == [(0, 0), (2, 1)]
+    assert late.intervals(1.0) == list(late.iter_intervals(1.0)) == [(0.0, 0), (0.0025, 1)]

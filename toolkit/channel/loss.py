@@ -131,17 +131,15 @@ class GilbertElliott:
         bits = type(rng.bit_generator)()
         bits.state = rng.bit_generator.state
         loss_rng = np.random.Generator(bits.advance(count))
+        p_gb, p_bg, start = self.p_gb, self.p_bg, self.bad_fraction
         state = None
         for c in chunk_sizes(count, chunk):
-            u_state, u_loss = rng.random(c), loss_rng.random(c)
-            bad = np.empty(c, dtype=bool)
-            for k in range(c):
-                if state is None:
-                    state = bool(u_state[0] < self.bad_fraction)
-                else:
-                    state = u_state[k] >= self.p_bg if state else u_state[k] < self.p_gb
-                bad[k] = state
-            yield u_loss < np.where(bad, self.loss_bad, self.loss_good)
+            u_state, u_loss = rng.random(c).tolist(), loss_rng.random(c)
+            bad = []
+            for u in u_state:  # Python floats: the same comparisons, faster
+                state = (u < start) if state is None else (u >= p_bg if state else u < p_gb)
+                bad.append(state)
+            yield u_loss < np.where(np.array(bad, dtype=bool), self.loss_bad, self.loss_good)
 
     def to_dict(self) -> dict:
         """Plain form, as written in a scenario."""
