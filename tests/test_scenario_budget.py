@@ -127,3 +127,152 @@ def test_check_memory_refuses_naming_the_largest_part(paper):
     largest = max(est._fields, key=lambda k: getattr(est, k))
     assert largest == "record" and err.value.field == "sim.record_every"
     assert all(part.replace("_", " ") in str(err.value) for part in est._fields)
+
+
+# ------------------------------------------------ what a networked, scheduled, sampled run keeps
+
+
+def _data(horizon: float = 2.0, record_every: int = 100) -> dict:
+    d = load_scenario().to_dict()
+    d["sim"].update(horizon=horizon, record_every=record_every)
+    d["controller"]["laws"] = ["algorithm1"]
+    return d
+
+
+def _jittery(d: dict, low: float = 0.02, high: float = 0.03, **channel) -> dict:
+    for e in d["graph"]["edges"]:
+        e.update(delay={"kind": "uniform", "low": low, "high": high}, **channel)
+    return d
+
+
+def _scheduled(d: dict, entries: int, period: float | None = None) -> dict:
+    d["graph"]["schedule"] = [{"at": 0.001 * k, "edges": d["graph"]["edges"]}
+                              for k in range(entries)]  # fmt: skip
+    if period is not None:
+        d["graph"]["schedule_period"] = period
+    return d
+
+
+def test_the_estimate_grows_with_each_counted_term():
+    est = lambda d: estimate_memory(parse_scenario(d))  # noqa: E731
+    plain = est(_data())
+    assert (plain.packets, plain.links, plain.sensors) == (0, 0, 0)
+    jitter = est(_jittery(_data()))
+    assert jitter.packets > 0
+    # packets: the delay window, the send rate, the edges; not the horizon beyond the window
+    assert est(_jittery(_data(), high=0.5)).packets > jitter.packets
+    assert est(_jittery(_data(), send_every=5)).packets < jitter.packets
+    more = _jittery(_data())
+    more["graph"]["edges"].append({**more["graph"]["edges"][-1], "from": "f1", "to": "f2"})
+    assert est(more).packets > jitter.packets
+    long = [est(_jittery(_data(h, 10_000))).packets for h in (20.0, 200.0)]
+    assert long[0] == long[1] > jitter.packets  # a chunk of draws, once the run has one
+    # the shared ring spans the delay bound: a longer bound, a larger ring
+    assert est(_jittery(_data(), high=0.5)).delay_lines > jitter.delay_lines
+    # schedule links: each entry's observer, and on an ideal network its own delay line
+    links = [est(_scheduled(_data(), k)) for k in (1, 2, 8)]
+    assert [p.links for p in links] == sorted(p.links for p in links) and links[0].links > 0
+    assert links[2].delay_lines > links[1].delay_lines > links[0].delay_lines
+    shared = [est(_scheduled(_jittery(_data()), k)) for k in (1, 8)]
+    assert shared[0].delay_lines == shared[1].delay_lines  # one ring for every link
+    # a sampled run: what the laws measured, and a chunk of noise if there is noise
+    rate = _data()
+    rate["controller"]["rate"] = 1000.0
+    noisy = _data()
+    noisy["controller"]["sensor"] = {"q_std": 1e-3}
+    assert 0 < est(rate).sensors < est(noisy).sensors
+
+
+def test_a_wide_jitter_window_on_many_edges_is_refused_naming_the_edges(monkeypatch):
+    d = _jittery(_data(2000.0, 10_000), low=0.01, high=1000.0)
+    names = [f["name"] for f in d["followers"]]
+    present = {(e["from"], e["to"]) for e in d["graph"]["edges"]}
+    channel = {k: v for k, v in d["graph"]["edges"][-1].items() if k not in ("from", "to")}
+    d["graph"]["edges"] += [{"from": a, "to": b, **channel} for a in names for b in names
+                            if a != b and (a, b) not in present]  # fmt: skip
+    monkeypatch.setenv(ENV_BUDGET, "1000GiB")
+    sc = parse_scenario(d)
+    est = estimate_memory(sc)
+    assert est.packets > 16 * 16 * 10**6  # 16 edges keep up to 1000 s of 1 kHz packets
+    assert est.delay_lines > 1000 * 1000 * 4 * 4 * 3 * 8  # the ring spans the 1000 s bound
+    with pytest.raises(ScenarioError) as err:
+        check_memory(sc, budget=2**29)
+    assert err.value.field == "graph.edges" and "packets 276 MiB" in str(err.value)
+
+
+# Each input that once allocated gigabytes before stepping (issue 25): built at that size
+# with a 2 GiB budget, and stepped a few blocks, in one child process.
+_CLASSES_CHILD = r"""
+import json, sys
+import numpy as np
+from toolkit.errors import ScenarioError
+from toolkit.scenario import parse_scenario
+from toolkit.sim.assemble import assemble, per_joint
+from toolkit.sim.sensors import Sensors
+from toolkit.sim.stream import ReferenceStream
+
+out = {}
+for name, d in json.loads(sys.stdin.read()).items():
+    try:
+        sc = parse_scenario(d)
+    except ScenarioError as err:
+        out[name] = "refused: " + str(err)[:60]
+        continue
+    loop = assemble(sc)
+    stream = ReferenceStream(loop)
+    for _ in range(3):
+        stream.next_block(sc.sim.n_steps)
+    if sc.controller.sampled:
+        s = Sensors(sc.controller.sensor, [f.name for f in sc.followers], loop.team.offsets,
+                    sc.sim.n_steps + 1, per_joint)
+        s.measure(5, np.zeros(s.nv), np.zeros(s.nv))
+    out[name] = "built"
+print(json.dumps(out))
+"""
+
+
+def _classes() -> dict:
+    classes = {}
+    d = _jittery(_data(20_000.0, 10**6))  # 16 jittery edges, 2e7 steps
+    names = [f["name"] for f in d["followers"]]
+    present = {(e["from"], e["to"]) for e in d["graph"]["edges"]}
+    channel = {k: v for k, v in d["graph"]["edges"][-1].items() if k not in ("from", "to")}
+    d["graph"]["edges"] += [{"from": a, "to": b, **channel} for a in names for b in names
+                            if a != b and (a, b) not in present]  # fmt: skip
+    classes["jitter: 16 edges x 2e7 steps"] = d
+    classes["pre-zero: a 2000 s delay bound, 1 s run"] = _jittery(_data(1.0), 0.05, 2000.0)
+    gilbert = {"kind": "gilbert", "p_gb": 0.5, "p_bg": 1e-7}
+    classes["ring: stuck in the bad state, 2e7 steps"] = _jittery(
+        _data(20_000.0, 10**6), 0.4, 0.6, loss=gilbert
+    )
+    classes["schedule: 200 entries, 20 s delays"] = _scheduled(
+        _jittery(_data(20.0), 0.4, 20.0), 200
+    )
+    classes["period: 4 ms over 2e7 steps"] = _scheduled(_data(20_000.0, 10**6), 2, 0.004)
+    sensed = _data(20_000.0, 10**6)
+    sensed["controller"]["rate"] = 1000.0
+    classes["sensors: zero noise, 2e7 samples"] = sensed
+    return classes
+
+
+def test_each_class_that_blew_up_is_refused_or_builds_in_little_memory(tmp_path):
+    """Before: 2 GB to several hundred GB each (draws, rings, lists and noise made up
+    front). Now each is refused with one ScenarioError or is built, its observer side
+    stepped a few blocks, all six in one child whose peak RSS stays under 800 MB (an
+    interpreter with the toolkit imported is about 320 MB)."""
+    import json
+    import os
+    import resource
+    import subprocess
+    import sys
+
+    env = dict(os.environ, **{ENV_BUDGET: "2GiB"})
+    proc = subprocess.run([sys.executable, "-c", _CLASSES_CHILD], input=json.dumps(_classes()),
+                          capture_output=True, text=True, env=env, timeout=600)  # fmt: skip
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    peak = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss * 1024
+    outcome = json.loads(proc.stdout)
+    assert len(outcome) == 6 and all(
+        v == "built" or v.startswith("refused") for v in outcome.values()
+    )
+    assert peak < 800 * 2**20, (peak, outcome)
