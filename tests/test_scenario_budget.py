@@ -276,3 +276,89 @@ def test_each_class_that_blew_up_is_refused_or_builds_in_little_memory(tmp_path)
         v == "built" or v.startswith("refused") for v in outcome.values()
     )
     assert peak < 800 * 2**20, (peak, outcome)
+
+
+# ------------------------------------------------------- the estimate against measured peaks
+
+_RUNNER = r"""
+import json, resource, subprocess, sys
+child = (
+    "import json, sys\n"
+    "from toolkit.scenario import parse_scenario\n"
+    "from toolkit.scenario.budget import estimate_memory\n"
+    "from toolkit.sim.loop import run_once\n"
+    "sc = parse_scenario(json.loads(sys.stdin.read()))\n"
+    "run_once(sc)\n"
+    "print(estimate_memory(sc).total)\n"
+)
+p = subprocess.run([sys.executable, "-c", child], input=sys.stdin.read(), capture_output=True,
+                   text=True)
+rss = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss * 1024
+print(json.dumps({"rc": p.returncode, "rss": rss, "out": p.stdout, "err": p.stderr[-1500:]}))
+"""
+
+FACTOR = 2
+"""The measured peak RSS stays within FACTOR x the estimate + CONSTANT."""
+CONSTANT = 700 * 2**20
+"""An interpreter with the toolkit imported (and numba's first compilation) [bytes]."""
+
+
+def _random_scenario(draw) -> dict:
+    from hypothesis import strategies as st
+
+    d = _data(draw(st.sampled_from([0.2, 0.5, 1.0])), draw(st.sampled_from([1, 5, 50])))
+    kind = draw(st.sampled_from(["constant", "uniform"]))
+    low = draw(st.sampled_from([0.01, 0.05, 0.3]))
+    width = draw(st.sampled_from([0.0, 0.2, 2.0]))
+    delay = low if kind == "constant" else {"kind": "uniform", "low": low, "high": low + width}
+    loss = draw(st.sampled_from([None, {"kind": "bernoulli", "p": 0.3},
+                                 {"kind": "gilbert", "p_gb": 0.3, "p_bg": 0.001}]))  # fmt: skip
+    every = draw(st.sampled_from([1, 3, 10]))
+    for e in d["graph"]["edges"]:
+        e["delay"] = delay
+        if loss is not None:
+            e["loss"] = loss
+        if every > 1:
+            e["send_every"] = every
+    entries = draw(st.integers(0, 3))
+    if entries:
+        period = draw(st.sampled_from([None, 0.004, 0.1]))
+        span = period if period is not None else d["sim"]["horizon"]
+        d["graph"]["schedule"] = [{"at": span * k / entries, "edges": d["graph"]["edges"]}
+                                  for k in range(entries)]  # fmt: skip
+        if period is not None:
+            d["graph"]["schedule_period"] = period
+    rate = draw(st.sampled_from([None, 1000.0, 200.0]))
+    if rate is not None:
+        d["controller"]["rate"] = rate
+    std = draw(st.sampled_from([0.0, 1e-3]))
+    if std:
+        d["controller"]["sensor"] = {"q_std": std, "qd_std": 10 * std}
+    d["observer"]["compensate"] = draw(st.sampled_from([False, True, "age"]))
+    return d
+
+
+@pytest.mark.slow
+def test_the_measured_peak_stays_within_the_estimate():
+    """Random small runs across jitter, loss, send rates, schedules, periods, sample rates
+    and sensor noise, each in its own child: peak RSS <= FACTOR x estimate + CONSTANT."""
+    import json
+    import os
+    import subprocess
+    import sys
+
+    from hypothesis import HealthCheck, given, settings
+    from hypothesis import strategies as st
+
+    @settings(max_examples=6, deadline=None, suppress_health_check=list(HealthCheck))
+    @given(st.composite(_random_scenario)())
+    def check(d):
+        env = dict(os.environ, **{ENV_BUDGET: "8GiB"})
+        proc = subprocess.run([sys.executable, "-c", _RUNNER], input=json.dumps(d),
+                              capture_output=True, text=True, env=env, timeout=900)  # fmt: skip
+        got = json.loads(proc.stdout)
+        assert got["rc"] == 0, got["err"]
+        estimate = int(got["out"].split()[-1])
+        assert got["rss"] <= FACTOR * estimate + CONSTANT, (got["rss"], estimate)
+
+    check()
