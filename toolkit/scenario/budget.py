@@ -8,16 +8,25 @@ before any robot is loaded or any buffer allocated:
   and the joints and RBF weights of the whole team by :func:`check_sizes`. The
   per-robot and per-team joint caps are shared with the plant side
   (:mod:`toolkit.limits`);
-* the **memory estimate** (:func:`estimate_memory`), which adds up the large
-  buffers of :func:`toolkit.sim.loop.simulate`:
+* the **memory estimate** (:func:`estimate_memory`), which adds up everything a run
+  allocates in proportion to its size (the memory model of ``docs/reliability.md``):
 
   * the **record**: every recorded signal over the horizon, counted twice (the
     buffers and the signals copied out of them; the metrics' temporaries fit in
     the second copy);
-  * the **delay lines**: a ring of packets ``(n, 4, m)`` per step over the longest
-    follower-edge delay (at most the horizon: older packets are the initial history);
+  * the **delay lines**: on an ideal network one interpolating ring of packets
+    ``(n, 4, m)`` per step over the longest follower-edge delay (at most the
+    horizon) per edge set; with timestamped packets one ring shared by every link,
+    over the longest delay *bound*, and one held packet per follower edge (a hold
+    longer than the ring keeps that packet, not the ring);
+  * the **packets**: per edge, the packets sent within its jitter window (at most
+    the horizon) and a block, 16 bytes each, plus a chunk being drawn;
   * the **observer blocks**: the estimates, packets and references of one block of
     ``B`` steps (see :func:`block_steps`), and the observer's ``n x n`` matrices;
+  * the **links**: the observer of each further edge set of a schedule (its switch
+    steps are computed one ahead, never listed);
+  * the **sensors**: a sampled run's recorded measurements and one chunk of
+    :data:`NOISE_CHUNK` samples of noise;
   * the **plant**: Pinocchio's ``Data`` of each chunk of at most 64 joints
     (:data:`toolkit.limits.CHUNK_NV`), 32 c³ bytes for its second-order
     derivative tensors plus about 48 kB per joint.

@@ -74,7 +74,7 @@ class ZeroOrderHold:
             array may be overwritten by the next call).
         model, data: Its first two arguments.
         every_sample: Steps per sample ``r``.
-        sensors: Measurement errors, drawn up front.
+        sensors: Measurement errors, drawn chunk by chunk.
         fill: The nominal model's ``fill(qs, qds, work)`` for a model-based law, or ``None``.
     """
 
