@@ -30,7 +30,7 @@ from toolkit.channel.delay import (
     UniformDelay,
 )
 from toolkit.channel.loss import BernoulliLoss, GilbertElliott, LossModel, NoLoss
-from toolkit.channel.packets import MODES, PacketChannel, edge_store
+from toolkit.channel.packets import MODES, LazyEdgeStore, PacketChannel, PacketHistory, edge_store
 from toolkit.channel.spec import DEFAULT_SEED, ChannelSpec, EdgeChannel
 from toolkit.channel.store import ARRIVAL_TOL, ReceiverStore
 from toolkit.channel.streams import DELAY, LOSS, SENSOR, edge_name, name_key, stream
@@ -49,10 +49,12 @@ __all__ = [
     "DelayModel",
     "EdgeChannel",
     "GilbertElliott",
+    "LazyEdgeStore",
     "LossModel",
     "NoLoss",
     "NormalDelay",
     "PacketChannel",
+    "PacketHistory",
     "ReceiverStore",
     "SineDelay",
     "TableDelay",
