@@ -173,7 +173,10 @@ class LazyEdgeStore:
         """No read will come before ``floor`` [steps]: fold the packets arrived by then."""
         if floor > self.floor:
             self.floor = float(floor)
-            self._merge(self.newest[:0], self.arrival[:0])
+            folded = int(np.searchsorted(self.arrival, self.floor, "right"))
+            if folded:  # kept packets are sorted by arrival, their send steps increasing
+                self.base = int(self.newest[folded - 1])
+                self.arrival, self.newest = self.arrival[folded:], self.newest[folded:]
 
     def held(self, u: np.ndarray) -> np.ndarray:
         """Send step of the packet held at each time ``u`` [steps]; then releases the
