@@ -48,8 +48,9 @@ MAX_TIME = 1e9
 """Largest accepted magnitude of a time in a delay model [s] (table times, sine
 period): about 32 years, far beyond any horizon."""
 MAX_SPREAD_STEPS = 10**6
-"""Most steps a time-varying delay may span, ``(high - low) / step``: an edge's packets
-are drawn up front, one per send over the horizon and this spread (1000 s at 1 ms)."""
+"""Most steps a time-varying delay may span, ``(high - low) / step`` (1000 s at 1 ms):
+the packets sent before t = 0 that can still arrive are drawn over this spread when the
+run starts, so setting up an edge takes time in proportion to it."""
 MAX_SEND_EVERY = 10**9
 """Most steps between two packets of an edge (``send_every``, or ``send_rate`` as steps)."""
 
@@ -144,8 +145,8 @@ def check_delay_model(model: DelayModel, where: str, step: float) -> None:
     if (hi - lo) / step > MAX_SPREAD_STEPS:
         raise ScenarioError(
             where,
-            f"the delay spans {lo:g} to {hi:g} s, {(hi - lo) / step:.3g} steps of packets drawn "
-            f"up front, above the limit {MAX_SPREAD_STEPS:.0e}; keep high - low at most "
+            f"the delay spans {lo:g} to {hi:g} s, {(hi - lo) / step:.3g} steps of history drawn "
+            f"before t = 0, above the limit {MAX_SPREAD_STEPS:.0e}; keep high - low at most "
             f"{MAX_SPREAD_STEPS * step:g} s",
             [lo, hi],
         )

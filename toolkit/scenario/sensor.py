@@ -17,8 +17,8 @@ adds measurement errors to what the law sees::
 This module holds the spec and its parsing; the run applies it
 (:class:`toolkit.sim.sensors.Sensors`). The noise of follower ``f`` comes from its
 own stream (:func:`toolkit.channel.streams.stream` with ``f``'s name and ``SENSOR``),
-drawn up front for every sample of the run, so a record is bit-identical wherever
-it runs. Sensor errors without ``controller.rate`` sample at every step.
+drawn a chunk of samples at a time as the run reaches them (nothing for a follower
+without noise), so a record is bit-identical wherever it runs. Sensor errors without ``controller.rate`` sample at every step.
 """
 
 from __future__ import annotations
