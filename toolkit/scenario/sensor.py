@@ -18,7 +18,8 @@ This module holds the spec and its parsing; the run applies it
 (:class:`toolkit.sim.sensors.Sensors`). The noise of follower ``f`` comes from its
 own stream (:func:`toolkit.channel.streams.stream` with ``f``'s name and ``SENSOR``),
 drawn a chunk of samples at a time as the run reaches them (nothing for a follower
-without noise), so a record is bit-identical wherever it runs. Sensor errors without ``controller.rate`` sample at every step.
+without noise), so a record is bit-identical wherever it runs. Sensor errors without
+``controller.rate`` sample at every step.
 """
 
 from __future__ import annotations
