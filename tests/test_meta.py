@@ -230,6 +230,7 @@ def test_records_built_in_memory_are_checked_too():
 
 # ------------------------------------------------------------- the field checkers
 
+
 def test_scalars_are_checked_and_named():
     assert mf._str("a", "law") == "a"
     assert mf._bool(True, "sampled") is True

@@ -162,3 +162,22 @@ def test_large_records_are_loaded_by_the_helper_not_sent(paper, tmp_path, monkey
     assert ref is not rec and ref.path == path
     written = outputs.figures_job(ref, tmp_path / "figs", "png", ())
     assert [p.stem for p in written][:2] == ["tracking", "z1"]
+
+
+def test_the_helper_answers_from_a_folder_with_a_planted_struct_py(tmp_path, monkeypatch):
+    """Started with ``-P``: the helper imports no module of the working folder."""
+    from test_interpreter import plant
+
+    markers = plant(tmp_path)
+    monkeypatch.chdir(tmp_path)
+    jobs = OutputJobs(helper=True)
+    try:
+        jobs.add(("run", "figures"), {"not": "a record"}, tmp_path, "png", ())
+        deadline = time.monotonic() + 120
+        while not any(j.local_only for j in list(jobs._queue)):  # the helper answered
+            assert time.monotonic() < deadline, "the helper did not take the job"
+            time.sleep(0.05)
+        jobs.cancel()
+    finally:
+        jobs.close()
+    assert not list(markers.iterdir())

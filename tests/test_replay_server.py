@@ -113,3 +113,21 @@ def _alive(pid: int) -> bool:
     except OSError:
         return False
     return state != "Z"
+
+
+def test_the_server_starts_in_a_folder_with_a_planted_struct_py(tmp_path, monkeypatch) -> None:
+    """``-P``: the server child imports nothing from the working folder, yet finds toolkit."""
+    from test_interpreter import plant
+
+    markers = plant(tmp_path)
+    monkeypatch.chdir(tmp_path)
+    try:
+        server = replay.ReplayServer.start()
+    except ReplayError as exc:  # pragma: no cover - depends on the machine
+        pytest.skip(f"the meshcat server cannot start here: {exc}")
+    try:
+        cmdline = Path(f"/proc/{server.pid}/cmdline").read_bytes().split(b"\0")
+        assert cmdline[1] == b"-P"
+    finally:
+        server.stop()
+    assert not list(markers.iterdir())

@@ -39,6 +39,22 @@ def test_local_dask_cluster_binds_loopback_only_with_tls_and_no_http():
         cluster.close()
 
 
+def _safe_path() -> int:
+    return sys.flags.safe_path
+
+
+def test_dask_local_workers_start_without_the_working_folder_on_their_path():
+    """``PYTHONSAFEPATH=1`` when the worker processes are spawned (``python -c ...``)."""
+    from distributed import Client
+
+    cluster = local_dask_cluster(1)
+    try:
+        with Client(cluster) as client:
+            assert set(client.run(_safe_path).values()) == {1}
+    finally:
+        cluster.close()
+
+
 ATTACK = """
 import json, sys
 from pathlib import Path

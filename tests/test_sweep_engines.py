@@ -4,7 +4,9 @@
 from __future__ import annotations
 
 import csv
+import multiprocessing
 import os
+import sys
 from pathlib import Path
 
 import pytest
@@ -12,6 +14,7 @@ from test_sweep import small
 
 from toolkit.errors import ScenarioError
 from toolkit.sweep import SweepOptions, default_workers, parse_sweep, read_table, run_sweep
+from toolkit.sweep.engines import process_pool
 
 TIMES = ("wall_time", "worker_time")
 
@@ -61,3 +64,20 @@ def test_a_sweep_with_nothing_left_starts_no_engine(tmp_path):
 
 def test_the_default_pool_has_one_worker_per_usable_cpu():
     assert default_workers() == len(os.sched_getaffinity(0))
+
+
+def _safe_path() -> int:
+    return sys.flags.safe_path
+
+
+def test_pool_workers_start_without_the_working_folder_on_their_path(monkeypatch):
+    """The forkserver and resource tracker start with ``PYTHONSAFEPATH=1``; the variable
+    is not left behind in this process."""
+    monkeypatch.delenv("PYTHONSAFEPATH", raising=False)
+    pool = process_pool(1)
+    try:
+        assert pool.submit(_safe_path).result(timeout=120) == 1
+    finally:
+        pool.shutdown()
+    if "forkserver" in multiprocessing.get_all_start_methods():
+        assert "PYTHONSAFEPATH" not in os.environ

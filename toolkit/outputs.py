@@ -15,7 +15,8 @@ the same functions, in or out of it. A job that fails in the helper is run again
 in the main process, so its error is raised there as it would be without a
 helper; a helper that cannot start or dies leaves its jobs to the main process.
 The helper is a new interpreter (not a fork), so it shares no thread or lock with
-the main process and never imports a user's ``__main__`` script; it ignores
+the main process and never imports a user's ``__main__`` script (nor, started
+with ``-P``, a module of the working folder); it ignores
 SIGINT (a Ctrl-C reaches the whole process group) and leaves signals to the main
 process, which stops handing out jobs. It imports neither numba nor Pinocchio.
 
@@ -38,6 +39,8 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
+
+from toolkit.interpreter import python_command, toolkit_path_code
 
 SEND_RECORD_BYTES = 64 * 2**20
 """Records up to this size [bytes] are sent to the helper; larger ones it loads
@@ -198,10 +201,10 @@ class _Helper:
     """The helper process, driven from a thread of the main process."""
 
     def __init__(self) -> None:
-        root = str(Path(__file__).resolve().parent.parent)
-        code = f"import sys; sys.path.insert(0, {root!r}); import toolkit.outputs as o; o.serve()"
+        # -P: a struct.py in the working folder is not imported (toolkit.interpreter)
+        code = toolkit_path_code() + "import toolkit.outputs as o; o.serve()"
         self.proc = subprocess.Popen(
-            [sys.executable, "-c", code], stdin=subprocess.PIPE, stdout=subprocess.PIPE, bufsize=0
+            python_command("-c", code), stdin=subprocess.PIPE, stdout=subprocess.PIPE, bufsize=0
         )
 
     def ready(self) -> bool:

@@ -16,12 +16,13 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
+from toolkit.interpreter import python_command, safe_env, toolkit_path_code
 from toolkit.scenario import load_scenario
 
 
 def _elteam_command() -> list[str]:
     exe = Path(sys.executable).with_name("elteam")
-    return [str(exe)] if exe.is_file() else [sys.executable, "-m", "toolkit.cli"]
+    return [str(exe)] if exe.is_file() else python_command("-m", "toolkit.cli")
 
 
 _E2E_CHILD = """
@@ -104,7 +105,7 @@ def end_to_end(say: Callable[[str], None] = print) -> dict:
     Returns:
         ``{"command", "total", "phases", "phase_sum", "startup", "imports"}`` (seconds).
     """
-    env = {**os.environ, "MPLBACKEND": "Agg"}
+    env = safe_env({**os.environ, "MPLBACKEND": "Agg"})  # children: no working-folder imports
     tmp = Path(tempfile.mkdtemp(prefix="elteam-bench-"))
     try:
         cmd = [*_elteam_command(), "run", "--law", "algorithm1", "--out", str(tmp / "run")]
@@ -115,11 +116,11 @@ def end_to_end(say: Callable[[str], None] = print) -> dict:
         if proc.returncode != 0:
             raise RuntimeError(f"elteam run failed ({proc.returncode}): {proc.stderr[-2000:]}")
         t = time.perf_counter()
-        subprocess.run([sys.executable, "-c", "pass"], env=env, check=True)
+        subprocess.run(python_command("-c", "pass"), env=env, check=True)
         startup = time.perf_counter() - t
         say("  end to end: breakdown")
         proc = subprocess.run(
-            [sys.executable, "-c", _E2E_CHILD, str(tmp / "phases")],
+            python_command("-c", toolkit_path_code() + _E2E_CHILD, str(tmp / "phases")),
             cwd=tmp,
             env=env,
             capture_output=True,
@@ -128,13 +129,13 @@ def end_to_end(say: Callable[[str], None] = print) -> dict:
         )
         phases = {"python start-up": startup, **json.loads(proc.stdout.strip().splitlines()[-1])}
         proc = subprocess.run(
-            [
-                sys.executable,
+            python_command(
                 "-X",
                 "importtime",
                 "-c",
-                "import toolkit.cli, toolkit.run, toolkit.viz.figures, toolkit.viz.replay",
-            ],
+                toolkit_path_code()
+                + "import toolkit.cli, toolkit.run, toolkit.viz.figures, toolkit.viz.replay",
+            ),
             env=env,
             capture_output=True,
             text=True,

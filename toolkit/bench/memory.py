@@ -5,8 +5,9 @@ from __future__ import annotations
 import json
 import math
 import subprocess
-import sys
 from pathlib import Path
+
+from toolkit.interpreter import python_command, safe_env, toolkit_path_code
 
 MEMORY_ARMS = 256
 
@@ -17,7 +18,9 @@ MEMORY_RECORD_EVERY = 10
 
 _MEMORY_WRAPPER = """
 import resource, subprocess, sys
-p = subprocess.run([sys.executable, "-c", sys.argv[1]], check=True, capture_output=True, text=True)
+p = subprocess.run(
+    [sys.executable, "-P", "-c", sys.argv[1]], check=True, capture_output=True, text=True
+)
 print(p.stdout.strip().splitlines()[-1])
 print(resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss)
 """
@@ -69,13 +72,13 @@ def peak_memory(
         of steps is done (team built, record buffers allocated), the size of the
         recorded arrays, and the run's loop and total times.
     """
-    proc = subprocess.run(
-        [
-            sys.executable,
+    proc = subprocess.run(  # -P: nothing in the working folder is imported
+        python_command(
             "-c",
             _MEMORY_WRAPPER,
-            _MEMORY_RUN.format(n=n, horizon=horizon, every=every),
-        ],
+            toolkit_path_code() + _MEMORY_RUN.format(n=n, horizon=horizon, every=every),
+        ),
+        env=safe_env(),
         capture_output=True,
         text=True,
         check=True,

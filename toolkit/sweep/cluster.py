@@ -12,6 +12,8 @@ from __future__ import annotations
 import contextlib
 from typing import Any
 
+from toolkit.interpreter import SAFE_PATH_VARIABLE, safe_path_environ
+
 __all__ = ["close_worker_http", "local_dask_cluster"]
 
 
@@ -32,7 +34,10 @@ def local_dask_cluster(n_workers: int) -> Any:
     from distributed.security import Security
 
     no_http = {"distributed.scheduler.http.routes": [], "distributed.worker.http.routes": []}
-    with dask.config.set(no_http):
+    # the worker processes are `python -c ...` interpreters: PYTHONSAFEPATH keeps the
+    # working folder off their sys.path (set before each spawn, restarts included)
+    safe = {f"distributed.nanny.pre-spawn-environ.{SAFE_PATH_VARIABLE}": "1"}
+    with dask.config.set({**no_http, **safe}), safe_path_environ():
         cluster = LocalCluster(
             n_workers=n_workers,
             threads_per_worker=1,

@@ -12,6 +12,7 @@ from concurrent.futures import wait as futures_wait
 from typing import Any
 
 from toolkit.errors import ScenarioError
+from toolkit.interpreter import SAFE_PATH_VARIABLE, safe_path_environ
 from toolkit.sweep.cluster import close_worker_http, local_dask_cluster
 from toolkit.sweep.worker import RunTask, run_task, worker_init
 
@@ -126,12 +127,30 @@ def default_workers() -> int:
 
 
 def process_pool(workers: int | None = None) -> ProcessPoolExecutor:
-    """A process pool for sweeps: forkserver (Linux) or spawn, Ctrl-C ignored in workers."""
+    """A process pool for sweeps: forkserver (Linux) or spawn, Ctrl-C ignored in workers.
+
+    The interpreters ``multiprocessing`` starts (``python -c ...``) would put the
+    working folder ahead of the standard library on their ``sys.path``; they are
+    started with ``PYTHONSAFEPATH=1`` (:mod:`toolkit.interpreter`). The forkserver
+    and the resource tracker are started here, inside that environment, and the
+    workers are forked from the forkserver; with spawn (no forkserver on this
+    system) workers start as the pool needs them, so the variable stays set in
+    this process.
+    """
     methods = multiprocessing.get_all_start_methods()
-    ctx = multiprocessing.get_context("forkserver" if "forkserver" in methods else "spawn")
-    return ProcessPoolExecutor(
-        max_workers=workers or default_workers(), mp_context=ctx, initializer=worker_init
-    )
+    method = "forkserver" if "forkserver" in methods else "spawn"
+    ctx = multiprocessing.get_context(method)
+    if method == "spawn":
+        os.environ[SAFE_PATH_VARIABLE] = "1"
+    with safe_path_environ():
+        pool = ProcessPoolExecutor(
+            max_workers=workers or default_workers(), mp_context=ctx, initializer=worker_init
+        )
+        if method == "forkserver":
+            from multiprocessing import forkserver
+
+            forkserver.ensure_running()  # and the resource tracker
+    return pool
 
 
 CONNECT_TIMEOUT = 20.0

@@ -41,6 +41,7 @@ from pathlib import Path
 from toolkit.control.laws.base import Law
 from toolkit.errors import ControllerError, PluginError
 from toolkit.files import private_cache
+from toolkit.interpreter import python_command
 
 ENTRY_POINT_GROUP = "elteam.laws"
 """Entry-point group of installed law packages; each entry is a Law (or a module of them)."""
@@ -173,7 +174,10 @@ def _probe(kind: str, target: str, module: str) -> list[str]:
         }
     )
     out = subprocess.run(  # -I: a struct.py in the working folder is not imported
-        [sys.executable, "-I", "-c", _PROBE, spec], capture_output=True, text=True, timeout=300
+        python_command("-c", _PROBE, spec, isolated=True),
+        capture_output=True,
+        text=True,
+        timeout=300,
     )
     if out.returncode != 0:
         tail = (out.stderr.strip().splitlines() or ["no output"])[-1]

@@ -8,7 +8,6 @@ import os
 import secrets
 import select
 import subprocess
-import sys
 import time
 import webbrowser
 from collections.abc import Sequence
@@ -16,6 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from toolkit.errors import ReplayError
+from toolkit.interpreter import python_command, toolkit_path_code
 from toolkit.viz.meshes import import_meshcat
 from toolkit.viz.replay.animation import DEFAULT_FPS, build_animation
 from toolkit.viz.replay.scene import build_scene
@@ -109,17 +109,11 @@ class ReplayServer:
         Raises:
             ReplayError: The server did not start, or listens beyond 127.0.0.1.
         """
-        import toolkit
-
-        root = str(Path(toolkit.__file__).resolve().parent.parent)
-        env = dict(os.environ)
-        env["PYTHONPATH"] = os.pathsep.join([root, *filter(None, [env.get("PYTHONPATH")])])
-        proc = subprocess.Popen(
-            [sys.executable, "-u", "-c", _SERVE_CODE],
+        proc = subprocess.Popen(  # -P: nothing in the working folder is imported
+            python_command("-u", "-c", toolkit_path_code() + _SERVE_CODE),
             stdout=subprocess.PIPE,
             stderr=subprocess.DEVNULL,
             stdin=subprocess.PIPE,
-            env=env,
         )
         token = secrets.token_urlsafe(24)  # through a pipe: never on a command line
         proc.stdin.write(f"{token} {os.getpid()}\n".encode())
