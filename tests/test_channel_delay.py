@@ -170,3 +170,13 @@ def test_bounds_around_the_mean_draw_as_the_plain_inverse_cdf():
     u = stream(6, "e", 0).uniform(ndtr(-2.0), ndtr(3.0), 500)
     want = np.clip(0.5 + 0.1 * ndtri(u), 0.3, 0.8)
     np.testing.assert_array_equal(d.sample(np.zeros(500), stream(6, "e", 0)), want)
+
+
+def test_a_table_gives_the_same_lists_at_every_call():
+    """A record's metadata holds the table once per edge and in the scenario: one list."""
+    from toolkit.channel.delay import TableDelay
+
+    d = TableDelay((0.0, 1.0), (0.01, 0.02))
+    a, b = d.to_dict(), d.to_dict()
+    assert a == b == {"kind": "table", "times": [0.0, 1.0], "delays": [0.01, 0.02]}
+    assert a["times"] is b["times"] and a["delays"] is b["delays"]

@@ -270,3 +270,71 @@ def test_free_form_json_is_bounded_in_depth():
         deep = [deep]
     with pytest.raises(RecordError, match="nested more than"):
         mf._json(deep, "extra")
+
+
+# ----------------------------------------------------------------------------- bounds, tables
+
+
+def _scan(text: bytes, size: int) -> mf.JsonScan:
+    scan = mf.JsonScan("doc")
+    for i in range(0, len(text), size):
+        scan.feed(text[i : i + size])
+    return scan
+
+
+@pytest.mark.parametrize("size", [1, 2, 3, 5, 1 << 20])
+def test_the_scan_counts_outside_strings_whatever_the_chunks(size):
+    doc = {"a\\": ['[{,"', "\\", '\\"]', [[], {}]], "b": [1, 2.5, None, {"c": "}}],,"}]}
+    text = json.dumps(doc).encode()
+    scan = _scan(text, size)
+    # containers: the object, a, its [[], {}] and the two inside, b, {"c"}
+    assert (scan.max_seen, scan.containers, scan.depth, scan.in_string) == (4, 7, 0, False)
+    same = {"s": ["s", "s", "s", [[], {}]], "t": [1, 2.5, None, {"u": "s"}]}  # no string commas
+    assert scan.commas == json.dumps(same).count(",")
+
+
+@pytest.mark.parametrize(
+    ("text", "what"),
+    [
+        (b"[" * (mf.MAX_META_DEPTH + 1), "levels of nesting"),
+        (b"[" + b"[]," * mf.MAX_META_CONTAINERS, "lists and objects"),
+        (b"[" + b"1," * mf.MAX_META_VALUES, "JSON values"),
+    ],
+)
+def test_the_scan_refuses_naming_the_limit_and_the_figure(text, what):
+    with pytest.raises(
+        RecordError, match=rf"doc: refused, its metadata holds at least [\d,]+ {what}"
+    ):
+        _scan(text, 1 << 18)
+
+
+def test_unknown_keys_are_capped():
+    meta = {"followers": ["a"], "joint_offsets": [0, 2]}
+    meta |= {f"k{i}": i for i in range(mf.MAX_EXTRA_KEYS + 1)}
+    with pytest.raises(RecordError, match=rf"{mf.MAX_EXTRA_KEYS + 1} keys the schema"):
+        RunMeta.from_dict(meta)
+
+
+def test_a_shared_table_is_checked_once_written_once_and_shared_after_loading():
+    table = [0.5 + i for i in range(mf.TABLE_MIN_LENGTH)]
+    edges = [{"from": "leader", "to": "a", "delay": {"times": table}} for _ in range(5)]
+    meta = RunMeta.from_dict(
+        {"followers": ["a"], "joint_offsets": [0, 2], "channel": {"edges": edges}}
+    )
+    checked = meta.extra["channel"]["edges"]
+    assert checked[0]["delay"]["times"] is checked[4]["delay"]["times"]
+    plain = meta.to_dict()
+    written, tables = mf.extract_tables(plain)
+    assert len(tables) == 1 and tables[0].tolist() == table
+    assert written["channel"]["edges"][2]["delay"]["times"] == {mf.TABLE_REF: 0}
+    back = mf.restore_tables(json.loads(json.dumps(written)), {0: tables[0]}.get)
+    assert (
+        back["channel"]["edges"][1]["delay"]["times"]
+        is back["channel"]["edges"][3]["delay"]["times"]
+    )
+    assert RunMeta.from_dict(back) == meta
+    # equal content in distinct lists is written once too; short or integer lists stay
+    twice, tables = mf.extract_tables({"a": list(table), "b": list(table), "c": [1] * 2000})
+    assert len(tables) == 1 and twice["c"] == [1] * 2000
+    with pytest.raises(RecordError, match="names a table the file does not hold"):
+        mf.restore_tables({"x": {mf.TABLE_REF: 3}}, {0: tables[0]}.get)

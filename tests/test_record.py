@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import io
+import itertools
 import zipfile
 
 import numpy as np
@@ -149,3 +150,128 @@ def test_plot_quick_look():
         "joint 1",
         "joint 2",
     ]
+
+
+# ----------------------------------------------------------------------------- metadata bounds
+
+
+def write_list_bomb(path, size: int = 127 * 2**20):
+    """A results file of about 150 kB whose metadata is ``size`` bytes of ``[[],[],...]``
+    (written in pieces: the text never sits in memory)."""
+    from numpy.lib import format as npy_format
+
+    head = b'{"format": "elteam-record/1", "followers": ["a"], "joint_offsets": [0, 2], "x": ['
+    tail = b"[]]}"
+    n = (size - len(head) - len(tail)) // 3
+    piece = b"[]," * 2**16
+    with zipfile.ZipFile(path, "w", compression=zipfile.ZIP_DEFLATED, compresslevel=9) as zf:
+        for name, value in (("signal_t", np.zeros(1)), ("signal_q", np.zeros((1, 2)))):
+            with zf.open(f"{name}.npy", "w") as member:
+                npy_format.write_array(member, value)
+        header = {"descr": "|u1", "fortran_order": False, "shape": (len(head) + 3 * n + 4,)}
+        with zf.open("meta_json.npy", "w", force_zip64=True) as member:
+            npy_format.write_array_header_1_0(member, header)
+            member.write(head)
+            for _ in range(n // 2**16):
+                member.write(piece)
+            member.write(b"[]," * (n % 2**16) + tail)
+    return path
+
+
+BOMB_CHILD = """
+import resource, sys
+from toolkit.errors import RecordError
+from toolkit.records.record import Record
+before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+try:
+    Record.load(sys.argv[1])
+except RecordError as exc:
+    print(exc)
+print((resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - before) // 1024)
+"""
+
+
+def test_a_nested_list_bomb_is_refused_before_it_is_parsed(tmp_path):
+    """150 kB of compressed ``[[],[],...]`` once made ``json.loads`` build 5 GB of lists."""
+    import subprocess
+    import sys
+
+    path = write_list_bomb(tmp_path / "bomb.npz")
+    assert path.stat().st_size < 400_000
+    out = subprocess.run(
+        [sys.executable, "-c", BOMB_CHILD, str(path)], capture_output=True, text=True, check=True
+    )
+    message, grown_mib = out.stdout.strip().splitlines()
+    assert "refused" in message and "lists and objects (at most 1,000,000)" in message
+    assert int(grown_mib) < 64  # peak RSS: nothing of the 127 MiB text was built
+
+
+@pytest.mark.parametrize(
+    ("text", "limit"),
+    [
+        (b"[" * 40 + b"]" * 40, "levels of nesting (at most 36)"),
+        (b"[" + b"0," * 4_000_001 + b"0]", "JSON values (at most 4,000,000)"),
+    ],
+)
+def test_metadata_too_deep_or_too_many_values_is_refused_naming_the_limit(tmp_path, text, limit):
+    rec = _record()
+    path = rec.save(tmp_path / "r.npz")
+    with zipfile.ZipFile(path) as zf:
+        members = {n: zf.read(n) for n in zf.namelist() if n != "meta_json.npy"}
+    buf = io.BytesIO()
+    np.lib.format.write_array(buf, np.frombuffer(text, dtype=np.uint8))
+    with zipfile.ZipFile(path, "w", compression=zipfile.ZIP_DEFLATED) as zf:
+        for name, data in {**members, "meta_json.npy": buf.getvalue()}.items():
+            zf.writestr(name, data)
+    with pytest.raises(RecordError, match=r"refused, its metadata holds at least [\d,]+ ") as err:
+        Record.load(path)
+    assert limit in str(err.value)
+
+
+def table_delay_scenario(edges: int = 22, points: int = 300_000):
+    """A team of 11 two-joint arms on 22 edges, all with one 300 000-point table delay."""
+    from pathlib import Path
+
+    from toolkit.scenario import parse_scenario
+
+    urdf = str(Path(__file__).resolve().parents[1] / "urdf" / "follower_1.urdf")
+    names = [f"f{i}" for i in range(11)]
+    pairs = [["leader", f] for f in names] + [list(p) for p in itertools.pairwise(names)]
+    pairs = [*pairs, ["f0", "f10"], ["f1", "f9"]][:edges]
+    times = (np.arange(points) * 1e-3).tolist()
+    delays = (0.01 + 1e-3 * (np.arange(points) % 7) / 7).tolist()
+    data = {
+        "name": "tables",
+        "sim": {"horizon": 0.01, "step": 0.002},
+        "followers": [{"name": f, "urdf": urdf, "q0": [0.5, 0.1]} for f in names],
+        "graph": {"delay": {"kind": "table", "times": times, "delays": delays}, "edges": pairs},
+        "leader": {"S": [[0, 1], [-1, 0]], "v0": [0, 1], "F": [[0, 0.5], [0.1, 0.0]]},
+        "constraint": {
+            "kind": "envelope",
+            "ka": {"offset": 1.0, "amplitude": 2.0, "rate": 1.0},
+            "kb": {"offset": 1.0, "amplitude": 2.0, "rate": 1.0},
+        },
+        "controller": {"laws": ["algorithm2"]},
+    }
+    return parse_scenario(data)
+
+
+def test_a_long_table_delay_on_every_edge_is_written_once_and_loads_again(tmp_path):
+    """Copied into each of 22 edges (twice), the table once made 244 MiB of metadata that
+    ``Record.load`` refused."""
+    from toolkit.sim.loop import run_once
+
+    rec = run_once(table_delay_scenario())
+    path = rec.save(tmp_path / "tables.npz")
+    assert path.stat().st_size < 8 * 2**20
+    with zipfile.ZipFile(path) as zf:
+        tables = sorted(n for n in zf.namelist() if n.startswith("table_"))
+        assert tables == ["table_0.npy", "table_1.npy"]  # times and delays, once each
+        assert zf.getinfo("meta_json.npy").file_size < 2**20
+    back = Record.load(path)
+    edges = back.meta.extra["channel"]["edges"]
+    assert len(edges) == 22 and len(edges[0]["delay"]["times"]) == 300_000
+    assert edges[0]["delay"]["times"] is edges[21]["delay"]["times"]  # one list, shared
+    graph = back.meta.scenario["graph"]["edges"]
+    assert graph[3]["delay"]["delays"] == rec.meta.scenario["graph"]["edges"][3]["delay"]["delays"]
+    assert back.meta == rec.meta

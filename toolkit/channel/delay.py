@@ -22,6 +22,7 @@ receiver keeps the newest by send time (:mod:`toolkit.channel.store`).
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -134,9 +135,20 @@ class TableDelay:
         """Delay of each packet [s]. ``t_sent``: send times [s], shape (N,)."""
         return np.interp(np.asarray(t_sent, dtype=float), self.times, self.delays)
 
+    @functools.cached_property
+    def _lists(self) -> tuple[list[float], list[float]]:
+        return list(self.times), list(self.delays)
+
     def to_dict(self) -> dict:
-        """Plain form, as written in a scenario."""
-        return _plain("table", self.nominal_value, times=list(self.times), delays=list(self.delays))
+        """Plain form, as written in a scenario.
+
+        Its ``times`` and ``delays`` are the same two lists at every call: a record's
+        metadata, which holds this table once per edge and again in the scenario,
+        shares them (and writes them once) instead of copying a long table each time.
+        Treat them as read-only.
+        """
+        times, delays = self._lists
+        return _plain("table", self.nominal_value, times=times, delays=delays)
 
 
 @dataclass(frozen=True)

@@ -9,8 +9,17 @@ instead of crashing a replay or skewing metrics.
 
 Every field but ``followers`` and ``joint_offsets`` is optional (``None`` or
 empty when a record, e.g. one built by hand, does not carry it). Keys the schema
-does not know are kept, checked to be plain JSON of bounded size, in
-:attr:`RunMeta.extra`: files written by a newer version still load.
+does not know (at most :data:`MAX_EXTRA_KEYS` of them) are kept, checked to be
+plain JSON of bounded size, in :attr:`RunMeta.extra`: files written by a newer
+version still load.
+
+What parsing the metadata builds is bounded before it is parsed: the JSON text
+is first counted by :class:`JsonScan` (nesting depth, containers, values; linear,
+in chunks, nothing large allocated), so a few kB of compressed ``[[],[],...]``
+cannot make ``json.loads`` build gigabytes of lists. A long table shared by many
+fields (a table delay copied into every edge's channel) is one Python list, checked
+once (:meth:`RunMeta.from_dict` keeps shared lists shared), and written once in a
+results file (:func:`extract_tables`, :func:`restore_tables`).
 
 Adding a field is one line in :class:`RunMeta`::
 
@@ -27,6 +36,7 @@ plain JSON form.
 
 from __future__ import annotations
 
+import contextvars
 import dataclasses
 import enum
 import itertools
@@ -39,10 +49,49 @@ import numpy as np
 
 from toolkit.errors import RecordError, short_repr
 
-__all__ = ["PER_JOINT", "Fault", "FaultKind", "RobotEntry", "RunMeta", "Status"]
+__all__ = [
+    "MAX_EXTRA_KEYS",
+    "MAX_META_CONTAINERS",
+    "MAX_META_DEPTH",
+    "MAX_META_VALUES",
+    "PER_JOINT",
+    "TABLE_MIN_LENGTH",
+    "TABLE_REF",
+    "Fault",
+    "FaultKind",
+    "JsonScan",
+    "RobotEntry",
+    "RunMeta",
+    "Status",
+    "extract_tables",
+    "restore_tables",
+]
 
 MAX_EXTRA_DEPTH = 32
 """Deepest nesting accepted in free-form metadata (``scenario``, ``extra``)."""
+
+MAX_EXTRA_KEYS = 256
+"""Most keys of the metadata the schema does not know (a record has about five)."""
+
+MAX_META_DEPTH = MAX_EXTRA_DEPTH + 4
+"""Deepest nesting of the metadata's JSON text (the document, a field, its value)."""
+
+MAX_META_CONTAINERS = 1_000_000
+"""Most lists and objects in the metadata's JSON text. An empty list costs Python
+about 56 bytes, checked twice that: at most about 120 MiB. A 4096-arm team's
+record holds a few tens of thousands."""
+
+MAX_META_VALUES = 4_000_000
+"""Most values (numbers, strings, lists, objects) in the metadata's JSON text; a
+float in a list costs about 32 bytes: at most about 130 MiB. Long numeric tables
+are stored as arrays (:func:`extract_tables`) and do not count."""
+
+TABLE_MIN_LENGTH = 1024
+"""A list of at least this many floats is written as an array member of the results
+file, once however many fields hold it, and referenced as ``{TABLE_REF: k}``."""
+
+TABLE_REF = "elteam_table"
+"""The key of a reference to an array member in the written metadata."""
 
 
 def _bad(where: str, problem: str, value: Any) -> RecordError:
@@ -128,8 +177,20 @@ def _edges(value: Any, where: str) -> tuple[tuple[str, str, float], ...]:
     return tuple(out)
 
 
+_SHARED: contextvars.ContextVar[dict[int, tuple[Any, Any]] | None] = contextvars.ContextVar(
+    "elteam_meta_shared", default=None
+)
+"""While :meth:`RunMeta.from_dict` runs: long flat lists already checked, by ``id``."""
+
+_SCALARS = (type(None), bool, int, str)
+
+
 def _json(value: Any, where: str, depth: int = 0) -> Any:
-    """Plain JSON (what ``json.loads`` gives), nested at most :data:`MAX_EXTRA_DEPTH` deep."""
+    """Plain JSON (what ``json.loads`` gives), nested at most :data:`MAX_EXTRA_DEPTH` deep.
+
+    A long flat list met again (the same object, e.g. a table shared by every edge)
+    gives the same checked list: shared tables stay shared.
+    """
     if depth > MAX_EXTRA_DEPTH:
         raise _bad(where, f"nested more than {MAX_EXTRA_DEPTH} levels", "...")
     if value is None or isinstance(value, bool | int | str):
@@ -139,7 +200,19 @@ def _json(value: Any, where: str, depth: int = 0) -> Any:
             raise _bad(where, "must be finite", value)
         return value
     if isinstance(value, list | tuple):
-        return [_json(v, f"{where}[{i}]", depth + 1) for i, v in enumerate(value)]
+        shared = _SHARED.get() if len(value) >= 64 else None
+        if shared is not None and id(value) in shared:
+            return shared[id(value)][1]
+        out, flat = [], True
+        for i, v in enumerate(value):
+            if (type(v) is float and math.isfinite(v)) or type(v) in _SCALARS:
+                out.append(v)
+            else:
+                flat = False
+                out.append(_json(v, f"{where}[{i}]", depth + 1))
+        if shared is not None and flat:
+            shared[id(value)] = (value, out)  # kept alive: the id stays its own
+        return out
     if isinstance(value, Mapping):
         return {_str(k, where): _json(v, f"{where}.{k}", depth + 1) for k, v in value.items()}
     raise _bad(where, "must be plain JSON (numbers, strings, lists, objects)", value)
@@ -213,6 +286,12 @@ def _from_dict(cls: type, data: Any, where: str) -> dict[str, Any]:
         prefix = f"{where}." if where else ""
         kwargs[f.name] = f.metadata["check"](data[f.name], prefix + f.name)
     rest = {k: v for k, v in data.items() if k not in names}
+    if len(rest) > MAX_EXTRA_KEYS:
+        raise _bad(
+            where or "metadata",
+            f"{len(rest)} keys the schema does not know (at most {MAX_EXTRA_KEYS})",
+            sorted(map(str, rest))[:8],
+        )
     if "extra" in names:
         kwargs["extra"] = _object({**dict(data.get("extra") or {}), **rest}, "extra")
     elif rest:
@@ -220,15 +299,22 @@ def _from_dict(cls: type, data: Any, where: str) -> dict[str, Any]:
     return kwargs
 
 
-def _plain(value: Any) -> Any:
+def _plain(value: Any, memo: dict[int, tuple[Any, Any]] | None = None) -> Any:
+    """Plain JSON form of a field's value; with ``memo``, a list met again (the same
+    object) gives the same plain list."""
     if isinstance(value, _View):
         return value.to_dict()
     if isinstance(value, enum.Enum):
         return value.value
     if isinstance(value, tuple | list):
-        return [_plain(v) for v in value]
+        if memo is not None and id(value) in memo:
+            return memo[id(value)][1]
+        out = [_plain(v, memo) for v in value]
+        if memo is not None and len(value) >= 64:
+            memo[id(value)] = (value, out)
+        return out
     if isinstance(value, Mapping):
-        return {k: _plain(v) for k, v in value.items()}
+        return {k: _plain(v, memo) for k, v in value.items()}
     return value
 
 
@@ -431,7 +517,11 @@ class RunMeta(_View):
         """
         if isinstance(data, RunMeta):
             return data
-        kwargs = _from_dict(cls, data, "")
+        token = _SHARED.set({})
+        try:
+            kwargs = _from_dict(cls, data, "")
+        finally:
+            _SHARED.reset(token)
         for key in ("followers", "joint_offsets"):
             if key not in kwargs:
                 raise _bad(key, "missing", None)
@@ -498,9 +588,12 @@ class RunMeta(_View):
             )
 
     def to_dict(self) -> dict[str, Any]:
-        """Plain JSON form (``extra`` keys at the top level), read back by :meth:`from_dict`."""
-        out = {k: _plain(getattr(self, k)) for k in self._names()}
-        return {**self.extra, **out}
+        """Plain JSON form (``extra`` keys at the top level), read back by :meth:`from_dict`.
+
+        A list held by several fields (the same object) is one list here too."""
+        memo: dict[int, tuple[Any, Any]] = {}
+        out = {k: _plain(getattr(self, k), memo) for k in self._names()}
+        return {**_plain(self.extra, memo), **out}
 
     def replace(self, **changes: Any) -> RunMeta:
         """A checked copy with some fields changed (raw JSON values accepted)."""
@@ -513,3 +606,186 @@ def _check_time(t: np.ndarray) -> None:
         raise RecordError(f"signal 't' must be 1-D, has shape {t.shape}")
     if not np.isfinite(t).all() or np.any(np.diff(t) < 0):
         raise RecordError("signal 't' must be finite and non-decreasing")
+
+
+# --------------------------------------------------------------------- bounds of the text
+
+
+_NOT_BRACKETS = bytes(b for b in range(256) if b not in b"[]{}")
+_STEP = np.zeros(256, dtype=np.int8)
+_STEP[list(b"[{")], _STEP[list(b"]}")] = 1, -1
+
+
+class JsonScan:
+    """Counts what parsing a JSON text would build, fed in chunks, before it is parsed.
+
+    Outside strings (escapes honoured, across chunk ends too) it counts the
+    nesting depth, the containers (``[``, ``{``) and the values (containers plus
+    commas, plus one). Linear in the text and done by byte-string methods: the
+    escaped backslashes and quotes are dropped, the text is split at the quotes,
+    and what lies outside the strings is counted; nothing larger than a few
+    copies of a chunk is allocated. :meth:`feed` refuses as soon as a count passes
+    its limit. (Up to the first syntax error, which stops ``json.loads``, its
+    strings are the parser's strings: outside them a backslash is an error.)
+
+    Args:
+        where: What the text is, for the error (e.g. the results file).
+        max_depth, max_containers, max_values: The limits.
+
+    Example:
+        >>> scan = JsonScan("doc")
+        >>> scan.feed(b'{"a": [1, 2, "[,"], "b": [["x')
+        >>> scan.feed(b'"]]}')
+        >>> (scan.max_seen, scan.containers, scan.values)
+        (3, 4, 8)
+    """
+
+    def __init__(
+        self,
+        where: str,
+        max_depth: int = MAX_META_DEPTH,
+        max_containers: int = MAX_META_CONTAINERS,
+        max_values: int = MAX_META_VALUES,
+    ) -> None:
+        self.where = where
+        self.limits = (max_depth, max_containers, max_values)
+        self.max_seen = 0
+        self.containers = 0
+        self.commas = 0
+        self.depth = 0
+        self.in_string = False
+        self._carry = b""  # a backslash that ended the last chunk, escaping what follows
+
+    @property
+    def values(self) -> int:
+        """Values counted so far (an upper bound: containers + commas + 1)."""
+        return self.containers + self.commas + 1
+
+    def feed(self, chunk: bytes) -> None:
+        """Count the next piece of the text.
+
+        Raises:
+            RecordError: naming the limit passed and the figure reached.
+        """
+        # backslashes pair up from the left: drop the pairs, then the escaped quotes
+        text = (self._carry + chunk).replace(b"\\\\", b"")
+        self._carry = b"\\" if text.endswith(b"\\") else b""
+        text = text[: len(text) - len(self._carry)].replace(b'\\"', b"")
+        parts = text.split(b'"')
+        outside = b"".join(parts[1 if self.in_string else 0 :: 2])
+        self.in_string ^= len(parts) % 2 == 0
+        opens = outside.count(b"[") + outside.count(b"{")
+        self.containers += opens
+        self.commas += outside.count(b",")
+        if opens:
+            steps = _STEP[np.frombuffer(outside.translate(None, _NOT_BRACKETS), dtype=np.uint8)]
+            depth = np.cumsum(steps, dtype=np.int32)
+            self.max_seen = max(self.max_seen, self.depth + int(depth.max()))
+            self.depth += int(depth[-1])
+        else:
+            self.depth -= outside.count(b"]") + outside.count(b"}")
+        max_depth, max_containers, max_values = self.limits
+        if (
+            self.max_seen > max_depth
+            or self.containers > max_containers
+            or (self.values > max_values)
+        ):
+            self._refuse()
+
+    def _refuse(self) -> None:
+        max_depth, max_containers, max_values = self.limits
+        for figure, limit, what in (
+            (self.max_seen, max_depth, "levels of nesting"),
+            (self.containers, max_containers, "lists and objects"),
+            (self.values, max_values, "JSON values"),
+        ):
+            if figure > limit:
+                raise RecordError(
+                    f"{self.where}: refused, its metadata holds at least {figure:,} {what} "
+                    f"(at most {limit:,})"
+                )
+
+
+# --------------------------------------------------------------------- shared tables
+
+
+def _is_table(value: Any) -> bool:
+    return (
+        isinstance(value, list | tuple)
+        and len(value) >= TABLE_MIN_LENGTH
+        and all(type(v) is float for v in value)
+        and all(map(math.isfinite, value))
+    )
+
+
+def extract_tables(data: Any) -> tuple[Any, list[np.ndarray]]:
+    """The metadata with every long float list (:data:`TABLE_MIN_LENGTH`) replaced by a
+    reference ``{TABLE_REF: k}``, and the tables, each once (by object, then by content).
+
+    Args:
+        data: Plain JSON (:meth:`RunMeta.to_dict`, which keeps shared lists shared).
+
+    Returns:
+        ``(data, tables)``: a copy of ``data`` with the references, and the tables as
+        float64 arrays (``k`` indexes them); ``data`` itself when there is none.
+    """
+    tables: list[np.ndarray] = []
+    by_id: dict[int, int] = {}
+    by_content: dict[bytes, int] = {}
+
+    def walk(value: Any) -> Any:
+        if isinstance(value, Mapping):
+            return {k: walk(v) for k, v in value.items()}
+        if not isinstance(value, list | tuple):
+            return value
+        k = by_id.get(id(value))
+        if k is None and _is_table(value):
+            array = np.asarray(value, dtype=np.float64)
+            k = by_content.setdefault(array.tobytes(), len(tables))
+            if k == len(tables):
+                tables.append(array)
+            by_id[id(value)] = k
+        if k is not None:
+            return {TABLE_REF: k}
+        return [walk(v) for v in value]
+
+    out = walk(data)
+    return (out, tables) if tables else (data, [])
+
+
+def restore_tables(data: Any, table: Callable[[int], np.ndarray | None]) -> Any:
+    """The metadata with each reference ``{TABLE_REF: k}`` replaced by table ``k`` as a
+    list of floats, one list object however many references name it.
+
+    Args:
+        data: Metadata read from a results file.
+        table: Gives table ``k`` (a 1-D float64 array), or ``None`` if there is none.
+
+    Raises:
+        RecordError: a reference to a table the file lacks, or a table that is not a
+            1-D array of finite floats.
+    """
+    lists: dict[int, list[float]] = {}
+
+    def resolve(k: Any) -> list[float]:
+        if isinstance(k, bool) or not isinstance(k, int) or k < 0:
+            raise _bad(TABLE_REF, "must be a table number >= 0", k)
+        if k not in lists:
+            a = table(k)
+            if a is None:
+                raise _bad(TABLE_REF, "names a table the file does not hold", k)
+            if a.ndim != 1 or a.dtype != np.float64 or not np.isfinite(a).all():
+                raise RecordError(f"table_{k}: must be a 1-D array of finite float64 values")
+            lists[k] = a.tolist()
+        return lists[k]
+
+    def walk(value: Any) -> Any:
+        if isinstance(value, dict):
+            if len(value) == 1 and TABLE_REF in value:
+                return resolve(value[TABLE_REF])
+            return {k: walk(v) for k, v in value.items()}
+        if isinstance(value, list):
+            return [walk(v) for v in value]
+        return value
+
+    return walk(data)

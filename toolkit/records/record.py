@@ -10,8 +10,15 @@ Loading checks every member's array header before any data is read: only plain
 numeric arrays, each holding exactly the bytes its header declares, and in total
 (over the members asked for: a replay reads only ``t``, ``q`` and ``q_leader``)
 no more than the memory budget (:mod:`toolkit.limits`), so a lying or zip-bomb
-header is refused without allocating. The metadata is then checked against its
-schema (:class:`~toolkit.records.meta.RunMeta`) and the signals' shapes against it.
+header is refused without allocating. The metadata's JSON text is counted as it
+is inflated, before it is parsed (:class:`~toolkit.records.meta.JsonScan`: depth,
+lists and objects, values), so what parsing builds is bounded too. The metadata is
+then checked against its schema (:class:`~toolkit.records.meta.RunMeta`) and the
+signals' shapes against it.
+
+A long float list of the metadata (a table delay, held by every edge's channel and
+by the scenario) is written once, as the array member ``table_<k>``, and referenced
+from the JSON (:func:`~toolkit.records.meta.extract_tables`).
 
 Per-joint signals are flat over the team, follower after follower, with
 ``joint_offsets`` telling where each follower's joints start.
@@ -33,7 +40,17 @@ from numpy.lib import format as npy_format
 from toolkit.errors import RecordError
 from toolkit.files import atomic_file
 from toolkit.limits import budget_hint, format_bytes, memory_budget
-from toolkit.records.meta import PER_JOINT, Fault, FaultKind, RobotEntry, RunMeta, Status
+from toolkit.records.meta import (
+    PER_JOINT,
+    Fault,
+    FaultKind,
+    JsonScan,
+    RobotEntry,
+    RunMeta,
+    Status,
+    extract_tables,
+    restore_tables,
+)
 
 FORMAT = "elteam-record/1"
 
@@ -124,18 +141,46 @@ def _check_members(path: Path, wanted: Collection[str] | None = None) -> None:
                     f"{path}: refused, member {name!r} declares {declared} bytes of data "
                     f"but holds {info.file_size - header}"
                 )
-            if name == "meta_json.npy" and declared > MAX_META_BYTES:
-                raise RecordError(
-                    f"{path}: refused, its metadata takes {format_bytes(declared)} "
-                    f"(at most {format_bytes(MAX_META_BYTES)})"
-                )
-            if wanted is None or name.removesuffix(".npy") in wanted:
+            if name == "meta_json.npy":
+                if declared > MAX_META_BYTES:
+                    raise RecordError(
+                        f"{path}: refused, its metadata takes {format_bytes(declared)} "
+                        f"(at most {format_bytes(MAX_META_BYTES)})"
+                    )
+                _scan_meta(zf, info, header, path)
+            key = name.removesuffix(".npy")
+            if wanted is None or key in wanted or key.startswith("table_"):
                 total += declared
         budget = memory_budget()
         if total > budget:
             raise RecordError(
                 f"{path}: refused, it would take {format_bytes(total)} to load; {budget_hint()}"
             )
+
+
+SCAN_CHUNK = 256 * 2**10
+"""Bytes of metadata text inflated and counted at a time (:class:`JsonScan`)."""
+
+
+def _scan_meta(zf: zipfile.ZipFile, info: zipfile.ZipInfo, header: int, path: Path) -> None:
+    """Count the metadata's JSON text as it is inflated, before anything parses it."""
+    scan = JsonScan(str(path))
+    try:
+        with zf.open(info) as fh:
+            fh.read(header)
+            while chunk := fh.read(SCAN_CHUNK):
+                scan.feed(chunk)
+    except (OSError, zipfile.BadZipFile, RuntimeError, EOFError) as exc:
+        raise RecordError(f"{path}: unreadable results file ({exc})") from exc
+
+
+def _restore(meta: Any, data: Any, path: Path) -> Any:
+    """``meta`` with its table references resolved from the open archive ``data``."""
+    names = set(data.files)
+    try:
+        return restore_tables(meta, lambda k: data[f"table_{k}"] if f"table_{k}" in names else None)
+    except RecordError as exc:
+        raise RecordError(f"{path}: refused, {exc}") from exc
 
 
 NPZ_COMPRESSLEVEL = 1
@@ -307,8 +352,10 @@ class Record:
         """Write the record atomically to ``path`` (``.npz``)."""
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
-        meta = json.dumps({"format": FORMAT, **self.meta.to_dict()}, allow_nan=False)
+        plain, tables = extract_tables({"format": FORMAT, **self.meta.to_dict()})
+        meta = json.dumps(plain, allow_nan=False)
         arrays = {f"signal_{k}": np.ascontiguousarray(v) for k, v in self.signals.items()}
+        arrays |= {f"table_{k}": a for k, a in enumerate(tables)}
         arrays["meta_json"] = np.frombuffer(meta.encode("utf-8"), dtype=np.uint8)
         with atomic_file(path, "wb") as fh:
             write_npz(fh, arrays)
@@ -340,6 +387,8 @@ class Record:
                 if "meta_json" not in names:
                     raise RecordError(f"{path}: not an elteam results file (no metadata)")
                 meta = json.loads(bytes(data["meta_json"]).decode("utf-8"))
+                if any(k.startswith("table_") for k in names):
+                    meta = _restore(meta, data, path)
                 arrays = {
                     k.removeprefix("signal_"): data[k]
                     for k in names
