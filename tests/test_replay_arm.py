@@ -71,3 +71,49 @@ def test_folders_named_by_a_strangers_record_are_not_used(tmp_path: Path) -> Non
         # the owner of the record may opt in
         out = write_replay_html(rec, tmp_path / "own.html", trust_record_paths=True)
         assert out.stat().st_size > 0
+
+
+def test_a_mesh_over_its_cap_is_left_out_with_one_warning(tmp_path: Path, capsys) -> None:
+    """A sparse 1 GiB mesh (no disk used) costs its visual, not the replay."""
+    from toolkit.viz.meshes import MAX_MESH_BYTES
+
+    robot_dir = tmp_path / "robot"
+    robot_dir.mkdir()
+    with open(robot_dir / "huge.stl", "wb") as fh:
+        fh.truncate(2**30)
+    robots = [{"name": "m", "source": "x", "urdf_dir": str(robot_dir), "package_dirs": []}]
+    rec = team_record(horizon=0.2, urdfs=[mesh_urdf("huge.stl")] * 2, robots=robots * 2)
+    out = write_replay_html(rec, tmp_path / "r.html", trust_record_paths=True)
+    assert out.stat().st_size < 8 * 2**20
+    err = capsys.readouterr().err
+    assert err.count("warning: mesh") == 1  # one file, two arms: one warning
+    assert str(robot_dir / "huge.stl") in err and "1 GiB" in err and "64 MiB" in err
+    _, _, scene = static_scene(rec, trust_record_paths=True)
+    kinds = [
+        type(v.geometry).__name__ for m in scene.models for vs in m.visuals.values() for v in vs
+    ]
+    assert kinds and "MeshGeometry" not in kinds  # the other visuals are drawn
+    assert MAX_MESH_BYTES == 64 * 2**20
+
+
+def test_the_meshes_of_a_replay_share_one_total_cap(tmp_path: Path) -> None:
+    from toolkit.viz.meshes import MeshBudget
+
+    said: list[str] = []
+    budget = MeshBudget(per_file=100, total=150, say=said.append)
+    files = []
+    for name, size in (("a.stl", 80), ("b.stl", 80), ("c.stl", 60)):
+        files.append(tmp_path / name)
+        files[-1].write_bytes(b"x" * size)
+    assert [budget.admit(p) for p in files] == [True, False, True]
+    assert budget.admit(files[0]) and not budget.admit(files[1])  # counted, warned once
+    assert budget.used == 140 and len(said) == 1 and "b.stl (80 B)" in said[0]
+
+
+def test_the_mesh_caps_follow_an_explicit_memory_budget(monkeypatch) -> None:
+    from toolkit.viz.meshes import MAX_MESH_BYTES, MAX_MESH_TOTAL, mesh_caps
+
+    monkeypatch.delenv("ELTEAM_MEMORY_BUDGET", raising=False)
+    assert mesh_caps() == (MAX_MESH_BYTES, MAX_MESH_TOTAL)
+    monkeypatch.setenv("ELTEAM_MEMORY_BUDGET", "8GiB")
+    assert mesh_caps() == (256 * 2**20, 2 * 2**30)

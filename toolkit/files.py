@@ -319,3 +319,82 @@ def private_cache(name: str) -> tuple[Path, str]:
         atexit.register(shutil.rmtree, temp, ignore_errors=True)
         _PRIVATE_TEMP[name] = temp
     return _PRIVATE_TEMP[name], reason
+
+
+# ----------------------------------------------------------------------------- input files
+
+_KINDS = (
+    (stat.S_ISDIR, "a folder"),
+    (stat.S_ISCHR, "a character device"),
+    (stat.S_ISBLK, "a block device"),
+    (stat.S_ISFIFO, "a FIFO (named pipe)"),
+    (stat.S_ISSOCK, "a socket"),
+)
+
+KERNEL_FOLDERS = ("/proc", "/sys")
+"""Folders of kernel interfaces: their "regular" files may block when read (``/proc/kmsg``)."""
+
+
+class InputFileError(ToolkitError, ValueError):
+    """An input file (URDF, scenario, sweep spec, record, plug-in, mesh) cannot be read as one.
+
+    Attributes:
+        path: The path as given.
+        problem: What is wrong with it (e.g. ``"is not a regular file (a FIFO (named pipe))"``).
+    """
+
+    def __init__(self, path: str | os.PathLike[str], problem: str) -> None:
+        self.path, self.problem = str(path), problem
+        super().__init__(f"{path}: {problem}")
+
+
+def file_kind(mode: int) -> str:
+    """What a file of mode ``mode`` is: ``"a folder"``, ``"a character device"``, ..."""
+    for test, kind in _KINDS:
+        if test(mode):
+            return kind
+    return "a regular file" if stat.S_ISREG(mode) else "a special file"
+
+
+def check_regular_file(path: str | os.PathLike[str]) -> os.stat_result:
+    """The ``os.stat`` of an input file that is a regular file once symbolic links are
+    resolved, checked before it is opened: a FIFO, a device (a link to ``/dev/zero``),
+    a socket, a folder or a kernel interface under ``/proc`` or ``/sys`` is refused.
+
+    Raises:
+        FileNotFoundError: ``path`` does not exist (a dangling link included); the
+            caller says what was missing.
+        InputFileError: ``path`` is no regular file, naming what it is.
+    """
+    st = os.stat(path)
+    if not stat.S_ISREG(st.st_mode):
+        raise InputFileError(path, f"is not a regular file ({file_kind(st.st_mode)})")
+    real = os.path.realpath(path)
+    for top in KERNEL_FOLDERS:
+        if real == top or real.startswith(top + os.sep):
+            raise InputFileError(path, f"is not a regular file (a kernel interface under {top})")
+    return st
+
+
+def read_regular_file(path: str | os.PathLike[str], cap: int) -> bytes:
+    """The bytes of an input file checked by :func:`check_regular_file`, at most ``cap``.
+
+    The file is opened without blocking (a path swapped for a FIFO after the check
+    does not hang) and checked again on the open descriptor; no more than ``cap``
+    bytes are read even if it grows meanwhile.
+
+    Raises:
+        FileNotFoundError: ``path`` does not exist.
+        InputFileError: not a regular file, or larger than ``cap`` bytes.
+        OSError: it cannot be read (permissions).
+    """
+    check_regular_file(path)
+    fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_CLOEXEC", 0))
+    with os.fdopen(fd, "rb") as fh:
+        st = os.fstat(fd)
+        if not stat.S_ISREG(st.st_mode):
+            raise InputFileError(path, f"is not a regular file ({file_kind(st.st_mode)})")
+        data = fh.read(cap + 1)
+    if len(data) > cap:
+        raise InputFileError(path, f"is larger than {cap} bytes")
+    return data

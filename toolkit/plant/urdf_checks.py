@@ -15,6 +15,7 @@ from lxml import etree
 
 from toolkit import xmlsafe
 from toolkit.errors import RobotModelError
+from toolkit.files import InputFileError, check_regular_file, read_regular_file
 from toolkit.limits import MAX_ROBOT_JOINTS
 
 __all__ = ["MAX_URDF_BYTES", "MAX_URDF_ELEMENTS", "check_structure", "parse_urdf", "read_urdf"]
@@ -40,22 +41,25 @@ def read_urdf(path: Path, label: str) -> str:
         RobotModelError: Missing, not a file, larger than :data:`MAX_URDF_BYTES`,
             unreadable or not UTF-8.
     """
-    if not path.exists():
+    try:
+        size = check_regular_file(path).st_size
+    except FileNotFoundError:
         raise RobotModelError(
             label,
             "URDF file not found; check the path (a relative path is resolved from the "
             "current working directory, or from the scenario file's folder in a scenario) "
             "or pass URDF XML text",
-        )
-    if not path.is_file():
-        raise RobotModelError(label, "is not a file; give the path of a .urdf file")
-    size = path.stat().st_size
+        ) from None
+    except InputFileError as exc:
+        raise RobotModelError(label, f"{exc.problem}; give the path of a .urdf file") from None
     if size > MAX_URDF_BYTES:
         raise RobotModelError(
             label, f"{size} bytes, larger than a URDF may be ({MAX_URDF_BYTES}); is it a URDF?"
         )
     try:
-        raw = path.read_bytes()
+        raw = read_regular_file(path, MAX_URDF_BYTES)
+    except InputFileError as exc:
+        raise RobotModelError(label, f"{exc.problem}; give the path of a .urdf file") from None
     except OSError as exc:
         raise RobotModelError(
             label, f"cannot read the URDF file ({exc.strerror}); check its permissions"

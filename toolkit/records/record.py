@@ -38,7 +38,7 @@ import numpy as np
 from numpy.lib import format as npy_format
 
 from toolkit.errors import RecordError
-from toolkit.files import atomic_file
+from toolkit.files import InputFileError, atomic_file, check_regular_file
 from toolkit.limits import budget_hint, format_bytes, memory_budget
 from toolkit.records.meta import (
     PER_JOINT,
@@ -377,8 +377,12 @@ class Record:
                 fit the schema (:class:`~toolkit.records.meta.RunMeta`).
         """
         path = Path(path)
-        if not path.is_file():
-            raise RecordError(f"{path}: no such results file")
+        try:
+            check_regular_file(path)
+        except FileNotFoundError:
+            raise RecordError(f"{path}: no such results file") from None
+        except InputFileError as exc:
+            raise RecordError(f"{path}: {exc.problem}; give a results file (.npz)") from None
         wanted = None if signals is None else {"meta_json", *(f"signal_{k}" for k in signals)}
         _check_members(path, wanted)
         try:

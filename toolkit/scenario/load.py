@@ -12,6 +12,7 @@ from typing import Any
 
 from toolkit.control.graph import CommunicationGraph
 from toolkit.errors import ScenarioError, ToolkitError
+from toolkit.files import InputFileError, check_regular_file, read_regular_file
 from toolkit.scenario.budget import MAX_SCENARIO_BYTES, check_memory, check_sizes
 from toolkit.scenario.constraint import parse_constraint
 from toolkit.scenario.controller import parse_controller
@@ -65,13 +66,19 @@ def read_toml(
             ``"... larger than a scenario file may be"``).
     """
     path = Path(path)
-    if not path.is_file():
-        raise ScenarioError(str(path), f"no such {what}")
-    size = path.stat().st_size
-    if size > cap:
-        raise ScenarioError(str(path), f"{size} bytes, larger than a {what} may be ({cap})")
     try:
-        return tomllib.loads(path.read_text("utf-8"))
+        size = check_regular_file(path).st_size
+        if size > cap:
+            raise ScenarioError(str(path), f"{size} bytes, larger than a {what} may be ({cap})")
+        raw = read_regular_file(path, cap)
+    except FileNotFoundError:
+        raise ScenarioError(str(path), f"no such {what}") from None
+    except InputFileError as exc:
+        raise ScenarioError(str(path), f"{exc.problem}; give the path of a {what}") from None
+    except OSError as exc:
+        raise ScenarioError(str(path), f"cannot read the {what} ({exc.strerror or exc})") from None
+    try:
+        return tomllib.loads(raw.decode("utf-8"))
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
         raise ScenarioError(str(path), f"not valid TOML: {exc}") from exc
     except RecursionError as exc:

@@ -20,31 +20,115 @@ the *allowed roots*: the URDF's own folder and the package roots the user named.
 :func:`load_mesh_geometry` reads a resolved file as meshcat geometry with its
 content embedded (no file reference survives into the page). COLLADA image
 libraries are stripped, so a page never fetches a texture from anywhere.
+
+What a replay reads is capped (:class:`MeshBudget`): a mesh file may take
+:data:`MAX_MESH_BYTES`, all of a replay's together :data:`MAX_MESH_TOTAL`, checked
+with ``os.stat`` before anything is read. A file over a cap costs only its visual,
+with one warning naming the file, its size and the cap; the replay draws the rest.
+The caps grow with the memory budget when ``ELTEAM_MEMORY_BUDGET`` is set
+(:func:`mesh_caps`).
 """
 
 from __future__ import annotations
 
 import os
+import sys
 import warnings
 from collections.abc import Sequence
 from pathlib import Path
 from urllib.parse import unquote, urlsplit
 
 from toolkit.errors import ToolkitError
+from toolkit.files import InputFileError, check_regular_file, read_regular_file
+from toolkit.limits import ENV_BUDGET, format_bytes, memory_budget
 
 __all__ = [
+    "MAX_MESH_BYTES",
+    "MAX_MESH_TOTAL",
     "MESH_SUFFIXES",
+    "MeshBudget",
     "MeshPathError",
     "allowed_roots",
     "check_meshes",
     "import_meshcat",
     "load_mesh_geometry",
+    "mesh_caps",
     "mesh_references",
     "resolve_mesh_uri",
 ]
 
 MESH_SUFFIXES: frozenset[str] = frozenset({".dae", ".stl", ".obj", ".ply"})
 """File suffixes (lower case) accepted as mesh files."""
+
+MAX_MESH_BYTES = 64 * 2**20
+"""Largest mesh file a replay reads [bytes]. A UR5's meshes take a few MiB in all;
+a page holds each mesh about four times over (bytes, geometry, base64, HTML)."""
+
+MAX_MESH_TOTAL = 512 * 2**20
+"""Most bytes of mesh files one replay reads, all followers together (each distinct
+file counted once)."""
+
+MESH_BUDGET_SHARE = 4
+"""With ``ELTEAM_MEMORY_BUDGET`` set, the replay's meshes may take this share of it
+(1/4: 512 MiB of a 2 GiB budget), one mesh file an eighth of that."""
+
+
+def mesh_caps() -> tuple[int, int]:
+    """``(per file, per replay)`` [bytes]: :data:`MAX_MESH_BYTES` and :data:`MAX_MESH_TOTAL`,
+    or, when ``ELTEAM_MEMORY_BUDGET`` is set, a quarter of the budget for the replay
+    and an eighth of that for one file (the same caps at a 2 GiB budget)."""
+    if os.environ.get(ENV_BUDGET):
+        total = memory_budget() // MESH_BUDGET_SHARE
+        return total // 8, total
+    return MAX_MESH_BYTES, MAX_MESH_TOTAL
+
+
+class MeshBudget:
+    """What one replay may read of mesh files: per file and in total.
+
+    Args:
+        per_file, total: The caps [bytes] (default :func:`mesh_caps`).
+        say: Where the warnings go (default: a line on stderr).
+
+    Attributes:
+        used: Bytes of the files admitted so far.
+        skipped: The files refused, each warned about once.
+    """
+
+    def __init__(self, per_file: int | None = None, total: int | None = None, say=None) -> None:
+        caps = mesh_caps()
+        self.per_file = caps[0] if per_file is None else per_file
+        self.total = caps[1] if total is None else total
+        self.say = say or (lambda line: print(line, file=sys.stderr, flush=True))
+        self.used = 0
+        self.skipped: list[Path] = []
+        self._admitted: set[Path] = set()
+
+    def admit(self, path: Path) -> bool:
+        """True if ``path`` may be read (its size is then counted); else False, after one
+        warning naming the file, its size and the cap it passes."""
+        if path in self._admitted:
+            return True
+        if path in self.skipped:
+            return False
+        size = os.stat(path).st_size
+        if size > self.per_file:
+            why = f"larger than the {format_bytes(self.per_file)} a mesh file may take"
+        elif self.used + size > self.total:
+            why = (
+                f"the replay's meshes would pass the {format_bytes(self.total)} they may take "
+                f"together ({format_bytes(self.used)} read)"
+            )
+        else:
+            self.used += size
+            self._admitted.add(path)
+            return True
+        self.skipped.append(path)
+        self.say(
+            f"elteam: warning: mesh {path} ({format_bytes(size)}) not drawn: {why}; "
+            f"raise {ENV_BUDGET} to draw it"
+        )
+        return False
 
 
 class MeshPathError(ToolkitError, ValueError):
@@ -189,8 +273,12 @@ def _first_inside(uri: str, roots: list[Path], candidates: list[Path]) -> Path:
         if not _inside(resolved, roots):
             escaped = resolved
             continue
-        if not resolved.is_file():
+        try:
+            check_regular_file(resolved)
+        except FileNotFoundError:
             continue
+        except InputFileError as exc:
+            raise MeshPathError(uri, roots, f"{resolved} {exc.problem}") from None
         if resolved.suffix.lower() not in MESH_SUFFIXES:
             raise MeshPathError(
                 uri,
@@ -269,11 +357,12 @@ def import_meshcat():
     return meshcat
 
 
-def load_mesh_geometry(path: Path):
+def load_mesh_geometry(path: Path, max_bytes: int = MAX_MESH_BYTES):
     """Read a resolved mesh file as meshcat geometry with its content embedded.
 
     Args:
         path: A path returned by :func:`resolve_mesh_uri`.
+        max_bytes: Read no more than this (:class:`MeshBudget` checks the size first).
 
     Returns:
         A ``meshcat.geometry.MeshGeometry`` (``dae``, ``stl`` or ``obj``); a
@@ -284,7 +373,10 @@ def load_mesh_geometry(path: Path):
 
     mg = import_meshcat().geometry
     suffix = path.suffix.lower()
-    data = path.read_bytes()
+    try:
+        data = read_regular_file(path, max_bytes)
+    except InputFileError as exc:
+        raise MeshPathError(str(path), [], exc.problem) from None
     if suffix == ".dae":
         return mg.MeshGeometry(_strip_collada_images(data, path), "dae")
     if suffix == ".obj":

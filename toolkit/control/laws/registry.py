@@ -40,7 +40,7 @@ from pathlib import Path
 
 from toolkit.control.laws.base import Law
 from toolkit.errors import ControllerError, PluginError
-from toolkit.files import private_cache
+from toolkit.files import InputFileError, check_regular_file, private_cache, read_regular_file
 from toolkit.interpreter import python_command
 
 ENTRY_POINT_GROUP = "elteam.laws"
@@ -309,14 +309,22 @@ def load_plugin(path: str | Path) -> tuple[Law, ...]:
             that defines no law.
     """
     p = Path(path)
-    if not p.is_file():
-        raise PluginError(str(path), "no such plug-in file")
+    try:
+        size = check_regular_file(p).st_size
+    except FileNotFoundError:
+        raise PluginError(str(path), "no such plug-in file") from None
+    except InputFileError as exc:
+        raise PluginError(str(path), exc.problem) from None
     key = str(p.resolve())
     if key in _PLUGINS:
         return tuple(_LAWS[n] for n in _PLUGINS[key] if n in _LAWS)
-    if p.stat().st_size > MAX_PLUGIN_BYTES:
+    if size > MAX_PLUGIN_BYTES:
         raise PluginError(str(path), f"larger than a plug-in may be ({MAX_PLUGIN_BYTES} bytes)")
-    text = _read_source(str(path), p.read_bytes())
+    try:
+        raw = read_regular_file(p, MAX_PLUGIN_BYTES)
+    except InputFileError as exc:
+        raise PluginError(str(path), exc.problem) from None
+    text = _read_source(str(path), raw)
     module = f"elteam_plugin_{p.stem}_{hashlib.sha1(key.encode()).hexdigest()[:8]}"
     _check_source(str(path), text, module)
     spec = importlib.util.spec_from_file_location(module, p)

@@ -20,7 +20,7 @@ import numpy as np
 from toolkit.errors import ReplayError, RobotModelError
 from toolkit.plant.kinematics import PRISMATIC, Kinematics, LinkVisual, link_visuals
 from toolkit.records.meta import RobotEntry
-from toolkit.viz.meshes import import_meshcat, load_mesh_geometry, resolve_mesh_uri
+from toolkit.viz.meshes import MeshBudget, import_meshcat, load_mesh_geometry, resolve_mesh_uri
 
 _DOCTYPE_RE = re.compile(r"<!\s*(DOCTYPE|ENTITY)", re.IGNORECASE)
 
@@ -92,6 +92,8 @@ class ArmModel:
         trust_record_paths: Use every folder the record names. Otherwise only
             folders inside installed data packages (example-robot-data) are used,
             so that a stranger's results file cannot pull local files into a page.
+        meshes: The replay's mesh budget, shared by its arms (default: one of its
+            own); a mesh over it is left out, with one warning.
 
     Attributes:
         kinematics: The links' placements over q (:class:`~toolkit.plant.kinematics.Kinematics`).
@@ -106,8 +108,10 @@ class ArmModel:
         package_dirs: Sequence[str],
         name: str,
         trust_record_paths: bool = False,
+        meshes: MeshBudget | None = None,
     ) -> None:
         text = _checked_urdf(text, name)
+        self.meshes = meshes or MeshBudget()
         self.name = name
         try:
             self.kinematics = Kinematics.from_urdf(text, name)
@@ -126,10 +130,11 @@ class ArmModel:
             self.link_rel[link] = above + node_name(link)
         self._mesh_cache: dict[Path, Any] = {}
         self.visuals: dict[str, list[Visual]] = {
-            link: [self._visual(v) for v in vs] for link, vs in described.items()
+            link: [vis for v in vs if (vis := self._visual(v)) is not None]
+            for link, vs in described.items()
         }
 
-    def _visual(self, v: LinkVisual) -> Visual:
+    def _visual(self, v: LinkVisual) -> Visual | None:
         """Meshcat geometry of one visual, with three.js conventions folded into its transform."""
         mg = import_meshcat().geometry
 
@@ -141,7 +146,9 @@ class ArmModel:
             return Visual(mg.Cylinder(*v.size), v.origin @ _rot_x(math.pi / 2), v.rgba)
         path = resolve_mesh_uri(v.filename, self.urdf_dir, self.package_dirs)
         if path not in self._mesh_cache:
-            self._mesh_cache[path] = load_mesh_geometry(path)
+            if not self.meshes.admit(path):  # over a cap: this visual is left out
+                return None
+            self._mesh_cache[path] = load_mesh_geometry(path, self.meshes.per_file)
         return Visual(self._mesh_cache[path], v.origin @ np.diag([*v.scale, 1.0]), v.rgba)
 
     def link_poses(self, q: np.ndarray) -> dict[str, np.ndarray]:

@@ -11,7 +11,7 @@ import numpy as np
 
 from toolkit.errors import RecordError, ReplayError
 from toolkit.records.meta import RobotEntry, RunMeta
-from toolkit.viz.meshes import import_meshcat
+from toolkit.viz.meshes import MeshBudget, import_meshcat
 from toolkit.viz.replay.arm import ArmModel, Visual, node_name
 from toolkit.viz.replay.camera import fit_camera, view_direction
 
@@ -215,8 +215,9 @@ def _load_arms(
     """Each follower's display model, the joint offsets and the base placements, checked."""
     n = len(names)
     robots = list(meta.robots or [RobotEntry() for _ in names])
+    meshes = MeshBudget()  # what the replay's meshes may take, all arms together
     models = [
-        ArmModel(text, robot, package_dirs, name, trust_record_paths)
+        ArmModel(text, robot, package_dirs, name, trust_record_paths, meshes)
         for text, robot, name in zip(meta.urdf, robots, names, strict=True)
     ]
     offsets = list(meta.joint_offsets)
