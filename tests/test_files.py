@@ -191,3 +191,60 @@ def test_private_cache_is_made_private_or_bypassed_with_the_reason(tmp_path, mon
     assert other != folder and str(tmp_path / "elteam") in reason
     assert stat.S_IMODE(other.stat().st_mode) == 0o700 and not list(other.iterdir())
     assert private_cache("things")[0] == other  # one stand-in per process
+
+
+# ----------------------------------------------------------------------------- input files
+
+
+def test_check_regular_file_names_what_the_path_is(tmp_path):
+    from toolkit.files import InputFileError, check_regular_file, read_regular_file
+
+    plain = tmp_path / "a.toml"
+    plain.write_text("x = 1\n")
+    assert check_regular_file(plain).st_size == 6
+    assert read_regular_file(plain, 6) == b"x = 1\n"
+    with pytest.raises(InputFileError, match="is larger than 5 bytes"):
+        read_regular_file(plain, 5)
+    fifo = tmp_path / "fifo"
+    os.mkfifo(fifo)
+    zero = tmp_path / "zero.urdf"
+    zero.symlink_to("/dev/zero")
+    cases = {
+        fifo: r"is not a regular file \(a FIFO \(named pipe\)\)",
+        zero: r"is not a regular file \(a character device\)",
+        tmp_path: r"is not a file but a folder",
+    }
+    if os.path.exists("/proc/self/status"):
+        cases[os.path.realpath("/proc/self/status")] = r"a kernel interface under /proc"
+    for path, message in cases.items():
+        with pytest.raises(InputFileError, match=message):
+            check_regular_file(path)
+        with pytest.raises(InputFileError, match=message):
+            read_regular_file(path, 100)
+    with pytest.raises(FileNotFoundError):
+        check_regular_file(tmp_path / "missing")
+
+
+def _elteam(*argv: str) -> subprocess.CompletedProcess:
+    return subprocess.run(  # a timeout, not a timing: a FIFO once blocked forever
+        [sys.executable, "-m", "toolkit.cli", *argv], capture_output=True, text=True, timeout=120
+    )
+
+
+def test_elteam_refuses_a_fifo_and_a_link_to_dev_zero_at_once(tmp_path):
+    fifo = tmp_path / "arm.urdf"
+    os.mkfifo(fifo)
+    zero = tmp_path / "zero.toml"
+    zero.symlink_to("/dev/zero")
+    for argv, message in (
+        (["validate", str(fifo)], "is not a regular file (a FIFO (named pipe))"),
+        (["validate", str(zero)], "is not a regular file (a character device)"),
+        (["run", str(zero), "--out", str(tmp_path / "o")], "is not a regular file (a character"),
+        (["run", str(fifo), "--out", str(tmp_path / "o")], "is not a regular file (a FIFO"),
+        (["replay", str(zero)], "is not a regular file (a character device)"),
+        (["run", "--plugin", str(fifo), "--out", str(tmp_path / "o")], "is not a regular file"),
+    ):
+        out = _elteam(*argv)
+        assert out.returncode == 2, (argv, out.stderr)
+        assert message in out.stderr and out.stderr.count("\n") == 1, (argv, out.stderr)
+        assert "not found" not in out.stderr and "no such" not in out.stderr

@@ -145,7 +145,7 @@ def _cmd_validate(args: argparse.Namespace) -> int:
             if src in BUILTIN_ROBOTS and not Path(src).is_file():
                 params = BUILTIN_ROBOTS[src]
                 targets.append((src, arm_urdf_text(params), params))
-            elif Path(src).is_file() or src.lstrip().startswith("<"):
+            elif os.path.lexists(src) or src.lstrip().startswith("<"):  # any kind: checked
                 targets.append((src, src, None))
             else:  # a robot name (example-robot-data); continuous joints become revolute
                 targets.append((src, resolve_robot(src, "robot", validate=False), None))

@@ -367,6 +367,8 @@ def check_regular_file(path: str | os.PathLike[str]) -> os.stat_result:
         InputFileError: ``path`` is no regular file, naming what it is.
     """
     st = os.stat(path)
+    if stat.S_ISDIR(st.st_mode):
+        raise InputFileError(path, "is not a file but a folder")
     if not stat.S_ISREG(st.st_mode):
         raise InputFileError(path, f"is not a regular file ({file_kind(st.st_mode)})")
     real = os.path.realpath(path)

@@ -71,9 +71,12 @@ def read_toml(
         if size > cap:
             raise ScenarioError(str(path), f"{size} bytes, larger than a {what} may be ({cap})")
         raw = read_regular_file(path, cap)
-    except FileNotFoundError:
-        raise ScenarioError(str(path), f"no such {what}") from None
-    except InputFileError as exc:
+    except (FileNotFoundError, InputFileError) as exc:
+        missing = what if what.endswith(" file") else f"{what} file"
+        if isinstance(exc, FileNotFoundError):
+            raise ScenarioError(str(path), f"no such {missing}") from None
+        if path.is_dir():
+            raise ScenarioError(str(path), f"no such {missing}: it {exc.problem}") from None
         raise ScenarioError(str(path), f"{exc.problem}; give the path of a {what}") from None
     except OSError as exc:
         raise ScenarioError(str(path), f"cannot read the {what} ({exc.strerror or exc})") from None

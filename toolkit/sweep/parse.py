@@ -68,8 +68,6 @@ def load_sweep(path: str | os.PathLike) -> SweepSpec:
         ScenarioError: naming the offending spec field (or the base scenario's).
     """
     path = Path(path)
-    if not path.is_file():
-        raise ScenarioError(str(path), "no such sweep spec file")
     data = read_toml(path, MAX_SPEC_BYTES, "sweep spec")
     return parse_sweep(data, base_dir=str(path.resolve().parent))
 
