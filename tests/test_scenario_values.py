@@ -222,3 +222,23 @@ def test_a_number_string_reaches_the_spec_through_the_parser(paper_data):
     d = copy.deepcopy(paper_data)
     d["sim"]["horizon"] = "2*pi/pi"  # 2 s
     assert parse_scenario(d).sim.horizon == 2.0
+
+
+@pytest.mark.parametrize("char", ["\u202e", "\u202a", "\u2066", "\u2069", "\u200b", "\u2028"])
+def test_names_with_invisible_characters_are_refused_naming_the_code_point(paper_data, char):
+    from toolkit.scenario.values import visible_name
+
+    assert visible_name("paper-é_1", "name") == "paper-é_1"
+    with pytest.raises(ScenarioError, match=f"U\\+{ord(char):04X}") as info:
+        visible_name(f"report{char}dm.exe", "name")
+    assert info.value.field == "name" and "position 6" in str(info.value)
+    data = copy.deepcopy(paper_data)
+    data["name"] = f"paper{char}fdp"
+    with pytest.raises(ScenarioError, match=f"U\\+{ord(char):04X}") as info:
+        parse_scenario(data)
+    assert info.value.field == "name"
+    data = copy.deepcopy(paper_data)
+    data["followers"][1]["name"] = f"f{char}2"
+    with pytest.raises(ScenarioError, match=f"U\\+{ord(char):04X}") as info:
+        parse_scenario(data)
+    assert info.value.field == "followers[1].name"

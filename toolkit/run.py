@@ -42,6 +42,7 @@ from toolkit.records.record import Record
 from toolkit.report import RunOutput, render_report
 from toolkit.scenario import COMPENSATION_CHOICES, Scenario
 from toolkit.scenario.controller import law_named
+from toolkit.scenario.values import visible_name
 from toolkit.sim.assemble import Team, assemble, assemble_team
 from toolkit.sim.drive_native import model_based_note
 from toolkit.sim.loop import simulate
@@ -103,7 +104,7 @@ def _checked_label(name: str) -> str:
             "at most 100 characters), since output files are named after it",
             name,
         )
-    return name
+    return visible_name(name, "name")
 
 
 def _checked_compensation(compensation: str) -> str:

@@ -22,7 +22,16 @@ from toolkit.control.laws.base import fits_joints
 from toolkit.errors import ScenarioError
 from toolkit.scenario.budget import MAX_FOLLOWERS
 from toolkit.scenario.controller import gain_overrides, law_named, parse_nominal_fields
-from toolkit.scenario.values import known_keys, matrix, number, plain, string, strings, vector
+from toolkit.scenario.values import (
+    known_keys,
+    matrix,
+    number,
+    plain,
+    string,
+    strings,
+    vector,
+    visible_name,
+)
 
 FOLLOWER_KINDS = ("urdf", "robot", "urdf_text")
 """TOML keys that give a follower's model: a file, a name, or URDF text."""
@@ -142,7 +151,9 @@ class Field:
 
 
 def _read_name(r: _Reading) -> str:
-    name = string(r.table.get("name", f"f{r.i + 1}"), r.where + ".name")
+    name = visible_name(
+        string(r.table.get("name", f"f{r.i + 1}"), r.where + ".name"), r.where + ".name"
+    )
     if name == LEADER:
         raise ScenarioError(
             r.where + ".name", f"{LEADER!r} is reserved for the virtual leader", name

@@ -23,7 +23,7 @@ from toolkit.scenario.model import Scenario
 from toolkit.scenario.observer import parse_observer
 from toolkit.scenario.sensor import parse_rate
 from toolkit.scenario.sim import parse_metrics, parse_sim
-from toolkit.scenario.values import known_keys, string, subtable
+from toolkit.scenario.values import known_keys, string, subtable, visible_name
 
 
 def load_scenario(
@@ -126,7 +126,7 @@ def parse_scenario(
             "package_dirs",
         },
     )
-    name = string(data.get("name", "scenario"), "name")
+    name = visible_name(string(data.get("name", "scenario"), "name"), "name")
     sim = parse_sim(subtable(data, "sim", required=False))
     followers = parse_followers(data.get("followers"), data.get("package_dirs", []))
     check_package_dirs(data, followers, base_dir, trusted_dirs)

@@ -150,6 +150,35 @@ def string(value: Any, where: str) -> str:
     return value
 
 
+INVISIBLE_CATEGORIES = ("Cc", "Cf", "Zl", "Zp")
+"""Unicode categories refused in names: control and format characters (the
+bidirectional overrides U+202A-U+202E and isolates U+2066-U+2069, zero-width
+joiners, ...) and line or paragraph separators, which make a file name read
+otherwise than it is (``report\u202eexe.md``) or break a one-line message."""
+
+
+def visible_name(value: str, where: str) -> str:
+    """``value`` unless it holds a character of :data:`INVISIBLE_CATEGORIES`.
+
+    For names that become file and folder names (the scenario's, the followers').
+
+    Raises:
+        ScenarioError: naming the field, the code point and its position.
+    """
+    import unicodedata
+
+    for i, c in enumerate(value):
+        if unicodedata.category(c) in INVISIBLE_CATEGORIES:
+            label = unicodedata.name(c, "a control character")
+            raise ScenarioError(
+                where,
+                f"holds the invisible character U+{ord(c):04X} ({label}) at position {i}; "
+                "names become file names, so they may hold only visible characters",
+                value,
+            )
+    return value
+
+
 def integer(value: Any, where: str, minimum: int = 1, maximum: int = 2**62) -> int:
     """A whole number in ``[minimum, maximum]`` (not a boolean, not a float)."""
     if isinstance(value, bool) or not isinstance(value, int) or not minimum <= value <= maximum:
