@@ -12,6 +12,7 @@ from typing import Any
 
 from toolkit.control.graph import CommunicationGraph
 from toolkit.errors import ScenarioError, ToolkitError
+from toolkit.files import InputFileError, check_regular_file, read_regular_file
 from toolkit.scenario.budget import MAX_SCENARIO_BYTES, check_memory, check_sizes
 from toolkit.scenario.constraint import parse_constraint
 from toolkit.scenario.controller import parse_controller
@@ -22,7 +23,7 @@ from toolkit.scenario.model import Scenario
 from toolkit.scenario.observer import parse_observer
 from toolkit.scenario.sensor import parse_rate
 from toolkit.scenario.sim import parse_metrics, parse_sim
-from toolkit.scenario.values import known_keys, string, subtable
+from toolkit.scenario.values import known_keys, string, subtable, visible_name
 
 
 def load_scenario(
@@ -65,13 +66,22 @@ def read_toml(
             ``"... larger than a scenario file may be"``).
     """
     path = Path(path)
-    if not path.is_file():
-        raise ScenarioError(str(path), f"no such {what}")
-    size = path.stat().st_size
-    if size > cap:
-        raise ScenarioError(str(path), f"{size} bytes, larger than a {what} may be ({cap})")
     try:
-        return tomllib.loads(path.read_text("utf-8"))
+        size = check_regular_file(path).st_size
+        if size > cap:
+            raise ScenarioError(str(path), f"{size} bytes, larger than a {what} may be ({cap})")
+        raw = read_regular_file(path, cap)
+    except (FileNotFoundError, InputFileError) as exc:
+        missing = what if what.endswith(" file") else f"{what} file"
+        if isinstance(exc, FileNotFoundError):
+            raise ScenarioError(str(path), f"no such {missing}") from None
+        if path.is_dir():
+            raise ScenarioError(str(path), f"no such {missing}: it {exc.problem}") from None
+        raise ScenarioError(str(path), f"{exc.problem}; give the path of a {what}") from None
+    except OSError as exc:
+        raise ScenarioError(str(path), f"cannot read the {what} ({exc.strerror or exc})") from None
+    try:
+        return tomllib.loads(raw.decode("utf-8"))
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
         raise ScenarioError(str(path), f"not valid TOML: {exc}") from exc
     except RecursionError as exc:
@@ -116,7 +126,7 @@ def parse_scenario(
             "package_dirs",
         },
     )
-    name = string(data.get("name", "scenario"), "name")
+    name = visible_name(string(data.get("name", "scenario"), "name"), "name")
     sim = parse_sim(subtable(data, "sim", required=False))
     followers = parse_followers(data.get("followers"), data.get("package_dirs", []))
     check_package_dirs(data, followers, base_dir, trusted_dirs)
