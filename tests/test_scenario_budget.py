@@ -203,7 +203,7 @@ def test_a_wide_jitter_window_on_many_edges_is_refused_naming_the_edges(monkeypa
 # Each input that once allocated gigabytes before stepping (issue 25): built at that size
 # with a 2 GiB budget, and stepped a few blocks, in one child process.
 _CLASSES_CHILD = r"""
-import json, sys
+import json, resource, sys
 import numpy as np
 from toolkit.errors import ScenarioError
 from toolkit.scenario import parse_scenario
@@ -227,7 +227,8 @@ for name, d in json.loads(sys.stdin.read()).items():
                     sc.sim.n_steps + 1, per_joint)
         s.measure(5, np.zeros(s.nv), np.zeros(s.nv))
     out[name] = "built"
-print(json.dumps(out))
+# its own peak: RUSAGE_CHILDREN in the test would be the largest of every child pytest reaped
+print(json.dumps({"outcome": out, "peak": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss}))
 """
 
 
@@ -262,7 +263,6 @@ def test_each_class_that_blew_up_is_refused_or_builds_in_little_memory(tmp_path)
     interpreter with the toolkit imported is about 320 MB)."""
     import json
     import os
-    import resource
     import subprocess
     import sys
 
@@ -270,8 +270,8 @@ def test_each_class_that_blew_up_is_refused_or_builds_in_little_memory(tmp_path)
     proc = subprocess.run([sys.executable, "-c", _CLASSES_CHILD], input=json.dumps(_classes()),
                           capture_output=True, text=True, env=env, timeout=600)  # fmt: skip
     assert proc.returncode == 0, proc.stderr[-2000:]
-    peak = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss * 1024
-    outcome = json.loads(proc.stdout)
+    report = json.loads(proc.stdout)
+    outcome, peak = report["outcome"], report["peak"] * 1024
     assert len(outcome) == 6 and all(
         v == "built" or v.startswith("refused") for v in outcome.values()
     )
