@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import io
 import itertools
+import json
 import zipfile
 
 import numpy as np
@@ -275,3 +276,21 @@ def test_a_long_table_delay_on_every_edge_is_written_once_and_loads_again(tmp_pa
     graph = back.meta.scenario["graph"]["edges"]
     assert graph[3]["delay"]["delays"] == rec.meta.scenario["graph"]["edges"][3]["delay"]["delays"]
     assert back.meta == rec.meta
+
+
+def _format_of(path) -> str:
+    with zipfile.ZipFile(path) as zf, zf.open("meta_json.npy") as fh:
+        return json.loads(np.lib.format.read_array(fh).tobytes())["format"]
+
+
+def test_a_file_with_shared_tables_says_so_in_its_format(tmp_path):
+    """A reader from before the tables refuses such a file instead of reading a reference
+    ``{"elteam_table": k}`` as the table; a file without tables keeps the old format."""
+    from toolkit.records.record import FORMAT, FORMAT_TABLES
+    from toolkit.sim.loop import run_once
+
+    with_tables = run_once(table_delay_scenario(points=2000)).save(tmp_path / "t.npz")
+    assert _format_of(with_tables) == FORMAT_TABLES
+    plain = _team_record().save(tmp_path / "plain.npz")
+    assert _format_of(plain) == FORMAT
+    assert Record.load(with_tables).meta.extra["channel"]["edges"][0]["delay"]["times"]

@@ -18,7 +18,9 @@ signals' shapes against it.
 
 A long float list of the metadata (a table delay, held by every edge's channel and
 by the scenario) is written once, as the array member ``table_<k>``, and referenced
-from the JSON (:func:`~toolkit.records.meta.extract_tables`).
+from the JSON (:func:`~toolkit.records.meta.extract_tables`). Such a file says
+:data:`FORMAT_TABLES` instead of :data:`FORMAT`, so a reader that predates the tables
+refuses it instead of reading a reference as the table.
 
 Per-joint signals are flat over the team, follower after follower, with
 ``joint_offsets`` telling where each follower's joints start.
@@ -53,6 +55,11 @@ from toolkit.records.meta import (
 )
 
 FORMAT = "elteam-record/1"
+"""The format of a results file whose metadata holds every value inline."""
+FORMAT_TABLES = "elteam-record/2"
+"""The format of a results file that stores its long tables once, as ``table_<k>`` members."""
+READABLE_FORMATS = (FORMAT, FORMAT_TABLES)
+"""Every format :meth:`Record.load` reads."""
 
 SIGNALS: dict[str, tuple[str, str]] = {
     "t": ("time", "s"),
@@ -86,6 +93,8 @@ MAX_META_BYTES = 128 * 2**20
 
 __all__ = [
     "FORMAT",
+    "FORMAT_TABLES",
+    "READABLE_FORMATS",
     "PER_JOINT",
     "SIGNALS",
     "Fault",
@@ -353,6 +362,8 @@ class Record:
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
         plain, tables = extract_tables({"format": FORMAT, **self.meta.to_dict()})
+        if tables:
+            plain["format"] = FORMAT_TABLES
         meta = json.dumps(plain, allow_nan=False)
         arrays = {f"signal_{k}": np.ascontiguousarray(v) for k, v in self.signals.items()}
         arrays |= {f"table_{k}": a for k, a in enumerate(tables)}
@@ -416,8 +427,10 @@ class Record:
             raise RecordError(f"{path}: unreadable results file ({exc})") from exc
         if not isinstance(meta, dict):
             raise RecordError(f"{path}: the metadata is not a JSON object")
-        if meta.get("format") != FORMAT:
-            raise RecordError(f"{path}: format {meta.get('format')!r}, expected {FORMAT!r}")
+        if meta.get("format") not in READABLE_FORMATS:
+            raise RecordError(
+                f"{path}: format {meta.get('format')!r}, expected one of {list(READABLE_FORMATS)}"
+            )
         for k, v in arrays.items():
             if v.dtype.kind not in "fiub":
                 raise RecordError(f"{path}: signal {k!r} has dtype {v.dtype}, not numeric")
