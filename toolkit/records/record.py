@@ -94,8 +94,8 @@ MAX_META_BYTES = 128 * 2**20
 __all__ = [
     "FORMAT",
     "FORMAT_TABLES",
-    "READABLE_FORMATS",
     "PER_JOINT",
+    "READABLE_FORMATS",
     "SIGNALS",
     "Fault",
     "FaultKind",
