@@ -104,7 +104,7 @@ class BenchOptions:
         Raises:
             ScenarioError: naming :data:`HORIZON_OPTION`, for a horizon that is not a
                 finite number, not a whole number of :data:`BENCH_STEP` steps, or
-                more than :data:`~toolkit.scenario.budget.MAX_STEPS` of them.
+                more than :data:`~toolkit.scenario.caps.MAX_STEPS` of them.
         """
         for name in ("arm_sizes", "ur5_sizes", "extra_laws"):
             object.__setattr__(self, name, tuple(getattr(self, name)))

@@ -32,7 +32,8 @@ section parsers and value readers are public in their modules, for the package's
 
 from __future__ import annotations
 
-from toolkit.scenario.budget import (
+from toolkit.scenario.budget import MemoryEstimate, check_memory, estimate_memory
+from toolkit.scenario.caps import (
     MAX_EDGES,
     MAX_FOLLOWERS,
     MAX_LEADER_STATE,
@@ -40,9 +41,6 @@ from toolkit.scenario.budget import (
     MAX_SCENARIO_BYTES,
     MAX_STEPS,
     MAX_WEIGHTS,
-    MemoryEstimate,
-    check_memory,
-    estimate_memory,
 )
 from toolkit.scenario.constraint import CONSTRAINT_KEYS, ConstraintSpec, CurveSpec
 from toolkit.scenario.controller import NOMINAL_KEYS, ControllerSpec, NetworkSpec, NominalSpec

@@ -1,12 +1,11 @@
-"""What a scenario's run may take: the size caps and the memory estimate, checked at load.
+"""What a scenario's run may take: the whole team's sizes and the memory estimate.
 
-Both are checked while :func:`~toolkit.scenario.load.parse_scenario` reads a scenario,
-before any robot is loaded or any buffer allocated:
+Both are checked once :func:`~toolkit.scenario.load.parse_scenario` has read every
+section (each against its own cap, :mod:`toolkit.scenario.caps`), before any robot is
+loaded or any buffer allocated:
 
-* the **size caps** (:data:`MAX_STEPS`, :data:`MAX_FOLLOWERS`, ...): the file, the
-  time grid, the team, the graph and the network, each checked where it is parsed,
-  and the joints and RBF weights of the whole team by :func:`check_sizes`. The
-  per-robot and per-team joint caps are shared with the plant side
+* the **team's sizes**: the joints and RBF weights of the whole team
+  (:func:`check_sizes`), against the caps shared with the plant side
   (:mod:`toolkit.limits`);
 * the **memory estimate** (:func:`estimate_memory`), which adds up everything a run
   allocates in proportion to its size (the memory model of ``docs/reliability.md``):
@@ -54,6 +53,7 @@ from toolkit.limits import (
     format_bytes,
     memory_budget,
 )
+from toolkit.scenario.caps import MAX_WEIGHTS
 
 if TYPE_CHECKING:
     from toolkit.scenario.controller import ControllerSpec
@@ -62,13 +62,6 @@ if TYPE_CHECKING:
 
 __all__ = [
     "MAX_BLOCK",
-    "MAX_EDGES",
-    "MAX_FOLLOWERS",
-    "MAX_LEADER_STATE",
-    "MAX_LIST",
-    "MAX_SCENARIO_BYTES",
-    "MAX_STEPS",
-    "MAX_WEIGHTS",
     "NOISE_CHUNK",
     "MemoryEstimate",
     "block_steps",
@@ -76,21 +69,6 @@ __all__ = [
     "check_sizes",
     "estimate_memory",
 ]
-
-MAX_STEPS = 50_000_000
-"""Largest accepted number of integrator steps (horizon / step)."""
-MAX_FOLLOWERS = 4096
-"""Largest accepted team size."""
-MAX_SCENARIO_BYTES = 16 * 2**20
-"""Largest accepted scenario file [bytes] (4096 followers take well under 1 MB)."""
-MAX_EDGES = 100_000
-"""Largest accepted number of graph edges."""
-MAX_LEADER_STATE = 129
-"""Largest accepted leader state size m (a posture leader has 2 per distinct frequency + 1)."""
-MAX_LIST = 1024
-"""Longest per-joint list (curve entries, K2) accepted for one follower."""
-MAX_WEIGHTS = 10_000_000
-"""Largest accepted total number of RBF weights, nodes times joints over the team."""
 
 MAX_BLOCK = 500
 """Most steps the observer side computes at once."""

@@ -41,7 +41,7 @@ EDGE_KEYS = {"delay", "loss", "send_every", "send_rate"}
 
 MAX_DELAY = 1e6
 """Longest accepted delay [s] (about 11.6 days), for every model's bounds, mean and
-nominal: far beyond any horizon (at most :data:`~toolkit.scenario.budget.MAX_STEPS`
+nominal: far beyond any horizon (at most :data:`~toolkit.scenario.caps.MAX_STEPS`
 steps of at most 0.05 s, 2.5e6 s), and small enough that ``delay / step`` and
 ``e^{S T}`` stay well inside floating point."""
 MAX_TIME = 1e9

@@ -10,7 +10,7 @@ from typing import Any
 
 from toolkit.control.laws import Law, LawGains, available_laws, get_law
 from toolkit.errors import ControllerError, GainError, ScenarioError
-from toolkit.scenario.budget import MAX_LIST
+from toolkit.scenario.caps import MAX_LIST
 from toolkit.scenario.sensor import SensorSpec, parse_sensor
 from toolkit.scenario.values import field_names, integer, known_keys, number, string
 

@@ -20,7 +20,7 @@ from typing import Any
 from toolkit.control.graph import LEADER
 from toolkit.control.laws.base import fits_joints
 from toolkit.errors import ScenarioError
-from toolkit.scenario.budget import MAX_FOLLOWERS
+from toolkit.scenario.caps import MAX_FOLLOWERS
 from toolkit.scenario.controller import gain_overrides, law_named, parse_nominal_fields
 from toolkit.scenario.values import (
     known_keys,

@@ -11,7 +11,7 @@ from toolkit.channel.spec import ChannelSpec, EdgeChannel
 from toolkit.control.graph import Edge
 from toolkit.control.switching import Switching
 from toolkit.errors import ScenarioError, ToolkitError
-from toolkit.scenario.budget import MAX_EDGES
+from toolkit.scenario.caps import MAX_EDGES
 from toolkit.scenario.channel import EDGE_KEYS, parse_edge_channel, parse_seed
 from toolkit.scenario.values import known_keys, number, string
 

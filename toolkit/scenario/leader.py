@@ -12,7 +12,7 @@ import numpy as np
 
 from toolkit.control.leader import Exosystem, posture_leader
 from toolkit.errors import ScenarioError, ToolkitError
-from toolkit.scenario.budget import MAX_LEADER_STATE
+from toolkit.scenario.caps import MAX_LEADER_STATE
 from toolkit.scenario.values import field_names, flat, known_keys, matrix, nested, number, vector
 
 if TYPE_CHECKING:

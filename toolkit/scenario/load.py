@@ -13,7 +13,8 @@ from typing import Any
 from toolkit.control.graph import CommunicationGraph
 from toolkit.errors import ScenarioError, ToolkitError
 from toolkit.files import InputFileError, check_regular_file, read_regular_file
-from toolkit.scenario.budget import MAX_SCENARIO_BYTES, check_memory, check_sizes
+from toolkit.scenario.budget import check_memory, check_sizes
+from toolkit.scenario.caps import MAX_SCENARIO_BYTES
 from toolkit.scenario.constraint import parse_constraint
 from toolkit.scenario.controller import parse_controller
 from toolkit.scenario.followers import check_package_dirs, parse_followers

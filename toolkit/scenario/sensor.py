@@ -32,7 +32,7 @@ from typing import Any
 import numpy as np
 
 from toolkit.errors import ScenarioError
-from toolkit.scenario.budget import MAX_STEPS
+from toolkit.scenario.caps import MAX_STEPS
 from toolkit.scenario.values import flat, integer, known_keys, nested, number, plain
 
 MAX_Q_STD = math.pi

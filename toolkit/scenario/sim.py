@@ -8,7 +8,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from toolkit.errors import ScenarioError
-from toolkit.scenario.budget import MAX_STEPS
+from toolkit.scenario.caps import MAX_STEPS
 from toolkit.scenario.values import field_names, integer, known_keys, number
 
 MIN_STEP = 1e-6

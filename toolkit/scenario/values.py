@@ -16,7 +16,7 @@ from collections.abc import Mapping
 from typing import Any
 
 from toolkit.errors import ScenarioError
-from toolkit.scenario.budget import MAX_FOLLOWERS, MAX_LIST
+from toolkit.scenario.caps import MAX_FOLLOWERS, MAX_LIST
 
 
 def known_keys(table: Mapping[str, Any], prefix: str, keys: set[str]) -> None:
