@@ -110,3 +110,15 @@ def test_a_symlinked_table_is_neither_read_nor_written(tmp_path):
     with pytest.raises(UnsafePathError):
         RunTable(link, ("run_id", "status"))
     assert target.read_text() == "run_id,status\nx,complete\n"
+
+
+def test_resume_refuses_a_table_larger_than_a_sweep_can_write(tmp_path, monkeypatch):
+    """A planted (sparse) giant runs.csv is refused before it is read."""
+    from toolkit.errors import ScenarioError
+    from toolkit.sweep import table as table_module
+
+    path = tmp_path / "runs.csv"
+    with open(path, "wb") as fh:
+        fh.truncate(table_module.MAX_TABLE_BYTES + 1)
+    with pytest.raises(ScenarioError, match="more than a sweep's table may be"):
+        table_module.resume_table(path, ["run_id", "status"])

@@ -36,6 +36,9 @@ TEXT_COLUMNS = ("run_id", "status", "fault_kind", "fault_message")
 """Columns read back as text, never as numbers."""
 
 TABLE = "runs.csv"
+MAX_TABLE_BYTES = 512 * 2**20
+"""Largest ``runs.csv`` a resume reads [bytes]: 10⁵ runs (the most a sweep may have) of
+a few kB each, read whole before anything of it is used."""
 """The table's file name in a sweep folder."""
 
 _INDEX = re.compile(r"^(.*?)((?:\[\d+\])+)$")
@@ -251,6 +254,13 @@ def resume_table(path: Path, columns: Sequence[str]) -> set[str]:
     refuse_symlink(path, "file")
     if not path.is_file() or not path.stat().st_size:
         return set()
+    if (size := path.stat().st_size) > MAX_TABLE_BYTES:
+        raise ScenarioError(
+            "--out",
+            f"{path} is {size} bytes, more than a sweep's table may be ({MAX_TABLE_BYTES}); "
+            "use another output folder",
+            size,
+        )
     _drop_torn_line(path)
     with open_nofollow(path, "r") as fh:
         lines = list(csv.reader(fh))
