@@ -43,11 +43,7 @@ from toolkit.errors import RecordError
 from toolkit.files import InputFileError, atomic_file, check_regular_file
 from toolkit.limits import budget_hint, format_bytes, memory_budget
 from toolkit.records.meta import (
-    PER_JOINT,
-    Fault,
-    FaultKind,
     JsonScan,
-    RobotEntry,
     RunMeta,
     Status,
     extract_tables,
@@ -94,15 +90,9 @@ MAX_META_BYTES = 128 * 2**20
 __all__ = [
     "FORMAT",
     "FORMAT_TABLES",
-    "PER_JOINT",
     "READABLE_FORMATS",
     "SIGNALS",
-    "Fault",
-    "FaultKind",
     "Record",
-    "RobotEntry",
-    "RunMeta",
-    "Status",
 ]
 
 
