@@ -8,6 +8,7 @@ One concept per module:
 * :mod:`~toolkit.channel.store` — the receiver: newest packet by send time;
 * :mod:`~toolkit.channel.spec` — every edge's channel and the seed of their draws
   (the scenario's fields are read by :mod:`toolkit.scenario.channel`);
+* :mod:`~toolkit.channel.trace` — measured packet timing replayed (``kind = "trace"``);
 * :mod:`~toolkit.channel.packets` — per-edge packet inputs of the observers,
   advanced by nothing, by ``e^{S T}`` or by their age ``e^{S (t - t_s)}``.
 
@@ -34,6 +35,7 @@ from toolkit.channel.packets import MODES, LazyEdgeStore, PacketChannel, PacketH
 from toolkit.channel.spec import DEFAULT_SEED, ChannelSpec, EdgeChannel
 from toolkit.channel.store import ARRIVAL_TOL, ReceiverStore
 from toolkit.channel.streams import DELAY, LOSS, SENSOR, edge_name, name_key, stream
+from toolkit.channel.trace import TraceDelay
 
 __all__ = [
     "ARRIVAL_TOL",
@@ -58,6 +60,7 @@ __all__ = [
     "ReceiverStore",
     "SineDelay",
     "TableDelay",
+    "TraceDelay",
     "UniformDelay",
     "edge_name",
     "edge_store",

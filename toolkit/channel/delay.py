@@ -8,7 +8,9 @@ A packet sent at ``t_s`` arrives at ``t_s + T(t_s)``. The models:
   constant outside the table;
 * :class:`UniformDelay` — independent uniform jitter in ``[low, high]``;
 * :class:`NormalDelay` — independent normal jitter ``N(mean, std²)`` truncated
-  to ``[low, high]``.
+  to ``[low, high]``;
+* :class:`~toolkit.channel.trace.TraceDelay` — measured send and delivery times
+  replayed packet by packet (it fixes the send times and losses too).
 
 Every model has bounds ``[lo, hi]`` and a ``nominal`` delay, the ``T`` that
 ``e^{S T}`` compensation assumes (the midpoint of the bounds unless given).
@@ -27,6 +29,8 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+
+from toolkit.channel.trace import TraceDelay
 
 RATE_LIMIT = 1.0
 """``|dT/dt|`` must stay below this for a deterministic time-varying delay."""
@@ -252,7 +256,7 @@ def left_tail_quantile(alpha: float, beta: float, v: np.ndarray) -> np.ndarray:
     return ndtri_exp(lb + np.log1p(np.expm1(la - lb) * (1.0 - v)))
 
 
-DelayModel = ConstantDelay | SineDelay | TableDelay | UniformDelay | NormalDelay
+DelayModel = ConstantDelay | SineDelay | TableDelay | UniformDelay | NormalDelay | TraceDelay
 """Any delay model."""
 
 

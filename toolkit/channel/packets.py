@@ -44,6 +44,7 @@ import numpy as np
 from toolkit.channel.spec import ChannelSpec, EdgeChannel
 from toolkit.channel.store import ARRIVAL_TOL, ReceiverStore
 from toolkit.channel.streams import DELAY, LOSS, edge_name, stream
+from toolkit.channel.trace import TraceDelay
 
 CHUNK = 4096
 """Packets of one edge drawn at once."""
@@ -55,7 +56,10 @@ MODES = ("none", "nominal", "age")
 def packet_range(ch: EdgeChannel, step: float, n_steps: int) -> tuple[int, int]:
     """Indices ``(first, last)`` of an edge's packets (packet ``k`` is sent at step
     ``k * send_every``): from far enough before ``t = 0`` that one has arrived by then,
-    to the last that can arrive within the horizon."""
+    to the last that can arrive within the horizon. A traced edge's packets are its
+    trace's, ``(0, count - 1)``."""
+    if isinstance(ch.delay, TraceDelay):
+        return 0, ch.delay.count - 1
     every = ch.send_every
     lo, hi = (b / step for b in ch.delay.bounds)
     first = -(math.ceil(hi / every) + 1)
@@ -78,12 +82,21 @@ def edge_store(ch: EdgeChannel, name: str, seed: int, step: float, n_steps: int)
         step: Integrator step [s].
         n_steps: Steps of the run.
     """
+    if isinstance(ch.delay, TraceDelay):  # the traced packets, as they were
+        tr = ch.delay
+        return ReceiverStore(tr.sent, tr.arrival, tr.lost, initial=trace_initial(tr))
     every = ch.send_every
     first, last = packet_range(ch, step, n_steps)
     sent = np.arange(first, last + 1, dtype=np.int64) * every
     delay = ch.delay.sample(sent * step, stream(seed, name, DELAY))
     lost = ch.loss.lost(sent.size, stream(seed, name, LOSS))
     return ReceiverStore(sent, sent + delay / step, lost, initial=int(sent[0]) - every)
+
+
+def trace_initial(trace: TraceDelay) -> int:
+    """Send step of the packet a traced edge holds before any arrives: one step before
+    its first packet (before ``t = 0`` in any case)."""
+    return min(int(trace.sent[0]) if trace.count else 0, 0) - 1
 
 
 class LazyEdgeStore:
@@ -95,7 +108,9 @@ class LazyEdgeStore:
     arrived by the earliest time of the last read is folded into one ``base`` packet
     (the newest of them), a packet overtaken by one arriving no later is dropped, and a
     packet arriving after the horizon is never kept. A read earlier than that starts
-    the draws over (correct, only slower).
+    the draws over (correct, only slower). A traced edge
+    (:class:`~toolkit.channel.trace.TraceDelay`) reads its packets from the trace in
+    the same chunks instead of drawing them.
 
     Args:
         ch: The edge's channel.
@@ -119,7 +134,11 @@ class LazyEdgeStore:
         self.chunk = int(CHUNK if chunk is None else chunk)
         self.every = ch.send_every
         self.first, self.last = packet_range(ch, step, n_steps)
-        self.initial = self.first * self.every - self.every
+        self.trace = ch.delay if isinstance(ch.delay, TraceDelay) else None
+        if self.trace is None:
+            self.initial = self.first * self.every - self.every
+        else:
+            self.initial = trace_initial(self.trace)
         self.lo = ch.delay.bounds[0] / step  # [steps]
         self.limit = n_steps + 2.0  # a packet arriving later is never read
         self.restart(0.0)
@@ -127,10 +146,11 @@ class LazyEdgeStore:
     def restart(self, floor: float) -> None:
         """Start the draws over, for reads at ``floor`` [steps] or later."""
         count = self.last - self.first + 1
-        self.delay_rng = stream(self.seed, self.name, DELAY)
-        self.losses = self.ch.loss.lost_chunks(
-            count, stream(self.seed, self.name, LOSS), self.chunk
-        )
+        if self.trace is None:
+            self.delay_rng = stream(self.seed, self.name, DELAY)
+            self.losses = self.ch.loss.lost_chunks(
+                count, stream(self.seed, self.name, LOSS), self.chunk
+            )
         self.next = self.first  # next packet index to draw
         self.floor = float(floor)
         self.base = self.initial  # newest packet arrived by the floor
@@ -145,15 +165,25 @@ class LazyEdgeStore:
     def _draw_through(self, u_max: float) -> None:
         """Draw every packet that can arrive by ``u_max`` [steps]."""
         need = u_max + 2.0 - self.lo  # a packet sent later arrives after u_max
-        while self.next <= self.last and self.next * self.every <= need:
+        while self.next <= self.last and self._send_step(self.next) <= need:
             c = min(self.chunk, self.last - self.next + 1)
-            sent = np.arange(self.next, self.next + c, dtype=np.int64) * self.every
-            delay = self.ch.delay.sample(sent * self.step, self.delay_rng)
-            lost = next(self.losses)
-            arrival = sent + delay / self.step
+            sent, arrival, lost = self._packets(self.next, c)
             keep = ~lost & (arrival <= self.limit)
             self._merge(sent[keep], arrival[keep])
             self.next += c
+
+    def _send_step(self, k: int) -> int:
+        """Send step of packet ``k``."""
+        return int(self.trace.sent[k]) if self.trace is not None else k * self.every
+
+    def _packets(self, k0: int, c: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(sent, arrival, lost)`` of packets ``k0 .. k0 + c - 1``: drawn, or traced."""
+        if self.trace is not None:
+            tr = self.trace
+            return tr.sent[k0 : k0 + c], tr.arrival[k0 : k0 + c], tr.lost[k0 : k0 + c]
+        sent = np.arange(k0, k0 + c, dtype=np.int64) * self.every
+        delay = self.ch.delay.sample(sent * self.step, self.delay_rng)
+        return sent, sent + delay / self.step, next(self.losses)
 
     def _merge(self, sent: np.ndarray, arrival: np.ndarray) -> None:
         """Add packets (sent after every kept one) and keep the staircase above the floor."""

@@ -41,6 +41,7 @@ from collections.abc import Sequence
 from typing import TYPE_CHECKING, NamedTuple
 
 from toolkit.channel.packets import CHUNK, packet_range
+from toolkit.channel.trace import TraceDelay
 from toolkit.control.laws import get_law
 from toolkit.control.laws.layout import INPUT_ROWS
 from toolkit.control.observer import LEVELS
@@ -181,7 +182,9 @@ def _packet_bytes(scenario: Scenario, edges: dict, block: int) -> tuple[int, int
     """``(kept, transient)`` bytes of the timestamped packets of ``edges`` (name pairs ->
     channel): each edge keeps at most the packets sent within its delay window ``hi - lo``
     (at most the horizon: a packet arriving later is never kept) and a block, 16 bytes
-    each, plus a chunk being drawn; one edge at a time merges them (about 64 bytes each)."""
+    each, plus a chunk being drawn; one edge at a time merges them (about 64 bytes each).
+    A traced edge also holds its whole trace (:data:`~toolkit.channel.trace.PACKET_BYTES`
+    a packet)."""
     sim = scenario.sim
     kept, largest = 0, 0
     for ch in edges.values():
@@ -189,7 +192,7 @@ def _packet_bytes(scenario: Scenario, edges: dict, block: int) -> tuple[int, int
         first, last = packet_range(ch, sim.step, sim.n_steps)
         window = math.ceil((min(hi - lo, sim.n_steps) + block + 4) / ch.send_every)
         count = min(window, last - first + 1) + min(CHUNK, last - first + 1)
-        kept += 16 * count
+        kept += 16 * count + (ch.delay.nbytes if isinstance(ch.delay, TraceDelay) else 0)
         largest = max(largest, count)
     return kept, 64 * largest
 

@@ -8,6 +8,7 @@ override each of them::
     loss = { kind = "bernoulli", p = 0.2 }
     send_rate = 100.0       # [Hz]; or send_every = 10 (steps)
     seed = 7                # seeds every delay and loss draw
+    # or replay measured packets: delay = { kind = "trace", file = "trace.csv" }
     edges = [["leader", "f1"], { from = "f1", to = "f2", loss = { kind = "none" } }]
 
 These readers turn the fields into the models of :mod:`toolkit.channel`
@@ -34,7 +35,8 @@ from toolkit.channel.delay import (
 from toolkit.channel.loss import BernoulliLoss, GilbertElliott, LossModel, NoLoss
 from toolkit.channel.spec import DEFAULT_SEED, EdgeChannel
 from toolkit.errors import ScenarioError
-from toolkit.scenario.values import integer, known_keys, number, vector
+from toolkit.scenario.trace import TraceReader, is_trace
+from toolkit.scenario.values import integer, known_keys, number, string, vector
 
 EDGE_KEYS = {"delay", "loss", "send_every", "send_rate"}
 """Channel fields an edge table (or ``[graph]``, for every edge) may give."""
@@ -242,14 +244,79 @@ def parse_send(table: Mapping[str, Any], where: str, step: float, default: int =
     return every
 
 
+TRACE_REPLACES = ("loss", "send_every", "send_rate")
+"""Fields a trace delay stands in for (an edge with a trace must not give them)."""
+
+
+def parse_trace_channel(
+    table: Mapping[str, Any],
+    where: str,
+    default: EdgeChannel,
+    trace: TraceReader,
+    key: tuple[str, str] | None,
+) -> EdgeChannel:
+    """The channel of an edge whose delay is a trace (its own or the ``[graph]`` one).
+
+    ``key=None`` parses the ``[graph]`` defaults: the trace is remembered in
+    ``trace.default`` and an ideal placeholder returned.
+
+    Raises:
+        ScenarioError: naming a loss or send field given beside the trace, or the trace.
+    """
+    for f in TRACE_REPLACES:
+        if f in table:
+            raise ScenarioError(
+                f"{where}.{f}",
+                "a trace delay replays the measured losses and send times; remove this field",
+                table[f],
+            )
+    if default.loss != NoLoss() or default.send_every != 1:
+        field = "graph.loss" if default.loss != NoLoss() else "graph.send_every"
+        raise ScenarioError(
+            field, f"{where} has a trace delay, which replays the losses and send times; "
+            "give this field on the other edges only",
+        )
+    spec = trace_spec(table["delay"], where + ".delay") if "delay" in table else trace.default
+    if key is None:
+        trace.default = spec
+        return EdgeChannel()
+    model = trace.edge(spec, *key)
+    check_delay_model(model, spec[1], trace.step)
+    return EdgeChannel(model)
+
+
+def trace_spec(value: Mapping[str, Any], where: str) -> tuple[str, str, float | None]:
+    """``(file, where, nominal)`` of a trace delay table, checked."""
+    known_keys(value, where + ".", {"kind", "file", "nominal"})
+    if "file" not in value:
+        raise ScenarioError(where + ".file", "missing (a trace delay needs it)")
+    file = string(value["file"], where + ".file")
+    nominal = value.get("nominal")
+    nominal = None if nominal is None else delay_value(nominal, where + ".nominal", nonneg=True)
+    return file, where, nominal
+
+
 def parse_edge_channel(
-    table: Mapping[str, Any], where: str, step: float, default: EdgeChannel, edge: bool = True
+    table: Mapping[str, Any],
+    where: str,
+    step: float,
+    default: EdgeChannel,
+    edge: bool = True,
+    trace: TraceReader | None = None,
+    key: tuple[str, str] | None = None,
 ) -> EdgeChannel:
     """One edge's channel: its own fields over ``default`` (the ``[graph]`` ones).
 
     ``edge=False`` parses the ``[graph]`` defaults themselves, where a zero delay
-    beside a loss model is fine (every edge may give its own delay).
+    beside a loss model is fine (every edge may give its own delay). A trace delay
+    (:mod:`toolkit.scenario.trace`) needs ``trace``, and ``key`` (``(source, target)``)
+    on an edge.
     """
+    own = table.get("delay")
+    if is_trace(own) or (own is None and trace is not None and trace.default is not None):
+        if trace is None:
+            raise ScenarioError(where + ".delay", "a trace delay is read only within a scenario")
+        return parse_trace_channel(table, where, default, trace, key if edge else None)
     delay = parse_delay(table["delay"], where + ".delay", step) if "delay" in table else None
     loss = parse_loss(table["loss"], where + ".loss") if "loss" in table else default.loss
     every = parse_send(table, where, step, default.send_every)

@@ -13,11 +13,16 @@ from toolkit.control.switching import Switching
 from toolkit.errors import ScenarioError, ToolkitError
 from toolkit.scenario.caps import MAX_EDGES
 from toolkit.scenario.channel import EDGE_KEYS, parse_edge_channel, parse_seed
+from toolkit.scenario.trace import TraceReader
 from toolkit.scenario.values import known_keys, number, string
 
 
 def parse_edges(
-    t: Mapping[str, Any], step: float, n: int | None = None
+    t: Mapping[str, Any],
+    step: float,
+    n: int | None = None,
+    base_dir: str = ".",
+    horizon: float | None = None,
 ) -> tuple[tuple[Edge, ...], ChannelSpec, tuple[tuple[float, tuple[Edge, ...]], ...], float | None]:
     """``[graph]``: edges (each with its nominal delay), every edge's channel
     (:mod:`toolkit.scenario.channel`), and the switching schedule's entries and period
@@ -27,30 +32,35 @@ def parse_edges(
         t: The table.
         step: Integrator step [s].
         n: Followers (caps the edge count at ``n (n + 1)``), or ``None``.
+        base_dir: Folder a trace delay's file resolves against.
+        horizon: The run's horizon [s] a trace must reach, or ``None``.
 
     Raises:
         ScenarioError: naming the offending field.
     """
     known_keys(t, "graph.", {"edges", "seed", "schedule", "schedule_period"} | EDGE_KEYS)
     common = {k: t[k] for k in EDGE_KEYS if k in t}
-    default = parse_edge_channel(common, "graph", step, EdgeChannel(), edge=False)
+    trace = TraceReader(base_dir, step, horizon)
+    default = parse_edge_channel(common, "graph", step, EdgeChannel(), edge=False, trace=trace)
     seed = parse_seed(t, "graph.seed")
     most = MAX_EDGES if n is None else min(MAX_EDGES, n * (n + 1))
     channels: dict[tuple[str, str], EdgeChannel] = {}
-    edges = _parse_edge_list(t.get("edges"), "graph.edges", step, default, most, channels)
-    entries, period = _parse_schedule(t, step, default, most, channels)
+    edges = _parse_edge_list(t.get("edges"), "graph.edges", (step, trace), default, most, channels)
+    entries, period = _parse_schedule(t, (step, trace), default, most, channels)
     return edges, ChannelSpec(seed, tuple(channels.items())), entries, period
 
 
 def _parse_edge_list(
     raw: Any,
     where_list: str,
-    step: float,
+    grid: tuple[float, TraceReader],
     default: EdgeChannel,
     most: int,
     channels: dict[tuple[str, str], EdgeChannel],
 ) -> tuple[Edge, ...]:
-    """A list of edges; each edge's channel goes into ``channels`` (one channel per edge)."""
+    """A list of edges; each edge's channel goes into ``channels`` (one channel per edge).
+    ``grid``: the integrator step [s] and the scenario's trace reader."""
+    step, trace = grid
     if not isinstance(raw, list) or not raw:
         raise ScenarioError(where_list, "give a non-empty list of edges", raw)
     if len(raw) > most:  # n followers have at most n (n + 1) distinct edges
@@ -72,7 +82,7 @@ def _parse_edge_list(
                 where, 'must be ["from", "to"], ["from", "to", delay] or a table', e
             )
         src, dst = string(src, where + ".from"), string(dst, where + ".to")
-        ch = parse_edge_channel(own, where, step, default)
+        ch = parse_edge_channel(own, where, step, default, trace=trace, key=(src, dst))
         try:
             edges.append(Edge(src, dst, ch.delay.nominal))
         except ToolkitError as exc:
@@ -86,12 +96,14 @@ def _parse_edge_list(
 
 def _parse_schedule(
     t: Mapping[str, Any],
-    step: float,
+    grid: tuple[float, TraceReader],
     default: EdgeChannel,
     most: int,
     channels: dict[tuple[str, str], EdgeChannel],
 ) -> tuple[tuple[tuple[float, tuple[Edge, ...]], ...], float | None]:
-    """``[[graph.schedule]]`` entries ``(at [s], edges)`` and ``graph.schedule_period`` [s]."""
+    """``[[graph.schedule]]`` entries ``(at [s], edges)`` and ``graph.schedule_period`` [s].
+    ``grid``: the integrator step [s] and the scenario's trace reader."""
+    step = grid[0]
     raw = t.get("schedule", [])
     if not isinstance(raw, list) or not all(isinstance(e, Mapping) for e in raw):
         raise ScenarioError("graph.schedule", "give [[graph.schedule]] tables of at and edges", raw)
@@ -123,7 +135,7 @@ def _parse_schedule(
                 where + ".at", f"overlaps the next period: give times in [0, {period})", at
             )
         entries.append(
-            (at, _parse_edge_list(e.get("edges"), where + ".edges", step, default, most, channels))
+            (at, _parse_edge_list(e.get("edges"), where + ".edges", grid, default, most, channels))
         )
     return tuple(entries), period
 

@@ -131,7 +131,9 @@ def parse_scenario(
     sim = parse_sim(subtable(data, "sim", required=False))
     followers = parse_followers(data.get("followers"), data.get("package_dirs", []))
     check_package_dirs(data, followers, base_dir, trusted_dirs)
-    edges, channel, entries, period = parse_edges(subtable(data, "graph"), sim.step, len(followers))
+    edges, channel, entries, period = parse_edges(
+        subtable(data, "graph"), sim.step, len(followers), base_dir, sim.horizon
+    )
     leader, followers = parse_leader(subtable(data, "leader"), followers)
     m = len(leader.v0)
     followers = check_output_maps(followers, leader, m)
