@@ -6,6 +6,7 @@ Commands:
     validate  check robot models against closed forms and Properties 1-2
     urdf      regenerate the Table-2 follower URDFs
     replay    turn a results file into a meshcat HTML replay, or serve it live
+    compare   the differences of two results files of one team, and their overlay figure
     sweep     run a parameter study or Monte Carlo sweep (process pool or Dask)
     bench     time the step loop against its floor, a naive loop and MuJoCo
 
@@ -209,6 +210,19 @@ def _cmd_replay(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_compare(args: argparse.Namespace) -> int:
+    from toolkit.records.compare import compare_records, format_comparison
+    from toolkit.records.record import Record
+    from toolkit.viz.overlay import write_overlay
+
+    signals = ("t", "q", "Z1", "eta")
+    a, b = Record.load(args.a, signals=signals), Record.load(args.b, signals=signals)
+    print(format_comparison(compare_records(a, b), markdown=args.markdown))
+    path = write_overlay(a, b, args.out, args.format, labels=(Path(args.a).stem, Path(args.b).stem))
+    print(f"wrote {path}")
+    return 0
+
+
 def _cmd_sweep(args: argparse.Namespace) -> int:
     from toolkit.sweep import SweepOptions, describe, load_sweep, run_sweep
 
@@ -290,6 +304,7 @@ def make_parser() -> argparse.ArgumentParser:
         "validate": _cmd_validate,
         "urdf": _cmd_urdf,
         "replay": _cmd_replay,
+        "compare": _cmd_compare,
         "sweep": _cmd_sweep,
         "bench": _cmd_bench,
     }

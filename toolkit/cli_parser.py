@@ -109,7 +109,8 @@ def build_parser(
 
     Args:
         handlers: The function each sub-command runs (``args.func``), by command name:
-            ``run``, ``laws``, ``validate``, ``urdf``, ``replay``, ``sweep``, ``bench``.
+            ``run``, ``laws``, ``validate``, ``urdf``, ``replay``, ``compare``, ``sweep``,
+            ``bench``.
         epilog: Text after every command's help (the exit codes).
 
     Returns:
@@ -235,6 +236,19 @@ def _add_replay(command: _Command) -> argparse.ArgumentParser:
     return rp
 
 
+def _add_compare(command: _Command) -> argparse.ArgumentParser:
+    """The ``compare`` sub-command: two records of one team, their differences and overlay."""
+    from toolkit.viz.plotting import FORMATS
+
+    c = command("compare", "difference table and overlay figure of two results files")
+    c.add_argument("a", help="results file A (.npz); its sample times are compared")
+    c.add_argument("b", help="results file B (.npz), interpolated onto A's times if they differ")
+    c.add_argument("--out", default=".", help="folder of the figure compare.<format>")
+    c.add_argument("--format", choices=FORMATS, default="png", help="figure format")
+    c.add_argument("--markdown", action="store_true", help="print the table as Markdown")
+    return c
+
+
 def _add_sweep(command: _Command) -> argparse.ArgumentParser:
     """The ``sweep`` sub-command: parameter study or Monte Carlo sweep."""
     sw = command("sweep", "parameter study / Monte Carlo sweep of a scenario")
@@ -290,6 +304,7 @@ _COMMANDS = (
     ("validate", _add_validate),
     ("urdf", _add_urdf),
     ("replay", _add_replay),
+    ("compare", _add_compare),
     ("sweep", _add_sweep),
     ("bench", _add_bench),
 )

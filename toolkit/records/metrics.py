@@ -261,6 +261,11 @@ def format_metrics(metrics: Sequence[Metrics], markdown: bool = False) -> str:
     header, rows = metrics_rows(metrics)
     if markdown:
         return markdown_table(header, rows)
+    return plain_table(header, rows)
+
+
+def plain_table(header: Sequence[str], rows: Sequence[Sequence[str]]) -> str:
+    """An aligned plain-text table: the header, a rule of dashes, the rows."""
     widths = [
         max(len(h), *(len(r[i]) for r in rows)) if rows else len(h) for i, h in enumerate(header)
     ]

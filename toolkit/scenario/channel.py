@@ -273,7 +273,8 @@ def parse_trace_channel(
     if default.loss != NoLoss() or default.send_every != 1:
         field = "graph.loss" if default.loss != NoLoss() else "graph.send_every"
         raise ScenarioError(
-            field, f"{where} has a trace delay, which replays the losses and send times; "
+            field,
+            f"{where} has a trace delay, which replays the losses and send times; "
             "give this field on the other edges only",
         )
     spec = trace_spec(table["delay"], where + ".delay") if "delay" in table else trace.default
