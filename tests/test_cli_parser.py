@@ -15,7 +15,7 @@ from toolkit.cli_parser import (
     build_parser,
 )
 
-NAMES = ("run", "laws", "validate", "urdf", "replay", "sweep", "bench")
+NAMES = ("run", "laws", "validate", "urdf", "replay", "compare", "sweep", "bench")
 
 
 def _parser(epilog: str = "EPILOG TEXT") -> argparse.ArgumentParser:
@@ -28,7 +28,11 @@ def test_commands_in_help_order() -> None:
 
 @pytest.mark.parametrize("name", NAMES)
 def test_each_command_runs_its_handler(name: str) -> None:
-    argv = {"replay": ["replay", "r.npz"], "sweep": ["sweep", "s.toml"]}.get(name, [name])
+    argv = {
+        "replay": ["replay", "r.npz"],
+        "compare": ["compare", "a.npz", "b.npz"],
+        "sweep": ["sweep", "s.toml"],
+    }.get(name, [name])
     args = _parser().parse_args(argv)
     assert args.command == name and args.func(args) == name
 
