@@ -100,6 +100,14 @@ def test_the_memory_estimate_counts_the_trace(paper_data, trace_dir):
     assert traced.total - plain.total >= 17 * packets
 
 
+def test_a_traced_scenario_round_trips(paper_data, trace_dir):
+    d = scenario_data(paper_data, {"kind": "trace", "file": "constant.csv"})
+    sc = parse_scenario(d, base_dir=str(trace_dir))
+    again = parse_scenario(sc.to_dict(), base_dir=str(trace_dir))
+    assert again == sc
+    assert sc.channel.describe()["edges"][0]["delay"] == {"kind": "trace", "file": "constant.csv"}
+
+
 def test_a_results_file_trace_is_read_like_the_csv(paper_data, tmp_path):
     rows = constant_rows()
     names = [list(e) for e in EDGES]
@@ -132,8 +140,8 @@ def refusal(paper_data, tmp_path, rows=None, text=None, **graph):
 
 
 def test_an_edge_missing_from_the_trace_is_refused(paper_data, tmp_path):
-    exc = refusal(paper_data, tmp_path, rows=constant_rows(edges=EDGES[:-1]))
-    assert exc.field == "graph.delay.file" and "f4->f3" in str(exc)
+    exc = refusal(paper_data, tmp_path, rows=constant_rows(edges=EDGES[:-2]))
+    assert exc.field == "graph.delay.file" and "edge(s) f3->f4, f4->f3 (it holds" in str(exc)
 
 
 def test_a_trace_shorter_than_the_horizon_is_refused(paper_data, tmp_path):
@@ -178,3 +186,24 @@ def test_a_missing_trace_file_and_a_folder_are_refused(paper_data, tmp_path):
     d["graph"]["delay"]["file"] = "dir.csv"
     with pytest.raises(ScenarioError, match="folder"):
         parse_scenario(d, base_dir=str(tmp_path))
+
+
+def test_one_edge_may_replay_a_trace_beside_modelled_ones(paper_data, trace_dir):
+    d = scenario_data(paper_data, DELAY, loss={"kind": "bernoulli", "p": 0.1})
+    d["graph"]["edges"][2] = {"from": "f1", "to": "f3", "loss": {"kind": "none"},
+                              "delay": {"kind": "trace", "file": "constant.csv"}}  # fmt: skip
+    with pytest.raises(ScenarioError) as exc:  # the [graph] loss would apply to it
+        parse_scenario(d, base_dir=str(trace_dir))
+    assert exc.value.field == "graph.edges[2].loss"
+    del d["graph"]["loss"], d["graph"]["edges"][2]["loss"]
+    sc = parse_scenario(d, base_dir=str(trace_dir))
+    assert isinstance(sc.channel.of("f1", "f3").delay, TraceDelay)
+    assert sc.channel.of("f2", "f4").delay.to_dict() == DELAY
+
+
+def test_a_results_file_without_the_packet_signals_is_refused(paper_data, tmp_path):
+    np.savez(tmp_path / "run.npz", signal_t=np.zeros(3), meta_json=np.zeros(2, np.uint8))
+    d = scenario_data(paper_data, {"kind": "trace", "file": "run.npz"})
+    with pytest.raises(ScenarioError, match="no signal_packet_send") as exc:
+        parse_scenario(d, base_dir=str(tmp_path))
+    assert exc.value.field == "graph.delay.file"

@@ -35,9 +35,8 @@ PACKET_BYTES = 17
 class TraceDelay:
     """The traced packets of one edge, on the step grid (see the module docstring).
 
-    Two instances are equal only if they are the same object: the scenario reader
-    makes one per (file, edge), so an edge named twice (in a switching schedule)
-    compares equal to itself.
+    Two traces are equal when they name the same file and hold the same packets on
+    the same grid (a scenario read twice gives equal channels).
 
     Attributes:
         file: The trace file as the scenario names it.
@@ -56,6 +55,20 @@ class TraceDelay:
     nominal_value: float | None = None
 
     random = True  # packets may overtake each other: no rate condition applies
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, TraceDelay):
+            return NotImplemented
+        return (
+            (self.file, self.step, self.nominal_value)
+            == (other.file, other.step, other.nominal_value)
+            and np.array_equal(self.sent, other.sent)
+            and np.array_equal(self.arrival, other.arrival)
+            and np.array_equal(self.lost, other.lost)
+        )
+
+    def __hash__(self) -> int:
+        return hash((self.file, self.step, self.count))
 
     @classmethod
     def from_times(

@@ -282,6 +282,8 @@ def parse_trace_channel(
         trace.default = spec
         return EdgeChannel()
     model = trace.edge(spec, *key)
+    if model is None:  # not in the trace: refused once every edge is read
+        return EdgeChannel()
     check_delay_model(model, spec[1], trace.step)
     return EdgeChannel(model)
 

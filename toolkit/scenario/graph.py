@@ -47,6 +47,7 @@ def parse_edges(
     channels: dict[tuple[str, str], EdgeChannel] = {}
     edges = _parse_edge_list(t.get("edges"), "graph.edges", (step, trace), default, most, channels)
     entries, period = _parse_schedule(t, (step, trace), default, most, channels)
+    trace.check_missing()
     return edges, ChannelSpec(seed, tuple(channels.items())), entries, period
 
 

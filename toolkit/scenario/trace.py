@@ -65,6 +65,7 @@ class TraceReader:
         step: Integrator step [s].
         horizon: The run's horizon [s] the trace must reach, or ``None``.
         default: ``(file, where, nominal)`` of a ``[graph]``-level trace, if any.
+        missing: ``(where, file, source, target)`` of each edge a trace lacks.
     """
 
     base_dir: str = "."
@@ -73,13 +74,18 @@ class TraceReader:
     default: tuple[str, str, float | None] | None = None
     files: dict[str, Packets] = field(default_factory=dict)
     edges: dict[tuple[str, str, str], TraceDelay] = field(default_factory=dict)
+    missing: list[tuple[str, str, str, str]] = field(default_factory=list)
 
-    def edge(self, spec: tuple[str, str, float | None], source: str, target: str) -> TraceDelay:
-        """The traced packets of edge ``source -> target``, checked.
+    def edge(
+        self, spec: tuple[str, str, float | None], source: str, target: str
+    ) -> TraceDelay | None:
+        """The traced packets of edge ``source -> target``, checked; ``None`` for an edge
+        the trace lacks (noted in :attr:`missing`, refused by :meth:`check_missing` once
+        every edge is read, so that one error names them all).
 
         Raises:
-            ScenarioError: naming ``where.file`` for an unreadable file or an edge it lacks,
-                ``where`` for a trace shorter than the horizon.
+            ScenarioError: naming ``where.file`` for an unreadable file, ``where`` for a
+                trace shorter than the horizon.
         """
         file, where, nominal = spec
         key = (file, source, target)
@@ -87,13 +93,8 @@ class TraceReader:
             return self.edges[key]
         packets = self.load(file, where + ".file")
         if (source, target) not in packets:
-            held = ", ".join(f"{s}->{t}" for s, t in list(packets)[:8])
-            raise ScenarioError(
-                where + ".file",
-                f"the trace has no packets of edge {source}->{target} (it holds {held}"
-                f"{', ...' if len(packets) > 8 else ''})",
-                file,
-            )
+            self.missing.append((where + ".file", file, source, target))
+            return None
         end = max(float(np.max(s)) for s, _ in packets.values())
         if self.horizon is not None and self.horizon > end + 1e-9 * max(1.0, abs(end)):
             raise ScenarioError(
@@ -106,6 +107,22 @@ class TraceReader:
         model = TraceDelay.from_times(file, self.step, send, delivery, nominal)
         self.edges[key] = model
         return model
+
+    def check_missing(self) -> None:
+        """Refuse the edges the traces lack, naming them all.
+
+        Raises:
+            ScenarioError: naming the first such edge's ``where.file``.
+        """
+        if not self.missing:
+            return
+        where, file = self.missing[0][:2]
+        lacked = ", ".join(f"{s}->{t}" for w, f, s, t in self.missing if f == file)
+        held = list(self.files[file])
+        shown = ", ".join(f"{s}->{t}" for s, t in held[:8]) + (", ..." if len(held) > 8 else "")
+        raise ScenarioError(
+            where, f"the trace has no packets of edge(s) {lacked} (it holds {shown})", file
+        )
 
     def load(self, file: str, where: str) -> Packets:
         """Every edge's packets of ``file`` (read once)."""
