@@ -22,6 +22,7 @@ from lxml import etree
 
 from toolkit import xmlsafe
 from toolkit.errors import RobotOptionError
+from toolkit.plant.urdf_checks import quiet_parser
 
 __all__ = [
     "LIMIT_FIELDS",
@@ -153,6 +154,8 @@ class Recipe:
         overrides: Joints kept and locked, limit overrides and armature; its
             ``package_dirs`` are absolute.
         urdf_dir: Folder of the URDF file, or ``None``.
+        notices: What loading it announced before the URDF was read (a name the
+            upstream loader maps to another robot, a floating base dropped).
     """
 
     text: str
@@ -162,6 +165,7 @@ class Recipe:
     convert_continuous: bool = False
     overrides: RobotOverrides = dataclasses.field(default_factory=RobotOverrides)
     urdf_dir: str | None = None
+    notices: tuple[str, ...] = ()
 
 
 def movable_order(root: etree._Element, text: str) -> list[str]:
@@ -177,7 +181,8 @@ def movable_order(root: etree._Element, text: str) -> list[str]:
         if j.get("type") in ("revolute", "prismatic", "continuous")
     ]
     try:
-        names = [str(n) for n in pinocchio.buildModelFromXML(text).names[1:]]
+        with quiet_parser():
+            names = [str(n) for n in pinocchio.buildModelFromXML(text).names[1:]]
     except Exception:  # the checks after the adaptation report the problem
         return xml
     return [n for n in names if n in xml] + [n for n in xml if n not in names]

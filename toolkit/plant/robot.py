@@ -80,7 +80,7 @@ from toolkit.plant.adapt import (
     movable_order,
     total_armature,
 )
-from toolkit.plant.urdf_checks import check_structure, parse_urdf, read_urdf
+from toolkit.plant.urdf_checks import check_structure, parse_urdf, quiet_parser, read_urdf
 from toolkit.urdf_gen import TABLE2, ArmParameters
 
 __all__ = [
@@ -141,6 +141,7 @@ class Robot:
         "_locked",
         "_model",
         "_name",
+        "_notices",
         "_package_dirs",
         "_reach",
         "_recipe",
@@ -160,6 +161,7 @@ class Robot:
         package_dirs: Sequence[str] = (),
         locked: Mapping[str, float] | None = None,
         recipe: Recipe | None = None,
+        notices: Sequence[str] = (),
     ) -> None:
         """Wrap a checked model; build one with :func:`load_robot` or ``resolve_robot``.
 
@@ -172,7 +174,9 @@ class Robot:
             package_dirs: Package roots for ``package://`` meshes.
             locked: Joints locked out of the model, with their values.
             recipe: How to rebuild the robot (pickling); default from ``urdf_text``.
+            notices: What loading it announced (see :attr:`notices`).
         """
+        self._notices = tuple(str(n) for n in notices)
         self._name = name
         self._model = model
         self._urdf_text = urdf_text
@@ -225,6 +229,13 @@ class Robot:
     def package_dirs(self) -> tuple[str, ...]:
         """Absolute package roots for ``package://`` mesh URIs (replay only)."""
         return self._package_dirs
+
+    @property
+    def notices(self) -> tuple[str, ...]:
+        """One line per thing loading accepted but the user should know: a name the
+        upstream loader maps to another robot, a floating base dropped, a link no
+        kept joint moves whose inertia is not physical. The caller prints them."""
+        return self._notices
 
     @property
     def locked(self) -> dict[str, float]:
@@ -322,12 +333,14 @@ def _build(
 
 def _build_model(text: str, source: str) -> pinocchio.Model:
     try:
-        model = pinocchio.buildModelFromXML(text)
+        with quiet_parser() as said:
+            model = pinocchio.buildModelFromXML(text)
     except Exception as exc:  # Pinocchio reports all URDF failures as ValueError/RuntimeError
+        parser = f"; the URDF parser said: {said.first_line()}" if said.first_line() else ""
         raise RobotModelError(
             source,
-            f"Pinocchio could not build a model from the URDF ({exc}); check the "
-            "link tree (one root, no loops, every link reached) and the messages above",
+            f"Pinocchio could not build a model from the URDF ({exc}){parser}; check the "
+            "link tree (one root, no loops, every link reached)",
         ) from exc
     if model.nq != model.nv:  # pragma: no cover - excluded by the joint-type check
         raise RobotModelError(
@@ -352,7 +365,7 @@ def assemble(recipe: Recipe) -> Robot:
     adapted = bool((recipe.convert_continuous and has_continuous) or overrides.adapts)
     values: dict[str, float] = {}
     if not adapted:  # the text as given (resolve_robot only adds hints to the messages)
-        check_structure(root, src, hint=recipe.convert_continuous)
+        notices = check_structure(root, src, hint=recipe.convert_continuous)
         text = recipe.text
         model = _build_model(text, src)
     else:
@@ -362,7 +375,7 @@ def assemble(recipe: Recipe) -> Robot:
             convert_continuous(root)
         kept = [n for n in order if n not in locked]
         apply_limit_overrides(root, kept, overrides.limits, src)
-        check_structure(root, src, locked=locked, hint=True)
+        notices = check_structure(root, src, locked=locked, hint=True)
         full_text = etree.tostring(root, encoding="unicode")
         full = _build_model(full_text, src)
         values = lock_values(full, locked, src)
@@ -394,5 +407,6 @@ def assemble(recipe: Recipe) -> Robot:
         package_dirs=overrides.package_dirs,
         locked=values,
         recipe=recipe,
+        notices=(*recipe.notices, *notices),
     )
     return robot

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import dataclasses
 import os
+import re
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -17,7 +18,13 @@ from toolkit.plant.robot import BUILTIN_ROBOTS, KINDS, TEXT_SOURCE, Robot, assem
 from toolkit.plant.urdf_checks import read_urdf
 from toolkit.urdf_gen import arm_urdf_text
 
-__all__ = ["VALIDATION_SAMPLES", "RobotOverrides", "resolve_robot", "robot_names"]
+__all__ = [
+    "VALIDATION_SAMPLES",
+    "RobotOverrides",
+    "installed_package_root",
+    "resolve_robot",
+    "robot_names",
+]
 
 #: States sampled by the Property 1 and 2 checks of :func:`resolve_robot`.
 VALIDATION_SAMPLES = 20
@@ -74,6 +81,51 @@ def _example_robot_data(name: str) -> tuple[Path, Path] | None:
         ) from exc
     # URIs read package://example-robot-data/robots/...: the root is the folder of robots/
     return (Path(model_path) / sub).resolve(), Path(model_path).resolve().parent
+
+
+def _name_notices(name: str, path: Path) -> list[str]:
+    """What loading an example-robot-data name should announce: a name the upstream
+    loader maps to another model's URDF (``ur3`` gives the UR5's), a floating base dropped."""
+    from example_robot_data.robots_loader import ROBOTS
+
+    out = []
+    m = re.match(r"([a-z]+)(\d+)", name.lower())
+    stem = path.stem.lower()
+    if m and m.group(0) not in stem and re.search(rf"{m.group(1)}\d", stem):
+        better = [
+            p for p in (path.parent / f"{m.group(0)}_robot.urdf", path.parent / f"{m.group(0)}.urdf")
+            if p.is_file()
+        ]
+        instead = f'; for the {m.group(0)} itself give urdf = "{better[0]}"' if better else ""
+        out.append(
+            f"robot {name!r}: example-robot-data maps this name to {path.name} (its own "
+            f"loader's mapping, kept as is){instead}"
+        )
+    if getattr(ROBOTS[name], "free_flyer", False):
+        out.append(
+            f"robot {name!r}: example-robot-data gives it a floating base; followers are "
+            "fixed-base, so its root link is fixed at the base placement"
+        )
+    return out
+
+
+def installed_package_root(path: Path) -> Path | None:
+    """The package root of a URDF file inside the installed example-robot-data, or ``None``.
+
+    Its URIs read ``package://example-robot-data/robots/...``, so the root is the
+    ``share`` folder's ``example-robot-data`` folder (the parent of ``robots/``).
+    """
+    try:
+        from example_robot_data import robots_loader
+
+        robots = Path(robots_loader.getModelPath("ur_description/urdf/ur5_robot.urdf")).resolve()
+    except Exception:  # not installed: nothing to add
+        return None
+    try:
+        inside = path.resolve().is_relative_to(robots)
+    except OSError:
+        return None
+    return robots.parent if inside else None
 
 
 def _looks_like_path(source: str) -> bool:
@@ -144,7 +196,7 @@ def resolve_robot(
     overrides = RobotOverrides() if overrides is None else overrides
     base = Path(base_dir)
     pkgs = _package_roots(source, overrides.package_dirs, base)
-    text, label, default_name, urdf_dir = _description(source, kind, base, pkgs)
+    text, label, default_name, urdf_dir, notices = _description(source, kind, base, pkgs)
     recipe = Recipe(
         text,
         label,
@@ -153,6 +205,7 @@ def resolve_robot(
         convert_continuous=True,
         overrides=dataclasses.replace(overrides, package_dirs=tuple(pkgs)),
         urdf_dir=urdf_dir,
+        notices=tuple(notices),
     )
     robot = assemble(recipe)
     if validate:
@@ -181,10 +234,11 @@ def _package_roots(
 
 def _description(
     source: str, kind: str, base: Path, pkgs: list[str]
-) -> tuple[str, str, str, str | None]:
-    """The URDF text, its label, default name and folder; an example-robot-data robot
-    adds its package root to ``pkgs``."""
+) -> tuple[str, str, str, str | None, list[str]]:
+    """The URDF text, its label, default name, folder and notices; an example-robot-data
+    robot (by name or by a path inside it) adds its package root to ``pkgs``."""
     urdf_dir = None
+    notices: list[str] = []
     if kind == "robot":
         if source in BUILTIN_ROBOTS:
             text, label, default_name = arm_urdf_text(BUILTIN_ROBOTS[source]), TEXT_SOURCE, source
@@ -196,6 +250,7 @@ def _description(
             label, default_name = str(path), source
             text = read_urdf(path, label)
             urdf_dir = str(path.parent)
+            notices = _name_notices(source, path)
             if str(pkg_root) not in pkgs:
                 pkgs.append(str(pkg_root))
     elif kind == "urdf":
@@ -203,6 +258,9 @@ def _description(
         label, default_name = str(path), path.stem
         text = read_urdf(path, label)
         urdf_dir = str(path.resolve().parent)
+        root = installed_package_root(path) if path.is_file() else None
+        if root is not None and str(root) not in pkgs:
+            pkgs.append(str(root))
     else:
         text, label, default_name = str(source).lstrip(), TEXT_SOURCE, "robot"
-    return text, label, default_name, urdf_dir
+    return text, label, default_name, urdf_dir, notices

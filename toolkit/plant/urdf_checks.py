@@ -6,8 +6,12 @@ the problem and the fix (the list is in :mod:`toolkit.plant.robot`).
 
 from __future__ import annotations
 
+import contextlib
+import os
 import re
-from collections.abc import Collection
+import sys
+import tempfile
+from collections.abc import Collection, Iterator
 from pathlib import Path
 
 import numpy as np
@@ -18,7 +22,15 @@ from toolkit.errors import RobotModelError
 from toolkit.files import InputFileError, check_regular_file, read_regular_file
 from toolkit.limits import MAX_ROBOT_JOINTS
 
-__all__ = ["MAX_URDF_BYTES", "MAX_URDF_ELEMENTS", "check_structure", "parse_urdf", "read_urdf"]
+__all__ = [
+    "MAX_URDF_BYTES",
+    "MAX_URDF_ELEMENTS",
+    "ParserOutput",
+    "check_structure",
+    "parse_urdf",
+    "quiet_parser",
+    "read_urdf",
+]
 
 _MOVABLE = ("revolute", "prismatic")
 _KNOWN_TYPES = ("revolute", "prismatic", "fixed", "continuous", "floating", "planar")
@@ -28,6 +40,44 @@ _TRIANGLE_RTOL = 1e-6
 MAX_URDF_ELEMENTS = 4096
 #: Largest accepted URDF [bytes] (file or text).
 MAX_URDF_BYTES = 16 * 2**20
+
+
+class ParserOutput:
+    """What a C++ parser wrote to stderr inside :func:`quiet_parser` (``text``, after it)."""
+
+    def __init__(self) -> None:
+        self.text = ""
+
+    def first_line(self) -> str:
+        """The first non-empty line written, or ``""``."""
+        return next((ln.strip() for ln in self.text.splitlines() if ln.strip()), "")
+
+
+@contextlib.contextmanager
+def quiet_parser() -> Iterator[ParserOutput]:
+    """Hold what Pinocchio's URDF parser (urdfdom) prints on file descriptor 2.
+
+    urdfdom reports every odd ``<limit>`` or ``<inertial>`` of the original text
+    on stderr, even when the toolkit overrides or accepts it; the caller decides
+    what matters and says it in one line (``out.first_line()`` on a failure).
+    The descriptor is restored on exit, whatever happens.
+    """
+    out = ParserOutput()
+    try:
+        sys.stderr.flush()
+        saved = os.dup(2)
+    except (OSError, ValueError):  # no usable fd 2: nothing to silence
+        yield out
+        return
+    with tempfile.TemporaryFile() as held:
+        os.dup2(held.fileno(), 2)
+        try:
+            yield out
+        finally:
+            os.dup2(saved, 2)
+            os.close(saved)
+            held.seek(0)
+            out.text = held.read(1 << 16).decode("utf-8", "replace")
 
 
 def read_urdf(path: Path, label: str) -> str:
@@ -148,8 +198,12 @@ def _float_attr(
         ) from exc
 
 
-def _check_inertial(link: etree._Element, source: str, moved: bool) -> None:
-    """Check one link's <inertial>; ``moved``: the link is the child of a movable joint."""
+def _check_inertial(link: etree._Element, source: str, moved: bool) -> str | None:
+    """Check one link's <inertial>; ``moved``: the link is the child of a movable joint.
+
+    Returns a notice for a fixed-attached link whose inertia is positive
+    semi-definite but breaks the triangle inequalities: it is merged into its
+    parent body, whose mass matrix Properties 1 and 2 still check."""
     lname = link.get("name")
     where = f"link {lname!r}"
     inertial = link.find("inertial")
@@ -161,7 +215,7 @@ def _check_inertial(link: etree._Element, source: str, moved: bool) -> None:
                 "<inertial>, so Pinocchio would give it zero mass; add <inertial> with <mass "
                 "value=...> and <inertia ixx=... iyy=... izz=... ixy=... ixz=... iyz=...>",
             )
-        return
+        return None
     mass_el = inertial.find("mass")
     mass = 0.0 if mass_el is None else _float_attr(mass_el, "value", 0.0, source, where)
     inertia_el = inertial.find("inertia")
@@ -192,6 +246,12 @@ def _check_inertial(link: etree._Element, source: str, moved: bool) -> None:
         for i, j, k in ((0, 1, 2), (0, 2, 1), (1, 2, 0))
     )
     pd_ok = bool(eig[0] > 0.0) if moved else bool(eig[0] >= -_TRIANGLE_RTOL * scale)
+    if pd_ok and not triangle_ok and not moved:
+        return (
+            f"{source}: {where} (line {inertial.sourceline}) is fixed to its parent and its "
+            f"principal moments {', '.join(f'{e:.6g}' for e in eig)} break the triangle "
+            "inequality; accepted, as it is merged into its parent body"
+        )
     if not (pd_ok and triangle_ok):
         need = "positive definite" if moved else "positive semi-definite"
         raise RobotModelError(
@@ -203,11 +263,12 @@ def _check_inertial(link: etree._Element, source: str, moved: bool) -> None:
             "and each principal moment at most the sum of the other two; correct the "
             "<inertia> values",
         )
+    return None
 
 
 def check_structure(
     root: etree._Element, source: str, locked: Collection[str] = (), hint: bool = False
-) -> None:
+) -> list[str]:
     """Check joints, limits and inertias of a parsed URDF.
 
     Args:
@@ -217,12 +278,19 @@ def check_structure(
             not checked and they do not count as movable.
         hint: Also name the scenario override fields in limit messages.
 
+    Returns:
+        Notices: one per link that no kept joint moves (a fixed root, a sensor
+        mount on it) whose ``<inertial>`` is not physical. Such a link cannot
+        change the dynamics of the kept joints, so it is reported, not refused.
+
     Raises:
-        RobotModelError: The first problem found, named with its line and fix.
+        RobotModelError: The first problem found, named with its line and fix;
+            every limit problem of the URDF at once, in one message.
     """
     link_names = {link.get("name") for link in root.findall("link")}
     locked = frozenset(locked)
     movable_children: set[str] = set()
+    limit_problems: list[str] = []
     n_movable = 0
     for joint in root.findall("joint"):
         jname = joint.get("name")
@@ -234,16 +302,67 @@ def check_structure(
             continue
         n_movable += 1
         movable_children.add(joint.find("child").get("link"))
-        _check_limit(joint, source, where, hint)
+        limit_problems += _limit_problems(joint, source, where)
         _check_axis(joint, source, where)
     if n_movable == 0:
+        if source.lower().endswith(".xacro") or _has_xacro_elements(root):
+            raise _xacro_error(source)
         raise RobotModelError(
             source,
             "the URDF has no movable joint; a follower needs at least one 'revolute' "
             "or 'prismatic' joint",
         )
+    if limit_problems:
+        raise _limit_error(source, limit_problems, hint)
+    moving = _moving_links(root, movable_children)
+    notices: list[str] = []
     for link in root.findall("link"):
-        _check_inertial(link, source, moved=link.get("name") in movable_children)
+        lname = link.get("name")
+        try:
+            notice = _check_inertial(link, source, moved=lname in movable_children)
+            if notice:
+                notices.append(notice)
+        except RobotModelError as exc:
+            if lname in moving:
+                raise
+            notices.append(
+                f"{source}: link {lname!r} moves with no kept joint, so its inertia cannot "
+                "change the dynamics; accepted although "
+                + str(exc)[len(source) + 2 :].split(";")[0]
+            )
+    return notices
+
+
+def _moving_links(root: etree._Element, movable_children: set[str]) -> set[str]:
+    """The links below some kept movable joint (their inertia enters M(q))."""
+    children: dict[str, list[str]] = {}
+    for joint in root.findall("joint"):
+        parent, child = joint.find("parent"), joint.find("child")
+        children.setdefault(parent.get("link"), []).append(child.get("link"))
+    out: set[str] = set()
+    stack = list(movable_children)
+    while stack:
+        link = stack.pop()
+        if link not in out:
+            out.add(link)
+            stack += children.get(link, [])
+    return out
+
+
+def _has_xacro_elements(root: etree._Element) -> bool:
+    """Whether the description uses xacro macros (elements in a xacro namespace)."""
+    return any(
+        isinstance(el.tag, str) and el.tag.startswith("{") and "xacro" in el.tag
+        for el in root.iter()
+    )
+
+
+def _xacro_error(source: str) -> RobotModelError:
+    return RobotModelError(
+        source,
+        "this is a xacro file (a URDF macro), not a URDF; run xacro first: "
+        "`xacro FILE > out.urdf`, then give out.urdf",
+    )
 
 
 def _check_joint_type(jtype: str | None, locked: bool, source: str, where: str) -> None:
@@ -289,38 +408,67 @@ def _check_joint_links(
             )
 
 
-def _check_limit(joint: etree._Element, source: str, where: str, hint: bool) -> None:
-    """Refuse a movable joint without positive effort and velocity limits and a range."""
+def _limit_problems(
+    joint: etree._Element, source: str, where: str
+) -> list[tuple[str, tuple[str, ...]]]:
+    """Every limit problem of a movable joint, each ``(message with its fix, fields)``:
+    no <limit>, effort or velocity not positive, no position range."""
     limit = joint.find("limit")
     if limit is None:
-        raise RobotModelError(
-            source,
-            f"{where} has no <limit>; add <limit lower=... upper=... effort=... velocity=...>"
-            + _hint(hint, "lower, upper, effort, velocity"),
-        )
+        return [
+            (
+                f"{where} has no <limit>; add <limit lower=... upper=... effort=... velocity=...>",
+                ("lower", "upper", "effort", "velocity"),
+            )
+        ]
+    out = []
     effort = _float_attr(limit, "effort", None, source, where)
     if effort is None or not effort > 0.0:
-        raise RobotModelError(
-            source,
-            f"{where}: effort limit is {effort!r}; add a positive <limit "
-            "effort=...> [N·m] (the saturation level of the actuator)" + _hint(hint, "effort"),
+        out.append(
+            (
+                f"{where}: effort limit is {effort!r}; add a positive <limit effort=...> [N·m] "
+                "(the saturation level of the actuator)",
+                ("effort",),
+            )
         )
     velocity = _float_attr(limit, "velocity", None, source, where)
     if velocity is None or not velocity > 0.0:
-        raise RobotModelError(
-            source,
-            f"{where}: velocity limit is {velocity!r}; add a positive <limit velocity=...>"
-            + _hint(hint, "velocity"),
+        out.append(
+            (
+                f"{where}: velocity limit is {velocity!r}; add a positive <limit velocity=...>",
+                ("velocity",),
+            )
         )
     lower = _float_attr(limit, "lower", 0.0, source, where)
     upper = _float_attr(limit, "upper", 0.0, source, where)
     if not lower < upper:
-        raise RobotModelError(
-            source,
-            f"{where}: position limits lower={lower!r} upper={upper!r} leave no "
-            "range; set <limit lower=... upper=...> with lower < upper"
-            + _hint(hint, "lower, upper"),
+        out.append(
+            (
+                f"{where}: position limits lower={lower!r} upper={upper!r} leave no "
+                "range; set <limit lower=... upper=...> with lower < upper",
+                ("lower", "upper"),
+            )
         )
+    return out
+
+
+def _limit_error(
+    source: str, problems: list[tuple[str, tuple[str, ...]]], hint: bool
+) -> RobotModelError:
+    """One error for every limit problem of a URDF, each joint and field named."""
+    if len(problems) == 1:
+        text, fields = problems[0]
+        return RobotModelError(source, text + _hint(hint, ", ".join(fields)))
+    named = [f for f in ("lower", "upper", "effort", "velocity") if any(f in p[1] for p in problems)]
+    tail = ""
+    if hint:
+        tail = (
+            ", or override them in the follower's scenario table ("
+            + "; ".join(f"{f} = a number or a list" for f in named)
+            + ")"
+        )
+    listed = "; ".join(f"({k + 1}) {text}" for k, (text, _) in enumerate(problems))
+    return RobotModelError(source, f"{len(problems)} joint limit problems: {listed}{tail}")
 
 
 def _check_axis(joint: etree._Element, source: str, where: str) -> None:
