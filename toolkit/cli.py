@@ -130,33 +130,61 @@ def _run(args: argparse.Namespace, jobs) -> int:
     return 1 if faults else 0
 
 
-def _cmd_validate(args: argparse.Namespace) -> int:
-    from toolkit.plant.robot import BUILTIN_ROBOTS, Robot, load_robot
-    from toolkit.plant.sources import resolve_robot
-    from toolkit.plant.validate import format_report, validate_robot
+def _validate_targets(sources: list[str]) -> list[tuple[str, object, object]]:
+    """``(label, Robot or URDF text, Table-2 parameters or None)`` per robot to validate.
+
+    A ``.toml`` is a scenario: each follower as the scenario builds it (its
+    ``joints``, ``lock``, limit overrides and armature applied). Files, text and
+    names go through ``resolve_robot``, so continuous joints convert as in a run.
+    """
+    from toolkit.plant.robot import BUILTIN_ROBOTS
+    from toolkit.plant.sources import RobotOverrides, resolve_robot
     from toolkit.urdf_gen import TABLE2, arm_urdf_text
 
+    if not sources:
+        return [(f"follower_{k + 1}", arm_urdf_text(p), p) for k, p in enumerate(TABLE2)]
     targets: list[tuple[str, object, object]] = []
-    if not args.urdf:
-        for k, params in enumerate(TABLE2):
-            targets.append((f"follower_{k + 1}", arm_urdf_text(params), params))
-    else:
-        for src in args.urdf:
-            if src in BUILTIN_ROBOTS and not Path(src).is_file():
-                params = BUILTIN_ROBOTS[src]
-                targets.append((src, arm_urdf_text(params), params))
-            elif os.path.lexists(src) or src.lstrip().startswith("<"):  # any kind: checked
-                targets.append((src, src, None))
-            else:  # a robot name (example-robot-data); continuous joints become revolute
-                targets.append((src, resolve_robot(src, "robot", validate=False), None))
+    for src in sources:
+        if src in BUILTIN_ROBOTS and not Path(src).is_file():
+            params = BUILTIN_ROBOTS[src]
+            targets.append((src, arm_urdf_text(params), params))
+        elif src.lower().endswith(".toml") and os.path.lexists(src):
+            from toolkit.scenario import load_scenario
+
+            scenario = load_scenario(src)
+            for spec in scenario.followers:
+                robot = resolve_robot(
+                    spec.source,
+                    spec.kind,
+                    name=spec.name,
+                    base_dir=scenario.base_dir,
+                    overrides=RobotOverrides(**spec.robot_options()),
+                    validate=False,
+                )
+                targets.append((f"{src}: {spec.name}", robot, None))
+        elif src.lstrip().startswith("<"):
+            targets.append((src, resolve_robot(src, "urdf_text", validate=False), None))
+        elif os.path.lexists(src):  # any kind of file: checked
+            targets.append((src, resolve_robot(src, "urdf", validate=False), None))
+        else:  # a robot name (example-robot-data)
+            targets.append((src, resolve_robot(src, "robot", validate=False), None))
+    return targets
+
+
+def _cmd_validate(args: argparse.Namespace) -> int:
+    from toolkit.plant.robot import Robot, load_robot
+    from toolkit.plant.validate import format_report, validate_robot
+
     ok = True
-    for label, source, params in targets:
+    for label, source, params in _validate_targets(list(args.urdf)):
         if isinstance(source, Robot):
             robot = source
         else:
             robot = load_robot(source, name=label if params is not None else None)
         report = validate_robot(robot, params=params, n_samples=args.samples, seed=args.seed)
         print(f"== {label}")
+        for line in robot.notices:
+            print(f"notice: {line}")
         print(format_report(report))
         print()
         ok &= report.passed

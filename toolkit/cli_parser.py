@@ -193,7 +193,8 @@ def _add_validate(command: _Command) -> argparse.ArgumentParser:
     v.add_argument(
         "urdf",
         nargs="*",
-        help="URDF files or robot names, e.g. ur5 (default: the Table-2 followers)",
+        help="URDF files, robot names (e.g. ur5) or scenario .toml files (each follower "
+        "as the scenario builds it); default: the Table-2 followers",
     )
     v.add_argument("--samples", type=_positive_int, default=1000, help="random states per check")
     v.add_argument(

@@ -23,6 +23,7 @@ signal stops at once (files still complete or absent).
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import json
 import math
 import os
@@ -232,8 +233,13 @@ def run_scenario(scenario: Scenario, options: RunOptions | None = None) -> RunSu
         team = opts.team
         if team is None and planned and not held.requested:
             team = assemble_team(scenario)
-        if opts.replay and team is not None:  # a refused mesh, before anything is written
-            check_replay_meshes(team, opts.package_dirs)
+            for line in dict.fromkeys(n for robot in team.robots for n in robot.notices):
+                say(f"notice: {line}")
+        if opts.replay and team is not None:  # a refused mesh skips the replay, not the run
+            problem = check_replay_meshes(team, opts.package_dirs)
+            if problem:
+                say(f"warning: {problem}; the replay is skipped, the simulation runs")
+                runs.opts = dataclasses.replace(opts, replay=False)
         out = ensure_folder(opts.out_dir)
         runs.run_all(planned, team)
         outputs, comparison = runs.finish()
@@ -407,19 +413,31 @@ def _say_faults(say: Callable[[str], None], meta: RunMeta) -> None:
             say(f"  fault (continued): {f.message} at t = {f.time:.3f} s")
 
 
-def check_replay_meshes(team: Team, package_dirs: Sequence[str] = ()) -> None:
+def check_replay_meshes(team: Team, package_dirs: Sequence[str] = ()) -> str | None:
     """Resolve every follower's visual meshes as the replay will, before any run.
+
+    The roots are those of :func:`toolkit.viz.meshes.replay_roots`, the replay's own rule.
 
     Args:
         team: The assembled team (:func:`~toolkit.sim.assemble.assemble_team`): its
             robots are the models the runs and their replays use.
         package_dirs: Further package roots for ``package://`` meshes.
 
-    Raises:
-        MeshPathError: naming the first mesh refused and the allowed roots.
+    Returns:
+        ``None`` when every mesh resolves, else one line: the first mesh refused,
+        and the mend (``--package-dir DIR`` for a package root that is missing).
     """
-    from toolkit.viz.meshes import check_meshes
+    from toolkit.viz.meshes import MeshPathError, check_meshes, replay_roots
 
     for robot in team.robots:
-        if "<mesh" in robot.urdf_text:
-            check_meshes(robot.urdf_text, robot.urdf_dir, [*robot.package_dirs, *package_dirs])
+        if "<mesh" not in robot.urdf_text:
+            continue
+        urdf_dir, packages = replay_roots(robot.urdf_dir, robot.package_dirs, package_dirs)
+        try:
+            check_meshes(robot.urdf_text, urdf_dir, packages)
+        except MeshPathError as exc:
+            mend = "give --package-dir DIR, the folder that holds the package"
+            if not exc.uri.startswith("package://"):
+                mend = "fix the mesh path in the URDF"
+            return f"{robot.name}: {exc}; {mend}"
+    return None

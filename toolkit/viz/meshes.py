@@ -34,7 +34,7 @@ from __future__ import annotations
 import os
 import sys
 import warnings
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from urllib.parse import unquote, urlsplit
 
@@ -54,6 +54,7 @@ __all__ = [
     "load_mesh_geometry",
     "mesh_caps",
     "mesh_references",
+    "replay_roots",
     "resolve_mesh_uri",
 ]
 
@@ -179,6 +180,34 @@ def allowed_roots(
         if root not in roots:
             roots.append(root)
     return roots
+
+
+def replay_roots(
+    urdf_dir: str | None,
+    named_packages: Sequence[str],
+    extra_packages: Sequence[str] = (),
+    keep: Callable[[str], bool] | None = None,
+) -> tuple[str | None, list[str]]:
+    """The URDF folder and package roots a replay reads meshes from: ONE rule, used
+    by the check before a run and by the replay itself.
+
+    Args:
+        urdf_dir: The robot's URDF folder (``None``: given as text).
+        named_packages: The package roots the robot (or its record entry) names.
+        extra_packages: Package roots the user named (``--package-dir``), always kept.
+        keep: Which named folders to use (default: all); the replay of a record
+            keeps only trusted ones.
+
+    Returns:
+        ``(urdf_dir or None, package roots)``: a package root equal to the URDF
+        folder stays a package root (``package://`` URIs only look in package roots).
+    """
+    def kept(p: str | None) -> bool:
+        return bool(p) and (keep is None or keep(str(p)))
+
+    folder = str(urdf_dir) if kept(urdf_dir) else None
+    packages = [str(p) for p in named_packages if kept(p)] + [str(p) for p in extra_packages]
+    return folder, list(dict.fromkeys(packages))
 
 
 def _inside(path: Path, roots: Sequence[Path]) -> bool:

@@ -20,7 +20,14 @@ import numpy as np
 from toolkit.errors import ReplayError, RobotModelError
 from toolkit.plant.kinematics import PRISMATIC, Kinematics, LinkVisual, link_visuals
 from toolkit.records.meta import RobotEntry
-from toolkit.viz.meshes import MeshBudget, import_meshcat, load_mesh_geometry, resolve_mesh_uri
+from toolkit.viz.meshes import (
+    MeshBudget,
+    MeshPathError,
+    import_meshcat,
+    load_mesh_geometry,
+    replay_roots,
+    resolve_mesh_uri,
+)
 
 _DOCTYPE_RE = re.compile(r"<!\s*(DOCTYPE|ENTITY)", re.IGNORECASE)
 
@@ -118,10 +125,15 @@ class ArmModel:
             described = link_visuals(text)
         except RobotModelError as exc:
             raise ReplayError(f"{name}: cannot read the URDF for display ({exc})") from exc
-        named = [robot.urdf_dir, *robot.package_dirs]
-        kept = [str(p) for p in named if p and (trust_record_paths or _installed_root(str(p)))]
-        self.urdf_dir = robot.urdf_dir if robot.urdf_dir in kept else None
-        self.package_dirs = [p for p in kept if p != self.urdf_dir] + [str(p) for p in package_dirs]
+        own = _own_file(robot, text)  # the record's URDF file is there, unchanged
+
+        def trusted(p: str) -> bool:
+            return trust_record_paths or _installed_root(p) or (own and p == robot.urdf_dir)
+
+        self.urdf_dir, self.package_dirs = replay_roots(
+            robot.urdf_dir, robot.package_dirs, package_dirs, trusted
+        )
+        self.untrusted_dir = robot.urdf_dir if robot.urdf_dir and not self.urdf_dir else None
         self.tree = self.kinematics.tree
         self.nv = self.kinematics.nv
         self.link_rel: dict[str, str] = {}
@@ -144,7 +156,18 @@ class ArmModel:
             return Visual(mg.Sphere(v.size[0]), v.origin, v.rgba)
         if v.kind == "cylinder":  # URDF cylinders lie along z, three.js ones along y
             return Visual(mg.Cylinder(*v.size), v.origin @ _rot_x(math.pi / 2), v.rgba)
-        path = resolve_mesh_uri(v.filename, self.urdf_dir, self.package_dirs)
+        try:
+            path = resolve_mesh_uri(v.filename, self.urdf_dir, self.package_dirs)
+        except MeshPathError as exc:
+            if self.untrusted_dir is None or v.filename.startswith("package://"):
+                raise
+            raise MeshPathError(
+                v.filename,
+                exc.roots,
+                f"the record names the URDF folder {self.untrusted_dir}, which a replay "
+                "does not read unless the record is yours: give --trust-record-paths (or "
+                "--package-dir for package:// meshes)",
+            ) from None
         if path not in self._mesh_cache:
             if not self.meshes.admit(path):  # over a cap: this visual is left out
                 return None
@@ -184,6 +207,22 @@ class ArmModel:
     def colours(self) -> list[tuple[float, float, float, float]]:
         """The URDF's own colours (RGBA in 0-1), one per visual that names one."""
         return [v.rgba for vs in self.visuals.values() for v in vs if v.rgba is not None]
+
+
+def _own_file(robot: RobotEntry, text: str) -> bool:
+    """Whether the record's URDF file exists in its recorded folder with the recorded text
+    (a record the user made: its folder may be read without ``--trust-record-paths``)."""
+    from toolkit.files import InputFileError, read_regular_file
+
+    if not robot.source or not robot.urdf_dir:
+        return False
+    path = Path(robot.source)
+    try:
+        if path.resolve().parent != Path(robot.urdf_dir).resolve():
+            return False
+        return read_regular_file(path, len(text.encode("utf-8")) + 1).decode("utf-8") == text
+    except (OSError, InputFileError, UnicodeDecodeError):
+        return False
 
 
 def _installed_root(path: str) -> bool:
