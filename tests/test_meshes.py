@@ -273,3 +273,18 @@ def test_a_refused_mesh_stops_the_run_before_it_simulates(tmp_path, monkeypatch)
     with pytest.raises(MeshPathError, match=r"missing\.stl"):
         toolkit.run.run_scenario(load_scenario(path), toolkit.run.RunOptions(out, figures=False))
     assert not out.exists()
+
+
+def test_replay_roots_keep_a_package_root_equal_to_the_urdf_folder(tmp_path: Path) -> None:
+    """The pre-run check and the replay share this rule, so they cannot disagree."""
+    from toolkit.viz.meshes import check_meshes, replay_roots
+
+    pkg = tmp_path / "arm"
+    (pkg / "meshes").mkdir(parents=True)
+    (pkg / "meshes" / "a.stl").write_bytes(b"solid a\nendsolid a\n")
+    folder, packages = replay_roots(str(pkg), [str(pkg)], ["/extra"])
+    assert folder == str(pkg) and packages == [str(pkg), "/extra"]
+    text = '<robot name="r"><link name="l"><visual><geometry><mesh filename="package://arm/meshes/a.stl"/></geometry></visual></link></robot>'
+    assert check_meshes(text, folder, packages[:1]) == [(pkg / "meshes" / "a.stl").resolve()]
+    # untrusted folders are dropped, the user's extra roots kept
+    assert replay_roots(str(pkg), [str(pkg)], ["/extra"], keep=lambda p: False) == (None, ["/extra"])

@@ -117,3 +117,31 @@ def test_the_mesh_caps_follow_an_explicit_memory_budget(monkeypatch) -> None:
     assert mesh_caps() == (MAX_MESH_BYTES, MAX_MESH_TOTAL)
     monkeypatch.setenv("ELTEAM_MEMORY_BUDGET", "8GiB")
     assert mesh_caps() == (256 * 2**20, 2 * 2**30)
+
+
+def test_a_package_root_equal_to_the_urdf_folder_replays(tmp_path: Path) -> None:
+    """The pre-run check accepted it; the replay used to drop it after the first law."""
+    pkg = tmp_path / "arm"
+    (pkg / "meshes").mkdir(parents=True)
+    (pkg / "meshes" / "j.stl").write_bytes(STL)
+    robots = [{"name": "m", "source": "x", "urdf_dir": str(pkg), "package_dirs": [str(pkg)]}]
+    rec = team_record(horizon=0.2, urdfs=[mesh_urdf("package://arm/meshes/j.stl")], robots=robots)
+    assert write_replay_html(rec, tmp_path / "r.html", trust_record_paths=True).is_file()
+
+
+def test_your_own_record_replays_its_relative_meshes(tmp_path: Path) -> None:
+    """The recorded URDF file is there with the recorded text: its folder is used."""
+    robot_dir = tmp_path / "robot"
+    robot_dir.mkdir()
+    (robot_dir / "j.stl").write_bytes(STL)
+    text = mesh_urdf("j.stl")
+    urdf = robot_dir / "arm.urdf"
+    urdf.write_text(text, encoding="utf-8")
+    robots = [{"name": "m", "source": str(urdf), "urdf_dir": str(robot_dir), "package_dirs": []}]
+    rec = team_record(horizon=0.2, urdfs=[text], robots=robots)
+    assert write_replay_html(rec, tmp_path / "own.html").is_file()
+    # the file changed since: the folder is not read, and the message names the mend
+    urdf.write_text(text + "\n", encoding="utf-8")
+    with pytest.raises(MeshPathError, match="--trust-record-paths") as info:
+        write_replay_html(rec, tmp_path / "changed.html")
+    assert "given as text" not in str(info.value)

@@ -165,3 +165,68 @@ def test_html_replay_renders_offline_in_headless_chromium(tmp_path: Path) -> Non
         assert moved > 0.25, f"{name} barely moved between the two times ({moved:.2f})"
     graph = _hue_mask(frames[0.5], replay.GRAPH_RGBA)
     assert graph.sum() > 50, "no pixel of the communication graph"
+
+
+def _box_stl(copies: int) -> bytes:
+    """An ASCII STL box 1 x 0.05 x 0.05 m from x = -0.5 to 0.5, its facets repeated."""
+    import itertools
+
+    corners = np.array(list(itertools.product((-0.5, 0.5), (-0.025, 0.025), (-0.025, 0.025))))
+    faces = [(0, 1, 3), (0, 3, 2), (4, 6, 7), (4, 7, 5), (0, 4, 5), (0, 5, 1),
+             (2, 3, 7), (2, 7, 6), (0, 2, 6), (0, 6, 4), (1, 5, 7), (1, 7, 3)]  # fmt: skip
+    facet = "".join(
+        "facet normal 0 0 0\nouter loop\n"
+        + "".join(f"vertex {x:.6f} {y:.6f} {z:.6f}\n" for x, y, z in corners[list(f)])
+        + "endloop\nendfacet\n"
+        for f in faces
+    )
+    return ("solid box\n" + facet * copies + "endsolid box\n").encode()
+
+
+def test_a_large_mesh_is_stored_compressed_and_still_rendered(tmp_path: Path, monkeypatch) -> None:
+    """Meshes over GZIP_MESH_BYTES are gzip-compressed in the page, which inflates them:
+    the page draws exactly what the uncompressed page draws."""
+    import json
+
+    from replay_fixtures import COLOURS, two_link_urdf
+
+    from toolkit.viz.replay import html as page
+
+    stl = _box_stl(80)
+    assert len(stl) > page.GZIP_MESH_BYTES
+    (tmp_path / "box.stl").write_bytes(stl)
+    text = two_link_urdf("m", COLOURS[2]).replace(
+        '<box size="1.0 0.05 0.05"/>', '<mesh filename="box.stl"/>', 1
+    )
+    robots = [{"name": "m", "source": "x", "urdf_dir": str(tmp_path), "package_dirs": []}]
+    rec = team_record(horizon=1.0, urdfs=[text], robots=robots)
+    out = write_replay_html(rec, tmp_path / "z.html", trust_record_paths=True)
+    html = out.read_text()
+    assert 'var zipped = ["' in html
+    start = html.index("var meshes = ") + len("var meshes = ")
+    stored = json.loads(html[start : html.index(";\n", start)])
+    assert sum(map(len, stored.values())) < len(stl) / 4  # base64 of the gzip, not of the STL
+    monkeypatch.setattr(page, "GZIP_MESH_BYTES", 1 << 40)
+    raw = write_replay_html(rec, tmp_path / "raw.html", trust_record_paths=True)
+    assert "var zipped = [];" in raw.read_text()
+    chromium = _chromium()
+    if chromium is None:
+        pytest.skip("Chromium is not installed (Debian: apt-get install -y chromium)")
+    from PIL import Image
+
+    imgs = []
+    for f in (out, raw):
+        png = tmp_path / f"{f.stem}.png"
+        _screenshot(chromium, f"{f.as_uri()}#t=0.5", png, (800, 600))
+        imgs.append(np.asarray(Image.open(png).convert("RGB"))[:, : 800 - 260])
+    assert (imgs[0].max(axis=-1) < 60).sum() > 150  # the (unlit, black) mesh box is drawn
+    np.testing.assert_array_equal(imgs[0], imgs[1])
+
+
+def test_a_long_run_holds_at_most_max_keyframes(tmp_path: Path) -> None:
+    from toolkit.viz.replay.html import MAX_KEYFRAMES
+
+    rec = team_record(horizon=200.0, rate=50.0)  # 200 s: 6000 frames at 30 fps
+    html = write_replay_html(rec, tmp_path / "long.html", fps=30.0).read_text()
+    frames = int(html.split('name="elteam:frames" content="')[1].split('"')[0])
+    assert MAX_KEYFRAMES - 2 <= frames <= MAX_KEYFRAMES + 2

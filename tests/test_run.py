@@ -295,3 +295,25 @@ def test_figures_are_written_in_the_format_asked(paper, tmp_path):
     assert all(f.is_file() and f.read_bytes().startswith(b"<?xml") for f in figures)
     assert sorted(run.folder.iterdir()) == sorted(figures)
     assert summary.comparison == ()  # one run: nothing to compare (two or more: test_cli.py)
+
+
+def test_a_missing_package_root_skips_the_replay_with_one_warning(paper, tmp_path):
+    """package:// meshes and no --package-dir: the runs go on, the replay is skipped."""
+    from toolkit.plant.robot import BUILTIN_ROBOTS
+    from toolkit.urdf_gen import arm_urdf_text
+
+    text = arm_urdf_text(BUILTIN_ROBOTS["follower_1"])
+    mesh = '<visual><geometry><mesh filename="package://nowhere/m.stl"/></geometry></visual>'
+    text = text.replace("</inertial>", "</inertial>" + mesh, 1)
+    urdf = tmp_path / "arm.urdf"
+    urdf.write_text(text, encoding="utf-8")
+    first = dataclasses.replace(paper.followers[0], source=str(urdf), kind="urdf")
+    followers = (first, *paper.followers[1:])
+    sc = dataclasses.replace(shortened(paper, SHORT), followers=followers)
+    lines: list[str] = []
+    summary = run_scenario(
+        sc, RunOptions(tmp_path / "out", laws=["algorithm2"], figures=False, log=lines.append)
+    )
+    assert summary.ok and summary.runs[0].files == (summary.runs[0].record_path,)
+    warned = [ln for ln in lines if ln.startswith("warning:")]
+    assert len(warned) == 1 and "--package-dir DIR" in warned[0] and "replay is skipped" in warned[0]

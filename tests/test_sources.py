@@ -312,3 +312,50 @@ def test_cli_validate_accepts_robot_names(capsys: pytest.CaptureFixture[str]) ->
     assert "== ur5" in out and "== follower_3" in out and "closed_form.M" in out
     assert main(["validate", "no_such_robot"]) == 2
     assert "unknown robot name" in capsys.readouterr().err
+
+
+def test_a_name_the_upstream_loader_maps_to_another_model_is_named() -> None:
+    robot = resolve_robot("ur3", validate=False)
+    assert robot.source.endswith("ur5_robot.urdf")  # upstream's mapping, kept
+    (line,) = robot.notices
+    assert "'ur3'" in line and "ur5_robot.urdf" in line and 'urdf = "' in line
+    assert "ur3_robot.urdf" in line
+    assert resolve_robot("ur5", validate=False).notices == ()
+
+
+@pytest.mark.parametrize("name", ["solo12", "b1_z1"])
+def test_dropping_a_floating_base_is_announced(name: str) -> None:
+    robot = resolve_robot(name, validate=False)
+    assert any(f"robot {name!r}" in n and "floating base" in n for n in robot.notices)
+
+
+@pytest.mark.parametrize(
+    ("name", "link"),
+    [("tiago", "base_antenna_left_link"), ("pr2", "sensor_mount_link"), ("b1_z1", "'base'")],
+)
+def test_real_arms_with_odd_fixed_link_inertias_load_with_a_notice(name: str, link: str) -> None:
+    robot = resolve_robot(name, validate=False)
+    assert any(link in n for n in robot.notices)
+
+
+def test_a_urdf_path_inside_example_robot_data_gets_its_package_root() -> None:
+    from toolkit.plant.sources import installed_package_root
+
+    by_name = resolve_robot("ur5", validate=False)
+    by_path = resolve_robot(by_name.source, "urdf", validate=False)
+    assert by_path.package_dirs == by_name.package_dirs
+    assert installed_package_root(Path(by_name.source)) is not None
+    assert installed_package_root(Path(__file__)) is None
+
+
+def test_the_urdf_parser_says_nothing_when_an_override_mends_the_limits(capfd) -> None:
+    """urdfdom prints six lines per joint without effort; the override mends them silently."""
+    text = arm_urdf_text(TABLE2[0])
+    import re
+
+    text = re.sub(r'effort="[^"]*"', "", text)
+    with pytest.raises(RobotModelError, match="effort limit is None"):
+        resolve_robot(text, "urdf_text")
+    robot = resolve_robot(text, "urdf_text", overrides=RobotOverrides(effort=5.0))
+    np.testing.assert_array_equal(robot.limits.effort, [5.0] * robot.nv)
+    assert capfd.readouterr().err == ""

@@ -181,3 +181,71 @@ def test_read_refusals(tmp_path) -> None:
     good = tmp_path / "arm.urdf"
     good.write_text(urdf(), encoding="utf-8")
     assert read_urdf(good, "arm.urdf") == urdf()
+
+
+def test_every_limit_problem_is_reported_at_once() -> None:
+    """Effort, velocity and range of two joints: one error naming each joint and field."""
+    bad = '<limit lower="1" upper="1" effort="0"/>'
+    extra = (
+        f'<link name="l2">{INERTIAL.format(mass="1.0", ixx="0.1")}</link>'
+        '<joint name="j2" type="revolute"><parent link="l1"/><child link="l2"/>'
+        f'<axis xyz="0 0 1"/>{bad}</joint>'
+    )
+    msg = refusal(urdf(limit='<limit lower="-1" upper="1" velocity="2"/>', extra=extra), hint=True)
+    assert "4 joint limit problems" in msg
+    assert "joint 'j1' (line 1): effort limit is None" in msg
+    assert "joint 'j2' (line 1): effort limit is 0.0" in msg
+    assert "joint 'j2' (line 1): velocity limit is None" in msg
+    assert "joint 'j2' (line 1): position limits lower=1.0 upper=1.0 leave no range" in msg
+    assert "effort = a number or a list; velocity = a number or a list" in msg
+
+
+def test_a_link_no_kept_joint_moves_gets_a_notice_not_a_refusal() -> None:
+    """A bad inertia on the fixed root side (a sensor mount) cannot change M(q)."""
+    bad = INERTIAL.format(mass="0.1", ixx="-1")
+    text = urdf().replace('<link name="base"/>', f'<link name="base"/><link name="mount">{bad}</link>')
+    text = text.replace(
+        "</robot>",
+        '<joint name="m" type="fixed"><parent link="base"/><child link="mount"/></joint></robot>',
+    )
+    notices = check_structure(parse_urdf(text, "arm.urdf"), "arm.urdf")
+    assert len(notices) == 1 and "link 'mount' moves with no kept joint" in notices[0]
+    # the same link below the kept joint still is refused
+    moved = text.replace('<parent link="base"/><child link="mount"/>', '<parent link="l1"/><child link="mount"/>')
+    assert "non-physical inertia" in refusal(moved)
+
+
+def test_a_fixed_link_that_only_breaks_the_triangle_inequality_is_announced() -> None:
+    """pr2's sensor mount: PSD, but one moment above the sum of the others."""
+    odd = (
+        '<inertial><mass value="0.1"/>'
+        '<inertia ixx="0.001" iyy="0.001" izz="0.01" ixy="0" ixz="0" iyz="0"/></inertial>'
+    )
+    text = urdf(
+        extra=f'<link name="s">{odd}</link>'
+        '<joint name="sj" type="fixed"><parent link="l1"/><child link="s"/></joint>'
+    )
+    notices = check_structure(parse_urdf(text, "arm.urdf"), "arm.urdf")
+    assert len(notices) == 1 and "link 's'" in notices[0] and "triangle" in notices[0]
+
+
+def test_a_xacro_file_gets_its_own_message() -> None:
+    text = (
+        '<robot name="a" xmlns:xacro="http://www.ros.org/wiki/xacro">'
+        '<xacro:macro name="m"><link name="x"/></xacro:macro><link name="base"/></robot>'
+    )
+    for source in ("arm.urdf", "arm.urdf.xacro"):
+        with pytest.raises(RobotModelError, match=r"run xacro first: `xacro FILE > out.urdf`"):
+            check_structure(parse_urdf(text, source), source)
+    with pytest.raises(RobotModelError, match="xacro FILE"):
+        check_structure(parse_urdf('<robot name="a"><link name="b"/></robot>', "a.xacro"), "a.xacro")
+
+
+def test_the_urdf_parser_output_is_held_and_restored(capfd) -> None:
+    import os
+
+    with urdf_checks.quiet_parser() as said:
+        os.write(2, b"Error: joint limit\nmore\n")
+    os.write(2, b"after\n")
+    assert said.first_line() == "Error: joint limit"
+    assert capfd.readouterr().err == "after\n"

@@ -117,7 +117,7 @@ class ArmModel:
         trust_record_paths: bool = False,
         meshes: MeshBudget | None = None,
     ) -> None:
-        text = _checked_urdf(text, name)
+        recorded, text = text, _checked_urdf(text, name)
         self.meshes = meshes or MeshBudget()
         self.name = name
         try:
@@ -125,7 +125,7 @@ class ArmModel:
             described = link_visuals(text)
         except RobotModelError as exc:
             raise ReplayError(f"{name}: cannot read the URDF for display ({exc})") from exc
-        own = _own_file(robot, text)  # the record's URDF file is there, unchanged
+        own = _own_file(robot, recorded)  # the record's URDF file is there, unchanged
 
         def trusted(p: str) -> bool:
             return trust_record_paths or _installed_root(p) or (own and p == robot.urdf_dir)

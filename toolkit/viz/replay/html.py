@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import base64
+import gzip
 import json
+import math
 import os
 import re
 from collections.abc import Sequence
@@ -15,6 +17,12 @@ from toolkit.files import write_bytes
 from toolkit.viz.meshes import import_meshcat
 from toolkit.viz.replay.animation import DEFAULT_FPS, build_animation
 from toolkit.viz.replay.scene import build_scene, meta_of
+
+#: Meshes larger than this [bytes, packed] are stored gzip-compressed in the page.
+GZIP_MESH_BYTES = 64 * 1024
+#: Most keyframes a replay holds: a run longer than ``MAX_KEYFRAMES / fps`` seconds is
+#: shown at ``MAX_KEYFRAMES / duration`` frames per second instead of ``fps``.
+MAX_KEYFRAMES = 3600
 
 _CSP = (
     "default-src 'none'; script-src 'unsafe-inline' 'unsafe-eval'; style-src 'unsafe-inline'; "
@@ -50,17 +58,24 @@ var viewer = new MeshCat.Viewer(document.getElementById("meshcat-pane"));
     for (var j = 0; j < s.length; j++) out[j] = s.charCodeAt(j);
     return out;
   }}
+  // Large meshes are gzip-compressed; the browser inflates them (DecompressionStream).
+  var zipped = {zipped};
+  function inflate(bytes) {{
+    var stream = new Blob([bytes]).stream().pipeThrough(new DecompressionStream("gzip"));
+    return new Response(stream).arrayBuffer().then(function (b) {{ return new Uint8Array(b); }});
+  }}
   var cache = {{}};
+  var pending = Object.keys(meshes).map(function (key) {{
+    var raw = decode(meshes[key]);
+    if (zipped.indexOf(key) < 0) {{ cache[key] = raw; return Promise.resolve(); }}
+    return inflate(raw).then(function (b) {{ cache[key] = b; }});
+  }});
+  function play() {{
   for (var i = 0; i < commands.length; i++) {{
     var parts = [], size = 0;
     for (var k = 0; k < commands[i].length; k++) {{
       var piece = commands[i][k];
-      if (k % 2 === 1) {{
-        if (!(piece in cache)) cache[piece] = decode(meshes[piece]);
-        piece = cache[piece];
-      }} else {{
-        piece = decode(piece);
-      }}
+      piece = (k % 2 === 1) ? cache[piece] : decode(piece);
       parts.push(piece);
       size += piece.length;
     }}
@@ -86,6 +101,8 @@ var viewer = new MeshCat.Viewer(document.getElementById("meshcat-pane"));
   seekFromUrl();
   window.addEventListener("hashchange", seekFromUrl);
   document.body.setAttribute("data-replay-ready", "1");
+  }}
+  Promise.all(pending).then(play);
 }})();
 </script>
 </body>
@@ -124,7 +141,9 @@ class StaticWindow:
     self-contained page. Later commands on the same path replace earlier ones;
     floats are packed in single precision, and each mesh file's content is stored
     once however many visuals (followers, ghosts) show it: a command is kept as
-    msgpack pieces around its mesh, which the page splices back together.
+    msgpack pieces around its mesh, which the page splices back together. A mesh
+    larger than :data:`GZIP_MESH_BYTES` is stored gzip-compressed (COLLADA text
+    shrinks about fourfold) and inflated by the browser.
     """
 
     web_url = None
@@ -134,6 +153,7 @@ class StaticWindow:
         self.info: dict[str, str] = {}  # written as <meta name="elteam:KEY" content="VALUE">
         self._commands: dict[tuple, list[bytes | str]] = {}
         self._meshes: dict[str, bytes] = {}
+        self._zipped: set[str] = set()
 
     def send(self, command: Any) -> None:
         import hashlib
@@ -151,6 +171,9 @@ class StaticWindow:
                 if str(geom.get("type", "")).startswith("_meshfile") and "data" in geom:
                     packed = _packb(geom["data"])
                     digest = hashlib.sha256(packed).hexdigest()[:32]
+                    if digest not in self._meshes and len(packed) > GZIP_MESH_BYTES:
+                        self._zipped.add(digest)
+                        packed = gzip.compress(packed, compresslevel=9, mtime=0)
                     self._meshes.setdefault(digest, packed)
                     hole = "\x00elteam-mesh:" + digest
                     holes[_packb(hole)] = digest
@@ -200,6 +223,7 @@ class StaticWindow:
             mainjs=mainjs,
             commands=json.dumps(commands),
             meshes=json.dumps(meshes),
+            zipped=json.dumps(sorted(self._zipped & set(meshes))),
         )
 
     def close(self) -> None:  # Visualizer.close() calls it
@@ -269,7 +293,8 @@ def write_replay_html(
     The page inlines meshcat's viewer and every mesh, needs no server and no
     network (its Content-Security-Policy forbids any fetch), plays in real time
     and has meshcat's play/pause/reset and time-scrub controls. The run is
-    subsampled to ``fps`` (see :func:`frame_indices`). Append ``#t=SECONDS`` to
+    subsampled to ``fps`` (see :func:`frame_indices`), and at most
+    :data:`MAX_KEYFRAMES` frames in all (a long run gets a lower frame rate). Append ``#t=SECONDS`` to
     the file's URL to open it paused at that time.
 
     Args:
@@ -292,6 +317,9 @@ def write_replay_html(
     window = StaticWindow(title=f"elteam replay: {names}")
     vis = meshcat.Visualizer(window=window)
     scene = build_scene(vis, record, package_dirs, trust_record_paths=trust_record_paths)
+    duration = float(record.t[-1] - record.t[0]) if len(record.t) else 0.0
+    if isinstance(fps, int | float) and math.isfinite(duration) and duration * fps > MAX_KEYFRAMES:
+        fps = MAX_KEYFRAMES / duration
     anim = build_animation(scene, record, fps)
     vis.set_animation(anim, play=True, repetitions=1)
     keys = anim.lower()[0]["clip"]["tracks"][0]["keys"] if anim.clips else []
