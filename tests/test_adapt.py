@@ -10,6 +10,7 @@ import pytest
 
 from toolkit import xmlsafe
 from toolkit.errors import RobotOptionError
+from toolkit.plant import adapt
 from toolkit.plant.adapt import (
     Recipe,
     RobotOverrides,
@@ -204,3 +205,13 @@ def test_robot_overrides_are_normalised_and_type_checked() -> None:
         with pytest.raises(RobotOptionError) as info:
             RobotOverrides(**kwargs)
         assert info.value.option == option
+
+
+def test_the_urdf_parser_output_is_held_and_restored(capfd) -> None:
+    import os
+
+    with adapt.quiet_parser() as said:
+        os.write(2, b"Error: joint limit\nmore\n")
+    os.write(2, b"after\n")
+    assert said.first_line() == "Error: joint limit"
+    assert capfd.readouterr().err == "after\n"

@@ -405,3 +405,51 @@ def test_an_unknown_law_lists_the_registered_ones(tmp_path, capsys):
     assert rc == 2
     err = capsys.readouterr().err
     assert "controller.law" in err and "pid" in err and "computed_torque" in err
+
+
+def test_validate_a_scenario_checks_each_follower_as_the_scenario_builds_it(tmp_path, capsys):
+    """Continuous joints converted, limit overrides, joints kept and armature applied."""
+    scen = Path(__file__).parents[1] / "examples" / "ur5_team.toml"
+    text = scen.read_text(encoding="utf-8")
+    head, _, tail = text.partition("[graph]")
+    head = head.split("[[followers]]")[0] + (
+        '[[followers]]\nname = "dp"\nrobot = "double_pendulum_continuous"\nq0 = [0.0, 0.0]\n'
+        "effort = 5.0\nvelocity = 8.0\narmature = 0.01\n\n"
+        '[[followers]]\nname = "u1"\nrobot = "ur5"\nq0 = [0.0, 0.0]\n'
+        'joints = ["shoulder_pan_joint", "shoulder_lift_joint"]\n\n'
+    )
+    tail = tail.replace(
+        'edges = [["leader", "u1"], ["u1", "u2"], ["u2", "u3"], ["u3", "u4"], ["u4", "u1"]]',
+        'edges = [["leader", "dp"], ["dp", "u1"]]',
+    )
+    path = tmp_path / "scen.toml"
+    path.write_text(head + "[graph]" + tail, encoding="utf-8")
+    rc = main(["validate", "--samples", "20", str(path)])
+    out = capsys.readouterr()
+    assert rc == 0, out.err
+    assert f"== {path}: dp" in out.out and f"== {path}: u1" in out.out
+    assert "malformed XML" not in out.err and out.err == ""
+
+
+def test_validate_a_urdf_file_converts_continuous_joints_as_a_run_does(tmp_path, capsys):
+    import example_robot_data
+
+    src = Path(example_robot_data.getModelPath("double_pendulum_description/urdf"))
+    urdf = src / "double_pendulum_description" / "urdf" / "double_pendulum_continuous.urdf"
+    text = (
+        urdf.read_text(encoding="utf-8")
+        .replace('effort="0"', 'effort="5"')
+        .replace('velocity="0"', 'velocity="8"')
+    )
+    path = tmp_path / "dpc.urdf"
+    path.write_text(text, encoding="utf-8")
+    assert main(["validate", "--samples", "20", str(path)]) == 0, capsys.readouterr().err
+
+
+def test_validate_a_xacro_file_says_to_run_xacro(tmp_path, capsys):
+    path = tmp_path / "arm.urdf.xacro"
+    path.write_text(
+        '<robot name="a" xmlns:xacro="http://www.ros.org/wiki/xacro"><link name="b"/></robot>'
+    )
+    assert main(["validate", str(path)]) == 2
+    assert "run xacro first: `xacro FILE > out.urdf`" in capsys.readouterr().err

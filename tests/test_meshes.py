@@ -287,4 +287,7 @@ def test_replay_roots_keep_a_package_root_equal_to_the_urdf_folder(tmp_path: Pat
     text = '<robot name="r"><link name="l"><visual><geometry><mesh filename="package://arm/meshes/a.stl"/></geometry></visual></link></robot>'
     assert check_meshes(text, folder, packages[:1]) == [(pkg / "meshes" / "a.stl").resolve()]
     # untrusted folders are dropped, the user's extra roots kept
-    assert replay_roots(str(pkg), [str(pkg)], ["/extra"], keep=lambda p: False) == (None, ["/extra"])
+    assert replay_roots(str(pkg), [str(pkg)], ["/extra"], keep=lambda p: False) == (
+        None,
+        ["/extra"],
+    )

@@ -316,4 +316,6 @@ def test_a_missing_package_root_skips_the_replay_with_one_warning(paper, tmp_pat
     )
     assert summary.ok and summary.runs[0].files == (summary.runs[0].record_path,)
     warned = [ln for ln in lines if ln.startswith("warning:")]
-    assert len(warned) == 1 and "--package-dir DIR" in warned[0] and "replay is skipped" in warned[0]
+    assert (
+        len(warned) == 1 and "--package-dir DIR" in warned[0] and "replay is skipped" in warned[0]
+    )

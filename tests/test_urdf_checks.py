@@ -203,7 +203,9 @@ def test_every_limit_problem_is_reported_at_once() -> None:
 def test_a_link_no_kept_joint_moves_gets_a_notice_not_a_refusal() -> None:
     """A bad inertia on the fixed root side (a sensor mount) cannot change M(q)."""
     bad = INERTIAL.format(mass="0.1", ixx="-1")
-    text = urdf().replace('<link name="base"/>', f'<link name="base"/><link name="mount">{bad}</link>')
+    text = urdf().replace(
+        '<link name="base"/>', f'<link name="base"/><link name="mount">{bad}</link>'
+    )
     text = text.replace(
         "</robot>",
         '<joint name="m" type="fixed"><parent link="base"/><child link="mount"/></joint></robot>',
@@ -211,7 +213,9 @@ def test_a_link_no_kept_joint_moves_gets_a_notice_not_a_refusal() -> None:
     notices = check_structure(parse_urdf(text, "arm.urdf"), "arm.urdf")
     assert len(notices) == 1 and "link 'mount' moves with no kept joint" in notices[0]
     # the same link below the kept joint still is refused
-    moved = text.replace('<parent link="base"/><child link="mount"/>', '<parent link="l1"/><child link="mount"/>')
+    moved = text.replace(
+        '<parent link="base"/><child link="mount"/>', '<parent link="l1"/><child link="mount"/>'
+    )
     assert "non-physical inertia" in refusal(moved)
 
 
@@ -238,14 +242,6 @@ def test_a_xacro_file_gets_its_own_message() -> None:
         with pytest.raises(RobotModelError, match=r"run xacro first: `xacro FILE > out.urdf`"):
             check_structure(parse_urdf(text, source), source)
     with pytest.raises(RobotModelError, match="xacro FILE"):
-        check_structure(parse_urdf('<robot name="a"><link name="b"/></robot>', "a.xacro"), "a.xacro")
-
-
-def test_the_urdf_parser_output_is_held_and_restored(capfd) -> None:
-    import os
-
-    with urdf_checks.quiet_parser() as said:
-        os.write(2, b"Error: joint limit\nmore\n")
-    os.write(2, b"after\n")
-    assert said.first_line() == "Error: joint limit"
-    assert capfd.readouterr().err == "after\n"
+        check_structure(
+            parse_urdf('<robot name="a"><link name="b"/></robot>', "a.xacro"), "a.xacro"
+        )

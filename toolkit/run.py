@@ -207,6 +207,8 @@ def run_scenario(scenario: Scenario, options: RunOptions | None = None) -> RunSu
     Raises:
         MeshPathError: with ``replay``, a mesh of a follower is refused; this is
             checked on the assembled team, before anything is simulated or written.
+            A ``package://`` mesh whose package root is missing only skips the
+            replay, with one warning naming ``--package-dir``.
         OutputError: if ``out_dir`` is a file or cannot be created.
         ScenarioError: for a scenario name that is no plain file name.
     """
@@ -424,8 +426,13 @@ def check_replay_meshes(team: Team, package_dirs: Sequence[str] = ()) -> str | N
         package_dirs: Further package roots for ``package://`` meshes.
 
     Returns:
-        ``None`` when every mesh resolves, else one line: the first mesh refused,
-        and the mend (``--package-dir DIR`` for a package root that is missing).
+        ``None`` when every mesh resolves, else one line for a ``package://`` mesh
+        whose package root is missing: the mesh, and the mend (``--package-dir DIR``).
+        The caller skips the replay, not the runs.
+
+    Raises:
+        MeshPathError: any other refused mesh (a missing file inside a named root,
+            a path escaping the roots), before anything is simulated.
     """
     from toolkit.viz.meshes import MeshPathError, check_meshes, replay_roots
 
@@ -436,8 +443,15 @@ def check_replay_meshes(team: Team, package_dirs: Sequence[str] = ()) -> str | N
         try:
             check_meshes(robot.urdf_text, urdf_dir, packages)
         except MeshPathError as exc:
-            mend = "give --package-dir DIR, the folder that holds the package"
-            if not exc.uri.startswith("package://"):
-                mend = "fix the mesh path in the URDF"
-            return f"{robot.name}: {exc}; {mend}"
+            if not exc.uri.startswith("package://") or not _no_package_root(exc.reason):
+                raise
+            return (
+                f"{robot.name}: mesh {exc.uri!r}: {exc.reason}; give --package-dir DIR, "
+                "the folder that holds the package"
+            )
     return None
+
+
+def _no_package_root(reason: str) -> bool:
+    """Whether a mesh refusal says its package root is missing (not a bad file)."""
+    return "no package root is named" in reason or "is in none of the package roots" in reason

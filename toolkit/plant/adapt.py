@@ -9,10 +9,13 @@ functions below are its steps, in the order ``assemble`` runs them.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import math
 import os
-from collections.abc import Mapping
+import sys
+import tempfile
+from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -22,11 +25,11 @@ from lxml import etree
 
 from toolkit import xmlsafe
 from toolkit.errors import RobotOptionError
-from toolkit.plant.urdf_checks import quiet_parser
 
 __all__ = [
     "LIMIT_FIELDS",
     "OVERRIDES_SOURCE",
+    "ParserOutput",
     "Recipe",
     "RobotOverrides",
     "apply_limit_overrides",
@@ -35,6 +38,7 @@ __all__ = [
     "locked_as_fixed",
     "locked_joints",
     "movable_order",
+    "quiet_parser",
     "total_armature",
 ]
 
@@ -44,6 +48,44 @@ LIMIT_FIELDS = ("effort", "velocity", "lower", "upper")
 OVERRIDES_SOURCE = "RobotOverrides"
 
 Numbers = float | tuple[float, ...]
+
+
+class ParserOutput:
+    """What a C++ parser wrote to stderr inside :func:`quiet_parser` (``text``, after it)."""
+
+    def __init__(self) -> None:
+        self.text = ""
+
+    def first_line(self) -> str:
+        """The first non-empty line written, or ``""``."""
+        return next((ln.strip() for ln in self.text.splitlines() if ln.strip()), "")
+
+
+@contextlib.contextmanager
+def quiet_parser() -> Iterator[ParserOutput]:
+    """Hold what Pinocchio's URDF parser (urdfdom) prints on file descriptor 2.
+
+    urdfdom reports every odd ``<limit>`` or ``<inertial>`` of the original text
+    on stderr, even when the toolkit overrides or accepts it; the caller decides
+    what matters and says it in one line (``out.first_line()`` on a failure).
+    The descriptor is restored on exit, whatever happens.
+    """
+    out = ParserOutput()
+    try:
+        sys.stderr.flush()
+        saved = os.dup(2)
+    except (OSError, ValueError):  # no usable fd 2: nothing to silence
+        yield out
+        return
+    with tempfile.TemporaryFile() as held:
+        os.dup2(held.fileno(), 2)
+        try:
+            yield out
+        finally:
+            os.dup2(saved, 2)
+            os.close(saved)
+            held.seek(0)
+            out.text = held.read(1 << 16).decode("utf-8", "replace")
 
 
 def _numbers(option: str, value: Any) -> Numbers | None:

@@ -78,9 +78,10 @@ from toolkit.plant.adapt import (
     locked_as_fixed,
     locked_joints,
     movable_order,
+    quiet_parser,
     total_armature,
 )
-from toolkit.plant.urdf_checks import check_structure, parse_urdf, quiet_parser, read_urdf
+from toolkit.plant.urdf_checks import check_structure, parse_urdf, read_urdf
 from toolkit.urdf_gen import TABLE2, ArmParameters
 
 __all__ = [

@@ -93,7 +93,8 @@ def _name_notices(name: str, path: Path) -> list[str]:
     stem = path.stem.lower()
     if m and m.group(0) not in stem and re.search(rf"{m.group(1)}\d", stem):
         better = [
-            p for p in (path.parent / f"{m.group(0)}_robot.urdf", path.parent / f"{m.group(0)}.urdf")
+            p
+            for p in (path.parent / f"{m.group(0)}_robot.urdf", path.parent / f"{m.group(0)}.urdf")
             if p.is_file()
         ]
         instead = f'; for the {m.group(0)} itself give urdf = "{better[0]}"' if better else ""

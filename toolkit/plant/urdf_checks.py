@@ -6,12 +6,8 @@ the problem and the fix (the list is in :mod:`toolkit.plant.robot`).
 
 from __future__ import annotations
 
-import contextlib
-import os
 import re
-import sys
-import tempfile
-from collections.abc import Collection, Iterator
+from collections.abc import Collection
 from pathlib import Path
 
 import numpy as np
@@ -25,10 +21,8 @@ from toolkit.limits import MAX_ROBOT_JOINTS
 __all__ = [
     "MAX_URDF_BYTES",
     "MAX_URDF_ELEMENTS",
-    "ParserOutput",
     "check_structure",
     "parse_urdf",
-    "quiet_parser",
     "read_urdf",
 ]
 
@@ -40,44 +34,6 @@ _TRIANGLE_RTOL = 1e-6
 MAX_URDF_ELEMENTS = 4096
 #: Largest accepted URDF [bytes] (file or text).
 MAX_URDF_BYTES = 16 * 2**20
-
-
-class ParserOutput:
-    """What a C++ parser wrote to stderr inside :func:`quiet_parser` (``text``, after it)."""
-
-    def __init__(self) -> None:
-        self.text = ""
-
-    def first_line(self) -> str:
-        """The first non-empty line written, or ``""``."""
-        return next((ln.strip() for ln in self.text.splitlines() if ln.strip()), "")
-
-
-@contextlib.contextmanager
-def quiet_parser() -> Iterator[ParserOutput]:
-    """Hold what Pinocchio's URDF parser (urdfdom) prints on file descriptor 2.
-
-    urdfdom reports every odd ``<limit>`` or ``<inertial>`` of the original text
-    on stderr, even when the toolkit overrides or accepts it; the caller decides
-    what matters and says it in one line (``out.first_line()`` on a failure).
-    The descriptor is restored on exit, whatever happens.
-    """
-    out = ParserOutput()
-    try:
-        sys.stderr.flush()
-        saved = os.dup(2)
-    except (OSError, ValueError):  # no usable fd 2: nothing to silence
-        yield out
-        return
-    with tempfile.TemporaryFile() as held:
-        os.dup2(held.fileno(), 2)
-        try:
-            yield out
-        finally:
-            os.dup2(saved, 2)
-            os.close(saved)
-            held.seek(0)
-            out.text = held.read(1 << 16).decode("utf-8", "replace")
 
 
 def read_urdf(path: Path, label: str) -> str:
@@ -459,7 +415,9 @@ def _limit_error(
     if len(problems) == 1:
         text, fields = problems[0]
         return RobotModelError(source, text + _hint(hint, ", ".join(fields)))
-    named = [f for f in ("lower", "upper", "effort", "velocity") if any(f in p[1] for p in problems)]
+    named = [
+        f for f in ("lower", "upper", "effort", "velocity") if any(f in p[1] for p in problems)
+    ]
     tail = ""
     if hint:
         tail = (

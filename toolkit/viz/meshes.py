@@ -143,6 +143,7 @@ class MeshPathError(ToolkitError, ValueError):
     def __init__(self, uri: str, roots: Sequence[Path], reason: str) -> None:
         self.uri = uri
         self.roots = tuple(roots)
+        self.reason = reason
         shown = ", ".join(str(r) for r in self.roots) or "(none)"
         super().__init__(
             f"mesh {uri!r} refused: {reason}. Allowed roots: {shown}. Meshes are read only "
@@ -202,6 +203,7 @@ def replay_roots(
         ``(urdf_dir or None, package roots)``: a package root equal to the URDF
         folder stays a package root (``package://`` URIs only look in package roots).
     """
+
     def kept(p: str | None) -> bool:
         return bool(p) and (keep is None or keep(str(p)))
 

@@ -294,8 +294,8 @@ def write_replay_html(
     network (its Content-Security-Policy forbids any fetch), plays in real time
     and has meshcat's play/pause/reset and time-scrub controls. The run is
     subsampled to ``fps`` (see :func:`frame_indices`), and at most
-    :data:`MAX_KEYFRAMES` frames in all (a long run gets a lower frame rate). Append ``#t=SECONDS`` to
-    the file's URL to open it paused at that time.
+    :data:`MAX_KEYFRAMES` frames in all (a long run gets a lower frame rate).
+    Append ``#t=SECONDS`` to the file's URL to open it paused at that time.
 
     Args:
         record: The run's :class:`~toolkit.records.record.Record`.
