@@ -9,10 +9,13 @@ functions below are its steps, in the order ``assemble`` runs them.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import math
 import os
-from collections.abc import Mapping
+import sys
+import tempfile
+from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -26,6 +29,7 @@ from toolkit.errors import RobotOptionError
 __all__ = [
     "LIMIT_FIELDS",
     "OVERRIDES_SOURCE",
+    "ParserOutput",
     "Recipe",
     "RobotOverrides",
     "apply_limit_overrides",
@@ -34,6 +38,7 @@ __all__ = [
     "locked_as_fixed",
     "locked_joints",
     "movable_order",
+    "quiet_parser",
     "total_armature",
 ]
 
@@ -43,6 +48,44 @@ LIMIT_FIELDS = ("effort", "velocity", "lower", "upper")
 OVERRIDES_SOURCE = "RobotOverrides"
 
 Numbers = float | tuple[float, ...]
+
+
+class ParserOutput:
+    """What a C++ parser wrote to stderr inside :func:`quiet_parser` (``text``, after it)."""
+
+    def __init__(self) -> None:
+        self.text = ""
+
+    def first_line(self) -> str:
+        """The first non-empty line written, or ``""``."""
+        return next((ln.strip() for ln in self.text.splitlines() if ln.strip()), "")
+
+
+@contextlib.contextmanager
+def quiet_parser() -> Iterator[ParserOutput]:
+    """Hold what Pinocchio's URDF parser (urdfdom) prints on file descriptor 2.
+
+    urdfdom reports every odd ``<limit>`` or ``<inertial>`` of the original text
+    on stderr, even when the toolkit overrides or accepts it; the caller decides
+    what matters and says it in one line (``out.first_line()`` on a failure).
+    The descriptor is restored on exit, whatever happens.
+    """
+    out = ParserOutput()
+    try:
+        sys.stderr.flush()
+        saved = os.dup(2)
+    except (OSError, ValueError):  # no usable fd 2: nothing to silence
+        yield out
+        return
+    with tempfile.TemporaryFile() as held:
+        os.dup2(held.fileno(), 2)
+        try:
+            yield out
+        finally:
+            os.dup2(saved, 2)
+            os.close(saved)
+            held.seek(0)
+            out.text = held.read(1 << 16).decode("utf-8", "replace")
 
 
 def _numbers(option: str, value: Any) -> Numbers | None:
@@ -153,6 +196,8 @@ class Recipe:
         overrides: Joints kept and locked, limit overrides and armature; its
             ``package_dirs`` are absolute.
         urdf_dir: Folder of the URDF file, or ``None``.
+        notices: What loading it announced before the URDF was read (a name the
+            upstream loader maps to another robot, a floating base dropped).
     """
 
     text: str
@@ -162,6 +207,7 @@ class Recipe:
     convert_continuous: bool = False
     overrides: RobotOverrides = dataclasses.field(default_factory=RobotOverrides)
     urdf_dir: str | None = None
+    notices: tuple[str, ...] = ()
 
 
 def movable_order(root: etree._Element, text: str) -> list[str]:
@@ -177,7 +223,8 @@ def movable_order(root: etree._Element, text: str) -> list[str]:
         if j.get("type") in ("revolute", "prismatic", "continuous")
     ]
     try:
-        names = [str(n) for n in pinocchio.buildModelFromXML(text).names[1:]]
+        with quiet_parser():
+            names = [str(n) for n in pinocchio.buildModelFromXML(text).names[1:]]
     except Exception:  # the checks after the adaptation report the problem
         return xml
     return [n for n in names if n in xml] + [n for n in xml if n not in names]
