@@ -180,15 +180,20 @@ def write_list_bomb(path, size: int = 127 * 2**20):
 
 
 BOMB_CHILD = """
-import resource, sys
+import sys
 from toolkit.errors import RecordError
 from toolkit.records.record import Record
-before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+
+def peak():  # [kB]: this process's own high-water mark (ru_maxrss keeps the parent's at exec)
+    with open("/proc/self/status") as fh:
+        return next(int(line.split()[1]) for line in fh if line.startswith("VmHWM:"))
+
+before = peak()
 try:
     Record.load(sys.argv[1])
 except RecordError as exc:
     print(exc)
-print((resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - before) // 1024)
+print((peak() - before) // 1024)
 """
 
 

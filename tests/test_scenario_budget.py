@@ -203,7 +203,7 @@ def test_a_wide_jitter_window_on_many_edges_is_refused_naming_the_edges(monkeypa
 # Each input that once allocated gigabytes before stepping (issue 25): built at that size
 # with a 2 GiB budget, and stepped a few blocks, in one child process.
 _CLASSES_CHILD = r"""
-import json, resource, sys
+import json, sys
 import numpy as np
 from toolkit.errors import ScenarioError
 from toolkit.scenario import parse_scenario
@@ -227,8 +227,11 @@ for name, d in json.loads(sys.stdin.read()).items():
                     sc.sim.n_steps + 1, per_joint)
         s.measure(5, np.zeros(s.nv), np.zeros(s.nv))
     out[name] = "built"
-# its own peak: RUSAGE_CHILDREN in the test would be the largest of every child pytest reaped
-print(json.dumps({"outcome": out, "peak": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss}))
+# its own peak [kB]: VmHWM belongs to this process's memory alone, while ru_maxrss (SELF or,
+# in the test, CHILDREN) keeps the high-water mark of pytest's process at the fork
+with open("/proc/self/status") as fh:
+    peak = next(int(line.split()[1]) for line in fh if line.startswith("VmHWM:"))
+print(json.dumps({"outcome": out, "peak": peak}))
 """
 
 
