@@ -121,11 +121,6 @@ class TraceDelay:
         lo, hi = self.bounds
         return 0.5 * (lo + hi) if self.nominal_value is None else self.nominal_value
 
-    @property
-    def last_send(self) -> float:
-        """The latest send time of the edge [s] (on the step grid)."""
-        return float(self.sent[-1]) * self.step if self.count else -np.inf
-
     def sample(self, t_sent: np.ndarray, rng: np.random.Generator | None = None) -> np.ndarray:
         """Not available: a trace fixes its own send times (the packet stores read
         :attr:`sent`, :attr:`arrival` and :attr:`lost` directly).
