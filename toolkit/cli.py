@@ -139,7 +139,7 @@ def _validate_targets(sources: list[str]) -> list[tuple[str, object, object]]:
     names go through ``resolve_robot``, so continuous joints convert as in a run.
     """
     from toolkit.plant.robot import BUILTIN_ROBOTS
-    from toolkit.plant.sources import RobotOverrides, resolve_robot
+    from toolkit.plant.sources import resolve_robot
     from toolkit.urdf_gen import TABLE2, arm_urdf_text
 
     if not sources:
@@ -151,18 +151,11 @@ def _validate_targets(sources: list[str]) -> list[tuple[str, object, object]]:
             targets.append((src, arm_urdf_text(params), params))
         elif src.lower().endswith(".toml") and os.path.lexists(src):
             from toolkit.scenario import load_scenario
+            from toolkit.sim.assemble import load_follower
 
             scenario = load_scenario(src)
-            for spec in scenario.followers:
-                robot = resolve_robot(
-                    spec.source,
-                    spec.kind,
-                    name=spec.name,
-                    base_dir=scenario.base_dir,
-                    overrides=RobotOverrides(**spec.robot_options()),
-                    validate=False,
-                )
-                targets.append((f"{src}: {spec.name}", robot, None))
+            for i, spec in enumerate(scenario.followers):  # each as the scenario builds it
+                targets.append((f"{src}: {spec.name}", load_follower(scenario, i, False), None))
         elif src.lstrip().startswith("<"):
             targets.append((src, resolve_robot(src, "urdf_text", validate=False), None))
         elif os.path.lexists(src):  # any kind of file: checked
