@@ -1,0 +1,312 @@
+"""One follower as its own process: its observer, its law, sampled and held.
+
+A follower process sees only what a real follower sees: its arm's measured
+``(q, q')`` (the plant's ``state`` stream), the timestamped observer packets of
+its in-neighbours (and the leader's, on a leader edge), and its own plan
+(:class:`~toolkit.deploy.plan.FollowerPlan`). It never imports the plant: a
+forbidden import contract and a test of the running process hold it to that.
+
+:class:`FollowerCore` is the computation of one tick, with no transport, the
+same as the simulator's sampled-data path (:mod:`toolkit.sim.drive_sampled`)
+reads it:
+
+* **Observer.** The innovation ``xi_i' = (S - I) xi_i`` is propagated exactly,
+  ``xi_i(t) = e^{(S - I) t} xi_i(0)``; the estimate and its derivatives are read
+  out from it and the packets held at the tick,
+  ``eta_i^(k) = (S - I)^k xi_i + d_i sum_e adv_e P_e^(k)`` (``docs/paper.md``,
+  the simulator's :class:`~toolkit.control.observer.DistributedObserver`).
+* **Newest packet.** Each incoming edge holds the newest packet by send time
+  among those received by the tick's release time (an older one arriving later is
+  counted ``out_of_order`` and dropped), as the simulator's packet channel does.
+  Before any packet arrives an edge holds the sender's initial estimate (zero
+  derivatives) or the leader's state, stamped one plant step before ``t = 0``.
+* **Advance.** ``compensate = "age"`` advances a packet by ``e^{S (t - t_s)}`` with
+  ``t_s`` its send stamp; ``"nominal"`` by the edge's nominal delay; otherwise
+  it is used as received.
+* **Law.** The law's compiled kernel (built-in or plug-in, unchanged) is called
+  once per tick on the measured state and the reference ``q_r^(k) = F_i eta_i^(k)``;
+  its torque is saturated to the effort limit and held; its adaptive state is
+  advanced by forward Euler over the control period.
+
+:class:`FollowerAgent` runs the core on Zenoh at ``controller.rate`` with absolute
+deadlines (:class:`~toolkit.deploy.clock.Pacer`), waits for the plant's state of
+the tick's instant (up to a quarter period), publishes its torque, its observer
+packets through the sender-side link emulation (:mod:`toolkit.deploy.links`) and
+one telemetry message per tick for the recorder.
+"""
+
+from __future__ import annotations
+
+import collections
+import math
+import threading
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from toolkit.control.constraint import ErrorEnvelope, ExpCurve, OutputBounds
+from toolkit.control.laws import get_law
+from toolkit.control.laws.layout import Q_R
+from toolkit.control.observer import LEVELS
+from toolkit.deploy.plan import FollowerPlan
+from toolkit.errors import DeployError
+from toolkit.scenario import Scenario
+
+LEADER = "leader"
+"""The name of the leader node in edges."""
+
+
+@dataclass
+class Held:
+    """The packet one incoming edge holds.
+
+    Attributes:
+        send_time: Its send stamp [s].
+        value: Follower edge: the sender's ``eta^(k)``, shape (4, m); leader edge:
+            ``v(t_s)``, shape (m,).
+    """
+
+    send_time: float
+    value: np.ndarray
+
+
+class EdgeInbox:
+    """One incoming edge's receiver: the newest packet by send time among those arrived.
+
+    Packets are offered with their receive time in arrival order; :meth:`take_until`
+    folds in those received by a tick's release time.
+
+    Args:
+        source: The sending node (a follower name or ``"leader"``).
+        initial: What the edge holds before any packet arrives.
+    """
+
+    def __init__(self, source: str, initial: Held) -> None:
+        self.source = source
+        self.held = initial
+        self.pending: collections.deque = collections.deque()
+        self.out_of_order = 0
+        self.taken: list[tuple[float, float]] = []  # (send, receive) of packets folded in
+
+    def offer(self, send_time: float, recv_time: float, value: np.ndarray) -> None:
+        """A packet received at ``recv_time`` [s] (run time), sent at ``send_time``."""
+        self.pending.append((recv_time, send_time, value))
+
+    def take_until(self, t: float) -> None:
+        """Fold in every packet received by ``t`` [s]: keep the newest by send time."""
+        while self.pending and self.pending[0][0] <= t:
+            recv, send, value = self.pending.popleft()
+            self.taken.append((send, recv))
+            if send > self.held.send_time:
+                self.held = Held(send, value)
+            else:
+                self.out_of_order += 1
+
+
+@dataclass
+class TickResult:
+    """What one tick of the core computed.
+
+    Attributes:
+        t: The tick's time [s].
+        tau_cmd: The law's command [N·m]. Shape (p,).
+        tau: The saturated torque to hold [N·m]. Shape (p,).
+        eta: ``eta_i^(k)``, k = 0..3 (the observer packet). Shape (4, m).
+        ref: ``q_r^(k)``. Shape (4, p).
+        diag: The law's ``diag`` rows (``Z1, Z2, r`` and its own). Shape (n_diag, p).
+        w_norm: Norm of the adaptive state after the update.
+        fault: ``None``, or why the law cannot go on (barrier reached, non-finite).
+    """
+
+    t: float
+    tau_cmd: np.ndarray
+    tau: np.ndarray
+    eta: np.ndarray
+    ref: np.ndarray
+    diag: np.ndarray
+    w_norm: float
+    fault: str | None = None
+
+
+class FollowerCore:
+    """The computation of one follower's ticks, with no transport.
+
+    Args:
+        scenario: The scenario as deployed (:func:`~toolkit.deploy.plan.deploy_scenario`).
+        plan: This follower's plan.
+
+    Raises:
+        DeployError: the plan does not fit the scenario (another law, another team).
+    """
+
+    def __init__(self, scenario: Scenario, plan: FollowerPlan) -> None:
+        names = [f.name for f in scenario.followers]
+        if plan.name not in names or names.index(plan.name) != plan.index:
+            raise DeployError(f"plan of {plan.name!r} (#{plan.index}) is not of this team {names}")
+        if plan.law != scenario.controller.law:
+            raise DeployError(
+                f"plan of {plan.name!r} was made for law {plan.law!r}, the run deploys "
+                f"{scenario.controller.law!r}: make the plans again"
+            )
+        self.name, self.index, self.p = plan.name, plan.index, plan.p
+        i, p = plan.index, plan.p
+        leader = scenario.leader.exosystem()
+        S = np.asarray(leader.S, dtype=float)
+        m = S.shape[0]
+        self.m = m
+        self.S, self.v0 = S, np.asarray(leader.v0, dtype=float)
+        lam, V = np.linalg.eig(S.astype(complex))
+        self._eig = (V, lam, np.linalg.inv(V))
+        A = S - np.eye(m)
+        self.A_powers = np.stack([np.linalg.matrix_power(A, k) for k in range(LEVELS)])
+        self.S_powers = np.stack([np.linalg.matrix_power(S, k) for k in range(LEVELS)])
+        self.h = scenario.sim.step
+        self.period = 1.0 / float(scenario.controller.rate)
+        self.mode = scenario.observer.mode
+        graph = scenario.graph()
+        self.d = float(graph.d[i])
+        eta0 = np.asarray(scenario.observer.eta0, dtype=float)
+        self.inboxes: dict[str, EdgeInbox] = {}
+        self.nominal: dict[str, np.ndarray] = {}
+        t_init = -self.h  # initial packets: one step before t = 0
+        for e in scenario.edges:
+            if e.target != plan.name:
+                continue
+            if e.source == LEADER:
+                value = self.transition(t_init) @ self.v0
+            else:
+                value = np.zeros((LEVELS, m))
+                value[0] = eta0[names.index(e.source)]
+            self.inboxes[e.source] = EdgeInbox(e.source, Held(t_init, value))
+            self.nominal[e.source] = self.transition(
+                scenario.channel.of(e.source, e.target).delay.nominal
+            )
+        self.xi0 = eta0[i] - self.d * sum(
+            (self._received(src, 0.0)[0] for src in self.inboxes), np.zeros(m)
+        )
+        self.F = scenario.output_map(i)
+        kind, curves = plan.envelope_kind, plan.envelope
+        low, high = ExpCurve(*curves[:3]), ExpCurve(*curves[3:])
+        self.envelope = ErrorEnvelope(low, high) if kind == 0 else OutputBounds(low, high)
+        law = get_law(scenario.controller.law)
+        self.law = law
+        self.kernel = law.kernel
+        self.gains = np.ascontiguousarray(plan.gain_matrix)
+        self.consts = np.ascontiguousarray(plan.consts)
+        self.state = np.zeros(plan.n_state)
+        self.dstate = np.zeros(plan.n_state)
+        self.scratch = np.zeros(plan.n_scratch)
+        self.nominal_block = np.zeros((0, p))
+        self.effort = np.asarray(plan.effort, dtype=float)
+        self.n_diag = law.n_diag
+
+    def transition(self, t: float) -> np.ndarray:
+        """``e^{S t}``. Shape (m, m)."""
+        V, lam, Vinv = self._eig
+        return ((V * np.exp(lam * t)) @ Vinv).real
+
+    def _received(self, source: str, t: float) -> np.ndarray:
+        """Edge ``source``'s held packet as used at ``t`` [s]: advanced, as levels. (4, m)."""
+        held = self.inboxes[source].held
+        if self.mode == "age":
+            adv = self.transition(t - held.send_time)
+        elif self.mode == "nominal":
+            adv = self.nominal[source]
+        else:
+            adv = None
+        if source == LEADER:
+            v = held.value if adv is None else adv @ held.value
+            return self.S_powers @ v
+        return held.value if adv is None else held.value @ adv.T
+
+    def estimate(self, t: float) -> np.ndarray:
+        """``eta_i^(k)(t)``, k = 0..3, from the packets held now. Shape (4, m)."""
+        xi = math.exp(-t) * (self.transition(t) @ self.xi0)  # e^{(S - I) t} xi(0)
+        out = self.A_powers @ xi
+        for src in self.inboxes:
+            out = out + self.d * self._received(src, t)
+        return out
+
+    def tick(self, t: float, q: np.ndarray, qd: np.ndarray) -> TickResult:
+        """One sample at ``t`` [s] on the measured ``q`` [rad], ``q'`` [rad/s] (shape (p,)).
+
+        Fold in the packets received by ``t`` first (:meth:`EdgeInbox.take_until`).
+        """
+        p = self.p
+        for box in self.inboxes.values():
+            box.take_until(t)
+        eta = self.estimate(t)
+        ref = np.ascontiguousarray(eta @ self.F.T).T.copy()  # (4, p): F eta^(k)
+        ev = self.envelope.evaluate(t, ref[0], ref[1], ref[2])
+        env = np.ascontiguousarray(np.stack([np.broadcast_to(x, (p,)) for x in ev]), dtype=float)
+        diag = np.zeros((self.n_diag, p))
+        tau = np.zeros(p)
+        q = np.ascontiguousarray(q, dtype=float)
+        qd = np.ascontiguousarray(qd, dtype=float)
+        if self.law.barrier:
+            z1 = q - ref[Q_R]
+            out = np.flatnonzero((z1 <= -env[0]) | (z1 >= env[1]))
+            if out.size:
+                j = int(out[0])
+                return self._faulted(t, eta, ref, f"joint {j + 1}: Z1 reached its barrier")
+        self.kernel(
+            t, q, qd, ref, env, self.gains, self.consts, self.state,
+            self.nominal_block, tau, self.dstate, diag, self.scratch,
+        )  # fmt: skip
+        if not (np.all(np.isfinite(tau)) and np.all(np.isfinite(self.dstate))):
+            return self._faulted(t, eta, ref, "the law's output became non-finite")
+        held = np.clip(tau, -self.effort, self.effort)
+        self.state += self.period * self.dstate
+        w = float(np.sqrt(np.sum(self.state**2)))
+        return TickResult(t, tau.copy(), held, eta, ref, diag, w)
+
+    def _faulted(self, t: float, eta, ref, why: str) -> TickResult:
+        p = self.p
+        z = np.zeros(p)
+        w = float(np.sqrt(np.sum(self.state**2)))
+        diag = np.full((self.n_diag, p), np.nan)
+        return TickResult(t, z, z.copy(), eta, ref, diag, w, f"{self.name} {why}")
+
+
+class StateInbox:
+    """The newest plant state of this follower's arm, and a wait for one of a given instant."""
+
+    def __init__(self) -> None:
+        self._cond = threading.Condition()
+        self.time = -math.inf
+        self.q: np.ndarray | None = None
+        self.qd: np.ndarray | None = None
+
+    def offer(self, t: float, q: np.ndarray, qd: np.ndarray) -> None:
+        """A state message stamped ``t`` [s] (older ones than held are ignored)."""
+        with self._cond:
+            if t > self.time:
+                self.time, self.q, self.qd = t, q, qd
+                self._cond.notify_all()
+
+    def wait_for(self, t: float, timeout: float) -> bool:
+        """Wait up to ``timeout`` [s] for a state stamped ``t`` or later; whether one came."""
+        end = time.monotonic() + timeout
+        with self._cond:
+            while self.time < t - 1e-9:
+                left = end - time.monotonic()
+                if left <= 0:
+                    return False
+                self._cond.wait(left)
+            return True
+
+    def latest(self) -> tuple[float, np.ndarray | None, np.ndarray | None]:
+        """``(stamp, q, q')`` of the newest state."""
+        with self._cond:
+            return self.time, self.q, self.qd
+
+
+__all__ = [
+    "LEADER",
+    "EdgeInbox",
+    "FollowerCore",
+    "Held",
+    "StateInbox",
+    "TickResult",
+]
