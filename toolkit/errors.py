@@ -221,3 +221,13 @@ class SimulationFault(ToolkitError):
         self.follower = follower
         self.joint = joint
         super().__init__(message)
+
+
+class DeployError(ToolkitError, ValueError):
+    """A deployment cannot start or go on: a missing transport package, a refused
+    endpoint or listen address, an unusable key or certificate file, a channel
+    model that cannot run on a real wire.
+
+    The message names the offending value and says how to mend it (the flag to
+    pass, the package to install, the file mode to set).
+    """
