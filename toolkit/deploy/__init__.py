@@ -22,7 +22,16 @@ from __future__ import annotations
 
 from toolkit.lazy import lazy_exports
 
-_EXPORTS: dict[str, str] = {}
+_EXPORTS = {
+    "Decoder": "toolkit.deploy.wire",
+    "Keys": "toolkit.deploy.keys",
+    "Kind": "toolkit.deploy.wire",
+    "Message": "toolkit.deploy.wire",
+    "Ordered": "toolkit.deploy.wire",
+    "Stop": "toolkit.deploy.wire",
+    "encode": "toolkit.deploy.wire",
+    "new_run_id": "toolkit.deploy.keys",
+}
 
 __all__ = sorted(_EXPORTS)
 
