@@ -45,6 +45,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from toolkit.channel.store import ARRIVAL_TOL
 from toolkit.control.constraint import ErrorEnvelope, ExpCurve, OutputBounds
 from toolkit.control.laws import get_law
 from toolkit.control.laws.layout import Q_R
@@ -80,10 +81,13 @@ class EdgeInbox:
     Args:
         source: The sending node (a follower name or ``"leader"``).
         initial: What the edge holds before any packet arrives.
+        tolerance: A packet received within this long after ``t`` [s] counts as received
+            by ``t`` (the simulator's ``ARRIVAL_TOL`` of a step, in seconds).
     """
 
-    def __init__(self, source: str, initial: Held) -> None:
+    def __init__(self, source: str, initial: Held, tolerance: float = 1e-12) -> None:
         self.source = source
+        self.tolerance = float(tolerance)
         self.held = initial
         self.pending: collections.deque = collections.deque()
         self.out_of_order = 0
@@ -95,7 +99,7 @@ class EdgeInbox:
 
     def take_until(self, t: float) -> None:
         """Fold in every packet received by ``t`` [s]: keep the newest by send time."""
-        while self.pending and self.pending[0][0] <= t:
+        while self.pending and self.pending[0][0] <= t + self.tolerance:
             recv, send, value = self.pending.popleft()
             self.taken.append((send, recv))
             if send > self.held.send_time:
@@ -178,7 +182,8 @@ class FollowerCore:
             else:
                 value = np.zeros((LEVELS, m))
                 value[0] = eta0[names.index(e.source)]
-            self.inboxes[e.source] = EdgeInbox(e.source, Held(t_init, value))
+            tol = ARRIVAL_TOL * self.h
+            self.inboxes[e.source] = EdgeInbox(e.source, Held(t_init, value), tol)
             self.nominal[e.source] = self.transition(
                 scenario.channel.of(e.source, e.target).delay.nominal
             )
@@ -237,7 +242,7 @@ class FollowerCore:
         for box in self.inboxes.values():
             box.take_until(t)
         eta = self.estimate(t)
-        ref = np.ascontiguousarray(eta @ self.F.T).T.copy()  # (4, p): F eta^(k)
+        ref = np.ascontiguousarray(eta @ self.F.T)  # (4, p): F eta^(k)
         ev = self.envelope.evaluate(t, ref[0], ref[1], ref[2])
         env = np.ascontiguousarray(np.stack([np.broadcast_to(x, (p,)) for x in ev]), dtype=float)
         diag = np.zeros((self.n_diag, p))

@@ -126,6 +126,23 @@ def _check_deployable(sc: Scenario) -> None:
         raise DeployError(f"follower names must be unique, got {names}")
 
 
+def traced_twin(scenario: Scenario, trace_file: str | Path) -> Scenario:
+    """The simulation that replays a deployment's measured timing: ``scenario`` with every
+    edge's delay, loss and send times taken from ``trace_file`` (a deployment record or a
+    CSV trace, :mod:`toolkit.scenario.trace`), each edge keeping its nominal delay."""
+    data = scenario.to_dict()
+    graph = data["graph"]
+    for key in ("delay", "loss", "send_every", "send_rate", "jitter"):
+        graph.pop(key, None)
+    file = str(Path(trace_file).resolve())
+    for e in graph["edges"]:
+        nominal = scenario.channel.of(e["from"], e["to"]).delay.nominal
+        for key in ("delay", "loss", "send_every", "send_rate"):
+            e.pop(key, None)
+        e["delay"] = {"kind": "trace", "file": file, "nominal": float(nominal)}
+    return parse_scenario(data, base_dir=scenario.base_dir)
+
+
 @dataclass(frozen=True)
 class FollowerPlan:
     """One follower's plant-side numbers, handed to its process before the run.
@@ -212,4 +229,5 @@ __all__ = [
     "FollowerPlan",
     "deploy_scenario",
     "read_plan",
+    "traced_twin",
 ]
