@@ -113,7 +113,7 @@ def write_trace(path, log):
         ("algorithm1", False, 1.5, 1e-9),
         # sampled at 200 Hz, Algorithm 2 chatters and amplifies round-off (the simulator
         # and the core order their sums differently): a shorter run, a looser bound
-        ("algorithm2", "age", 0.6, 1e-6),
+        ("algorithm2", "age", 0.2, 1e-8),
     ],
 )
 def test_cores_reproduce_the_simulator(tmp_path, law, compensate, horizon, tol):
