@@ -46,16 +46,24 @@ from dataclasses import dataclass
 import numpy as np
 
 from toolkit.channel.store import ARRIVAL_TOL
+from toolkit.channel.streams import edge_name
 from toolkit.control.constraint import ErrorEnvelope, ExpCurve, OutputBounds
 from toolkit.control.laws import get_law
 from toolkit.control.laws.layout import Q_R
 from toolkit.control.observer import LEVELS
+from toolkit.deploy.clock import Pacer
+from toolkit.deploy.links import EdgeSender
 from toolkit.deploy.plan import FollowerPlan
+from toolkit.deploy.runtime import Outbox, Runtime
+from toolkit.deploy.telemetry import TickRecord, pack_sent, pack_tick
+from toolkit.deploy.wire import Kind
 from toolkit.errors import DeployError
 from toolkit.scenario import Scenario
 
 LEADER = "leader"
 """The name of the leader node in edges."""
+BARRIER, NON_FINITE = 1, 2
+"""Fault codes of a follower's ``fault`` control message."""
 
 
 @dataclass
@@ -121,6 +129,8 @@ class TickResult:
         diag: The law's ``diag`` rows (``Z1, Z2, r`` and its own). Shape (n_diag, p).
         w_norm: Norm of the adaptive state after the update.
         fault: ``None``, or why the law cannot go on (barrier reached, non-finite).
+        fault_code: :data:`BARRIER` or :data:`NON_FINITE` with a fault, else 0.
+        joint: The joint at fault (0-based), else -1.
     """
 
     t: float
@@ -131,6 +141,8 @@ class TickResult:
     diag: np.ndarray
     w_norm: float
     fault: str | None = None
+    fault_code: int = 0
+    joint: int = -1
 
 
 class FollowerCore:
@@ -205,6 +217,8 @@ class FollowerCore:
         self.nominal_block = np.zeros((0, p))
         self.effort = np.asarray(plan.effort, dtype=float)
         self.n_diag = law.n_diag
+        self.fault: str | None = None  # once set, every tick holds zero torque
+        self._fault_at = (0, -1)
 
     def transition(self, t: float) -> np.ndarray:
         """``e^{S t}``. Shape (m, m)."""
@@ -243,6 +257,8 @@ class FollowerCore:
             box.take_until(t)
         eta = self.estimate(t)
         ref = np.ascontiguousarray(eta @ self.F.T)  # (4, p): F eta^(k)
+        if self.fault is not None:
+            return self._faulted(t, eta, ref, self.fault, *self._fault_at)
         ev = self.envelope.evaluate(t, ref[0], ref[1], ref[2])
         env = np.ascontiguousarray(np.stack([np.broadcast_to(x, (p,)) for x in ev]), dtype=float)
         diag = np.zeros((self.n_diag, p))
@@ -254,24 +270,29 @@ class FollowerCore:
             out = np.flatnonzero((z1 <= -env[0]) | (z1 >= env[1]))
             if out.size:
                 j = int(out[0])
-                return self._faulted(t, eta, ref, f"joint {j + 1}: Z1 reached its barrier")
+                why = f"{self.name} joint {j + 1}: Z1 reached its barrier"
+                return self._faulted(t, eta, ref, why, BARRIER, j)
         self.kernel(
             t, q, qd, ref, env, self.gains, self.consts, self.state,
             self.nominal_block, tau, self.dstate, diag, self.scratch,
         )  # fmt: skip
         if not (np.all(np.isfinite(tau)) and np.all(np.isfinite(self.dstate))):
-            return self._faulted(t, eta, ref, "the law's output became non-finite")
+            bad = np.flatnonzero(~np.isfinite(tau))
+            j = int(bad[0]) if bad.size else 0
+            why = f"{self.name} joint {j + 1}: the law's output became non-finite"
+            return self._faulted(t, eta, ref, why, NON_FINITE, j)
         held = np.clip(tau, -self.effort, self.effort)
         self.state += self.period * self.dstate
         w = float(np.sqrt(np.sum(self.state**2)))
         return TickResult(t, tau.copy(), held, eta, ref, diag, w)
 
-    def _faulted(self, t: float, eta, ref, why: str) -> TickResult:
+    def _faulted(self, t: float, eta, ref, why: str, code: int, joint: int) -> TickResult:
+        self.fault, self._fault_at = why, (code, joint)
         p = self.p
         z = np.zeros(p)
         w = float(np.sqrt(np.sum(self.state**2)))
         diag = np.full((self.n_diag, p), np.nan)
-        return TickResult(t, z, z.copy(), eta, ref, diag, w, f"{self.name} {why}")
+        return TickResult(t, z, z.copy(), eta, ref, diag, w, why, code, joint)
 
 
 class StateInbox:
@@ -307,9 +328,152 @@ class StateInbox:
             return self.time, self.q, self.qd
 
 
+class FollowerAgent:
+    """The follower process: :class:`FollowerCore` run on the transport, in real time.
+
+    Args:
+        scenario: The scenario as deployed.
+        plan: This follower's plan.
+        runtime: Its connection to the run (:class:`~toolkit.deploy.runtime.Runtime`).
+        raw_network: Send packets at once instead of through the scenario's link models.
+        state_wait: Most of a period [fraction] a tick waits for the plant's state of its
+            instant before it uses the newest it has (counted in ``stale``).
+        start_timeout: Longest wait for the run's start [s].
+
+    Attributes:
+        ticks: Ticks run. ``stale``: ticks that used an older state than their instant.
+        no_state: Ticks skipped because no state had come yet.
+    """
+
+    def __init__(
+        self,
+        scenario: Scenario,
+        plan: FollowerPlan,
+        runtime: Runtime,
+        raw_network: bool = False,
+        state_wait: float = 0.25,
+        start_timeout: float = 120.0,
+    ) -> None:
+        self.sc, self.plan, self.rt = scenario, plan, runtime
+        self.core = FollowerCore(scenario, plan)
+        self.role = f"follower:{plan.name}"
+        self.raw_network = bool(raw_network)
+        self.state_wait = float(state_wait)
+        self.start_timeout = float(start_timeout)
+        self.state = StateInbox()
+        self.incoming: collections.deque = collections.deque()  # (recv mono, source, msg)
+        self.ticks = self.stale = self.no_state = 0
+        self.edge_index = {(e.source, e.target): k for k, e in enumerate(scenario.edges)}
+        keys, me = runtime.keys, plan.name
+        p, m = plan.p, self.core.m
+
+        def on_state(msg, recv):
+            if msg.data.size >= 2 * p:
+                self.state.offer(msg.send_time, msg.data[:p].copy(), msg.data[p : 2 * p].copy())
+
+        runtime.subscribe(keys.state(me), on_state, Kind.STATE)
+        for src in self.core.inboxes:
+            if src == LEADER:
+                key, kind, size = keys.leader(me), Kind.LEADER, m
+            else:
+                key, kind, size = keys.observer(src, me), Kind.OBSERVER, LEVELS * m
+            runtime.subscribe(key, self._on_packet(src, size), kind)
+
+    def _on_packet(self, source: str, size: int):
+        def handler(msg, recv):
+            if msg.data.size == size and np.all(np.isfinite(msg.data)):
+                self.incoming.append((recv, source, msg))
+            else:
+                self.rt.dropped["malformed"] += 1
+
+        return handler
+
+    def _senders(self):
+        sc, me, keys = self.sc, self.plan.name, self.rt.keys
+        out = []
+        for e in sc.edges:
+            if e.source != me:
+                continue
+            ch = None if self.raw_network else sc.channel.of(e.source, e.target)
+            name = edge_name(e.source, e.target)
+            sender = EdgeSender(ch, name, sc.channel.seed, sc.sim.step, sc.sim.n_steps)
+            out.append((sender, keys.observer(me, e.target), self.edge_index[(me, e.target)]))
+        return out
+
+    def run(self) -> int:
+        """Run until the horizon or a stop; returns the exit status (0)."""
+        rt, core = self.rt, self.core
+        keys, me = rt.keys, self.plan.name
+        senders = self._senders()
+        clock = rt.wait_start(self.role, self.start_timeout)
+        horizon = float(rt.horizon)
+        outbox = Outbox(rt, clock, [(s, key) for s, key, _ in senders])
+        period = core.period
+        pacer = Pacer(clock, period)
+        pacer.k = max(0, math.ceil(clock.now() / period - 1e-9))  # a late (re)join starts now
+        last_tick_state = -math.inf
+        try:
+            while not rt.stopped.is_set():
+                if pacer.release_of(pacer.k) > horizon + 1e-9:
+                    break
+                tick = pacer.next()
+                t = tick.release
+                received = self._take_incoming(clock)
+                got = self.state.wait_for(t, self.state_wait * period)
+                t_state, q, qd = self.state.latest()
+                if q is None:
+                    self.no_state += 1
+                    continue
+                if not got or t_state <= last_tick_state:
+                    self.stale += 1
+                last_tick_state = t_state
+                res = core.tick(t, q, qd)
+                rt.publish(keys.command(me), Kind.COMMAND, t, res.tau)
+                for sender, key, _ in senders:
+                    outbox.send(sender, t, rt.encode(key, Kind.OBSERVER, t, res.eta))
+                if res.fault is not None:
+                    rt.publish(
+                        keys.control(f"fault/{me}"), Kind.CONTROL, t,
+                        [float(res.fault_code), float(res.joint)],
+                    )  # fmt: skip
+                finish = pacer.finish(tick)
+                self.ticks += 1
+                rec = TickRecord(
+                    k=tick.k, release=t, start=tick.start, finish=finish, state_time=t_state,
+                    q_meas=q, qd_meas=qd, q_r=res.ref[0], dq_r=res.ref[1],
+                    Z1=res.diag[0], Z2=res.diag[1], r=res.diag[2],
+                    tau_cmd=res.tau_cmd, tau=res.tau, eta=res.eta[0], w_norm=res.w_norm,
+                    extra=res.diag[3:], received=received,
+                )  # fmt: skip
+                rt.publish(keys.telemetry(me), Kind.TELEMETRY, t, pack_tick(rec))
+                for sender, _, index in senders:
+                    lost = sender.take_dropped()
+                    if lost:
+                        rt.publish(keys.link_log(me), Kind.LINKS, t, pack_sent(index, lost))
+        finally:
+            outbox.close()
+        rt.publish(keys.control(f"done/{self.role}"), Kind.CONTROL, clock.now(), [])
+        return 0
+
+    def _take_incoming(self, clock) -> np.ndarray:
+        """Hand the packets received so far to their inboxes; ``(edge, send, recv)`` rows."""
+        rows = []
+        me = self.plan.name
+        while self.incoming:
+            recv_mono, source, msg = self.incoming.popleft()
+            recv = clock.run_of(recv_mono)
+            value = msg.data if source == LEADER else msg.data.reshape(LEVELS, self.core.m)
+            self.core.inboxes[source].offer(msg.send_time, recv, value)
+            rows.append((self.edge_index[(source, me)], msg.send_time, recv))
+        return np.array(rows, dtype=float).reshape(-1, 3)
+
+
 __all__ = [
+    "BARRIER",
     "LEADER",
+    "NON_FINITE",
     "EdgeInbox",
+    "FollowerAgent",
     "FollowerCore",
     "Held",
     "StateInbox",

@@ -1,0 +1,97 @@
+"""The virtual leader as its own process: the exosystem's state, sent on every leader edge.
+
+At each tick of the control rate (absolute deadlines) the leader computes
+``v(t) = e^{S t} v0`` and hands it to each of its edges' link emulation
+(:mod:`toolkit.deploy.links`), which holds or drops it as the scenario's channel
+says; it also publishes ``v(t)`` at once on ``tele/leader``, which the recorder
+reads as the leader's heartbeat.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from toolkit.channel.streams import edge_name
+from toolkit.deploy.clock import Pacer
+from toolkit.deploy.links import EdgeSender
+from toolkit.deploy.runtime import Outbox, Runtime
+from toolkit.deploy.telemetry import pack_sent
+from toolkit.deploy.wire import Kind
+from toolkit.scenario import Scenario
+
+LEADER = "leader"
+"""The leader's name in edges and in the ``ready`` and ``done`` control keys."""
+
+
+class LeaderAgent:
+    """The leader process.
+
+    Args:
+        scenario: The scenario as deployed.
+        runtime: Its connection to the run.
+        raw_network: Send at once instead of through the scenario's link models.
+        start_timeout: Longest wait for the run's start [s].
+    """
+
+    def __init__(
+        self,
+        scenario: Scenario,
+        runtime: Runtime,
+        raw_network: bool = False,
+        start_timeout: float = 120.0,
+    ) -> None:
+        self.sc, self.rt = scenario, runtime
+        self.exo = scenario.leader.exosystem()
+        self.raw_network = bool(raw_network)
+        self.start_timeout = float(start_timeout)
+        self.period = 1.0 / float(scenario.controller.rate)
+        self.ticks = 0
+
+    def state(self, t: float) -> np.ndarray:
+        """``v(t)``. Shape (m,)."""
+        return self.exo.transition(t) @ np.asarray(self.exo.v0, dtype=float)
+
+    def run(self) -> int:
+        """Run until the horizon or a stop; returns the exit status (0)."""
+        sc, rt = self.sc, self.rt
+        keys = rt.keys
+        links = []
+        for k, e in enumerate(sc.edges):
+            if e.source != LEADER:
+                continue
+            ch = None if self.raw_network else sc.channel.of(e.source, e.target)
+            sender = EdgeSender(
+                ch, edge_name(e.source, e.target), sc.channel.seed, sc.sim.step, sc.sim.n_steps
+            )
+            links.append((sender, keys.leader(e.target), k))
+        clock = rt.wait_start(LEADER, self.start_timeout)
+        horizon = float(rt.horizon)
+        outbox = Outbox(rt, clock, [(s, key) for s, key, _ in links])
+        pacer = Pacer(clock, self.period)
+        pacer.k = max(0, math.ceil(clock.now() / self.period - 1e-9))
+        try:
+            while not rt.stopped.is_set() and pacer.release_of(pacer.k) <= horizon + 1e-9:
+                tick = pacer.next()
+                t = tick.release
+                v = self.state(t)
+                for sender, key, _ in links:
+                    outbox.send(sender, t, rt.encode(key, Kind.LEADER, t, v))
+                rt.publish(keys.telemetry(LEADER), Kind.TELEMETRY, t, v)
+                pacer.finish(tick)
+                self.ticks += 1
+                for sender, _, index in links:
+                    lost = sender.take_dropped()
+                    if lost:
+                        rt.publish(keys.link_log(LEADER), Kind.LINKS, t, pack_sent(index, lost))
+            # hold on until the last packets in flight are delivered
+            while not rt.stopped.is_set() and any(s.pending for s, _, _ in links):
+                rt.stopped.wait(0.01)
+        finally:
+            outbox.close()
+        rt.publish(keys.control(f"done/{LEADER}"), Kind.CONTROL, clock.now(), [])
+        return 0
+
+
+__all__ = ["LEADER", "LeaderAgent"]
