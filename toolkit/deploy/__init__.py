@@ -29,8 +29,14 @@ _EXPORTS = {
     "Message": "toolkit.deploy.wire",
     "Ordered": "toolkit.deploy.wire",
     "Stop": "toolkit.deploy.wire",
+    "TlsFiles": "toolkit.deploy.session",
+    "Transport": "toolkit.deploy.session",
     "encode": "toolkit.deploy.wire",
+    "free_port": "toolkit.deploy.session",
     "new_run_id": "toolkit.deploy.keys",
+    "open_session": "toolkit.deploy.session",
+    "require_zenoh": "toolkit.deploy.session",
+    "write_auth_file": "toolkit.deploy.session",
 }
 
 __all__ = sorted(_EXPORTS)
