@@ -1,3 +1,174 @@
-"""Placeholder of the deployment transport layer (issue 22): clock."""
+"""Run time on a monotonic clock, and pacing by absolute deadlines.
 
-__all__: list[str] = []
+Every process of a run shares one time axis, the *run time* ``t`` [s]:
+``t = (time.time_ns() - epoch_ns) / 1e9``, with ``epoch_ns`` chosen by the run's
+coordinator. A :class:`RunClock` reads the realtime clock once, when it is made,
+to map run time onto this process's monotonic clock; from then on it reads only
+the monotonic clock, so a step of the realtime clock (NTP, a user) cannot move
+a deadline. Hosts of one run must agree on realtime (chrony, PTP): an offset
+between two hosts' clocks shows up as packet age error, one to one.
+
+A :class:`Pacer` releases ticks at absolute deadlines ``t_k = t0 + k * period``,
+each computed from ``k`` (never by adding up periods, never by sleeping a period
+after the work: work of any length does not drift the grid). It sleeps until
+``spin`` seconds before a release, then spins (yielding the interpreter lock) to
+the release. A tick released more than a whole period late skips the releases
+it missed, counted in :attr:`Pacer.skipped`. The clock and the sleep are
+injectable, so that tests run on a fake clock.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Protocol
+
+from toolkit.errors import DeployError
+
+__all__ = ["Clock", "Pacer", "RunClock", "Tick"]
+
+
+class Clock(Protocol):
+    """What a :class:`Pacer` reads: the run time now [s]."""
+
+    def now(self) -> float:
+        """The run time now [s]."""
+        ...
+
+
+class RunClock:
+    """The run time of a run whose epoch is ``epoch_ns``, read on the monotonic clock.
+
+    Args:
+        epoch_ns: Realtime (``time.time_ns()``) at run time 0 [ns].
+        realtime_ns: The realtime clock [ns] (read once, now).
+        monotonic_ns: The monotonic clock [ns].
+
+    Attributes:
+        epoch_ns: The run's epoch [ns].
+        offset_ns: Run time minus monotonic time [ns], fixed when made.
+    """
+
+    def __init__(
+        self,
+        epoch_ns: int,
+        realtime_ns: Callable[[], int] = time.time_ns,
+        monotonic_ns: Callable[[], int] = time.monotonic_ns,
+    ) -> None:
+        self.epoch_ns = int(epoch_ns)
+        self.monotonic_ns = monotonic_ns
+        before = monotonic_ns()
+        real = realtime_ns()
+        after = monotonic_ns()
+        self.offset_ns = real - self.epoch_ns - (before + after) // 2
+
+    def now(self) -> float:
+        """The run time now [s]."""
+        return (self.monotonic_ns() + self.offset_ns) / 1e9
+
+    def mono_of(self, t: float) -> float:
+        """The monotonic time [s] (``time.monotonic()`` scale) of run time ``t`` [s]."""
+        return t - self.offset_ns / 1e9
+
+    def run_of(self, mono: float) -> float:
+        """The run time [s] of monotonic time ``mono`` [s]."""
+        return mono + self.offset_ns / 1e9
+
+
+@dataclass
+class Tick:
+    """One released tick of a :class:`Pacer`.
+
+    Attributes:
+        k: Its index on the grid (``release = t0 + k * period``).
+        release: Its release time, run time [s].
+        start: When it was actually released (read after the wait), run time [s].
+    """
+
+    k: int
+    release: float
+    start: float
+
+
+class Pacer:
+    """Releases ticks at ``t_k = t0 + k * period`` on ``clock``.
+
+    Args:
+        clock: The run clock (anything with ``now()`` [s]).
+        period: The tick period [s], > 0.
+        t0: The release of tick 0, run time [s].
+        spin: The last part of each wait spent spinning instead of sleeping [s].
+        sleep: The sleep function [s] (``time.sleep``); while spinning it is called
+            with 0, which yields the interpreter lock to the transport's threads.
+
+    Attributes:
+        skipped: Releases skipped because the caller came back more than a period late.
+        missed: Ticks :meth:`finish` found finishing after the next release.
+    """
+
+    def __init__(
+        self,
+        clock: Clock,
+        period: float,
+        t0: float = 0.0,
+        spin: float = 2e-4,
+        sleep: Callable[[float], None] = time.sleep,
+    ) -> None:
+        if not (math.isfinite(period) and period > 0):
+            raise DeployError(f"a tick period must be a positive number of seconds, got {period}")
+        if not (math.isfinite(spin) and spin >= 0):
+            raise DeployError(f"the spin time must be >= 0 [s], got {spin}")
+        self.clock, self.period, self.t0 = clock, float(period), float(t0)
+        self.spin, self.sleep = float(spin), sleep
+        self.k = 0  # the next tick's index
+        self.skipped = 0
+        self.missed = 0
+
+    def release_of(self, k: int) -> float:
+        """The release time of tick ``k``, run time [s]: ``t0 + k * period``."""
+        return self.t0 + k * self.period
+
+    def next(self) -> Tick:
+        """Wait for the next tick's release and return it.
+
+        If the next release is already more than a period past, the releases missed
+        are skipped (counted in :attr:`skipped`) and the newest past one is returned
+        at once.
+        """
+        k, now = self.k, self.clock.now()
+        release = self.release_of(k)
+        if now - release > self.period:
+            newest = max(k, math.floor((now - self.t0) / self.period))
+            while self.release_of(newest) > now:  # floor rounding
+                newest -= 1
+            self.skipped += newest - k
+            k, release = newest, self.release_of(newest)
+        else:
+            self.wait_until(release)
+        self.k = k + 1
+        return Tick(k, release, self.clock.now())
+
+    def wait_until(self, t: float) -> None:
+        """Sleep until ``spin`` before run time ``t`` [s], then spin until ``t``."""
+        while True:
+            left = t - self.clock.now()
+            if left <= 0:
+                return
+            self.sleep(left - self.spin if left > self.spin else 0.0)
+
+    def deadline(self, tick: Tick) -> float:
+        """The deadline of ``tick``: the next release [s]."""
+        return tick.release + self.period
+
+    def finish(self, tick: Tick, finish: float | None = None) -> float:
+        """Mark ``tick``'s work finished (now, or at ``finish`` [s]); count a miss.
+
+        Returns:
+            The finish time, run time [s]. It misses when ``finish > release + period``.
+        """
+        finish = self.clock.now() if finish is None else finish
+        if finish > self.deadline(tick):
+            self.missed += 1
+        return finish
