@@ -24,6 +24,7 @@ from toolkit.lazy import lazy_exports
 
 _EXPORTS = {
     "Decoder": "toolkit.deploy.wire",
+    "EdgeSender": "toolkit.deploy.links",
     "Keys": "toolkit.deploy.keys",
     "Kind": "toolkit.deploy.wire",
     "Message": "toolkit.deploy.wire",
