@@ -274,3 +274,24 @@ def test_importing_the_format_loads_no_plant_and_no_transport():
         [sys.executable, "-c", PROBE], capture_output=True, text=True, timeout=120, check=True
     )
     assert json.loads(out.stdout.strip().splitlines()[-1]) == []
+
+
+def test_a_zenoh_payload_is_read_and_its_size_checked_before_copying():
+    zenoh = pytest.importorskip("zenoh")
+    dec = Decoder(RUN, max_floats=8)
+    assert dec.decode(zenoh.ZBytes(encode(RUN, _msg(n=8)))) is not None
+    assert dec.decode(zenoh.ZBytes(encode(RUN, _msg(n=9)))) is None
+    assert dec.decode(zenoh.ZBytes(b"junk")) is None
+    assert dec.dropped == {"oversized": 1, "malformed": 1}
+
+
+def test_an_object_whose_to_bytes_raises_is_malformed():
+    class Weird:
+        def __len__(self):
+            return 50
+
+        def to_bytes(self):
+            raise RuntimeError("no")
+
+    dec = Decoder(RUN)
+    assert dec.decode(Weird()) is None and dec.dropped == {"malformed": 1}

@@ -212,8 +212,8 @@ class Decoder:
         """The message in ``buf``, or ``None`` if it is dropped (counted in ``dropped``).
 
         Args:
-            buf: The received bytes (``bytes``, ``bytearray`` or ``memoryview``;
-                anything else is ``"malformed"``).
+            buf: The received bytes (``bytes``, ``bytearray``, ``memoryview``, or a
+                Zenoh payload, ``sample.payload``; anything else is ``"malformed"``).
             kind: The kind expected on this key; another kind is ``"wrong_kind"``.
 
         Returns:
@@ -228,6 +228,14 @@ class Decoder:
 
     def check(self, buf: object, kind: Kind | None = None) -> tuple[str, Message | None]:
         """``("", message)`` for a good message, else ``(reason, None)``; counts nothing."""
+        if not isinstance(buf, (bytes, bytearray, memoryview, int)) and hasattr(buf, "to_bytes"):
+            # a Zenoh payload (ZBytes): its size is checked before it is copied out
+            try:
+                if len(buf) > HEADER_BYTES + 8 * self.max_floats:  # type: ignore[arg-type]
+                    return "oversized", None
+                buf = buf.to_bytes()
+            except Exception:  # a foreign object: whatever it raises, it is no message
+                return "malformed", None
         try:
             view = memoryview(buf).cast("B")  # type: ignore[arg-type]
         except (TypeError, ValueError):
