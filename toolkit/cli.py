@@ -244,6 +244,45 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_deploy(args: argparse.Namespace) -> int:
+    from toolkit.deploy.launch import DeployOptions, deploy, run_role
+    from toolkit.deploy.plan import DeployedRun
+    from toolkit.records.compare import format_comparison
+
+    comp = {"false": False, "true": True, "age": "age"}.get(args.compensate)
+    run = DeployedRun(args.scenario, args.law, comp, args.rate, args.horizon)
+    if args.role:
+        from toolkit.deploy.keys import new_run_id
+
+        run_id = args.run_id or new_run_id()
+        if not args.run_id:
+            _say(f"run id {run_id} (give it to every agent with --run-id)")
+        flags = []
+        for name in ("listen", "connect"):
+            for ep in getattr(args, name):
+                flags += [f"--{name}", ep]
+        for name in ("zenoh_config", "auth_file", "tls_ca", "tls_cert", "tls_key"):
+            if getattr(args, name):
+                flags += ["--" + name.replace("_", "-"), getattr(args, name)]
+        if args.listen_any:
+            flags.append("--listen-any")
+        return run_role(
+            run, args.role, run_id, flags, args.out, args.raw_network, tuple(args.plugin or ())
+        )
+    options = DeployOptions(
+        out=args.out,
+        raw_network=args.raw_network,
+        check=not args.no_check,
+        plugins=tuple(args.plugin or ()),
+        keep_logs=args.keep_logs,
+        log=_say,
+    )
+    result = deploy(run, options)
+    if result.comparison is not None:
+        print(format_comparison(result.comparison))
+    return 0
+
+
 def _cmd_sweep(args: argparse.Namespace) -> int:
     from toolkit.sweep import SweepOptions, describe, load_sweep, run_sweep
 
@@ -328,6 +367,7 @@ def make_parser() -> argparse.ArgumentParser:
         "compare": _cmd_compare,
         "sweep": _cmd_sweep,
         "bench": _cmd_bench,
+        "deploy": _cmd_deploy,
     }
     return build_parser(handlers, _epilog())
 

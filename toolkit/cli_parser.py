@@ -299,6 +299,42 @@ def _add_bench(command: _Command) -> argparse.ArgumentParser:
     return b
 
 
+def _add_deploy(command: _Command) -> argparse.ArgumentParser:
+    """The ``deploy`` sub-command: the team as separate processes over Zenoh."""
+    from toolkit.deploy.agent import transport_flags
+
+    d = command("deploy", "run one law as separate processes over Zenoh and record the run")
+    d.add_argument("scenario", nargs="?", help="scenario TOML (default: the paper scenario)")
+    d.add_argument("--out", default="deploy", help="folder of the records (default: deploy/)")
+    d.add_argument("--law", help="the law to deploy (default: the scenario's controller.law)")
+    d.add_argument(
+        "--compensate",
+        choices=("false", "true", "age"),
+        help="observer compensation (default: the scenario's)",
+    )
+    d.add_argument(
+        "--rate", type=_positive_float, help="control rate [Hz] (default: controller.rate, or 200)"
+    )
+    d.add_argument(
+        "--horizon", type=_positive_float, help="run length [s] (default: the scenario's)"
+    )
+    d.add_argument("--raw-network", action="store_true", help="no link emulation: send at once")
+    d.add_argument(
+        "--no-check", action="store_true", help="skip the traced simulation and the comparison"
+    )
+    d.add_argument(
+        "--keep-logs", action="store_true", help="keep the run folder with every process's log"
+    )
+    d.add_argument("--plugin", action="append", metavar="FILE", help="load the laws of this file")
+    d.add_argument(
+        "--role",
+        help="run one agent only: follower:NAME, leader, plant or recorder (across machines)",
+    )
+    d.add_argument("--run-id", help="with --role: the run's id (the recorder's host prints one)")
+    transport_flags(d)
+    return d
+
+
 _COMMANDS = (
     ("run", _add_run),
     ("laws", _add_laws),
@@ -308,5 +344,6 @@ _COMMANDS = (
     ("compare", _add_compare),
     ("sweep", _add_sweep),
     ("bench", _add_bench),
+    ("deploy", _add_deploy),
 )
 """The sub-commands, in the order ``elteam --help`` lists them."""

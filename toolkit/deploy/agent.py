@@ -1,0 +1,203 @@
+"""The entry point of every deployed process: ``python -P -m toolkit.deploy.agent ROLE ...``.
+
+``ROLE`` is ``follower:NAME``, ``leader``, ``plant`` or ``recorder``. Every
+process reads the same scenario with the same overrides
+(:class:`~toolkit.deploy.plan.DeployedRun`, flags ``--scenario``, ``--law``,
+``--compensate``, ``--rate``, ``--horizon``) and joins the run ``--run-id`` over
+Zenoh (``--listen``, ``--connect``, ``--zenoh-config``, ``--auth-file``,
+``--listen-any``, ``--tls-ca``, ``--tls-cert``, ``--tls-key``). A follower
+also needs its plan (``--plan FILE``, :mod:`toolkit.deploy.planning`); the recorder
+writes the record to ``--out FILE``.
+
+A follower process imports only what a follower may: the plant, the simulator
+and Pinocchio are imported only in the ``plant`` and ``recorder`` branches.
+
+Exit status: 0 done, 2 a refused input or a failed run (one line on stderr),
+130 stopped by SIGINT or SIGTERM.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import signal
+import sys
+from collections.abc import Sequence
+
+from toolkit.deploy.plan import DeployedRun, deploy_scenario, read_plan
+from toolkit.deploy.session import TlsFiles, Transport
+from toolkit.errors import DeployError, ToolkitError
+
+ROLES = ("follower:NAME", "leader", "plant", "recorder")
+"""The roles an agent process takes."""
+
+
+def transport_flags(parser: argparse.ArgumentParser) -> None:
+    """Add the transport flags (shared with ``elteam deploy --role``)."""
+    g = parser.add_argument_group("transport")
+    g.add_argument("--listen", action="append", default=[], metavar="ENDPOINT",
+                   help="listen on ENDPOINT (tcp/HOST:PORT or tls/HOST:PORT; repeatable); "
+                   "default tcp/127.0.0.1:0")  # fmt: skip
+    g.add_argument("--connect", action="append", default=[], metavar="ENDPOINT",
+                   help="connect to ENDPOINT (repeatable)")  # fmt: skip
+    g.add_argument("--zenoh-config", metavar="FILE", help="a Zenoh JSON5 config file")
+    g.add_argument("--auth-file", metavar="FILE",
+                   help="user:password file (mode 0600) every agent of the run shares")  # fmt: skip
+    g.add_argument("--listen-any", action="store_true",
+                   help="allow listening on a non-loopback address")  # fmt: skip
+    g.add_argument("--tls-ca", metavar="FILE", help="root CA certificate (mutual TLS)")
+    g.add_argument("--tls-cert", metavar="FILE", help="this agent's certificate")
+    g.add_argument("--tls-key", metavar="FILE", help="this agent's private key")
+
+
+def run_flags(parser: argparse.ArgumentParser) -> None:
+    """Add the flags of the scenario as deployed (:class:`DeployedRun`)."""
+    parser.add_argument("--scenario", metavar="FILE", help="scenario TOML (default: the paper's)")
+    parser.add_argument("--law", help="the law to deploy (default controller.law)")
+    parser.add_argument("--compensate", metavar="JSON",
+                        help='observer compensation: false, true or "age"')  # fmt: skip
+    parser.add_argument("--rate", type=float, help="control rate [Hz] (default 200)")
+    parser.add_argument("--horizon", type=float, help="run length [s]")
+
+
+def transport_of(args: argparse.Namespace) -> Transport:
+    """The :class:`Transport` the flags describe."""
+    tls = None
+    given = [args.tls_ca, args.tls_cert, args.tls_key]
+    if any(given):
+        if not all(given):
+            raise DeployError("mutual TLS needs --tls-ca, --tls-cert and --tls-key together")
+        tls = TlsFiles(args.tls_ca, args.tls_cert, args.tls_key)
+    return Transport(
+        listen=tuple(args.listen),
+        connect=tuple(args.connect),
+        config_file=args.zenoh_config,
+        auth_file=args.auth_file,
+        tls=tls,
+        allow_remote=args.listen_any,
+    )
+
+
+def run_of(args: argparse.Namespace) -> DeployedRun:
+    """The :class:`DeployedRun` the flags describe."""
+    comp = None
+    if args.compensate is not None:
+        try:
+            comp = json.loads(args.compensate)
+        except json.JSONDecodeError as exc:
+            raise DeployError(
+                f'--compensate {args.compensate!r}: give false, true or "age" (JSON)'
+            ) from exc
+    return DeployedRun(args.scenario, args.law, comp, args.rate, args.horizon)
+
+
+def make_parser() -> argparse.ArgumentParser:
+    """The agent's command line."""
+    p = argparse.ArgumentParser(prog="python -m toolkit.deploy.agent", description=__doc__)
+    p.add_argument("role", help="follower:NAME, leader, plant or recorder")
+    p.add_argument("--run-id", required=True, help="the run's id (32 hex characters)")
+    p.add_argument("--plan", metavar="FILE", help="a follower's plan")
+    p.add_argument("--out", metavar="FILE", help="the recorder's record (.npz)")
+    p.add_argument("--raw-network", action="store_true", help="no link emulation")
+    p.add_argument("--plugin", action="append", default=[], metavar="FILE",
+                   help="a plug-in law file (repeatable)")  # fmt: skip
+    p.add_argument("--ready-timeout", type=float, default=120.0,
+                   help="longest wait for the other agents [s]")  # fmt: skip
+    run_flags(p)
+    transport_flags(p)
+    return p
+
+
+def _terminate(signum, frame) -> None:
+    raise KeyboardInterrupt
+
+
+def run_agent(args: argparse.Namespace) -> int:
+    """Run the agent the parsed flags describe; its exit status."""
+    from toolkit.control.laws import load_plugin
+    from toolkit.deploy.keys import Keys
+    from toolkit.deploy.runtime import Runtime
+    from toolkit.deploy.wire import LEADER
+
+    for path in args.plugin:
+        load_plugin(path)
+    Keys(args.run_id)  # checks the id
+    run = run_of(args)
+    sc = deploy_scenario(run)
+    transport = transport_of(args)
+    role = args.role
+    if role.startswith("follower:"):
+        from toolkit.deploy.follower import FollowerAgent
+
+        if not args.plan:
+            raise DeployError(
+                f"{role}: give its plan with --plan FILE (elteam deploy --role makes it)"
+            )
+        plan = read_plan(args.plan)
+        if plan.name != role.split(":", 1)[1]:
+            raise DeployError(f"{role}: the plan {args.plan} is {plan.name!r}'s")
+        rt = Runtime(args.run_id, transport, plan.index)
+        try:
+            return FollowerAgent(
+                sc, plan, rt, args.raw_network, start_timeout=args.ready_timeout
+            ).run()
+        finally:
+            rt.close()
+    if role == "leader":
+        from toolkit.deploy.leader import LeaderAgent
+
+        rt = Runtime(args.run_id, transport, LEADER)
+        try:
+            return LeaderAgent(sc, rt, args.raw_network, args.ready_timeout).run()
+        finally:
+            rt.close()
+    if role == "plant":
+        from toolkit.deploy.plant import PlantAgent, SimulatedPlant
+        from toolkit.sim.assemble import assemble_team
+
+        node = SimulatedPlant(assemble_team(sc))
+        agent = PlantAgent(node, args.run_id, control_rate=sc.controller.rate, transport=transport)
+        agent.run(start_timeout=args.ready_timeout)
+        return 0
+    if role == "recorder":
+        from toolkit.deploy.recorder import RecorderAgent
+        from toolkit.sim.assemble import assemble
+
+        if not args.out:
+            raise DeployError("recorder: give the record's path with --out FILE")
+        agent = RecorderAgent(
+            assemble(sc), args.run_id, ready_timeout=args.ready_timeout, transport=transport
+        )
+        record = agent.run()
+        record.save(args.out)
+        return 0
+    raise DeployError(f"unknown role {role!r}; give one of {', '.join(ROLES)}")
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Parse the flags and run the agent."""
+    args = make_parser().parse_args(argv)
+    signal.signal(signal.SIGTERM, _terminate)
+    try:
+        return run_agent(args)
+    except KeyboardInterrupt:
+        return 130
+    except ToolkitError as exc:
+        print(f"elteam {args.role}: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())
+
+
+__all__ = [
+    "ROLES",
+    "main",
+    "make_parser",
+    "run_agent",
+    "run_flags",
+    "run_of",
+    "transport_flags",
+    "transport_of",
+]

@@ -1,0 +1,343 @@
+"""``elteam deploy``: start a team's processes on this machine, supervise them, check the result.
+
+:func:`deploy` runs one law of a scenario as separate processes on loopback:
+the recorder (the run's coordinator, which the others connect to), the plant,
+the leader and one process per follower, each ``python -P -m
+toolkit.deploy.agent ROLE ...`` (:mod:`toolkit.deploy.agent`). It waits for the
+recorder to write the record, and with ``check`` simulates the same scenario
+with the deployment's measured packet timing (:func:`~toolkit.deploy.plan.traced_twin`)
+and compares the two records.
+
+The run's private folder (mode 0700) holds the per-run credentials (a fresh
+user-password token every agent presents: nobody else on the machine can join
+the run), each follower's plan and each process's log. Every child dies with
+the launcher (``PR_SET_PDEATHSIG``); Ctrl-C or SIGTERM stops them all and keeps
+the partial record.
+
+:func:`run_role` runs a single agent (``elteam deploy --role ...``), so one team
+can span several machines.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import ctypes
+import shutil
+import signal
+import subprocess
+import tempfile
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from toolkit.deploy.agent import ROLES
+from toolkit.deploy.keys import new_run_id
+from toolkit.deploy.plan import DeployedRun, deploy_scenario
+from toolkit.deploy.planning import make_plans, write_plan
+from toolkit.deploy.session import Transport, free_port, write_auth_file
+from toolkit.errors import DeployError
+from toolkit.files import ensure_folder
+from toolkit.interpreter import python_command, safe_env
+from toolkit.records import Record
+from toolkit.records.compare import Comparison, compare_records
+
+_PR_SET_PDEATHSIG = 1
+
+
+@dataclass(frozen=True)
+class DeployOptions:
+    """How :func:`deploy` runs.
+
+    Attributes:
+        out: Folder the records go into.
+        raw_network: Send packets at once instead of through the scenario's link models.
+        check: Simulate the traced twin and compare it with the deployment.
+        plugins: Plug-in law files every process loads.
+        ready_timeout: Longest wait for every process to be ready [s].
+        keep_logs: Keep the run folder (logs, plans) even when the run succeeds.
+        log: Where progress lines go (default: nowhere).
+    """
+
+    out: str = "deploy"
+    raw_network: bool = False
+    check: bool = True
+    plugins: tuple[str, ...] = ()
+    ready_timeout: float = 120.0
+    keep_logs: bool = False
+    log: Callable[[str], None] | None = field(default=None, compare=False)
+
+
+@dataclass
+class DeployResult:
+    """What a deployment left.
+
+    Attributes:
+        record: The deployment's record file.
+        run_id: The run's id.
+        exit_codes: Each process's exit status, by role.
+        twin: The traced twin's record file (with ``check``), else ``None``.
+        comparison: Deployment against the twin (with ``check``), else ``None``.
+        logs: The run folder with the processes' logs, when kept.
+    """
+
+    record: Path
+    run_id: str
+    exit_codes: dict[str, int | None]
+    twin: Path | None = None
+    comparison: Comparison | None = None
+    logs: Path | None = None
+
+
+def _die_with_parent() -> None:  # runs in the child before exec
+    with contextlib.suppress(Exception):
+        ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGTERM)
+
+
+class Launch:
+    """The processes of one deployment on this machine.
+
+    Args:
+        run: The scenario as deployed.
+        options: How to run.
+    """
+
+    def __init__(self, run: DeployedRun, options: DeployOptions) -> None:
+        self.run, self.options = run, options
+        self.say = options.log or (lambda line: None)
+        self.scenario = deploy_scenario(run)
+        self.run_id = new_run_id()
+        self.folder = Path(tempfile.mkdtemp(prefix="elteam-deploy-"))
+        self.auth, _, _ = write_auth_file(self.folder)
+        self.port = free_port()
+        self.hub = f"tcp/127.0.0.1:{self.port}"
+        self.procs: dict[str, subprocess.Popen] = {}
+        self.logs: dict[str, Path] = {}
+
+    def command(self, role: str, extra: list[str]) -> list[str]:
+        """The command line of the agent ``role``."""
+        args = ["-m", "toolkit.deploy.agent", role, "--run-id", self.run_id]
+        args += [*self.run.to_args(), "--auth-file", self.auth]
+        args += ["--ready-timeout", repr(self.options.ready_timeout)]
+        for p in self.options.plugins:
+            args += ["--plugin", str(p)]
+        if self.options.raw_network:
+            args.append("--raw-network")
+        return python_command(*args, *extra)
+
+    def start(self, role: str, extra: list[str]) -> subprocess.Popen:
+        """Start the agent ``role`` with its log in the run folder."""
+        log = self.folder / (role.replace(":", "_") + ".log")
+        self.logs[role] = log
+        with open(log, "wb") as fh:
+            proc = subprocess.Popen(
+                self.command(role, extra),
+                stdout=fh,
+                stderr=subprocess.STDOUT,
+                stdin=subprocess.DEVNULL,
+                env=safe_env(),
+                preexec_fn=_die_with_parent,
+            )
+        self.procs[role] = proc
+        return proc
+
+    def log_tail(self, role: str, lines: int = 5) -> str:
+        """The last lines of ``role``'s log."""
+        try:
+            text = self.logs[role].read_text("utf-8", "replace").strip().splitlines()
+        except OSError:
+            return ""
+        return "\n".join(text[-lines:])
+
+    def start_all(self, record: Path) -> None:
+        """Start the recorder (the hub), the plant, the leader and the followers."""
+        connect = ["--connect", self.hub]
+        self.start("recorder", ["--listen", self.hub, "--out", str(record)])
+        self.start("plant", connect)
+        self.start("leader", connect)
+        for plan in make_plans(self.scenario):
+            path = write_plan(plan, self.folder)
+            self.start(f"follower:{plan.name}", [*connect, "--plan", str(path)])
+
+    def stop_all(self, grace: float = 5.0) -> None:
+        """SIGTERM every process still running, then SIGKILL what is left after ``grace`` [s]."""
+        for proc in self.procs.values():
+            if proc.poll() is None:
+                with contextlib.suppress(ProcessLookupError):
+                    proc.send_signal(signal.SIGTERM)
+        end = time.monotonic() + grace
+        for proc in self.procs.values():
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                proc.wait(timeout=max(end - time.monotonic(), 0.01))
+        for proc in self.procs.values():
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait()
+
+    def supervise(self) -> None:
+        """Wait for the recorder; report a plant or leader that dies before it."""
+        told: set[str] = set()
+        recorder = self.procs["recorder"]
+        while recorder.poll() is None:
+            for role, proc in self.procs.items():
+                code = proc.poll()
+                if role == "recorder" or code is None or role in told:
+                    continue
+                told.add(role)
+                if code != 0:
+                    tail = self.log_tail(role)
+                    self.say(f"{role} exited with status {code}" + (f":\n{tail}" if tail else ""))
+            time.sleep(0.05)
+
+    def codes(self) -> dict[str, int | None]:
+        """Each process's exit status."""
+        return {role: p.poll() for role, p in self.procs.items()}
+
+    def cleanup(self, keep: bool) -> Path | None:
+        """Remove the run folder unless ``keep``; the folder if kept."""
+        if keep:
+            return self.folder
+        shutil.rmtree(self.folder, ignore_errors=True)
+        return None
+
+
+def deploy(run: DeployedRun | None = None, options: DeployOptions | None = None) -> DeployResult:
+    """Deploy one law of a scenario as separate processes on loopback and record the run.
+
+    Args:
+        run: The scenario and overrides (default: the paper scenario, its law, 200 Hz).
+        options: How to run (:class:`DeployOptions`).
+
+    Returns:
+        The record (and with ``options.check`` the traced twin and the comparison).
+
+    Raises:
+        ToolkitError: for a scenario the deployment refuses (before any process starts).
+        DeployError: when the recorder writes no record; names the process that failed
+            and shows its log.
+    """
+    run = run or DeployedRun()
+    options = options or DeployOptions()
+    launch = Launch(run, options)
+    sc = launch.scenario
+    out = ensure_folder(Path(options.out))
+    record_path = out / f"{sc.name}_{sc.controller.law}_deploy.npz"
+    launch.say(
+        f"deploying {sc.name}: law {sc.controller.law}, {len(sc.followers)} followers at "
+        f"{sc.controller.rate:g} Hz, {sc.sim.horizon:g} s, run {launch.run_id[:8]}"
+    )
+    interrupted = False
+    old = signal.signal(signal.SIGTERM, lambda *a: (_ for _ in ()).throw(KeyboardInterrupt()))
+    try:
+        launch.start_all(record_path)
+        launch.supervise()
+    except KeyboardInterrupt:
+        interrupted = True
+        launch.say("stopping every process (the record keeps what was recorded)")
+    finally:
+        launch.stop_all()
+        signal.signal(signal.SIGTERM, old)
+    codes = launch.codes()
+    if not record_path.is_file():
+        tail = launch.log_tail("recorder", 8)
+        kept = launch.cleanup(keep=True)
+        raise DeployError(
+            f"the deployment wrote no record (recorder status {codes.get('recorder')}); "
+            f"logs in {kept}" + (f"\n{tail}" if tail else "")
+        )
+    failed = any(c not in (0, None) for c in codes.values())
+    result = DeployResult(record_path, launch.run_id, codes)
+    result.logs = launch.cleanup(keep=options.keep_logs or failed or interrupted)
+    launch.say(f"record: {record_path}")
+    if options.check and not interrupted:
+        result.twin, result.comparison = check_against_simulation(launch.scenario, record_path)
+        launch.say(f"traced twin: {result.twin}")
+    if interrupted:
+        raise KeyboardInterrupt
+    return result
+
+
+def check_against_simulation(scenario, record_path: Path) -> tuple[Path, Comparison]:
+    """Simulate ``scenario`` with the timing the deployment measured; save and compare.
+
+    Returns:
+        The twin's record file (beside the deployment's, ``..._sim.npz``) and the comparison.
+    """
+    from toolkit.deploy.plan import traced_twin
+    from toolkit.sim.assemble import assemble
+    from toolkit.sim.loop import simulate
+
+    twin = traced_twin(scenario, record_path)
+    rec = simulate(assemble(twin))
+    path = record_path.with_name(record_path.name.replace("_deploy.npz", "_sim.npz"))
+    rec.save(path)
+    return path, compare_records(Record.load(record_path), rec)
+
+
+def run_role(
+    run: DeployedRun,
+    role: str,
+    run_id: str,
+    transport_args: list[str],
+    out: str | None = None,
+    raw_network: bool = False,
+    plugins: tuple[str, ...] = (),
+) -> int:
+    """Run one agent of a team that spans machines (``elteam deploy --role``).
+
+    A follower's plan is made here (it needs the plant model) into a private temporary
+    file; the agent itself runs as a child process, which never imports the plant.
+
+    Args:
+        run: The scenario as deployed (the same flags on every machine).
+        role: ``follower:NAME``, ``leader``, ``plant`` or ``recorder``.
+        run_id: The run's id (the recorder's host makes one: ``toolkit.deploy.keys.new_run_id``).
+        transport_args: The transport flags, as given (``--connect``, ``--listen``, ...).
+        out: The recorder's record file.
+        raw_network: No link emulation.
+        plugins: Plug-in law files.
+
+    Returns:
+        The agent's exit status.
+    """
+    if role not in ("leader", "plant", "recorder") and not role.startswith("follower:"):
+        raise DeployError(f"unknown role {role!r}; give one of {', '.join(ROLES)}")
+    sc = deploy_scenario(run)
+    extra = list(transport_args)
+    folder = Path(tempfile.mkdtemp(prefix="elteam-role-"))
+    try:
+        if role.startswith("follower:"):
+            name = role.split(":", 1)[1]
+            plans = {p.name: p for p in make_plans(sc)}
+            if name not in plans:
+                raise DeployError(f"{role}: no follower {name!r} in {sorted(plans)}")
+            extra += ["--plan", str(write_plan(plans[name], folder))]
+        if role == "recorder":
+            if not out:
+                raise DeployError("--role recorder: give the record's folder with --out DIR")
+            path = ensure_folder(Path(out)) / f"{sc.name}_{sc.controller.law}_deploy.npz"
+            extra += ["--out", str(path)]
+        args = ["-m", "toolkit.deploy.agent", role, "--run-id", run_id, *run.to_args(), *extra]
+        for p in plugins:
+            args += ["--plugin", str(p)]
+        if raw_network:
+            args.append("--raw-network")
+        proc = subprocess.Popen(python_command(*args), env=safe_env(), preexec_fn=_die_with_parent)
+        try:
+            return proc.wait()
+        except KeyboardInterrupt:
+            proc.send_signal(signal.SIGTERM)
+            return proc.wait()
+    finally:
+        shutil.rmtree(folder, ignore_errors=True)
+
+
+__all__ = [
+    "DeployOptions",
+    "DeployResult",
+    "Launch",
+    "Transport",
+    "check_against_simulation",
+    "deploy",
+    "run_role",
+]
