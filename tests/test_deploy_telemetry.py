@@ -2,6 +2,10 @@
 
 from __future__ import annotations
 
+import json
+import subprocess
+import sys
+
 import numpy as np
 import pytest
 
@@ -108,3 +112,19 @@ def test_telemetry_imports_only_numpy():
     names = {a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names}
     names |= {n.module for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)}
     assert names <= {"__future__", "dataclasses", "numpy"}
+
+
+PROBE = """
+import json, sys
+import toolkit.deploy.telemetry
+print(json.dumps(sorted(m for m in sys.modules if m.split(".")[0] in
+      ("pinocchio", "yourdfpy", "example_robot_data")
+      or m.startswith(("toolkit.plant", "toolkit.sim")))))
+"""
+
+
+def test_importing_it_loads_no_plant():
+    out = subprocess.run(
+        [sys.executable, "-c", PROBE], capture_output=True, text=True, timeout=120, check=True
+    )
+    assert json.loads(out.stdout.strip().splitlines()[-1]) == []
