@@ -1,0 +1,206 @@
+"""The deployment's plant: the simulated team integrates as the simulator does; the agent's
+newest-command rule, watchdog, clip and state messages, without a transport."""
+
+from __future__ import annotations
+
+import copy
+import tomllib
+from importlib import resources
+
+import numpy as np
+import pytest
+
+from toolkit.deploy.keys import Keys, new_run_id
+from toolkit.deploy.plant import PlantAgent, PlantNode, SimulatedPlant
+from toolkit.deploy.wire import PLANT, Decoder, Kind, Message, encode, start_data
+from toolkit.scenario import load_scenario, parse_scenario
+from toolkit.sim.assemble import assemble, assemble_team
+from toolkit.sim.loop import run_once
+
+
+@pytest.fixture(scope="module")
+def paper_team():
+    return assemble_team(load_scenario())
+
+
+def _sampled_paper(horizon: float, rate: float) -> dict:
+    text = resources.files("toolkit.scenarios").joinpath("paper.toml").read_text("utf-8")
+    d = copy.deepcopy(tomllib.loads(text))
+    d["sim"]["horizon"] = horizon
+    d["controller"]["rate"] = rate
+    return d
+
+
+def test_the_simulated_plant_integrates_as_the_sampled_simulator():
+    """Fed the simulator's held torques step by step, it reproduces the simulator's q, q'."""
+    sc = parse_scenario(_sampled_paper(0.5, 200.0))
+    rec = run_once(sc)
+    assert rec.meta.status == "complete"
+    plant = SimulatedPlant(assemble(sc))
+    q, qd = plant.reset()
+    np.testing.assert_array_equal(q, rec["q"][0])
+    off = plant.offsets
+    for k in range(rec.t.size - 1):
+        tau = {n: rec["tau"][k, off[i] : off[i + 1]] for i, n in enumerate(plant.names)}
+        plant.advance(tau, plant.step_time)
+        np.testing.assert_allclose(plant.q, rec["q"][k + 1], rtol=0, atol=1e-12)
+        np.testing.assert_allclose(plant.qd, rec["qd"][k + 1], rtol=0, atol=1e-12)
+    assert plant.steps == rec.t.size - 1
+    assert plant.scale == pytest.approx(1 / 0.95)  # the paper's 5 % disturbance
+
+
+def test_the_simulated_plant_steps_like_the_zero_order_hold(paper_team):
+    """Against ``ZeroOrderHold.step`` itself, with a held torque, over N steps."""
+    from toolkit.interrupts import Interrupts
+    from toolkit.sim.drive_sampled import ZeroOrderHold
+    from toolkit.sim.stepping import prepare
+
+    sc = paper_team.scenario
+    loop = assemble(sc, paper_team)
+    st = prepare(loop, Interrupts())
+    aba, model, data, scale = paper_team.plant.forward_dynamics_call()
+    zoh = ZeroOrderHold(st.buf, aba, model, data, 1, None)
+    plant = SimulatedPlant(paper_team)
+    plant.reset()
+    rng = np.random.default_rng(3)
+    for block in range(5):
+        held = rng.uniform(-20, 20, plant.nv)
+        zoh.tau_aba[:] = held * scale
+        zoh.state_dot[:] = 0.0
+        tau = {n: held[plant.joints(n)] for n in plant.names}
+        for _ in range(40):
+            zoh.step()
+        plant.advance(tau, 40 * plant.step_time)  # several steps at once
+        nv = plant.nv
+        np.testing.assert_allclose(plant.q, zoh.X[:nv], rtol=0, atol=1e-12)
+        np.testing.assert_allclose(plant.qd, zoh.X[nv : 2 * nv], rtol=0, atol=1e-12)
+    q, qd, applied = plant.state("f2")
+    np.testing.assert_array_equal(applied, held[plant.joints("f2")])
+
+
+def test_the_simulated_plant_refuses_bad_steps_and_sizes(paper_team):
+    plant = SimulatedPlant(paper_team)
+    with pytest.raises(ValueError, match="whole number"):
+        plant.advance({}, 1.5 * plant.step_time)
+    with pytest.raises(ValueError, match="f1 takes 2 torques, got 3"):
+        plant.advance({"f1": np.zeros(3)}, plant.step_time)
+    assert plant.names == ("f1", "f2", "f3", "f4") and plant.dofs == (2, 2, 2, 2)
+    np.testing.assert_array_equal(plant.effort_limit("f1"), paper_team.plant.effort_limit[:2])
+
+
+class Integrator(PlantNode):
+    """Two followers of one joint each, q' = tau (Euler), for the agent's logic."""
+
+    names = ("a", "b")
+    dofs = (1, 1)
+    step_time = 0.01
+
+    def __init__(self):
+        self.reset()
+
+    def effort_limit(self, name):
+        return np.array([5.0])
+
+    def reset(self):
+        self.q = {n: np.zeros(1) for n in self.names}
+        self.tau = {n: np.zeros(1) for n in self.names}
+        return np.zeros(2), np.zeros(2)
+
+    def advance(self, tau, dt):
+        for n in self.names:
+            self.tau[n] = np.asarray(tau.get(n, np.zeros(1)), float)
+            self.q[n] = self.q[n] + dt * self.tau[n]
+
+    def state(self, name):
+        return self.q[name].copy(), self.tau[name].copy(), self.tau[name].copy()
+
+
+def _cmd(run, sender, t, tau, seq=0):
+    return encode(run, Message(Kind.COMMAND, sender, seq, t, np.asarray(tau, float)))
+
+
+def test_the_agent_keeps_the_newest_command_by_send_time_and_clips_it():
+    run = new_run_id()
+    agent = PlantAgent(Integrator(), run, watchdog=0.05)
+    keys = Keys(run)
+    assert agent.on_command(keys.command("a"), _cmd(run, 0, 0.02, [1.0]), now=0.021)
+    assert not agent.on_command(keys.command("a"), _cmd(run, 0, 0.01, [9.0], 1), now=0.022)
+    assert agent.on_command(keys.command("b"), _cmd(run, 1, 0.02, [-40.0]), now=0.023)
+    assert not agent.on_command(keys.command("a"), _cmd(run, 0, 0.03, [1.0, 2.0]), now=0.03)
+    assert not agent.on_command(keys.command("a"), _cmd(run, 0, 0.03, [np.nan]), now=0.03)
+    assert not agent.on_command(keys.command("a"), b"garbage", now=0.03)
+    assert not agent.on_command(keys.command("a"), _cmd(new_run_id(), 0, 0.04, [2.0]), now=0.03)
+    assert not agent.on_command(keys.command("zz"), _cmd(run, 0, 0.04, [2.0]), now=0.03)
+    tau, flags = agent.torques(0.03, now=0.03)
+    assert tau["a"].tolist() == [1.0] and tau["b"].tolist() == [-5.0]  # clipped to the limit
+    assert flags == {"a": False, "b": False}
+    dropped = agent.dropped_total
+    assert dropped["out_of_order"] == 1 and dropped["wrong_size"] == 1
+    assert dropped["non_finite"] == 1 and dropped["malformed"] == 1
+    assert dropped["other_run"] == 1 and dropped["unknown_follower"] == 1
+
+
+def test_the_watchdog_zeroes_a_silent_follower_and_records_the_event():
+    """A fake clock: ``now`` is handed in; a is silent from 0.1 s to 0.3 s."""
+    run = new_run_id()
+    node = Integrator()
+    agent = PlantAgent(node, run, watchdog=0.045)
+    keys = Keys(run)
+    sent = []
+
+    def publish(key, payload):
+        sent.append((key, payload))
+
+    for k in range(50):
+        now = k * node.step_time + 0.001
+        if not 10 <= k < 30:
+            agent.on_command(keys.command("a"), _cmd(run, 0, now - 0.0005, [2.0], k), now)
+        agent.on_command(keys.command("b"), _cmd(run, 1, now - 0.0005, [1.0], k), now)
+        agent.catch_up(k, now, publish)
+    assert agent.k == 50
+    assert len(agent.events) == 1
+    ev = agent.events[0]
+    assert ev.follower == "a"
+    # the last command arrived at 0.091 s: stale once now - 0.091 > 0.045, i.e. from step 14
+    assert ev.start == pytest.approx(0.14) and ev.end == pytest.approx(0.30)
+    dec = Decoder(run)
+    states = [(key, dec.decode(p, Kind.STATE)) for key, p in sent]
+    a = [m for key, m in states if key == keys.state("a")]
+    assert len(a) == 50 and all(m.sender == PLANT for m in a)
+    assert [m.seq for m in a] == list(range(50))
+    assert [m.send_time for m in a] == pytest.approx([k * 0.01 for k in range(50)])
+    flag = np.array([m.data[3] for m in a])
+    assert np.flatnonzero(flag).tolist() == list(range(14, 30))
+    tau = np.array([m.data[2] for m in a])
+    assert np.all(tau[14:30] == 0) and tau[13] == 2.0 and tau[30] == 2.0
+    # the integrator saw exactly the torques of the state messages
+    assert node.q["a"][0] == pytest.approx(0.01 * tau.sum())
+    b = [m for key, m in states if key == keys.state("b")]
+    assert not any(m.data[3] for m in b)
+
+
+def test_missed_deadlines_are_caught_up_and_state_published_at_its_rate():
+    run = new_run_id()
+    node = Integrator()
+    agent = PlantAgent(node, run, watchdog=1.0, publish_every=2)
+    sent = []
+    agent.catch_up(0, 0.0, lambda k, p: sent.append(p))
+    agent.catch_up(5, 0.05, lambda k, p: sent.append(p))  # steps 1..4 skipped by the pacer
+    agent.catch_up(8, 0.08, lambda k, p: sent.append(p))
+    assert agent.k == 9
+    times = sorted({Decoder(run).decode(p).send_time for p in sent})
+    assert times == pytest.approx([0.0, 0.08])  # skipped steps are not published, 5 is odd
+
+
+def test_the_start_and_stop_messages_are_read():
+    run = new_run_id()
+    agent = PlantAgent(Integrator(), run)
+    keys = Keys(run)
+    assert agent.watchdog == pytest.approx(4 / 200.0)
+    start = Message(Kind.CONTROL, 0xFFFD, 0, 0.0, start_data(123456789012345, 20.0))
+    agent.on_control(keys.control("start"), encode(run, start))
+    assert agent.epoch_ns == 123456789012345 and agent.horizon == 20.0
+    agent.on_control(
+        keys.control("stop"), encode(run, Message(Kind.CONTROL, 0xFFFD, 1, 0.0, np.array([2.0])))
+    )
+    assert agent.stop_reason == 2.0
