@@ -37,7 +37,7 @@ def test_the_simulated_plant_integrates_as_the_sampled_simulator():
     rec = run_once(sc)
     assert rec.meta.status == "complete"
     plant = SimulatedPlant(assemble(sc))
-    q, qd = plant.reset()
+    q, _qd = plant.reset()
     np.testing.assert_array_equal(q, rec["q"][0])
     off = plant.offsets
     for k in range(rec.t.size - 1):
@@ -63,7 +63,7 @@ def test_the_simulated_plant_steps_like_the_zero_order_hold(paper_team):
     plant = SimulatedPlant(paper_team)
     plant.reset()
     rng = np.random.default_rng(3)
-    for block in range(5):
+    for _block in range(5):
         held = rng.uniform(-20, 20, plant.nv)
         zoh.tau_aba[:] = held * scale
         zoh.state_dot[:] = 0.0
@@ -74,7 +74,7 @@ def test_the_simulated_plant_steps_like_the_zero_order_hold(paper_team):
         nv = plant.nv
         np.testing.assert_allclose(plant.q, zoh.X[:nv], rtol=0, atol=1e-12)
         np.testing.assert_allclose(plant.qd, zoh.X[nv : 2 * nv], rtol=0, atol=1e-12)
-    q, qd, applied = plant.state("f2")
+    _q, _qd, applied = plant.state("f2")
     np.testing.assert_array_equal(applied, held[plant.joints("f2")])
 
 
