@@ -204,3 +204,35 @@ def test_the_start_and_stop_messages_are_read():
         keys.control("stop"), encode(run, Message(Kind.CONTROL, 0xFFFD, 1, 0.0, np.array([2.0])))
     )
     assert agent.stop_reason == 2.0
+
+
+def test_the_example_custom_plant_runs_as_the_plant_agent():
+    """examples/custom_plant.py: a PlantNode of damped double integrators under the agent."""
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "examples" / "custom_plant.py"
+    spec = importlib.util.spec_from_file_location("custom_plant", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    node = mod.DampedJoints({"f1": 2, "f2": 1}, step_time=0.001, mass=0.5, damping=2.0)
+    run = new_run_id()
+    agent = PlantAgent(node, run, watchdog=0.1)
+    keys = Keys(run)
+    sent = []
+    for k in range(1000):
+        now = k * 0.001
+        agent.on_command(keys.command("f1"), _cmd(run, 0, now, [1.0, 80.0], k), now)
+        agent.catch_up(k, now, lambda key, p: sent.append(key))
+    q, qd, tau = node.state("f1")
+    assert tau.tolist() == [1.0, 50.0]  # clipped to the drives' limit
+    # the exact solution of m q'' = u - c q' from rest, after 1 s
+    a, u = 4.0, 1.0
+    t = 1.0
+    assert qd[0] == pytest.approx(u / 2.0 * (1 - np.exp(-a * t)), rel=1e-9)
+    assert q[0] == pytest.approx(u / 2.0 * (t - (1 - np.exp(-a * t)) / a), rel=1e-9)
+    # f2 never sent a command: zero torque, flagged by the watchdog after 0.1 s
+    assert [e.follower for e in agent.events] == ["f2"]
+    assert agent.events[0].start == pytest.approx(0.101)
+    assert node.state("f2")[0].tolist() == [0.0]
+    assert sent.count(keys.state("f1")) == 1000
