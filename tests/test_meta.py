@@ -201,6 +201,25 @@ def test_signals_that_disagree_with_the_metadata_are_refused(signal, shape, matc
         Record.load(write_raw(tmp_path / "bad.npz", good_meta(), sig))
 
 
+def test_event_tables_are_1d_of_any_length(tmp_path):
+    """``packet_*`` and ``tick_*`` signals are per packet / per tick, not per sample."""
+    sig = good_signals()
+    sig["packet_send"] = np.arange(11) * 0.1
+    sig["packet_recv"] = np.full(11, np.nan)
+    sig["packet_edge"] = np.zeros(11, dtype=np.int64)
+    sig["tick_missed"] = np.zeros(3)
+    sig["tick_release"] = np.zeros(0)
+    rec = Record.load(Record(sig, good_meta()).save(tmp_path / "ev.npz"))
+    assert rec["packet_send"].shape == (11,) and rec["tick_release"].shape == (0,)
+    assert rec["packet_edge"].dtype.kind == "i"
+    for name in ("packet_send", "tick_start"):
+        bad = {**good_signals(), name: np.zeros((6, 2))}
+        with pytest.raises(RecordError, match=f"'{name}'.*event table is 1-D"):
+            Record(bad, good_meta())
+    with pytest.raises(RecordError, match="expected 6 samples"):  # other names stay time-major
+        Record({**good_signals(), "packets": np.zeros(11)}, good_meta())
+
+
 def test_non_finite_time_is_refused(tmp_path):
     sig = good_signals()
     sig["t"] = np.array([0.0, 0.01, np.nan, 0.03, 0.04, 0.05])

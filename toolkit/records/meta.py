@@ -50,6 +50,7 @@ import numpy as np
 from toolkit.errors import RecordError, short_repr
 
 __all__ = [
+    "EVENT_PREFIXES",
     "MAX_EXTRA_KEYS",
     "MAX_META_CONTAINERS",
     "MAX_META_DEPTH",
@@ -323,6 +324,11 @@ def _plain(value: Any, memo: dict[int, tuple[Any, Any]] | None = None) -> Any:
 PER_JOINT = ("q", "qd", "q_leader", "q_r", "Z1", "Z2", "r", "tau_cmd", "tau", "tau_tv", "ka", "kb")
 """Signals with one column per flat joint: shape (T, nv)."""
 
+EVENT_PREFIXES = ("packet_", "tick_")
+"""Signals named with these prefixes are event tables, 1-D of any length (a deployment's
+per-packet and per-tick timing), not time-major samples; see
+:data:`toolkit.records.record.SIGNALS`."""
+
 
 class Status(enum.StrEnum):
     """How a run ended."""
@@ -552,7 +558,8 @@ class RunMeta(_View):
         return self.joint_offsets[-1]
 
     def check_signals(self, signals: Mapping[str, np.ndarray]) -> None:
-        """Check the signals' shapes against the metadata (time-major, ``T`` samples).
+        """Check the signals' shapes against the metadata (time-major, ``T`` samples;
+        an event table, named ``packet_*`` or ``tick_*``, is 1-D of any length).
 
         Raises:
             RecordError: naming the signal.
@@ -568,7 +575,17 @@ class RunMeta(_View):
             raise RecordError(f"signals 'eta' {eta.shape} and 'v' {v.shape} disagree on m")
 
     def _check_signal(self, name: str, a: np.ndarray, T: int | None) -> None:
-        """One signal's shape: ``T`` samples, and the columns its name implies."""
+        """One signal's shape: ``T`` samples, and the columns its name implies.
+
+        A name starting with one of :data:`EVENT_PREFIXES` is an event table (one entry
+        per packet or per control tick, not per sample): 1-D, of any length.
+        """
+        if name.startswith(EVENT_PREFIXES) and name not in {s["name"] for s in self.law_signals}:
+            if a.ndim != 1:
+                raise RecordError(
+                    f"signal {name!r} has shape {a.shape}; an event table is 1-D, shape (N,)"
+                )
+            return
         n, nv = len(self.followers), self.nv
         if a.ndim == 0 or (T is not None and a.shape[0] != T):
             raise RecordError(f"signal {name!r} has shape {a.shape}; expected {T} samples")

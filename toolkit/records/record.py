@@ -78,7 +78,18 @@ SIGNALS: dict[str, tuple[str, str]] = {
 """Recorded signals: name -> (description, unit). Per-joint unless stated: shape (T, nv).
 
 A law's own diagnostic signals are recorded too, per joint under their names;
-``meta.law_signals`` gives their units and descriptions."""
+``meta.law_signals`` gives their units and descriptions.
+
+A deployment's record (:mod:`toolkit.deploy.recorder`) adds **event tables**: signals
+whose names start with ``packet_`` or ``tick_``
+(:data:`~toolkit.records.meta.EVENT_PREFIXES`) hold one entry per packet or per control
+tick, not per sample. Each is 1-D, of any length (not ``T``):
+
+* ``packet_send``, ``packet_recv`` [s]: a packet's send and receive time (``nan`` = lost);
+  ``packet_age`` [s]: ``recv - send``; ``packet_edge``: an integer index into
+  ``meta.extra["packet_edges"]``, the ``[source, target]`` pairs (``"leader"`` edges too);
+* ``tick_follower`` (a follower's index), ``tick_release``, ``tick_start``, ``tick_finish``
+  [s] and ``tick_missed`` (1 when the tick finished after the next release)."""
 
 
 MAX_MEMBERS = 4096
