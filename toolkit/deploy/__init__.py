@@ -28,9 +28,18 @@ _EXPORTS = {
     "Kind": "toolkit.deploy.wire",
     "Message": "toolkit.deploy.wire",
     "Ordered": "toolkit.deploy.wire",
+    "Pacer": "toolkit.deploy.clock",
+    "RunClock": "toolkit.deploy.clock",
     "Stop": "toolkit.deploy.wire",
+    "Tick": "toolkit.deploy.clock",
+    "TlsFiles": "toolkit.deploy.session",
+    "Transport": "toolkit.deploy.session",
     "encode": "toolkit.deploy.wire",
+    "free_port": "toolkit.deploy.session",
     "new_run_id": "toolkit.deploy.keys",
+    "open_session": "toolkit.deploy.session",
+    "require_zenoh": "toolkit.deploy.session",
+    "write_auth_file": "toolkit.deploy.session",
 }
 
 __all__ = sorted(_EXPORTS)
