@@ -39,6 +39,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from toolkit.deploy.clock import Pacer, RunClock
 from toolkit.deploy.keys import Keys
 from toolkit.deploy.wire import PLANT, Decoder, Kind, Message, encode, read_start
 from toolkit.errors import DeployError
@@ -381,8 +382,6 @@ class PlantAgent:
         Raises:
             DeployError: no ``start`` within ``start_timeout`` seconds.
         """
-        from toolkit.deploy.clock import Pacer, RunClock
-
         session, own = self.session, self.session is None
         if own:
             from toolkit.deploy.session import Transport, open_session

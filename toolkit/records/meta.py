@@ -345,6 +345,7 @@ class FaultKind(enum.StrEnum):
     NON_FINITE = "non_finite"
     SATURATION = "saturation"
     PLANT = "plant"
+    LOST = "lost"  # a deployment's plant or leader went silent
 
 
 # --------------------------------------------------------------------- records
