@@ -328,8 +328,19 @@ class StateInbox:
             return self.time, self.q, self.qd
 
 
+def linger(scenario: Scenario) -> float:
+    """How long past the horizon an agent goes on [s] unless the recorder stops it first:
+    the packets sent before the horizon are still being delivered (the longest delay
+    bound), and a deployment's trace must reach the horizon."""
+    bounds = [scenario.channel.of(e.source, e.target).delay.bounds[1] for e in scenario.edges]
+    return max(bounds, default=0.0) + 2.0
+
+
 class FollowerAgent:
     """The follower process: :class:`FollowerCore` run on the transport, in real time.
+
+    It ticks until the recorder's ``stop`` (which comes a little after the horizon, when
+    the packets in flight have landed), or at most :func:`linger` past the horizon.
 
     Args:
         scenario: The scenario as deployed.
@@ -414,7 +425,7 @@ class FollowerAgent:
         last_tick_state = -math.inf
         try:
             while not rt.stopped.is_set():
-                if pacer.release_of(pacer.k) > horizon + 1e-9:
+                if pacer.release_of(pacer.k) > horizon + linger(self.sc):
                     break
                 tick = pacer.next()
                 t = tick.release
@@ -453,6 +464,13 @@ class FollowerAgent:
         finally:
             outbox.close()
         rt.publish(keys.control(f"done/{self.role}"), Kind.CONTROL, clock.now(), [])
+        taken = {src: len(box.taken) for src, box in core.inboxes.items()}
+        print(
+            f"{self.role}: {self.ticks} ticks ({pacer.missed} late, {pacer.skipped} skipped, "
+            f"{self.stale} on an older state, {self.no_state} before any state); packets "
+            f"received {taken}; bad messages dropped {dict(rt.dropped) or 0}",
+            flush=True,
+        )
         return 0
 
     def _take_incoming(self, clock) -> np.ndarray:
@@ -478,4 +496,5 @@ __all__ = [
     "Held",
     "StateInbox",
     "TickResult",
+    "linger",
 ]

@@ -175,7 +175,11 @@ class Launch:
                 proc.wait()
 
     def supervise(self) -> None:
-        """Wait for the recorder; report a plant or leader that dies before it."""
+        """Wait for the recorder; report a process that fails before it.
+
+        A follower that dies leaves the others running (its packets stop, as a loss);
+        a failed plant or leader ends the run at once (the recorder keeps what it has).
+        """
         told: set[str] = set()
         recorder = self.procs["recorder"]
         while recorder.poll() is None:
@@ -187,6 +191,10 @@ class Launch:
                 if code != 0:
                     tail = self.log_tail(role)
                     self.say(f"{role} exited with status {code}" + (f":\n{tail}" if tail else ""))
+                    if role in ("plant", "leader"):
+                        self.say(f"the run cannot go on without the {role}: stopping")
+                        with contextlib.suppress(ProcessLookupError):
+                            recorder.send_signal(signal.SIGTERM)
             time.sleep(0.05)
 
     def codes(self) -> dict[str, int | None]:

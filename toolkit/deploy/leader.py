@@ -15,6 +15,7 @@ import numpy as np
 
 from toolkit.channel.streams import edge_name
 from toolkit.deploy.clock import Pacer
+from toolkit.deploy.follower import linger
 from toolkit.deploy.links import EdgeSender
 from toolkit.deploy.runtime import Outbox, Runtime
 from toolkit.deploy.telemetry import pack_sent
@@ -72,7 +73,8 @@ class LeaderAgent:
         pacer = Pacer(clock, self.period)
         pacer.k = max(0, math.ceil(clock.now() / self.period - 1e-9))
         try:
-            while not rt.stopped.is_set() and pacer.release_of(pacer.k) <= horizon + 1e-9:
+            end = horizon + linger(sc)  # the recorder's stop normally comes first
+            while not rt.stopped.is_set() and pacer.release_of(pacer.k) <= end:
                 tick = pacer.next()
                 t = tick.release
                 v = self.state(t)
@@ -85,9 +87,6 @@ class LeaderAgent:
                     lost = sender.take_dropped()
                     if lost:
                         rt.publish(keys.link_log(LEADER), Kind.LINKS, t, pack_sent(index, lost))
-            # hold on until the last packets in flight are delivered
-            while not rt.stopped.is_set() and any(s.pending for s, _, _ in links):
-                rt.stopped.wait(0.01)
         finally:
             outbox.close()
         rt.publish(keys.control(f"done/{LEADER}"), Kind.CONTROL, clock.now(), [])

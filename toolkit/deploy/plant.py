@@ -405,8 +405,10 @@ class PlantAgent:
             def on_ctl(sample) -> None:
                 self.on_control(str(sample.key_expr), sample.payload.to_bytes())
 
-            subs.append(session.declare_subscriber(self.keys.command("*"), on_cmd))
-            subs.append(session.declare_subscriber(self.keys.control("**"), on_ctl))
+            for name in self.node.names:
+                subs.append(session.declare_subscriber(self.keys.command(name), on_cmd))
+            for what in ("start", "stop"):
+                subs.append(session.declare_subscriber(self.keys.control(what), on_ctl))
             self._wait_start(publish, start_timeout)
             clock = RunClock(self.epoch_ns)
             clock_box.append(clock)

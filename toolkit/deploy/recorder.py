@@ -210,6 +210,7 @@ class RecorderAgent:
         self.stop_message: str | None = None
         self.stop_time: float | None = None
         self.requested: Stop | None = None
+        self.fault_message: str | None = None
         self.seq = 0
         self.epoch_ns: int | None = None
 
@@ -287,6 +288,8 @@ class RecorderAgent:
     def on_telemetry(self, parts: tuple[str, ...], msg: Message) -> None:
         """A follower's tick (kept once per tick index; a repeat counts as ``duplicate``)."""
         name = parts[1] if len(parts) == 2 else None
+        if name == "leader":  # the leader's heartbeat, v(t): seen above
+            return
         if name not in self.ticks:
             self.dropped["unknown_follower"] += 1
             return
@@ -321,6 +324,15 @@ class RecorderAgent:
             self.ready.add(what[1])
         elif len(what) == 2 and what[0] == "done":
             self.done.add(what[1])
+        elif len(what) == 2 and what[0] == "fault" and self.requested is None:
+            code = int(msg.data[0]) if msg.data.size else 0
+            joint = int(msg.data[1]) + 1 if msg.data.size > 1 else 0
+            why = {1: "Z1 reached its barrier", 2: "its law's output became non-finite"}
+            self.fault_message = (
+                f"{what[1]} joint {joint}: {why.get(code, 'the law stopped')} "
+                f"at t = {msg.send_time:.3f} s"
+            )
+            self.requested = Stop.FAULT
         elif what == ("stop",) and msg.sender != RECORDER and self.requested is None:
             code = int(msg.data[0]) if msg.data.size and np.isfinite(msg.data[0]) else 1
             try:
@@ -341,7 +353,7 @@ class RecorderAgent:
         if self.requested is not None:
             reason, message = (
                 self.requested,
-                f"a stop was requested ({self.requested.name.lower()})",
+                self.fault_message or f"a stop was requested ({self.requested.name.lower()})",
             )
         elif now - plant_seen > self.lost_after:
             reason = Stop.PLANT_LOST
