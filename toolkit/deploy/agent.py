@@ -108,6 +108,12 @@ def make_parser() -> argparse.ArgumentParser:
     return p
 
 
+def steps_per_tick(scenario) -> int:
+    """Plant steps per control period: the plant publishes its state, and the record has a
+    row, at every control tick (the instants the followers sample)."""
+    return max(1, round(1.0 / (float(scenario.controller.rate) * scenario.sim.step)))
+
+
 def _terminate(signum, frame) -> None:
     raise KeyboardInterrupt
 
@@ -156,7 +162,13 @@ def run_agent(args: argparse.Namespace) -> int:
         from toolkit.sim.assemble import assemble_team
 
         node = SimulatedPlant(assemble_team(sc))
-        agent = PlantAgent(node, args.run_id, control_rate=sc.controller.rate, transport=transport)
+        agent = PlantAgent(
+            node,
+            args.run_id,
+            control_rate=sc.controller.rate,
+            publish_every=steps_per_tick(sc),
+            transport=transport,
+        )
         agent.run(start_timeout=args.ready_timeout)
         return 0
     if role == "recorder":
@@ -166,7 +178,11 @@ def run_agent(args: argparse.Namespace) -> int:
         if not args.out:
             raise DeployError("recorder: give the record's path with --out FILE")
         agent = RecorderAgent(
-            assemble(sc), args.run_id, ready_timeout=args.ready_timeout, transport=transport
+            assemble(sc),
+            args.run_id,
+            ready_timeout=args.ready_timeout,
+            record_every=steps_per_tick(sc),
+            transport=transport,
         )
         record = agent.run()
         record.save(args.out)
@@ -193,6 +209,7 @@ if __name__ == "__main__":
 
 __all__ = [
     "ROLES",
+    "steps_per_tick",
     "main",
     "make_parser",
     "run_agent",

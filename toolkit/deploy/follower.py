@@ -44,12 +44,13 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from toolkit.channel.store import ARRIVAL_TOL
 from toolkit.channel.streams import edge_name
 from toolkit.control.constraint import ErrorEnvelope, ExpCurve, OutputBounds
 from toolkit.control.laws import get_law
-from toolkit.control.laws.layout import Q_R
+from toolkit.control.laws.layout import DDKA, DDKB, DKA, DKB, ENV_ROWS, KA, KB, Q_R
 from toolkit.control.observer import LEVELS
 from toolkit.deploy.clock import Pacer
 from toolkit.deploy.links import EdgeSender
@@ -145,6 +146,48 @@ class TickResult:
     joint: int = -1
 
 
+@njit(cache=True)
+def eig_exp(V, lam, Vinv, t, out):
+    """``out = Re(V diag(e^{lam t}) V^-1)``: ``e^{S t}`` from the eigen-decomposition of
+    ``S`` (simple eigenvalues, Assumption 3), as the simulator's packet channel computes
+    it. Shapes (m, m), (m,), (m, m), out (m, m)."""
+    m = V.shape[0]
+    e = np.exp(lam * t)
+    for a in range(m):
+        for b in range(m):
+            acc = 0j
+            for c in range(m):
+                acc += V[a, c] * e[c] * Vinv[c, b]
+            out[a, b] = acc.real
+
+
+@njit(cache=True)
+def envelope_block(t, kind, curves, ref, env):
+    """One follower's envelope rows at ``t`` [s] (the simulator's ``envelope_row`` for one
+    follower): ``c(t) = offset + amplitude e^{-rate t}`` and two derivatives, as ``ka, kb``
+    directly (``kind`` 0) or around the reference (``kind`` 1, bounds on ``q``).
+
+    Args:
+        curves: Rows ``offset, amplitude, rate`` of the low then the high curve. Shape (6, p).
+        ref: ``q_r`` and derivatives. Shape (4, p).
+        env: Out: rows ``ka, kb, ka', kb', ka'', kb''``. Shape (6, p).
+    """
+    for j in range(curves.shape[1]):
+        r_lo, r_hi = curves[2, j], curves[5, j]
+        e_lo = curves[1, j] * np.exp(-r_lo * t)
+        e_hi = curves[4, j] * np.exp(-r_hi * t)
+        lo, dlo, ddlo = curves[0, j] + e_lo, -r_lo * e_lo, r_lo * r_lo * e_lo
+        hi, dhi, ddhi = curves[3, j] + e_hi, -r_hi * e_hi, r_hi * r_hi * e_hi
+        if kind == 0:
+            env[KA, j], env[KB, j] = lo, hi
+            env[DKA, j], env[DKB, j] = dlo, dhi
+            env[DDKA, j], env[DDKB, j] = ddlo, ddhi
+        else:
+            env[KA, j], env[KB, j] = ref[0, j] - lo, hi - ref[0, j]
+            env[DKA, j], env[DKB, j] = ref[1, j] - dlo, dhi - ref[1, j]
+            env[DDKA, j], env[DDKB, j] = ref[2, j] - ddlo, ddhi - ref[2, j]
+
+
 class FollowerCore:
     """The computation of one follower's ticks, with no transport.
 
@@ -206,6 +249,8 @@ class FollowerCore:
         kind, curves = plan.envelope_kind, plan.envelope
         low, high = ExpCurve(*curves[:3]), ExpCurve(*curves[3:])
         self.envelope = ErrorEnvelope(low, high) if kind == 0 else OutputBounds(low, high)
+        self.envelope_kind = int(kind)
+        self.curves = np.ascontiguousarray(curves, dtype=float)
         law = get_law(scenario.controller.law)
         self.law = law
         self.kernel = law.kernel
@@ -223,7 +268,9 @@ class FollowerCore:
     def transition(self, t: float) -> np.ndarray:
         """``e^{S t}``. Shape (m, m)."""
         V, lam, Vinv = self._eig
-        return ((V * np.exp(lam * t)) @ Vinv).real
+        out = np.empty((self.m, self.m))
+        eig_exp(V, lam, Vinv, float(t), out)
+        return out
 
     def _received(self, source: str, t: float) -> np.ndarray:
         """Edge ``source``'s held packet as used at ``t`` [s]: advanced, as levels. (4, m)."""
@@ -259,8 +306,8 @@ class FollowerCore:
         ref = np.ascontiguousarray(eta @ self.F.T)  # (4, p): F eta^(k)
         if self.fault is not None:
             return self._faulted(t, eta, ref, self.fault, *self._fault_at)
-        ev = self.envelope.evaluate(t, ref[0], ref[1], ref[2])
-        env = np.ascontiguousarray(np.stack([np.broadcast_to(x, (p,)) for x in ev]), dtype=float)
+        env = np.empty((ENV_ROWS, p))
+        envelope_block(t, self.envelope_kind, self.curves, ref, env)
         diag = np.zeros((self.n_diag, p))
         tau = np.zeros(p)
         q = np.ascontiguousarray(q, dtype=float)
@@ -496,5 +543,7 @@ __all__ = [
     "Held",
     "StateInbox",
     "TickResult",
+    "eig_exp",
+    "envelope_block",
     "linger",
 ]

@@ -1,0 +1,198 @@
+"""toolkit.deploy.launch: the paper team as separate processes on loopback.
+
+Three short deployments (each a few seconds of wall time):
+
+* the paper team under Algorithm 1 with age compensation, checked against its
+  traced twin (the simulation of the packet timing the deployment measured);
+* a follower killed with SIGKILL mid-run and restarted, while garbage is published
+  on the run's keys: the others keep running, the recorder marks the outage, every
+  bad message is counted and dropped;
+* the plant killed mid-run: the run stops with a clear message, the record is kept.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import time
+
+import numpy as np
+import pytest
+
+from toolkit.deploy.clock import RunClock
+from toolkit.deploy.launch import DeployOptions, Launch, deploy
+from toolkit.deploy.plan import DeployedRun
+from toolkit.deploy.planning import make_plans, write_plan
+from toolkit.deploy.session import Transport, open_session
+from toolkit.deploy.wire import Decoder, Kind, Message, encode, read_start
+from toolkit.errors import DeployError
+from toolkit.records import Record
+
+pytest.importorskip("zenoh")
+
+AGREEMENT = 1e-2
+"""The issue's target: max |q_deploy - q_sim| over the run [rad]."""
+LATE_LIMIT = 0.05
+"""Above this share of late ticks the machine was too loaded to judge agreement."""
+
+
+def late_share(rec: Record) -> float:
+    """Share of ticks that finished after their deadline or were skipped."""
+    d = rec.meta.extra["deploy"]
+    ticks = sum(d["ticks"].values())
+    expected = len(d["ticks"]) * (rec.meta.extra["deploy"]["rate"] * rec.t[-1] + 1)
+    late = sum(d["deadline_misses"].values()) + max(expected - ticks, 0)
+    return late / max(expected, 1)
+
+
+def test_paper_team_agrees_with_its_traced_twin(tmp_path):
+    res = deploy(
+        DeployedRun(compensate="age", horizon=3.0),
+        DeployOptions(out=str(tmp_path), check=True),
+    )
+    rec = Record.load(res.record)
+    assert rec.meta.status == "complete", rec.meta.extra["deploy"]["stop_message"]
+    assert set(res.exit_codes.values()) == {0}
+    # every edge carried packets, and the packet ages are the 0.5 s delay plus the wire
+    edges = rec.meta.extra["packet_edges"]
+    assert sorted(set(rec["packet_edge"].tolist())) == list(range(len(edges)))
+    age = rec["packet_age"]
+    assert np.all(age >= 0.5 - 1e-9)
+    assert np.median(age) < 0.5 + 0.02
+    assert res.twin is not None and res.twin.is_file()
+    late = late_share(rec)
+    if late > LATE_LIMIT:
+        pytest.skip(f"machine too loaded to judge agreement: {late:.1%} of ticks late")
+    worst = max(res.comparison.max_q)
+    assert worst <= AGREEMENT, f"max |q_deploy - q_sim| = {worst:.3g} rad"
+
+
+class Watcher:
+    """A session of the test's own on the run: it learns the run's clock from ``start``
+    and can publish what a stranger on the run's keys would."""
+
+    def __init__(self, launch: Launch) -> None:
+        self.launch = launch
+        self.run_id = launch.run_id
+        self.session = open_session(Transport(connect=(launch.hub,), auth_file=launch.auth))
+        self.clock = None
+        self.decoder = Decoder(self.run_id)
+
+        def on_start(sample):
+            msg = self.decoder.decode(sample.payload.to_bytes(), Kind.CONTROL)
+            got = read_start(msg.data) if msg is not None else None
+            if got is not None and self.clock is None:
+                self.clock = RunClock(got[0])
+
+        self.sub = self.session.declare_subscriber(f"elteam/{self.run_id}/ctl/start", on_start)
+
+    def now(self) -> float:
+        """The run time [s] (``-inf`` before the start)."""
+        return -np.inf if self.clock is None else self.clock.now()
+
+    def garbage(self) -> int:
+        """Publish one round of bad messages on f3's observer and command keys."""
+        run_id, other = self.run_id, "0" * 32
+        obs = f"elteam/{run_id}/obs/f1/f3"
+        cmd = f"elteam/{run_id}/cmd/f3"
+        good = encode(run_id, Message(Kind.OBSERVER, 0, 0, 0.1, np.zeros(12)))
+        bad = (
+            (obs, b"\x00\x01garbage"),  # malformed
+            (obs, encode(other, Message(Kind.OBSERVER, 0, 1, 0.1, np.zeros(12)))),  # other run
+            (obs, good[:-8]),  # truncated
+            (cmd, encode(run_id, Message(Kind.COMMAND, 2, 0, 0.2, np.full(2, np.nan)))),
+            (obs, good[:4] + bytes([9]) + good[5:]),  # unknown version
+        )
+        for key, payload in bad:
+            self.session.put(key, payload)
+        return len(bad)
+
+    def close(self) -> None:
+        self.sub.undeclare()
+        self.session.close()
+
+
+def run_until_recorder_exits(launch: Launch, act, limit: float = 180.0) -> None:
+    """Call ``act()`` every 50 ms until the recorder exits (or ``limit`` [s] passes)."""
+    deadline = time.monotonic() + limit
+    while launch.procs["recorder"].poll() is None and time.monotonic() < deadline:
+        act()
+        time.sleep(0.05)
+
+
+def test_killed_follower_rejoins_and_bad_messages_are_dropped(tmp_path):
+    launch = Launch(DeployedRun(compensate="age", horizon=5.0), DeployOptions(out=str(tmp_path)))
+    record = tmp_path / "run.npz"
+    state = {"killed": None, "restarted": None, "junk": 0}
+    try:
+        launch.start_all(record)
+        watch = Watcher(launch)
+
+        def act():
+            t = watch.now()
+            if t > 0.5:
+                state["junk"] += watch.garbage()
+            if state["killed"] is None and t > 1.5:
+                os.kill(launch.procs["follower:f3"].pid, signal.SIGKILL)
+                state["killed"] = t
+            elif state["killed"] is not None and state["restarted"] is None and t > 2.5:
+                plan = {p.name: p for p in make_plans(launch.scenario)}["f3"]
+                path = write_plan(plan, launch.folder)
+                launch.start("follower:f3", ["--connect", launch.hub, "--plan", str(path)])
+                state["restarted"] = t
+
+        run_until_recorder_exits(launch, act)
+        watch.close()
+    finally:
+        launch.stop_all()
+        launch.cleanup(keep=False)
+    assert state["killed"] is not None and state["restarted"] is not None
+    rec = Record.load(record)
+    d = rec.meta.extra["deploy"]
+    outages = [o for o in d["outages"] if o[0] == "f3" and o[2] - o[1] > 0.5]
+    assert outages, d["outages"]
+    t_out, t_back = outages[0][1], outages[0][2]
+    assert t_out <= state["killed"] + 0.1 and t_back >= state["restarted"] - 0.1
+    # the others kept ticking through the outage; f3 ticked again after its restart
+    tf, tr = rec["tick_follower"], rec["tick_release"]
+    for i in (0, 1, 3):
+        assert np.any((tf == i) & (tr > t_out) & (tr < t_back))
+    assert np.any((tf == 2) & (tr > t_back))
+    # f3's packets to f4 stop during the outage: f4 holds the last one it got (a loss)
+    edges = [tuple(e) for e in rec.meta.extra["packet_edges"]]
+    sends = rec["packet_send"][rec["packet_edge"] == edges.index(("f3", "f4"))]
+    assert not np.any((sends > t_out + 0.05) & (sends < t_back - 0.05))
+    # bad messages were counted and dropped, and nobody crashed
+    assert state["junk"] > 0
+    assert sum(d["dropped"].values()) > 0
+    assert rec.meta.status == "complete"
+
+
+def test_dead_plant_stops_the_run_with_a_message(tmp_path):
+    launch = Launch(DeployedRun(horizon=6.0), DeployOptions(out=str(tmp_path)))
+    record = tmp_path / "run.npz"
+    killed = []
+    try:
+        launch.start_all(record)
+        watch = Watcher(launch)
+
+        def act():
+            if not killed and watch.now() > 1.0:
+                launch.procs["plant"].kill()
+                killed.append(watch.now())
+
+        run_until_recorder_exits(launch, act)
+        watch.close()
+    finally:
+        launch.stop_all()
+        launch.cleanup(keep=False)
+    assert killed
+    rec = Record.load(record)
+    assert rec.meta.status == "fault"
+    assert "plant" in rec.meta.fault.message
+    assert rec.t[-1] < 6.0
+
+
+def test_a_refused_scenario_starts_no_process(tmp_path):
+    with pytest.raises(DeployError, match="model-based"):
+        deploy(DeployedRun(law="computed_torque"), DeployOptions(out=str(tmp_path)))
