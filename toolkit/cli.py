@@ -322,6 +322,23 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:
+    if args.deploy:
+        import json
+
+        from toolkit.bench import deployment
+        from toolkit.files import write_text
+
+        quick = args.quick
+        rows = deployment.run_deploy_bench(
+            rates=(200.0, 500.0) if quick else deployment.DEPLOY_RATES,
+            teams=(4,) if quick else deployment.DEPLOY_TEAMS,
+            horizon=args.horizon or deployment.DEPLOY_HORIZON,
+            say=_say,
+        )
+        print(deployment.format_deploy_rows(rows))
+        write_text(args.json, json.dumps({"deploy": rows}, indent=1))
+        print(f"wrote {args.json}")
+        return 0
     _load_plugins(args.plugin)
     from toolkit import bench
 

@@ -296,6 +296,12 @@ def _add_bench(command: _Command) -> argparse.ArgumentParser:
     )
     b.add_argument("--law", action="append", help="also time simulate() with this law (repeatable)")
     b.add_argument("--plugin", action="append", metavar="FILE", help="load the laws of this file")
+    b.add_argument(
+        "--deploy",
+        action="store_true",
+        help="instead: deploy on loopback at 200, 500 and 1000 Hz with 4 and 8 followers and "
+        "print hop latency, tick jitter and deadline misses",
+    )
     return b
 
 

@@ -46,6 +46,8 @@ The package, one concern per module:
 * :mod:`~toolkit.bench.report`: the printout and the JSON file;
 * :mod:`~toolkit.bench.e2e` and :mod:`~toolkit.bench.memory`: the end-to-end
   breakdown and the peak memory;
+* :mod:`~toolkit.bench.deployment`: ``elteam bench --deploy``, the transport's figures
+  (:func:`run_deploy_bench`);
 * :mod:`~toolkit.bench.runner`: :func:`run_bench` (what it runs: :class:`BenchOptions`),
   behind ``elteam bench``.
 
@@ -54,6 +56,15 @@ Every public name is re-exported here (``from toolkit.bench import run_bench``).
 
 from __future__ import annotations
 
+from toolkit.bench.deployment import (
+    DEPLOY_HORIZON,
+    DEPLOY_RATES,
+    DEPLOY_TEAMS,
+    deploy_row,
+    format_deploy_rows,
+    run_deploy_bench,
+    team_toml,
+)
 from toolkit.bench.e2e import end_to_end
 from toolkit.bench.floor import run_floor, run_native_floor, run_toolkit
 from toolkit.bench.memory import (
@@ -115,6 +126,9 @@ from toolkit.plant.mjcf import mjcf_from_arm_parameters, mjcf_from_pinocchio
 __all__ = [
     "ARM_SIZES",
     "DEFAULT_REPEATS",
+    "DEPLOY_HORIZON",
+    "DEPLOY_RATES",
+    "DEPLOY_TEAMS",
     "FLOOR",
     "LONG_HORIZON",
     "MEMORY_ARMS",
@@ -141,7 +155,9 @@ __all__ = [
     "Row",
     "arm_team",
     "checks",
+    "deploy_row",
     "end_to_end",
+    "format_deploy_rows",
     "format_end_to_end",
     "format_report",
     "format_table",
@@ -156,6 +172,7 @@ __all__ = [
     "peak_memory",
     "rss_mib",
     "run_bench",
+    "run_deploy_bench",
     "run_floor",
     "run_mujoco_compiled",
     "run_mujoco_floor",
@@ -166,6 +183,7 @@ __all__ = [
     "run_toolkit",
     "save_json",
     "targets",
+    "team_toml",
     "ur5_team",
     "ur5_urdf_path",
 ]

@@ -209,12 +209,12 @@ if __name__ == "__main__":
 
 __all__ = [
     "ROLES",
-    "steps_per_tick",
     "main",
     "make_parser",
     "run_agent",
     "run_flags",
     "run_of",
+    "steps_per_tick",
     "transport_flags",
     "transport_of",
 ]

@@ -79,6 +79,7 @@ class DeployResult:
         twin: The traced twin's record file (with ``check``), else ``None``.
         comparison: Deployment against the twin (with ``check``), else ``None``.
         logs: The run folder with the processes' logs, when kept.
+        summary: The record's deployment figures (``meta.extra["deploy"]``).
     """
 
     record: Path
@@ -87,6 +88,23 @@ class DeployResult:
     twin: Path | None = None
     comparison: Comparison | None = None
     logs: Path | None = None
+    summary: dict = field(default_factory=dict)
+
+
+def summary_line(d: dict) -> str:
+    """One line of a deployment's timing figures (ticks, late ticks, jitter, latency)."""
+    ticks = sum(d.get("ticks", {}).values())
+    late = sum(d.get("deadline_misses", {}).values())
+
+    def ms(key: str, q: str) -> str:
+        v = (d.get(key) or {}).get(q)
+        return "-" if v is None else f"{1e3 * v:.2f}"
+
+    return (
+        f"ticks {ticks}, late {late} ({late / max(ticks, 1):.2%}); tick jitter p50/p99 "
+        f"{ms('tick_jitter', 'p50')}/{ms('tick_jitter', 'p99')} ms; hop latency p50/p99/max "
+        f"{ms('hop_latency', 'p50')}/{ms('hop_latency', 'p99')}/{ms('hop_latency', 'max')} ms"
+    )
 
 
 def _die_with_parent() -> None:  # runs in the child before exec
@@ -257,7 +275,13 @@ def deploy(run: DeployedRun | None = None, options: DeployOptions | None = None)
     result = DeployResult(record_path, launch.run_id, codes)
     result.logs = launch.cleanup(keep=options.keep_logs or failed or interrupted)
     launch.say(f"record: {record_path}")
-    if options.check and not interrupted:
+    rec = Record.load(record_path, signals=("t",))
+    deployed = rec.meta.extra.get("deploy", {})
+    result.summary = deployed
+    launch.say(summary_line(deployed))
+    if rec.meta.status != "complete":
+        launch.say(f"the run did not complete ({rec.meta.status}): {deployed.get('stop_message')}")
+    elif options.check and not interrupted:
         result.twin, result.comparison = check_against_simulation(launch.scenario, record_path)
         launch.say(f"traced twin: {result.twin}")
     if interrupted:
@@ -348,4 +372,5 @@ __all__ = [
     "check_against_simulation",
     "deploy",
     "run_role",
+    "summary_line",
 ]

@@ -232,6 +232,8 @@ class PlantAgent:
         horizon: Stop at this run time [s] plus ``overrun`` even without a ``stop``
             (the recorder normally stops the run); ``None``: the ``start`` message's.
         overrun: See ``horizon`` [s].
+        spin: The last part of each step's wait spent spinning [s] (a short one: at 1 kHz
+            every 0.1 ms spun is 10 % of a core).
         transport: How :meth:`run` opens its session (:class:`toolkit.deploy.session.Transport`),
             default loopback.
         session: An open Zenoh session to use instead (not closed by the agent).
@@ -251,6 +253,7 @@ class PlantAgent:
     publish_every: int = 1
     horizon: float | None = None
     overrun: float = 2.0
+    spin: float = 5e-5
     transport: object | None = None
     session: object | None = None
     dropped: Counter = field(default_factory=Counter)
@@ -413,7 +416,7 @@ class PlantAgent:
             clock = RunClock(self.epoch_ns)
             clock_box.append(clock)
             self.node.reset()
-            pacer = Pacer(clock, self.h)
+            pacer = Pacer(clock, self.h, spin=self.spin)
             end = float(self.horizon) + self.overrun
             while self.stop_reason is None and self.k * self.h <= end:
                 tick = pacer.next()
