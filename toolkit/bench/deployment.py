@@ -139,7 +139,7 @@ def format_deploy_rows(rows: Sequence[dict]) -> str:
             ms(r["packet"]),
             ms(r["jitter"]),
             r["status"],
-        ]  # fmt: skip
+        ]
         for r in rows
     ]
     widths = [max(len(x) for x in col) for col in zip(head, *body, strict=True)]

@@ -21,6 +21,11 @@ fields (a table delay copied into every edge's channel) is one Python list, chec
 once (:meth:`RunMeta.from_dict` keeps shared lists shared), and written once in a
 results file (:func:`extract_tables`, :func:`restore_tables`).
 
+Length: one concept, the schema of a run's metadata. Its checkers, the bounded JSON
+scan and the shared-table handling are what makes that schema safe to load, and
+they exist only for it; split apart they would only trade one file for private
+names used across modules.
+
 Adding a field is one line in :class:`RunMeta`::
 
     model_based: bool | None = field(default=None, metadata=_check(_bool))
