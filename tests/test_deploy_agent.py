@@ -46,3 +46,17 @@ def test_unknown_role_and_missing_plan_exit_2(capsys):
 def test_the_plant_publishes_at_every_control_tick():
     assert steps_per_tick(deploy_scenario(DeployedRun())) == 5  # 1 ms steps, 200 Hz
     assert steps_per_tick(deploy_scenario(DeployedRun(rate=1000.0))) == 1
+
+
+def test_a_fresh_agent_process_holds_no_plant_module():
+    import subprocess
+    import sys
+
+    code = (
+        "import toolkit.deploy.agent as a, toolkit.deploy.follower, toolkit.deploy.leader;"
+        "print(a.plant_modules())"
+    )
+    out = subprocess.run(
+        [sys.executable, "-P", "-c", code], capture_output=True, text=True, timeout=120, check=True
+    )
+    assert out.stdout.strip() == "[]"

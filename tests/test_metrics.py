@@ -183,3 +183,20 @@ def test_crossings_of_a_law_without_barrier_are_counted_from_the_record():
     fault = {"kind": "barrier", "time": 1.0, "follower": "a", "joint": 0, "message": "x"}
     faulted = Record(rec.signals, {**rec.meta.to_dict(), "fault": fault})
     assert compute_metrics(faulted).barrier_violations == 4
+
+
+def test_a_deployment_shows_its_late_ticks_and_hop_latency():
+    from toolkit.records.metrics import Metrics, metrics_rows
+
+    base = dict.fromkeys(Metrics.__dataclass_fields__, 0.0)
+    base |= {"law": "algorithm1", "compensate": False, "status": "complete"}
+    for k in ("max_z1_transient", "max_z2_transient", "max_tau_transient",
+              "leader_error_settled", "leader_error_steady"):  # fmt: skip
+        base[k] = [0.0]
+    sim = Metrics(**(base | {"deadline_misses": None, "hop_latency_p99": float("nan")}))
+    dep = Metrics(**(base | {"deadline_misses": 3, "hop_latency_p99": 4.2e-4}))
+    head, _ = metrics_rows([sim])
+    assert "late ticks" not in head
+    head, rows = metrics_rows([sim, dep])
+    assert head[-2:] == ["late ticks", "hop p99 [s]"]
+    assert rows[0][-2] == "n/a" and rows[1][-2:] == ["3", "0.00042"]

@@ -108,6 +108,17 @@ def make_parser() -> argparse.ArgumentParser:
     return p
 
 
+PLANT_SIDE = ("pinocchio", "yourdfpy", "example_robot_data", "toolkit.plant", "toolkit.sim")
+"""Modules a follower process must never import."""
+
+
+def plant_modules() -> list[str]:
+    """The plant-side modules (:data:`PLANT_SIDE`) this process has imported."""
+    return sorted(
+        m for m in sys.modules if any(m == p or m.startswith(p + ".") for p in PLANT_SIDE)
+    )
+
+
 def steps_per_tick(scenario) -> int:
     """Plant steps per control period: the plant publishes its state, and the record has a
     row, at every control tick (the instants the followers sample)."""
@@ -208,7 +219,9 @@ if __name__ == "__main__":
 
 
 __all__ = [
+    "PLANT_SIDE",
     "ROLES",
+    "plant_modules",
     "main",
     "make_parser",
     "run_agent",

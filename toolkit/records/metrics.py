@@ -62,6 +62,10 @@ class Metrics:
         min_relative_margin: Smallest margin relative to the half-width, in (0, 1].
         duration: Simulated time [s].
         wall_time: Wall-clock time of the run [s].
+        deadline_misses: A deployment's control ticks that finished after the next
+            release, over the team; ``None`` for a simulation.
+        hop_latency_p99: A deployment's 99th percentile of message hop latency [s]
+            (``meta.extra["deploy"]``); ``nan`` for a simulation.
     """
 
     law: str
@@ -84,6 +88,8 @@ class Metrics:
     min_relative_margin: float
     duration: float
     wall_time: float
+    deadline_misses: int | None = None
+    hop_latency_p99: float = float("nan")
 
     def to_dict(self) -> dict:
         """Plain-data form (JSON-ready)."""
@@ -156,6 +162,12 @@ def compute_metrics(record: Record) -> Metrics:
         d = record["eta"][ws] - record["v"][ws][:, None, :]
         obs_err = float(np.sqrt((d * d).sum(axis=2)).max())
     meta = record.meta
+    deployed = meta.extra.get("deploy") if isinstance(meta.extra.get("deploy"), dict) else None
+    misses, hop99 = None, float("nan")
+    if deployed is not None:
+        misses = int(sum((deployed.get("deadline_misses") or {}).values()))
+        p99 = (deployed.get("hop_latency") or {}).get("p99")
+        hop99 = float("nan") if p99 is None else float(p99)
     return Metrics(
         law=str(meta.law),
         compensate=bool(meta.compensate),
@@ -178,6 +190,8 @@ def compute_metrics(record: Record) -> Metrics:
         min_relative_margin=float(rel.min()) if rel.size else float("nan"),
         duration=float(t[-1]) if t.size else 0.0,
         wall_time=float("nan") if meta.wall_time is None else meta.wall_time,
+        deadline_misses=misses,
+        hop_latency_p99=hop99,
     )
 
 
@@ -208,8 +222,12 @@ COLUMNS = (
     ("barrier_violations", "viol.", None),
     ("min_barrier_margin", "min margin [rad]", None),
     ("wall_time", "wall [s]", None),
+    ("deadline_misses", "late ticks", None),
+    ("hop_latency_p99", "hop p99 [s]", None),
 )
 """Columns of the metrics table: (field, header, window or ``None``)."""
+DEPLOY_COLUMNS = ("deadline_misses", "hop_latency_p99")
+"""Columns only a deployment has: left out of a table without one."""
 
 
 def _window_label(metrics: Sequence[Metrics], window: str) -> str:
@@ -225,8 +243,10 @@ def metrics_rows(metrics: Sequence[Metrics]) -> tuple[list[str], list[list[str]]
     Headers of windowed columns say the window, e.g. ``"RMS Z1 [rad] t≥10 s"``;
     per-joint columns list joint 1, joint 2, ... separated by ``/``.
     """
+    deployed = any(m.deadline_misses is not None for m in metrics)
+    columns = [c for c in COLUMNS if deployed or c[0] not in DEPLOY_COLUMNS]
     header = []
-    for key, head, window in COLUMNS:
+    for key, head, window in columns:
         if window is not None and metrics:
             head = f"{head} {_window_label(metrics, window)}"
         if key in ("max_z1_transient", "leader_error_steady", "max_tau_transient"):
@@ -235,7 +255,12 @@ def metrics_rows(metrics: Sequence[Metrics]) -> tuple[list[str], list[list[str]]
     rows = []
     for m in metrics:
         d = m.to_dict()
-        rows.append([fmt(d[k], 2 if k == "wall_time" else 3) for k, _, _ in COLUMNS])
+        rows.append(
+            [
+                "n/a" if d[k] is None else fmt(d[k], 2 if k == "wall_time" else 3)
+                for k, _, _ in columns
+            ]
+        )
     return header, rows
 
 
