@@ -221,9 +221,9 @@ if __name__ == "__main__":
 __all__ = [
     "PLANT_SIDE",
     "ROLES",
-    "plant_modules",
     "main",
     "make_parser",
+    "plant_modules",
     "run_agent",
     "run_flags",
     "run_of",
