@@ -262,3 +262,94 @@ def test_helpers():
     assert idx.tolist() == [-1, 0, 1, 2]
     out = take_held(np.array([[1.0], [2.0], [3.0]]), idx)
     assert np.isnan(out[0, 0]) and out[1:, 0].tolist() == [1.0, 2.0, 3.0]
+
+
+# ----------------------------------------------------------------- over Zenoh, in one process
+
+
+def _fake_team(session, keys, names, stop_event):
+    """The leader and the followers of a run, reduced to what the recorder and plant need:
+    ready, then zero commands, ticks and leader packets at 200 Hz until ``stop``."""
+    from toolkit.deploy.clock import Pacer, RunClock
+    from toolkit.deploy.wire import read_start
+
+    started = {}
+
+    def on_ctl(sample):
+        msg = decoder.decode(sample.payload.to_bytes(), Kind.CONTROL)
+        key = str(sample.key_expr)
+        if msg is not None and key == keys.control("start") and "epoch" not in started:
+            started["epoch"] = read_start(msg.data)[0]
+        if key == keys.control("stop"):
+            stop_event.set()
+
+    from toolkit.deploy.wire import Decoder
+
+    decoder = Decoder(keys.run)
+    sub = session.declare_subscriber(f"{keys.root}/ctl/**", on_ctl)
+    seq = iter(range(10**9))
+
+    def put(key, kind, sender, t, data):
+        msg = Message(kind, sender, next(seq), t, np.asarray(data, dtype=float))
+        session.put(key, encode(keys.run, msg))
+
+    while "epoch" not in started and not stop_event.is_set():
+        put(keys.control("ready/leader"), Kind.CONTROL, LEADER, 0.0, [])
+        for i, n in enumerate(names):
+            put(keys.control(f"ready/follower:{n}"), Kind.CONTROL, i, 0.0, [])
+        stop_event.wait(0.05)
+    clock = RunClock(started["epoch"])
+    pacer = Pacer(clock, 1 / RATE)
+    while not stop_event.is_set():
+        tick = pacer.next()
+        put(keys.leader("f1"), Kind.LEADER, LEADER, tick.release, np.zeros(3))
+        for i, n in enumerate(names):
+            z = np.zeros(2)
+            put(keys.command(n), Kind.COMMAND, i, clock.now(), z)
+            t = TickRecord(tick.k, tick.release, tick.start, clock.now(), tick.release,
+                           z, z, z, z, z, z, z, z, z, np.zeros(3))  # fmt: skip
+            put(keys.telemetry(n), Kind.TELEMETRY, i, t.finish, pack_tick(t))
+    sub.undeclare()
+
+
+def test_a_run_over_zenoh_is_started_stopped_and_recorded():
+    """The plant agent (the simulated paper team) and the recorder over a real session."""
+    import threading
+
+    pytest.importorskip("zenoh")
+    from toolkit.deploy.plant import PlantAgent, SimulatedPlant
+    from toolkit.deploy.session import Transport, open_session
+
+    sc = parse_scenario(_paper(horizon=0.3, record_every=1))
+    loop = assemble(sc)
+    run = new_run_id()
+    session = open_session(Transport())
+    stop = threading.Event()
+    try:
+        rec = RecorderAgent(
+            loop, run, session=session, lead=0.3, grace=0.1, lost_after=2.0, ready_timeout=10
+        )
+        plant = PlantAgent(SimulatedPlant(loop), run, session=session, watchdog=0.5)
+        threads = [
+            threading.Thread(target=plant.run, daemon=True),
+            threading.Thread(
+                target=_fake_team, args=(session, rec.keys, rec.names, stop), daemon=True
+            ),
+        ]  # fmt: skip
+        for th in threads:
+            th.start()
+        record = rec.run()
+        stop.set()
+        for th in threads:
+            th.join(10)
+    finally:
+        stop.set()
+        session.close()
+    assert rec.stop_reason == Stop.DONE, rec.stop_message
+    assert record.meta.status == "complete", record.meta.interrupted_by
+    assert record.t.size == 301 and record.t[-1] == pytest.approx(0.3)
+    np.testing.assert_array_equal(record["q"][0], np.concatenate([f.q0 for f in sc.followers]))
+    assert np.all(record["tau"] == 0) and not record.meta.extra["deploy"]["watchdog_events"]
+    assert record.meta.extra["deploy"]["hop_latency"]["count"] > 0
+    assert record["tick_release"].size > 0 and plant.stop_reason == 0.0
+    assert "plant" in rec.done

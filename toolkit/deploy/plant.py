@@ -405,8 +405,8 @@ class PlantAgent:
             def on_ctl(sample) -> None:
                 self.on_control(str(sample.key_expr), sample.payload.to_bytes())
 
-            subs.append(session.declare_subscriber(self.keys.command("*"), on_cmd))
-            subs.append(session.declare_subscriber(self.keys.control("**"), on_ctl))
+            subs.append(session.declare_subscriber(f"{self.keys.root}/cmd/*", on_cmd))
+            subs.append(session.declare_subscriber(f"{self.keys.root}/ctl/**", on_ctl))
             self._wait_start(publish, start_timeout)
             clock = RunClock(self.epoch_ns)
             clock_box.append(clock)
