@@ -2,11 +2,11 @@
 
 from __future__ import annotations
 
-import datetime
 import os
 import threading
 
 import pytest
+from tls_fixtures import make_pem, tls_files
 
 from toolkit.deploy.session import (
     AUTH_FILE,
@@ -199,84 +199,35 @@ def test_free_ports_are_ports():
 # ----------------------------------------------------------------------------------- TLS
 
 
-def _pem_pair(tmp_path, name, issuer=None):
-    """A key and a certificate for ``name`` (signed by ``issuer`` = (key, cert), else self)."""
-    from cryptography import x509
-    from cryptography.hazmat.primitives import hashes, serialization
-    from cryptography.hazmat.primitives.asymmetric import ec
-    from cryptography.x509.oid import NameOID
-
-    key = ec.generate_private_key(ec.SECP256R1())
-    subject = x509.Name([x509.NameAttribute(NameOID.COMMON_NAME, name)])
-    now = datetime.datetime.now(datetime.UTC)
-    builder = (
-        x509.CertificateBuilder()
-        .subject_name(subject)
-        .issuer_name(issuer[1].subject if issuer else subject)
-        .public_key(key.public_key())
-        .serial_number(x509.random_serial_number())
-        .not_valid_before(now - datetime.timedelta(hours=1))
-        .not_valid_after(now + datetime.timedelta(days=1))
-    )
-    if issuer is None:
-        builder = builder.add_extension(x509.BasicConstraints(ca=True, path_length=None), True)
-    else:
-        import ipaddress
-
-        builder = builder.add_extension(
-            x509.SubjectAlternativeName(
-                [x509.DNSName("localhost"), x509.IPAddress(ipaddress.ip_address("127.0.0.1"))]
-            ),
-            False,
-        )
-    cert = builder.sign(issuer[0] if issuer else key, hashes.SHA256())
-    key_path, cert_path = tmp_path / f"{name}.key", tmp_path / f"{name}.pem"
-    key_path.write_bytes(
-        key.private_bytes(
-            serialization.Encoding.PEM,
-            serialization.PrivateFormat.PKCS8,
-            serialization.NoEncryption(),
-        )
-    )
-    key_path.chmod(0o600)
-    cert_path.write_bytes(cert.public_bytes(serialization.Encoding.PEM))
-    return key, cert, str(key_path), str(cert_path)
-
-
-def _tls_files(tmp_path, ca, name):
-    _, _, key, cert = _pem_pair(tmp_path, name, ca[:2])
-    return TlsFiles(root_ca=ca[3], certificate=cert, private_key=key)
-
-
 def test_mutual_tls_on_loopback_with_a_throwaway_authority(tmp_path):
     pytest.importorskip("cryptography")
-    ca = _pem_pair(tmp_path, "team-ca")
+    ca = make_pem(tmp_path, "team-ca")
     port = free_port()
-    hub = Transport(listen=(f"tls/127.0.0.1:{port}",), tls=_tls_files(tmp_path, ca, "hub"))
+    hub = Transport(listen=(f"tls/127.0.0.1:{port}",), tls=tls_files(tmp_path, ca, "hub"))
     peer = Transport(
         listen=("tls/127.0.0.1:0",),
         connect=(f"tls/127.0.0.1:{port}",),
-        tls=_tls_files(tmp_path, ca, "peer"),
+        tls=tls_files(tmp_path, ca, "peer"),
     )
     assert _exchange(hub, peer, ARRIVE)[:1] == [b"hello"]
 
 
 def test_a_tls_peer_of_another_authority_receives_nothing(tmp_path):
     pytest.importorskip("cryptography")
-    ca, other = _pem_pair(tmp_path, "team-ca"), _pem_pair(tmp_path, "other-ca")
+    ca, other = make_pem(tmp_path, "team-ca"), make_pem(tmp_path, "other-ca")
     port = free_port()
-    hub = Transport(listen=(f"tls/127.0.0.1:{port}",), tls=_tls_files(tmp_path, ca, "hub"))
+    hub = Transport(listen=(f"tls/127.0.0.1:{port}",), tls=tls_files(tmp_path, ca, "hub"))
     stranger = Transport(
         listen=("tls/127.0.0.1:0",),
         connect=(f"tls/127.0.0.1:{port}",),
-        tls=_tls_files(tmp_path, other, "stranger"),
+        tls=tls_files(tmp_path, other, "stranger"),
     )
     assert _exchange(hub, stranger, SILENCE) == []
 
 
 def test_tls_files_must_exist_and_the_key_be_private(tmp_path):
-    ca = _pem_pair(tmp_path, "team-ca")
-    files = _tls_files(tmp_path, ca, "peer")
+    ca = make_pem(tmp_path, "team-ca")
+    files = tls_files(tmp_path, ca, "peer")
     os.chmod(files.private_key, 0o644)
     with pytest.raises(DeployError, match="chmod 600"):
         TlsFiles(files.root_ca, files.certificate, files.private_key)

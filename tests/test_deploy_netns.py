@@ -1,0 +1,214 @@
+"""The multi-host path on one machine: a peer in its own network namespace, over mutual TLS.
+
+A network namespace with a veth pair stands for a second host: its own interfaces,
+its own loopback, reached only at ``10.213.X.2`` across the pair. A child interpreter
+in it listens on ``tls/10.213.X.2:PORT`` (off loopback, so ``allow_remote``), a session
+outside connects to it with a certificate of the same throwaway authority, and wire
+messages go both ways; a peer whose certificate comes from another authority gets
+nothing through. Needs root and ``ip netns``; skipped otherwise.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import select
+import shutil
+import subprocess
+import threading
+import time
+
+import numpy as np
+import pytest
+from tls_fixtures import make_pem, tls_files
+
+from toolkit.deploy.keys import Keys, new_run_id
+from toolkit.deploy.session import Transport, open_session
+from toolkit.deploy.wire import PLANT, Decoder, Kind, Message, encode
+from toolkit.interpreter import python_command, safe_env, toolkit_path_code
+
+zenoh = pytest.importorskip("zenoh")
+pytest.importorskip("cryptography")
+
+PORT = 7447  # the namespace is fresh: every port in it is free
+ARRIVE = 15.0  # [s] bounded wait for what must arrive
+SILENCE = 2.0  # [s] how long what must not arrive is waited for (a good pair: well under 1 s)
+LIFE = 60.0  # [s] the child exits by itself after this, whatever happens to the test
+
+# The peer in the namespace: echoes each command it decodes as a state message
+# ([sender, seq, 2 * data...]), sends a beacon every 50 ms, and on stdin's end prints
+# what it received, by sender, and what its decoder dropped.
+CHILD = """
+import json, sys, threading, time
+import numpy as np
+from toolkit.deploy.keys import Keys
+from toolkit.deploy.session import TlsFiles, Transport, open_session
+from toolkit.deploy.wire import PLANT, Decoder, Kind, Message, encode
+
+args = json.loads(sys.argv[1])
+keys = Keys(args["run"])
+decoder = Decoder(keys.run)
+session = open_session(
+    Transport(listen=(args["listen"],), tls=TlsFiles(*args["tls"]), allow_remote=True)
+)
+reply = session.declare_publisher(keys.state("ns"))
+beacon = session.declare_publisher(keys.telemetry("ns"))
+got, lock, seq = {}, threading.Lock(), [0]
+
+def on_command(sample):
+    msg = decoder.decode(sample.payload, Kind.COMMAND)
+    if msg is None:
+        return
+    with lock:
+        got[msg.sender] = got.get(msg.sender, 0) + 1
+        s, seq[0] = seq[0], seq[0] + 1
+    data = np.concatenate([[msg.sender, msg.seq], 2.0 * msg.data])
+    reply.put(encode(keys.run, Message(Kind.STATE, PLANT, s, msg.send_time, data)))
+
+session.declare_subscriber(keys.command("ns"), on_command)
+print("ready", flush=True)
+done = threading.Event()
+threading.Thread(target=lambda: (sys.stdin.read(), done.set()), daemon=True).start()
+end, k = time.monotonic() + args["life"], 0
+while not done.wait(0.05) and time.monotonic() < end:
+    beacon.put(encode(keys.run, Message(Kind.TELEMETRY, PLANT, k, 0.0, np.array([k]))))
+    k += 1
+session.close()
+print(json.dumps({"got": got, "dropped": dict(decoder.dropped)}), flush=True)
+"""
+
+
+def _ip(*args: str, check: bool = True) -> subprocess.CompletedProcess:
+    return subprocess.run(["ip", *args], capture_output=True, text=True, check=check, timeout=30)
+
+
+def _free_subnet() -> int:
+    """An X such that no interface here has an address in 10.213.X.0/24."""
+    used = _ip("-4", "-o", "addr", check=False).stdout
+    for i in range(254):
+        x = 1 + (os.getpid() + i) % 254
+        if f"10.213.{x}." not in used:
+            return x
+    pytest.skip("no free 10.213.X.0/24 subnet for the veth pair")
+
+
+@pytest.fixture
+def netns():
+    """``(namespace, outside address, inside address)``: a namespace joined by a veth pair."""
+    if os.geteuid() != 0:
+        pytest.skip("network namespaces need root (ip netns add)")
+    if shutil.which("ip") is None:
+        pytest.skip("the ip command (iproute2) is not installed")
+    tag = f"el{os.getpid()}"
+    ns, outer, inner = f"{tag}ns", f"{tag}a", f"{tag}b"
+    made = _ip("netns", "add", ns, check=False)
+    if made.returncode != 0:
+        pytest.skip(f"ip netns add is not available here: {made.stderr.strip()}")
+    try:
+        x = _free_subnet()
+        outside, inside = f"10.213.{x}.1", f"10.213.{x}.2"
+        _ip("link", "add", outer, "type", "veth", "peer", "name", inner)
+        _ip("link", "set", inner, "netns", ns)
+        _ip("addr", "add", f"{outside}/30", "dev", outer)
+        _ip("link", "set", outer, "up")
+        for cmd in (("addr", "add", f"{inside}/30", "dev", inner), ("link", "set", inner, "up")):
+            _ip("netns", "exec", ns, "ip", *cmd)
+        _ip("netns", "exec", ns, "ip", "link", "set", "lo", "up")
+        yield ns, outside, inside
+    finally:
+        _ip("link", "del", outer, check=False)  # takes its peer with it
+        _ip("netns", "del", ns, check=False)
+
+
+def _read_line(proc: subprocess.Popen, timeout: float) -> str:
+    ready, _, _ = select.select([proc.stdout], [], [], timeout)
+    return proc.stdout.readline().strip() if ready else ""
+
+
+def _start_child(ns: str, run_id: str, listen: str, tls) -> subprocess.Popen:
+    args = {
+        "run": run_id,
+        "listen": listen,
+        "tls": [tls.root_ca, tls.certificate, tls.private_key],
+        "life": LIFE,
+    }
+    cmd = python_command("-c", toolkit_path_code() + CHILD, json.dumps(args))
+    return subprocess.Popen(
+        ["ip", "netns", "exec", ns, *cmd],
+        stdin=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=safe_env(),
+    )
+
+
+def _talk(transport: Transport, keys: Keys, sender: int, wait: float) -> tuple[list, list]:
+    """Commands sent as ``sender`` every 50 ms while ``wait`` lasts at most (until three
+    replies and a beacon came): ``(replies, beacons)`` decoded."""
+    decoder = Decoder(keys.run)
+    replies, beacons = [], []
+    enough = threading.Event()
+
+    def keep(into, kind):
+        def on_sample(sample):
+            msg = decoder.decode(sample.payload, kind)
+            if msg is not None:
+                into.append(msg)
+            if len(replies) >= 3 and beacons:
+                enough.set()
+
+        return on_sample
+
+    session = open_session(transport)
+    try:
+        session.declare_subscriber(keys.state("ns"), keep(replies, Kind.STATE))
+        session.declare_subscriber(keys.telemetry("ns"), keep(beacons, Kind.TELEMETRY))
+        pub = session.declare_publisher(keys.command("ns"))
+        end, seq = time.monotonic() + wait, 0
+        while time.monotonic() < end and not enough.is_set():
+            data = np.array([seq, 0.25])
+            pub.put(encode(keys.run, Message(Kind.COMMAND, sender, seq, float(seq), data)))
+            seq += 1
+            enough.wait(0.05)
+    finally:
+        session.close()
+    assert not decoder.dropped, decoder.dropped
+    return replies, beacons
+
+
+def test_a_peer_in_another_namespace_talks_over_mutual_tls(netns, tmp_path):
+    ns, _, inside = netns
+    ca, other = make_pem(tmp_path, "team-ca"), make_pem(tmp_path, "other-ca")
+    keys = Keys(new_run_id())
+    endpoint = f"tls/{inside}:{PORT}"
+    child = _start_child(ns, keys.run_id, endpoint, tls_files(tmp_path, ca, "far", (inside,)))
+    try:
+        assert _read_line(child, ARRIVE) == "ready", child.stderr.read() if child.poll() else ""
+        stranger = Transport(connect=(endpoint,), tls=tls_files(tmp_path, other, "stranger"))
+        assert _talk(stranger, keys, 1, SILENCE) == ([], [])
+        near = Transport(connect=(endpoint,), tls=tls_files(tmp_path, ca, "near"))
+        replies, beacons = _talk(near, keys, 0, ARRIVE)
+        child.stdin.close()
+        report = json.loads(_read_line(child, ARRIVE) or "{}")
+    finally:
+        if child.poll() is None:
+            child.kill()
+        child.wait(10)
+        stderr = child.stderr.read()
+    assert beacons and beacons[0].kind is Kind.TELEMETRY and beacons[0].sender == PLANT
+    assert len(replies) >= 3, stderr
+    for msg in replies:  # each reply names the command it answers and doubles its data
+        sender, seq, first, second = msg.data
+        assert (sender, msg.send_time, first, second) == (0, seq, 2.0 * seq, 0.5)
+    assert report.get("got", {}).keys() == {"0"}, (report, stderr)  # nothing from the stranger
+    assert report["got"]["0"] >= len(replies) and not report["dropped"]
+
+
+def test_the_namespace_is_removed_afterwards():
+    """The fixture's teardown left no namespace or veth end of this process behind."""
+    if shutil.which("ip") is None:
+        pytest.skip("the ip command (iproute2) is not installed")
+    tag = f"el{os.getpid()}"
+    assert tag not in _ip("netns", "list", check=False).stdout
+    assert tag not in _ip("-o", "link", check=False).stdout
