@@ -196,7 +196,8 @@ def test_the_start_and_stop_messages_are_read():
     run = new_run_id()
     agent = PlantAgent(Integrator(), run)
     keys = Keys(run)
-    assert agent.watchdog == pytest.approx(4 / 200.0)
+    assert agent.watchdog == pytest.approx(4 / 200.0)  # no rate: the default 200 Hz
+    assert PlantAgent(Integrator(), run, control_rate=500.0).watchdog == pytest.approx(4 / 500)
     start = Message(Kind.CONTROL, 0xFFFD, 0, 0.0, start_data(123456789012345, 20.0))
     agent.on_control(keys.control("start"), encode(run, start))
     assert agent.epoch_ns == 123456789012345 and agent.horizon == 20.0

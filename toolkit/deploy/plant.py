@@ -44,6 +44,9 @@ from toolkit.deploy.keys import Keys
 from toolkit.deploy.wire import PLANT, Decoder, Kind, Message, encode, read_start
 from toolkit.errors import DeployError
 
+DEFAULT_CONTROL_RATE = 200.0
+"""The followers' rate [Hz] where the scenario sets no ``controller.rate``."""
+
 
 class PlantNode:
     """What a plant implements: the interface between the deployment and a robot team.
@@ -227,7 +230,8 @@ class PlantAgent:
         run_id: The run (32 hex chars).
         watchdog: Zero a follower's torque when its newest command arrived more than
             this long ago [s]; default 4 control periods at ``control_rate``.
-        control_rate: The followers' rate [Hz] (for the default watchdog).
+        control_rate: The followers' rate [Hz] (for the default watchdog); ``None``:
+            :data:`DEFAULT_CONTROL_RATE`, the rate of a scenario that sets none.
         publish_every: Publish the state every this many plant steps.
         horizon: Stop at this run time [s] plus ``overrun`` even without a ``stop``
             (the recorder normally stops the run); ``None``: the ``start`` message's.
@@ -247,7 +251,7 @@ class PlantAgent:
     node: PlantNode
     run_id: str
     watchdog: float | None = None
-    control_rate: float = 200.0
+    control_rate: float | None = None
     publish_every: int = 1
     horizon: float | None = None
     overrun: float = 2.0
@@ -258,6 +262,8 @@ class PlantAgent:
     k: int = 0
 
     def __post_init__(self) -> None:
+        if self.control_rate is None:
+            self.control_rate = DEFAULT_CONTROL_RATE
         if self.watchdog is None:
             self.watchdog = 4.0 / float(self.control_rate)
         if int(self.publish_every) < 1:
@@ -439,4 +445,12 @@ class PlantAgent:
             time.sleep(0.25)
 
 
-__all__ = ["CommandSlot", "PlantAgent", "PlantNode", "SimulatedPlant", "WatchdogEvent", "rk4_step"]
+__all__ = [
+    "DEFAULT_CONTROL_RATE",
+    "CommandSlot",
+    "PlantAgent",
+    "PlantNode",
+    "SimulatedPlant",
+    "WatchdogEvent",
+    "rk4_step",
+]
