@@ -96,7 +96,8 @@ def _feed_run(rec: RecorderAgent, loop) -> Feed:
                 np.full(2, 4.0 + i), np.full(2, 3.0 + i), eta=np.array([0.0, 1.0, 1.0]) * i,
                 w_norm=0.5 * i, extra=np.full((n_extra, 2), 7.0), received=np.array(received),
             )  # fmt: skip
-            feed.send(keys.telemetry(name), Kind.TELEMETRY, i, finish, pack_tick(tick), finish)
+            tele = pack_tick(tick)
+            feed.send(keys.telemetry(name), Kind.TELEMETRY, i, release, tele, finish + 2e-4)
             feed.send(keys.command(name), Kind.COMMAND, i, finish, np.zeros(2), finish + 1e-4)
         feed.send(keys.leader("f1"), Kind.LEADER, LEADER, release, np.zeros(3), release + DELAY)
     feed.send(keys.link_log("f1"), Kind.LINKS, 0, 0.9, pack_sent(e13, [0.3, 0.305]), 0.9)
@@ -167,6 +168,8 @@ def test_the_event_tables_and_the_deploy_summary(built):
     assert lost.sum() == 2 and set(edge[lost]) == {e13}
     np.testing.assert_allclose(send[lost], [0.3, 0.305])
     np.testing.assert_allclose(record["packet_age"][~lost], DELAY)
+    # f1 reported leader packets sent up to 1.0 s; the later ones only the recorder saw
+    assert send[edge == 0].max() == pytest.approx(END) and np.sum(edge == 0) == 301
     n_ticks = record["tick_release"].size
     assert all(
         record[f"tick_{k}"].shape == (n_ticks,) for k in ("follower", "start", "finish", "missed")
@@ -179,7 +182,7 @@ def test_the_event_tables_and_the_deploy_summary(built):
     assert d["hop_latency"]["max"] == pytest.approx(2e-4)
     assert d["watchdog_events"] == [["f3", pytest.approx(0.4), pytest.approx(0.5)]]
     assert d["outages"] == [["f2", pytest.approx(0.495), pytest.approx(0.7)]]
-    assert d["dropped"] == {} and d["stop_reason"] == "done"
+    assert d["dropped"] == {} and d["stop_reason"] == "done" and d["follower_faults"] == []
     assert record.meta.extra["packet_edges"][0] == ["leader", "f1"]
 
 
@@ -215,9 +218,14 @@ def test_bad_messages_are_counted_and_dropped(loop):
     feed.send(keys.link_log("f1"), Kind.LINKS, 0, 0.0, [99.0, 0.0], 0.1)
     other = Message(Kind.STATE, PLANT, 0, 0.0, np.zeros(7))
     rec.on_message(keys.state("f1"), encode(new_run_id(), other), 0.1)
+    feed.send(keys.telemetry("leader"), Kind.TELEMETRY, LEADER, 0.1, np.zeros(3), 0.1)  # beat
+    feed.send(keys.observer("f1", "f2"), Kind.OBSERVER, 0, 0.1, np.zeros(12), 0.2)  # no edge
+    feed.send(keys.control("fault/f2"), Kind.CONTROL, 1, 0.3, [-3.0, 1.0], 0.3)
+    assert rec.last_leader == 0.1 and rec.faults == [["f2", 0.3, -3.0, 1.0]]
     got = rec.dropped_total
     assert got["malformed"] == 1 and got["unknown_key"] == 1 and got["unknown_follower"] == 1
-    assert got["wrong_size"] == 2 and got["unknown_edge"] == 1 and got["other_run"] == 1
+    assert got["wrong_size"] == 2 and got["unknown_edge"] == 2 and got["other_run"] == 1
+    assert sum(got.values()) == 8
 
 
 def test_a_lost_plant_or_leader_stops_the_run_with_a_clear_message(loop):

@@ -28,12 +28,15 @@ and ``q_leader = F_i v`` from the exosystem. It adds the event tables (1-D, see
 lost), ``packet_edge`` (an index into ``meta.extra["packet_edges"]``, the scenario's
 edges in order, ``[source, target]``), ``packet_age``, and per tick
 ``tick_follower``, ``tick_release``, ``tick_start``, ``tick_finish``, ``tick_missed``. So
-the record is also a trace for ``delay = { kind = "trace", file = ... }``.
+the record is also a trace for ``delay = { kind = "trace", file = ... }``. A packet's
+receive time is the one its receiver reported in its tick; a packet no receiver
+reported (delivered after the receiver's last tick, or to a follower that was down)
+has the time the recorder itself saw it, so that the trace reaches the horizon.
 
 ``meta.extra["deploy"]`` sums the run up: the rate, the transport, deadline misses
 per follower, tick jitter (start - release) and hop latency (receive time at the
-recorder - send time, over the plant's state and the followers' command messages)
-as p50/p99/max [s], the messages dropped by reason, the watchdog events (from the
+recorder - the tick's finish, over the followers' telemetry, published as the tick
+finishes) as p50/p99/max [s], the messages dropped by reason, the watchdog events (from the
 state messages' flag) and the outages: ``[follower, from, to]`` where a follower's
 ticks stopped for more than :data:`OUTAGE_PERIODS` periods (``to`` is ``None`` when
 they never came back).
@@ -204,6 +207,9 @@ class RecorderAgent:
         self.ticks: dict[str, dict[int, TickRecord]] = {n: {} for n in self.names}
         self.lost: list[tuple[int, float]] = []  # (edge, send time) of dropped packets
         self.latency: list[float] = []
+        self.seen: dict[tuple[int, float], float] = {}  # (edge, send) -> recorder's receive time
+        self.edge_of = {(s, t): k for k, (s, t) in enumerate(self.packet_edges)}
+        self.faults: list[list] = []
         self.last_plant: float | None = None
         self.last_leader: float | None = None
         self.stop_reason: Stop | None = None
@@ -257,13 +263,23 @@ class RecorderAgent:
             if stream == "state":
                 self.on_state(parts, msg, now)
             elif stream == "tele":
-                self.on_telemetry(parts, msg)
+                self.on_telemetry(parts, msg, now)
             elif stream == "links":
                 self.on_links(msg)
             elif stream == "ctl":
                 self.on_control(parts, msg)
-            elif stream == "cmd" and math.isfinite(now):
-                self.latency.append(now - msg.send_time)
+            elif stream in ("obs", "leader"):
+                self.on_packet(parts, msg, now)
+
+    def on_packet(self, parts: tuple[str, ...], msg: Message, now: float) -> None:
+        """An observer or leader packet as it was delivered (the sender publishes it at its
+        drawn delivery time): its send time and the recorder's receive time."""
+        pair = ("leader", parts[1]) if parts[0] == "leader" and len(parts) == 2 else parts[1:]
+        edge = self.edge_of.get(tuple(pair))
+        if edge is None:
+            self.dropped["unknown_edge"] += 1
+        elif math.isfinite(now):
+            self.seen.setdefault((edge, float(msg.send_time)), float(now))
 
     def on_state(self, parts: tuple[str, ...], msg: Message, now: float) -> None:
         """A plant state message of follower ``parts[1]``."""
@@ -281,12 +297,13 @@ class RecorderAgent:
         log.qd.append(d[p : 2 * p].copy())
         log.tau.append(d[2 * p : 3 * p].copy())
         log.flag.append(float(d[3 * p]))
-        if math.isfinite(now):
-            self.latency.append(now - msg.send_time)
 
-    def on_telemetry(self, parts: tuple[str, ...], msg: Message) -> None:
-        """A follower's tick (kept once per tick index; a repeat counts as ``duplicate``)."""
+    def on_telemetry(self, parts: tuple[str, ...], msg: Message, now: float) -> None:
+        """A follower's tick (kept once per tick index; a repeat counts as ``duplicate``);
+        ``tele/leader`` is the leader's heartbeat (its state, undelayed)."""
         name = parts[1] if len(parts) == 2 else None
+        if name == "leader" and msg.sender == LEADER:
+            return
         if name not in self.ticks:
             self.dropped["unknown_follower"] += 1
             return
@@ -301,6 +318,8 @@ class RecorderAgent:
             self.dropped["duplicate"] += 1
             return
         self.ticks[name][tick.k] = tick
+        if math.isfinite(now):
+            self.latency.append(now - tick.finish)
 
     def on_links(self, msg: Message) -> None:
         """A sender's dropped packets."""
@@ -321,6 +340,8 @@ class RecorderAgent:
             self.ready.add(what[1])
         elif len(what) == 2 and what[0] == "done":
             self.done.add(what[1])
+        elif len(what) == 2 and what[0] == "fault":
+            self.faults.append([what[1], float(msg.send_time), *(float(x) for x in msg.data[:2])])
         elif what == ("stop",) and msg.sender != RECORDER and self.requested is None:
             code = int(msg.data[0]) if msg.data.size and np.isfinite(msg.data[0]) else 1
             try:
@@ -446,14 +467,17 @@ class RecorderAgent:
         return sig | self.event_tables()
 
     def packet_table(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """``(edge, send, recv)`` of every packet reported (received and dropped), sorted by
-        edge then send time; ``recv`` is ``nan`` for a lost packet."""
+        """``(edge, send, recv)`` of every packet: those the receivers reported, those only
+        the recorder saw, the dropped ones (``recv`` ``nan``); sorted by edge, then send time."""
         rows = [
             t.received for ticks in self.ticks.values() for t in ticks.values() if t.received.size
         ]
         got = np.vstack(rows) if rows else np.zeros((0, 3))
+        known = {(int(e), float(s)) for e, s in got[:, :2]}
+        seen = [[e, s, r] for (e, s), r in self.seen.items() if (e, s) not in known]
+        seen = np.array(seen, dtype=float).reshape(-1, 3)
         lost = np.array([[e, s, np.nan] for e, s in self.lost], dtype=float).reshape(-1, 3)
-        table = np.vstack([got, lost])
+        table = np.vstack([got, seen, lost])
         order = np.lexsort((table[:, 1], table[:, 0]))
         table = table[order]
         return table[:, 0].astype(np.int64), table[:, 1].copy(), table[:, 2].copy()
@@ -531,6 +555,7 @@ class RecorderAgent:
             "packet_age": percentiles(tables["packet_age"]),
             "dropped": dict(sorted(self.dropped_total.items())),
             "watchdog_events": self.watchdog_events(),
+            "follower_faults": self.faults,
             "outages": self.outages(end),
             "negative_ages_clamped": self.negative_ages,
             "stop_reason": None if self.stop_reason is None else self.stop_reason.name.lower(),
