@@ -187,9 +187,9 @@ def test_missed_deadlines_are_caught_up_and_state_published_at_its_rate():
     agent.catch_up(0, 0.0, lambda k, p: sent.append(p))
     agent.catch_up(5, 0.05, lambda k, p: sent.append(p))  # steps 1..4 skipped by the pacer
     agent.catch_up(8, 0.08, lambda k, p: sent.append(p))
-    assert agent.k == 9
+    assert agent.k == 9 and agent.late_steps == 4 + 2
     times = sorted({Decoder(run).decode(p).send_time for p in sent})
-    assert times == pytest.approx([0.0, 0.08])  # skipped steps are not published, 5 is odd
+    assert times == pytest.approx([0.0, 0.02, 0.04, 0.06, 0.08])  # late ones too, on the grid
 
 
 def test_the_start_and_stop_messages_are_read():

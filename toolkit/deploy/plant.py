@@ -239,6 +239,8 @@ class PlantAgent:
         transport: How :meth:`run` opens its session (:class:`toolkit.deploy.session.Transport`),
             default loopback.
         session: An open Zenoh session to use instead (not closed by the agent).
+        spin: The pacer's spin before each release [s] (0: sleep only; the plant's
+            state is read at the followers' own ticks, so it needs no finer release).
 
     Attributes:
         dropped: Commands refused, by reason: the decoder's (``malformed``,
@@ -246,6 +248,7 @@ class PlantAgent:
             ``non_finite``, ``out_of_order`` (older than the newest by send time).
         events: Every watchdog event, in order.
         k: Plant steps done.
+        late_steps: Steps taken after a later step's release (the pacer skipped them).
     """
 
     node: PlantNode
@@ -260,6 +263,8 @@ class PlantAgent:
     dropped: Counter = field(default_factory=Counter)
     events: list[WatchdogEvent] = field(default_factory=list)
     k: int = 0
+    spin: float = 0.0
+    late_steps: int = 0
 
     def __post_init__(self) -> None:
         if self.control_rate is None:
@@ -359,11 +364,13 @@ class PlantAgent:
         self.k += 1
 
     def catch_up(self, k: int, now: float, publish: Callable[[str, bytes], None]) -> None:
-        """Step up to and including step ``k`` (the skipped steps of a missed deadline
-        first, under the same latched torques, then step ``k``)."""
-        while self.k < k:
-            self.step(now, lambda key, payload: None)
-        self.step(now, publish)
+        """Step up to and including step ``k``: the steps a missed deadline skipped first,
+        each under the newest command at ``now``, then step ``k``. Every state on the
+        ``publish_every`` grid is published, late ones too, so that the record holds the
+        plant's whole path; :attr:`late_steps` counts the steps taken late."""
+        self.late_steps += max(0, k - self.k)
+        while self.k <= k:
+            self.step(now, publish)
 
     def on_control(self, key: str, payload: bytes) -> None:
         """Take a ``ctl/start`` (epoch, horizon) or ``ctl/stop`` (reason) message."""
@@ -417,7 +424,7 @@ class PlantAgent:
             clock = RunClock(self.epoch_ns)
             clock_box.append(clock)
             self.node.reset()
-            pacer = Pacer(clock, self.h)
+            pacer = Pacer(clock, self.h, spin=self.spin)
             end = float(self.horizon) + self.overrun
             while self.stop_reason is None and self.k * self.h <= end:
                 tick = pacer.next()

@@ -36,7 +36,9 @@ has the time the recorder itself saw it, so that the trace reaches the horizon.
 ``meta.extra["deploy"]`` sums the run up: the rate, the transport, deadline misses
 per follower, tick jitter (start - release) and hop latency (receive time at the
 recorder - the tick's finish, over the followers' telemetry, published as the tick
-finishes) as p50/p99/max [s], the messages dropped by reason, the watchdog events (from the
+finishes) as p50/p99/max [s], the plant's lag (a state message's arrival - its plant
+time: the plant's lateness plus the hop), the messages dropped by reason, the watchdog
+events (from the
 state messages' flag) and the outages: ``[follower, from, to]`` where a follower's
 ticks stopped for more than :data:`OUTAGE_PERIODS` periods (``to`` is ``None`` when
 they never came back).
@@ -207,6 +209,7 @@ class RecorderAgent:
         self.ticks: dict[str, dict[int, TickRecord]] = {n: {} for n in self.names}
         self.lost: list[tuple[int, float]] = []  # (edge, send time) of dropped packets
         self.latency: list[float] = []
+        self.plant_lag: list[float] = []  # a state's arrival - its plant time
         self.seen: dict[tuple[int, float], float] = {}  # (edge, send) -> recorder's receive time
         self.edge_of = {(s, t): k for k, (s, t) in enumerate(self.packet_edges)}
         self.faults: list[list] = []
@@ -297,6 +300,8 @@ class RecorderAgent:
         log.qd.append(d[p : 2 * p].copy())
         log.tau.append(d[2 * p : 3 * p].copy())
         log.flag.append(float(d[3 * p]))
+        if math.isfinite(now):
+            self.plant_lag.append(now - msg.send_time)
 
     def on_telemetry(self, parts: tuple[str, ...], msg: Message, now: float) -> None:
         """A follower's tick (kept once per tick index; a repeat counts as ``duplicate``);
@@ -552,6 +557,7 @@ class RecorderAgent:
             "deadline_misses": missed,
             "tick_jitter": percentiles(tables["tick_start"] - tables["tick_release"]),
             "hop_latency": percentiles(self.latency),
+            "plant_lag": percentiles(self.plant_lag),
             "packet_age": percentiles(tables["packet_age"]),
             "dropped": dict(sorted(self.dropped_total.items())),
             "watchdog_events": self.watchdog_events(),
