@@ -38,8 +38,7 @@ per follower, tick jitter (start - release) and hop latency (receive time at the
 recorder - the tick's finish, over the followers' telemetry, published as the tick
 finishes) as p50/p99/max [s], the plant's lag (a state message's arrival - its plant
 time: the plant's lateness plus the hop), the messages dropped by reason, the watchdog
-events (from the
-state messages' flag) and the outages: ``[follower, from, to]`` where a follower's
+events (from the state messages' flag) and the outages: ``[follower, from, to]`` where a follower's
 ticks stopped for more than :data:`OUTAGE_PERIODS` periods (``to`` is ``None`` when
 they never came back).
 
