@@ -21,9 +21,10 @@ comparisons read it unchanged. Its rows lie on the plant's state grid, one every
 plant's state messages (``tau_tv`` accumulated over every state message); the
 follower signals (``q_r``, ``Z2``, ``r``, ``tau_cmd``, ``eta``, ``W_norm``, the law's own
 signals, ``q_meas``, ``qd_meas``) held from each follower's last tick released at or
-before the row; ``Z1 = q - q_r`` (the true ``q``, the held ``q_r``, as the simulator
-records it); ``ka``, ``kb`` from the constraint at the row's time; ``v = e^{S t} v0``
-and ``q_leader = F_i v`` from the exosystem. It adds the event tables (1-D, see
+before the row (rows before its first tick, which may come late, take that tick's);
+``Z1 = q - q_r`` (the true ``q``, the held ``q_r``, as the simulator records it);
+``ka``, ``kb`` from the constraint at the row's time; ``v = e^{S t} v0`` and
+``q_leader = F_i v`` from the exosystem. It adds the event tables (1-D, see
 :data:`toolkit.records.record.SIGNALS`): ``packet_send``, ``packet_recv`` (``nan`` =
 lost), ``packet_edge`` (an index into ``meta.extra["packet_edges"]``, the scenario's
 edges in order, ``[source, target]``), ``packet_age``, and per tick
@@ -452,6 +453,8 @@ class RecorderAgent:
             flat["tau_tv"][:, cols] = take_held(tv[: st["tau"].shape[0]], at)
             tk = self.tick_arrays(name)
             held = held_index(tk["release"], t, tol)
+            if tk["release"].size:  # rows before its first tick take that tick's values
+                held = np.maximum(held, 0)
             for k in ("q_meas", "qd_meas", "q_r", "dq_r", "Z2", "r", "tau_cmd"):
                 flat[k][:, cols] = take_held(tk[k], held)
             for e, s in enumerate(self.loop.law.signals):
