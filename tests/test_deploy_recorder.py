@@ -361,3 +361,12 @@ def test_a_run_over_zenoh_is_started_stopped_and_recorded():
     assert record.meta.extra["deploy"]["hop_latency"]["count"] > 0
     assert record["tick_release"].size > 0 and plant.stop_reason == 0.0
     assert "plant" in rec.done
+
+
+def test_a_run_that_received_nothing_still_gives_a_record(loop):
+    rec = RecorderAgent(loop, new_run_id(), lost_after=0.5)
+    assert rec.check_stop(0.6) == Stop.PLANT_LOST
+    record = rec.build_record()
+    assert record.t.size == 0 and record["packet_send"].size == 0
+    assert record.meta.status == "fault" and "never sent anything" in record.meta.fault.message
+    assert record.meta.extra["deploy"]["outages"] == [[n, 0.0, None] for n in rec.names]

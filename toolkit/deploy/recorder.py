@@ -219,6 +219,7 @@ class RecorderAgent:
         self.stop_message: str | None = None
         self.stop_time: float | None = None
         self.requested: Stop | None = None
+        self.interrupted_by: str | None = None
         self.seq = 0
         self.epoch_ns: int | None = None
 
@@ -584,7 +585,7 @@ class RecorderAgent:
                 FaultKind.LOST, max(0.0, float(end)), self.stop_message or "an agent was lost"
             )
         elif self.stop_reason == Stop.INTERRUPTED:
-            interrupted = "stop request"
+            interrupted = self.interrupted_by or "stop request"
         every = self.record_every
         outcome = Outcome(fault, max(0, (T - 1) * every), T, 0.0, (sig["q_meas"], sig["qd_meas"]))
         faults = [fault] if fault is not None else []
@@ -643,7 +644,7 @@ class RecorderAgent:
             wall0 = time.perf_counter()
             self.coordinate(clock_box[0], lambda: pub_start.put(start), poll)
         except KeyboardInterrupt:
-            self.requested = Stop.INTERRUPTED
+            self.requested, self.interrupted_by = Stop.INTERRUPTED, "SIGINT"
             if clock_box:
                 self.check_stop(clock_box[0].now())
         finally:
