@@ -325,9 +325,7 @@ PER_JOINT = ("q", "qd", "q_leader", "q_r", "Z1", "Z2", "r", "tau_cmd", "tau", "t
 """Signals with one column per flat joint: shape (T, nv)."""
 
 EVENT_PREFIXES = ("packet_", "tick_")
-"""Signals named with these prefixes are event tables, 1-D of any length (a deployment's
-per-packet and per-tick timing), not time-major samples; see
-:data:`toolkit.records.record.SIGNALS`."""
+"""Names of event tables (per packet, per tick; 1-D, any length), see ``record.SIGNALS``."""
 
 
 class Status(enum.StrEnum):
@@ -559,8 +557,7 @@ class RunMeta(_View):
         return self.joint_offsets[-1]
 
     def check_signals(self, signals: Mapping[str, np.ndarray]) -> None:
-        """Check the signals' shapes against the metadata (time-major, ``T`` samples;
-        an event table, named ``packet_*`` or ``tick_*``, is 1-D of any length).
+        """Check the signals' shapes against the metadata (``T`` samples; event tables 1-D).
 
         Raises:
             RecordError: naming the signal.
@@ -576,16 +573,10 @@ class RunMeta(_View):
             raise RecordError(f"signals 'eta' {eta.shape} and 'v' {v.shape} disagree on m")
 
     def _check_signal(self, name: str, a: np.ndarray, T: int | None) -> None:
-        """One signal's shape: ``T`` samples, and the columns its name implies.
-
-        A name starting with one of :data:`EVENT_PREFIXES` is an event table (one entry
-        per packet or per control tick, not per sample): 1-D, of any length.
-        """
+        """One signal's shape: ``T`` samples and its name's columns (event tables: 1-D)."""
         if name.startswith(EVENT_PREFIXES) and name not in {s["name"] for s in self.law_signals}:
             if a.ndim != 1:
-                raise RecordError(
-                    f"signal {name!r} has shape {a.shape}; an event table is 1-D, shape (N,)"
-                )
+                raise RecordError(f"signal {name!r} has shape {a.shape}; an event table is 1-D")
             return
         n, nv = len(self.followers), self.nv
         if a.ndim == 0 or (T is not None and a.shape[0] != T):
