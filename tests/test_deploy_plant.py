@@ -237,3 +237,70 @@ def test_the_example_custom_plant_runs_as_the_plant_agent():
     assert agent.events[0].start == pytest.approx(0.101)
     assert node.state("f2")[0].tolist() == [0.0]
     assert sent.count(keys.state("f1")) == 1000
+
+
+class FakeSession:
+    """Enough of a Zenoh session for ``PlantAgent.run``: a ``start`` answers ``ready``."""
+
+    def __init__(self, run, stop_after=None):
+        self.run, self.subs, self.put = run, [], []
+        self.keys = Keys(run)
+        self.stop_after = stop_after
+
+    def declare_subscriber(self, key, callback):
+        self.subs.append((key, callback))
+        return type("Sub", (), {"undeclare": lambda self: None})()
+
+    def declare_publisher(self, key):
+        session = self
+
+        class Pub:
+            def put(self, payload):
+                session.put.append((key, payload))
+                session.react(key)
+
+        return Pub()
+
+    def deliver(self, key, payload):
+        sample = type("S", (), {})()
+        sample.key_expr, sample.payload = key, type("P", (), {"to_bytes": lambda s: payload})()
+        for pattern, cb in self.subs:
+            if pattern.endswith("/**") and key.startswith(pattern[:-2]):
+                cb(sample)
+
+    def react(self, key):
+        import time
+
+        if key == self.keys.control("ready/plant"):
+            data = start_data(time.time_ns() + 50_000_000, 0.1)
+            msg = Message(Kind.CONTROL, 0xFFFD, 0, 0.0, data)
+            self.deliver(self.keys.control("start"), encode(self.run, msg))
+        states = sum(1 for k, _ in self.put if "/state/" in k)
+        if self.stop_after is not None and states == self.stop_after:
+            msg = Message(Kind.CONTROL, 0xFFFD, 1, 0.0, np.array([0.0]))
+            self.deliver(self.keys.control("stop"), encode(self.run, msg))
+
+
+def test_the_agent_runs_to_a_stop_and_reports_a_failing_node():
+    run = new_run_id()
+    session = FakeSession(run, stop_after=2 * 30)
+    agent = PlantAgent(Integrator(), run, session=session, watchdog=1.0)
+    agent.run(start_timeout=5)
+    keys = Keys(run)
+    assert agent.stop_reason == 0.0 and agent.k >= 30
+    assert session.put[-1][0] == keys.control("done/plant")
+
+    class Failing(Integrator):
+        def advance(self, tau, dt):
+            if self.q["a"][0] >= 0.0 and getattr(self, "n", 0) >= 5:
+                raise FloatingPointError("the model diverged")
+            self.n = getattr(self, "n", 0) + 1
+            super().advance(tau, dt)
+
+    session = FakeSession(run)
+    agent = PlantAgent(Failing(), run, session=session, watchdog=1.0)
+    with pytest.raises(FloatingPointError, match="diverged"):
+        agent.run(start_timeout=5)
+    key, payload = session.put[-1]
+    assert key == keys.control("fault/plant")
+    assert Decoder(run).decode(payload).data.tolist() == [pytest.approx(0.05)]

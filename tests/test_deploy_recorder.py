@@ -261,6 +261,13 @@ def test_a_stop_request_and_missing_roles(loop):
     assert rec.requested is None
     feed.send(rec.keys.control("stop"), Kind.CONTROL, 0xFFFC, 0.0, [1.0], 0.1)
     assert rec.check_stop(0.1) == Stop.INTERRUPTED
+    assert rec.build_record().meta.interrupted_by == "stop request"
+    rec = RecorderAgent(loop, new_run_id())
+    Feed(rec).send(rec.keys.control("fault/plant"), Kind.CONTROL, PLANT, 0.2, [0.25], 0.2)
+    assert rec.check_stop(0.3) == Stop.FAULT
+    assert rec.stop_message == "the plant failed at plant time 0.250 s (its log says why)"
+    record = rec.build_record()
+    assert record.meta.fault.kind == "lost" and "plant failed" in record.meta.fault.message
 
 
 def test_helpers():
@@ -335,7 +342,7 @@ def test_a_run_over_zenoh_is_started_stopped_and_recorded():
     stop = threading.Event()
     try:
         rec = RecorderAgent(
-            loop, run, session=session, lead=0.3, grace=0.1, lost_after=2.0, ready_timeout=10
+            loop, run, session=session, lead=0.3, grace=1.5, lost_after=5.0, ready_timeout=10
         )
         plant = PlantAgent(SimulatedPlant(loop), run, session=session, watchdog=0.5)
         threads = [

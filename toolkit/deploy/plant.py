@@ -390,7 +390,8 @@ class PlantAgent:
 
     def run(self, start_timeout: float = 60.0) -> None:
         """Announce ``ready/plant``, wait for ``start``, then step in real time until
-        ``stop`` (or the horizon plus ``overrun``); announce ``done/plant``.
+        ``stop`` (or the horizon plus ``overrun``); announce ``done/plant``. When the
+        node raises, ``ctl/fault/plant`` (data: the plant time) is published first.
 
         Raises:
             DeployError: no ``start`` within ``start_timeout`` seconds.
@@ -428,7 +429,13 @@ class PlantAgent:
             end = float(self.horizon) + self.overrun
             while self.stop_reason is None and self.k * self.h <= end:
                 tick = pacer.next()
-                self.catch_up(tick.k, clock.now(), publish)
+                try:
+                    self.catch_up(tick.k, clock.now(), publish)
+                except Exception:  # the node failed: say so, so the run stops at once
+                    publish(
+                        self.keys.control("fault/plant"), self._control_payload([self.k * self.h])
+                    )
+                    raise
             publish(self.keys.control("done/plant"), self._control_payload([]))
         finally:
             for s in subs:

@@ -220,6 +220,7 @@ class RecorderAgent:
         self.stop_time: float | None = None
         self.requested: Stop | None = None
         self.interrupted_by: str | None = None
+        self.fault_message: str | None = None
         self.seq = 0
         self.epoch_ns: int | None = None
 
@@ -346,6 +347,10 @@ class RecorderAgent:
             self.ready.add(what[1])
         elif len(what) == 2 and what[0] == "done":
             self.done.add(what[1])
+        elif what == ("fault", "plant") and msg.sender == PLANT and self.requested is None:
+            at = float(msg.data[0]) if msg.data.size else math.nan
+            self.requested = Stop.FAULT
+            self.fault_message = f"the plant failed at plant time {at:.3f} s (its log says why)"
         elif len(what) == 2 and what[0] == "fault":
             self.faults.append([what[1], float(msg.send_time), *(float(x) for x in msg.data[:2])])
         elif what == ("stop",) and msg.sender != RECORDER and self.requested is None:
@@ -366,10 +371,8 @@ class RecorderAgent:
         plant_seen = 0.0 if self.last_plant is None else self.last_plant
         leader_seen = self.leader_allowance if self.last_leader is None else self.last_leader
         if self.requested is not None:
-            reason, message = (
-                self.requested,
-                f"a stop was requested ({self.requested.name.lower()})",
-            )
+            reason = self.requested
+            message = self.fault_message or f"a stop was requested ({reason.name.lower()})"
         elif now - plant_seen > self.lost_after:
             reason = Stop.PLANT_LOST
             message = self._silent("plant", self.last_plant, now)
