@@ -90,13 +90,11 @@ _TICK_FIELDS = ("q_meas", "qd_meas", "q_r", "dq_r", "Z1", "Z2", "r", "tau_cmd", 
 
 @dataclass
 class StateLog:
-    """The plant's state messages of one follower, in arrival order."""
+    """The plant's state messages of one follower, in arrival order: each one's plant
+    time and payload ``[q (p), qd (p), tau (p), flag]``."""
 
     time: list[float] = field(default_factory=list)
-    q: list[np.ndarray] = field(default_factory=list)
-    qd: list[np.ndarray] = field(default_factory=list)
-    tau: list[np.ndarray] = field(default_factory=list)
-    flag: list[float] = field(default_factory=list)
+    data: list[np.ndarray] = field(default_factory=list)
 
     def arrays(self, p: int) -> dict[str, np.ndarray]:
         """Sorted by plant time, duplicates dropped: ``time`` (S,), ``q``, ``qd``, ``tau``
@@ -104,11 +102,14 @@ class StateLog:
         t = np.asarray(self.time, dtype=float)
         order = np.argsort(t, kind="stable")
         keep = order[np.concatenate([[True], np.diff(t[order]) > 0])] if t.size else order
-        out = {"time": t[keep], "flag": np.asarray(self.flag, dtype=float)[keep]}
-        for name in ("q", "qd", "tau"):
-            a = np.asarray(getattr(self, name), dtype=float).reshape(-1, p)
-            out[name] = a[keep]
-        return out
+        d = np.asarray(self.data, dtype=float).reshape(-1, 3 * p + 1)[keep]
+        return {
+            "time": t[keep],
+            "q": d[:, :p],
+            "qd": d[:, p : 2 * p],
+            "tau": d[:, 2 * p : 3 * p],
+            "flag": d[:, 3 * p],
+        }
 
 
 def percentiles(x) -> dict[str, float | None]:
@@ -296,12 +297,9 @@ class RecorderAgent:
         if msg.data.size != 3 * p + 1:
             self.dropped["wrong_size"] += 1
             return
-        log, d = self.states[name], msg.data
+        log = self.states[name]
         log.time.append(float(msg.send_time))
-        log.q.append(d[:p].copy())
-        log.qd.append(d[p : 2 * p].copy())
-        log.tau.append(d[2 * p : 3 * p].copy())
-        log.flag.append(float(d[3 * p]))
+        log.data.append(msg.data)
         if math.isfinite(now):
             self.plant_lag.append(now - msg.send_time)
 
