@@ -5,7 +5,10 @@ its own loopback, reached only at ``10.213.X.2`` across the pair. A child interp
 in it listens on ``tls/10.213.X.2:PORT`` (off loopback, so ``allow_remote``), a session
 outside connects to it with a certificate of the same throwaway authority, and wire
 messages go both ways; a peer whose certificate comes from another authority gets
-nothing through. Needs root and ``ip netns``; skipped otherwise.
+nothing through. Then (slow) a real team runs a short horizon with its first
+follower's agent process in the namespace: the recorder listens on TLS at the
+host's end of the pair, and observer packets cross it both ways. Needs root and
+``ip netns``; skipped otherwise.
 """
 
 from __future__ import annotations
@@ -23,7 +26,8 @@ import pytest
 from tls_fixtures import make_pem, tls_files
 
 from toolkit.deploy.keys import Keys, new_run_id
-from toolkit.deploy.session import Transport, open_session
+from toolkit.deploy.planning import make_plans, write_plan
+from toolkit.deploy.session import Transport, free_port, open_session
 from toolkit.deploy.wire import PLANT, Decoder, Kind, Message, encode
 from toolkit.interpreter import python_command, safe_env, toolkit_path_code
 
@@ -203,6 +207,86 @@ def test_a_peer_in_another_namespace_talks_over_mutual_tls(netns, tmp_path):
         assert (sender, msg.send_time, first, second) == (0, seq, 2.0 * seq, 0.5)
     assert report.get("got", {}).keys() == {"0"}, (report, stderr)  # nothing from the stranger
     assert report["got"]["0"] >= len(replies) and not report["dropped"]
+
+
+def _tls_flags(files) -> list[str]:
+    return [
+        "--tls-ca",
+        files.root_ca,
+        "--tls-cert",
+        files.certificate,
+        "--tls-key",
+        files.private_key,
+    ]
+
+
+def _start_team(launch, ns: str, outside: str, inside: str, folder, record) -> str:
+    """The team's processes, its first follower in the namespace; that follower's role.
+
+    The recorder (the hub) listens on loopback for the agents here and on TLS at
+    ``outside`` for the far one; every agent holds a certificate of one authority, so
+    the agents here reach the far follower's own TLS endpoint, which gossip tells them.
+    """
+    ca = make_pem(folder, "team-ca")
+    hub_port = free_port(outside)
+    hub_tls = f"tls/{outside}:{hub_port}"
+    near = _tls_flags(tls_files(folder, ca, "near", (outside, "127.0.0.1")))
+    far = _tls_flags(tls_files(folder, ca, "far", (inside,)))
+    recorder = ["--listen", launch.hub, "--listen", hub_tls, "--listen-any", *near]
+    launch.start("recorder", [*recorder, "--out", str(record)])
+    for role in ("plant", "leader"):
+        launch.start(role, ["--connect", launch.hub, *near])
+    first, *rest = make_plans(launch.scenario)
+    for plan in rest:
+        path = write_plan(plan, launch.folder)
+        launch.start(f"follower:{plan.name}", ["--connect", launch.hub, *near, "--plan", str(path)])
+    role = f"follower:{first.name}"
+    path = write_plan(first, launch.folder)
+    extra = ["--listen", f"tls/{inside}:{PORT}", "--listen-any", "--connect", hub_tls, *far]
+    log = launch.folder / "far.log"
+    launch.logs[role] = log
+    with open(log, "wb") as fh:
+        launch.procs[role] = subprocess.Popen(
+            ["ip", "netns", "exec", ns, *launch.command(role, [*extra, "--plan", str(path)])],
+            stdout=fh,
+            stderr=subprocess.STDOUT,
+            stdin=subprocess.DEVNULL,
+            env=safe_env(),
+        )
+    return role
+
+
+@pytest.mark.slow
+def test_a_follower_agent_in_another_namespace_joins_the_team_over_tls(netns, tmp_path):
+    """A real follower process in the namespace runs the whole short run with the team."""
+    from toolkit.deploy.launch import DeployOptions, Launch
+    from toolkit.deploy.plan import DeployedRun
+    from toolkit.records import Record
+
+    ns, outside, inside = netns
+    launch = Launch(DeployedRun(horizon=1.0), DeployOptions(ready_timeout=90.0))
+    record = tmp_path / "team.npz"
+    try:
+        role = _start_team(launch, ns, outside, inside, tmp_path, record)
+        launch.supervise()
+    finally:
+        launch.stop_all()
+    codes = launch.codes()
+    logs = {r: launch.log_tail(r, 8) for r in launch.procs}
+    launch.cleanup(keep=False)
+    assert record.is_file() and codes["recorder"] == 0, (codes, logs)
+    assert codes[role] == 0, (codes, logs[role])
+    rec = Record.load(record)
+    deploy, name = rec.meta.extra["deploy"], role.split(":", 1)[1]
+    assert deploy["stop_reason"] == "done", deploy["stop_message"]
+    assert deploy["ticks"][name] > 0 and all(deploy["ticks"].values()), deploy["ticks"]
+    # packets crossed the pair both ways: to the far follower, and from it to a near one
+    received = rec.signals["packet_edge"][np.isfinite(rec.signals["packet_recv"])]
+    edges = [tuple(e) for e in rec.meta.extra["packet_edges"]]
+    into = {i for i, (_, dst) in enumerate(edges) if dst == name}
+    out_of = {i for i, (src, _) in enumerate(edges) if src == name}
+    assert into and out_of, edges
+    assert into & set(received.tolist()) and out_of & set(received.tolist()), (edges, received)
 
 
 def test_the_namespace_is_removed_afterwards():
