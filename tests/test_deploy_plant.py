@@ -265,7 +265,7 @@ class FakeSession:
         sample = type("S", (), {})()
         sample.key_expr, sample.payload = key, type("P", (), {"to_bytes": lambda s: payload})()
         for pattern, cb in self.subs:
-            if pattern.endswith("/**") and key.startswith(pattern[:-2]):
+            if pattern == key or (pattern.endswith("/**") and key.startswith(pattern[:-2])):
                 cb(sample)
 
     def react(self, key):

@@ -377,3 +377,15 @@ def test_a_run_that_received_nothing_still_gives_a_record(loop):
     assert record.t.size == 0 and record["packet_send"].size == 0
     assert record.meta.status == "fault" and "never sent anything" in record.meta.fault.message
     assert record.meta.extra["deploy"]["outages"] == [[n, 0.0, None] for n in rec.names]
+
+
+def test_a_follower_fault_stops_the_run_and_is_the_records_fault(loop):
+    rec = RecorderAgent(loop, new_run_id())
+    feed = Feed(rec)
+    feed.send(rec.keys.control("fault/f3"), Kind.CONTROL, 2, 0.42, [1.0, 1.0], 0.42)
+    feed.send(rec.keys.control("fault/f4"), Kind.CONTROL, 3, 0.43, [2.0, 0.0], 0.43)
+    assert rec.check_stop(0.5) == Stop.FAULT
+    assert rec.stop_message == "f3 joint 2: Z1 reached its barrier at t = 0.420 s"
+    fault = rec.build_record().meta.fault
+    assert (fault.kind, fault.follower, fault.joint) == ("barrier", "f3", 1)
+    assert [f[0] for f in rec.faults] == ["f3", "f4"]

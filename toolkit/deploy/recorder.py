@@ -222,6 +222,7 @@ class RecorderAgent:
         self.requested: Stop | None = None
         self.interrupted_by: str | None = None
         self.fault_message: str | None = None
+        self.follower_fault: Fault | None = None
         self.seq = 0
         self.epoch_ns: int | None = None
 
@@ -307,7 +308,7 @@ class RecorderAgent:
         """A follower's tick (kept once per tick index; a repeat counts as ``duplicate``);
         ``tele/leader`` is the leader's heartbeat (its state, undelayed)."""
         name = parts[1] if len(parts) == 2 else None
-        if name == "leader" and msg.sender == LEADER:
+        if name == "leader":  # the leader's heartbeat, v(t): seen above
             return
         if name not in self.ticks:
             self.dropped["unknown_follower"] += 1
@@ -350,13 +351,31 @@ class RecorderAgent:
             self.requested = Stop.FAULT
             self.fault_message = f"the plant failed at plant time {at:.3f} s (its log says why)"
         elif len(what) == 2 and what[0] == "fault":
-            self.faults.append([what[1], float(msg.send_time), *(float(x) for x in msg.data[:2])])
+            self.on_follower_fault(what[1], msg)
         elif what == ("stop",) and msg.sender != RECORDER and self.requested is None:
             code = int(msg.data[0]) if msg.data.size and np.isfinite(msg.data[0]) else 1
             try:
                 self.requested = Stop(code)
             except ValueError:
                 self.requested = Stop.INTERRUPTED
+
+    def on_follower_fault(self, name: str, msg: Message) -> None:
+        """A follower's law stopped (data: code, joint): recorded; the first stops the run."""
+        code = int(msg.data[0]) if msg.data.size and np.isfinite(msg.data[0]) else 0
+        joint = int(msg.data[1]) if msg.data.size > 1 and np.isfinite(msg.data[1]) else 0
+        self.faults.append([name, float(msg.send_time), float(code), float(joint)])
+        if self.requested is not None:
+            return
+        why = {1: "Z1 reached its barrier", 2: "its law's output became non-finite"}
+        self.fault_message = (
+            f"{name} joint {joint + 1}: {why.get(code, 'the law stopped')} "
+            f"at t = {msg.send_time:.3f} s"
+        )
+        kind = {1: FaultKind.BARRIER, 2: FaultKind.NON_FINITE}.get(code, FaultKind.PLANT)
+        follower = name if name in self.names else None
+        t = max(0.0, float(msg.send_time))
+        self.follower_fault = Fault(kind, t, self.fault_message, follower, joint)
+        self.requested = Stop.FAULT
 
     # ----------------------------------------------------------------- stopping
 
@@ -581,7 +600,9 @@ class RecorderAgent:
         T = sig["t"].size
         end = self.stop_time if self.stop_time is not None else (float(sig["t"][-1]) if T else 0.0)
         fault, interrupted = None, None
-        if self.stop_reason in (Stop.PLANT_LOST, Stop.LEADER_LOST, Stop.FAULT):
+        if self.stop_reason == Stop.FAULT and self.follower_fault is not None:
+            fault = self.follower_fault
+        elif self.stop_reason in (Stop.PLANT_LOST, Stop.LEADER_LOST, Stop.FAULT):
             fault = Fault(
                 FaultKind.LOST, max(0.0, float(end)), self.stop_message or "an agent was lost"
             )
