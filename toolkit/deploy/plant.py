@@ -122,11 +122,14 @@ class SimulatedPlant(PlantNode):
         self.q, self.qd = self.q0.copy(), self.qd0.copy()
         self.tau = np.zeros(self.nv)
         self.steps = 0
+        self.slices = {
+            n: slice(int(self.offsets[i]), int(self.offsets[i + 1]))
+            for i, n in enumerate(self.names)
+        }
 
     def joints(self, name: str) -> slice:
         """Flat joint columns of follower ``name``."""
-        i = self.index(name)
-        return slice(int(self.offsets[i]), int(self.offsets[i + 1]))
+        return self.slices[name]
 
     def effort_limit(self, name: str) -> np.ndarray:
         """The robot model's effort limits of ``name`` [N·m]."""
@@ -333,8 +336,8 @@ class PlantAgent:
                     slot.event.end = float(t)
                     slot.event = None
                 slot.stale = stale
-                tau = np.zeros_like(slot.tau) if stale else slot.tau
-                out[name] = np.clip(tau, -self.limits[name], self.limits[name])
+                lim = self.limits[name]
+                out[name] = 0.0 * slot.tau if stale else np.minimum(np.maximum(slot.tau, -lim), lim)
                 flags[name] = stale
         return out, flags
 
