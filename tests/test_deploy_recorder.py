@@ -179,6 +179,7 @@ def test_the_event_tables_and_the_deploy_summary(built):
     assert d["deadline_misses"] == {"f1": 1, "f2": 0, "f3": 0, "f4": 0}
     assert d["rate"] == RATE and d["transport"] == "zenoh"
     assert d["tick_jitter"]["p50"] == pytest.approx(1e-4)
+    assert d["state_age"]["max"] == pytest.approx(0.0)
     assert d["hop_latency"]["max"] == pytest.approx(2e-4)
     assert d["watchdog_events"] == [["f3", pytest.approx(0.4), pytest.approx(0.5)]]
     assert d["outages"] == [["f2", pytest.approx(0.495), pytest.approx(0.7)]]

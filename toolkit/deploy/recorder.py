@@ -38,10 +38,11 @@ has the time the recorder itself saw it, so that the trace reaches the horizon.
 per follower, tick jitter (start - release) and hop latency (receive time at the
 recorder - the tick's finish, over the followers' telemetry, published as the tick
 finishes) as p50/p99/max [s], the plant's lag (a state message's arrival - its plant
-time: the plant's lateness plus the hop), the messages dropped by reason, the watchdog
-events (from the state messages' flag) and the outages: ``[follower, from, to]`` where a follower's
-ticks stopped for more than :data:`OUTAGE_PERIODS` periods (``to`` is ``None`` when
-they never came back).
+time: the plant's lateness plus the hop), the age of the state each tick used (its
+release - the state's plant time), the messages dropped by reason, the watchdog
+events (from the state messages' flag) and the outages: ``[follower, from, to]``
+where a follower's ticks stopped for more than :data:`OUTAGE_PERIODS` periods (``to``
+is ``None`` when they never came back).
 
 Every handler takes ``(key, payload, now)`` (:meth:`RecorderAgent.on_message`), so the
 recording runs without a transport in the tests.
@@ -573,12 +574,14 @@ class RecorderAgent:
             n: int(tables["tick_missed"][follower == i].sum()) for i, n in enumerate(self.names)
         }
         ticks = {n: int((follower == i).sum()) for i, n in enumerate(self.names)}
+        state_age = [t.release - t.state_time for tk in self.ticks.values() for t in tk.values()]
         return {
             "rate": self.rate,
             "transport": self.transport_name,
             "ticks": ticks,
             "deadline_misses": missed,
             "tick_jitter": percentiles(tables["tick_start"] - tables["tick_release"]),
+            "state_age": percentiles(state_age),
             "hop_latency": percentiles(self.latency),
             "plant_lag": percentiles(self.plant_lag),
             "packet_age": percentiles(tables["packet_age"]),
