@@ -13,6 +13,7 @@ import pytest
 from toolkit.deploy.keys import Keys, new_run_id
 from toolkit.deploy.plant import PlantAgent, PlantNode, SimulatedPlant
 from toolkit.deploy.wire import PLANT, Decoder, Kind, Message, encode, start_data
+from toolkit.errors import DeployError
 from toolkit.scenario import load_scenario, parse_scenario
 from toolkit.sim.assemble import assemble, assemble_team
 from toolkit.sim.loop import run_once
@@ -304,3 +305,13 @@ def test_the_agent_runs_to_a_stop_and_reports_a_failing_node():
     key, payload = session.put[-1]
     assert key == keys.control("fault/plant")
     assert Decoder(run).decode(payload).data.tolist() == [pytest.approx(0.05)]
+
+
+def test_a_stop_before_the_start_ends_the_wait():
+    run = new_run_id()
+    session = FakeSession(run)
+    session.react = lambda key: session.deliver(
+        Keys(run).control("stop"), encode(run, Message(Kind.CONTROL, 0xFFFD, 0, 0.0, np.ones(1)))
+    )
+    with pytest.raises(DeployError, match="stopped before it started"):
+        PlantAgent(Integrator(), run, session=session).run(start_timeout=5)

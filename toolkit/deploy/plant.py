@@ -397,7 +397,7 @@ class PlantAgent:
         node raises, ``ctl/fault/plant`` (data: the plant time) is published first.
 
         Raises:
-            DeployError: no ``start`` within ``start_timeout`` seconds.
+            DeployError: no ``start`` within ``start_timeout`` seconds, or a ``stop`` first.
         """
         session, own = self.session, self.session is None
         if own:
@@ -458,6 +458,8 @@ class PlantAgent:
         """Publish ``ready/plant`` every 0.25 s until ``start`` arrives."""
         deadline = time.monotonic() + timeout
         while self.epoch_ns is None:
+            if self.stop_reason is not None:
+                raise DeployError("the plant: the run was stopped before it started")
             if time.monotonic() > deadline:
                 raise DeployError(f"the plant received no start message within {timeout:g} s")
             publish(self.keys.control("ready/plant"), self._control_payload([]))
