@@ -44,6 +44,9 @@ from toolkit.deploy.keys import Keys
 from toolkit.deploy.wire import PLANT, Decoder, Kind, Message, encode, read_start
 from toolkit.errors import DeployError
 
+DEFAULT_CONTROL_RATE = 200.0
+"""The followers' rate [Hz] where the scenario sets no ``controller.rate``."""
+
 
 class PlantNode:
     """What a plant implements: the interface between the deployment and a robot team.
@@ -119,11 +122,14 @@ class SimulatedPlant(PlantNode):
         self.q, self.qd = self.q0.copy(), self.qd0.copy()
         self.tau = np.zeros(self.nv)
         self.steps = 0
+        self.slices = {
+            n: slice(int(self.offsets[i]), int(self.offsets[i + 1]))
+            for i, n in enumerate(self.names)
+        }
 
     def joints(self, name: str) -> slice:
         """Flat joint columns of follower ``name``."""
-        i = self.index(name)
-        return slice(int(self.offsets[i]), int(self.offsets[i + 1]))
+        return self.slices[name]
 
     def effort_limit(self, name: str) -> np.ndarray:
         """The robot model's effort limits of ``name`` [N·m]."""
@@ -227,7 +233,8 @@ class PlantAgent:
         run_id: The run (32 hex chars).
         watchdog: Zero a follower's torque when its newest command arrived more than
             this long ago [s]; default 4 control periods at ``control_rate``.
-        control_rate: The followers' rate [Hz] (for the default watchdog).
+        control_rate: The followers' rate [Hz] (for the default watchdog); ``None``:
+            :data:`DEFAULT_CONTROL_RATE`, the rate of a scenario that sets none.
         publish_every: Publish the state every this many plant steps.
         horizon: Stop at this run time [s] plus ``overrun`` even without a ``stop``
             (the recorder normally stops the run); ``None``: the ``start`` message's.
@@ -237,6 +244,8 @@ class PlantAgent:
         transport: How :meth:`run` opens its session (:class:`toolkit.deploy.session.Transport`),
             default loopback.
         session: An open Zenoh session to use instead (not closed by the agent).
+        spin: The pacer's spin before each release [s] (0: sleep only; the plant's
+            state is read at the followers' own ticks, so it needs no finer release).
 
     Attributes:
         dropped: Commands refused, by reason: the decoder's (``malformed``,
@@ -244,12 +253,13 @@ class PlantAgent:
             ``non_finite``, ``out_of_order`` (older than the newest by send time).
         events: Every watchdog event, in order.
         k: Plant steps done.
+        late_steps: Steps taken after a later step's release (the pacer skipped them).
     """
 
     node: PlantNode
     run_id: str
     watchdog: float | None = None
-    control_rate: float = 200.0
+    control_rate: float | None = None
     publish_every: int = 1
     horizon: float | None = None
     overrun: float = 2.0
@@ -259,8 +269,12 @@ class PlantAgent:
     dropped: Counter = field(default_factory=Counter)
     events: list[WatchdogEvent] = field(default_factory=list)
     k: int = 0
+    spin: float = 0.0
+    late_steps: int = 0
 
     def __post_init__(self) -> None:
+        if self.control_rate is None:
+            self.control_rate = DEFAULT_CONTROL_RATE
         if self.watchdog is None:
             self.watchdog = 4.0 / float(self.control_rate)
         if int(self.publish_every) < 1:
@@ -325,8 +339,8 @@ class PlantAgent:
                     slot.event.end = float(t)
                     slot.event = None
                 slot.stale = stale
-                tau = np.zeros_like(slot.tau) if stale else slot.tau
-                out[name] = np.clip(tau, -self.limits[name], self.limits[name])
+                lim = self.limits[name]
+                out[name] = 0.0 * slot.tau if stale else np.minimum(np.maximum(slot.tau, -lim), lim)
                 flags[name] = stale
         return out, flags
 
@@ -356,11 +370,13 @@ class PlantAgent:
         self.k += 1
 
     def catch_up(self, k: int, now: float, publish: Callable[[str, bytes], None]) -> None:
-        """Step up to and including step ``k`` (the skipped steps of a missed deadline
-        first, under the same latched torques, then step ``k``)."""
-        while self.k < k:
-            self.step(now, lambda key, payload: None)
-        self.step(now, publish)
+        """Step up to and including step ``k``: the steps a missed deadline skipped first,
+        each under the newest command at ``now``, then step ``k``. Every state on the
+        ``publish_every`` grid is published, late ones too, so that the record holds the
+        plant's whole path; :attr:`late_steps` counts the steps taken late."""
+        self.late_steps += max(0, k - self.k)
+        while self.k <= k:
+            self.step(now, publish)
 
     def on_control(self, key: str, payload: bytes) -> None:
         """Take a ``ctl/start`` (epoch, horizon) or ``ctl/stop`` (reason) message."""
@@ -380,10 +396,11 @@ class PlantAgent:
 
     def run(self, start_timeout: float = 60.0) -> None:
         """Announce ``ready/plant``, wait for ``start``, then step in real time until
-        ``stop`` (or the horizon plus ``overrun``); announce ``done/plant``.
+        ``stop`` (or the horizon plus ``overrun``); announce ``done/plant``. When the
+        node raises, ``ctl/fault/plant`` (data: the plant time) is published first.
 
         Raises:
-            DeployError: no ``start`` within ``start_timeout`` seconds.
+            DeployError: no ``start`` within ``start_timeout`` seconds, or a ``stop`` first.
         """
         session, own = self.session, self.session is None
         if own:
@@ -420,7 +437,13 @@ class PlantAgent:
             end = float(self.horizon) + self.overrun
             while self.stop_reason is None and self.k * self.h <= end:
                 tick = pacer.next()
-                self.catch_up(tick.k, clock.now(), publish)
+                try:
+                    self.catch_up(tick.k, clock.now(), publish)
+                except Exception:  # the node failed: say so, so the run stops at once
+                    publish(
+                        self.keys.control("fault/plant"), self._control_payload([self.k * self.h])
+                    )
+                    raise
             publish(self.keys.control("done/plant"), self._control_payload([]))
         finally:
             for s in subs:
@@ -438,10 +461,20 @@ class PlantAgent:
         """Publish ``ready/plant`` every 0.25 s until ``start`` arrives."""
         deadline = time.monotonic() + timeout
         while self.epoch_ns is None:
+            if self.stop_reason is not None:
+                raise DeployError("the plant: the run was stopped before it started")
             if time.monotonic() > deadline:
                 raise DeployError(f"the plant received no start message within {timeout:g} s")
             publish(self.keys.control("ready/plant"), self._control_payload([]))
             time.sleep(0.25)
 
 
-__all__ = ["CommandSlot", "PlantAgent", "PlantNode", "SimulatedPlant", "WatchdogEvent", "rk4_step"]
+__all__ = [
+    "DEFAULT_CONTROL_RATE",
+    "CommandSlot",
+    "PlantAgent",
+    "PlantNode",
+    "SimulatedPlant",
+    "WatchdogEvent",
+    "rk4_step",
+]

@@ -21,22 +21,28 @@ comparisons read it unchanged. Its rows lie on the plant's state grid, one every
 plant's state messages (``tau_tv`` accumulated over every state message); the
 follower signals (``q_r``, ``Z2``, ``r``, ``tau_cmd``, ``eta``, ``W_norm``, the law's own
 signals, ``q_meas``, ``qd_meas``) held from each follower's last tick released at or
-before the row; ``Z1 = q - q_r`` (the true ``q``, the held ``q_r``, as the simulator
-records it); ``ka``, ``kb`` from the constraint at the row's time; ``v = e^{S t} v0``
-and ``q_leader = F_i v`` from the exosystem. It adds the event tables (1-D, see
+before the row (rows before its first tick, which may come late, take that tick's);
+``Z1 = q - q_r`` (the true ``q``, the held ``q_r``, as the simulator records it);
+``ka``, ``kb`` from the constraint at the row's time; ``v = e^{S t} v0`` and
+``q_leader = F_i v`` from the exosystem. It adds the event tables (1-D, see
 :data:`toolkit.records.record.SIGNALS`): ``packet_send``, ``packet_recv`` (``nan`` =
 lost), ``packet_edge`` (an index into ``meta.extra["packet_edges"]``, the scenario's
 edges in order, ``[source, target]``), ``packet_age``, and per tick
 ``tick_follower``, ``tick_release``, ``tick_start``, ``tick_finish``, ``tick_missed``. So
-the record is also a trace for ``delay = { kind = "trace", file = ... }``.
+the record is also a trace for ``delay = { kind = "trace", file = ... }``. A packet's
+receive time is the one its receiver reported in its tick; a packet no receiver
+reported (delivered after the receiver's last tick, or to a follower that was down)
+has the time the recorder itself saw it, so that the trace reaches the horizon.
 
 ``meta.extra["deploy"]`` sums the run up: the rate, the transport, deadline misses
 per follower, tick jitter (start - release) and hop latency (receive time at the
-recorder - send time, over the plant's state and the followers' command messages)
-as p50/p99/max [s], the messages dropped by reason, the watchdog events (from the
-state messages' flag) and the outages: ``[follower, from, to]`` where a follower's
-ticks stopped for more than :data:`OUTAGE_PERIODS` periods (``to`` is ``None`` when
-they never came back).
+recorder - the tick's finish, over the followers' telemetry, published as the tick
+finishes) as p50/p99/max [s], the plant's lag (a state message's arrival - its plant
+time: the plant's lateness plus the hop), the age of the state each tick used (its
+release - the state's plant time), the messages dropped by reason, the watchdog
+events (from the state messages' flag) and the outages: ``[follower, from, to]``
+where a follower's ticks stopped for more than :data:`OUTAGE_PERIODS` periods (``to``
+is ``None`` when they never came back).
 
 Every handler takes ``(key, payload, now)`` (:meth:`RecorderAgent.on_message`), so the
 recording runs without a transport in the tests.
@@ -85,13 +91,11 @@ _TICK_FIELDS = ("q_meas", "qd_meas", "q_r", "dq_r", "Z1", "Z2", "r", "tau_cmd", 
 
 @dataclass
 class StateLog:
-    """The plant's state messages of one follower, in arrival order."""
+    """The plant's state messages of one follower, in arrival order: each one's plant
+    time and payload ``[q (p), qd (p), tau (p), flag]``."""
 
     time: list[float] = field(default_factory=list)
-    q: list[np.ndarray] = field(default_factory=list)
-    qd: list[np.ndarray] = field(default_factory=list)
-    tau: list[np.ndarray] = field(default_factory=list)
-    flag: list[float] = field(default_factory=list)
+    data: list[np.ndarray] = field(default_factory=list)
 
     def arrays(self, p: int) -> dict[str, np.ndarray]:
         """Sorted by plant time, duplicates dropped: ``time`` (S,), ``q``, ``qd``, ``tau``
@@ -99,11 +103,14 @@ class StateLog:
         t = np.asarray(self.time, dtype=float)
         order = np.argsort(t, kind="stable")
         keep = order[np.concatenate([[True], np.diff(t[order]) > 0])] if t.size else order
-        out = {"time": t[keep], "flag": np.asarray(self.flag, dtype=float)[keep]}
-        for name in ("q", "qd", "tau"):
-            a = np.asarray(getattr(self, name), dtype=float).reshape(-1, p)
-            out[name] = a[keep]
-        return out
+        d = np.asarray(self.data, dtype=float).reshape(-1, 3 * p + 1)[keep]
+        return {
+            "time": t[keep],
+            "q": d[:, :p],
+            "qd": d[:, p : 2 * p],
+            "tau": d[:, 2 * p : 3 * p],
+            "flag": d[:, 3 * p],
+        }
 
 
 def percentiles(x) -> dict[str, float | None]:
@@ -204,13 +211,19 @@ class RecorderAgent:
         self.ticks: dict[str, dict[int, TickRecord]] = {n: {} for n in self.names}
         self.lost: list[tuple[int, float]] = []  # (edge, send time) of dropped packets
         self.latency: list[float] = []
+        self.plant_lag: list[float] = []  # a state's arrival - its plant time
+        self.seen: dict[tuple[int, float], float] = {}  # (edge, send) -> recorder's receive time
+        self.edge_of = {(s, t): k for k, (s, t) in enumerate(self.packet_edges)}
+        self.faults: list[list] = []
         self.last_plant: float | None = None
         self.last_leader: float | None = None
         self.stop_reason: Stop | None = None
         self.stop_message: str | None = None
         self.stop_time: float | None = None
         self.requested: Stop | None = None
+        self.interrupted_by: str | None = None
         self.fault_message: str | None = None
+        self.follower_fault: Fault | None = None
         self.seq = 0
         self.epoch_ns: int | None = None
 
@@ -258,13 +271,23 @@ class RecorderAgent:
             if stream == "state":
                 self.on_state(parts, msg, now)
             elif stream == "tele":
-                self.on_telemetry(parts, msg)
+                self.on_telemetry(parts, msg, now)
             elif stream == "links":
                 self.on_links(msg)
             elif stream == "ctl":
                 self.on_control(parts, msg)
-            elif stream == "cmd" and math.isfinite(now):
-                self.latency.append(now - msg.send_time)
+            elif stream in ("obs", "leader"):
+                self.on_packet(parts, msg, now)
+
+    def on_packet(self, parts: tuple[str, ...], msg: Message, now: float) -> None:
+        """An observer or leader packet as it was delivered (the sender publishes it at its
+        drawn delivery time): its send time and the recorder's receive time."""
+        pair = ("leader", parts[1]) if parts[0] == "leader" and len(parts) == 2 else parts[1:]
+        edge = self.edge_of.get(tuple(pair))
+        if edge is None:
+            self.dropped["unknown_edge"] += 1
+        elif math.isfinite(now):
+            self.seen.setdefault((edge, float(msg.send_time)), float(now))
 
     def on_state(self, parts: tuple[str, ...], msg: Message, now: float) -> None:
         """A plant state message of follower ``parts[1]``."""
@@ -276,17 +299,15 @@ class RecorderAgent:
         if msg.data.size != 3 * p + 1:
             self.dropped["wrong_size"] += 1
             return
-        log, d = self.states[name], msg.data
+        log = self.states[name]
         log.time.append(float(msg.send_time))
-        log.q.append(d[:p].copy())
-        log.qd.append(d[p : 2 * p].copy())
-        log.tau.append(d[2 * p : 3 * p].copy())
-        log.flag.append(float(d[3 * p]))
+        log.data.append(msg.data)
         if math.isfinite(now):
-            self.latency.append(now - msg.send_time)
+            self.plant_lag.append(now - msg.send_time)
 
-    def on_telemetry(self, parts: tuple[str, ...], msg: Message) -> None:
-        """A follower's tick (kept once per tick index; a repeat counts as ``duplicate``)."""
+    def on_telemetry(self, parts: tuple[str, ...], msg: Message, now: float) -> None:
+        """A follower's tick (kept once per tick index; a repeat counts as ``duplicate``);
+        ``tele/leader`` is the leader's heartbeat (its state, undelayed)."""
         name = parts[1] if len(parts) == 2 else None
         if name == "leader":  # the leader's heartbeat, v(t): seen above
             return
@@ -304,6 +325,8 @@ class RecorderAgent:
             self.dropped["duplicate"] += 1
             return
         self.ticks[name][tick.k] = tick
+        if math.isfinite(now):
+            self.latency.append(now - tick.finish)
 
     def on_links(self, msg: Message) -> None:
         """A sender's dropped packets."""
@@ -324,21 +347,36 @@ class RecorderAgent:
             self.ready.add(what[1])
         elif len(what) == 2 and what[0] == "done":
             self.done.add(what[1])
-        elif len(what) == 2 and what[0] == "fault" and self.requested is None:
-            code = int(msg.data[0]) if msg.data.size else 0
-            joint = int(msg.data[1]) + 1 if msg.data.size > 1 else 0
-            why = {1: "Z1 reached its barrier", 2: "its law's output became non-finite"}
-            self.fault_message = (
-                f"{what[1]} joint {joint}: {why.get(code, 'the law stopped')} "
-                f"at t = {msg.send_time:.3f} s"
-            )
+        elif what == ("fault", "plant") and msg.sender == PLANT and self.requested is None:
+            at = float(msg.data[0]) if msg.data.size else math.nan
             self.requested = Stop.FAULT
+            self.fault_message = f"the plant failed at plant time {at:.3f} s (its log says why)"
+        elif len(what) == 2 and what[0] == "fault":
+            self.on_follower_fault(what[1], msg)
         elif what == ("stop",) and msg.sender != RECORDER and self.requested is None:
             code = int(msg.data[0]) if msg.data.size and np.isfinite(msg.data[0]) else 1
             try:
                 self.requested = Stop(code)
             except ValueError:
                 self.requested = Stop.INTERRUPTED
+
+    def on_follower_fault(self, name: str, msg: Message) -> None:
+        """A follower's law stopped (data: code, joint): recorded; the first stops the run."""
+        code = int(msg.data[0]) if msg.data.size and np.isfinite(msg.data[0]) else 0
+        joint = int(msg.data[1]) if msg.data.size > 1 and np.isfinite(msg.data[1]) else 0
+        self.faults.append([name, float(msg.send_time), float(code), float(joint)])
+        if self.requested is not None:
+            return
+        why = {1: "Z1 reached its barrier", 2: "its law's output became non-finite"}
+        self.fault_message = (
+            f"{name} joint {joint + 1}: {why.get(code, 'the law stopped')} "
+            f"at t = {msg.send_time:.3f} s"
+        )
+        kind = {1: FaultKind.BARRIER, 2: FaultKind.NON_FINITE}.get(code, FaultKind.PLANT)
+        follower = name if name in self.names else None
+        t = max(0.0, float(msg.send_time))
+        self.follower_fault = Fault(kind, t, self.fault_message, follower, joint)
+        self.requested = Stop.FAULT
 
     # ----------------------------------------------------------------- stopping
 
@@ -351,10 +389,8 @@ class RecorderAgent:
         plant_seen = 0.0 if self.last_plant is None else self.last_plant
         leader_seen = self.leader_allowance if self.last_leader is None else self.last_leader
         if self.requested is not None:
-            reason, message = (
-                self.requested,
-                self.fault_message or f"a stop was requested ({self.requested.name.lower()})",
-            )
+            reason = self.requested
+            message = self.fault_message or f"a stop was requested ({reason.name.lower()})"
         elif now - plant_seen > self.lost_after:
             reason = Stop.PLANT_LOST
             message = self._silent("plant", self.last_plant, now)
@@ -439,6 +475,8 @@ class RecorderAgent:
             flat["tau_tv"][:, cols] = take_held(tv[: st["tau"].shape[0]], at)
             tk = self.tick_arrays(name)
             held = held_index(tk["release"], t, tol)
+            if tk["release"].size:  # rows before its first tick take that tick's values
+                held = np.maximum(held, 0)
             for k in ("q_meas", "qd_meas", "q_r", "dq_r", "Z2", "r", "tau_cmd"):
                 flat[k][:, cols] = take_held(tk[k], held)
             for e, s in enumerate(self.loop.law.signals):
@@ -458,14 +496,17 @@ class RecorderAgent:
         return sig | self.event_tables()
 
     def packet_table(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """``(edge, send, recv)`` of every packet reported (received and dropped), sorted by
-        edge then send time; ``recv`` is ``nan`` for a lost packet."""
+        """``(edge, send, recv)`` of every packet: those the receivers reported, those only
+        the recorder saw, the dropped ones (``recv`` ``nan``); sorted by edge, then send time."""
         rows = [
             t.received for ticks in self.ticks.values() for t in ticks.values() if t.received.size
         ]
         got = np.vstack(rows) if rows else np.zeros((0, 3))
+        known = {(int(e), float(s)) for e, s in got[:, :2]}
+        seen = [[e, s, r] for (e, s), r in self.seen.items() if (e, s) not in known]
+        seen = np.array(seen, dtype=float).reshape(-1, 3)
         lost = np.array([[e, s, np.nan] for e, s in self.lost], dtype=float).reshape(-1, 3)
-        table = np.vstack([got, lost])
+        table = np.vstack([got, seen, lost])
         order = np.lexsort((table[:, 1], table[:, 0]))
         table = table[order]
         return table[:, 0].astype(np.int64), table[:, 1].copy(), table[:, 2].copy()
@@ -533,16 +574,20 @@ class RecorderAgent:
             n: int(tables["tick_missed"][follower == i].sum()) for i, n in enumerate(self.names)
         }
         ticks = {n: int((follower == i).sum()) for i, n in enumerate(self.names)}
+        state_age = [t.release - t.state_time for tk in self.ticks.values() for t in tk.values()]
         return {
             "rate": self.rate,
             "transport": self.transport_name,
             "ticks": ticks,
             "deadline_misses": missed,
             "tick_jitter": percentiles(tables["tick_start"] - tables["tick_release"]),
+            "state_age": percentiles(state_age),
             "hop_latency": percentiles(self.latency),
+            "plant_lag": percentiles(self.plant_lag),
             "packet_age": percentiles(tables["packet_age"]),
             "dropped": dict(sorted(self.dropped_total.items())),
             "watchdog_events": self.watchdog_events(),
+            "follower_faults": self.faults,
             "outages": self.outages(end),
             "negative_ages_clamped": self.negative_ages,
             "stop_reason": None if self.stop_reason is None else self.stop_reason.name.lower(),
@@ -558,12 +603,14 @@ class RecorderAgent:
         T = sig["t"].size
         end = self.stop_time if self.stop_time is not None else (float(sig["t"][-1]) if T else 0.0)
         fault, interrupted = None, None
-        if self.stop_reason in (Stop.PLANT_LOST, Stop.LEADER_LOST, Stop.FAULT):
+        if self.stop_reason == Stop.FAULT and self.follower_fault is not None:
+            fault = self.follower_fault
+        elif self.stop_reason in (Stop.PLANT_LOST, Stop.LEADER_LOST, Stop.FAULT):
             fault = Fault(
                 FaultKind.LOST, max(0.0, float(end)), self.stop_message or "an agent was lost"
             )
         elif self.stop_reason == Stop.INTERRUPTED:
-            interrupted = "stop request"
+            interrupted = self.interrupted_by or "stop request"
         every = self.record_every
         outcome = Outcome(fault, max(0, (T - 1) * every), T, 0.0, (sig["q_meas"], sig["qd_meas"]))
         faults = [fault] if fault is not None else []
@@ -622,7 +669,7 @@ class RecorderAgent:
             wall0 = time.perf_counter()
             self.coordinate(clock_box[0], lambda: pub_start.put(start), poll)
         except KeyboardInterrupt:
-            self.requested = Stop.INTERRUPTED
+            self.requested, self.interrupted_by = Stop.INTERRUPTED, "SIGINT"
             if clock_box:
                 self.check_stop(clock_box[0].now())
         finally:
