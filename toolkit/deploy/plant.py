@@ -241,6 +241,14 @@ class PlantAgent:
         overrun: See ``horizon`` [s].
         spin: The last part of each step's wait spent spinning [s] (a short one: at 1 kHz
             every 0.1 ms spun is 10 % of a core).
+        lockstep: Step by control periods (``publish_every`` steps): at each tick publish
+            the state, wait for every follower's command of that tick (at most
+            ``command_wait`` of a period), then integrate the period under them. The
+            simulated arm then holds each command from its sample instant, as the
+            simulator's zero-order hold does, instead of one plant step later; it still
+            publishes every state at its own wall-clock instant. ``False``: step every
+            plant step and latch the newest command at each (a real arm's timing).
+        command_wait: See ``lockstep`` [fraction of a control period].
         transport: How :meth:`run` opens its session (:class:`toolkit.deploy.session.Transport`),
             default loopback.
         session: An open Zenoh session to use instead (not closed by the agent).
@@ -264,6 +272,8 @@ class PlantAgent:
     horizon: float | None = None
     overrun: float = 2.0
     spin: float = 5e-5
+    lockstep: bool = True
+    command_wait: float = 0.5
     transport: object | None = None
     session: object | None = None
     dropped: Counter = field(default_factory=Counter)
@@ -290,6 +300,8 @@ class PlantAgent:
         }
         self.by_key = {self.keys.command(n): n for n in self.node.names}
         self.lock = threading.Lock()
+        self.fresh = threading.Condition(self.lock)  # notified on every command kept
+        self.late_commands = 0  # ticks integrated before every follower's command came
         self.seq: Counter = Counter()
         self.epoch_ns: int | None = None
         self.stop_reason: float | None = None
@@ -323,6 +335,7 @@ class PlantAgent:
                 self.dropped["out_of_order"] += 1
                 return False
             slot.tau, slot.send_time, slot.received = tau.copy(), float(msg.send_time), float(now)
+            self.fresh.notify_all()
         return True
 
     def torques(self, t: float, now: float) -> tuple[dict[str, np.ndarray], dict[str, bool]]:
@@ -450,6 +463,37 @@ class PlantAgent:
                 s.undeclare()
             if own:
                 session.close()
+
+    def run_lockstep(self, clock: RunClock, publish: Callable[[str, bytes], None], end: float):
+        """The ``lockstep`` loop (see the class): one wake-up per control period."""
+        r = int(self.publish_every)
+        pacer = Pacer(clock, r * self.h, spin=self.spin)
+        noop = lambda key, payload: None  # noqa: E731
+        while self.stop_reason is None and self.k * self.h <= end:
+            tick = pacer.next()
+            while self.k < tick.k * r:  # a skipped tick: integrate under the latched torques
+                self.step(clock.now(), noop)
+            t = self.k * self.h
+            tau, flags = self.torques(t, clock.now())
+            for key, payload in self.state_messages(t, tau, flags):
+                publish(key, payload)
+            if not self.wait_commands(t, self.command_wait * r * self.h):
+                self.late_commands += 1
+            tau, _ = self.torques(t, clock.now())
+            self.node.advance(tau, r * self.h)
+            self.k += r
+
+    def wait_commands(self, t: float, timeout: float) -> bool:
+        """Wait up to ``timeout`` [s] for a command sent at ``t`` or later from every
+        follower whose commands are not stale (the watchdog's); whether they all came."""
+        deadline = time.monotonic() + timeout
+        with self.fresh:
+            while any(not s.stale and s.send_time < t - 1e-9 for s in self.slots.values()):
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    return False
+                self.fresh.wait(left)
+        return True
 
     def _control_payload(self, data) -> bytes:
         key = "control"

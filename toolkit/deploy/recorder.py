@@ -657,7 +657,11 @@ class RecorderAgent:
             now = clock_box[0].now() if clock_box else math.nan
             self.on_message(str(sample.key_expr), sample.payload.to_bytes(), now)
 
-        sub = session.declare_subscriber(self.keys.everything(), on_sample)
+        # what it records; not the observer and leader packets (their receivers report
+        # them in their telemetry), which would double its load for nothing
+        root = self.keys.root
+        streams = ("state/*", "tele/*", "links/*", "cmd/*", "ctl/**")
+        subs = [session.declare_subscriber(f"{root}/{s}", on_sample) for s in streams]
         pub_start = session.declare_publisher(self.keys.control("start"))
         pub_stop = session.declare_publisher(self.keys.control("stop"))
         wall0 = time.perf_counter()
@@ -676,7 +680,8 @@ class RecorderAgent:
             reason = self.stop_reason if self.stop_reason is not None else Stop.INTERRUPTED
             pub_stop.put(self.control_payload([float(reason)]))
             time.sleep(min(0.2, self.grace))
-            sub.undeclare()
+            for sub in subs:
+                sub.undeclare()
             if own:
                 session.close()
         return self.build_record(time.perf_counter() - wall0)
