@@ -390,3 +390,25 @@ def test_a_follower_fault_stops_the_run_and_is_the_records_fault(loop):
     fault = rec.build_record().meta.fault
     assert (fault.kind, fault.follower, fault.joint) == ("barrier", "f3", 1)
     assert [f[0] for f in rec.faults] == ["f3", "f4"]
+
+
+def test_a_lagging_plant_is_waited_for_then_named(loop):
+    rec = RecorderAgent(loop, new_run_id(), grace=0.5, plant_wait=2.0, lost_after=1.0)
+    feed = Feed(rec)
+
+    def states(t, now):
+        for name in rec.names:
+            feed.send(rec.keys.state(name), Kind.STATE, PLANT, t, np.zeros(7), now)
+        feed.send(rec.keys.telemetry("leader"), Kind.TELEMETRY, LEADER, now, np.zeros(3), now)
+
+    states(0.6, 1.5)  # the plant is 0.9 s behind
+    assert rec.check_stop(1.5) is None  # the horizon plus the grace: wait for the plant
+    states(0.9, 2.4)
+    assert rec.check_stop(2.4) is None
+    states(0.95, 3.45)
+    assert rec.check_stop(3.5) == Stop.DONE
+    assert "the plant only 0.950 s: it lagged behind real time" in rec.stop_message
+    rec = RecorderAgent(loop, new_run_id(), grace=0.5, plant_wait=2.0)
+    feed = Feed(rec)
+    states(1.0, 1.4)
+    assert rec.check_stop(1.5) == Stop.DONE and rec.stop_message.endswith("horizon 1 s")

@@ -9,7 +9,8 @@
    re-publishes it every :data:`START_EVERY` seconds (late joiners, restarted
    followers);
 3. records every message of the run (``elteam/<run>/**``);
-4. publishes ``ctl/stop`` at the horizon plus ``grace`` (:attr:`~toolkit.deploy.wire.Stop.DONE`),
+4. publishes ``ctl/stop`` at the horizon plus ``grace`` (:attr:`~toolkit.deploy.wire.Stop.DONE`;
+   a plant lagging behind real time is waited for up to ``plant_wait`` more seconds),
    on a ``stop`` request of another process (``INTERRUPTED``), on Ctrl-C, or when the
    plant or the leader has sent nothing for ``lost_after`` seconds (``PLANT_LOST``,
    ``LEADER_LOST``; :attr:`RecorderAgent.stop_message` says which, and since when);
@@ -149,6 +150,8 @@ class RecorderAgent:
         lost_after: The plant or the leader silent this long [s] stops the run.
         grace: Seconds past the horizon before ``stop`` (the last packets in flight);
             default the longest edge delay + 0.25 s.
+        plant_wait: After that, wait up to this long [s] for a lagging plant's states to
+            reach the horizon (the agents tick on until ``stop``).
         record_every: Plant steps per record row; default ``sim.record_every``.
         transport: How :meth:`run` opens its session; default loopback.
         session: An open Zenoh session to use instead (not closed here).
@@ -175,6 +178,7 @@ class RecorderAgent:
         transport=None,
         session=None,
         transport_name: str = "zenoh",
+        plant_wait: float = 5.0,
     ) -> None:
         sc = loop.scenario
         self.loop, self.scenario = loop, sc
@@ -190,6 +194,7 @@ class RecorderAgent:
             float(e.delay) for e in sc.edges if e.delay is not None and math.isfinite(e.delay)
         ]
         self.grace = float(grace) if grace is not None else max(delays, default=0.0) + 0.25
+        self.plant_wait = float(plant_wait)
         self.leader_allowance = max(
             [float(e.delay) for e in sc.edges if e.source == "leader" and e.delay is not None],
             default=0.0,
@@ -208,6 +213,7 @@ class RecorderAgent:
         self.ready: set[str] = set()
         self.done: set[str] = set()
         self.states = {n: StateLog() for n in self.names}
+        self.plant_reached = dict.fromkeys(self.names, -math.inf)  # latest state's plant time
         self.ticks: dict[str, dict[int, TickRecord]] = {n: {} for n in self.names}
         self.lost: list[tuple[int, float]] = []  # (edge, send time) of dropped packets
         self.latency: list[float] = []
@@ -301,6 +307,7 @@ class RecorderAgent:
             return
         log = self.states[name]
         log.time.append(float(msg.send_time))
+        self.plant_reached[name] = max(self.plant_reached[name], float(msg.send_time))
         log.data.append(msg.data)
         if math.isfinite(now):
             self.plant_lag.append(now - msg.send_time)
@@ -398,7 +405,16 @@ class RecorderAgent:
             reason = Stop.LEADER_LOST
             message = self._silent("leader", self.last_leader, now)
         elif now >= self.horizon + self.grace:
-            reason, message = Stop.DONE, f"the run reached its horizon {self.horizon:g} s"
+            reached = min(self.plant_reached.values())
+            if reached >= self.horizon - 1e-9 * max(1.0, self.horizon):
+                reason, message = Stop.DONE, f"the run reached its horizon {self.horizon:g} s"
+            elif now >= self.horizon + self.grace + self.plant_wait:
+                reason = Stop.DONE
+                message = (
+                    f"the run reached its horizon {self.horizon:g} s, the plant only "
+                    f"{max(reached, 0.0):.3f} s: it lagged behind real time (a machine too "
+                    "busy or too slow for the plant's rate)"
+                )
         if reason is not None:
             self.stop_reason, self.stop_message, self.stop_time = reason, message, float(now)
         return reason
