@@ -48,6 +48,8 @@ The package, one concern per module:
   breakdown and the peak memory;
 * :mod:`~toolkit.bench.deployment`: ``elteam bench --deploy``, the transport's figures
   (:func:`run_deploy_bench`);
+* :mod:`~toolkit.bench.hop`: one wire message's hop between two processes on
+  loopback, at the session level (:func:`measure_hop`);
 * :mod:`~toolkit.bench.runner`: :func:`run_bench` (what it runs: :class:`BenchOptions`),
   behind ``elteam bench``.
 
@@ -67,6 +69,7 @@ from toolkit.bench.deployment import (
 )
 from toolkit.bench.e2e import end_to_end
 from toolkit.bench.floor import run_floor, run_native_floor, run_toolkit
+from toolkit.bench.hop import HOP_COUNT, HOP_FLOATS, format_hop, hop_percentiles, measure_hop
 from toolkit.bench.memory import (
     MEMORY_ARMS,
     MEMORY_HORIZON,
@@ -130,6 +133,8 @@ __all__ = [
     "DEPLOY_RATES",
     "DEPLOY_TEAMS",
     "FLOOR",
+    "HOP_COUNT",
+    "HOP_FLOATS",
     "LONG_HORIZON",
     "MEMORY_ARMS",
     "MEMORY_HORIZON",
@@ -159,10 +164,13 @@ __all__ = [
     "end_to_end",
     "format_deploy_rows",
     "format_end_to_end",
+    "format_hop",
     "format_report",
     "format_table",
     "format_targets",
+    "hop_percentiles",
     "law_variant",
+    "measure_hop",
     "mjcf_from_arm_parameters",
     "mjcf_from_pinocchio",
     "mujoco_available",
