@@ -96,7 +96,8 @@ def _feed_run(rec: RecorderAgent, loop) -> Feed:
                 np.full(2, 4.0 + i), np.full(2, 3.0 + i), eta=np.array([0.0, 1.0, 1.0]) * i,
                 w_norm=0.5 * i, extra=np.full((n_extra, 2), 7.0), received=np.array(received),
             )  # fmt: skip
-            feed.send(keys.telemetry(name), Kind.TELEMETRY, i, finish, pack_tick(tick), finish)
+            tele = pack_tick(tick)
+            feed.send(keys.telemetry(name), Kind.TELEMETRY, i, release, tele, finish + 2e-4)
             feed.send(keys.command(name), Kind.COMMAND, i, finish, np.zeros(2), finish + 1e-4)
         feed.send(keys.leader("f1"), Kind.LEADER, LEADER, release, np.zeros(3), release + DELAY)
     feed.send(keys.link_log("f1"), Kind.LINKS, 0, 0.9, pack_sent(e13, [0.3, 0.305]), 0.9)
@@ -167,6 +168,8 @@ def test_the_event_tables_and_the_deploy_summary(built):
     assert lost.sum() == 2 and set(edge[lost]) == {e13}
     np.testing.assert_allclose(send[lost], [0.3, 0.305])
     np.testing.assert_allclose(record["packet_age"][~lost], DELAY)
+    # f1 reported leader packets sent up to 1.0 s; the later ones only the recorder saw
+    assert send[edge == 0].max() == pytest.approx(END) and np.sum(edge == 0) == 301
     n_ticks = record["tick_release"].size
     assert all(
         record[f"tick_{k}"].shape == (n_ticks,) for k in ("follower", "start", "finish", "missed")
@@ -176,10 +179,11 @@ def test_the_event_tables_and_the_deploy_summary(built):
     assert d["deadline_misses"] == {"f1": 1, "f2": 0, "f3": 0, "f4": 0}
     assert d["rate"] == RATE and d["transport"] == "zenoh"
     assert d["tick_jitter"]["p50"] == pytest.approx(1e-4)
+    assert d["state_age"]["max"] == pytest.approx(0.0)
     assert d["hop_latency"]["max"] == pytest.approx(2e-4)
     assert d["watchdog_events"] == [["f3", pytest.approx(0.4), pytest.approx(0.5)]]
     assert d["outages"] == [["f2", pytest.approx(0.495), pytest.approx(0.7)]]
-    assert d["dropped"] == {} and d["stop_reason"] == "done"
+    assert d["dropped"] == {} and d["stop_reason"] == "done" and d["follower_faults"] == []
     assert record.meta.extra["packet_edges"][0] == ["leader", "f1"]
 
 
@@ -215,9 +219,14 @@ def test_bad_messages_are_counted_and_dropped(loop):
     feed.send(keys.link_log("f1"), Kind.LINKS, 0, 0.0, [99.0, 0.0], 0.1)
     other = Message(Kind.STATE, PLANT, 0, 0.0, np.zeros(7))
     rec.on_message(keys.state("f1"), encode(new_run_id(), other), 0.1)
+    feed.send(keys.telemetry("leader"), Kind.TELEMETRY, LEADER, 0.1, np.zeros(3), 0.1)  # beat
+    feed.send(keys.observer("f1", "f2"), Kind.OBSERVER, 0, 0.1, np.zeros(12), 0.2)  # no edge
+    feed.send(keys.control("fault/f2"), Kind.CONTROL, 1, 0.3, [-3.0, 1.0], 0.3)
+    assert rec.last_leader == 0.1 and rec.faults == [["f2", 0.3, -3.0, 1.0]]
     got = rec.dropped_total
     assert got["malformed"] == 1 and got["unknown_key"] == 1 and got["unknown_follower"] == 1
-    assert got["wrong_size"] == 2 and got["unknown_edge"] == 1 and got["other_run"] == 1
+    assert got["wrong_size"] == 2 and got["unknown_edge"] == 2 and got["other_run"] == 1
+    assert sum(got.values()) == 8
 
 
 def test_a_lost_plant_or_leader_stops_the_run_with_a_clear_message(loop):
@@ -253,6 +262,13 @@ def test_a_stop_request_and_missing_roles(loop):
     assert rec.requested is None
     feed.send(rec.keys.control("stop"), Kind.CONTROL, 0xFFFC, 0.0, [1.0], 0.1)
     assert rec.check_stop(0.1) == Stop.INTERRUPTED
+    assert rec.build_record().meta.interrupted_by == "stop request"
+    rec = RecorderAgent(loop, new_run_id())
+    Feed(rec).send(rec.keys.control("fault/plant"), Kind.CONTROL, PLANT, 0.2, [0.25], 0.2)
+    assert rec.check_stop(0.3) == Stop.FAULT
+    assert rec.stop_message == "the plant failed at plant time 0.250 s (its log says why)"
+    record = rec.build_record()
+    assert record.meta.fault.kind == "lost" and "plant failed" in record.meta.fault.message
 
 
 def test_helpers():
@@ -262,3 +278,115 @@ def test_helpers():
     assert idx.tolist() == [-1, 0, 1, 2]
     out = take_held(np.array([[1.0], [2.0], [3.0]]), idx)
     assert np.isnan(out[0, 0]) and out[1:, 0].tolist() == [1.0, 2.0, 3.0]
+
+
+# ----------------------------------------------------------------- over Zenoh, in one process
+
+
+def _fake_team(session, keys, names, stop_event):
+    """The leader and the followers of a run, reduced to what the recorder and plant need:
+    ready, then zero commands, ticks and leader packets at 200 Hz until ``stop``."""
+    from toolkit.deploy.clock import Pacer, RunClock
+    from toolkit.deploy.wire import read_start
+
+    started = {}
+
+    def on_ctl(sample):
+        msg = decoder.decode(sample.payload.to_bytes(), Kind.CONTROL)
+        key = str(sample.key_expr)
+        if msg is not None and key == keys.control("start") and "epoch" not in started:
+            started["epoch"] = read_start(msg.data)[0]
+        if key == keys.control("stop"):
+            stop_event.set()
+
+    from toolkit.deploy.wire import Decoder
+
+    decoder = Decoder(keys.run)
+    sub = session.declare_subscriber(f"{keys.root}/ctl/**", on_ctl)
+    seq = iter(range(10**9))
+
+    def put(key, kind, sender, t, data):
+        msg = Message(kind, sender, next(seq), t, np.asarray(data, dtype=float))
+        session.put(key, encode(keys.run, msg))
+
+    while "epoch" not in started and not stop_event.is_set():
+        put(keys.control("ready/leader"), Kind.CONTROL, LEADER, 0.0, [])
+        for i, n in enumerate(names):
+            put(keys.control(f"ready/follower:{n}"), Kind.CONTROL, i, 0.0, [])
+        stop_event.wait(0.05)
+    clock = RunClock(started["epoch"])
+    pacer = Pacer(clock, 1 / RATE)
+    while not stop_event.is_set():
+        tick = pacer.next()
+        put(keys.leader("f1"), Kind.LEADER, LEADER, tick.release, np.zeros(3))
+        for i, n in enumerate(names):
+            z = np.zeros(2)
+            put(keys.command(n), Kind.COMMAND, i, clock.now(), z)
+            t = TickRecord(tick.k, tick.release, tick.start, clock.now(), tick.release,
+                           z, z, z, z, z, z, z, z, z, np.zeros(3))  # fmt: skip
+            put(keys.telemetry(n), Kind.TELEMETRY, i, t.finish, pack_tick(t))
+    sub.undeclare()
+
+
+def test_a_run_over_zenoh_is_started_stopped_and_recorded():
+    """The plant agent (the simulated paper team) and the recorder over a real session."""
+    import threading
+
+    pytest.importorskip("zenoh")
+    from toolkit.deploy.plant import PlantAgent, SimulatedPlant
+    from toolkit.deploy.session import Transport, open_session
+
+    sc = parse_scenario(_paper(horizon=0.3, record_every=1))
+    loop = assemble(sc)
+    run = new_run_id()
+    session = open_session(Transport())
+    stop = threading.Event()
+    try:
+        rec = RecorderAgent(
+            loop, run, session=session, lead=0.3, grace=1.5, lost_after=5.0, ready_timeout=10
+        )
+        plant = PlantAgent(SimulatedPlant(loop), run, session=session, watchdog=0.5)
+        threads = [
+            threading.Thread(target=plant.run, daemon=True),
+            threading.Thread(
+                target=_fake_team, args=(session, rec.keys, rec.names, stop), daemon=True
+            ),
+        ]  # fmt: skip
+        for th in threads:
+            th.start()
+        record = rec.run()
+        stop.set()
+        for th in threads:
+            th.join(10)
+    finally:
+        stop.set()
+        session.close()
+    assert rec.stop_reason == Stop.DONE, rec.stop_message
+    assert record.meta.status == "complete", record.meta.interrupted_by
+    assert record.t.size == 301 and record.t[-1] == pytest.approx(0.3)
+    np.testing.assert_array_equal(record["q"][0], np.concatenate([f.q0 for f in sc.followers]))
+    assert np.all(record["tau"] == 0) and not record.meta.extra["deploy"]["watchdog_events"]
+    assert record.meta.extra["deploy"]["hop_latency"]["count"] > 0
+    assert record["tick_release"].size > 0 and plant.stop_reason == 0.0
+    assert "plant" in rec.done
+
+
+def test_a_run_that_received_nothing_still_gives_a_record(loop):
+    rec = RecorderAgent(loop, new_run_id(), lost_after=0.5)
+    assert rec.check_stop(0.6) == Stop.PLANT_LOST
+    record = rec.build_record()
+    assert record.t.size == 0 and record["packet_send"].size == 0
+    assert record.meta.status == "fault" and "never sent anything" in record.meta.fault.message
+    assert record.meta.extra["deploy"]["outages"] == [[n, 0.0, None] for n in rec.names]
+
+
+def test_a_follower_fault_stops_the_run_and_is_the_records_fault(loop):
+    rec = RecorderAgent(loop, new_run_id())
+    feed = Feed(rec)
+    feed.send(rec.keys.control("fault/f3"), Kind.CONTROL, 2, 0.42, [1.0, 1.0], 0.42)
+    feed.send(rec.keys.control("fault/f4"), Kind.CONTROL, 3, 0.43, [2.0, 0.0], 0.43)
+    assert rec.check_stop(0.5) == Stop.FAULT
+    assert rec.stop_message == "f3 joint 2: Z1 reached its barrier at t = 0.420 s"
+    fault = rec.build_record().meta.fault
+    assert (fault.kind, fault.follower, fault.joint) == ("barrier", "f3", 1)
+    assert [f[0] for f in rec.faults] == ["f3", "f4"]
