@@ -239,8 +239,6 @@ class PlantAgent:
         horizon: Stop at this run time [s] plus ``overrun`` even without a ``stop``
             (the recorder normally stops the run); ``None``: the ``start`` message's.
         overrun: See ``horizon`` [s].
-        spin: The last part of each step's wait spent spinning [s] (a short one: at 1 kHz
-            every 0.1 ms spun is 10 % of a core).
         lockstep: Step by control periods (``publish_every`` steps): at each tick publish
             the state, wait for every follower's command of that tick (at most
             ``command_wait`` of a period), then integrate the period under them. The
@@ -271,7 +269,6 @@ class PlantAgent:
     publish_every: int = 1
     horizon: float | None = None
     overrun: float = 2.0
-    spin: float = 5e-5
     lockstep: bool = True
     command_wait: float = 0.5
     transport: object | None = None
