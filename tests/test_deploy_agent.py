@@ -14,9 +14,15 @@ def _args(*extra):
 
 
 def test_transport_flags_make_a_loopback_transport():
-    t = transport_of(_args("--connect", "tcp/127.0.0.1:7447"))
-    assert t.connect == ("tcp/127.0.0.1:7447",) and t.listen == ("tcp/127.0.0.1:0",)
-    assert not t.allow_remote
+    t = transport_of(_args("--connect", "tcp/127.0.0.1:7447"), "plant")
+    assert t.connect == ("tcp/127.0.0.1:7447",) and t.listen == ()
+    assert t.mode == "client" and not t.allow_remote  # through the run's router only
+    hub = transport_of(_args("--listen", "tcp/127.0.0.1:7447"), "recorder")
+    assert hub.mode == "router" and hub.listen == ("tcp/127.0.0.1:7447",)
+    both = transport_of(
+        _args("--listen", "tcp/127.0.0.1:0", "--connect", "tcp/127.0.0.1:7"), "leader"
+    )
+    assert both.mode == "peer"
 
 
 def test_tls_needs_all_three_files():

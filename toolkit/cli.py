@@ -261,7 +261,7 @@ def _cmd_deploy(args: argparse.Namespace) -> int:
         for name in ("listen", "connect"):
             for ep in getattr(args, name):
                 flags += [f"--{name}", ep]
-        for name in ("zenoh_config", "auth_file", "tls_ca", "tls_cert", "tls_key"):
+        for name in ("zenoh_config", "auth_file", "tls_ca", "tls_cert", "tls_key", "mode"):
             if getattr(args, name):
                 flags += ["--" + name.replace("_", "-"), getattr(args, name)]
         if args.listen_any:

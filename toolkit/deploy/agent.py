@@ -28,7 +28,7 @@ from toolkit.deploy.plan import DeployedRun, deploy_scenario, read_plan
 from toolkit.deploy.session import TlsFiles, Transport
 from toolkit.errors import DeployError, ToolkitError
 
-ROLES = ("follower:NAME", "leader", "plant", "recorder")
+ROLES = ("follower:NAME", "leader", "plant", "recorder", "hub")
 """The roles an agent process takes."""
 
 
@@ -43,6 +43,9 @@ def transport_flags(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--zenoh-config", metavar="FILE", help="a Zenoh JSON5 config file")
     g.add_argument("--auth-file", metavar="FILE",
                    help="user:password file (mode 0600) every agent of the run shares")  # fmt: skip
+    g.add_argument("--mode", choices=("client", "peer", "router"),
+                   help="Zenoh session mode (default: router for the recorder, client for "
+                   "an agent that only connects, else peer)")  # fmt: skip
     g.add_argument("--listen-any", action="store_true",
                    help="allow listening on a non-loopback address")  # fmt: skip
     g.add_argument("--tls-ca", metavar="FILE", help="root CA certificate (mutual TLS)")
@@ -60,8 +63,9 @@ def run_flags(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--horizon", type=float, help="run length [s]")
 
 
-def transport_of(args: argparse.Namespace) -> Transport:
-    """The :class:`Transport` the flags describe."""
+def transport_of(args: argparse.Namespace, role: str = "") -> Transport:
+    """The :class:`Transport` the flags describe for ``role`` (its mode: ``--mode``, else
+    :func:`default_mode`)."""
     tls = None
     given = [args.tls_ca, args.tls_cert, args.tls_key]
     if any(given):
@@ -75,7 +79,17 @@ def transport_of(args: argparse.Namespace) -> Transport:
         auth_file=args.auth_file,
         tls=tls,
         allow_remote=args.listen_any,
+        mode=args.mode or default_mode(role, args),
     )
+
+
+def default_mode(role: str, args: argparse.Namespace) -> str:
+    """The hub is the run's router; an agent that only connects (no ``--listen``) is its
+    client, so every message goes through the router and none depends on two agents
+    finding each other; an agent that listens is a peer."""
+    if role == "hub":
+        return "router"
+    return "client" if args.connect and not args.listen else "peer"
 
 
 def run_of(args: argparse.Namespace) -> DeployedRun:
@@ -94,7 +108,7 @@ def run_of(args: argparse.Namespace) -> DeployedRun:
 def make_parser() -> argparse.ArgumentParser:
     """The agent's command line."""
     p = argparse.ArgumentParser(prog="python -m toolkit.deploy.agent", description=__doc__)
-    p.add_argument("role", help="follower:NAME, leader, plant or recorder")
+    p.add_argument("role", help="follower:NAME, leader, plant, recorder or hub")
     p.add_argument("--run-id", required=True, help="the run's id (32 hex characters)")
     p.add_argument("--plan", metavar="FILE", help="a follower's plan")
     p.add_argument("--out", metavar="FILE", help="the recorder's record (.npz)")
@@ -119,6 +133,20 @@ def plant_modules() -> list[str]:
     )
 
 
+def run_hub(transport: Transport) -> int:
+    """The run's router: a Zenoh session in router mode that forwards every message
+    between the agents connected to it, and runs no Python code per message (so a busy
+    agent never holds up the others' traffic). Runs until SIGTERM or SIGINT."""
+    from toolkit.deploy.session import open_session
+
+    session = open_session(transport)
+    try:
+        signal.pause()
+    finally:
+        session.close()
+    return 0
+
+
 def steps_per_tick(scenario) -> int:
     """Plant steps per control period: the plant publishes its state, and the record has a
     row, at every control tick (the instants the followers sample)."""
@@ -141,8 +169,10 @@ def run_agent(args: argparse.Namespace) -> int:
     Keys(args.run_id)  # checks the id
     run = run_of(args)
     sc = deploy_scenario(run)
-    transport = transport_of(args)
     role = args.role
+    transport = transport_of(args, role)
+    if role == "hub":
+        return run_hub(transport)
     if role.startswith("follower:"):
         from toolkit.deploy.follower import FollowerAgent
 
@@ -155,11 +185,14 @@ def run_agent(args: argparse.Namespace) -> int:
             raise DeployError(f"{role}: the plan {args.plan} is {plan.name!r}'s")
         rt = Runtime(args.run_id, transport, plan.index)
         try:
-            return FollowerAgent(
-                sc, plan, rt, args.raw_network, start_timeout=args.ready_timeout
-            ).run()
+            agent = FollowerAgent(sc, plan, rt, args.raw_network, start_timeout=args.ready_timeout)
+            code = agent.run()
         finally:
             rt.close()
+        leaked = plant_modules()
+        if leaked:  # the boundary, checked in the running process itself
+            raise DeployError(f"{role} imported plant-side modules: {', '.join(leaked)}")
+        return code
     if role == "leader":
         from toolkit.deploy.leader import LeaderAgent
 
@@ -221,11 +254,13 @@ if __name__ == "__main__":
 __all__ = [
     "PLANT_SIDE",
     "ROLES",
+    "default_mode",
     "main",
     "make_parser",
     "plant_modules",
     "run_agent",
     "run_flags",
+    "run_hub",
     "run_of",
     "steps_per_tick",
     "transport_flags",

@@ -1,9 +1,10 @@
 """``elteam deploy``: start a team's processes on this machine, supervise them, check the result.
 
 :func:`deploy` runs one law of a scenario as separate processes on loopback:
-the recorder (the run's coordinator, which the others connect to), the plant,
-the leader and one process per follower, each ``python -P -m
-toolkit.deploy.agent ROLE ...`` (:mod:`toolkit.deploy.agent`). It waits for the
+the hub (a Zenoh router that forwards every message and runs no Python per
+message), the recorder (the run's coordinator), the plant, the leader and one
+process per follower, each ``python -P -m toolkit.deploy.agent ROLE ...``
+(:mod:`toolkit.deploy.agent`) and each a client of the hub. It waits for the
 recorder to write the record, and with ``check`` simulates the same scenario
 with the deployment's measured packet timing (:func:`~toolkit.deploy.plan.traced_twin`)
 and compares the two records.
@@ -24,6 +25,7 @@ import contextlib
 import ctypes
 import shutil
 import signal
+import socket
 import subprocess
 import tempfile
 import time
@@ -168,14 +170,42 @@ class Launch:
         return "\n".join(text[-lines:])
 
     def start_all(self, record: Path) -> None:
-        """Start the recorder (the hub), the plant, the leader and the followers."""
+        """Start the hub (the run's router), then the recorder (the coordinator), the
+        plant, the leader and the followers, each a client of the hub."""
         connect = ["--connect", self.hub]
-        self.start("recorder", ["--listen", self.hub, "--out", str(record)])
+        self.start("hub", ["--listen", self.hub])
+        self.wait_for_hub()
+        self.start("recorder", [*connect, "--out", str(record)])
         self.start("plant", connect)
         self.start("leader", connect)
         for plan in make_plans(self.scenario):
             path = write_plan(plan, self.folder)
             self.start(f"follower:{plan.name}", [*connect, "--plan", str(path)])
+
+    def wait_for_hub(self, timeout: float = 120.0) -> None:
+        """Wait until the hub listens on its port (each agent would wait for it too, but
+        starting them after it spares them the retries).
+
+        Raises:
+            DeployError: the hub exited first, or did not listen within ``timeout`` [s].
+        """
+        deadline = time.monotonic() + timeout
+        hub = self.procs["hub"]
+        while True:
+            with (
+                contextlib.suppress(OSError),
+                socket.create_connection(("127.0.0.1", self.port), timeout=0.2),
+            ):
+                return
+            if hub.poll() is not None:
+                tail = self.log_tail("hub")
+                raise DeployError(
+                    f"the hub exited with status {hub.returncode} before it listened on "
+                    f"{self.hub}" + (f":\n{tail}" if tail else "")
+                )
+            if time.monotonic() > deadline:
+                raise DeployError(f"the hub did not listen on {self.hub} within {timeout:g} s")
+            time.sleep(0.05)
 
     def stop_all(self, grace: float = 5.0) -> None:
         """SIGTERM every process still running, then SIGKILL what is left after ``grace`` [s]."""
@@ -203,13 +233,13 @@ class Launch:
         while recorder.poll() is None:
             for role, proc in self.procs.items():
                 code = proc.poll()
-                if role == "recorder" or code is None or role in told:
+                if role in ("recorder", "hub") or code is None or role in told:
                     continue
                 told.add(role)
                 if code != 0:
                     tail = self.log_tail(role)
                     self.say(f"{role} exited with status {code}" + (f":\n{tail}" if tail else ""))
-                    if role in ("plant", "leader"):
+                    if role in ("plant", "leader", "hub"):
                         self.say(f"the run cannot go on without the {role}: stopping")
                         with contextlib.suppress(ProcessLookupError):
                             recorder.send_signal(signal.SIGTERM)
@@ -332,7 +362,7 @@ def run_role(
     Returns:
         The agent's exit status.
     """
-    if role not in ("leader", "plant", "recorder") and not role.startswith("follower:"):
+    if role not in ("leader", "plant", "recorder", "hub") and not role.startswith("follower:"):
         raise DeployError(f"unknown role {role!r}; give one of {', '.join(ROLES)}")
     sc = deploy_scenario(run)
     extra = list(transport_args)

@@ -60,6 +60,10 @@ __all__ = [
 ]
 
 DEFAULT_LISTEN = ("tcp/127.0.0.1:0",)
+CONNECT_TIMEOUT = 60.0
+"""Longest an agent waits at start for the endpoints it connects to [s]."""
+MODES = ("peer", "client", "router")
+"""Zenoh session modes an agent runs in (:attr:`Transport.mode`)."""
 """Where an agent listens when nothing else is said: loopback, a port the system picks."""
 MAX_MESSAGE_BYTES = 2**20
 """Largest message Zenoh reassembles [bytes] (1 MiB; a wire message is at most ~512 KiB)."""
@@ -195,6 +199,12 @@ class Transport:
             agent presents the first line's pair.
         tls: Mutual TLS files, needed by any ``tls/`` endpoint.
         allow_remote: Allow listening off loopback (``--listen-any``).
+        mode: The Zenoh session's mode: ``"router"`` (forwards between the sessions
+            connected to it: the recorder, the run's hub, is one), ``"client"`` (talks
+            only through the router it connects to: every other agent of a launched run)
+            or ``"peer"`` (opens links to the peers gossip finds; peers do not forward for
+            each other, so two that never open a link never hear each other). A client
+            listens on nothing.
     """
 
     listen: tuple[str, ...] = ()
@@ -203,6 +213,7 @@ class Transport:
     auth_file: str | None = None
     tls: TlsFiles | None = None
     allow_remote: bool = False
+    mode: str = "peer"
 
     def __post_init__(self) -> None:
         for name in ("listen", "connect"):
@@ -214,7 +225,17 @@ class Transport:
             object.__setattr__(self, "config_file", _check_file(self.config_file, "config file"))
             if not self.listen:
                 object.__setattr__(self, "listen", _config_listen(self.config_file))
-        if not self.listen:
+        if self.mode not in MODES:
+            raise DeployError(f"transport mode {self.mode!r}: give one of {', '.join(MODES)}")
+        if self.mode == "client":
+            if self.listen:
+                raise DeployError(
+                    f"a client listens on nothing; drop --listen {' '.join(self.listen)} "
+                    "or run it as a peer"
+                )
+            if not self.connect and self.config_file is None:
+                raise DeployError("a client needs a router to connect to: give --connect")
+        elif not self.listen:
             object.__setattr__(self, "listen", DEFAULT_LISTEN)
         if self.auth_file is not None:
             object.__setattr__(self, "auth_file", _check_private(self.auth_file, "auth file"))
@@ -285,10 +306,17 @@ def _set(config: zenoh.Config, key: str, value: object) -> None:
 
 def _configure(t: Transport, zenoh: ModuleType) -> zenoh.Config:
     config = zenoh.Config.from_file(t.config_file) if t.config_file else zenoh.Config()
-    _set(config, "mode", "peer")
-    _set(config, "listen/endpoints", list(t.listen))
+    _set(config, "mode", t.mode)
+    if t.mode != "client":
+        _set(config, "listen/endpoints", list(t.listen))
     if t.connect:
         _set(config, "connect/endpoints", list(t.connect))
+        # wait for the endpoint (the recorder may still be starting), retrying every
+        # 0.1 s to 1 s, and fail plainly when it never comes
+        _set(config, "connect/timeout_ms", int(CONNECT_TIMEOUT * 1000))
+        _set(config, "connect/exit_on_failure", True)
+        retry = {"period_init_ms": 100, "period_max_ms": 1000, "period_increase_factor": 2}
+        _set(config, "connect/retry", retry)
     _set(config, "scouting/multicast/enabled", False)
     _set(config, "scouting/gossip/enabled", True)
     _set(config, "transport/link/rx/max_message_size", MAX_MESSAGE_BYTES)
