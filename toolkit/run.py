@@ -295,6 +295,7 @@ class _Runs:
         label = f"{sc.name}_{law}" + ("_age" if comp == "age" else "_comp" if comp else "")
         held.forwarded = False
         loop = assemble(sc, team)
+        _say_auto_gains(loop)
         record = simulate(loop, progress=self.opts.progress, callback=step_callback)
         meta = record.meta
         _say_dynamics_note(meta)
@@ -404,6 +405,18 @@ def _say_dynamics_note(meta: RunMeta) -> None:
         return
     _NOTES_SAID.add(note)
     print(f"elteam: {note}", file=sys.stderr, flush=True)
+
+
+def _say_auto_gains(loop) -> None:
+    """Print the gains ``"auto"`` derived, once per law and process, on stderr."""
+    auto = loop.auto_gains
+    if auto is None:
+        return
+    text = auto.summary()
+    if text in _NOTES_SAID:
+        return
+    _NOTES_SAID.add(text)
+    print(f"elteam: {text}", file=sys.stderr, flush=True)
 
 
 def _say_faults(say: Callable[[str], None], meta: RunMeta) -> None:

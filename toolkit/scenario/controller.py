@@ -78,6 +78,9 @@ class ControllerSpec:
             torque at this rate and holds it (zero-order hold); ``None``: the law
             is evaluated at every RK4 stage (continuous time).
         sensor: Measurement errors the law sees (:mod:`toolkit.scenario.sensor`).
+        auto: The laws whose gains are derived from the model before the run
+            (``gains.<law> = "auto"`` or ``{ auto = true, ... }``), each with the
+            gain fields set by hand in its table (kept as set).
     """
 
     law: str
@@ -87,6 +90,15 @@ class ControllerSpec:
     nominal: NominalSpec = NominalSpec()
     rate: float | None = None
     sensor: SensorSpec = field(default_factory=SensorSpec)
+    auto: tuple[tuple[str, tuple[str, ...]], ...] = ()
+
+    def is_auto(self, law: str) -> bool:
+        """Whether ``law``'s gains are derived from the model (``"auto"``)."""
+        return law in dict(self.auto)
+
+    def hand_set(self, law: str) -> tuple[str, ...]:
+        """The gain fields of ``law`` set by hand in ``[controller.gains.<law>]``."""
+        return dict(self.auto).get(law, ())
 
     @property
     def sampled(self) -> bool:
@@ -137,24 +149,42 @@ def parse_controller(t: Mapping[str, Any]) -> ControllerSpec:
         if law in laws[:i]:
             raise ScenarioError(f"controller.laws[{i}]", "each law may be listed once", law)
     law = t.get("law", laws[0])
-    gains = _parse_gains(t.get("gains", {}))
+    gains, auto = _parse_gains(t.get("gains", {}))
     network = _parse_network(t.get("network", {}))
     nominal = NominalSpec(**parse_nominal_fields(t.get("nominal", {}), "controller.nominal"))
     rate = number(t["rate"], "controller.rate", positive=True) if "rate" in t else None
     sensor = parse_sensor(t["sensor"]) if "sensor" in t else SensorSpec()
-    return ControllerSpec(law, tuple(laws), gains, network, nominal, rate, sensor)
+    return ControllerSpec(law, tuple(laws), gains, network, nominal, rate, sensor, auto)
 
 
-def _parse_gains(raw_gains: Any) -> dict[str, LawGains]:
-    """``[controller.gains.<law>]``: each law's gains, defaults filled in."""
+AUTO = "auto"
+"""The value of ``gains.<law>`` (or its ``auto = true`` key) that derives its gains
+from the model before the run (:mod:`toolkit.sim.tuning`)."""
+
+
+def _parse_gains(raw_gains: Any) -> tuple[dict[str, LawGains], tuple]:
+    """``[controller.gains.<law>]``: each law's gains, defaults filled in, and the
+    ``"auto"`` laws with their hand-set fields."""
     if not isinstance(raw_gains, Mapping):
         raise ScenarioError("controller.gains", "must be a table of tables, one per law", raw_gains)
     gains: dict[str, LawGains] = {}
+    auto = []
     for name, table in raw_gains.items():
         where = f"controller.gains.{name}"
         spec = law_named(name, where)
+        if table == AUTO:
+            table = {}
+            auto.append((name, ()))
+        elif isinstance(table, Mapping) and AUTO in table:
+            if not isinstance(table[AUTO], bool):
+                raise ScenarioError(f"{where}.auto", "must be true or false", table[AUTO])
+            table = {k: v for k, v in table.items() if k != AUTO}
+            if raw_gains[name][AUTO]:
+                auto.append((name, tuple(table)))
+        elif not isinstance(table, Mapping):
+            raise ScenarioError(where, 'must be a table of gains or "auto"', table)
         gains[name] = spec.make_gains(**gain_overrides(table, where, spec))
-    return gains
+    return gains, tuple(auto)
 
 
 def _parse_network(n: Any) -> NetworkSpec:
@@ -243,9 +273,19 @@ def controller_dict(c: ControllerSpec) -> dict[str, Any]:
     return {
         "law": c.law,
         "laws": list(c.laws),
-        "gains": {k: g.to_dict() for k, g in c.gains.items()},
+        "gains": {k: _gains_dict(c, k, g) for k, g in c.gains.items()},
         "network": dataclasses.asdict(c.network),
         "nominal": c.nominal.describe(),
         **({"rate": c.rate} if c.rate is not None else {}),
         **({"sensor": c.sensor.to_dict()} if c.sensor.active else {}),
     }
+
+
+def _gains_dict(c: ControllerSpec, law: str, g: LawGains) -> Any:
+    """One law's gains as a scenario gives them (``"auto"`` with its hand-set fields)."""
+    if not c.is_auto(law):
+        return g.to_dict()
+    hand = c.hand_set(law)
+    if not hand:
+        return AUTO
+    return {AUTO: True, **{k: v for k, v in g.to_dict().items() if k in hand}}

@@ -18,6 +18,7 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -36,6 +37,9 @@ from toolkit.plant.team import TeamPlant
 from toolkit.scenario import Scenario
 from toolkit.sim import controllers
 from toolkit.sim.links import make_observer
+
+if TYPE_CHECKING:
+    from toolkit.sim.tuning import AutoGains
 
 DEFAULT_SPACING = 4.5
 """Distance between neighbouring bases of the default layout [m]."""
@@ -219,6 +223,16 @@ class Team:
     leader: Exosystem
     graph: CommunicationGraph
 
+    def auto_gains(self, law: str, scenario: Scenario | None = None) -> AutoGains:
+        """The gains ``"auto"`` derives for ``law`` under ``scenario``'s controller
+        (default the team's). The model figures are computed once per team."""
+        from toolkit.sim import tuning
+
+        cache = self.__dict__.setdefault("_auto_figures", [])
+        if not cache:
+            cache.append(tuning.team_figures(self))
+        return tuning.auto_gains(self, law, figures=cache[0], scenario=scenario)
+
     def fits(self, scenario: Scenario) -> bool:
         """True when ``scenario`` differs from the team's at most in its controller
         (law, gains, rate) and its observer compensation, so the team can be reused."""
@@ -250,6 +264,8 @@ class ClosedLoop:
         law: The run's control law.
         follower_laws: Each follower's data for the law (gains, constants, sizes).
         nominal: The nominal model, for a model-based law (plant side), else ``None``.
+        auto_gains: The gains derived from the model before the run, when the law's
+            gains are ``"auto"`` (:mod:`toolkit.sim.tuning`), else ``None``.
     """
 
     team: Team
@@ -258,6 +274,7 @@ class ClosedLoop:
     law: Law
     follower_laws: list[FollowerLaw]
     nominal: NominalModel | None = None
+    auto_gains: AutoGains | None = None
 
 
 def assemble_team(scenario: Scenario) -> Team:
@@ -333,11 +350,16 @@ def assemble(scenario: Scenario, team: Team | None = None) -> ClosedLoop:
             "call assemble_team(scenario)"
         )
     observer = make_observer(scenario, team.graph, team.leader)
-    law, follower_laws = controllers.follower_laws(scenario, team.robots)
+    auto = None
+    if scenario.controller.is_auto(scenario.controller.law):
+        auto = team.auto_gains(scenario.controller.law, scenario)
+    law, follower_laws = controllers.follower_laws(
+        scenario, team.robots, None if auto is None else auto.values
+    )
     nominal = None
     if law.needs_nominal:
         nominal = controllers.nominal_model(scenario, team.robots, team.placements)
-    return ClosedLoop(team, scenario, observer, law, follower_laws, nominal)
+    return ClosedLoop(team, scenario, observer, law, follower_laws, nominal, auto)
 
 
 def _envelope(scenario: Scenario, offsets: np.ndarray) -> ErrorEnvelope | OutputBounds:

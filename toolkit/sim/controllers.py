@@ -24,8 +24,13 @@ from toolkit.plant.robot import Robot
 from toolkit.scenario import Scenario
 
 
-def follower_laws(scenario: Scenario, robots: Sequence[Robot]) -> tuple[Law, list[FollowerLaw]]:
+def follower_laws(
+    scenario: Scenario, robots: Sequence[Robot], auto: Sequence[dict] | None = None
+) -> tuple[Law, list[FollowerLaw]]:
     """The scenario's law and each follower's data for it.
+
+    ``auto``: per follower, gains derived from the model (``gains.<law> = "auto"``,
+    :func:`toolkit.sim.tuning.auto_gains`); the hand-set ones are not among them.
 
     Raises:
         ScenarioError: for a gain that does not fit a follower, naming the field.
@@ -37,7 +42,8 @@ def follower_laws(scenario: Scenario, robots: Sequence[Robot]) -> tuple[Law, lis
     for i, (spec, robot) in enumerate(zip(scenario.followers, robots, strict=True)):
         own = spec.gain_overrides(name)
         try:
-            gains = dataclasses.replace(base, **own) if own else base
+            derived = dict(auto[i]) if auto is not None else {}
+            gains = dataclasses.replace(base, **derived, **own) if own or derived else base
             lim = robot.limits
             ctx = FollowerContext(
                 i,

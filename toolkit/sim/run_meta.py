@@ -117,6 +117,7 @@ def run_meta(
         "record_every": sc.sim.record_every,
         "scenario": sc.to_dict(),
         "versions": versions(),
+        **({"auto_gains": loop.auto_gains.to_dict()} if loop.auto_gains is not None else {}),
     }
 
 
