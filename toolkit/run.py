@@ -408,15 +408,14 @@ def _say_dynamics_note(meta: RunMeta) -> None:
 
 
 def _say_auto_gains(loop) -> None:
-    """Print the gains ``"auto"`` derived, once per law and process, on stderr."""
-    auto = loop.auto_gains
-    if auto is None:
-        return
-    text = auto.summary()
-    if text in _NOTES_SAID:
-        return
-    _NOTES_SAID.add(text)
-    print(f"elteam: {text}", file=sys.stderr, flush=True)
+    """Print the gains ``"auto"`` derived and the warnings of the checks before the run,
+    each once per process, on stderr."""
+    said = [loop.auto_gains.summary()] if loop.auto_gains is not None else []
+    said += [f"warning: {f.message}" for f in loop.checks if f.warn]
+    for text in said:
+        if text not in _NOTES_SAID:
+            _NOTES_SAID.add(text)
+            print(f"elteam: {text}", file=sys.stderr, flush=True)
 
 
 def _say_faults(say: Callable[[str], None], meta: RunMeta) -> None:

@@ -36,6 +36,7 @@ from toolkit.plant.sources import resolve_robot
 from toolkit.plant.team import TeamPlant
 from toolkit.scenario import Scenario
 from toolkit.sim import controllers
+from toolkit.sim.checks import prerun_checks
 from toolkit.sim.links import make_observer
 
 if TYPE_CHECKING:
@@ -223,15 +224,22 @@ class Team:
     leader: Exosystem
     graph: CommunicationGraph
 
-    def auto_gains(self, law: str, scenario: Scenario | None = None) -> AutoGains:
-        """The gains ``"auto"`` derives for ``law`` under ``scenario``'s controller
-        (default the team's). The model figures are computed once per team."""
+    def model_figures(self) -> list:
+        """Each follower's model figures and sampled M(q) (:func:`toolkit.sim.tuning.
+        team_figures`), computed once per team: the auto gains and the checks read them."""
         from toolkit.sim import tuning
 
-        cache = self.__dict__.setdefault("_auto_figures", [])
+        cache = self.__dict__.setdefault("_model_figures", [])
         if not cache:
             cache.append(tuning.team_figures(self))
-        return tuning.auto_gains(self, law, figures=cache[0], scenario=scenario)
+        return cache[0]
+
+    def auto_gains(self, law: str, scenario: Scenario | None = None) -> AutoGains:
+        """The gains ``"auto"`` derives for ``law`` under ``scenario``'s controller
+        (default the team's)."""
+        from toolkit.sim import tuning
+
+        return tuning.auto_gains(self, law, figures=self.model_figures(), scenario=scenario)
 
     def fits(self, scenario: Scenario) -> bool:
         """True when ``scenario`` differs from the team's at most in its controller
@@ -266,6 +274,7 @@ class ClosedLoop:
         nominal: The nominal model, for a model-based law (plant side), else ``None``.
         auto_gains: The gains derived from the model before the run, when the law's
             gains are ``"auto"`` (:mod:`toolkit.sim.tuning`), else ``None``.
+        checks: What the checks before the run found (:mod:`toolkit.sim.checks`).
     """
 
     team: Team
@@ -275,6 +284,7 @@ class ClosedLoop:
     follower_laws: list[FollowerLaw]
     nominal: NominalModel | None = None
     auto_gains: AutoGains | None = None
+    checks: tuple = ()
 
 
 def assemble_team(scenario: Scenario) -> Team:
@@ -359,7 +369,9 @@ def assemble(scenario: Scenario, team: Team | None = None) -> ClosedLoop:
     nominal = None
     if law.needs_nominal:
         nominal = controllers.nominal_model(scenario, team.robots, team.placements)
-    return ClosedLoop(team, scenario, observer, law, follower_laws, nominal, auto)
+    loop = ClosedLoop(team, scenario, observer, law, follower_laws, nominal, auto)
+    loop.checks = prerun_checks(loop)
+    return loop
 
 
 def _envelope(scenario: Scenario, offsets: np.ndarray) -> ErrorEnvelope | OutputBounds:

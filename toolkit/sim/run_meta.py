@@ -118,6 +118,7 @@ def run_meta(
         "scenario": sc.to_dict(),
         "versions": versions(),
         **({"auto_gains": loop.auto_gains.to_dict()} if loop.auto_gains is not None else {}),
+        **({"checks": [f.to_dict() for f in loop.checks]} if loop.checks else {}),
     }
 
 

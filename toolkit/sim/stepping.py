@@ -23,6 +23,7 @@ from toolkit.interrupts import Interrupts
 from toolkit.records.meta import Fault, FaultKind
 from toolkit.sim import controllers, kernels
 from toolkit.sim.assemble import ClosedLoop
+from toolkit.sim.checks import likely_cause
 from toolkit.sim.stream import ReferenceStream
 
 STREAM_BYTES = 256 * 2**20
@@ -239,6 +240,9 @@ def joint_fault(loop: ClosedLoop, kind: FaultKind, t: float, flat_joint: int, wh
     i = int(np.searchsorted(loop.team.offsets, flat_joint, side="right") - 1)
     name = loop.scenario.followers[i].name
     joint = flat_joint - int(loop.team.offsets[i])
+    cause = likely_cause(loop.checks, name, joint)
+    if cause:
+        what = f"{what}; likely cause: {cause} (see the checks before the run)"
     return Fault(kind, float(t), f"{name} joint {joint + 1}: {what}", name, joint)
 
 

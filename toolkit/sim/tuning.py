@@ -48,6 +48,8 @@ LEARN_RATE = 10.0
 """Rate at which the network's weights take up the gravity load [1/s]."""
 SAMPLES = 64
 """Configurations sampled over the joint ranges, besides the leader's path."""
+PATH_POINTS = 41
+"""Points of the leader's path over the horizon where g(q) is read."""
 UNBOUNDED = math.pi
 """Where a joint without finite limits is sampled."""
 AUTO_LAWS = ("algorithm1", "algorithm2", "sign", "no_barrier", "pd", "computed_torque")
@@ -150,6 +152,29 @@ def sample_configurations(robot: Robot, n: int, seed: int = 0) -> np.ndarray:
     return np.random.default_rng(seed).uniform(lo, hi, size=(n, robot.nv))
 
 
+def robot_key(robot: Robot) -> tuple:
+    """Followers with equal keys have the same mass matrix M(q) (same description,
+    kept joints, limits and armature): their samples are drawn once."""
+    lim = robot.limits
+    return (
+        hash(robot.urdf_text),
+        robot.joint_names,
+        tuple(np.asarray(lim.lower, float)),
+        tuple(np.asarray(lim.upper, float)),
+        tuple(np.asarray(robot.model.armature, float)),
+    )
+
+
+def mass_samples(robot: Robot, extra: np.ndarray | None = None) -> np.ndarray:
+    """M(q) at :data:`SAMPLES` configurations uniform in the joint limits (and at
+    ``extra`` ones). Shape (S, nv, nv)."""
+    plant = TeamPlant([robot])
+    Q = sample_configurations(robot, SAMPLES)
+    if extra is not None:
+        Q = np.vstack([Q, extra])
+    return np.stack([plant.mass_matrix(q) for q in Q])
+
+
 def model_figures(
     robot: Robot,
     leader_path: np.ndarray,
@@ -159,6 +184,7 @@ def model_figures(
     gravity: float = 9.81,
     half_width: np.ndarray | float = 0.1,
     rate: float = 0.0,
+    masses: np.ndarray | None = None,
 ) -> tuple[ModelFigures, np.ndarray]:
     """The model figures of one follower and its sampled mass matrices.
 
@@ -170,14 +196,15 @@ def model_figures(
         gravity: Gravity [m/s²].
         half_width: Final envelope half-width per joint [rad].
         rate: Largest envelope decay rate [1/s].
+        masses: :func:`mass_samples` of the robot, when already drawn.
 
     Returns:
         ``(figures, masses)``: masses of shape (S, nv, nv) over the samples.
     """
     plant = TeamPlant([robot], None if placement is None else [placement], gravity=gravity)
     path = np.asarray(leader_path, float)
-    Q = np.vstack([sample_configurations(robot, SAMPLES), path[:: max(1, len(path) // 32)]])
-    masses = np.stack([plant.mass_matrix(q) for q in Q])
+    if masses is None:
+        masses = mass_samples(robot, path[:: max(1, len(path) // 8)])
     eig = np.linalg.eigvalsh(masses)
     g = np.stack([np.abs(plant.gravity_vector(q)) for q in path])
     width = np.broadcast_to(np.asarray(half_width, float), (robot.nv,))
@@ -303,10 +330,11 @@ def total_velocity_gain(gains: LawGains, p: int) -> np.ndarray:
 def team_figures(team: Any) -> list[tuple[ModelFigures, np.ndarray]]:
     """Each follower's model figures and sampled masses, from an assembled team."""
     sc = team.scenario
-    times = np.linspace(0.0, sc.sim.horizon, 201)
+    times = np.linspace(0.0, sc.sim.horizon, PATH_POINTS)
     v = team.leader.state(times)
     env = team.envelope
     out = []
+    drawn: dict[tuple, np.ndarray] = {}
     for i, (spec, robot) in enumerate(zip(sc.followers, team.robots, strict=True)):
         lo, hi = int(team.offsets[i]), int(team.offsets[i + 1])
         path = v @ sc.output_map(i).T
@@ -325,8 +353,10 @@ def team_figures(team: Any) -> list[tuple[ModelFigures, np.ndarray]]:
                 gravity=sc.sim.gravity,
                 half_width=width,
                 rate=rate,
+                masses=drawn.get(robot_key(robot)),
             )
         )
+        drawn.setdefault(robot_key(robot), out[-1][1])
     return out
 
 
@@ -392,8 +422,11 @@ __all__ = [
     "ModelFigures",
     "auto_gains",
     "design",
+    "fit_budget",
+    "mass_samples",
     "model_figures",
     "network_energy",
+    "robot_key",
     "sample_configurations",
     "stiffness_ratio",
     "team_figures",
