@@ -453,3 +453,51 @@ def test_validate_a_xacro_file_says_to_run_xacro(tmp_path, capsys):
     )
     assert main(["validate", str(path)]) == 2
     assert "run xacro first: `xacro FILE > out.urdf`" in capsys.readouterr().err
+
+
+# ----------------------------------------------------------------------- elteam new
+
+
+def test_new_writes_a_scenario_that_runs_first_try(tmp_path, capsys):
+    import json
+
+    assert main(["new", "--robot", "ur5", "--horizon", "2", "--law", "algorithm1"]) == 0
+    text = capsys.readouterr().out
+    assert text.startswith("# A team of 4 ur5 on a ring graph, 0.2 s delay")
+    assert 'algorithm1 = "auto"' in text and "algorithm2" not in text
+    path = tmp_path / "team.toml"
+    path.write_text(text)
+    out = tmp_path / "out"
+    argv = ["run", str(path), "--out", str(out), "--quiet", "--no-figures", "--no-replay"]
+    assert main(argv) == 0
+    assert "auto gains of algorithm1" in capsys.readouterr().err
+    (metrics,) = json.loads((out / "metrics.json").read_text()).values()
+    assert metrics["status"] == "complete" and metrics["barrier_violations"] == 0
+
+
+def test_new_options_reach_the_scenario(capsys):
+    argv = ["new", "--robot", "so101", "--followers", "3", "--graph", "chain", "--delay", "0.1"]
+    assert main([*argv, "--law", "pd", "--law", "algorithm2", "--law", "pd"]) == 0
+    text = capsys.readouterr().out
+    assert 'edges = [["leader", "so101_1"], ["so101_1", "so101_2"], ["so101_2", "so101_3"]]' in text
+    assert 'laws = ["pd", "algorithm2"]' in text and "delay = 0.1" in text
+    assert "# locked at 0 (clipped into their limits): gripper" in text
+
+
+@pytest.mark.parametrize(
+    ("argv", "says"),
+    [
+        (["--robot", "ur5", "--law", "my_law"], '"auto" gains cover'),
+        (["--robot", "no_such_robot"], "no_such_robot"),
+        (["--robot", "ur5", "--delay", "-1"], "must be a finite number >= 0"),
+        (["--robot", "ur5", "--graph", "mesh"], "invalid choice"),
+    ],
+)
+def test_new_errors_are_one_line(argv, says, capsys):
+    try:
+        rc = main(["new", *argv])
+    except SystemExit as exc:
+        rc = exc.code
+    assert rc == 2
+    err = capsys.readouterr().err
+    assert says in err and err.count("\n") == 1

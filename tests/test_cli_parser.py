@@ -15,7 +15,7 @@ from toolkit.cli_parser import (
     build_parser,
 )
 
-NAMES = ("run", "laws", "validate", "urdf", "replay", "compare", "sweep", "bench")
+NAMES = ("run", "laws", "validate", "urdf", "replay", "compare", "sweep", "bench", "new")
 
 
 def _parser(epilog: str = "EPILOG TEXT") -> argparse.ArgumentParser:
@@ -32,6 +32,7 @@ def test_each_command_runs_its_handler(name: str) -> None:
         "replay": ["replay", "r.npz"],
         "compare": ["compare", "a.npz", "b.npz"],
         "sweep": ["sweep", "s.toml"],
+        "new": ["new", "--robot", "ur5"],
     }.get(name, [name])
     args = _parser().parse_args(argv)
     assert args.command == name and args.func(args) == name
@@ -104,3 +105,12 @@ def test_argument_types_refuse(parse, text: str, message: str) -> None:
     with pytest.raises(argparse.ArgumentTypeError) as info:
         parse(text)
     assert str(info.value) == message
+
+
+def test_new_graphs_are_the_generators() -> None:
+    from toolkit.cli_parser import NEW_GRAPHS
+    from toolkit.sim.generate import GRAPHS
+
+    assert NEW_GRAPHS == GRAPHS
+    args = _parser().parse_args(["new", "--robot", "x.urdf", "--law", "pd", "--law", "sign"])
+    assert args.law == ["pd", "sign"] and args.followers == 4 and args.delay == 0.2

@@ -75,3 +75,41 @@ def test_bad_options_are_refused():
     assert info.value.field == "graph"
     with pytest.raises(ScenarioError):
         new_scenario("ur5", followers=0)
+
+
+# ------------------------------------------------- every arm: elteam new + elteam run
+
+ARMS_FAST = ("ur5", "panda", "kinova")
+ARMS_ALL = (
+    "ur5", "ur10", "ur5_limited", "ur10_limited", "panda", "kinova", "z1", "b1_z1",
+    "anymal_kinova", "xarm7", "so100", "so101", "talos_arm", "baxter", "tiago", "tiago_pro",
+)  # fmt: skip
+
+
+def _first_try(arm: str, tmp_path) -> None:
+    import json
+
+    from toolkit.cli import main
+
+    scenario = tmp_path / f"{arm}.toml"
+    scenario.write_text(new_scenario(arm))
+    out = tmp_path / arm
+    argv = ["run", str(scenario), "--out", str(out), "--quiet", "--no-figures", "--no-replay"]
+    assert main(argv) == 0
+    runs = json.loads((out / "metrics.json").read_text())
+    assert len(runs) == 2
+    for label, m in runs.items():
+        assert m["status"] == "complete" and m["barrier_violations"] == 0, label
+        assert m["rms_z1_steady"] <= 1e-2, label
+        assert max(m["leader_error_steady"]) <= 5e-2, label
+
+
+@pytest.mark.parametrize("arm", ARMS_FAST)
+def test_three_arms_converge_first_try(arm, tmp_path):
+    _first_try(arm, tmp_path)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("arm", [a for a in ARMS_ALL if a not in ARMS_FAST])
+def test_every_arm_converges_first_try(arm, tmp_path):
+    _first_try(arm, tmp_path)

@@ -9,6 +9,7 @@ Commands:
     compare   the differences of two results files of one team, and their overlay figure
     sweep     run a parameter study or Monte Carlo sweep (process pool or Dask)
     bench     time the step loop against its floor, a naive loop and MuJoCo
+    new       write a commented scenario for a team of any arm (auto gains) to stdout
 
 Errors are one line on stderr, never a traceback; the exit codes are in
 :data:`EXIT_CODES` and in ``elteam --help``.
@@ -313,6 +314,23 @@ def _say(line: str) -> None:
     print(line, flush=True)
 
 
+def _cmd_new(args: argparse.Namespace) -> int:
+    from toolkit.cli_parser import NEW_LAWS
+    from toolkit.sim.generate import new_scenario
+
+    text = new_scenario(
+        args.robot,
+        followers=args.followers,
+        graph=args.graph,
+        delay=args.delay,
+        laws=tuple(dict.fromkeys(args.law or NEW_LAWS)),
+        horizon=args.horizon,
+        step=args.step,
+    )
+    sys.stdout.write(text)
+    return 0
+
+
 def _epilog() -> str:
     return "exit codes:\n" + "\n".join(f"  {k:<4} {v}" for k, v in EXIT_CODES.items())
 
@@ -328,6 +346,7 @@ def make_parser() -> argparse.ArgumentParser:
         "compare": _cmd_compare,
         "sweep": _cmd_sweep,
         "bench": _cmd_bench,
+        "new": _cmd_new,
     }
     return build_parser(handlers, _epilog())
 

@@ -11,7 +11,7 @@ from collections.abc import Callable, Mapping
 
 from toolkit.viz.plotting import FORMATS
 
-__all__ = ["MAX_FPS", "MAX_SEED", "MIN_FPS", "build_parser"]
+__all__ = ["MAX_FPS", "MAX_SEED", "MIN_FPS", "NEW_GRAPHS", "NEW_LAWS", "build_parser"]
 
 _Command = Callable[[str, str], argparse.ArgumentParser]
 """Makes a sub-command parser from its name and its one-line help."""
@@ -110,7 +110,7 @@ def build_parser(
     Args:
         handlers: The function each sub-command runs (``args.func``), by command name:
             ``run``, ``laws``, ``validate``, ``urdf``, ``replay``, ``compare``, ``sweep``,
-            ``bench``.
+            ``bench``, ``new``.
         epilog: Text after every command's help (the exit codes).
 
     Returns:
@@ -299,6 +299,50 @@ def _add_bench(command: _Command) -> argparse.ArgumentParser:
     return b
 
 
+NEW_GRAPHS = ("ring", "chain", "star", "tree")
+"""The graphs ``elteam new --graph`` writes (``toolkit.sim.generate.GRAPHS``)."""
+NEW_LAWS = ("algorithm1", "algorithm2")
+"""The laws ``elteam new`` writes when no ``--law`` is given."""
+
+
+def _nonneg_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a number, got {text!r}") from None
+    if not (value >= 0 and value < float("inf")):
+        raise argparse.ArgumentTypeError(f"must be a finite number >= 0, got {text}")
+    return value
+
+
+def _add_new(command: _Command) -> argparse.ArgumentParser:
+    """The ``new`` sub-command: write a scenario for a team of any arm."""
+    n = command(
+        "new",
+        "write a commented scenario TOML for a team of any arm to standard output "
+        "(e.g. elteam new --robot panda > team.toml && elteam run team.toml)",
+    )
+    n.add_argument(
+        "--robot",
+        required=True,
+        metavar="NAME|FILE",
+        help="a robot name (built-in or example-robot-data, e.g. ur5) or a URDF file",
+    )
+    n.add_argument("--followers", type=_positive_int, default=4, help="team size")
+    n.add_argument("--graph", choices=NEW_GRAPHS, default="ring", help="communication graph")
+    n.add_argument("--delay", type=_nonneg_float, default=0.2, help="delay of every edge [s]")
+    n.add_argument(
+        "--law",
+        action="append",
+        help="a law to run, its gains derived from the model (repeatable; default: "
+        + ", ".join(NEW_LAWS)
+        + ")",
+    )
+    n.add_argument("--horizon", type=_positive_float, default=10.0, help="simulated time [s]")
+    n.add_argument("--step", type=_positive_float, default=0.001, help="integration step [s]")
+    return n
+
+
 _COMMANDS = (
     ("run", _add_run),
     ("laws", _add_laws),
@@ -308,5 +352,6 @@ _COMMANDS = (
     ("compare", _add_compare),
     ("sweep", _add_sweep),
     ("bench", _add_bench),
+    ("new", _add_new),
 )
 """The sub-commands, in the order ``elteam --help`` lists them."""

@@ -22,6 +22,7 @@ from toolkit.plant.adapt import RobotOverrides
 from toolkit.plant.robot import Robot
 from toolkit.plant.sources import resolve_robot
 from toolkit.plant.team import TeamPlant
+from toolkit.sim.tuning import AUTO_LAWS
 
 LOCKED = re.compile(r"finger|gripper|hand|thumb|knuckle|palm|wheel|head|torso|caster", re.I)
 """Joints :func:`new_scenario` locks by default (matched in the joint name)."""
@@ -130,10 +131,12 @@ def _team_postures(robot: Robot, q: np.ndarray, amplitude: float, n: int) -> lis
     return out
 
 
-def _source(robot: str) -> tuple[str, str]:
-    """``(kind, value)`` of a ``--robot`` argument: a URDF file or a robot name."""
-    if robot.endswith((".urdf", ".xacro")) or Path(robot).is_file():
-        return "urdf", robot
+def _source(robot: str, base_dir: str | Path) -> tuple[str, str]:
+    """``(kind, value)`` of a ``--robot`` argument: a URDF file (made absolute, so that
+    the scenario runs wherever it is written) or a robot name."""
+    path = Path(base_dir) / robot
+    if robot.endswith((".urdf", ".xacro")) or path.is_file():
+        return "urdf", str(path.resolve()) if path.exists() else robot
     return "robot", robot
 
 
@@ -270,7 +273,14 @@ def new_scenario(
         raise ScenarioError("followers", "give at least 1", followers)
     if graph not in GRAPHS:
         raise ScenarioError("graph", f"must be one of {list(GRAPHS)}", graph)
-    kind, value = _source(robot)
+    if not (0.0 <= delay < float("inf")):
+        raise ScenarioError("delay", "must be a finite number >= 0 [s]", delay)
+    for law in laws:
+        if law not in AUTO_LAWS:
+            raise ScenarioError("law", f'"auto" gains cover {list(AUTO_LAWS)}', law)
+    if not laws:
+        raise ScenarioError("law", "give at least one law", list(laws))
+    kind, value = _source(robot, base_dir)
     full = resolve_robot(value, kind, name="f1", base_dir=base_dir)
     kept, locked = kept_joints(full)
     arm = full
@@ -283,7 +293,9 @@ def new_scenario(
     stem = re.sub(r"[^a-z0-9]+", "_", Path(value).name.lower().removesuffix(".urdf"))[:12]
     names = [f"{stem}_{i + 1}" for i in range(followers)]
     team = _Team(kind, value, names, kept, locked, _team_postures(arm, q, amplitude, followers))
-    lines = _head(team, graph, delay, horizon, step) + _followers(team)
+    lines = _head(team, graph, delay, horizon, step)
+    lines[3:3] = [f"# notice: {n}" for n in full.notices]
+    lines += _followers(team)
     lines += _graph_and_leader(graph_edges(graph, names), delay, amplitude, ratio)
     lines += _controller(laws)
     return "\n".join(lines) + "\n"

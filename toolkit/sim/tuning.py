@@ -123,14 +123,15 @@ class AutoGains:
         }
 
     def summary(self) -> str:
-        """One line per follower, for the note ``elteam run`` prints."""
-        lines = [f"auto gains of {self.law} (step {self.step:g} s):"]
+        """The note ``elteam run`` prints: one line per group of followers that got
+        the same gains (to the digits shown)."""
+        groups: dict[str, list[str]] = {}
         for vals, f, s in zip(self.values, self.figures, self.stability, strict=True):
             shown = ", ".join(f"{k} = {_short(v)}" for k, v in vals.items())
-            lines.append(
-                f"  {f.name}: {shown}  [λmin(M) = {f.lambda_min:.3g} kg·m², "
-                f"h·λmax(M⁻¹K) = {s:.2f} < 2.8]"
-            )
+            line = f"{shown}  [λmin(M) = {f.lambda_min:.3g} kg·m², h·λmax(M⁻¹K) = {s:.2f} < 2.8]"
+            groups.setdefault(line, []).append(f.name)
+        lines = [f"auto gains of {self.law} (step {self.step:g} s):"]
+        lines += [f"  {', '.join(names)}: {line}" for line, names in groups.items()]
         return "\n".join(lines)
 
 
