@@ -68,12 +68,16 @@ def _source(arm: str) -> str:
     return str(Path(getModelPath(sub)) / sub)
 
 
-def run_arm(arm: str, horizon: float) -> list[list[str]]:
-    """The table rows of one arm: one per law, or one saying why it did not load."""
+def run_arm(arm: str, horizon: float, gains: dict | None = None) -> list[list[str]]:
+    """The table rows of one arm: one per law, or one saying why it did not load.
+    ``gains``: a ``[controller.gains]`` table to run instead of ``"auto"``."""
     try:
-        text = new_scenario(_source(arm), horizon=horizon)
-        sc = parse_scenario(tomllib.loads(text))
+        data = tomllib.loads(new_scenario(_source(arm), horizon=horizon))
+        sc = parse_scenario(data)
         team = assemble_team(sc)
+        if gains is not None:
+            data["controller"]["gains"] = _fit(gains, team.robots[0].nv)
+            sc = parse_scenario(data)
     except ToolkitError as exc:
         reason = str(exc).split(":", 1)[-1].strip().split(";")[0][:90]
         return [[arm, "-", "-", "refused by validate", "-", "-", "-", "-", "-", reason]]
@@ -102,8 +106,7 @@ def run_arm(arm: str, horizon: float) -> list[list[str]]:
                 str(m.barrier_violations),
                 f"{m.rms_z1_steady:.2g}",
                 f"{lead:.2g}",
-                f"{loop.auto_gains.figures[0].lambda_min:.2g}",
-                f"{max(loop.auto_gains.stability):.2f}",
+                *_figures(loop),
                 fault.message if fault else f"{wall:.1f} s",
             ]
         )
@@ -111,7 +114,26 @@ def run_arm(arm: str, horizon: float) -> list[list[str]]:
     return rows
 
 
-def table(arms, horizon: float) -> str:
+def _fit(gains: dict, nv: int) -> dict:
+    """``gains`` with each per-joint list cut or padded (last entry repeated) to ``nv``."""
+
+    def fit(v):
+        return (v[:nv] + [v[-1]] * (nv - len(v))) if isinstance(v, list) else v
+
+    return {law: {k: fit(v) for k, v in table.items()} for law, table in gains.items()}
+
+
+def _figures(loop) -> list[str]:
+    """λmin(M) and the step figure of the run (from the auto design, else the checks)."""
+    if loop.auto_gains is not None:
+        auto = loop.auto_gains
+        return [f"{auto.figures[0].lambda_min:.2g}", f"{max(auto.stability):.2f}"]
+    steps = [f.value for f in loop.checks if f.kind == "step"]
+    lam = loop.team.model_figures()[0][0].lambda_min
+    return [f"{lam:.2g}", f"{max(steps):.2f}" if steps else "below 2"]
+
+
+def table(arms, horizon: float, gains: dict | None = None) -> str:
     """The markdown table of ``arms``."""
     header = [
         "arm",
@@ -125,7 +147,7 @@ def table(arms, horizon: float) -> str:
         "h·λmax(M⁻¹K)",
         "sim wall / note",
     ]
-    rows = [row for arm in arms for row in run_arm(arm, horizon)]
+    rows = [row for arm in arms for row in run_arm(arm, horizon, gains)]
     return markdown_table(header, rows)
 
 
@@ -147,9 +169,17 @@ def main(argv=None) -> int:
     parser.add_argument("--arms", nargs="+", default=list(ARMS))
     parser.add_argument("--doc", default=str(Path(__file__).parent.parent / "docs" / "robots.md"))
     parser.add_argument("--no-write", action="store_true")
+    parser.add_argument(
+        "--gains",
+        metavar="SCENARIO",
+        help="run the [controller.gains] of this scenario instead of auto (implies --no-write)",
+    )
     args = parser.parse_args(argv)
-    text = table(args.arms, args.horizon)
-    if not args.no_write:
+    gains = None
+    if args.gains:
+        gains = tomllib.loads(Path(args.gains).read_text())["controller"]["gains"]
+    text = table(args.arms, args.horizon, gains)
+    if not args.no_write and gains is None:
         write(Path(args.doc), text, args.horizon)
     print(text)
     return 0

@@ -50,6 +50,7 @@ def _closed_form_velocity_gain(fig: tuning.ModelFigures, k1: float = 20.0) -> np
     m = np.asarray(fig.inertia)
     x = 1.0 / np.square(fig.half_width)
     K = np.maximum(tuning.OMEGA, 1.5 * np.sqrt(x / m)) * m
+    K = np.maximum(K, (np.asarray(fig.gravity) / tuning.HOLD_ERROR - x) / k1)
     return np.minimum(K, np.asarray(fig.effort) / (k1 * np.asarray(fig.half_width)))
 
 

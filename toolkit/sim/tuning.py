@@ -11,9 +11,11 @@ The rules, per follower and joint ``j`` (``h`` the step, ``k_j`` the final
 half-width of the envelope, ``X_j = 1/k_j²`` the barrier stiffness at Z1 = 0):
 
 - velocity gain ``K_j = ω_j m_j`` with ``ω_j = max(OMEGA, 1.5 sqrt(X_j / m_j))``
-  (the barrier stiffness damped), capped by the effort (``K_j k1 k_j <= effort``),
-  then scaled so that ``h max_q λmax(M(q)⁻¹ diag(K)) <= BUDGET``: the documented
-  rule ``(K2 + ι/δ) h / λmin(M) < 2.8`` in its per-joint form, with margin;
+  (the barrier stiffness damped), raised so that ``20 K_j + X_j`` holds the gravity
+  load ``max|g_j|`` at HOLD_ERROR, capped by the effort (``K_j k1 k_j <= effort``),
+  then lowered (the joints of the worst mode) until
+  ``h max_q λmax(M(q)⁻¹ diag(K)) <= BUDGET``: the documented rule
+  ``(K2 + ι/δ) h / λmin(M) < 2.8`` in its per-joint form, with margin;
 - Algorithm 2 and ``sign`` split ``K``: ``K2 = 2/3 K`` and ``ι/δ = 1/3 K`` with
   ``ι_j`` the gravity and disturbance it must cover;
 - ``k1_j = min(20, K2_j / (5 m_j))``; ``alpha_j`` makes the network learn at
@@ -40,10 +42,12 @@ from toolkit.control.rbf import RBFNetwork
 from toolkit.plant.robot import Robot
 from toolkit.plant.team import TeamPlant
 
-BUDGET = 1.0
+BUDGET = 1.5
 """Target of ``h max_q λmax(M⁻¹ K)`` (RK4's bound on the real axis is about 2.8)."""
 OMEGA = 60.0
 """Nominal velocity-loop rate ``K_j / m_j`` [1/s]."""
+HOLD_ERROR = 0.02
+"""Error [rad] at which the proportional terms alone (``K2 k1 + X``) hold the gravity load."""
 LEARN_RATE = 10.0
 """Rate at which the network's weights take up the gravity load [1/s]."""
 SAMPLES = 64
@@ -234,8 +238,9 @@ def velocity_gain(fig: ModelFigures, masses: np.ndarray, step: float, k1: float)
     m = np.asarray(fig.inertia)
     x = 1.0 / np.square(fig.half_width)
     K = np.maximum(OMEGA, 1.5 * np.sqrt(x / m)) * m
+    K = np.maximum(K, (np.asarray(fig.gravity) / HOLD_ERROR - x) / k1)
     K = np.minimum(K, np.asarray(fig.effort) / (k1 * np.asarray(fig.half_width)))
-    return fit_budget(masses, K, step)
+    return fit_budget(masses, K, step, BUDGET)
 
 
 def fit_budget(masses: np.ndarray, gain: np.ndarray, step: float, budget: float = BUDGET):
