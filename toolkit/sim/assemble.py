@@ -18,7 +18,6 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -38,9 +37,7 @@ from toolkit.scenario import Scenario
 from toolkit.sim import controllers
 from toolkit.sim.checks import prerun_checks
 from toolkit.sim.links import make_observer
-
-if TYPE_CHECKING:
-    from toolkit.sim.tuning import AutoGains
+from toolkit.sim.tuning import AutoGains
 
 DEFAULT_SPACING = 4.5
 """Distance between neighbouring bases of the default layout [m]."""
