@@ -231,6 +231,20 @@ class Team:
             cache.append(tuning.team_figures(self))
         return cache[0]
 
+    def leader_samples(self, points: int = 41) -> tuple[np.ndarray, np.ndarray]:
+        """``(times, v)``: the leader's state at ``points`` even times over the horizon
+        (one transition matrix, stepped), computed once per team. Shapes (T,), (T, m)."""
+        cache = self.__dict__.setdefault("_leader_samples", {})
+        if points not in cache:
+            times = np.linspace(0.0, self.scenario.sim.horizon, points)
+            step = self.leader.transition(float(times[1] - times[0])) if points > 1 else None
+            v = np.empty((points, self.leader.m))
+            v[0] = self.leader.v0
+            for k in range(1, points):
+                v[k] = step @ v[k - 1]
+            cache[points] = (times, v)
+        return cache[points]
+
     def auto_gains(self, law: str, scenario: Scenario | None = None) -> AutoGains:
         """The gains ``"auto"`` derives for ``law`` under ``scenario``'s controller
         (default the team's)."""

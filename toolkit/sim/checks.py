@@ -24,7 +24,6 @@ from dataclasses import asdict, dataclass
 from typing import Any
 
 import numpy as np
-import scipy.linalg
 
 from toolkit.control.constraint import ErrorEnvelope
 from toolkit.plant.team import TeamPlant
@@ -87,12 +86,9 @@ def _worst_joint(masses: np.ndarray, gain: np.ndarray, memo=None, key=None) -> t
         if full not in memo:
             memo[full] = _worst_joint(masses, gain)
         return memo[full]
-    worst, joint = 0.0, 0
-    for M in masses:
-        w, v = scipy.linalg.eigh(np.diag(gain), M)
-        if w[-1] > worst:
-            worst, joint = float(w[-1]), int(np.argmax(gain * v[:, -1] ** 2))
-    return worst, joint
+    w, x = tuning.top_modes(masses, gain)
+    k = int(np.argmax(w))
+    return float(w[k]), int(np.argmax(np.asarray(gain, float) * x[k] ** 2))
 
 
 def _past(value: float, limit: float) -> str:
@@ -184,8 +180,7 @@ def leader_findings(team: Any) -> list[Finding]:
     """The torque the leader's motion needs (inverse dynamics along its path) vs effort."""
     out = []
     sc = team.scenario
-    times = np.linspace(0.0, sc.sim.horizon, tuning.PATH_POINTS)
-    v = team.leader.state(times)
+    times, v = team.leader_samples(tuning.PATH_POINTS)
     S = np.asarray(team.leader.S, float)
     for i, robot in enumerate(team.robots):
         F = sc.output_map(i)

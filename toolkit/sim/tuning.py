@@ -34,7 +34,6 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-import scipy.linalg
 
 from toolkit.control.constraint import ErrorEnvelope
 from toolkit.control.laws import LawGains, get_law
@@ -226,11 +225,24 @@ def model_figures(
     return figures, masses
 
 
+def top_modes(masses: np.ndarray, gain: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per sample, the largest ``λ`` of ``diag(gain) x = λ M x`` and its mode ``x``.
+
+    Batched over the samples as ``A = K^½ M⁻¹ K^½`` (same eigenvalues). Shapes (S,),
+    (S, nv); ``gain_j x_j²`` is joint j's share of the mode.
+    """
+    root = np.sqrt(np.asarray(gain, float))
+    inv = np.linalg.inv(masses)
+    A = root[None, :, None] * inv * root[None, None, :]
+    w, u = np.linalg.eigh(0.5 * (A + np.swapaxes(A, 1, 2)))
+    x = np.einsum("sij,sj->si", inv, root[None, :] * u[:, :, -1])
+    return w[:, -1], x
+
+
 def stiffness_ratio(masses: np.ndarray, gain: np.ndarray, step: float) -> float:
     """``h max_q λmax(M(q)⁻¹ diag(gain))`` over the sampled masses: the per-joint form
     of the documented rule ``(K2 + ι/δ) h / λmin(M) < 2.8``."""
-    K = np.diag(np.asarray(gain, float))
-    return step * max(float(scipy.linalg.eigh(K, M, eigvals_only=True)[-1]) for M in masses)
+    return step * float(top_modes(masses, gain)[0].max())
 
 
 def velocity_gain(fig: ModelFigures, masses: np.ndarray, step: float, k1: float) -> np.ndarray:
@@ -249,13 +261,10 @@ def fit_budget(masses: np.ndarray, gain: np.ndarray, step: float, budget: float 
     light wrist does not drag the shoulder's gain down with it."""
     K = np.asarray(gain, float).copy()
     for _ in range(60):
-        worst, vec = 0.0, None
-        for M in masses:
-            w, v = scipy.linalg.eigh(np.diag(K), M)
-            if w[-1] > worst:
-                worst, vec = float(w[-1]), v[:, -1]
-        ratio = step * worst
-        if ratio <= budget * 1.001 or vec is None:
+        w, x = top_modes(masses, K)
+        k = int(np.argmax(w))
+        ratio, vec = step * float(w[k]), x[k]
+        if ratio <= budget * 1.001:
             break
         share = K * vec * vec
         share = share / share.max()
@@ -336,8 +345,7 @@ def total_velocity_gain(gains: LawGains, p: int) -> np.ndarray:
 def team_figures(team: Any) -> list[tuple[ModelFigures, np.ndarray]]:
     """Each follower's model figures and sampled masses, from an assembled team."""
     sc = team.scenario
-    times = np.linspace(0.0, sc.sim.horizon, PATH_POINTS)
-    v = team.leader.state(times)
+    _, v = team.leader_samples(PATH_POINTS)
     env = team.envelope
     out = []
     drawn: dict[tuple, np.ndarray] = {}
@@ -436,6 +444,7 @@ __all__ = [
     "sample_configurations",
     "stiffness_ratio",
     "team_figures",
+    "top_modes",
     "total_velocity_gain",
     "velocity_gain",
 ]
