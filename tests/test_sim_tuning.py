@@ -51,7 +51,7 @@ def _closed_form_velocity_gain(fig: tuning.ModelFigures, k1: float = 20.0) -> np
     x = 1.0 / np.square(fig.half_width)
     K = np.maximum(tuning.OMEGA, 1.5 * np.sqrt(x / m)) * m
     K = np.maximum(K, (np.asarray(fig.gravity) / tuning.HOLD_ERROR - x) / k1)
-    return np.minimum(K, np.asarray(fig.effort) / (k1 * np.asarray(fig.half_width)))
+    return np.minimum(K, np.asarray(fig.effort) / (k1 * np.minimum(fig.half_width, 0.1)))
 
 
 @pytest.mark.parametrize("team_name", ["paper_team", "ur5_team"])
@@ -67,7 +67,7 @@ def test_algorithm1_closed_form(team_name, request):
         assert ratio <= tuning.BUDGET * 1.01 < RK4_LIMIT
         if ratio < tuning.BUDGET * 0.99:  # the budget did not bind: the rule itself
             np.testing.assert_allclose(K2, K, rtol=1e-12)
-        np.testing.assert_allclose(vals["k1"], np.minimum(20.0, K2 / m / 5.0), rtol=1e-12)
+        np.testing.assert_allclose(vals["k1"], np.minimum(20.0, K2 / m / 3.0), rtol=1e-12)
         assert vals["mu"] == 0.01 and vals["beta"] == 1.0
         assert fig.lambda_min > 0 and fig.lambda_max >= fig.lambda_min
         assert np.all(np.asarray(fig.inertia) >= fig.lambda_min * (1 - 1e-12))
@@ -181,3 +181,13 @@ def test_fit_budget_lowers_the_worst_mode_only():
     K = tuning.fit_budget(masses, np.array([10.0, 10.0]), 1e-3, budget=1.0)
     assert K[0] == pytest.approx(10.0)
     assert K[1] == pytest.approx(1.0, rel=1e-2)
+
+
+def test_paper_team_runs_on_auto_gains(paper_team):
+    """The wide paper envelope (1.8 rad) does not shrink the gains: the effort cap reads
+    at most 0.1 rad of error, and the run keeps inside its barriers."""
+    sc = paper_team.scenario
+    short = parse_scenario({**sc.to_dict(), "sim": {**sc.to_dict()["sim"], "horizon": 6.0}})
+    record = simulate(assemble(short.with_run(law="algorithm2")))
+    assert record.meta.status == "complete" and record.meta.fault is None
+    assert min(record.meta.extra["auto_gains"]["followers"][0]["gains"]["K2"]) > 10.0

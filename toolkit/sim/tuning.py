@@ -12,14 +12,15 @@ half-width of the envelope, ``X_j = 1/k_j²`` the barrier stiffness at Z1 = 0):
 
 - velocity gain ``K_j = ω_j m_j`` with ``ω_j = max(OMEGA, 1.5 sqrt(X_j / m_j))``
   (the barrier stiffness damped), raised so that ``20 K_j + X_j`` holds the gravity
-  load ``max|g_j|`` at HOLD_ERROR, capped by the effort (``K_j k1 k_j <= effort``),
+  load ``max|g_j|`` at HOLD_ERROR, capped by the effort (``20 K_j min(k_j, 0.1) <=
+  effort``),
   then lowered (the joints of the worst mode) until
   ``h max_q λmax(M(q)⁻¹ diag(K)) <= BUDGET``: the documented rule
   ``(K2 + ι/δ) h / λmin(M) < 2.8`` in its per-joint form, with margin;
 - Algorithm 2 and ``sign`` split ``K``: ``K2 = 2/3 K`` and ``ι/δ = 1/3 K`` with
   ``ι_j`` the gravity and disturbance it must cover;
-- ``k1_j = min(20, K2_j / (5 m_j))``; ``alpha_j`` makes the network learn at
-  about ``LEARN_RATE`` (``alpha_j φ(z0)ᵀφ(z0) = LEARN_RATE K2_j``); ``mu = 0.01``;
+- ``k1_j = min(20, K2_j / (3 m_j))``; ``alpha_j`` makes the network learn at
+  about ``LEARN_RATE`` (``alpha_j mean φᵀφ = LEARN_RATE K2_j`` along the leader); ``mu = 0.01``;
 - ``pd``: ``kd = K``, ``kp = max(K²/(4 m), g_max / 0.01)`` within the step's
   bound, ``kff = m``; ``computed_torque``: ``kp = ω²``, ``kd = 2ω``,
   ``ω = max(10, 3 × envelope rate)`` within ``0.1 / h``.
@@ -45,6 +46,11 @@ BUDGET = 1.5
 """Target of ``h max_q λmax(M⁻¹ K)`` (RK4's bound on the real axis is about 2.8)."""
 OMEGA = 60.0
 """Nominal velocity-loop rate ``K_j / m_j`` [1/s]."""
+EFFORT_ERROR = 0.1
+"""Position error [rad] at which ``K2 k1`` alone may reach the effort limit (or the
+envelope's final half-width, when narrower)."""
+LOOP_RATIO = 3.0
+"""How much faster the velocity loop ``K2/m`` is than the position loop ``k1``."""
 HOLD_ERROR = 0.02
 """Error [rad] at which the proportional terms alone (``K2 k1 + X``) hold the gravity load."""
 LEARN_RATE = 10.0
@@ -251,7 +257,7 @@ def velocity_gain(fig: ModelFigures, masses: np.ndarray, step: float, k1: float)
     x = 1.0 / np.square(fig.half_width)
     K = np.maximum(OMEGA, 1.5 * np.sqrt(x / m)) * m
     K = np.maximum(K, (np.asarray(fig.gravity) / HOLD_ERROR - x) / k1)
-    K = np.minimum(K, np.asarray(fig.effort) / (k1 * np.asarray(fig.half_width)))
+    K = np.minimum(K, np.asarray(fig.effort) / (k1 * np.minimum(fig.half_width, EFFORT_ERROR)))
     return fit_budget(masses, K, step, BUDGET)
 
 
@@ -272,16 +278,27 @@ def fit_budget(masses: np.ndarray, gain: np.ndarray, step: float, budget: float 
     return K
 
 
-def network_energy(robot: Robot, q0: np.ndarray, network: Any) -> float:
-    """``φ(z0)ᵀφ(z0)`` of the follower's RBF network at rest at ``q0``."""
+def network_energy(robot: Robot, z: np.ndarray, network: Any) -> float:
+    """The mean of ``φ(z)ᵀφ(z)`` of the follower's RBF network over the inputs ``z``
+    (shape (T, 4 nv): the leader's path ``[q_r, q_r', q_r', q_r'']``, what the network
+    sees once Z1 is small)."""
     lim = robot.limits
     if getattr(network, "centers", "paper") == "scaled":
         rbf = RBFNetwork.scaled(lim.lower, lim.upper, lim.velocity, nodes=network.nodes)
     else:
         rbf = RBFNetwork.paper(robot.nv, nodes=network.nodes, width=network.width)
-    z0 = np.concatenate([np.asarray(q0, float), np.zeros(3 * robot.nv)])
-    phi = rbf(z0)
-    return max(float(phi @ phi), 1e-6)
+    phi = rbf(np.atleast_2d(np.asarray(z, float)))
+    return max(float(np.mean(np.sum(phi * phi, axis=-1))), 1e-6)
+
+
+def leader_inputs(team: Any, i: int) -> np.ndarray:
+    """The network inputs along follower ``i``'s leader path: ``[q_r, q_r', q_r', q_r'']``
+    at :data:`PATH_POINTS` times. Shape (T, 4 nv)."""
+    _, v = team.leader_samples(PATH_POINTS)
+    F = team.scenario.output_map(i)
+    S = np.asarray(team.leader.S, float)
+    q, qd, qdd = v @ F.T, v @ (F @ S).T, v @ (F @ S @ S).T
+    return np.hstack([q, qd, qd, qdd])
 
 
 def design(
@@ -306,7 +323,7 @@ def design(
         return {"kp": _tuple(kp), "kd": _tuple(K), "kff": _tuple(m)}
     robust = law in ("algorithm2", "sign")
     K2 = K * (2.0 / 3.0) if robust else K
-    k1 = np.minimum(20.0, K2 / m / 5.0)
+    k1 = np.minimum(20.0, K2 / m / LOOP_RATIO)
     alpha = LEARN_RATE * K2 / energy
     out: dict[str, Any] = {"k1": _tuple(k1), "K2": _tuple(K2), "alpha": _tuple(alpha)}
     if law != "algorithm2":
@@ -416,7 +433,7 @@ def auto_gains(
     values, stability = [], []
     for i, (fig, masses) in enumerate(figures):
         robot = team.robots[i]
-        energy = network_energy(robot, sc.followers[i].q0, sc.controller.network)
+        energy = network_energy(robot, leader_inputs(team, i), sc.controller.network)
         derived = design(law, fig, masses, sc.sim.step, energy, sc.sim.disturbance)
         own = sc.followers[i].gain_overrides(law)
         kept = {k: v for k, v in derived.items() if k not in hand and k not in own}
@@ -437,6 +454,7 @@ __all__ = [
     "auto_gains",
     "design",
     "fit_budget",
+    "leader_inputs",
     "mass_samples",
     "model_figures",
     "network_energy",
