@@ -501,3 +501,21 @@ def test_new_errors_are_one_line(argv, says, capsys):
     assert rc == 2
     err = capsys.readouterr().err
     assert says in err and err.count("\n") == 1
+
+
+def test_run_warns_before_the_run_and_the_fault_names_the_cause(tmp_path, capsys):
+    import tomllib
+
+    from toolkit.sim.generate import new_scenario
+
+    text = new_scenario("so101", horizon=1.0, laws=("algorithm1",))
+    gains = tomllib.loads((ROOT / "examples" / "ur5_team.toml").read_text())["controller"]
+    k2 = gains["gains"]["algorithm1"]["K2"][:5]
+    text = text.replace('algorithm1 = "auto"', f"algorithm1 = {{ K2 = {k2}, k1 = 20.0 }}")
+    path = tmp_path / "hot.toml"
+    path.write_text(text)
+    argv = ["run", str(path), "--out", str(tmp_path / "o"), "--no-figures", "--no-replay"]
+    rc = main(argv)
+    captured = capsys.readouterr()
+    assert "elteam: warning: so101_1 joint" in captured.err and "past RK4's bound" in captured.err
+    assert rc == 1 and "likely cause: the step is too large for the gains" in captured.out

@@ -295,7 +295,7 @@ class _Runs:
         label = f"{sc.name}_{law}" + ("_age" if comp == "age" else "_comp" if comp else "")
         held.forwarded = False
         loop = assemble(sc, team)
-        _say_auto_gains(loop)
+        _say_design(loop)
         record = simulate(loop, progress=self.opts.progress, callback=step_callback)
         meta = record.meta
         _say_dynamics_note(meta)
@@ -407,7 +407,7 @@ def _say_dynamics_note(meta: RunMeta) -> None:
     print(f"elteam: {note}", file=sys.stderr, flush=True)
 
 
-def _say_auto_gains(loop) -> None:
+def _say_design(loop) -> None:
     """Print the gains ``"auto"`` derived and the warnings of the checks before the run,
     each once per process, on stderr."""
     said = [loop.auto_gains.summary()] if loop.auto_gains is not None else []
