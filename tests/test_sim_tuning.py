@@ -125,6 +125,9 @@ def test_hand_set_values_stay():
     d["followers"][1]["gains"] = {"algorithm1": {"K2": [9.0, 9.0, 9.0, 1.0, 1.0, 1.0]}}
     sc = parse_scenario(d)
     assert sc.controller.hand_set("algorithm1") == ("k1",)
+    back = sc.to_dict()["controller"]["gains"]["algorithm1"]
+    assert back == {"auto": True, "k1": 15.0}
+    assert parse_scenario(sc.to_dict()).controller.auto == sc.controller.auto
     loop = assemble(sc.with_run(law="algorithm1"))
     gains = [f.gains for f in loop.follower_laws]
     assert all(g.k1 == 15.0 for g in gains)
