@@ -295,6 +295,7 @@ class _Runs:
         label = f"{sc.name}_{law}" + ("_age" if comp == "age" else "_comp" if comp else "")
         held.forwarded = False
         loop = assemble(sc, team)
+        _say_design(loop)
         record = simulate(loop, progress=self.opts.progress, callback=step_callback)
         meta = record.meta
         _say_dynamics_note(meta)
@@ -404,6 +405,17 @@ def _say_dynamics_note(meta: RunMeta) -> None:
         return
     _NOTES_SAID.add(note)
     print(f"elteam: {note}", file=sys.stderr, flush=True)
+
+
+def _say_design(loop) -> None:
+    """Print the gains ``"auto"`` derived and the warnings of the checks before the run,
+    each once per process, on stderr."""
+    said = [loop.auto_gains.summary()] if loop.auto_gains is not None else []
+    said += [f"warning: {f.message}" for f in loop.checks if f.warn]
+    for text in said:
+        if text not in _NOTES_SAID:
+            _NOTES_SAID.add(text)
+            print(f"elteam: {text}", file=sys.stderr, flush=True)
 
 
 def _say_faults(say: Callable[[str], None], meta: RunMeta) -> None:
