@@ -121,7 +121,8 @@ def run_until_recorder_exits(launch: Launch, act, limit: float = 180.0) -> None:
 
 
 def test_killed_follower_rejoins_and_bad_messages_are_dropped(tmp_path):
-    launch = Launch(DeployedRun(compensate="age", horizon=5.0), DeployOptions(out=str(tmp_path)))
+    # a restarted process takes a few seconds to import and join: a long enough run
+    launch = Launch(DeployedRun(compensate="age", horizon=8.0), DeployOptions(out=str(tmp_path)))
     record = tmp_path / "run.npz"
     state = {"killed": None, "restarted": None, "junk": 0}
     try:
@@ -132,10 +133,10 @@ def test_killed_follower_rejoins_and_bad_messages_are_dropped(tmp_path):
             t = watch.now()
             if t > 0.5:
                 state["junk"] += watch.garbage()
-            if state["killed"] is None and t > 1.5:
+            if state["killed"] is None and t > 1.0:
                 os.kill(launch.procs["follower:f3"].pid, signal.SIGKILL)
                 state["killed"] = t
-            elif state["killed"] is not None and state["restarted"] is None and t > 2.5:
+            elif state["killed"] is not None and state["restarted"] is None and t > 1.5:
                 plan = {p.name: p for p in make_plans(launch.scenario)}["f3"]
                 path = write_plan(plan, launch.folder)
                 launch.start("follower:f3", ["--connect", launch.hub, "--plan", str(path)])
@@ -149,8 +150,9 @@ def test_killed_follower_rejoins_and_bad_messages_are_dropped(tmp_path):
     assert state["killed"] is not None and state["restarted"] is not None
     rec = Record.load(record)
     d = rec.meta.extra["deploy"]
-    outages = [o for o in d["outages"] if o[0] == "f3" and o[2] - o[1] > 0.5]
-    assert outages, d["outages"]
+    outages = [o for o in d["outages"] if o[0] == "f3" and o[2] is not None and o[2] - o[1] > 0.3]
+    f3_back = rec["tick_release"][(rec["tick_follower"] == 2) & (rec["tick_release"] > 1.6)]
+    assert outages, (state, f3_back[:3], rec.meta.status, d.get("stop_message"))  # f3 came back
     t_out, t_back = outages[0][1], outages[0][2]
     assert t_out <= state["killed"] + 0.1 and t_back >= state["restarted"] - 0.1
     # the others kept ticking through the outage; f3 ticked again after its restart

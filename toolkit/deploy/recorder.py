@@ -401,7 +401,8 @@ class RecorderAgent:
         elif now - plant_seen > self.lost_after:
             reason = Stop.PLANT_LOST
             message = self._silent("plant", self.last_plant, now)
-        elif now - leader_seen > self.lost_after:
+        elif now - leader_seen > self.lost_after and leader_seen < self.horizon:
+            # (past the horizon the leader has done its part: its silence is no fault)
             reason = Stop.LEADER_LOST
             message = self._silent("leader", self.last_leader, now)
         elif now >= self.horizon + self.grace:
