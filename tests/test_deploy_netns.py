@@ -4,11 +4,13 @@ A network namespace with a veth pair stands for a second host: its own interface
 its own loopback, reached only at ``10.213.X.2`` across the pair. A child interpreter
 in it listens on ``tls/10.213.X.2:PORT`` (off loopback, so ``allow_remote``), a session
 outside connects to it with a certificate of the same throwaway authority, and wire
-messages go both ways; a peer whose certificate comes from another authority gets
-nothing through. Then (slow) a real team runs a short horizon with its first
-follower's agent process in the namespace: the recorder listens on TLS at the
-host's end of the pair, and observer packets cross it both ways. Needs root and
-``ip netns``; skipped otherwise.
+messages go both ways; a peer whose certificate comes from another authority cannot
+open its session (the handshake fails until its connect wait ends) and gets nothing
+through. Then (slow) a real team runs a short horizon with its first
+follower's agent process in the namespace: the hub (the run's router) listens on
+loopback and on TLS at the host's end of the pair, every agent is its client, the
+far follower connects to it over TLS, and observer packets cross the pair both
+ways. Needs root and ``ip netns``; skipped otherwise.
 """
 
 from __future__ import annotations
@@ -25,10 +27,12 @@ import numpy as np
 import pytest
 from tls_fixtures import make_pem, tls_files
 
+import toolkit.deploy.session as session_module
 from toolkit.deploy.keys import Keys, new_run_id
 from toolkit.deploy.planning import make_plans, write_plan
 from toolkit.deploy.session import Transport, free_port, open_session
 from toolkit.deploy.wire import PLANT, Decoder, Kind, Message, encode
+from toolkit.errors import DeployError
 from toolkit.interpreter import python_command, safe_env, toolkit_path_code
 
 zenoh = pytest.importorskip("zenoh")
@@ -181,7 +185,7 @@ def _talk(transport: Transport, keys: Keys, sender: int, wait: float) -> tuple[l
     return replies, beacons
 
 
-def test_a_peer_in_another_namespace_talks_over_mutual_tls(netns, tmp_path):
+def test_a_peer_in_another_namespace_talks_over_mutual_tls(netns, tmp_path, monkeypatch):
     ns, _, inside = netns
     ca, other = make_pem(tmp_path, "team-ca"), make_pem(tmp_path, "other-ca")
     keys = Keys(new_run_id())
@@ -190,7 +194,10 @@ def test_a_peer_in_another_namespace_talks_over_mutual_tls(netns, tmp_path):
     try:
         assert _read_line(child, ARRIVE) == "ready", child.stderr.read() if child.poll() else ""
         stranger = Transport(connect=(endpoint,), tls=tls_files(tmp_path, other, "stranger"))
-        assert _talk(stranger, keys, 1, SILENCE) == ([], [])
+        with monkeypatch.context() as patch:  # its handshake fails: it waits SILENCE, not a minute
+            patch.setattr(session_module, "CONNECT_TIMEOUT", SILENCE)
+            with pytest.raises(DeployError, match=f"connecting to {endpoint}"):
+                _talk(stranger, keys, 1, SILENCE)
         near = Transport(connect=(endpoint,), tls=tls_files(tmp_path, ca, "near"))
         replies, beacons = _talk(near, keys, 0, ARRIVE)
         child.stdin.close()
@@ -223,31 +230,33 @@ def _tls_flags(files) -> list[str]:
 def _start_team(launch, ns: str, outside: str, inside: str, folder, record) -> str:
     """The team's processes, its first follower in the namespace; that follower's role.
 
-    The recorder (the hub) listens on loopback for the agents here and on TLS at
-    ``outside`` for the far one; every agent holds a certificate of one authority, so
-    the agents here reach the far follower's own TLS endpoint, which gossip tells them.
+    The hub (the run's router) listens on loopback for the agents here and on TLS at
+    ``outside`` for the far one; every other agent is a client of the hub and listens
+    on nothing, so the far follower needs only its TLS link to the hub, and the hub's
+    certificate and the far follower's come from one authority.
     """
     ca = make_pem(folder, "team-ca")
-    hub_port = free_port(outside)
-    hub_tls = f"tls/{outside}:{hub_port}"
+    hub_tls = f"tls/{outside}:{free_port(outside)}"
     near = _tls_flags(tls_files(folder, ca, "near", (outside, "127.0.0.1")))
     far = _tls_flags(tls_files(folder, ca, "far", (inside,)))
-    recorder = ["--listen", launch.hub, "--listen", hub_tls, "--listen-any", *near]
-    launch.start("recorder", [*recorder, "--out", str(record)])
+    launch.start("hub", ["--listen", launch.hub, "--listen", hub_tls, "--listen-any", *near])
+    launch.wait_for_hub()
+    connect = ["--connect", launch.hub]
+    launch.start("recorder", [*connect, "--out", str(record)])
     for role in ("plant", "leader"):
-        launch.start(role, ["--connect", launch.hub, *near])
+        launch.start(role, connect)
     first, *rest = make_plans(launch.scenario)
     for plan in rest:
         path = write_plan(plan, launch.folder)
-        launch.start(f"follower:{plan.name}", ["--connect", launch.hub, *near, "--plan", str(path)])
+        launch.start(f"follower:{plan.name}", [*connect, "--plan", str(path)])
     role = f"follower:{first.name}"
     path = write_plan(first, launch.folder)
-    extra = ["--listen", f"tls/{inside}:{PORT}", "--listen-any", "--connect", hub_tls, *far]
+    extra = ["--connect", hub_tls, *far, "--plan", str(path)]
     log = launch.folder / "far.log"
     launch.logs[role] = log
     with open(log, "wb") as fh:
         launch.procs[role] = subprocess.Popen(
-            ["ip", "netns", "exec", ns, *launch.command(role, [*extra, "--plan", str(path)])],
+            ["ip", "netns", "exec", ns, *launch.command(role, extra)],
             stdout=fh,
             stderr=subprocess.STDOUT,
             stdin=subprocess.DEVNULL,
