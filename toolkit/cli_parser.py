@@ -334,9 +334,9 @@ def _add_deploy(command: _Command) -> argparse.ArgumentParser:
     d.add_argument("--plugin", action="append", metavar="FILE", help="load the laws of this file")
     d.add_argument(
         "--role",
-        help="run one agent only: follower:NAME, leader, plant or recorder (across machines)",
+        help="run one agent only: hub, recorder, plant, leader or follower:NAME (across machines)",
     )
-    d.add_argument("--run-id", help="with --role: the run's id (the recorder's host prints one)")
+    d.add_argument("--run-id", help="with --role: the run's id (printed when left out)")
     transport_flags(d)
     return d
 

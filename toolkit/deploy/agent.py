@@ -1,6 +1,6 @@
 """The entry point of every deployed process: ``python -P -m toolkit.deploy.agent ROLE ...``.
 
-``ROLE`` is ``follower:NAME``, ``leader``, ``plant`` or ``recorder``. Every
+``ROLE`` is ``follower:NAME``, ``leader``, ``plant``, ``recorder`` or ``hub``. Every
 process reads the same scenario with the same overrides
 (:class:`~toolkit.deploy.plan.DeployedRun`, flags ``--scenario``, ``--law``,
 ``--compensate``, ``--rate``, ``--horizon``) and joins the run ``--run-id`` over
@@ -44,7 +44,7 @@ def transport_flags(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--auth-file", metavar="FILE",
                    help="user:password file (mode 0600) every agent of the run shares")  # fmt: skip
     g.add_argument("--mode", choices=("client", "peer", "router"),
-                   help="Zenoh session mode (default: router for the recorder, client for "
+                   help="Zenoh session mode (default: router for the hub, client for "
                    "an agent that only connects, else peer)")  # fmt: skip
     g.add_argument("--listen-any", action="store_true",
                    help="allow listening on a non-loopback address")  # fmt: skip

@@ -352,8 +352,10 @@ def run_role(
 
     Args:
         run: The scenario as deployed (the same flags on every machine).
-        role: ``follower:NAME``, ``leader``, ``plant`` or ``recorder``.
-        run_id: The run's id (the recorder's host makes one: ``toolkit.deploy.keys.new_run_id``).
+        role: ``hub`` (the run's router, which every other agent connects to),
+            ``recorder``, ``plant``, ``leader`` or ``follower:NAME``.
+        run_id: The run's id (``toolkit.deploy.keys.new_run_id`` makes one; ``elteam
+            deploy --role`` prints one when none is given).
         transport_args: The transport flags, as given (``--connect``, ``--listen``, ...).
         out: The recorder's record file.
         raw_network: No link emulation.

@@ -4,8 +4,10 @@ A :class:`Transport` says where an agent listens and whom it connects to, and wi
 which credentials; it is validated once, when it is made. :func:`open_session`
 opens the Zenoh session it describes:
 
-* peer mode, multicast scouting off (nothing is announced on the network), gossip
-  scouting on (peers connected to one hub find each other through it);
+* the mode :attr:`Transport.mode` says (the run's hub a router, every other agent its
+  client), multicast scouting off (nothing is announced on the network);
+* connecting waits for the endpoints (retrying every 0.1 s to 1 s) for at most
+  :data:`CONNECT_TIMEOUT`, then fails;
 * listening on loopback only (``tcp/127.0.0.1:0``, a free port) unless told
   otherwise; a listen address off loopback is refused without ``allow_remote``
   (the command line's ``--listen-any``);
@@ -60,11 +62,11 @@ __all__ = [
 ]
 
 DEFAULT_LISTEN = ("tcp/127.0.0.1:0",)
+"""Where an agent listens when nothing else is said: loopback, a port the system picks."""
 CONNECT_TIMEOUT = 60.0
 """Longest an agent waits at start for the endpoints it connects to [s]."""
 MODES = ("peer", "client", "router")
 """Zenoh session modes an agent runs in (:attr:`Transport.mode`)."""
-"""Where an agent listens when nothing else is said: loopback, a port the system picks."""
 MAX_MESSAGE_BYTES = 2**20
 """Largest message Zenoh reassembles [bytes] (1 MiB; a wire message is at most ~512 KiB)."""
 AUTH_FILE = "zenoh_auth"
@@ -200,7 +202,7 @@ class Transport:
         tls: Mutual TLS files, needed by any ``tls/`` endpoint.
         allow_remote: Allow listening off loopback (``--listen-any``).
         mode: The Zenoh session's mode: ``"router"`` (forwards between the sessions
-            connected to it: the recorder, the run's hub, is one), ``"client"`` (talks
+            connected to it: the run's hub is one), ``"client"`` (talks
             only through the router it connects to: every other agent of a launched run)
             or ``"peer"`` (opens links to the peers gossip finds; peers do not forward for
             each other, so two that never open a link never hear each other). A client
