@@ -17,8 +17,10 @@ def test_transport_flags_make_a_loopback_transport():
     t = transport_of(_args("--connect", "tcp/127.0.0.1:7447"), "plant")
     assert t.connect == ("tcp/127.0.0.1:7447",) and t.listen == ()
     assert t.mode == "client" and not t.allow_remote  # through the run's router only
-    hub = transport_of(_args("--listen", "tcp/127.0.0.1:7447"), "recorder")
+    hub = transport_of(_args("--listen", "tcp/127.0.0.1:7447"), "hub")
     assert hub.mode == "router" and hub.listen == ("tcp/127.0.0.1:7447",)
+    recorder = transport_of(_args("--connect", "tcp/127.0.0.1:7447"), "recorder")
+    assert recorder.mode == "client"  # the coordinator, not the hub
     both = transport_of(
         _args("--listen", "tcp/127.0.0.1:0", "--connect", "tcp/127.0.0.1:7"), "leader"
     )

@@ -8,6 +8,7 @@ import threading
 import pytest
 from tls_fixtures import make_pem, tls_files
 
+import toolkit.deploy.session as session_module
 from toolkit.deploy.session import (
     AUTH_FILE,
     DEFAULT_LISTEN,
@@ -56,6 +57,14 @@ def _exchange(hub: Transport, peer: Transport, wait: float) -> list[bytes]:
     return got
 
 
+def _refused(hub: Transport, peer: Transport, monkeypatch) -> None:
+    """``peer``'s session cannot open: its handshake with ``hub`` fails until its connect
+    wait (shortened to ``SILENCE``) ends, so it receives nothing."""
+    monkeypatch.setattr(session_module, "CONNECT_TIMEOUT", SILENCE)
+    with pytest.raises(DeployError, match=f"connecting to {peer.connect[0]}"):
+        _exchange(hub, peer, SILENCE)
+
+
 def _pair(**extra) -> tuple[Transport, Transport]:
     port = free_port()
     hub = Transport(listen=(f"tcp/127.0.0.1:{port}",), **extra)
@@ -78,13 +87,13 @@ def test_peers_with_the_same_auth_file_talk(tmp_path):
     assert _exchange(hub, peer, ARRIVE)[:1] == [b"hello"]
 
 
-def test_a_peer_with_the_wrong_password_receives_nothing(tmp_path):
+def test_a_peer_with_the_wrong_password_receives_nothing(tmp_path, monkeypatch):
     good, _, _ = write_auth_file(tmp_path / "a")
     bad, _, _ = write_auth_file(tmp_path / "b")  # same user, another password
     port = free_port()
     hub = Transport(listen=(f"tcp/127.0.0.1:{port}",), auth_file=good)
     peer = Transport(connect=(f"tcp/127.0.0.1:{port}",), auth_file=bad)
-    assert _exchange(hub, peer, SILENCE) == []
+    _refused(hub, peer, monkeypatch)
 
 
 def test_fresh_auth_files_differ(tmp_path):
@@ -212,7 +221,7 @@ def test_mutual_tls_on_loopback_with_a_throwaway_authority(tmp_path):
     assert _exchange(hub, peer, ARRIVE)[:1] == [b"hello"]
 
 
-def test_a_tls_peer_of_another_authority_receives_nothing(tmp_path):
+def test_a_tls_peer_of_another_authority_receives_nothing(tmp_path, monkeypatch):
     pytest.importorskip("cryptography")
     ca, other = make_pem(tmp_path, "team-ca"), make_pem(tmp_path, "other-ca")
     port = free_port()
@@ -222,7 +231,7 @@ def test_a_tls_peer_of_another_authority_receives_nothing(tmp_path):
         connect=(f"tls/127.0.0.1:{port}",),
         tls=tls_files(tmp_path, other, "stranger"),
     )
-    assert _exchange(hub, stranger, SILENCE) == []
+    _refused(hub, stranger, monkeypatch)
 
 
 def test_tls_files_must_exist_and_the_key_be_private(tmp_path):
