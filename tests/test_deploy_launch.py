@@ -7,14 +7,20 @@ Three short deployments (each a few seconds of wall time):
 * a follower killed with SIGKILL mid-run and restarted, while garbage is published
   on the run's keys: the others keep running, the recorder marks the outage, every
   bad message is counted and dropped;
-* the plant killed mid-run: the run stops with a clear message, the record is kept.
+* the plant killed mid-run: the run stops with a clear message, the record is kept;
+* ``elteam deploy`` sent SIGTERM or SIGINT mid-run: it exits with 130, leaves the
+  partial record and no agent process behind.
 """
 
 from __future__ import annotations
 
 import os
+import re
 import signal
+import subprocess
 import time
+import types
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -26,6 +32,7 @@ from toolkit.deploy.planning import make_plans, write_plan
 from toolkit.deploy.session import Transport, open_session
 from toolkit.deploy.wire import Decoder, Kind, Message, encode, read_start
 from toolkit.errors import DeployError
+from toolkit.interpreter import python_command, safe_env
 from toolkit.records import Record
 
 pytest.importorskip("zenoh")
@@ -196,3 +203,92 @@ def test_dead_plant_stops_the_run_with_a_message(tmp_path):
 def test_a_refused_scenario_starts_no_process(tmp_path):
     with pytest.raises(DeployError, match="model-based"):
         deploy(DeployedRun(law="computed_torque"), DeployOptions(out=str(tmp_path)))
+
+
+def agent_processes(run_prefix: str) -> list[tuple[int, list[str]]]:
+    """The live agent processes of the run whose id starts with ``run_prefix``."""
+    found = []
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            argv = (entry / "cmdline").read_bytes().decode("utf-8", "replace").split("\0")
+            state = (entry / "stat").read_text().rsplit(")", 1)[1].split()[0]
+        except OSError:
+            continue
+        if state == "Z" or "toolkit.deploy.agent" not in argv or "--run-id" not in argv:
+            continue
+        if argv[argv.index("--run-id") + 1].startswith(run_prefix):
+            found.append((int(entry.name), argv))
+    return found
+
+
+def watch_run_of(run_prefix: str, limit: float = 240.0) -> tuple[Watcher, str]:
+    """A :class:`Watcher` on a run started by another process (its hub and credentials
+    read from its agents' command lines) and the run's full id."""
+    deadline = time.monotonic() + limit
+    while time.monotonic() < deadline:
+        for _, argv in agent_processes(run_prefix):
+            if "--connect" in argv and "--auth-file" in argv:
+                probe = types.SimpleNamespace(
+                    run_id=argv[argv.index("--run-id") + 1],
+                    hub=argv[argv.index("--connect") + 1],
+                    auth=argv[argv.index("--auth-file") + 1],
+                )
+                return Watcher(probe), probe.run_id
+        time.sleep(0.1)
+    raise AssertionError(f"no agent of run {run_prefix} appeared within {limit:g} s")
+
+
+@pytest.mark.parametrize(
+    "signum, group",
+    [(signal.SIGTERM, False), (signal.SIGINT, False), (signal.SIGINT, True)],
+    ids=["sigterm", "sigint", "ctrl-c"],
+)
+def test_a_signal_stops_the_launcher_and_keeps_the_partial_record(tmp_path, signum, group):
+    """``group``: the signal goes to the whole process group, as Ctrl-C in a terminal
+    sends it (every agent gets it too, then the launcher's own SIGTERM)."""
+    cmd = python_command("-m", "toolkit.cli", "deploy", "--horizon", "20", "--out", str(tmp_path))
+    proc = subprocess.Popen(
+        cmd,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        env=safe_env(),
+        text=True,
+        start_new_session=group,
+    )
+    lines: list[str] = []
+    try:
+        for line in proc.stdout:
+            lines.append(line)
+            if line.startswith("deploying"):
+                break
+        found = re.search(r"run ([0-9a-f]{8})\b", "".join(lines))
+        assert found, "".join(lines)
+        prefix = found.group(1)
+        watch, _ = watch_run_of(prefix)
+        try:
+            deadline = time.monotonic() + 240.0
+            while watch.now() < 1.0 and time.monotonic() < deadline:
+                assert proc.poll() is None, "".join(lines)
+                time.sleep(0.05)
+            assert watch.now() >= 1.0, "the run did not start"
+        finally:
+            watch.close()
+        if group:
+            os.killpg(proc.pid, signum)
+        else:
+            proc.send_signal(signum)
+        rest, _ = proc.communicate(timeout=120.0)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    out = "".join(lines) + rest
+    assert proc.returncode == 130, out
+    assert agent_processes(prefix) == [], out
+    records = list(tmp_path.glob("*_deploy.npz"))
+    assert len(records) == 1, out
+    rec = Record.load(records[0])
+    assert rec.meta.status == "interrupted", out
+    assert rec.t[-1] < 20.0

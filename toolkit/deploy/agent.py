@@ -125,8 +125,23 @@ def steps_per_tick(scenario) -> int:
     return max(1, round(1.0 / (float(scenario.controller.rate) * scenario.sim.step)))
 
 
+STOPPING: list[int] = []
+"""The signal that stopped this process, once one did."""
+
+
 def _terminate(signum, frame) -> None:
+    """SIGINT or SIGTERM: stop (``KeyboardInterrupt``). The recorder takes only the
+    first one: a Ctrl-C in a terminal reaches every process of the group and the
+    launcher's own SIGTERM follows, which must not cut short the writing of the
+    partial record (the launcher still SIGKILLs a process that takes too long)."""
+    if STOPPING and ROLE[0] == "recorder":
+        return
+    STOPPING.append(signum)
     raise KeyboardInterrupt
+
+
+ROLE: list[str] = [""]
+"""This process's role (set by :func:`main`)."""
 
 
 def run_agent(args: argparse.Namespace) -> int:
@@ -195,16 +210,25 @@ def run_agent(args: argparse.Namespace) -> int:
             record_every=steps_per_tick(sc),
             transport=transport,
         )
-        record = agent.run()
+        try:
+            record = agent.run()
+        except KeyboardInterrupt:  # a signal in run()'s own clean-up: keep what it has
+            from toolkit.deploy.wire import Stop
+
+            if agent.stop_reason is None:
+                agent.stop_reason, agent.interrupted_by = Stop.INTERRUPTED, "SIGINT or SIGTERM"
+            record = agent.build_record()
         record.save(args.out)
-        return 0
+        return 130 if STOPPING else 0
     raise DeployError(f"unknown role {role!r}; give one of {', '.join(ROLES)}")
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Parse the flags and run the agent."""
     args = make_parser().parse_args(argv)
+    ROLE[0] = args.role
     signal.signal(signal.SIGTERM, _terminate)
+    signal.signal(signal.SIGINT, _terminate)
     try:
         return run_agent(args)
     except KeyboardInterrupt:
@@ -220,7 +244,9 @@ if __name__ == "__main__":
 
 __all__ = [
     "PLANT_SIDE",
+    "ROLE",
     "ROLES",
+    "STOPPING",
     "main",
     "make_parser",
     "plant_modules",

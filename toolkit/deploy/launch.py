@@ -177,6 +177,19 @@ class Launch:
             path = write_plan(plan, self.folder)
             self.start(f"follower:{plan.name}", [*connect, "--plan", str(path)])
 
+    def stop_recorder(self, grace: float = 60.0) -> None:
+        """SIGTERM the recorder and give it ``grace`` [s] to write the partial record.
+
+        It publishes ``stop`` first, so the other agents end on their own.
+        """
+        proc = self.procs.get("recorder")
+        if proc is None or proc.poll() is not None:
+            return
+        with contextlib.suppress(ProcessLookupError):
+            proc.send_signal(signal.SIGTERM)
+        with contextlib.suppress(subprocess.TimeoutExpired):
+            proc.wait(timeout=grace)
+
     def stop_all(self, grace: float = 5.0) -> None:
         """SIGTERM every process still running, then SIGKILL what is left after ``grace`` [s]."""
         for proc in self.procs.values():
@@ -260,10 +273,15 @@ def deploy(run: DeployedRun | None = None, options: DeployOptions | None = None)
     except KeyboardInterrupt:
         interrupted = True
         launch.say("stopping every process (the record keeps what was recorded)")
+        launch.stop_recorder()
     finally:
         launch.stop_all()
         signal.signal(signal.SIGTERM, old)
     codes = launch.codes()
+    if interrupted and not record_path.is_file():
+        kept = launch.cleanup(keep=True)
+        launch.say(f"interrupted before the recorder wrote a record; logs in {kept}")
+        raise KeyboardInterrupt
     if not record_path.is_file():
         tail = launch.log_tail("recorder", 8)
         kept = launch.cleanup(keep=True)

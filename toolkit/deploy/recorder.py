@@ -689,7 +689,7 @@ class RecorderAgent:
             wall0 = time.perf_counter()
             self.coordinate(clock_box[0], lambda: pub_start.put(start), poll)
         except KeyboardInterrupt:
-            self.requested, self.interrupted_by = Stop.INTERRUPTED, "SIGINT"
+            self.requested, self.interrupted_by = Stop.INTERRUPTED, "SIGINT or SIGTERM"
             if clock_box:
                 self.check_stop(clock_box[0].now())
         finally:
