@@ -7,7 +7,8 @@ Three short deployments (each a few seconds of wall time):
 * a follower killed with SIGKILL mid-run and restarted, while garbage is published
   on the run's keys: the others keep running, the recorder marks the outage, every
   bad message is counted and dropped;
-* the plant killed mid-run: the run stops with a clear message, the record is kept;
+* the plant (or the leader) killed mid-run: the run stops with a clear message
+  naming it, the record is kept;
 * ``elteam deploy`` sent SIGTERM or SIGINT mid-run: it exits with 130, leaves the
   partial record and no agent process behind.
 """
@@ -200,6 +201,92 @@ def test_dead_plant_stops_the_run_with_a_message(tmp_path):
     assert rec.t[-1] < 6.0
 
 
+def test_dead_leader_stops_the_run_with_a_message_naming_it(tmp_path):
+    launch = Launch(DeployedRun(horizon=6.0), DeployOptions(out=str(tmp_path)))
+    record = tmp_path / "run.npz"
+    killed = []
+    try:
+        launch.start_all(record)
+        watch = Watcher(launch)
+
+        def act():
+            if not killed and watch.now() > 1.0:
+                launch.procs["leader"].kill()
+                killed.append(watch.now())
+
+        run_until_recorder_exits(launch, act)
+        watch.close()
+    finally:
+        launch.stop_all()
+        launch.cleanup(keep=False)
+    assert killed
+    rec = Record.load(record)
+    assert rec.meta.status == "fault"
+    assert "leader" in rec.meta.fault.message, rec.meta.fault.message
+    assert rec.t[-1] < 6.0
+
+
+def start_cli_deploy(out, horizon: float = 20.0, group: bool = False):
+    """``elteam deploy --horizon H --out OUT`` as a child; its lines so far and the run's
+    8-character id prefix (from its ``deploying ...`` line)."""
+    cmd = python_command(
+        "-m", "toolkit.cli", "deploy", "--horizon", f"{horizon:g}", "--out", str(out)
+    )
+    proc = subprocess.Popen(
+        cmd,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        env=safe_env(),
+        text=True,
+        start_new_session=group,
+    )
+    lines: list[str] = []
+    for line in proc.stdout:
+        lines.append(line)
+        if line.startswith("deploying"):
+            break
+    found = re.search(r"run ([0-9a-f]{8})\b", "".join(lines))
+    if not found:
+        proc.kill()
+        raise AssertionError("".join(lines) + proc.communicate()[0])
+    return proc, lines, found.group(1)
+
+
+def wait_run_time(proc, lines, prefix: str, t: float, limit: float = 240.0) -> None:
+    """Wait until the run of ``proc`` reaches run time ``t`` [s]."""
+    watch, _ = watch_run_of(prefix)
+    try:
+        deadline = time.monotonic() + limit
+        while watch.now() < t and time.monotonic() < deadline:
+            assert proc.poll() is None, "".join(lines)
+            time.sleep(0.05)
+        assert watch.now() >= t, "the run did not start"
+    finally:
+        watch.close()
+
+
+def test_cli_names_a_dead_leader_and_records_the_fault(tmp_path):
+    proc, lines, prefix = start_cli_deploy(tmp_path)
+    try:
+        wait_run_time(proc, lines, prefix, 1.0)
+        (leader,) = [pid for pid, argv in agent_processes(prefix) if "leader" in argv]
+        os.kill(leader, signal.SIGKILL)
+        rest, _ = proc.communicate(timeout=180.0)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    out = "".join(lines) + rest
+    assert proc.returncode == 1, out
+    assert "leader" in out
+    assert agent_processes(prefix) == [], out
+    (path,) = tmp_path.glob("*_deploy.npz")
+    rec = Record.load(path)
+    assert rec.meta.status == "fault", (rec.meta.status, out)
+    assert "leader" in rec.meta.fault.message
+    assert rec.t[-1] < 20.0
+
+
 def test_a_refused_scenario_starts_no_process(tmp_path):
     with pytest.raises(DeployError, match="model-based"):
         deploy(DeployedRun(law="computed_torque"), DeployOptions(out=str(tmp_path)))
@@ -248,33 +335,9 @@ def watch_run_of(run_prefix: str, limit: float = 240.0) -> tuple[Watcher, str]:
 def test_a_signal_stops_the_launcher_and_keeps_the_partial_record(tmp_path, signum, group):
     """``group``: the signal goes to the whole process group, as Ctrl-C in a terminal
     sends it (every agent gets it too, then the launcher's own SIGTERM)."""
-    cmd = python_command("-m", "toolkit.cli", "deploy", "--horizon", "20", "--out", str(tmp_path))
-    proc = subprocess.Popen(
-        cmd,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.STDOUT,
-        env=safe_env(),
-        text=True,
-        start_new_session=group,
-    )
-    lines: list[str] = []
+    proc, lines, prefix = start_cli_deploy(tmp_path, group=group)
     try:
-        for line in proc.stdout:
-            lines.append(line)
-            if line.startswith("deploying"):
-                break
-        found = re.search(r"run ([0-9a-f]{8})\b", "".join(lines))
-        assert found, "".join(lines)
-        prefix = found.group(1)
-        watch, _ = watch_run_of(prefix)
-        try:
-            deadline = time.monotonic() + 240.0
-            while watch.now() < 1.0 and time.monotonic() < deadline:
-                assert proc.poll() is None, "".join(lines)
-                time.sleep(0.05)
-            assert watch.now() >= 1.0, "the run did not start"
-        finally:
-            watch.close()
+        wait_run_time(proc, lines, prefix, 1.0)
         if group:
             os.killpg(proc.pid, signum)
         else:

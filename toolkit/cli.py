@@ -280,6 +280,9 @@ def _cmd_deploy(args: argparse.Namespace) -> int:
     result = deploy(run, options)
     if result.comparison is not None:
         print(format_comparison(result.comparison))
+    if result.status == "fault":
+        print(f"FAULT in the deployment: {result.fault}", file=sys.stderr)
+        return 1
     return 0
 
 

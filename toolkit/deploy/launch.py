@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import contextlib
 import ctypes
+import math
 import shutil
 import signal
 import subprocess
@@ -80,6 +81,8 @@ class DeployResult:
         comparison: Deployment against the twin (with ``check``), else ``None``.
         logs: The run folder with the processes' logs, when kept.
         summary: The record's deployment figures (``meta.extra["deploy"]``).
+        status: The record's status (``complete``, ``fault`` or ``interrupted``).
+        fault: The fault's message when the run faulted, else ``None``.
     """
 
     record: Path
@@ -89,6 +92,8 @@ class DeployResult:
     comparison: Comparison | None = None
     logs: Path | None = None
     summary: dict = field(default_factory=dict)
+    status: str = "complete"
+    fault: str | None = None
 
 
 def summary_line(d: dict) -> str:
@@ -205,14 +210,18 @@ class Launch:
                 proc.kill()
                 proc.wait()
 
-    def supervise(self) -> None:
+    def supervise(self, lost_wait: float = 15.0) -> None:
         """Wait for the recorder; report a process that fails before it.
 
-        A follower that dies leaves the others running (its packets stop, as a loss);
-        a failed plant or leader ends the run at once (the recorder keeps what it has).
+        A follower that dies leaves the others running (its packets stop, as a loss).
+        A failed plant or leader ends the run: the recorder notices the silence and
+        stops it as a fault naming the lost agent; one that has not within
+        ``lost_wait`` [s] (the agent died before the start, say) is sent SIGTERM
+        (it keeps what it has).
         """
         told: set[str] = set()
         recorder = self.procs["recorder"]
+        nudge = math.inf
         while recorder.poll() is None:
             for role, proc in self.procs.items():
                 code = proc.poll()
@@ -224,8 +233,11 @@ class Launch:
                     self.say(f"{role} exited with status {code}" + (f":\n{tail}" if tail else ""))
                     if role in ("plant", "leader"):
                         self.say(f"the run cannot go on without the {role}: stopping")
-                        with contextlib.suppress(ProcessLookupError):
-                            recorder.send_signal(signal.SIGTERM)
+                        nudge = min(nudge, time.monotonic() + lost_wait)
+            if time.monotonic() > nudge:
+                nudge = math.inf
+                with contextlib.suppress(ProcessLookupError):
+                    recorder.send_signal(signal.SIGTERM)
             time.sleep(0.05)
 
     def codes(self) -> dict[str, int | None]:
@@ -295,7 +307,8 @@ def deploy(run: DeployedRun | None = None, options: DeployOptions | None = None)
     launch.say(f"record: {record_path}")
     rec = Record.load(record_path, signals=("t",))
     deployed = rec.meta.extra.get("deploy", {})
-    result.summary = deployed
+    result.summary, result.status = deployed, rec.meta.status
+    result.fault = rec.meta.fault.message if rec.meta.fault is not None else None
     launch.say(summary_line(deployed))
     if rec.meta.status != "complete":
         launch.say(f"the run did not complete ({rec.meta.status}): {deployed.get('stop_message')}")
