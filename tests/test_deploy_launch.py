@@ -10,7 +10,8 @@ Three short deployments (each a few seconds of wall time):
 * the plant (or the leader) killed mid-run: the run stops with a clear message
   naming it, the record is kept;
 * ``elteam deploy`` sent SIGTERM or SIGINT mid-run: it exits with 130, leaves the
-  partial record and no agent process behind.
+  partial record and no agent process behind;
+* examples/deploy_paper.py runs and prints its timing and comparison.
 """
 
 from __future__ import annotations
@@ -285,6 +286,20 @@ def test_cli_names_a_dead_leader_and_records_the_fault(tmp_path):
     assert rec.meta.status == "fault", (rec.meta.status, out)
     assert "leader" in rec.meta.fault.message
     assert rec.t[-1] < 20.0
+
+
+def test_the_deploy_example_prints_its_timing_and_comparison(tmp_path):
+    """examples/deploy_paper.py: the Python API from the scenario to the comparison."""
+    example = Path(__file__).resolve().parents[1] / "examples" / "deploy_paper.py"
+    cmd = python_command(str(example), "--horizon", "2", "--out", str(tmp_path))
+    done = subprocess.run(
+        cmd, capture_output=True, text=True, env=safe_env(), timeout=600, check=False
+    )
+    out = done.stdout + done.stderr
+    assert done.returncode == 0, out
+    assert "ticks " in out and "hop latency" in out
+    assert "samples compared" in out
+    assert list(tmp_path.glob("*_deploy.npz")) and list(tmp_path.glob("*_sim.npz"))
 
 
 def test_a_refused_scenario_starts_no_process(tmp_path):
