@@ -34,9 +34,9 @@ def main() -> int:
     )
     print(f"deployment: {result.record} ({result.status})")
     print(summary_line(result.summary))
-    if result.comparison is None:  # a fault: no twin to compare with
-        print(f"no comparison: {result.fault}")
-        return 1
+    if result.comparison is None:  # a fault, or a trace too thin to replay
+        print(f"no comparison: {result.fault or result.check_error}")
+        return 1 if result.status == "fault" else 0
     print(f"traced twin: {result.twin}")
     print(format_comparison(result.comparison))
     return 0

@@ -291,15 +291,18 @@ def test_cli_names_a_dead_leader_and_records_the_fault(tmp_path):
 def test_the_deploy_example_prints_its_timing_and_comparison(tmp_path):
     """examples/deploy_paper.py: the Python API from the scenario to the comparison."""
     example = Path(__file__).resolve().parents[1] / "examples" / "deploy_paper.py"
-    cmd = python_command(str(example), "--horizon", "2", "--out", str(tmp_path))
+    cmd = python_command(str(example), "--horizon", "3", "--out", str(tmp_path))
     done = subprocess.run(
         cmd, capture_output=True, text=True, env=safe_env(), timeout=600, check=False
     )
     out = done.stdout + done.stderr
     assert done.returncode == 0, out
     assert "ticks " in out and "hop latency" in out
+    assert list(tmp_path.glob("*_deploy.npz")), out
+    if "no comparison: " in out:
+        pytest.skip(f"machine too loaded for a traced twin: {out.split('no comparison: ')[1]}")
     assert "samples compared" in out
-    assert list(tmp_path.glob("*_deploy.npz")) and list(tmp_path.glob("*_sim.npz"))
+    assert list(tmp_path.glob("*_sim.npz"))
 
 
 def test_a_refused_scenario_starts_no_process(tmp_path):

@@ -37,7 +37,7 @@ from toolkit.deploy.keys import new_run_id
 from toolkit.deploy.plan import DeployedRun, deploy_scenario
 from toolkit.deploy.planning import make_plans, write_plan
 from toolkit.deploy.session import Transport, free_port, write_auth_file
-from toolkit.errors import DeployError
+from toolkit.errors import DeployError, ScenarioError
 from toolkit.files import ensure_folder
 from toolkit.interpreter import python_command, safe_env
 from toolkit.records import Record
@@ -83,6 +83,8 @@ class DeployResult:
         summary: The record's deployment figures (``meta.extra["deploy"]``).
         status: The record's status (``complete``, ``fault`` or ``interrupted``).
         fault: The fault's message when the run faulted, else ``None``.
+        check_error: Why the traced twin could not be made (e.g. an edge whose
+            packets all went unrecorded in a short run on a loaded machine), else ``None``.
     """
 
     record: Path
@@ -94,6 +96,7 @@ class DeployResult:
     summary: dict = field(default_factory=dict)
     status: str = "complete"
     fault: str | None = None
+    check_error: str | None = None
 
 
 def summary_line(d: dict) -> str:
@@ -313,8 +316,12 @@ def deploy(run: DeployedRun | None = None, options: DeployOptions | None = None)
     if rec.meta.status != "complete":
         launch.say(f"the run did not complete ({rec.meta.status}): {deployed.get('stop_message')}")
     elif options.check and not interrupted:
-        result.twin, result.comparison = check_against_simulation(launch.scenario, record_path)
-        launch.say(f"traced twin: {result.twin}")
+        try:
+            result.twin, result.comparison = check_against_simulation(launch.scenario, record_path)
+            launch.say(f"traced twin: {result.twin}")
+        except ScenarioError as exc:  # the record is sound; its trace is too thin to replay
+            result.check_error = str(exc)
+            launch.say(f"no traced twin: {exc}")
     if interrupted:
         raise KeyboardInterrupt
     return result
