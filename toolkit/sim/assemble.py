@@ -35,7 +35,9 @@ from toolkit.plant.sources import resolve_robot
 from toolkit.plant.team import TeamPlant
 from toolkit.scenario import Scenario
 from toolkit.sim import controllers
+from toolkit.sim.checks import prerun_checks
 from toolkit.sim.links import make_observer
+from toolkit.sim.tuning import AutoGains
 
 DEFAULT_SPACING = 4.5
 """Distance between neighbouring bases of the default layout [m]."""
@@ -219,6 +221,37 @@ class Team:
     leader: Exosystem
     graph: CommunicationGraph
 
+    def model_figures(self) -> list:
+        """Each follower's model figures and sampled M(q) (:func:`toolkit.sim.tuning.
+        team_figures`), computed once per team: the auto gains and the checks read them."""
+        from toolkit.sim import tuning
+
+        cache = self.__dict__.setdefault("_model_figures", [])
+        if not cache:
+            cache.append(tuning.team_figures(self))
+        return cache[0]
+
+    def leader_samples(self, points: int = 41) -> tuple[np.ndarray, np.ndarray]:
+        """``(times, v)``: the leader's state at ``points`` even times over the horizon
+        (one transition matrix, stepped), computed once per team. Shapes (T,), (T, m)."""
+        cache = self.__dict__.setdefault("_leader_samples", {})
+        if points not in cache:
+            times = np.linspace(0.0, self.scenario.sim.horizon, points)
+            step = self.leader.transition(float(times[1] - times[0])) if points > 1 else None
+            v = np.empty((points, self.leader.m))
+            v[0] = self.leader.v0
+            for k in range(1, points):
+                v[k] = step @ v[k - 1]
+            cache[points] = (times, v)
+        return cache[points]
+
+    def auto_gains(self, law: str, scenario: Scenario | None = None) -> AutoGains:
+        """The gains ``"auto"`` derives for ``law`` under ``scenario``'s controller
+        (default the team's)."""
+        from toolkit.sim import tuning
+
+        return tuning.auto_gains(self, law, figures=self.model_figures(), scenario=scenario)
+
     def fits(self, scenario: Scenario) -> bool:
         """True when ``scenario`` differs from the team's at most in its controller
         (law, gains, rate) and its observer compensation, so the team can be reused."""
@@ -250,6 +283,9 @@ class ClosedLoop:
         law: The run's control law.
         follower_laws: Each follower's data for the law (gains, constants, sizes).
         nominal: The nominal model, for a model-based law (plant side), else ``None``.
+        auto_gains: The gains derived from the model before the run, when the law's
+            gains are ``"auto"`` (:mod:`toolkit.sim.tuning`), else ``None``.
+        checks: What the checks before the run found (:mod:`toolkit.sim.checks`).
     """
 
     team: Team
@@ -258,6 +294,8 @@ class ClosedLoop:
     law: Law
     follower_laws: list[FollowerLaw]
     nominal: NominalModel | None = None
+    auto_gains: AutoGains | None = None
+    checks: tuple = ()
 
 
 def assemble_team(scenario: Scenario) -> Team:
@@ -333,11 +371,18 @@ def assemble(scenario: Scenario, team: Team | None = None) -> ClosedLoop:
             "call assemble_team(scenario)"
         )
     observer = make_observer(scenario, team.graph, team.leader)
-    law, follower_laws = controllers.follower_laws(scenario, team.robots)
+    auto = None
+    if scenario.controller.is_auto(scenario.controller.law):
+        auto = team.auto_gains(scenario.controller.law, scenario)
+    law, follower_laws = controllers.follower_laws(
+        scenario, team.robots, None if auto is None else auto.values
+    )
     nominal = None
     if law.needs_nominal:
         nominal = controllers.nominal_model(scenario, team.robots, team.placements)
-    return ClosedLoop(team, scenario, observer, law, follower_laws, nominal)
+    loop = ClosedLoop(team, scenario, observer, law, follower_laws, nominal, auto)
+    loop.checks = prerun_checks(loop)
+    return loop
 
 
 def _envelope(scenario: Scenario, offsets: np.ndarray) -> ErrorEnvelope | OutputBounds:

@@ -117,6 +117,8 @@ def run_meta(
         "record_every": sc.sim.record_every,
         "scenario": sc.to_dict(),
         "versions": versions(),
+        **({"auto_gains": loop.auto_gains.to_dict()} if loop.auto_gains is not None else {}),
+        **({"checks": [f.to_dict() for f in loop.checks]} if loop.checks else {}),
     }
 
 
