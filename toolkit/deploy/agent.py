@@ -142,6 +142,8 @@ def run_hub(transport: Transport) -> int:
     session = open_session(transport)
     try:
         signal.pause()
+    except KeyboardInterrupt:  # its one way to end: the launcher stops it last
+        pass
     finally:
         session.close()
     return 0
