@@ -1,6 +1,6 @@
 """toolkit.deploy.launch: the paper team as separate processes on loopback.
 
-Three short deployments (each a few seconds of wall time):
+Short deployments (each a few seconds of run time):
 
 * the paper team under Algorithm 1 with age compensation, checked against its
   traced twin (the simulation of the packet timing the deployment measured);
@@ -9,8 +9,10 @@ Three short deployments (each a few seconds of wall time):
   bad message is counted and dropped;
 * the plant (or the leader) killed mid-run: the run stops with a clear message
   naming it, the record is kept;
-* ``elteam deploy`` sent SIGTERM or SIGINT mid-run: it exits with 130, leaves the
-  partial record and no agent process behind;
+* ``elteam deploy`` sent SIGTERM or SIGINT mid-run (alone, or with its whole process
+  group as Ctrl-C does): it exits with 130, leaves the partial record and no agent
+  process behind; its leader killed mid-run: it exits with 1 and the record's fault
+  names the leader;
 * examples/deploy_paper.py runs and prints its timing and comparison.
 """
 
@@ -233,11 +235,13 @@ def start_cli_deploy(out, horizon: float = 20.0, group: bool = False):
     cmd = python_command(
         "-m", "toolkit.cli", "deploy", "--horizon", f"{horizon:g}", "--out", str(out)
     )
+    scratch = Path(out) / "tmp"  # the run folder a stopped or failed run keeps
+    scratch.mkdir()
     proc = subprocess.Popen(
         cmd,
         stdout=subprocess.PIPE,
         stderr=subprocess.STDOUT,
-        env=safe_env(),
+        env=safe_env() | {"TMPDIR": str(scratch)},
         text=True,
         start_new_session=group,
     )
