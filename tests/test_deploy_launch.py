@@ -1,20 +1,30 @@
 """toolkit.deploy.launch: the paper team as separate processes on loopback.
 
-Three short deployments (each a few seconds of wall time):
+Short deployments (each a few seconds of run time):
 
 * the paper team under Algorithm 1 with age compensation, checked against its
   traced twin (the simulation of the packet timing the deployment measured);
 * a follower killed with SIGKILL mid-run and restarted, while garbage is published
   on the run's keys: the others keep running, the recorder marks the outage, every
   bad message is counted and dropped;
-* the plant killed mid-run: the run stops with a clear message, the record is kept.
+* the plant (or the leader) killed mid-run: the run stops with a clear message
+  naming it, the record is kept;
+* ``elteam deploy`` sent SIGTERM or SIGINT mid-run (alone, or with its whole process
+  group as Ctrl-C does): it exits with 130, leaves the partial record and no agent
+  process behind; its leader killed mid-run: it exits with 1 and the record's fault
+  names the leader;
+* examples/deploy_paper.py runs and prints its timing and comparison.
 """
 
 from __future__ import annotations
 
 import os
+import re
 import signal
+import subprocess
 import time
+import types
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -26,6 +36,7 @@ from toolkit.deploy.planning import make_plans, write_plan
 from toolkit.deploy.session import Transport, open_session
 from toolkit.deploy.wire import Decoder, Kind, Message, encode, read_start
 from toolkit.errors import DeployError
+from toolkit.interpreter import python_command, safe_env
 from toolkit.records import Record
 
 pytest.importorskip("zenoh")
@@ -195,6 +206,176 @@ def test_dead_plant_stops_the_run_with_a_message(tmp_path):
     assert rec.t[-1] < 6.0
 
 
+def test_dead_leader_stops_the_run_with_a_message_naming_it(tmp_path):
+    launch = Launch(DeployedRun(horizon=6.0), DeployOptions(out=str(tmp_path)))
+    record = tmp_path / "run.npz"
+    killed = []
+    try:
+        launch.start_all(record)
+        watch = Watcher(launch)
+
+        def act():
+            if not killed and watch.now() > 1.0:
+                launch.procs["leader"].kill()
+                killed.append(watch.now())
+
+        run_until_recorder_exits(launch, act)
+        watch.close()
+    finally:
+        launch.stop_all()
+        launch.cleanup(keep=False)
+    assert killed
+    rec = Record.load(record)
+    assert rec.meta.status == "fault"
+    assert "leader" in rec.meta.fault.message, rec.meta.fault.message
+    assert rec.t[-1] < 6.0
+
+
+def start_cli_deploy(out, horizon: float = 20.0, group: bool = False):
+    """``elteam deploy --horizon H --out OUT`` as a child; its lines so far and the run's
+    8-character id prefix (from its ``deploying ...`` line)."""
+    cmd = python_command(
+        "-m", "toolkit.cli", "deploy", "--horizon", f"{horizon:g}", "--out", str(out)
+    )
+    scratch = Path(out) / "tmp"  # the run folder a stopped or failed run keeps
+    scratch.mkdir()
+    proc = subprocess.Popen(
+        cmd,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        env=safe_env() | {"TMPDIR": str(scratch)},
+        text=True,
+        start_new_session=group,
+    )
+    lines: list[str] = []
+    for line in proc.stdout:
+        lines.append(line)
+        if line.startswith("deploying"):
+            break
+    found = re.search(r"run ([0-9a-f]{8})\b", "".join(lines))
+    if not found:
+        proc.kill()
+        raise AssertionError("".join(lines) + proc.communicate()[0])
+    return proc, lines, found.group(1)
+
+
+def wait_run_time(proc, lines, prefix: str, t: float, limit: float = 240.0) -> None:
+    """Wait until the run of ``proc`` reaches run time ``t`` [s]."""
+    watch, _ = watch_run_of(prefix)
+    try:
+        deadline = time.monotonic() + limit
+        while watch.now() < t and time.monotonic() < deadline:
+            assert proc.poll() is None, "".join(lines)
+            time.sleep(0.05)
+        assert watch.now() >= t, "the run did not start"
+    finally:
+        watch.close()
+
+
+def test_cli_names_a_dead_leader_and_records_the_fault(tmp_path):
+    proc, lines, prefix = start_cli_deploy(tmp_path)
+    try:
+        wait_run_time(proc, lines, prefix, 1.0)
+        (leader,) = [pid for pid, argv in agent_processes(prefix) if "leader" in argv]
+        os.kill(leader, signal.SIGKILL)
+        rest, _ = proc.communicate(timeout=180.0)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    out = "".join(lines) + rest
+    assert proc.returncode == 1, out
+    assert "leader" in out
+    assert agent_processes(prefix) == [], out
+    (path,) = tmp_path.glob("*_deploy.npz")
+    rec = Record.load(path)
+    assert rec.meta.status == "fault", (rec.meta.status, out)
+    assert "leader" in rec.meta.fault.message
+    assert rec.t[-1] < 20.0
+
+
+def test_the_deploy_example_prints_its_timing_and_comparison(tmp_path):
+    """examples/deploy_paper.py: the Python API from the scenario to the comparison."""
+    example = Path(__file__).resolve().parents[1] / "examples" / "deploy_paper.py"
+    cmd = python_command(str(example), "--horizon", "3", "--out", str(tmp_path))
+    done = subprocess.run(
+        cmd, capture_output=True, text=True, env=safe_env(), timeout=600, check=False
+    )
+    out = done.stdout + done.stderr
+    assert done.returncode == 0, out
+    assert "ticks " in out and "hop latency" in out
+    assert list(tmp_path.glob("*_deploy.npz")), out
+    if "no comparison: " in out:
+        pytest.skip(f"machine too loaded for a traced twin: {out.split('no comparison: ')[1]}")
+    assert "samples compared" in out
+    assert list(tmp_path.glob("*_sim.npz"))
+
+
 def test_a_refused_scenario_starts_no_process(tmp_path):
     with pytest.raises(DeployError, match="model-based"):
         deploy(DeployedRun(law="computed_torque"), DeployOptions(out=str(tmp_path)))
+
+
+def agent_processes(run_prefix: str) -> list[tuple[int, list[str]]]:
+    """The live agent processes of the run whose id starts with ``run_prefix``."""
+    found = []
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            argv = (entry / "cmdline").read_bytes().decode("utf-8", "replace").split("\0")
+            state = (entry / "stat").read_text().rsplit(")", 1)[1].split()[0]
+        except OSError:
+            continue
+        if state == "Z" or "toolkit.deploy.agent" not in argv or "--run-id" not in argv:
+            continue
+        if argv[argv.index("--run-id") + 1].startswith(run_prefix):
+            found.append((int(entry.name), argv))
+    return found
+
+
+def watch_run_of(run_prefix: str, limit: float = 240.0) -> tuple[Watcher, str]:
+    """A :class:`Watcher` on a run started by another process (its hub and credentials
+    read from its agents' command lines) and the run's full id."""
+    deadline = time.monotonic() + limit
+    while time.monotonic() < deadline:
+        for _, argv in agent_processes(run_prefix):
+            if "--connect" in argv and "--auth-file" in argv:
+                probe = types.SimpleNamespace(
+                    run_id=argv[argv.index("--run-id") + 1],
+                    hub=argv[argv.index("--connect") + 1],
+                    auth=argv[argv.index("--auth-file") + 1],
+                )
+                return Watcher(probe), probe.run_id
+        time.sleep(0.1)
+    raise AssertionError(f"no agent of run {run_prefix} appeared within {limit:g} s")
+
+
+@pytest.mark.parametrize(
+    "signum, group",
+    [(signal.SIGTERM, False), (signal.SIGINT, False), (signal.SIGINT, True)],
+    ids=["sigterm", "sigint", "ctrl-c"],
+)
+def test_a_signal_stops_the_launcher_and_keeps_the_partial_record(tmp_path, signum, group):
+    """``group``: the signal goes to the whole process group, as Ctrl-C in a terminal
+    sends it (every agent gets it too, then the launcher's own SIGTERM)."""
+    proc, lines, prefix = start_cli_deploy(tmp_path, group=group)
+    try:
+        wait_run_time(proc, lines, prefix, 1.0)
+        if group:
+            os.killpg(proc.pid, signum)
+        else:
+            proc.send_signal(signum)
+        rest, _ = proc.communicate(timeout=120.0)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    out = "".join(lines) + rest
+    assert proc.returncode == 130, out
+    assert agent_processes(prefix) == [], out
+    records = list(tmp_path.glob("*_deploy.npz"))
+    assert len(records) == 1, out
+    rec = Record.load(records[0])
+    assert rec.meta.status == "interrupted", out
+    assert rec.t[-1] < 20.0

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import contextlib
 import ctypes
+import math
 import shutil
 import signal
 import socket
@@ -38,7 +39,7 @@ from toolkit.deploy.keys import new_run_id
 from toolkit.deploy.plan import DeployedRun, deploy_scenario
 from toolkit.deploy.planning import make_plans, write_plan
 from toolkit.deploy.session import Transport, free_port, write_auth_file
-from toolkit.errors import DeployError
+from toolkit.errors import DeployError, ScenarioError
 from toolkit.files import ensure_folder
 from toolkit.interpreter import python_command, safe_env
 from toolkit.records import Record
@@ -82,6 +83,10 @@ class DeployResult:
         comparison: Deployment against the twin (with ``check``), else ``None``.
         logs: The run folder with the processes' logs, when kept.
         summary: The record's deployment figures (``meta.extra["deploy"]``).
+        status: The record's status (``complete``, ``fault`` or ``interrupted``).
+        fault: The fault's message when the run faulted, else ``None``.
+        check_error: Why the traced twin could not be made (e.g. an edge whose
+            packets all went unrecorded in a short run on a loaded machine), else ``None``.
     """
 
     record: Path
@@ -91,6 +96,9 @@ class DeployResult:
     comparison: Comparison | None = None
     logs: Path | None = None
     summary: dict = field(default_factory=dict)
+    status: str = "complete"
+    fault: str | None = None
+    check_error: str | None = None
 
 
 def summary_line(d: dict) -> str:
@@ -182,6 +190,19 @@ class Launch:
             path = write_plan(plan, self.folder)
             self.start(f"follower:{plan.name}", [*connect, "--plan", str(path)])
 
+    def stop_recorder(self, grace: float = 60.0) -> None:
+        """SIGTERM the recorder and give it ``grace`` [s] to write the partial record.
+
+        It publishes ``stop`` first, so the other agents end on their own.
+        """
+        proc = self.procs.get("recorder")
+        if proc is None or proc.poll() is not None:
+            return
+        with contextlib.suppress(ProcessLookupError):
+            proc.send_signal(signal.SIGTERM)
+        with contextlib.suppress(subprocess.TimeoutExpired):
+            proc.wait(timeout=grace)
+
     def wait_for_hub(self, timeout: float = 120.0) -> None:
         """Wait until the hub listens on its port (each agent would wait for it too, but
         starting them after it spares them the retries).
@@ -222,14 +243,18 @@ class Launch:
                 proc.kill()
                 proc.wait()
 
-    def supervise(self) -> None:
+    def supervise(self, lost_wait: float = 15.0) -> None:
         """Wait for the recorder; report a process that fails before it.
 
-        A follower that dies leaves the others running (its packets stop, as a loss);
-        a failed plant or leader ends the run at once (the recorder keeps what it has).
+        A follower that dies leaves the others running (its packets stop, as a loss).
+        A failed plant or leader ends the run: the recorder notices the silence and
+        stops it as a fault naming the lost agent; one that has not within
+        ``lost_wait`` [s] (the agent died before the start, say) is sent SIGTERM
+        (it keeps what it has).
         """
         told: set[str] = set()
         recorder = self.procs["recorder"]
+        nudge = math.inf
         while recorder.poll() is None:
             for role, proc in self.procs.items():
                 code = proc.poll()
@@ -241,8 +266,11 @@ class Launch:
                     self.say(f"{role} exited with status {code}" + (f":\n{tail}" if tail else ""))
                     if role in ("plant", "leader", "hub"):
                         self.say(f"the run cannot go on without the {role}: stopping")
-                        with contextlib.suppress(ProcessLookupError):
-                            recorder.send_signal(signal.SIGTERM)
+                        nudge = min(nudge, time.monotonic() + lost_wait)
+            if time.monotonic() > nudge:
+                nudge = math.inf
+                with contextlib.suppress(ProcessLookupError):
+                    recorder.send_signal(signal.SIGTERM)
             time.sleep(0.05)
 
     def codes(self) -> dict[str, int | None]:
@@ -290,10 +318,15 @@ def deploy(run: DeployedRun | None = None, options: DeployOptions | None = None)
     except KeyboardInterrupt:
         interrupted = True
         launch.say("stopping every process (the record keeps what was recorded)")
+        launch.stop_recorder()
     finally:
         launch.stop_all()
         signal.signal(signal.SIGTERM, old)
     codes = launch.codes()
+    if interrupted and not record_path.is_file():
+        kept = launch.cleanup(keep=True)
+        launch.say(f"interrupted before the recorder wrote a record; logs in {kept}")
+        raise KeyboardInterrupt
     if not record_path.is_file():
         tail = launch.log_tail("recorder", 8)
         kept = launch.cleanup(keep=True)
@@ -307,13 +340,18 @@ def deploy(run: DeployedRun | None = None, options: DeployOptions | None = None)
     launch.say(f"record: {record_path}")
     rec = Record.load(record_path, signals=("t",))
     deployed = rec.meta.extra.get("deploy", {})
-    result.summary = deployed
+    result.summary, result.status = deployed, rec.meta.status
+    result.fault = rec.meta.fault.message if rec.meta.fault is not None else None
     launch.say(summary_line(deployed))
     if rec.meta.status != "complete":
         launch.say(f"the run did not complete ({rec.meta.status}): {deployed.get('stop_message')}")
     elif options.check and not interrupted:
-        result.twin, result.comparison = check_against_simulation(launch.scenario, record_path)
-        launch.say(f"traced twin: {result.twin}")
+        try:
+            result.twin, result.comparison = check_against_simulation(launch.scenario, record_path)
+            launch.say(f"traced twin: {result.twin}")
+        except ScenarioError as exc:  # the record is sound; its trace is too thin to replay
+            result.check_error = str(exc)
+            launch.say(f"no traced twin: {exc}")
     if interrupted:
         raise KeyboardInterrupt
     return result
