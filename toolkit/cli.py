@@ -342,11 +342,49 @@ def _os_error(exc: OSError) -> str:
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``elteam`` console command.
 
+    Run as the console command (``argv`` ``None``), ``elteam run`` ends the process
+    itself once its files are written and its output is flushed
+    (:func:`exit_without_teardown`), unless a profiler or tracer (coverage) is on;
+    called with ``argv`` it returns.
+
     Returns:
         The exit code (see :data:`EXIT_CODES`). Errors are printed as one line on
         stderr; set ``ELTEAM_DEBUG=1`` to see the traceback of an internal error.
     """
     args = make_parser().parse_args(argv)
+    code = _main(args)
+    profiled = sys.getprofile() is not None or sys.gettrace() is not None  # they write at exit
+    if argv is None and args.func is _cmd_run and not profiled:
+        exit_without_teardown(code)
+    return code
+
+
+def exit_without_teardown(code: int) -> None:
+    """End the process with ``code`` as :func:`sys.exit` would, minus the interpreter's
+    teardown.
+
+    Freeing every module (numba's, Pinocchio's, matplotlib's, trimesh's) at exit takes
+    about 0.7 s after a run whose files are already complete. Here the process first
+    waits for its non-daemon threads, runs the :mod:`atexit` handlers (temporary
+    folders removed, servers stopped, logs flushed) and flushes stdout and stderr, then
+    ends with :func:`os._exit`.
+    """
+    import atexit
+    import threading
+
+    for thread in threading.enumerate():
+        if thread is not threading.current_thread() and not thread.daemon:
+            thread.join()
+    atexit._run_exitfuncs()
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):  # a closed pipe: nothing more to say
+            code = code or 1
+    os._exit(code)
+
+
+def _main(args: argparse.Namespace) -> int:
     try:
         return int(args.func(args) or 0)
     except ToolkitError as exc:

@@ -202,7 +202,8 @@ class _Helper:
 
     def __init__(self) -> None:
         # -P: a struct.py in the working folder is not imported (toolkit.interpreter)
-        code = toolkit_path_code() + "import toolkit.outputs as o; o.serve()"
+        # os._exit: the helper has nothing to tear down (it would take half a second)
+        code = toolkit_path_code() + "import os, toolkit.outputs as o; o.serve(); os._exit(0)"
         self.proc = subprocess.Popen(
             python_command("-c", code), stdin=subprocess.PIPE, stdout=subprocess.PIPE, bufsize=0
         )
