@@ -32,6 +32,9 @@ def view_direction(clouds: Sequence[np.ndarray], aspect: float = 4.0 / 3.0) -> n
     cells = 48  # along the page height
     side = 4 * cells
     owner = np.concatenate([np.full(c.shape[1], i) for i, c in enumerate(clouds)])
+    # every sampled frame at once: a point's cell key is offset by its frame's block
+    frame = np.repeat(np.arange(n_frames), owner.size)
+    owner_all = np.tile(owner, n_frames)
     best = (-np.inf, np.array([0.0, 1.0, 0.0]))
     for elev in (20.0, 35.0, 50.0):
         for az in np.arange(-90.0, 270.0, 15.0):
@@ -43,21 +46,22 @@ def view_direction(clouds: Sequence[np.ndarray], aspect: float = 4.0 / 3.0) -> n
             plo, phi = allp[:, :2].min(axis=0), allp[:, :2].max(axis=0)
             ext = phi - plo
             size = max(ext[0] / aspect, ext[1], 1e-9) / cells
-            hidden = np.zeros((n, n_frames))
+            pts = np.concatenate([p[:n_frames] for p in proj], axis=1).reshape(-1, 3)
+            ij = np.minimum(np.floor((pts[:, :2] - plo) / size).astype(int), side - 1)
+            key = ij[:, 0] * side + ij[:, 1]
+            block = frame * (side * side) + key
+            order = np.lexsort((pts[:, 2], block))  # by frame and cell, nearest first
+            block_sorted = block[order]
+            first = np.ones(block.size, dtype=bool)
+            first[1:] = block_sorted[1:] != block_sorted[:-1]
+            front = owner_all[order][first]
+            front_frame = frame[order][first]
+            visible = np.bincount(front_frame * n + front, minlength=n_frames * n)
+            cells_of = np.unique((frame * n + owner_all) * (side * side) + key) // (side * side)
+            total = np.bincount(cells_of, minlength=n_frames * n)
+            hidden = (visible / np.maximum(total, 1)).reshape(n_frames, n).T
             seen = np.zeros((n, side * side), dtype=bool)
-            for k in range(n_frames):
-                pts = np.concatenate([p[k] for p in proj])
-                ij = np.minimum(np.floor((pts[:, :2] - plo) / size).astype(int), side - 1)
-                key = ij[:, 0] * side + ij[:, 1]
-                order = np.lexsort((pts[:, 2], key))  # by cell, nearest first
-                key_sorted = key[order]
-                first = np.ones(key.size, dtype=bool)
-                first[1:] = key_sorted[1:] != key_sorted[:-1]
-                front = owner[order][first]
-                visible = np.bincount(front, minlength=n)
-                total = np.array([np.unique(key[owner == i]).size for i in range(n)])
-                hidden[:, k] = visible / np.maximum(total, 1)
-                seen[front, key_sorted[first]] = True
+            seen[front, key[order][first]] = True
             motion = seen.sum(axis=1) / (cells * cells * aspect)
             score = float(hidden.mean(axis=1).min() * motion.min())
             if score > best[0] + 1e-9:
