@@ -16,7 +16,7 @@ from toolkit.plant.native.library import path_reason
 from toolkit.records.meta import Fault, FaultKind
 from toolkit.sim import kernels
 from toolkit.sim.assemble import ClosedLoop
-from toolkit.sim.stepping import Outcome, Stepping
+from toolkit.sim.stepping import Outcome, Stepping, show_compile_step
 
 # toolkit.sim.native_block (the compiled block) is imported when a run takes it
 
@@ -97,11 +97,13 @@ def run_native(st: Stepping, native) -> Outcome:
         How it ended; ``wall_start`` is when the loop proper started (compiled code
         loaded).
     """
-    from toolkit.sim.native_block import PLANT
+    from toolkit.sim.native_block import PLANT, observe_steps, run_steps
 
     out = Outcome(None, 0, 0, time.perf_counter())
     try:
+        show_compile_step(st, observe_steps, "the native block", "the observers", 1, 2, True)
         k0, B = native.observe(st.n_steps, st.rec_eta, st.rec_v)
+        show_compile_step(st, run_steps, "the native block", "the steps", 2, 2, True)
         code, _, which = native.start(st.rec)
         if code != kernels.OK:
             out.fault = st.fault(code, 0.0)
@@ -111,10 +113,12 @@ def run_native(st: Stepping, native) -> Outcome:
             return out
         out.rows_done = 1
         out.wall_start = time.perf_counter()  # the loop proper: compiled code is loaded by now
+        if st.bar is not None:
+            st.bar.started()
         while not st.stop.requested and B > 0:
             _run_block(st, native, k0, B, out)
             if st.bar is not None:
-                st.bar.update(out.k_done - st.bar.n)
+                st.bar.update(out.k_done)
             if out.fault is not None or out.k_done >= st.n_steps or st.stop.requested:
                 break
             native.finish_block()

@@ -260,7 +260,11 @@ def run_sampled(
         meas[0][row], meas[1][row] = zoh.q_meas, zoh.qd_meas
         st.on_row(row)
 
+    if st.bar is not None:
+        st.bar.started()
     while not st.stop.requested and k_done < n_steps:
+        if st.bar is not None and k_done:
+            st.bar.update(k_done)
         k0, B, RE, eta_b, v_b = st.stream.next_block(n_steps)
         ks = np.arange(k0, k0 + B + 1)
         sel = ks % every == 0

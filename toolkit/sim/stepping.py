@@ -53,7 +53,7 @@ class Stepping:
         stop: The run's signal handler (``stop.requested`` ends the run).
         callback: ``callback(t, q)`` for the live view, or ``None``.
         cb_every: Call the callback every this many record rows (0: never).
-        bar: The tqdm progress bar, or ``None``.
+        bar: The progress line (:class:`~toolkit.sim.progress.StepProgress`), or ``None``.
         faults: Faults recorded so far (continued saturations, then the stopping one).
     """
 
@@ -180,18 +180,34 @@ def prepare(
 
 
 def _progress_bar(loop: ClosedLoop):
-    """A tqdm bar over the run's steps."""
-    from tqdm import tqdm
+    """The run's progress line (:class:`~toolkit.sim.progress.StepProgress`)."""
+    from toolkit.sim.progress import StepProgress
 
     sc = loop.scenario
-    return tqdm(
-        total=sc.sim.n_steps,
-        unit="step",
-        unit_scale=True,
-        mininterval=0.5,
-        leave=False,
-        desc=f"{sc.name}:{sc.controller.law}" + (":comp" if sc.observer.compensate else ""),
-    )
+    desc = f"{sc.name}:{sc.controller.law}" + (":comp" if sc.observer.compensate else "")
+    return StepProgress(desc, sc.sim.n_steps)
+
+
+_CACHE_READY: dict[bool, bool] = {}
+
+
+def show_compile_step(
+    st: Stepping, kernel: Any, what: str, part: str, index: int, count: int, native: bool
+) -> None:
+    """Say on the run's progress line that ``kernel`` (a numba dispatcher) loads, or
+    compiles, now: step ``index`` of ``count`` of ``what``. Nothing when there is no
+    progress line or this process has the kernel already.
+
+    Whether it loads or compiles is numba's cache index
+    (:func:`~toolkit.sim.kernels.compiled_cache_ready`), read once per process and path.
+    """
+    if st.bar is None or getattr(kernel, "overloads", None):
+        return
+    from toolkit.sim.progress import CompileStep
+
+    if native not in _CACHE_READY:
+        _CACHE_READY[native] = kernels.compiled_cache_ready(native)
+    st.bar.phase(CompileStep(what, part, index, count, _CACHE_READY[native]))
 
 
 def collect_signals(st: Stepping, outcome: Outcome) -> dict[str, np.ndarray]:
