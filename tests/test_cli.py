@@ -453,3 +453,23 @@ def test_validate_a_xacro_file_says_to_run_xacro(tmp_path, capsys):
     )
     assert main(["validate", str(path)]) == 2
     assert "run xacro first: `xacro FILE > out.urdf`" in capsys.readouterr().err
+
+
+def test_the_console_run_ends_with_its_code_after_atexit_and_flushed_output(tmp_path):
+    """``elteam run`` (argv from the command line) skips the interpreter's teardown, not
+    the exit handlers, the output or the exit code."""
+    code = (
+        "import atexit, sys; del sys.path[0]; "
+        "atexit.register(lambda: print('exit handler ran')); "
+        "from toolkit.cli import main; sys.exit(main())"
+    )
+    out = tmp_path / "out"
+    args = ["run", str(_scenario(tmp_path)), "--out", str(out), "--no-figures", "--no-replay"]
+    done = subprocess.run([sys.executable, "-c", code, *args], capture_output=True, text=True,
+                          cwd=ROOT, timeout=600)  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    assert "report:" in done.stdout and done.stdout.rstrip().endswith("exit handler ran")
+    assert (out / "report.md").is_file()
+    bad = subprocess.run([sys.executable, "-c", code, "run", str(tmp_path / "none.toml")],
+                         capture_output=True, text=True, cwd=ROOT, timeout=600)  # fmt: skip
+    assert bad.returncode == 2 and "elteam: error:" in bad.stderr

@@ -75,3 +75,20 @@ def test_a_shim_that_cannot_be_built_is_the_note_or_with_native_required_an_erro
     on_path("1")
     with pytest.raises(NativePathError, match="ELTEAM_NATIVE=1"):
         DRIVER.supports(loop)
+
+
+def test_compile_ahead_needs_no_shim_and_leaves_the_run_its_kernels(paper, on_path):
+    """The kernels compile for a stand-in of the shim's handle; the run that follows (with
+    the real shim) finds them compiled for its own argument types."""
+    from toolkit.sim.drive_native import compile_ahead
+    from toolkit.sim.native_block import run_steps
+
+    sc = shortened(paper, 0.05)
+    assert compile_ahead(assemble(sc))
+    compiled = dict(run_steps.overloads)
+    sampled = dataclasses.replace(sc, controller=dataclasses.replace(paper.controller, rate=100.0))
+    assert not compile_ahead(assemble(sampled))  # the Python path's: nothing to compile
+    native_or_skip(on_path)
+    out = run_native(st := prepare(assemble(sc), Interrupts()), native_loop(st))
+    assert out.fault is None and out.k_done == 50
+    assert dict(run_steps.overloads) == compiled  # nothing compiled anew

@@ -248,3 +248,20 @@ def test_elteam_refuses_a_fifo_and_a_link_to_dev_zero_at_once(tmp_path):
         assert out.returncode == 2, (argv, out.stderr)
         assert message in out.stderr and out.stderr.count("\n") == 1, (argv, out.stderr)
         assert "not found" not in out.stderr and "no such" not in out.stderr
+
+
+def test_numba_caches_under_xdg_cache_home_unless_numba_cache_dir_is_set(monkeypatch, tmp_path):
+    from numba.core import config
+
+    from toolkit.files import use_private_numba_cache
+
+    monkeypatch.setattr(config, "CACHE_DIR", config.CACHE_DIR)  # restored afterwards
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg"))
+    monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path / "own"))
+    use_private_numba_cache()
+    assert os.environ["NUMBA_CACHE_DIR"] == str(tmp_path / "own")
+    monkeypatch.delenv("NUMBA_CACHE_DIR")
+    use_private_numba_cache()
+    folder = tmp_path / "xdg" / "elteam" / "numba"
+    assert os.environ["NUMBA_CACHE_DIR"] == str(folder) == config.CACHE_DIR
+    assert folder.is_dir() and stat.S_IMODE(folder.stat().st_mode) == 0o700

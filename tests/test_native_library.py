@@ -281,3 +281,20 @@ def test_a_build_that_is_not_the_shim_is_an_error_when_native_is_required(
     on_path("1")
     with pytest.raises(NativePathError, match="is not the elteam shim"):
         dynamics_path()
+
+
+def test_a_build_is_pending_only_while_undecided_with_native_on_and_no_cached_shim(
+    monkeypatch, tmp_path
+):
+    import shutil
+
+    monkeypatch.setattr(library, "_STATE", None)
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))  # an empty cache
+    monkeypatch.setenv(library.ENV_NATIVE, "0")
+    assert not library.build_pending()
+    monkeypatch.delenv(library.ENV_NATIVE)
+    if shutil.which("g++") is None:
+        pytest.skip("no compiler: nothing to build")
+    assert library.build_pending()
+    monkeypatch.setattr(library, "library_problem", lambda _path: "")  # a cached shim
+    assert not library.build_pending()

@@ -13,7 +13,10 @@ Example:
 
 from __future__ import annotations
 
+from toolkit.files import use_private_numba_cache
 from toolkit.lazy import lazy_exports
+
+use_private_numba_cache()  # before any kernel is decorated: numba's cache under XDG_CACHE_HOME
 
 __version__ = "0.1.0"
 

@@ -21,6 +21,7 @@ import contextlib
 import errno
 import os
 import stat
+import sys
 import tempfile
 from collections.abc import Iterator
 from pathlib import Path
@@ -319,6 +320,26 @@ def private_cache(name: str) -> tuple[Path, str]:
         atexit.register(shutil.rmtree, temp, ignore_errors=True)
         _PRIVATE_TEMP[name] = temp
     return _PRIVATE_TEMP[name], reason
+
+
+def use_private_numba_cache() -> None:
+    """Point numba's on-disk cache at ``$XDG_CACHE_HOME/elteam/numba`` unless
+    ``NUMBA_CACHE_DIR`` names a folder already.
+
+    Without it numba writes its cache next to each source file, in the package's
+    ``__pycache__`` folders, so every cache the toolkit keeps would not be under
+    ``XDG_CACHE_HOME``. The folder is :func:`private_cache`'s (the compiled code in it is
+    loaded and run, so it must be the user's own). Set in the environment, so that
+    helper and worker processes use the same cache; called when :mod:`toolkit` is
+    imported, before any kernel is decorated (numba fixes a kernel's cache folder then).
+    """
+    if os.environ.get("NUMBA_CACHE_DIR"):
+        return
+    folder, _ = private_cache("numba")
+    os.environ["NUMBA_CACHE_DIR"] = str(folder)
+    config = sys.modules.get("numba.core.config")
+    if config is not None:  # numba imported first: its configuration is read already
+        config.CACHE_DIR = str(folder)
 
 
 # ----------------------------------------------------------------------------- input files

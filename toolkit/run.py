@@ -226,7 +226,6 @@ def run_scenario(scenario: Scenario, options: RunOptions | None = None) -> RunSu
         PAPER_THRESHOLDS if is_paper(scenario) else (),
         many=len(pairs) > 1,
     )
-    _say_if_compiling(runs.phase)
     given = isinstance(opts.helper, OutputJobs)  # then its creator closes it
     drawing = opts.figures or opts.replay
     jobs = opts.helper if given else OutputJobs(opts.helper if drawing else False)
@@ -237,6 +236,7 @@ def run_scenario(scenario: Scenario, options: RunOptions | None = None) -> RunSu
             team = assemble_team(scenario)
             for line in dict.fromkeys(n for robot in team.robots for n in robot.notices):
                 say(f"notice: {line}")
+        _say_if_compiling(runs.phase, [sc for _, _, sc in planned], team)
         if opts.replay and team is not None:  # a refused mesh skips the replay, not the run
             problem = check_replay_meshes(team, opts.package_dirs)
             if problem:
@@ -363,13 +363,29 @@ def _metrics_json(runs: Sequence[RunOutput]) -> str:
     return json.dumps(_json_safe(table), indent=2, allow_nan=False)
 
 
-def _say_if_compiling(say: Callable[[str], None]) -> None:
-    """Say which forward-dynamics path runs (building the native shim first if needed) and,
-    once, that the first run compiles the numba kernels."""
-    from toolkit.plant.native import NATIVE, dynamics_path
+def _say_if_compiling(
+    say: Callable[[str], None], runs: Sequence[Scenario] = (), team: Team | None = None
+) -> None:
+    """Decide the forward-dynamics path (building the native shim first if needed) and
+    say it and, once, that the first run compiles the numba kernels.
+
+    When the shim must be built, the native block's kernels for the runs (``runs``, each
+    law's scenario, on ``team``) compile meanwhile in a thread of this process
+    (:func:`~toolkit.sim.drive_native.compile_ahead`): g++ on one core, numba on the
+    other. The build stays in the main thread, where a signal stops the compiler.
+    """
+    from toolkit.plant.native import NATIVE, build_pending, dynamics_path
     from toolkit.sim.kernels import compiled_cache_ready
 
+    ahead = None
+    pending = bool(runs) and team is not None and build_pending()
+    if pending and not compiled_cache_ready(native=True):
+        say("compiling the numba kernels of the native block while the shim builds "
+            "(first run only; cached afterwards) ...")  # fmt: skip
+        ahead = _compile_ahead(runs, team)
     native = dynamics_path() == NATIVE
+    if ahead is not None:
+        ahead.join()
     say(
         "forward dynamics: "
         + ("native (Pinocchio's C++ aba in the compiled block)" if native else "python-aba")
@@ -377,6 +393,24 @@ def _say_if_compiling(say: Callable[[str], None]) -> None:
     if not compiled_cache_ready(native):
         took = "about a minute" if native else "about 30 s"
         say(f"compiling the numba kernels (first run only, {took}; cached afterwards) ...")
+
+
+def _compile_ahead(runs: Sequence[Scenario], team: Team):
+    """A started daemon thread compiling the native block's kernels and each law's team
+    evaluator for ``runs`` (loops of its own); any error is left to the runs themselves,
+    which compile what they lack."""
+    import threading
+
+    from toolkit.sim.drive_native import compile_ahead
+
+    def work() -> None:
+        for sc in runs:
+            with contextlib.suppress(Exception):
+                compile_ahead(assemble(sc, team))
+
+    thread = threading.Thread(target=work, name="elteam-compile-ahead", daemon=True)
+    thread.start()
+    return thread
 
 
 def _say_jobs(say: Callable[[str], None], jobs: OutputJobs) -> None:

@@ -11,12 +11,14 @@ from __future__ import annotations
 
 import time
 
+import numpy as np
+
 from toolkit.plant.native import ENV_NATIVE, NATIVE, dynamics_path
 from toolkit.plant.native.library import path_reason
 from toolkit.records.meta import Fault, FaultKind
 from toolkit.sim import kernels
 from toolkit.sim.assemble import ClosedLoop
-from toolkit.sim.stepping import Outcome, Stepping, show_compile_step
+from toolkit.sim.stepping import Outcome, Stepping, prepare, show_compile_step
 
 # toolkit.sim.native_block (the compiled block) is imported when a run takes it
 
@@ -53,22 +55,27 @@ class NativeBlockDriver:
             if reason.startswith(ENV_NATIVE):
                 return f"{reason} chose the Python aba path"
             return f"the native shim could not be built: {reason}"
-        sc = loop.scenario
-        # the native block reads one interpolating delay line and evaluates the laws
-        # at every stage: the other cases are the Python path's
-        if sc.controller.sampled:
-            return "sampled-data control runs on the Python path"
-        if sc.switching is not None and sc.switching.edge_sets:
-            return "a switching topology runs on the Python path"
-        if sc.packet_mode:
-            return "timestamped packets run on the Python path"
-        if loop.nominal is not None:
-            return model_based_note(sc.controller.law)
-        return None
+        return native_unsupported(loop)
 
     def run(self, st: Stepping) -> Outcome:
         """The run on the native path (see :func:`run_native`)."""
         return run_native(st, native_loop(st))
+
+
+def native_unsupported(loop: ClosedLoop) -> str | None:
+    """Why the native block cannot run ``loop`` whatever the shim (``None`` when it can):
+    the native block reads one interpolating delay line and evaluates the laws at every
+    stage; the other cases are the Python path's."""
+    sc = loop.scenario
+    if sc.controller.sampled:
+        return "sampled-data control runs on the Python path"
+    if sc.switching is not None and sc.switching.edge_sets:
+        return "a switching topology runs on the Python path"
+    if sc.packet_mode:
+        return "timestamped packets run on the Python path"
+    if loop.nominal is not None:
+        return model_based_note(sc.controller.law)
+    return None
 
 
 DRIVER = NativeBlockDriver()
@@ -84,6 +91,40 @@ def native_loop(st: Stepping):
     kind, curves = st.stream.envelope
     buf = st.buf
     return NativeLoop(st.stream, buf.work, buf.iparams, dynamics, kind, curves, st.every)
+
+
+def compile_ahead(loop: ClosedLoop) -> bool:
+    """Compile the native block's kernels for ``loop`` (or load them from numba's cache)
+    without the shim, e.g. while the shim builds on the other core.
+
+    A run of the loop prepared here stands in for the real one: its observers run for
+    real (:func:`~toolkit.sim.native_block.observe_steps` calls no shim), its steps are
+    compiled for their argument types (:func:`~toolkit.sim.native_block.run_steps`'s
+    ``compile``), with a stand-in for the plant's kernel handle of the same types. Use
+    a loop of its own (assembled for this), not the one that will run: its observers'
+    state is advanced.
+
+    Returns:
+        True when the kernels are compiled; False when the native block cannot run the
+        loop (:func:`native_unsupported`).
+    """
+    from numba import typeof
+
+    from toolkit.interrupts import Interrupts
+    from toolkit.plant.native import NativeDynamics
+    from toolkit.sim.native_block import NativeLoop, run_steps
+
+    if native_unsupported(loop) is not None:
+        return False
+    st = prepare(loop, Interrupts())  # the laws' team evaluators compile here
+    stand_in = NativeDynamics(0, 0, np.zeros(st.nv), 1.0, None)
+    kind, curves = st.stream.envelope
+    native = NativeLoop(st.stream, st.buf.work, st.buf.iparams, stand_in, kind, curves, st.every)
+    k0, _ = native.observe(st.n_steps, st.rec_eta, st.rec_v)
+    args = (-1, 0, k0, native.work, native.iparams, native.arrays, native.ref, native.dyn,
+            native.every, st.rec, native.scratch)  # fmt: skip
+    run_steps.compile(tuple(typeof(a) for a in args))
+    return True
 
 
 def run_native(st: Stepping, native) -> Outcome:
@@ -170,4 +211,12 @@ def _piece_fault(st: Stepping, code: int, which: int, out: Outcome) -> bool:
     return False
 
 
-__all__ = ["DRIVER", "NativeBlockDriver", "model_based_note", "native_loop", "run_native"]
+__all__ = [
+    "DRIVER",
+    "NativeBlockDriver",
+    "compile_ahead",
+    "model_based_note",
+    "native_loop",
+    "native_unsupported",
+    "run_native",
+]

@@ -73,8 +73,9 @@ TeamFunction = types.FunctionType(TEAM_SIGNATURE)
 def law_kernel(fn: Callable) -> Dispatcher:
     """Compile ``fn`` as a law kernel: ``njit(LAW_SIGNATURE, cache=True)``.
 
-    The machine code is cached next to the source file (or, if that folder is
-    not writable, in numba's user-wide cache), so a law compiles once; a plug-in's
+    The machine code is cached in numba's cache folder, ``$XDG_CACHE_HOME/elteam/numba``
+    unless ``NUMBA_CACHE_DIR`` says otherwise (:func:`toolkit.files.use_private_numba_cache`),
+    so a law compiles once; a plug-in's
     kernels cache in the private plug-in folder instead (see
     :mod:`~toolkit.control.laws.registry`). If no
     cache folder can be written at all, the kernel is compiled without a cache

@@ -25,6 +25,7 @@ from toolkit.plant.native.library import (
     PYTHON_ABA,
     ModelHandle,
     NativePathError,
+    build_pending,
     dynamics_path,
     shim,
 )
@@ -57,6 +58,7 @@ __all__ = [
     "NativeBuildError",
     "NativeDynamics",
     "NativePathError",
+    "build_pending",
     "dynamics_path",
     "shim",
 ]

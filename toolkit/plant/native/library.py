@@ -24,7 +24,12 @@ from collections.abc import Callable, Sequence
 from typing import NamedTuple
 
 from toolkit.errors import ToolkitError
-from toolkit.plant.native.build import NativeBuildError, build_library
+from toolkit.plant.native.build import (
+    NativeBuildError,
+    build_library,
+    library_path,
+    library_problem,
+)
 
 ENV_NATIVE = "ELTEAM_NATIVE"
 """``0``: always the Python ``aba``; ``1``: the native path or an error; unset: native if
@@ -172,6 +177,20 @@ def dynamics_path(say: Callable[[str], None] | None = None) -> str:
     if _STATE is None:
         _STATE = _decide(say or _say)
     return _STATE.path
+
+
+def build_pending() -> bool:
+    """True when deciding the path (:func:`dynamics_path`, not called yet in this process)
+    will compile the shim first: the native path is not turned off, a compiler and the
+    headers are there, and no cached library passes its check."""
+    if _STATE is not None:
+        return False
+    if os.environ.get(ENV_NATIVE, "").strip().lower() in ("0", "off", "no", "false"):
+        return False
+    try:
+        return bool(library_problem(library_path()))
+    except (NativeBuildError, OSError):
+        return False
 
 
 def _decide(say: Callable[[str], None]) -> _State:
