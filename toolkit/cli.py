@@ -78,6 +78,9 @@ def _run(args: argparse.Namespace, jobs) -> int:
     from toolkit.scenario import load_scenario
 
     scenario = load_scenario(args.scenario, trusted_dirs=args.package_dir)
+    import gc
+
+    gc.freeze()  # the modules imported so far live as long as the command (_say_and_settle)
     options = RunOptions(  # checked here: an unknown law is an error before anything runs
         args.out,
         laws=_run_laws(args),
@@ -85,7 +88,7 @@ def _run(args: argparse.Namespace, jobs) -> int:
         figures=not args.no_figures,
         replay=not args.no_replay,
         progress=not args.quiet,
-        log=_say,
+        log=_say_and_settle,
         package_dirs=args.package_dir or (),
         figure_format=args.format,
         helper=jobs,
@@ -311,6 +314,26 @@ def _cmd_bench(args: argparse.Namespace) -> int:
 
 def _say(line: str) -> None:
     print(line, flush=True)
+
+
+def _say_and_settle(line: str) -> None:
+    """:func:`_say`, then settle the heap: collect what became cyclic garbage since the
+    last line and move every object alive now out of the cyclic collector's reach
+    (:func:`gc.freeze`).
+
+    The lines come between the phases of a run (path decided, run simulated, saved,
+    drawn), so what is alive then is the command's own long-lived state: modules,
+    compiled kernels, the team. Left in the collector, each of its full collections
+    walks all of it, about 0.1-0.5 s apiece, seven times in a paper run. Frozen
+    objects are still freed by reference counting; only a cycle among them would wait
+    for the process to end, which ``elteam run`` does right after its runs. Not for
+    the library: :func:`toolkit.run.run_scenario` leaves the collector alone.
+    """
+    import gc
+
+    _say(line)
+    gc.collect()
+    gc.freeze()
 
 
 def _epilog() -> str:

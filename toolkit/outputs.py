@@ -171,6 +171,9 @@ def serve() -> None:
     os.dup2(2, 1)  # anything printed goes to stderr, not into the answers
     jobs = sys.stdin.buffer
     _warm_up()
+    import gc
+
+    gc.freeze()  # the modules live as long as the helper: no full collection walks them
     _write_frame(answers, ("ready",))
     while True:
         msg = _read_frame(jobs)
