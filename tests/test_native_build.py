@@ -276,3 +276,43 @@ def test_a_signal_during_the_build_stops_the_compiler_at_once(
     with Interrupts() as after:  # the build's handlers are gone
         pass
     assert after.requested is None
+
+
+def test_a_started_build_is_the_one_build_library_waits_for(tmp_path, private_cache, monkeypatch):
+    import fcntl
+
+    key_or_skip()
+    monkeypatch.setenv("CXX", fake_compiler(tmp_path))
+    said: list[str] = []
+    assert build.start_build(say=said.append)
+    assert not build.start_build(say=said.append)  # started already
+    path, seconds = build.build_library(say=said.append)
+    assert path.read_bytes() == b"not a real library" and seconds > 0
+    assert len(said) == 1 and "building the native forward dynamics" in said[0]
+    assert calls(tmp_path) == 1 and not build.library_problem(path)
+    fd = os.open(private_cache / (path.name + ".lock"), os.O_RDWR)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)  # released
+    finally:
+        os.close(fd)
+    assert not build.start_build(say=said.append)  # cached now
+    assert calls(tmp_path) == 1
+
+
+def test_a_started_build_that_fails_says_why_and_an_abandoned_one_leaves_nothing(
+    tmp_path, private_cache, monkeypatch
+):
+    key_or_skip()
+    monkeypatch.setenv("CXX", fake_compiler(tmp_path, exit_code=3))
+    assert build.start_build(say=lambda _line: None)
+    with pytest.raises(NativeBuildError, match="did not compile \\(exit 3\\)"):
+        build.build_library(say=lambda _line: None)
+    assert [p.suffix for p in private_cache.iterdir()] == [".lock"]
+    monkeypatch.setenv("CXX", fake_compiler(tmp_path, then="import time; time.sleep(30)"))
+    assert build.start_build(say=lambda _line: None)
+    started = build._STARTED.pop(library_path())
+    t0 = time.monotonic()
+    started.abandon()  # what atexit does when the process never waits for it
+    started.abandon()
+    assert time.monotonic() - t0 < 10
+    assert [p.suffix for p in private_cache.iterdir()] == [".lock"]

@@ -68,7 +68,24 @@ def _cmd_run(args: argparse.Namespace) -> int:
     # started first, so that the helper imports matplotlib while this process imports
     # numba and Pinocchio
     with OutputJobs(None if not (args.no_figures and args.no_replay) else False) as jobs:
+        _start_native_build()
         return _run(args, jobs)
+
+
+def _start_native_build() -> None:
+    """When this run will have to build the native shim first, start g++ on it now
+    (:func:`toolkit.plant.native.build.start_build`), so that the build overlaps the
+    imports and the numba compilation; the run then waits for it where it decides its
+    path. Any problem is left to that decision, which reports it as always."""
+    import contextlib
+
+    from toolkit.plant.native import build_pending
+
+    if build_pending():
+        from toolkit.plant.native.build import start_build
+
+        with contextlib.suppress(Exception):
+            start_build()
 
 
 def _run(args: argparse.Namespace, jobs) -> int:

@@ -279,6 +279,11 @@ def build_library(
     target = folder / f"elteam_shim_{library_key(cxx, prefix)}.so"
     if not stale and not library_problem(target):
         return target, 0.0
+    started = _STARTED.pop(target, None)
+    if started is not None:  # start_build's compiler, under its lock
+        if not stale:
+            return target, started.finish()
+        started.abandon()  # its lock is released before this build takes it
     with _locked(folder / (target.name + ".lock")):
         problem = stale or library_problem(target)
         if not problem:  # another process built it while this one waited
@@ -309,19 +314,125 @@ def _sweep(target: Path, since: float) -> None:
 def _build(cxx: str, prefix: Path, target: Path) -> None:
     """Compile into a temporary file (removed whatever happens), rename it to ``target``,
     then write its digest."""
-    tmp = target.with_name(f"{target.stem}.{os.getpid()}.tmp.so")
+    tmp = _temporary(target)
     try:
         code, log = compile_interruptibly(command(cxx, prefix, tmp))
-        if code != 0 or not tmp.is_file():
-            log = log[-4000:]
-            last = log.strip().splitlines()[-1] if log.strip() else ""
-            raise NativeBuildError(f"the shim did not compile (exit {code}): {last}", log)
-        tmp.chmod(0o700)
-        digest_path(target).unlink(missing_ok=True)
-        os.replace(tmp, target)
-        write_digest(target)
+        _install(code, log, tmp, target)
     finally:
         tmp.unlink(missing_ok=True)
+
+
+def _temporary(target: Path) -> Path:
+    return target.with_name(f"{target.stem}.{os.getpid()}.tmp.so")
+
+
+def _install(code: int, log: str, tmp: Path, target: Path) -> None:
+    """Rename a successful build ``tmp`` to ``target`` and write its digest; raise for a
+    failed one."""
+    if code != 0 or not tmp.is_file():
+        log = log[-4000:]
+        last = log.strip().splitlines()[-1] if log.strip() else ""
+        raise NativeBuildError(f"the shim did not compile (exit {code}): {last}", log)
+    tmp.chmod(0o700)
+    digest_path(target).unlink(missing_ok=True)
+    os.replace(tmp, target)
+    write_digest(target)
+
+
+class StartedBuild:
+    """A compiler started by :func:`start_build`, its cache lock held until it is done.
+
+    Args:
+        target: The library it builds.
+        lock: The open, locked lock file's descriptor.
+    """
+
+    def __init__(self, target: Path, lock: int) -> None:
+        self.target, self.lock, self.tmp = target, lock, _temporary(target)
+        self.t0 = time.perf_counter()
+        self.proc = _spawn(command(compiler(), cmeel_prefix(), self.tmp))
+
+    def finish(self) -> float:
+        """Wait for the compiler (a signal stops it at once, as in
+        :func:`compile_interruptibly`), install the library; the build's seconds.
+
+        Raises:
+            NativeBuildError: the build failed or ran too long.
+            Interrupted: a stop signal came.
+        """
+        try:
+            code, log = _wait(self.proc)
+            _install(code, log, self.tmp, self.target)
+        finally:
+            self.abandon()
+        return time.perf_counter() - self.t0
+
+    def abandon(self) -> None:
+        """Stop the compiler if it runs, remove its output, release the lock (idempotent;
+        registered with :mod:`atexit` for a process that never waits for it)."""
+        _kill_group(self.proc)
+        with contextlib.suppress(OSError, ValueError):
+            self.proc.communicate(timeout=5)
+        self.tmp.unlink(missing_ok=True)
+        if self.lock >= 0:
+            import fcntl
+
+            with contextlib.suppress(OSError):
+                fcntl.flock(self.lock, fcntl.LOCK_UN)
+                os.close(self.lock)
+            self.lock = -1
+
+
+_STARTED: dict[Path, StartedBuild] = {}
+
+
+def start_build(say: Callable[[str], None] | None = None) -> bool:
+    """Start compiling the shim now, in the background, when it is not cached: the next
+    :func:`build_library` of this process waits for this compiler instead of starting
+    its own, so the build overlaps whatever the process does meanwhile (importing and
+    compiling the numba kernels).
+
+    Nothing is started when the cache folder is not private, the library is cached,
+    another process holds the build lock (:func:`build_library` will wait for it), or
+    a build was started already.
+
+    Returns:
+        True when a compiler was started.
+
+    Raises:
+        NativeBuildError: for a missing compiler, Pinocchio wheel or Eigen headers.
+    """
+    import atexit
+    import fcntl
+
+    target = library_path()
+    folder, bypassed = private_cache("native")
+    if bypassed or target in _STARTED or not library_problem(target):
+        return False
+    fd = os.open(folder / (target.name + ".lock"), os.O_RDWR | os.O_CREAT, 0o600)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:  # another process builds it
+        os.close(fd)
+        return False
+    started = None
+    try:
+        if library_problem(target):  # not built while the lock was free
+            _sweep(target, time.time())
+            (say or _stderr)(
+                "elteam: building the native forward dynamics (Pinocchio's C++ aba, g++; "
+                f"once, about a minute; cached in {folder}) ..."
+            )
+            started = StartedBuild(target, fd)
+    finally:
+        if started is None:
+            fcntl.flock(fd, fcntl.LOCK_UN)
+            os.close(fd)
+    if started is None:
+        return False
+    _STARTED[target] = started
+    atexit.register(started.abandon)
+    return True
 
 
 def _kill_group(proc: subprocess.Popen) -> None:
@@ -343,6 +454,29 @@ def compile_interruptibly(argv: list[str], timeout: float | None = None) -> tupl
         NativeBuildError: the compiler did not start, or ran too long.
         Interrupted: a stop signal came.
     """
+    return _wait(None, timeout, argv)
+
+
+def _spawn(argv: list[str]) -> subprocess.Popen:
+    """The compiler, started in its own process group (session)."""
+    try:
+        return subprocess.Popen(
+            argv,
+            stdin=subprocess.DEVNULL,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+            errors="replace",
+            start_new_session=True,
+        )
+    except OSError as exc:
+        raise NativeBuildError(f"the compiler did not run: {exc}") from exc
+
+
+def _wait(
+    proc: subprocess.Popen | None, timeout: float | None = None, argv: list[str] | None = None
+) -> tuple[int, str]:
+    """Wait for ``proc`` (or start ``argv`` first) as :func:`compile_interruptibly` says."""
     running: list[subprocess.Popen] = []
 
     def stop_now(_name: str) -> None:
@@ -350,18 +484,7 @@ def compile_interruptibly(argv: list[str], timeout: float | None = None) -> tupl
             _kill_group(p)
 
     with Interrupts(on_signal=stop_now, keep_ignored=True) as stop:
-        try:
-            proc = subprocess.Popen(
-                argv,
-                stdin=subprocess.DEVNULL,
-                stdout=subprocess.PIPE,
-                stderr=subprocess.STDOUT,
-                text=True,
-                errors="replace",
-                start_new_session=True,
-            )
-        except OSError as exc:
-            raise NativeBuildError(f"the compiler did not run: {exc}") from exc
+        proc = proc if proc is not None else _spawn(argv or [])
         running.append(proc)
         try:
             if stop.requested:  # it came while the compiler was starting
