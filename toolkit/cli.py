@@ -69,7 +69,24 @@ def _cmd_run(args: argparse.Namespace) -> int:
     # started first, so that the helper imports matplotlib while this process imports
     # numba and Pinocchio
     with OutputJobs(None if not (args.no_figures and args.no_replay) else False) as jobs:
+        _start_native_build()
         return _run(args, jobs)
+
+
+def _start_native_build() -> None:
+    """When this run will have to build the native shim first, start g++ on it now
+    (:func:`toolkit.plant.native.build.start_build`), so that the build overlaps the
+    imports and the numba compilation; the run then waits for it where it decides its
+    path. Any problem is left to that decision, which reports it as always."""
+    import contextlib
+
+    from toolkit.plant.native import build_pending
+
+    if build_pending():
+        from toolkit.plant.native.build import start_build
+
+        with contextlib.suppress(Exception):
+            start_build()
 
 
 def _run(args: argparse.Namespace, jobs) -> int:
@@ -79,6 +96,9 @@ def _run(args: argparse.Namespace, jobs) -> int:
     from toolkit.scenario import load_scenario
 
     scenario = load_scenario(args.scenario, trusted_dirs=args.package_dir)
+    import gc
+
+    gc.freeze()  # the modules imported so far live as long as the command (_say_and_settle)
     options = RunOptions(  # checked here: an unknown law is an error before anything runs
         args.out,
         laws=_run_laws(args),
@@ -86,7 +106,7 @@ def _run(args: argparse.Namespace, jobs) -> int:
         figures=not args.no_figures,
         replay=not args.no_replay,
         progress=not args.quiet,
-        log=_say,
+        log=_say_and_settle,
         package_dirs=args.package_dir or (),
         figure_format=args.format,
         helper=jobs,
@@ -390,6 +410,26 @@ def _cmd_new(args: argparse.Namespace) -> int:
     return 0
 
 
+def _say_and_settle(line: str) -> None:
+    """:func:`_say`, then settle the heap: collect what became cyclic garbage since the
+    last line and move every object alive now out of the cyclic collector's reach
+    (:func:`gc.freeze`).
+
+    The lines come between the phases of a run (path decided, run simulated, saved,
+    drawn), so what is alive then is the command's own long-lived state: modules,
+    compiled kernels, the team. Left in the collector, each of its full collections
+    walks all of it, about 0.1-0.5 s apiece, seven times in a paper run. Frozen
+    objects are still freed by reference counting; only a cycle among them would wait
+    for the process to end, which ``elteam run`` does right after its runs. Not for
+    the library: :func:`toolkit.run.run_scenario` leaves the collector alone.
+    """
+    import gc
+
+    _say(line)
+    gc.collect()
+    gc.freeze()
+
+
 def _epilog() -> str:
     return "exit codes:\n" + "\n".join(f"  {k:<4} {v}" for k, v in EXIT_CODES.items())
 
@@ -421,11 +461,49 @@ def _os_error(exc: OSError) -> str:
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``elteam`` console command.
 
+    Run as the console command (``argv`` ``None``), ``elteam run`` ends the process
+    itself once its files are written and its output is flushed
+    (:func:`exit_without_teardown`), unless a profiler or tracer (coverage) is on;
+    called with ``argv`` it returns.
+
     Returns:
         The exit code (see :data:`EXIT_CODES`). Errors are printed as one line on
         stderr; set ``ELTEAM_DEBUG=1`` to see the traceback of an internal error.
     """
     args = make_parser().parse_args(argv)
+    code = _main(args)
+    profiled = sys.getprofile() is not None or sys.gettrace() is not None  # they write at exit
+    if argv is None and args.func is _cmd_run and not profiled:
+        exit_without_teardown(code)
+    return code
+
+
+def exit_without_teardown(code: int) -> None:
+    """End the process with ``code`` as :func:`sys.exit` would, minus the interpreter's
+    teardown.
+
+    Freeing every module (numba's, Pinocchio's, matplotlib's, trimesh's) at exit takes
+    about 0.7 s after a run whose files are already complete. Here the process first
+    waits for its non-daemon threads, runs the :mod:`atexit` handlers (temporary
+    folders removed, servers stopped, logs flushed) and flushes stdout and stderr, then
+    ends with :func:`os._exit`.
+    """
+    import atexit
+    import threading
+
+    for thread in threading.enumerate():
+        if thread is not threading.current_thread() and not thread.daemon:
+            thread.join()
+    atexit._run_exitfuncs()
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):  # a closed pipe: nothing more to say
+            code = code or 1
+    os._exit(code)
+
+
+def _main(args: argparse.Namespace) -> int:
     try:
         return int(args.func(args) or 0)
     except ToolkitError as exc:

@@ -171,6 +171,9 @@ def serve() -> None:
     os.dup2(2, 1)  # anything printed goes to stderr, not into the answers
     jobs = sys.stdin.buffer
     _warm_up()
+    import gc
+
+    gc.freeze()  # the modules live as long as the helper: no full collection walks them
     _write_frame(answers, ("ready",))
     while True:
         msg = _read_frame(jobs)
@@ -202,7 +205,8 @@ class _Helper:
 
     def __init__(self) -> None:
         # -P: a struct.py in the working folder is not imported (toolkit.interpreter)
-        code = toolkit_path_code() + "import toolkit.outputs as o; o.serve()"
+        # os._exit: the helper has nothing to tear down (it would take half a second)
+        code = toolkit_path_code() + "import os, toolkit.outputs as o; o.serve(); os._exit(0)"
         self.proc = subprocess.Popen(
             python_command("-c", code), stdin=subprocess.PIPE, stdout=subprocess.PIPE, bufsize=0
         )
