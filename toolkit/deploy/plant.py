@@ -244,7 +244,8 @@ class PlantAgent:
             ``command_wait`` of a period), then integrate the period under them. The
             simulated arm then holds each command from its sample instant, as the
             simulator's zero-order hold does, instead of one plant step later; it still
-            publishes every state at its own wall-clock instant. ``False``: step every
+            publishes every state at its own wall-clock instant; a state message's torque
+            is then the one applied over the period that ends at it. ``False``: step every
             plant step and latch the newest command at each (a real arm's timing).
         command_wait: See ``lockstep`` [fraction of a control period].
         transport: How :meth:`run` opens its session (:class:`toolkit.deploy.session.Transport`),
@@ -443,17 +444,18 @@ class PlantAgent:
             clock = RunClock(self.epoch_ns)
             clock_box.append(clock)
             self.node.reset()
-            pacer = Pacer(clock, self.h, spin=self.spin)
             end = float(self.horizon) + self.overrun
-            while self.stop_reason is None and self.k * self.h <= end:
-                tick = pacer.next()
-                try:
-                    self.catch_up(tick.k, clock.now(), publish)
-                except Exception:  # the node failed: say so, so the run stops at once
-                    publish(
-                        self.keys.control("fault/plant"), self._control_payload([self.k * self.h])
-                    )
-                    raise
+            try:
+                if self.lockstep:
+                    self.run_lockstep(clock, publish, end)
+                else:
+                    pacer = Pacer(clock, self.h, spin=self.spin)
+                    while self.stop_reason is None and self.k * self.h <= end:
+                        tick = pacer.next()
+                        self.catch_up(tick.k, clock.now(), publish)
+            except Exception:  # the node failed: say so, so the run stops at once
+                publish(self.keys.control("fault/plant"), self._control_payload([self.k * self.h]))
+                raise
             publish(self.keys.control("done/plant"), self._control_payload([]))
         finally:
             for s in subs:
