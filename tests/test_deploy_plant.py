@@ -288,7 +288,7 @@ def test_the_agent_runs_to_a_stop_and_reports_a_failing_node():
     agent = PlantAgent(Integrator(), run, session=session, watchdog=1.0)
     agent.run(start_timeout=5)
     keys = Keys(run)
-    assert agent.stop_reason == 0.0 and agent.k >= 30
+    assert agent.stop_reason == 0.0 and agent.k >= 29  # (the state of step 0 comes first)
     assert session.put[-1][0] == keys.control("done/plant")
 
     class Failing(Integrator):

@@ -343,19 +343,27 @@ class FollowerCore:
 
 
 class StateInbox:
-    """The newest plant state of this follower's arm, and a wait for one of a given instant."""
+    """The recent plant states of this follower's arm, by stamp, and a wait for one.
 
-    def __init__(self) -> None:
+    The simulated plant publishes a state as soon as it is determined, which may be
+    before its instant; a tick takes the newest state stamped at or before its own
+    instant (:meth:`at`), so it never uses a later one.
+
+    Args:
+        keep: States kept.
+    """
+
+    def __init__(self, keep: int = 16) -> None:
         self._cond = threading.Condition()
-        self.time = -math.inf
-        self.q: np.ndarray | None = None
-        self.qd: np.ndarray | None = None
+        self._states: collections.deque = collections.deque(maxlen=int(keep))
+        self.time = -math.inf  # the newest stamp
 
     def offer(self, t: float, q: np.ndarray, qd: np.ndarray) -> None:
-        """A state message stamped ``t`` [s] (older ones than held are ignored)."""
+        """A state message stamped ``t`` [s] (one not newer than the newest is ignored)."""
         with self._cond:
             if t > self.time:
-                self.time, self.q, self.qd = t, q, qd
+                self.time = t
+                self._states.append((t, q, qd))
                 self._cond.notify_all()
 
     def wait_for(self, t: float, timeout: float) -> bool:
@@ -369,10 +377,19 @@ class StateInbox:
                 self._cond.wait(left)
             return True
 
+    def at(self, t: float) -> tuple[float, np.ndarray | None, np.ndarray | None]:
+        """``(stamp, q, q')`` of the newest state stamped at or before ``t`` [s]
+        (``(-inf, None, None)`` when there is none)."""
+        with self._cond:
+            for stamp, q, qd in reversed(self._states):
+                if stamp <= t + 1e-9:
+                    return stamp, q, qd
+        return -math.inf, None, None
+
     def latest(self) -> tuple[float, np.ndarray | None, np.ndarray | None]:
         """``(stamp, q, q')`` of the newest state."""
         with self._cond:
-            return self.time, self.q, self.qd
+            return self._states[-1] if self._states else (-math.inf, None, None)
 
 
 def linger(scenario: Scenario) -> float:
@@ -478,11 +495,11 @@ class FollowerAgent:
                 t = tick.release
                 received = self._take_incoming(clock)
                 got = self.state.wait_for(t, self.state_wait * period)
-                t_state, q, qd = self.state.latest()
+                t_state, q, qd = self.state.at(t)
                 if q is None:
                     self.no_state += 1
                     continue
-                if not got or t_state <= last_tick_state:
+                if not got or t_state < t - 1e-9 or t_state <= last_tick_state:
                     self.stale += 1
                 last_tick_state = t_state
                 res = core.tick(t, q, qd)

@@ -243,9 +243,11 @@ class PlantAgent:
             the state, wait for every follower's command of that tick (at most
             ``command_wait`` of a period), then integrate the period under them. The
             simulated arm then holds each command from its sample instant, as the
-            simulator's zero-order hold does, instead of one plant step later; it still
-            publishes every state at its own wall-clock instant; a state message's torque
-            is then the one applied over the period that ends at it. ``False``: step every
+            simulator's zero-order hold does, instead of one plant step later. A state is
+            published as soon as it is determined (its period's commands are in), stamped
+            with its instant; a follower takes at its tick the state of the tick's
+            instant. A state message's torque is the one applied over the period that
+            ends at it. ``False``: step every
             plant step and latch the newest command at each (a real arm's timing).
         command_wait: See ``lockstep`` [fraction of a control period].
         transport: How :meth:`run` opens its session (:class:`toolkit.deploy.session.Transport`),
@@ -464,23 +466,33 @@ class PlantAgent:
                 session.close()
 
     def run_lockstep(self, clock: RunClock, publish: Callable[[str, bytes], None], end: float):
-        """The ``lockstep`` loop (see the class): one wake-up per control period."""
+        """The ``lockstep`` loop (see the class).
+
+        For each control tick ``t_k``: wait (from wall-clock ``t_k`` on, at most
+        ``command_wait`` of a period) for every live follower's command of the tick,
+        integrate the period under the commands, and publish the state of ``t_{k+1}``
+        at once: it is determined now. A follower takes, at its tick, the state stamped
+        with the tick's instant (:class:`toolkit.deploy.follower.StateInbox`), so it never
+        sees a later one; the plant never integrates a period before it has begun.
+        """
         r = int(self.publish_every)
-        pacer = Pacer(clock, r * self.h, spin=self.spin)
-        noop = lambda key, payload: None  # noqa: E731
+        period = r * self.h
+        tau, flags = self.torques(0.0, clock.now())
+        for key, payload in self.state_messages(self.k * self.h, tau, flags):
+            publish(key, payload)
         while self.stop_reason is None and self.k * self.h <= end:
-            tick = pacer.next()
-            while self.k < tick.k * r:  # a skipped tick: integrate under the latched torques
-                self.step(clock.now(), noop)
             t = self.k * self.h
-            tau, flags = self.torques(t, clock.now())
-            for key, payload in self.state_messages(t, tau, flags):
-                publish(key, payload)
-            if not self.wait_commands(t, self.command_wait * r * self.h):
+            wait = t - clock.now()
+            if wait > 0:
+                time.sleep(wait)
+            left = clock.mono_of(t + self.command_wait * period) - time.monotonic()
+            if not self.wait_commands(t, max(left, 0.0)):
                 self.late_commands += 1
-            tau, _ = self.torques(t, clock.now())
-            self.node.advance(tau, r * self.h)
+            tau, flags = self.torques(t, clock.now())
+            self.node.advance(tau, period)
             self.k += r
+            for key, payload in self.state_messages(self.k * self.h, tau, flags):
+                publish(key, payload)
 
     def wait_commands(self, t: float, timeout: float) -> bool:
         """Wait up to ``timeout`` [s] for a command sent at ``t`` or later from every
