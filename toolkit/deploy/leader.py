@@ -15,7 +15,7 @@ import numpy as np
 
 from toolkit.channel.streams import edge_name
 from toolkit.deploy.clock import Pacer
-from toolkit.deploy.follower import linger
+from toolkit.deploy.follower import eig_exp, linger
 from toolkit.deploy.links import EdgeSender
 from toolkit.deploy.runtime import Outbox, Runtime
 from toolkit.deploy.telemetry import pack_sent
@@ -49,10 +49,18 @@ class LeaderAgent:
         self.start_timeout = float(start_timeout)
         self.period = 1.0 / float(scenario.controller.rate)
         self.ticks = 0
+        S = np.asarray(self.exo.S, dtype=float)
+        lam, V = np.linalg.eig(S.astype(complex))
+        self._eig = (V, lam, np.linalg.inv(V))
+        self._E = np.empty(S.shape)
+        self._v0 = np.asarray(self.exo.v0, dtype=float)
 
     def state(self, t: float) -> np.ndarray:
-        """``v(t)``. Shape (m,)."""
-        return self.exo.transition(t) @ np.asarray(self.exo.v0, dtype=float)
+        """``v(t) = e^{S t} v0`` (through the eigen-decomposition of ``S``, compiled: a
+        matrix exponential per tick would cost the leader most of its time). Shape (m,)."""
+        V, lam, Vinv = self._eig
+        eig_exp(V, lam, Vinv, float(t), self._E)
+        return self._E @ self._v0
 
     def run(self) -> int:
         """Run until the horizon or a stop; returns the exit status (0)."""

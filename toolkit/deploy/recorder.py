@@ -670,14 +670,23 @@ class RecorderAgent:
             session = open_session(self.transport or Transport())
         clock_box: list[RunClock] = []
 
+        backlog: list[tuple[str, bytes, float]] = []
+        tele = f"{self.keys.root}/tele/"
+
         def on_sample(sample) -> None:
             now = clock_box[0].now() if clock_box else math.nan
-            self.on_message(str(sample.key_expr), sample.payload.to_bytes(), now)
+            key, payload = str(sample.key_expr), sample.payload.to_bytes()
+            if key.startswith(tele):  # the bulk: kept as received, read after the run
+                backlog.append((key, payload, now))
+                if key == tele + "leader":
+                    self.last_leader = now
+            else:  # control, the plant's states, the links' drops: read now
+                self.on_message(key, payload, now)
 
         # what it records; not the observer and leader packets (their receivers report
-        # them in their telemetry), which would double its load for nothing
+        # them in their telemetry) nor the commands, which would only add to its load
         root = self.keys.root
-        streams = ("state/*", "tele/*", "links/*", "cmd/*", "ctl/**")
+        streams = ("state/*", "tele/*", "links/*", "ctl/**")
         subs = [session.declare_subscriber(f"{root}/{s}", on_sample) for s in streams]
         pub_start = session.declare_publisher(self.keys.control("start"))
         pub_stop = session.declare_publisher(self.keys.control("stop"))
@@ -701,7 +710,10 @@ class RecorderAgent:
                 sub.undeclare()
             if own:
                 session.close()
-        return self.build_record(time.perf_counter() - wall0)
+        wall = time.perf_counter() - wall0
+        for key, payload, now in backlog:
+            self.on_message(key, payload, now)
+        return self.build_record(wall)
 
     def wait_ready(self, poll: float) -> None:
         """Wait until every expected role is ready.
