@@ -265,6 +265,21 @@ class FollowerCore:
         self.fault: str | None = None  # once set, every tick holds zero torque
         self._fault_at = (0, -1)
 
+    def warm_up(self) -> None:
+        """Call every compiled piece once, on copies (numba loads or compiles a kernel on
+        its first call, tens of milliseconds: not in the first tick). Nothing of the core
+        changes."""
+        p = self.p
+        ref = np.zeros((4, p))
+        env = np.empty((ENV_ROWS, p))
+        envelope_block(0.0, self.envelope_kind, self.curves, ref, env)
+        self.transition(0.0)
+        self.kernel(
+            0.0, np.zeros(p), np.zeros(p), ref, env, self.gains, self.consts,
+            self.state.copy(), self.nominal_block, np.zeros(p), self.dstate.copy(),
+            np.zeros((self.n_diag, p)), self.scratch.copy(),
+        )  # fmt: skip
+
     def transition(self, t: float) -> np.ndarray:
         """``e^{S t}``. Shape (m, m)."""
         V, lam, Vinv = self._eig
@@ -431,6 +446,7 @@ class FollowerAgent:
     ) -> None:
         self.sc, self.plan, self.rt = scenario, plan, runtime
         self.core = FollowerCore(scenario, plan)
+        self.core.warm_up()  # before it says it is ready
         self.role = f"follower:{plan.name}"
         self.raw_network = bool(raw_network)
         self.state_wait = float(state_wait)

@@ -54,6 +54,7 @@ class LeaderAgent:
         self._eig = (V, lam, np.linalg.inv(V))
         self._E = np.empty(S.shape)
         self._v0 = np.asarray(self.exo.v0, dtype=float)
+        self.state(0.0)  # the compiled exponential, loaded before the first tick
 
     def state(self, t: float) -> np.ndarray:
         """``v(t) = e^{S t} v0`` (through the eigen-decomposition of ``S``, compiled: a
