@@ -441,7 +441,7 @@ class FollowerAgent:
         plan: FollowerPlan,
         runtime: Runtime,
         raw_network: bool = False,
-        state_wait: float = 0.25,
+        state_wait: float = 0.5,
         start_timeout: float = 120.0,
     ) -> None:
         self.sc, self.plan, self.rt = scenario, plan, runtime

@@ -273,7 +273,7 @@ class PlantAgent:
     horizon: float | None = None
     overrun: float = 2.0
     lockstep: bool = True
-    command_wait: float = 0.5
+    command_wait: float = 0.75
     transport: object | None = None
     session: object | None = None
     dropped: Counter = field(default_factory=Counter)
