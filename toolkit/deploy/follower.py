@@ -496,6 +496,8 @@ class FollowerAgent:
         rt, core = self.rt, self.core
         keys, me = rt.keys, self.plan.name
         senders = self._senders()
+        rt.declare(keys.command(me), keys.telemetry(me), keys.link_log(me))
+        rt.declare(*(key for _, key, _ in senders))
         clock = rt.wait_start(self.role, self.start_timeout)
         horizon = float(rt.horizon)
         outbox = Outbox(rt, clock, [(s, key) for s, key, _ in senders])

@@ -76,6 +76,7 @@ class LeaderAgent:
                 ch, edge_name(e.source, e.target), sc.channel.seed, sc.sim.step, sc.sim.n_steps
             )
             links.append((sender, keys.leader(e.target), k))
+        rt.declare(keys.telemetry(LEADER), keys.link_log(LEADER), *(key for _, key, _ in links))
         clock = rt.wait_start(LEADER, self.start_timeout)
         horizon = float(rt.horizon)
         outbox = Outbox(rt, clock, [(s, key) for s, key, _ in links])

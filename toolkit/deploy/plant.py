@@ -442,6 +442,8 @@ class PlantAgent:
                 subs.append(session.declare_subscriber(self.keys.command(name), on_cmd))
             for what in ("start", "stop"):
                 subs.append(session.declare_subscriber(self.keys.control(what), on_ctl))
+            for name in self.node.names:  # declared now, not at their first put mid-run
+                pubs[self.keys.state(name)] = session.declare_publisher(self.keys.state(name))
             self._wait_start(publish, start_timeout)
             clock = RunClock(self.epoch_ns)
             clock_box.append(clock)

@@ -86,6 +86,13 @@ class Runtime:
         arr = np.ascontiguousarray(data, dtype=float).ravel()
         return encode(self.run_id, Message(kind, self.sender, seq, float(send_time), arr))
 
+    def declare(self, *keys: str) -> None:
+        """Declare the publishers of ``keys`` now: a first put would declare its
+        publisher then, which costs milliseconds in the middle of a run."""
+        for key in keys:
+            if key not in self._pubs:
+                self._pubs[key] = self.session.declare_publisher(key)
+
     def put(self, key: str, payload: bytes) -> None:
         """Publish encoded bytes on ``key``."""
         pub = self._pubs.get(key)
