@@ -41,6 +41,13 @@ from toolkit.records import Record
 
 pytest.importorskip("zenoh")
 
+# A deployment's processes never take the native block (the plant steps in Python), so
+# the suite's second pass (ELTEAM_NATIVE=0) would only run the same deployments again.
+pytestmark = pytest.mark.skipif(
+    os.environ.get("ELTEAM_NATIVE") == "0",
+    reason="deployments do not depend on the dynamics path; the native pass runs them",
+)
+
 AGREEMENT = 1e-2
 """The issue's target: max |q_deploy - q_sim| over the run [rad]."""
 LATE_LIMIT = 0.05
@@ -75,7 +82,7 @@ def test_paper_team_agrees_with_its_traced_twin(tmp_path):
     if late > LATE_LIMIT:
         pytest.skip(f"machine too loaded to judge agreement: {late:.1%} of ticks late")
     worst = max(res.comparison.max_q)
-    assert worst <= AGREEMENT, f"max |q_deploy - q_sim| = {worst:.3g} rad"
+    assert worst <= AGREEMENT, f"max |q_deploy - q_sim| = {worst:.3g} rad, {late:.1%} ticks late"
 
 
 class Watcher:
@@ -106,6 +113,7 @@ class Watcher:
         run_id, other = self.run_id, "0" * 32
         obs = f"elteam/{run_id}/obs/f1/f3"
         cmd = f"elteam/{run_id}/cmd/f3"
+        tele = f"elteam/{run_id}/tele/f3"  # the recorder's own inputs count in the record
         good = encode(run_id, Message(Kind.OBSERVER, 0, 0, 0.1, np.zeros(12)))
         bad = (
             (obs, b"\x00\x01garbage"),  # malformed
@@ -113,6 +121,8 @@ class Watcher:
             (obs, good[:-8]),  # truncated
             (cmd, encode(run_id, Message(Kind.COMMAND, 2, 0, 0.2, np.full(2, np.nan)))),
             (obs, good[:4] + bytes([9]) + good[5:]),  # unknown version
+            (tele, b"\xff" * 40),  # malformed
+            (tele, encode(other, Message(Kind.TELEMETRY, 2, 0, 0.1, np.zeros(4)))),  # other run
         )
         for key, payload in bad:
             self.session.put(key, payload)

@@ -266,6 +266,10 @@ def _start_team(launch, ns: str, outside: str, inside: str, folder, record) -> s
 
 
 @pytest.mark.slow
+@pytest.mark.skipif(
+    os.environ.get("ELTEAM_NATIVE") == "0",
+    reason="a deployment does not depend on the dynamics path; the native pass runs it",
+)
 def test_a_follower_agent_in_another_namespace_joins_the_team_over_tls(netns, tmp_path):
     """A real follower process in the namespace runs the whole short run with the team."""
     from toolkit.deploy.launch import DeployOptions, Launch
