@@ -68,3 +68,11 @@ def test_a_fresh_agent_process_holds_no_plant_module():
         [sys.executable, "-P", "-c", code], capture_output=True, text=True, timeout=120, check=True
     )
     assert out.stdout.strip() == "[]"
+
+
+def test_main_gives_back_the_signal_handlers():
+    import signal
+
+    before = signal.getsignal(signal.SIGINT), signal.getsignal(signal.SIGTERM)
+    main(["pilot", "--run-id", "0" * 32])
+    assert (signal.getsignal(signal.SIGINT), signal.getsignal(signal.SIGTERM)) == before

@@ -262,8 +262,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Parse the flags and run the agent."""
     args = make_parser().parse_args(argv)
     ROLE[0] = args.role
-    signal.signal(signal.SIGTERM, _terminate)
-    signal.signal(signal.SIGINT, _terminate)
+    old = signal.signal(signal.SIGTERM, _terminate), signal.signal(signal.SIGINT, _terminate)
     try:
         return run_agent(args)
     except KeyboardInterrupt:
@@ -271,6 +270,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ToolkitError as exc:
         print(f"elteam {args.role}: {exc}", file=sys.stderr)
         return 2
+    finally:  # called in-process (tests, an embedding program): its handlers back
+        signal.signal(signal.SIGTERM, old[0])
+        signal.signal(signal.SIGINT, old[1])
 
 
 if __name__ == "__main__":
