@@ -20,6 +20,7 @@ import pytest
 from toolkit.deploy.follower import LEADER, EdgeInbox, FollowerCore, Held
 from toolkit.deploy.plan import DeployedRun, FollowerPlan, deploy_scenario, traced_twin
 from toolkit.deploy.planning import make_plans
+from toolkit.deploy.plant import rk4_step
 from toolkit.errors import DeployError
 from toolkit.sim.assemble import assemble
 from toolkit.sim.loop import simulate
@@ -85,16 +86,7 @@ def virtual_deployment(sc, loop, plans, log=None):
                     heapq.heappush(queue, (t + e.delay, seq, e.target, LEADER, t, vt))
         if k == sc.sim.n_steps:
             break
-        ts = tau * scale
-        a1 = aba(model, data, q, v, ts).copy()
-        v2 = v + 0.5 * h * a1
-        a2 = aba(model, data, q + 0.5 * h * v, v2, ts).copy()
-        v3 = v + 0.5 * h * a2
-        a3 = aba(model, data, q + 0.5 * h * v2, v3, ts).copy()
-        v4 = v + h * a3
-        a4 = aba(model, data, q + h * v3, v4, ts).copy()
-        q = q + (h / 6.0) * (v + 2 * v2 + 2 * v3 + v4)
-        v = v + (h / 6.0) * (a1 + 2 * a2 + 2 * a3 + a4)
+        q, v = rk4_step(aba, model, data, q, v, tau * scale, h)
         out.append(q.copy())
     return np.array(out)
 

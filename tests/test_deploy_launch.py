@@ -50,8 +50,10 @@ pytestmark = pytest.mark.skipif(
 
 AGREEMENT = 1e-2
 """The issue's target: max |q_deploy - q_sim| over the run [rad]."""
-LATE_LIMIT = 0.05
-"""Above this share of late ticks the machine was too loaded to judge agreement."""
+LATE_LIMIT = 0.15
+"""Above this share of late ticks the machine was too loaded to judge agreement. A late
+tick costs the lockstep plant nothing while its command comes within 3/4 of a period;
+the 3 s run here starts with most of its late ticks (6 % in CI, 4 % over 20 s)."""
 
 
 def late_share(rec: Record) -> float:
