@@ -103,7 +103,7 @@ def test_run_time_maps_onto_the_monotonic_clock():
         return mono[0]
 
     real = epoch + 2_500_000_000  # the clock is made 2.5 s into the run
-    clock = RunClock(epoch, realtime_ns=lambda: real, monotonic_ns=monotonic_ns)
+    clock = RunClock(epoch, realtime_ns=lambda: real, monotonic_ns=monotonic_ns, tries=1)
     # the realtime read sits between the two monotonic reads: at 1e12 + 15 ns
     assert clock.offset_ns == real - epoch - (1_000_000_000_000 + 15)
     assert clock.now() == pytest.approx(2.5 + 15e-9, abs=1e-12)
@@ -112,6 +112,30 @@ def test_run_time_maps_onto_the_monotonic_clock():
     t = clock.now()
     assert clock.run_of(clock.mono_of(t)) == pytest.approx(t, abs=1e-9)
     assert clock.mono_of(2.5) == pytest.approx(1000.0, abs=1e-7)
+
+
+def test_the_mapping_keeps_the_tightest_bracket_of_its_tries():
+    # (before, after) monotonic reads [ns] of each try: the first is preempted for 3 ms
+    # between its realtime read and the read after it, the second is bracketed in 40 ns
+    brackets = [(0, 3_000_000), (3_001_000, 3_001_040)]
+    brackets += [(4_000_000 + 1000 * k, 4_000_500 + 1000 * k) for k in range(6)]
+    monos = iter([x for pair in brackets for x in pair])
+    # realtime = monotonic + 7 s; the first try read it 10 ns into its bracket, the
+    # others halfway through
+    reals = iter([7_000_000_010] + [7_000_000_000 + (b + a) // 2 for a, b in brackets[1:]])
+    clock = RunClock(
+        1_000_000_000,
+        realtime_ns=lambda: next(reals),
+        monotonic_ns=lambda: next(monos),
+        tries=len(brackets),
+    )
+    assert clock.uncertainty_ns == 20
+    assert clock.offset_ns == 6_000_000_000  # realtime - epoch - monotonic
+
+
+def test_a_preempted_mapping_read_is_not_kept_on_the_real_clocks():
+    clock = RunClock(0)
+    assert 0 <= clock.uncertainty_ns < 1_000_000  # well under a millisecond
 
 
 def test_a_realtime_step_after_the_start_moves_nothing():

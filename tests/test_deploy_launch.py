@@ -81,7 +81,9 @@ def test_paper_team_agrees_with_its_traced_twin(tmp_path):
     edges = rec.meta.extra["packet_edges"]
     assert sorted(set(rec["packet_edge"].tolist())) == list(range(len(edges)))
     age = rec["packet_age"]
-    assert np.all(age >= 0.5 - 1e-9)
+    # (each process maps run time onto its monotonic clock to within a microsecond or
+    # so; a hop on the wire takes tens of microseconds at the least)
+    assert np.all(age >= 0.5 - 1e-9), f"packets younger than the delay: {np.sort(age)[:5]} s"
     assert np.median(age) < 0.5 + 0.02
     assert res.twin is not None and res.twin.is_file()
     late = late_share(rec)

@@ -2,8 +2,9 @@
 
 Every process of a run shares one time axis, the *run time* ``t`` [s]:
 ``t = (time.time_ns() - epoch_ns) / 1e9``, with ``epoch_ns`` chosen by the run's
-coordinator. A :class:`RunClock` reads the realtime clock once, when it is made,
-to map run time onto this process's monotonic clock; from then on it reads only
+coordinator. A :class:`RunClock` reads the realtime clock when it is made (a few
+times, keeping the read bracketed most tightly by monotonic reads), to map run
+time onto this process's monotonic clock; from then on it reads only
 the monotonic clock, so a step of the realtime clock (NTP, a user) cannot move
 a deadline. Hosts of one run must agree on realtime (chrony, PTP): an offset
 between two hosts' clocks shows up as packet age error, one to one.
@@ -27,7 +28,10 @@ from typing import Protocol
 
 from toolkit.errors import DeployError
 
-__all__ = ["Clock", "Pacer", "RunClock", "Tick"]
+__all__ = ["MAPPING_TRIES", "Clock", "Pacer", "RunClock", "Tick"]
+
+MAPPING_TRIES = 16
+"""Attempts a :class:`RunClock` makes at mapping run time onto the monotonic clock."""
 
 
 class Clock(Protocol):
@@ -45,10 +49,15 @@ class RunClock:
         epoch_ns: Realtime (``time.time_ns()``) at run time 0 [ns].
         realtime_ns: The realtime clock [ns] (read once, now).
         monotonic_ns: The monotonic clock [ns].
+        tries: Attempts at the mapping; the tightest bracket is kept.
 
     Attributes:
         epoch_ns: The run's epoch [ns].
         offset_ns: Run time minus monotonic time [ns], fixed when made.
+        uncertainty_ns: How far :attr:`offset_ns` may be off [ns]: half the tightest
+            bracket of two monotonic reads around a realtime read, over ``tries``
+            attempts (a process preempted between the reads of one attempt would
+            otherwise carry the preemption into every time it stamps).
     """
 
     def __init__(
@@ -56,13 +65,19 @@ class RunClock:
         epoch_ns: int,
         realtime_ns: Callable[[], int] = time.time_ns,
         monotonic_ns: Callable[[], int] = time.monotonic_ns,
+        tries: int = MAPPING_TRIES,
     ) -> None:
         self.epoch_ns = int(epoch_ns)
         self.monotonic_ns = monotonic_ns
-        before = monotonic_ns()
-        real = realtime_ns()
-        after = monotonic_ns()
-        self.offset_ns = real - self.epoch_ns - (before + after) // 2
+        best = None
+        for _ in range(max(int(tries), 1)):
+            before = monotonic_ns()
+            real = realtime_ns()
+            after = monotonic_ns()
+            if best is None or after - before < best[0]:
+                best = (after - before, real - self.epoch_ns - (before + after) // 2)
+        self.uncertainty_ns = (best[0] + 1) // 2
+        self.offset_ns = best[1]
 
     def now(self) -> float:
         """The run time now [s]."""
