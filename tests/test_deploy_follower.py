@@ -10,12 +10,10 @@ real clock and transport.
 from __future__ import annotations
 
 import heapq
-import json
-import subprocess
-import sys
 
 import numpy as np
 import pytest
+from isolation import loaded_by
 
 from toolkit.deploy.follower import LEADER, EdgeInbox, FollowerCore, Held
 from toolkit.deploy.plan import DeployedRun, FollowerPlan, deploy_scenario, traced_twin
@@ -25,20 +23,9 @@ from toolkit.errors import DeployError
 from toolkit.sim.assemble import assemble
 from toolkit.sim.loop import simulate
 
-PROBE = """
-import json, sys
-import toolkit.deploy.follower
-print(json.dumps(sorted(m for m in sys.modules if m.split(".")[0] in
-      ("pinocchio", "yourdfpy", "example_robot_data")
-      or m.startswith(("toolkit.plant", "toolkit.sim")))))
-"""
-
 
 def test_importing_it_loads_no_plant():
-    out = subprocess.run(
-        [sys.executable, "-P", "-c", PROBE], capture_output=True, text=True, timeout=120, check=True
-    )
-    assert json.loads(out.stdout.strip().splitlines()[-1]) == []
+    assert loaded_by("toolkit.deploy.follower") == []
 
 
 def virtual_deployment(sc, loop, plans, log=None):

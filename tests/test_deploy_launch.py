@@ -199,7 +199,8 @@ def test_killed_follower_rejoins_and_bad_messages_are_dropped(tmp_path):
     assert rec.meta.status == "complete"
 
 
-def test_dead_plant_stops_the_run_with_a_message(tmp_path):
+@pytest.mark.parametrize("role", ["plant", "leader"])
+def test_a_dead_plant_or_leader_stops_the_run_with_a_message_naming_it(tmp_path, role):
     launch = Launch(DeployedRun(horizon=6.0), DeployOptions(out=str(tmp_path)))
     record = tmp_path / "run.npz"
     killed = []
@@ -209,7 +210,7 @@ def test_dead_plant_stops_the_run_with_a_message(tmp_path):
 
         def act():
             if not killed and watch.now() > 1.0:
-                launch.procs["plant"].kill()
+                launch.procs[role].kill()
                 killed.append(watch.now())
 
         run_until_recorder_exits(launch, act)
@@ -220,32 +221,7 @@ def test_dead_plant_stops_the_run_with_a_message(tmp_path):
     assert killed
     rec = Record.load(record)
     assert rec.meta.status == "fault"
-    assert "plant" in rec.meta.fault.message
-    assert rec.t[-1] < 6.0
-
-
-def test_dead_leader_stops_the_run_with_a_message_naming_it(tmp_path):
-    launch = Launch(DeployedRun(horizon=6.0), DeployOptions(out=str(tmp_path)))
-    record = tmp_path / "run.npz"
-    killed = []
-    try:
-        launch.start_all(record)
-        watch = Watcher(launch)
-
-        def act():
-            if not killed and watch.now() > 1.0:
-                launch.procs["leader"].kill()
-                killed.append(watch.now())
-
-        run_until_recorder_exits(launch, act)
-        watch.close()
-    finally:
-        launch.stop_all()
-        launch.cleanup(keep=False)
-    assert killed
-    rec = Record.load(record)
-    assert rec.meta.status == "fault"
-    assert "leader" in rec.meta.fault.message, rec.meta.fault.message
+    assert role in rec.meta.fault.message, rec.meta.fault.message
     assert rec.t[-1] < 6.0
 
 

@@ -2,39 +2,28 @@
 
 from __future__ import annotations
 
-import json
-import subprocess
-import sys
+import numpy as np
+import pytest
+from isolation import loaded_by
 
-PROBE = """
-import json, sys
-import toolkit.deploy.plan
-print(json.dumps(sorted(m for m in sys.modules if m.split(".")[0] in
-      ("pinocchio", "yourdfpy", "example_robot_data")
-      or m.startswith(("toolkit.plant", "toolkit.sim")))))
-"""
-
-
-def test_importing_it_loads_no_plant():
-    out = subprocess.run(
-        [sys.executable, "-c", PROBE], capture_output=True, text=True, timeout=120, check=True
-    )
-    assert json.loads(out.stdout.strip().splitlines()[-1]) == []
-
-
-# ---------------------------------------------------------------- the scenario as deployed
-import numpy as np  # noqa: E402
-import pytest  # noqa: E402
-
-from toolkit.deploy.plan import (  # noqa: E402
+from toolkit.deploy.plan import (
     DEFAULT_RATE,
     DeployedRun,
     FollowerPlan,
     deploy_scenario,
     traced_twin,
 )
-from toolkit.errors import DeployError, ScenarioError  # noqa: E402
-from toolkit.scenario.channel import is_trace  # noqa: E402
+from toolkit.errors import DeployError, ScenarioError
+from toolkit.scenario.channel import is_trace
+
+
+def test_importing_it_loads_no_plant():
+    assert loaded_by("toolkit.deploy.plan") == []
+    # the probe sees what a plant-side import loads
+    assert {"pinocchio", "toolkit.plant"} <= set(loaded_by("toolkit.plant"))
+
+
+# ---------------------------------------------------------------- the scenario as deployed
 
 
 def test_overrides_and_the_default_rate():

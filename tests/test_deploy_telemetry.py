@@ -2,12 +2,9 @@
 
 from __future__ import annotations
 
-import json
-import subprocess
-import sys
-
 import numpy as np
 import pytest
+from isolation import loaded_by
 
 from toolkit.deploy.telemetry import (
     TickRecord,
@@ -114,17 +111,5 @@ def test_telemetry_imports_only_numpy():
     assert names <= {"__future__", "dataclasses", "numpy"}
 
 
-PROBE = """
-import json, sys
-import toolkit.deploy.telemetry
-print(json.dumps(sorted(m for m in sys.modules if m.split(".")[0] in
-      ("pinocchio", "yourdfpy", "example_robot_data")
-      or m.startswith(("toolkit.plant", "toolkit.sim")))))
-"""
-
-
 def test_importing_it_loads_no_plant():
-    out = subprocess.run(
-        [sys.executable, "-c", PROBE], capture_output=True, text=True, timeout=120, check=True
-    )
-    assert json.loads(out.stdout.strip().splitlines()[-1]) == []
+    assert loaded_by("toolkit.deploy.telemetry") == []

@@ -2,15 +2,13 @@
 
 from __future__ import annotations
 
-import json
 import struct
-import subprocess
-import sys
 
 import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from isolation import loaded_by
 
 from toolkit.deploy import wire
 from toolkit.deploy.wire import (
@@ -260,20 +258,8 @@ def test_the_start_payload_carries_the_epoch_exactly():
     assert [int(s) for s in Stop] == [0, 1, 2, 3, 4]
 
 
-PROBE = """
-import json, sys
-import toolkit.deploy.wire, toolkit.deploy.keys
-print(json.dumps(sorted(m for m in sys.modules if m.split(".")[0] in
-      ("pinocchio", "yourdfpy", "example_robot_data", "zenoh")
-      or m.startswith(("toolkit.plant", "toolkit.sim")))))
-"""
-
-
 def test_importing_the_format_loads_no_plant_and_no_transport():
-    out = subprocess.run(
-        [sys.executable, "-c", PROBE], capture_output=True, text=True, timeout=120, check=True
-    )
-    assert json.loads(out.stdout.strip().splitlines()[-1]) == []
+    assert loaded_by("toolkit.deploy.wire,toolkit.deploy.keys", ("zenoh",)) == []
 
 
 def test_a_zenoh_payload_is_read_and_its_size_checked_before_copying():
