@@ -9,11 +9,14 @@ import numpy as np
 import pytest
 
 from toolkit.channel.delay import ConstantDelay
+from toolkit.channel.loss import BernoulliLoss
 from toolkit.channel.spec import EdgeChannel
+from toolkit.deploy.clock import RunClock
 from toolkit.deploy.keys import new_run_id
 from toolkit.deploy.links import EdgeSender
 from toolkit.deploy.runtime import Outbox, Runtime
 from toolkit.deploy.session import Transport, free_port, open_session
+from toolkit.deploy.telemetry import unpack_sent
 from toolkit.deploy.wire import Kind, Stop
 from toolkit.errors import DeployError
 
@@ -75,12 +78,10 @@ def test_outbox_publishes_in_delivery_order(pair):
     key = coord.keys.observer("f1", "f3")
     agent.subscribe(key, lambda msg, recv: got.append(msg.send_time), Kind.OBSERVER)
     coord.started.set()
-    from toolkit.deploy.clock import RunClock
-
     clock = RunClock(time.time_ns())
     slow = EdgeSender(EdgeChannel(ConstantDelay(0.2)), "f1->f3", 0, 0.001)
     fast = EdgeSender(None, "f1->f3", 0, 0.001)
-    box = Outbox(coord, clock, [(slow, key), (fast, key)])
+    box = Outbox(coord, clock, [(slow, key, 0), (fast, key, 0)], coord.keys.link_log("f1"))
     try:
         time.sleep(0.3)  # let the sessions find each other
         t0 = clock.now()
@@ -92,6 +93,37 @@ def test_outbox_publishes_in_delivery_order(pair):
     finally:
         box.close()
     assert got == [pytest.approx(t0 + 0.001), pytest.approx(t0)]  # the held one comes last
+
+
+def test_outbox_reports_each_links_dropped_packets_once(pair):
+    coord, agent = pair
+    reports = []
+    log = coord.keys.link_log("f1")
+    agent.subscribe(log, lambda msg, recv: reports.append(unpack_sent(msg.data)), Kind.LINKS)
+    coord.started.set()
+    clock = RunClock(time.time_ns())
+    lossy = EdgeChannel(ConstantDelay(0.0), BernoulliLoss(0.5))
+    links = [(EdgeSender(lossy, "f1->f2", 3, 0.01), coord.keys.observer("f1", "f2"), 4)]
+    links.append((EdgeSender(None, "f1->f3", 3, 0.01), coord.keys.observer("f1", "f3"), 7))
+    box = Outbox(coord, clock, links, log)
+    try:
+        time.sleep(0.3)  # let the sessions find each other
+        for k in range(40):
+            for sender, key, _ in links:
+                box.send(sender, k * 0.01, coord.encode(key, Kind.OBSERVER, k * 0.01, [0.0]))
+        dropped = list(links[0][0].dropped)
+        box.report_dropped(0.4)
+        box.report_dropped(0.5)  # nothing new: nothing published
+        deadline = time.monotonic() + 10
+        while not reports and time.monotonic() < deadline:
+            time.sleep(0.01)
+        time.sleep(0.2)
+    finally:
+        box.close()
+    assert 0 < len(dropped) < 40  # the seeded draws drop some, not all
+    assert len(reports) == 1
+    edge, times = reports[0]
+    assert edge == 4 and times.tolist() == dropped
 
 
 def test_a_bad_message_is_counted_not_raised(pair):

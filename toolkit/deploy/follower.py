@@ -56,7 +56,7 @@ from toolkit.deploy.clock import Pacer
 from toolkit.deploy.links import EdgeSender
 from toolkit.deploy.plan import FollowerPlan
 from toolkit.deploy.runtime import Outbox, Runtime
-from toolkit.deploy.telemetry import TickRecord, pack_sent, pack_tick
+from toolkit.deploy.telemetry import TickRecord, pack_tick
 from toolkit.deploy.wire import Kind
 from toolkit.errors import DeployError
 from toolkit.scenario import Scenario
@@ -500,7 +500,7 @@ class FollowerAgent:
         rt.declare(*(key for _, key, _ in senders))
         clock = rt.wait_start(self.role, self.start_timeout)
         horizon = float(rt.horizon)
-        outbox = Outbox(rt, clock, [(s, key) for s, key, _ in senders])
+        outbox = Outbox(rt, clock, senders, keys.link_log(me))
         period = core.period
         pacer = Pacer(clock, period)
         pacer.k = max(0, math.ceil(clock.now() / period - 1e-9))  # a late (re)join starts now
@@ -539,10 +539,7 @@ class FollowerAgent:
                     extra=res.diag[3:], received=received,
                 )  # fmt: skip
                 rt.publish(keys.telemetry(me), Kind.TELEMETRY, t, pack_tick(rec))
-                for sender, _, index in senders:
-                    lost = sender.take_dropped()
-                    if lost:
-                        rt.publish(keys.link_log(me), Kind.LINKS, t, pack_sent(index, lost))
+                outbox.report_dropped(t)
         finally:
             outbox.close()
         rt.publish(keys.control(f"done/{self.role}"), Kind.CONTROL, clock.now(), [])

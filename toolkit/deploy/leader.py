@@ -18,7 +18,6 @@ from toolkit.deploy.clock import Pacer
 from toolkit.deploy.follower import eig_exp, linger
 from toolkit.deploy.links import EdgeSender
 from toolkit.deploy.runtime import Outbox, Runtime
-from toolkit.deploy.telemetry import pack_sent
 from toolkit.deploy.wire import Kind
 from toolkit.scenario import Scenario
 
@@ -79,7 +78,7 @@ class LeaderAgent:
         rt.declare(keys.telemetry(LEADER), keys.link_log(LEADER), *(key for _, key, _ in links))
         clock = rt.wait_start(LEADER, self.start_timeout)
         horizon = float(rt.horizon)
-        outbox = Outbox(rt, clock, [(s, key) for s, key, _ in links])
+        outbox = Outbox(rt, clock, links, keys.link_log(LEADER))
         pacer = Pacer(clock, self.period)
         pacer.k = max(0, math.ceil(clock.now() / self.period - 1e-9))
         try:
@@ -93,10 +92,7 @@ class LeaderAgent:
                 rt.publish(keys.telemetry(LEADER), Kind.TELEMETRY, t, v)
                 pacer.finish(tick)
                 self.ticks += 1
-                for sender, _, index in links:
-                    lost = sender.take_dropped()
-                    if lost:
-                        rt.publish(keys.link_log(LEADER), Kind.LINKS, t, pack_sent(index, lost))
+                outbox.report_dropped(t)
         finally:
             outbox.close()
         rt.publish(keys.control(f"done/{LEADER}"), Kind.CONTROL, clock.now(), [])

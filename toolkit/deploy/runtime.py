@@ -28,6 +28,7 @@ import numpy as np
 from toolkit.deploy.clock import RunClock
 from toolkit.deploy.keys import Keys
 from toolkit.deploy.session import Transport, open_session
+from toolkit.deploy.telemetry import pack_sent
 from toolkit.deploy.wire import Decoder, Kind, Message, Stop, encode, read_start, start_data
 from toolkit.errors import DeployError
 
@@ -186,15 +187,22 @@ class Outbox:
     :meth:`send` the thread wakes at the earliest delivery time held and publishes
     every packet due.
 
+    The packets a link's loss model dropped are reported on ``log_key`` by
+    :meth:`report_dropped` (for the recorder's packet table).
+
     Args:
         runtime: Where to publish.
         clock: The run clock the times are on.
-        links: ``(sender, key)`` of every outgoing link.
+        links: ``(sender, key, edge_index)`` of every outgoing link: ``edge_index`` is
+            the edge's index in the scenario's edges.
+        log_key: Where :meth:`report_dropped` publishes (``keys.link_log(name)``).
     """
 
-    def __init__(self, runtime: Runtime, clock: RunClock, links) -> None:
+    def __init__(self, runtime: Runtime, clock: RunClock, links, log_key: str) -> None:
         self.runtime, self.clock = runtime, clock
-        self.links = list(links)
+        self.links = [(sender, key) for sender, key, _ in links]
+        self.indices = [index for _, _, index in links]
+        self.log_key = log_key
         self._cond = threading.Condition()
         self._closed = False
         self.sent = 0
@@ -232,6 +240,13 @@ class Outbox:
                         self.sent += 1
                     except Exception:  # the session closed under us: stop quietly
                         return
+
+    def report_dropped(self, t: float) -> None:
+        """Publish, stamped ``t`` [s], the packets each link dropped since the last report."""
+        for (sender, _), index in zip(self.links, self.indices, strict=True):
+            lost = sender.take_dropped()
+            if lost:
+                self.runtime.publish(self.log_key, Kind.LINKS, t, pack_sent(index, lost))
 
     def close(self) -> None:
         """Stop publishing; what is still held is dropped."""
