@@ -18,8 +18,8 @@ from isolation import loaded_by
 from toolkit.deploy.follower import LEADER, EdgeInbox, FollowerCore, Held
 from toolkit.deploy.plan import DeployedRun, FollowerPlan, deploy_scenario, traced_twin
 from toolkit.deploy.planning import make_plans
-from toolkit.deploy.plant import rk4_step
 from toolkit.errors import DeployError
+from toolkit.plant.hold import rk4_hold_step
 from toolkit.sim.assemble import assemble
 from toolkit.sim.loop import simulate
 
@@ -73,7 +73,7 @@ def virtual_deployment(sc, loop, plans, log=None):
                     heapq.heappush(queue, (t + e.delay, seq, e.target, LEADER, t, vt))
         if k == sc.sim.n_steps:
             break
-        q, v = rk4_step(aba, model, data, q, v, tau * scale, h)
+        q, v = rk4_hold_step(aba, model, data, q, v, tau * scale, h)
         out.append(q.copy())
     return np.array(out)
 

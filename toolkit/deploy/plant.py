@@ -43,6 +43,7 @@ from toolkit.deploy.clock import Pacer, RunClock
 from toolkit.deploy.keys import Keys
 from toolkit.deploy.wire import PLANT, Decoder, Kind, Message, encode, read_start
 from toolkit.errors import DeployError
+from toolkit.plant.hold import rk4_hold_step
 
 DEFAULT_CONTROL_RATE = 200.0
 """The followers' rate [Hz] where the scenario sets no ``controller.rate``."""
@@ -168,7 +169,7 @@ class SimulatedPlant(PlantNode):
         self.tau[:] = held
         scaled = held * self.scale
         for _ in range(n):
-            self.q, self.qd = rk4_step(
+            self.q, self.qd = rk4_hold_step(
                 self.aba, self.model, self.data, self.q, self.qd, scaled, self.step_time
             )
             self.steps += 1
@@ -179,23 +180,6 @@ class SimulatedPlant(PlantNode):
         """``(q, qd, tau_applied)`` of follower ``name`` (copies)."""
         sl = self.joints(name)
         return self.q[sl].copy(), self.qd[sl].copy(), self.tau[sl].copy()
-
-
-def rk4_step(aba, model, data, q, v, tau, h):
-    """One RK4 step of ``q'' = aba(model, data, q, q', tau)`` with ``tau`` held: ``(q, q')``.
-
-    The arithmetic of :meth:`toolkit.sim.drive_sampled.ZeroOrderHold.step`, term for term.
-    """
-    a1 = aba(model, data, q, v, tau).copy()
-    v2 = v + 0.5 * h * a1
-    a2 = aba(model, data, q + 0.5 * h * v, v2, tau).copy()
-    v3 = v + 0.5 * h * a2
-    a3 = aba(model, data, q + 0.5 * h * v2, v3, tau).copy()
-    v4 = v + h * a3
-    a4 = aba(model, data, q + h * v3, v4, tau).copy()
-    q_next = q + (h / 6.0) * (v + 2 * v2 + 2 * v3 + v4)
-    v_next = v + (h / 6.0) * (a1 + 2 * a2 + 2 * a3 + a4)
-    return q_next, v_next
 
 
 @dataclass
@@ -533,5 +517,4 @@ __all__ = [
     "PlantNode",
     "SimulatedPlant",
     "WatchdogEvent",
-    "rk4_step",
 ]

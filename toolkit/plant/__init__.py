@@ -4,6 +4,7 @@ This package and :mod:`toolkit.urdf_gen` are the only places that import Pinocch
 """
 
 from toolkit.plant.adapt import RobotOverrides
+from toolkit.plant.hold import rk4_hold_step
 from toolkit.plant.robot import (
     BUILTIN_ROBOTS,
     JointLimits,
@@ -24,5 +25,6 @@ __all__ = [
     "line_placements",
     "load_robot",
     "resolve_robot",
+    "rk4_hold_step",
     "robot_names",
 ]

@@ -56,6 +56,7 @@ from toolkit.control.laws.layout import (
     Q_R,
     R_Z1,
 )
+from toolkit.plant.hold import rk4_hold_step
 from toolkit.plant.native import PYTHON_ABA
 from toolkit.records.meta import Fault, FaultKind
 from toolkit.scenario.sensor import parse_rate
@@ -151,15 +152,7 @@ class ZeroOrderHold:
         nv, h = self.nv, self.h
         aba, model, data, tau = self.aba, self.model, self.data, self.tau_aba
         q, v = self.X[:nv].copy(), self.X[nv : 2 * nv].copy()
-        a1 = aba(model, data, q, v, tau).copy()
-        v2 = v + 0.5 * h * a1
-        a2 = aba(model, data, q + 0.5 * h * v, v2, tau).copy()
-        v3 = v + 0.5 * h * a2
-        a3 = aba(model, data, q + 0.5 * h * v2, v3, tau).copy()
-        v4 = v + h * a3
-        a4 = aba(model, data, q + h * v3, v4, tau).copy()
-        self.X[:nv] = q + (h / 6.0) * (v + 2 * v2 + 2 * v3 + v4)
-        self.X[nv : 2 * nv] = v + (h / 6.0) * (a1 + 2 * a2 + 2 * a3 + a4)
+        self.X[:nv], self.X[nv : 2 * nv] = rk4_hold_step(aba, model, data, q, v, tau, h)
         self.X[2 * nv :] += h * self.state_dot
         self.buf.work[int(self.ip[H_CLOCK])] += 1.0
         bad = ~np.isfinite(self.X)
