@@ -315,3 +315,42 @@ def test_a_stop_before_the_start_ends_the_wait():
     )
     with pytest.raises(DeployError, match="stopped before it started"):
         PlantAgent(Integrator(), run, session=session).run(start_timeout=5)
+
+
+def test_the_plant_log_carries_every_state_message_to_the_recorder(paper_team):
+    from toolkit.deploy.recorder import RecorderAgent
+
+    sc = paper_team.scenario
+    loop = assemble(sc, paper_team)
+    run = new_run_id()
+    agent = PlantAgent(SimulatedPlant(paper_team), run, watchdog=1.0, publish_every=5)
+    assert agent.log_every == 4  # 20 ms of states at 5 ms each
+    rec = RecorderAgent(loop, run)
+    keys, dec = Keys(run), Decoder(Keys(run).run)
+    states, logs = [], 0
+    for k in range(0, 46, 5):  # ten rounds of state messages: two logs, two rounds left
+        for key, payload in agent.state_messages(k * agent.h, *agent.torques(k * agent.h, 0.0)):
+            if key == keys.plant_log():
+                logs += 1
+                rec.on_message(key, payload, k * agent.h + 1e-4)
+            else:
+                msg = dec.decode(payload, Kind.STATE)
+                states.append((key.rsplit("/", 1)[1], msg.send_time, msg.data))
+        agent.node.advance(
+            {n: np.ones(p) for n, p in zip(agent.node.names, agent.node.dofs, strict=True)},
+            5 * agent.h,
+        )
+    assert logs == 2 and len(agent.log_rows) == 2 * len(agent.node.names)
+    key, payload = agent.log_message(45 * agent.h)  # the flush at the end
+    rec.on_message(key, payload, 0.05)
+    for name in agent.node.names:
+        got = rec.states[name]
+        sent = [(t, d) for n, t, d in states if n == name]
+        assert got.time == [t for t, _ in sent]
+        for a, (_, b) in zip(got.data, sent, strict=True):
+            np.testing.assert_array_equal(a, b)
+    assert len(rec.plant_lag) == 3  # one per log, from its newest state
+    # a log cut short is refused from the cut on, and counted
+    bad = Message(Kind.STATE, PLANT, 99, 0.1, np.array([0.0, 0.1, 1.0]))
+    rec.on_message(keys.plant_log(), encode(keys.run, bad), 0.1)
+    assert rec.dropped["wrong_size"] == 1

@@ -13,7 +13,7 @@ import pytest
 
 from toolkit.deploy.keys import new_run_id
 from toolkit.deploy.recorder import RecorderAgent, held_index, percentiles, take_held
-from toolkit.deploy.telemetry import TickRecord, pack_sent, pack_tick
+from toolkit.deploy.telemetry import TickRecord, pack_sent, pack_tick, pack_ticks
 from toolkit.deploy.wire import LEADER, PLANT, RECORDER, Kind, Message, Stop, encode
 from toolkit.errors import DeployError
 from toolkit.records.metrics import compute_metrics
@@ -68,6 +68,7 @@ def _feed_run(rec: RecorderAgent, loop) -> Feed:
     e13 = edges.index(["f1", "f3"])
     dropped = {(e13, 60), (e13, 61)}
     n_extra = len(loop.law.signals)
+    gathered = []
     for k in range(round(END / STEP) + 1):
         t = k * STEP
         for i, name in enumerate(names):
@@ -96,8 +97,15 @@ def _feed_run(rec: RecorderAgent, loop) -> Feed:
                 np.full(2, 4.0 + i), np.full(2, 3.0 + i), eta=np.array([0.0, 1.0, 1.0]) * i,
                 w_norm=0.5 * i, extra=np.full((n_extra, 2), 7.0), received=np.array(received),
             )  # fmt: skip
-            tele = pack_tick(tick)
-            feed.send(keys.telemetry(name), Kind.TELEMETRY, i, release, tele, finish + 2e-4)
+            if name == "f4":  # f4 sends its ticks two to a message, as followers gather them
+                gathered.append(pack_tick(tick))
+                if len(gathered) == 2:
+                    tele = pack_ticks(gathered)
+                    feed.send(keys.telemetry(name), Kind.TELEMETRY, i, release, tele, finish + 2e-4)
+                    gathered.clear()
+            else:
+                tele = pack_tick(tick)
+                feed.send(keys.telemetry(name), Kind.TELEMETRY, i, release, tele, finish + 2e-4)
             feed.send(keys.command(name), Kind.COMMAND, i, finish, np.zeros(2), finish + 1e-4)
         feed.send(keys.leader("f1"), Kind.LEADER, LEADER, release, np.zeros(3), release + DELAY)
     feed.send(keys.link_log("f1"), Kind.LINKS, 0, 0.9, pack_sent(e13, [0.3, 0.305]), 0.9)
@@ -181,6 +189,10 @@ def test_the_event_tables_and_the_deploy_summary(built):
     assert d["tick_jitter"]["p50"] == pytest.approx(1e-4)
     assert d["state_age"]["max"] == pytest.approx(0.0)
     assert d["hop_latency"]["max"] == pytest.approx(2e-4)
+    # f4's ticks came two to a message (its odd last one never went): every one sent is
+    # kept, one hop per message counted
+    assert d["ticks"]["f3"] == 301 and d["ticks"]["f4"] == 300
+    assert d["hop_latency"]["count"] == d["ticks"]["f1"] + d["ticks"]["f2"] + 301 + 150
     assert d["watchdog_events"] == [["f3", pytest.approx(0.4), pytest.approx(0.5)]]
     assert d["outages"] == [["f2", pytest.approx(0.495), pytest.approx(0.7)]]
     assert d["dropped"] == {} and d["stop_reason"] == "done" and d["follower_faults"] == []
@@ -324,7 +336,7 @@ def _fake_team(session, keys, names, stop_event):
             put(keys.command(n), Kind.COMMAND, i, clock.now(), z)
             t = TickRecord(tick.k, tick.release, tick.start, clock.now(), tick.release,
                            z, z, z, z, z, z, z, z, z, np.zeros(3))  # fmt: skip
-            put(keys.telemetry(n), Kind.TELEMETRY, i, t.finish, pack_tick(t))
+            put(keys.telemetry(n), Kind.TELEMETRY, i, t.release, pack_tick(t))
     sub.undeclare()
 
 

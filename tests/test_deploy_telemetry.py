@@ -10,9 +10,11 @@ from toolkit.deploy.telemetry import (
     TickRecord,
     pack_sent,
     pack_tick,
+    pack_ticks,
     tick_length,
     unpack_sent,
     unpack_tick,
+    unpack_ticks,
 )
 
 
@@ -50,6 +52,33 @@ def test_a_tick_round_trips(p, m, n_extra, R):
     np.testing.assert_array_equal(back.extra, np.asarray(tick.extra).reshape(n_extra, p))
     np.testing.assert_array_equal(back.received, tick.received.reshape(R, 3))
     assert isinstance(back.k, int)
+
+
+def test_a_message_of_ticks_round_trips_each_with_its_own_packet_count():
+    ticks = [_tick(2, 3, 1, R, seed=R) for R in (0, 4, 1)]
+    data = pack_ticks([pack_tick(t) for t in ticks])
+    assert data.size == sum(tick_length(2, 3, 1, R) for R in (0, 4, 1))
+    back = unpack_ticks(data, 2, 3, 1)
+    assert [b.received.shape[0] for b in back] == [0, 4, 1]
+    for b, t in zip(back, ticks, strict=True):
+        np.testing.assert_array_equal(b.tau, t.tau)
+        np.testing.assert_array_equal(b.received, t.received)
+    # a lone packed tick is a message of one
+    assert len(unpack_ticks(pack_tick(ticks[1]), 2, 3, 1)) == 1
+
+
+def test_a_message_of_ticks_cut_short_or_empty_is_refused():
+    data = pack_ticks([pack_tick(_tick(2, 3, 1, R, seed=R)) for R in (2, 2)])
+    with pytest.raises(ValueError, match="at float"):
+        unpack_ticks(data[:-1], 2, 3, 1)
+    with pytest.raises(ValueError, match="at float"):
+        unpack_ticks(data[: -tick_length(2, 3, 1, 2) + 3], 2, 3, 1)
+    bad = data.copy()
+    bad[tick_length(2, 3, 1, 2) + 6] = 1e300  # the second tick's packet count
+    with pytest.raises(ValueError, match="count"):
+        unpack_ticks(bad, 2, 3, 1)
+    with pytest.raises(ValueError, match="no tick"):
+        unpack_ticks(np.zeros(0), 2, 3, 1)
 
 
 def test_a_tick_of_the_wrong_length_names_both_lengths():

@@ -276,6 +276,9 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
+    from toolkit.deploy.clock import fine_timer_slack
+
+    fine_timer_slack()  # a program of its own: its sleeps may be sharp
     sys.exit(main())
 
 

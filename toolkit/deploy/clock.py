@@ -28,7 +28,14 @@ from typing import Protocol
 
 from toolkit.errors import DeployError
 
-__all__ = ["MAPPING_TRIES", "Clock", "Pacer", "RunClock", "Tick"]
+__all__ = ["MAPPING_TRIES", "SPIN", "Clock", "Pacer", "RunClock", "Tick", "fine_timer_slack"]
+
+SPIN = 8e-5
+"""A pacer's default spin before each release [s]: a sleep overshoots by about 30 µs
+(p99 55 µs) here once the timer slack is fine (:func:`fine_timer_slack`), by 80 µs
+(p99 110 µs) with Linux's default 50 µs slack."""
+
+_PR_SET_TIMERSLACK = 29
 
 MAPPING_TRIES = 16
 """Attempts a :class:`RunClock` makes at mapping run time onto the monotonic clock."""
@@ -128,7 +135,7 @@ class Pacer:
         clock: Clock,
         period: float,
         t0: float = 0.0,
-        spin: float = 2e-4,
+        spin: float = SPIN,
         sleep: Callable[[float], None] = time.sleep,
     ) -> None:
         if not (math.isfinite(period) and period > 0):
@@ -187,3 +194,24 @@ class Pacer:
         if finish > self.deadline(tick):
             self.missed += 1
         return finish
+
+
+def fine_timer_slack() -> bool:
+    """Ask Linux to wake this process's sleeps within 1 ns of their deadline.
+
+    A sleep normally ends up to 50 µs late (the timer slack, which lets the kernel
+    batch wake-ups); an agent paced at 500 Hz would spin that away every tick. This
+    changes the whole process, so the agents call it as programs, never on import.
+
+    Returns:
+        Whether the slack was set (``False`` off Linux, or if the call was refused).
+    """
+    import ctypes
+    import sys
+
+    if not sys.platform.startswith("linux"):
+        return False
+    try:
+        return ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_TIMERSLACK, 1, 0, 0, 0) == 0
+    except (OSError, AttributeError):
+        return False

@@ -56,7 +56,7 @@ from toolkit.deploy.clock import Pacer
 from toolkit.deploy.links import EdgeSender
 from toolkit.deploy.plan import FollowerPlan
 from toolkit.deploy.runtime import Outbox, Runtime
-from toolkit.deploy.telemetry import TickRecord, pack_tick
+from toolkit.deploy.telemetry import TELEMETRY_SPAN, TickRecord, pack_tick, pack_ticks
 from toolkit.deploy.wire import Kind
 from toolkit.errors import DeployError
 from toolkit.scenario import Scenario
@@ -505,9 +505,18 @@ class FollowerAgent:
         pacer = Pacer(clock, period)
         pacer.k = max(0, math.ceil(clock.now() / period - 1e-9))  # a late (re)join starts now
         last_tick_state = -math.inf
+        batch = max(1, round(TELEMETRY_SPAN / period))
+        gathered: list[np.ndarray] = []
+
+        def report(t: float) -> None:
+            if gathered:
+                rt.publish(keys.telemetry(me), Kind.TELEMETRY, t, pack_ticks(gathered))
+                gathered.clear()
+
+        end = horizon + linger(self.sc)
         try:
             while not rt.stopped.is_set():
-                if pacer.release_of(pacer.k) > horizon + linger(self.sc):
+                if pacer.release_of(pacer.k) > end:
                     break
                 tick = pacer.next()
                 t = tick.release
@@ -538,10 +547,14 @@ class FollowerAgent:
                     tau_cmd=res.tau_cmd, tau=res.tau, eta=res.eta[0], w_norm=res.w_norm,
                     extra=res.diag[3:], received=received,
                 )  # fmt: skip
-                rt.publish(keys.telemetry(me), Kind.TELEMETRY, t, pack_tick(rec))
-                outbox.report_dropped(t)
+                gathered.append(pack_tick(rec))
+                if len(gathered) >= batch or res.fault is not None:
+                    report(t)
+                    outbox.report_dropped(t)
         finally:
             outbox.close()
+            report(clock.now())
+            outbox.report_dropped(clock.now())
         rt.publish(keys.control(f"done/{self.role}"), Kind.CONTROL, clock.now(), [])
         taken = {src: len(box.taken) for src, box in core.inboxes.items()}
         print(

@@ -7,7 +7,8 @@ method                 key                             published by
 ``leader(dst)``        ``elteam/<run>/leader/<dst>``   the leader, after link emulation
 ``state(name)``        ``elteam/<run>/state/<name>``   the plant
 ``command(name)``      ``elteam/<run>/cmd/<name>``     follower ``name``, each tick
-``telemetry(name)``    ``elteam/<run>/tele/<name>``    follower ``name``, each tick
+``telemetry(name)``    ``elteam/<run>/tele/<name>``    follower ``name``, every 20 ms
+``plant_log()``        ``elteam/<run>/log/plant``      the plant, every 20 ms (for the recorder)
 ``link_log(name)``     ``elteam/<run>/links/<name>``   each sender (a follower or ``leader``)
 ``control(what)``      ``elteam/<run>/ctl/<what>``     ``ready/<role>``, ``start``, ``stop``,
                                                        ``done/<role>``
@@ -31,7 +32,7 @@ __all__ = ["PREFIX", "STREAMS", "Keys", "check_chunk", "new_run_id"]
 
 PREFIX = "elteam"
 """The first chunk of every key of the toolkit."""
-STREAMS = ("obs", "leader", "state", "cmd", "tele", "links", "ctl")
+STREAMS = ("obs", "leader", "state", "cmd", "tele", "log", "links", "ctl")
 """The stream chunk (the third) of each kind of key."""
 
 _RUN = re.compile(r"[0-9a-f]{32}")
@@ -108,6 +109,10 @@ class Keys:
     def telemetry(self, name: object) -> str:
         """The key of the per-tick telemetry of follower ``name``."""
         return f"{self.root}/tele/{check_chunk(name)}"
+
+    def plant_log(self) -> str:
+        """The key of the plant log: the plant's states, a batch at a time."""
+        return f"{self.root}/log/plant"
 
     def link_log(self, name: object) -> str:
         """The key of what sender ``name`` (a follower or ``leader``) dropped."""

@@ -3,8 +3,9 @@
 At each tick of the control rate (absolute deadlines) the leader computes
 ``v(t) = e^{S t} v0`` and hands it to each of its edges' link emulation
 (:mod:`toolkit.deploy.links`), which holds or drops it as the scenario's channel
-says; it also publishes ``v(t)`` at once on ``tele/leader``, which the recorder
-reads as the leader's heartbeat.
+says; every :data:`~toolkit.deploy.telemetry.TELEMETRY_SPAN` of ticks it also
+publishes ``v(t)`` at once on ``tele/leader``, which the recorder reads as the
+leader's heartbeat.
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ from toolkit.deploy.clock import Pacer
 from toolkit.deploy.follower import eig_exp, linger
 from toolkit.deploy.links import EdgeSender
 from toolkit.deploy.runtime import Outbox, Runtime
+from toolkit.deploy.telemetry import TELEMETRY_SPAN
 from toolkit.deploy.wire import Kind
 from toolkit.scenario import Scenario
 
@@ -80,6 +82,7 @@ class LeaderAgent:
         horizon = float(rt.horizon)
         outbox = Outbox(rt, clock, links, keys.link_log(LEADER))
         pacer = Pacer(clock, self.period)
+        beat = max(1, round(TELEMETRY_SPAN / self.period))
         pacer.k = max(0, math.ceil(clock.now() / self.period - 1e-9))
         try:
             end = horizon + linger(sc)  # the recorder's stop normally comes first
@@ -89,7 +92,8 @@ class LeaderAgent:
                 v = self.state(t)
                 for sender, key, _ in links:
                     outbox.send(sender, t, rt.encode(key, Kind.LEADER, t, v))
-                rt.publish(keys.telemetry(LEADER), Kind.TELEMETRY, t, v)
+                if tick.k % beat == 0:  # the recorder's heartbeat of the leader
+                    rt.publish(keys.telemetry(LEADER), Kind.TELEMETRY, t, v)
                 pacer.finish(tick)
                 self.ticks += 1
                 outbox.report_dropped(t)

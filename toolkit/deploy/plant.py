@@ -27,6 +27,13 @@ ready/start handshake and the pacing.
 State message (``Kind.STATE``, sender ``PLANT``): ``q`` (p), ``qd`` (p), ``tau`` (p,
 the torque applied from this state on, after the watchdog and the clip), watchdog
 flag (1: this follower's torque is zero because its commands stopped).
+
+The recorder does not read the state messages, which each follower needs at its
+every tick: it reads the *plant log* (``log/plant``, ``Kind.STATE``), every
+:data:`~toolkit.deploy.telemetry.TELEMETRY_SPAN` the states published since the
+last one, back to back, each as ``follower index, plant time`` and then the state
+message's data; stamped with the plant time of the newest. One message every
+20 ms instead of one per follower and tick spares the router and the recorder.
 """
 
 from __future__ import annotations
@@ -41,6 +48,7 @@ import numpy as np
 
 from toolkit.deploy.clock import Pacer, RunClock
 from toolkit.deploy.keys import Keys
+from toolkit.deploy.telemetry import TELEMETRY_SPAN
 from toolkit.deploy.wire import PLANT, Decoder, Kind, Message, encode, read_start
 from toolkit.errors import DeployError
 from toolkit.plant.hold import rk4_hold_step
@@ -287,6 +295,9 @@ class PlantAgent:
         self.fresh = threading.Condition(self.lock)  # notified on every command kept
         self.late_commands = 0  # ticks integrated before every follower's command came
         self.seq: Counter = Counter()
+        self.log_rows: list[np.ndarray] = []  # states not yet in a plant log message
+        self.log_rounds = 0
+        self.log_every = max(1, round(TELEMETRY_SPAN / (int(self.publish_every) * self.h)))
         self.epoch_ns: int | None = None
         self.stop_reason: float | None = None
 
@@ -344,16 +355,31 @@ class PlantAgent:
     def state_messages(
         self, t: float, tau: Mapping[str, np.ndarray], flags: Mapping[str, bool]
     ) -> list[tuple[str, bytes]]:
-        """``(key, payload)`` of every follower's state at plant time ``t``."""
+        """``(key, payload)`` of every follower's state at plant time ``t``, then, every
+        :data:`~toolkit.deploy.telemetry.TELEMETRY_SPAN` of states, the plant log."""
         out = []
-        for name in self.node.names:
+        for i, name in enumerate(self.node.names):
             q, qd, _ = self.node.state(name)
             data = np.concatenate([q, qd, tau[name], [1.0 if flags[name] else 0.0]])
             key = self.keys.state(name)
             msg = Message(Kind.STATE, PLANT, self.seq[key], float(t), data)
             self.seq[key] += 1
             out.append((key, encode(self.run_bytes, msg)))
+            self.log_rows.append(np.concatenate([[float(i), float(t)], data]))
+        self.log_rounds += 1
+        if self.log_rounds >= self.log_every:
+            out.append(self.log_message(t))
         return out
+
+    def log_message(self, t: float) -> tuple[str, bytes]:
+        """``(key, payload)`` of the plant log: the states gathered since the last one,
+        stamped ``t`` [s], the plant time of the newest."""
+        key = self.keys.plant_log()
+        data = np.concatenate(self.log_rows) if self.log_rows else np.zeros(0)
+        msg = Message(Kind.STATE, PLANT, self.seq[key], float(t), data)
+        self.seq[key] += 1
+        self.log_rows, self.log_rounds = [], 0
+        return key, encode(self.run_bytes, msg)
 
     def step(self, now: float, publish: Callable[[str, bytes], None]) -> None:
         """Plant step ``k``: latch the torques, publish the state of ``t_k = k h`` (every
@@ -426,8 +452,9 @@ class PlantAgent:
                 subs.append(session.declare_subscriber(self.keys.command(name), on_cmd))
             for what in ("start", "stop"):
                 subs.append(session.declare_subscriber(self.keys.control(what), on_ctl))
-            for name in self.node.names:  # declared now, not at their first put mid-run
-                pubs[self.keys.state(name)] = session.declare_publisher(self.keys.state(name))
+            declared = [self.keys.state(name) for name in self.node.names]
+            for key in [*declared, self.keys.plant_log()]:  # now, not at a first put mid-run
+                pubs[key] = session.declare_publisher(key)
             self._wait_start(publish, start_timeout)
             clock = RunClock(self.epoch_ns)
             clock_box.append(clock)
@@ -444,6 +471,8 @@ class PlantAgent:
             except Exception:  # the node failed: say so, so the run stops at once
                 publish(self.keys.control("fault/plant"), self._control_payload([self.k * self.h]))
                 raise
+            if self.log_rows:  # the states since the last plant log
+                publish(*self.log_message(self.k * self.h))
             publish(self.keys.control("done/plant"), self._control_payload([]))
         finally:
             for s in subs:

@@ -8,7 +8,9 @@
 2. publishes ``ctl/start`` with the epoch ``now + lead`` and the horizon, and
    re-publishes it every :data:`START_EVERY` seconds (late joiners, restarted
    followers);
-3. records every message of the run (``elteam/<run>/**``);
+3. records the plant log, the followers' telemetry, the link logs and the control
+   messages (not the per-tick traffic between the agents, which the plant log and
+   the telemetry report);
 4. publishes ``ctl/stop`` at the horizon plus ``grace`` (:attr:`~toolkit.deploy.wire.Stop.DONE`;
    a plant lagging behind real time is waited for up to ``plant_wait`` more seconds),
    on a ``stop`` request of another process (``INTERRUPTED``), on Ctrl-C, or when the
@@ -19,7 +21,7 @@
 The record has the simulator's schema, so metrics, figures, reports and
 comparisons read it unchanged. Its rows lie on the plant's state grid, one every
 ``record_every`` plant steps: ``t``, ``q``, ``qd`` and the applied ``tau`` from the
-plant's state messages (``tau_tv`` accumulated over every state message); the
+plant's states (its log; ``tau_tv`` accumulated over every state); the
 follower signals (``q_r``, ``Z2``, ``r``, ``tau_cmd``, ``eta``, ``W_norm``, the law's own
 signals, ``q_meas``, ``qd_meas``) held from each follower's last tick released at or
 before the row (rows before its first tick, which may come late, take that tick's);
@@ -37,13 +39,14 @@ has the time the recorder itself saw it, so that the trace reaches the horizon.
 
 ``meta.extra["deploy"]`` sums the run up: the rate, the transport, deadline misses
 per follower, tick jitter (start - release) and hop latency (receive time at the
-recorder - the tick's finish, over the followers' telemetry, published as the tick
-finishes) as p50/p99/max [s], the plant's lag (a state message's arrival - its plant
-time: the plant's lateness plus the hop), the age of the state each tick used (its
-release - the state's plant time), the messages dropped by reason, the watchdog
-events (from the state messages' flag) and the outages: ``[follower, from, to]``
-where a follower's ticks stopped for more than :data:`OUTAGE_PERIODS` periods (``to``
-is ``None`` when they never came back).
+recorder - the tick's finish, over the last tick of each telemetry message, which a
+follower publishes as that tick finishes) as p50/p99/max [s], the plant's lag (a
+state message's arrival - its plant time: the plant's lateness plus the hop), the
+age of the state each tick used (its release - the state's plant time), the
+messages dropped by reason, the watchdog events (from the state messages' flag)
+and the outages: ``[follower, from, to]`` where a follower's ticks stopped for
+more than :data:`OUTAGE_PERIODS` periods (``to`` is ``None`` when they never came
+back).
 
 Every handler takes ``(key, payload, now)`` (:meth:`RecorderAgent.on_message`), so the
 recording runs without a transport in the tests.
@@ -61,7 +64,7 @@ import numpy as np
 
 from toolkit.deploy.clock import RunClock
 from toolkit.deploy.keys import Keys
-from toolkit.deploy.telemetry import TickRecord, unpack_sent, unpack_tick
+from toolkit.deploy.telemetry import TickRecord, unpack_sent, unpack_ticks
 from toolkit.deploy.wire import (
     LEADER,
     PLANT,
@@ -259,6 +262,7 @@ class RecorderAgent:
         stream = parts[0]
         kind = {
             "state": Kind.STATE,
+            "log": Kind.STATE,
             "tele": Kind.TELEMETRY,
             "links": Kind.LINKS,
             "ctl": Kind.CONTROL,
@@ -276,6 +280,11 @@ class RecorderAgent:
                 self.last_leader = now
             if stream == "state":
                 self.on_state(parts, msg, now)
+            elif stream == "log":
+                if parts[1:] == ("plant",):
+                    self.on_plant_log(msg, now)
+                else:
+                    self.dropped["unknown_key"] += 1
             elif stream == "tele":
                 self.on_telemetry(parts, msg, now)
             elif stream == "links":
@@ -305,15 +314,40 @@ class RecorderAgent:
         if msg.data.size != 3 * p + 1:
             self.dropped["wrong_size"] += 1
             return
-        log = self.states[name]
-        log.time.append(float(msg.send_time))
-        self.plant_reached[name] = max(self.plant_reached[name], float(msg.send_time))
-        log.data.append(msg.data)
+        self.store_state(name, float(msg.send_time), msg.data)
         if math.isfinite(now):
             self.plant_lag.append(now - msg.send_time)
 
+    def on_plant_log(self, msg: Message, now: float) -> None:
+        """The plant log: states back to back, each ``index, plant time, data``
+        (:mod:`toolkit.deploy.plant`); a bad one ends the message (``wrong_size``)."""
+        data, at, last = msg.data, 0, None
+        while at < data.size:
+            i = data[at]
+            if not (0 <= i < len(self.names) and int(i) == i) or at + 2 > data.size:
+                self.dropped["wrong_size"] += 1
+                return
+            i = int(i)
+            n = 3 * int(self.offsets[i + 1] - self.offsets[i]) + 1
+            if at + 2 + n > data.size or not math.isfinite(data[at + 1]):
+                self.dropped["wrong_size"] += 1
+                return
+            last = float(data[at + 1])
+            self.store_state(self.names[i], last, data[at + 2 : at + 2 + n].copy())
+            at += 2 + n
+        # the log goes out with its newest state: that one's lag is the plant's
+        if last is not None and math.isfinite(now):
+            self.plant_lag.append(now - last)
+
+    def store_state(self, name: str, t: float, data: np.ndarray) -> None:
+        """Keep follower ``name``'s state at plant time ``t`` [s] (``q, q', tau, flag``)."""
+        log = self.states[name]
+        log.time.append(t)
+        self.plant_reached[name] = max(self.plant_reached[name], t)
+        log.data.append(data)
+
     def on_telemetry(self, parts: tuple[str, ...], msg: Message, now: float) -> None:
-        """A follower's tick (kept once per tick index; a repeat counts as ``duplicate``);
+        """A follower's ticks (each kept once per tick index; a repeat counts as ``duplicate``);
         ``tele/leader`` is the leader's heartbeat (its state, undelayed)."""
         name = parts[1] if len(parts) == 2 else None
         if name == "leader":  # the leader's heartbeat, v(t): seen above
@@ -324,16 +358,19 @@ class RecorderAgent:
         i = self.names.index(name)
         p = int(self.offsets[i + 1] - self.offsets[i])
         try:
-            tick = unpack_tick(msg.data, p, self.m, self.n_extra)
+            ticks = unpack_ticks(msg.data, p, self.m, self.n_extra)
         except ValueError:
             self.dropped["wrong_size"] += 1
             return
-        if tick.k in self.ticks[name]:
-            self.dropped["duplicate"] += 1
-            return
-        self.ticks[name][tick.k] = tick
-        if math.isfinite(now):
-            self.latency.append(now - tick.finish)
+        for tick in ticks:
+            if tick.k in self.ticks[name]:
+                self.dropped["duplicate"] += 1
+                continue
+            self.ticks[name][tick.k] = tick
+        # a message stamped with its last tick's release went out as that tick finished:
+        # its age is a hop (the flush at a follower's end is stamped later: skipped)
+        if math.isfinite(now) and msg.send_time == ticks[-1].release:
+            self.latency.append(now - ticks[-1].finish)
 
     def on_links(self, msg: Message) -> None:
         """A sender's dropped packets."""
@@ -680,13 +717,14 @@ class RecorderAgent:
                 backlog.append((key, payload, now))
                 if key == tele + "leader":
                     self.last_leader = now
-            else:  # control, the plant's states, the links' drops: read now
+            else:  # control, the plant log, the links' drops: read now
                 self.on_message(key, payload, now)
 
         # what it records; not the observer and leader packets (their receivers report
-        # them in their telemetry) nor the commands, which would only add to its load
+        # them in their telemetry), the commands, nor the per-tick state messages (the
+        # plant log holds them), which would only add to its load
         root = self.keys.root
-        streams = ("state/*", "tele/*", "links/*", "ctl/**")
+        streams = ("log/*", "tele/*", "links/*", "ctl/**")
         subs = [session.declare_subscriber(f"{root}/{s}", on_sample) for s in streams]
         pub_start = session.declare_publisher(self.keys.control("start"))
         pub_stop = session.declare_publisher(self.keys.control("stop"))

@@ -203,6 +203,8 @@ class Outbox:
         self.links = [(sender, key) for sender, key, _ in links]
         self.indices = [index for _, _, index in links]
         self.log_key = log_key
+        self._key_of = {id(sender): key for sender, key in self.links}
+        self._put_lock = threading.Lock()  # one link's packets go out in delivery order
         self._cond = threading.Condition()
         self._closed = False
         self.sent = 0
@@ -210,9 +212,21 @@ class Outbox:
         self._thread.start()
 
     def send(self, sender, send_time: float, payload: bytes) -> float | None:
-        """Hand one packet to ``sender``'s link; its delivery time [s] or ``None`` if lost."""
+        """Hand one packet to ``sender``'s link; its delivery time [s] or ``None`` if lost.
+
+        A packet already due (the raw network, a zero delay) goes out at once, from the
+        caller's thread: waking the outbox's thread for it would cost a thread switch
+        per packet."""
         deliver = sender.submit(send_time, payload)
-        if deliver is not None:
+        if deliver is None:
+            return None
+        if deliver <= self.clock.now():
+            key = self._key_of[id(sender)]
+            with self._put_lock:
+                for due in sender.due(self.clock.now()):
+                    self.runtime.put(key, due)
+                    self.sent += 1
+        else:
             with self._cond:
                 self._cond.notify()
         return deliver
@@ -233,13 +247,14 @@ class Outbox:
                 if self._closed:
                     return
             now = self.clock.now()
-            for sender, key in self.links:
-                for payload in sender.due(now):
-                    try:
-                        self.runtime.put(key, payload)
-                        self.sent += 1
-                    except Exception:  # the session closed under us: stop quietly
-                        return
+            with self._put_lock:
+                for sender, key in self.links:
+                    for payload in sender.due(now):
+                        try:
+                            self.runtime.put(key, payload)
+                            self.sent += 1
+                        except Exception:  # the session closed under us: stop quietly
+                            return
 
     def report_dropped(self, t: float) -> None:
         """Publish, stamped ``t`` [s], the packets each link dropped since the last report."""

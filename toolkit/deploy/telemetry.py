@@ -1,9 +1,13 @@
-"""What a follower reports to the recorder each tick, as one float64 array.
+"""What a follower reports to the recorder of each tick, as float64 arrays.
 
-A follower publishes one :class:`TickRecord` per control tick on
-``tele/<name>`` (:func:`pack_tick`); the recorder reads it back with
-:func:`unpack_tick`, knowing the follower's joint count ``p``, the leader's
-state size ``m`` and the law's signal count ``n_extra``. A sender's link
+A follower packs one :class:`TickRecord` per control tick (:func:`pack_tick`)
+and publishes them on ``tele/<name>`` a few at a time, packed back to back
+(:func:`pack_ticks`; every :data:`TELEMETRY_SPAN` of ticks, and at once on a
+fault or at the end). The recorder reads them back with :func:`unpack_ticks`,
+knowing the follower's joint count ``p``, the leader's state size ``m`` and the
+law's signal count ``n_extra``. A message per tick would cost every process of
+the run a message per tick more (the follower, the router, the recorder) for a
+report nobody reads until the run ends. A sender's link
 emulation reports the packets it dropped on ``links/<name>`` (:func:`pack_sent`).
 
 Layout of a tick (float64, in this order)::
@@ -27,6 +31,9 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+
+TELEMETRY_SPAN = 0.02
+"""How much run time of ticks a follower gathers into one telemetry message [s]."""
 
 TICK_HEADER = 7
 """Scalars at the start of a packed tick: k, release, start, finish, state_time, w_norm, R."""
@@ -176,6 +183,44 @@ def unpack_tick(data: np.ndarray, p: int, m: int, n_extra: int) -> TickRecord:
     )
 
 
+def pack_ticks(packed) -> np.ndarray:
+    """Packed ticks (each from :func:`pack_tick`) back to back, as one message."""
+    return np.concatenate(list(packed)) if packed else np.zeros(0)
+
+
+def unpack_ticks(data: np.ndarray, p: int, m: int, n_extra: int) -> list[TickRecord]:
+    """The ticks of a :func:`pack_ticks` message, in order (a single :func:`pack_tick`
+    array is a message of one).
+
+    Raises:
+        ValueError: a tick in it is cut short, or its packet count is not a count
+            (the message names where and what lengths).
+    """
+    data = np.asarray(data, dtype=np.float64).reshape(-1)
+    out, at = [], 0
+    fixed = tick_length(p, m, n_extra)
+    while at < data.size:
+        if data.size - at < fixed:
+            raise ValueError(
+                f"a tick for p={p}, m={m}, n_extra={n_extra} needs at least {fixed} floats, "
+                f"got {data.size - at} at float {at} of the message"
+            )
+        R = data[at + TICK_HEADER - 1]
+        if not (np.isfinite(R) and 0 <= R <= data.size and int(R) == R):
+            raise ValueError(f"a tick's packet count must be a count, got {R} at float {at}")
+        n = tick_length(p, m, n_extra, int(R))
+        if n > data.size - at:
+            raise ValueError(
+                f"a tick with {int(R)} packets needs {n} floats, got {data.size - at} "
+                f"at float {at} of the message"
+            )
+        out.append(unpack_tick(data[at : at + n], p, m, n_extra))
+        at += n
+    if not out:
+        raise ValueError("a telemetry message holds no tick")
+    return out
+
+
 def pack_sent(edge_index: int, dropped_send_times) -> np.ndarray:
     """A sender's dropped packets of one edge: ``[edge_index, count, send times...]``."""
     times = np.asarray(dropped_send_times, dtype=np.float64).reshape(-1)
@@ -205,11 +250,14 @@ def unpack_sent(data: np.ndarray) -> tuple[int, np.ndarray]:
 
 __all__ = [
     "JOINT_FIELDS",
+    "TELEMETRY_SPAN",
     "TICK_HEADER",
     "TickRecord",
     "pack_sent",
     "pack_tick",
+    "pack_ticks",
     "tick_length",
     "unpack_sent",
     "unpack_tick",
+    "unpack_ticks",
 ]
