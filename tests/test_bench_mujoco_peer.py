@@ -1,4 +1,4 @@
-"""The MuJoCo peer: its model against Pinocchio's ``aba``, and its three variants run.
+"""The MuJoCo peer: its model against Pinocchio's ``aba``, and its variants run.
 
 Skipped without the ``bench`` extra, except for what a missing MuJoCo says.
 """
@@ -12,7 +12,7 @@ import pytest
 
 from toolkit.bench import mujoco_peer
 from toolkit.bench.floor import run_toolkit
-from toolkit.bench.rows import MODEL_TOL, MUJOCO_TOL, NAIVE_TOL
+from toolkit.bench.rows import MODEL_TOL, MUJOCO_TOL, NAIVE_TOL, STAGES_TOL
 from toolkit.bench.teams import arm_team, ur5_team
 from toolkit.sim.loop import build
 
@@ -46,5 +46,9 @@ def test_variants_track_the_toolkit():
     assert per_arm.steps == compiled.steps == n
     assert np.max(np.abs(per_arm.q - q[-1])) <= MUJOCO_TOL
     assert np.max(np.abs(per_arm.q - compiled.q)) <= NAIVE_TOL
+    stages = mujoco_peer.run_mujoco_stages(loop, model, n)
+    assert stages.steps == n
+    # the toolkit's own RK4 around MuJoCo's dynamics: the toolkit's q to round-off
+    assert np.max(np.abs(stages.q - q[-1])) <= STAGES_TOL
     floor = mujoco_peer.run_mujoco_floor(loop, model, n)
     assert floor.steps == n and floor.q is None

@@ -9,11 +9,14 @@ import pytest
 from toolkit.bench.rows import (
     FLOOR,
     MJ_COMPILED,
+    MJ_STAGES,
     MODEL_TOL,
     NAIVE,
     NAIVE_TOL,
     NATIVE_FLOOR,
+    ONCE_TOL,
     TOOLKIT,
+    TOOLKIT_ONCE,
     Row,
     checks,
     law_variant,
@@ -62,18 +65,25 @@ def test_checks_cover_rows_and_mujoco_teams():
         row(TOOLKIT, 1.0, deviation=0.0),
     ]
     teams = [
-        {"team": "2-link", "n": 4, "mujoco_model_error": 1e-14, "mujoco_per_arm_vs_compiled": 1e-7},
+        {
+            "team": "2-link",
+            "n": 4,
+            "mujoco_model_error": 1e-14,
+            "mujoco_per_arm_vs_compiled": 1e-7,
+            "mujoco_once_vs_toolkit_once": 1e-9,
+        },
         {"team": "ur5", "n": 4},
     ]
     out = checks(rows, teams)
     assert [c["check"] for c in out] == [
         "2-link x 4: naive loop final q vs toolkit",
-        "2-link x 4: mujoco + compiled law final q vs toolkit",
+        "2-link x 4: mujoco + compiled law, once per step final q vs toolkit",
         "2-link x 4: MuJoCo qacc vs pinocchio aba (relative)",
         "2-link x 4: MuJoCo law per arm vs compiled law final q",
+        "2-link x 4: mujoco + compiled law, once per step vs toolkit, once per step final q",
     ]
-    assert [c["ok"] for c in out] == [True, False, True, False]
-    assert [c["tolerance"] for c in out] == [NAIVE_TOL, 0.1, MODEL_TOL, NAIVE_TOL]
+    assert [c["ok"] for c in out] == [True, False, True, False, True]
+    assert [c["tolerance"] for c in out] == [NAIVE_TOL, 0.1, MODEL_TOL, NAIVE_TOL, ONCE_TOL]
 
 
 def test_targets_are_ratios_of_the_same_run():
@@ -81,7 +91,9 @@ def test_targets_are_ratios_of_the_same_run():
         row(TOOLKIT, 100.0),
         row(FLOOR, 200.0),
         row(NATIVE_FLOOR, 50.0),
-        row(MJ_COMPILED, None),
+        row(MJ_STAGES, None),
+        row(TOOLKIT_ONCE, 40.0),
+        row(MJ_COMPILED, 50.0),
         row(TOOLKIT, 10.0, n=16),
         row(NAIVE, 150.0, n=16),
     ]
@@ -91,7 +103,9 @@ def test_targets_are_ratios_of_the_same_run():
     assert t["measured"] == pytest.approx(0.5) and t["met"] is True
     t = out["2-link x 4: toolkit / native aba floor <= 1.25"]
     assert t["measured"] == pytest.approx(2.0) and t["met"] is False
-    assert out["2-link x 4: toolkit / mujoco + compiled law < 1"]["met"] is None
+    assert out["2-link x 4: toolkit / mujoco rk4 + compiled law, every stage < 1"]["met"] is None
+    t = out["2-link x 4: toolkit, once per step / mujoco + compiled law, once per step < 1"]
+    assert t["measured"] == pytest.approx(0.8) and t["met"] is True
     t = out["2-link x 16: naive loop / toolkit >= 10"]
     assert t["measured"] == pytest.approx(15.0) and t["met"] is True
     assert out["2-link x 256: naive loop / toolkit >= 10"]["met"] is None

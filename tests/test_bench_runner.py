@@ -14,7 +14,7 @@ from toolkit.bench.runner import run_team
 from toolkit.cli import main
 from toolkit.errors import ScenarioError
 
-CHECKED = (bench.NAIVE, bench.MJ_PER_ARM, bench.MJ_COMPILED)
+CHECKED = (bench.NAIVE, bench.TOOLKIT_ONCE, bench.MJ_PER_ARM, bench.MJ_COMPILED, bench.MJ_STAGES)
 
 
 @pytest.fixture(scope="module")
@@ -43,7 +43,7 @@ def test_naive_loop_is_the_toolkit_to_round_off(result):
 
 def test_mujoco_rows_run_or_say_why(result):
     mj = [r for r in result["rows"] if r["variant"].startswith("mujoco")]
-    assert len(mj) == 6
+    assert len(mj) == 8  # four variants on each of the two teams
     if bench.mujoco_available():
         assert all(r["walls"] for r in mj)
         for team in result["teams"]:
@@ -100,7 +100,10 @@ def test_one_team_with_an_extra_law_and_no_mujoco():
     assert naive.tolerance == bench.NAIVE_TOL and naive.deviation <= 1e-9
     extra = by["toolkit, algorithm1"]
     assert len(extra.walls) == 2 and extra.note and extra.deviation is None
-    for v in (bench.MJ_PER_ARM, bench.MJ_COMPILED, bench.MJ_FLOOR):
+    once = by[bench.TOOLKIT_ONCE]  # the law held over each step: a sampling error only
+    assert len(once.walls) == 2 and "controller.rate = 1/step" in once.note
+    assert once.deviation <= bench.MUJOCO_TOL
+    for v in (bench.MJ_PER_ARM, bench.MJ_COMPILED, bench.MJ_STAGES, bench.MJ_FLOOR):
         assert by[v].walls == [] and by[v].note == bench.MUJOCO_HINT
 
 

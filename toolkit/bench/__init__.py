@@ -16,12 +16,22 @@ interleaved, so that a change of machine load hits every variant alike):
   kernel per arm per stage, and the observer through
   :class:`~toolkit.control.observer.DistributedObserver` and
   :class:`~toolkit.sim.delay_line.DelayLine` step by step.
-* ``mujoco + law per arm`` / ``mujoco + compiled law``: MuJoCo (``mjINT_RK4``,
-  ``timestep = h``, no contacts, damping or armature) with the controller sampled
-  once per step (MuJoCo holds ``ctrl`` over its RK4 step): the law's kernel
-  called from Python once per arm, with the observer stepped in numpy, or one
-  compiled call for the team (:func:`toolkit.sim.kernels.evaluate_at`) fed by the
-  toolkit's block observer.
+* ``toolkit, once per step``: the same with ``controller.rate = 1 / step``: the
+  law sampled once per step and its torque held over the step, the work of
+  MuJoCo's ``mj_step`` with a held ``ctrl``.
+* ``mujoco + law per arm`` / ``mujoco + compiled law, once per step``: MuJoCo
+  (``mjINT_RK4``, ``timestep = h``, no contacts, damping or armature) with the
+  controller sampled once per step (MuJoCo holds ``ctrl`` over its RK4 step): the
+  law's kernel called from Python once per arm, with the observer stepped in
+  numpy, or one compiled call for the team
+  (:func:`toolkit.sim.kernels.evaluate_at`) fed by the toolkit's block observer.
+* ``mujoco rk4 + compiled law, every stage``: MuJoCo's ``mj_forward`` at each of
+  the four stages of the toolkit's own RK4, between its compiled stage kernels
+  (the laws at every stage, as the ``toolkit`` row): the same ``q`` to round-off.
+
+Two pairs do equal work: ``toolkit`` against ``mujoco rk4 + compiled law, every
+stage``, and ``toolkit, once per step`` against ``mujoco + compiled law, once per
+step``; the targets compare within each pair.
 * ``toolkit, <law>``: ``simulate()`` with another registered law (e.g. a plug-in,
   ``--plugin FILE --law NAME``), on the same team, for its cost per step.
   ``mujoco mj_step only`` is MuJoCo's own floor. Needs the ``bench`` extra
@@ -100,12 +110,16 @@ from toolkit.bench.rows import (
     MJ_COMPILED,
     MJ_FLOOR,
     MJ_PER_ARM,
+    MJ_STAGES,
     MODEL_TOL,
     MUJOCO_TOL,
     NAIVE,
     NAIVE_TOL,
     NATIVE_FLOOR,
+    ONCE_TOL,
+    STAGES_TOL,
     TOOLKIT,
+    TOOLKIT_ONCE,
     VARIANTS,
     Outcome,
     Row,
@@ -142,6 +156,7 @@ __all__ = [
     "MJ_COMPILED",
     "MJ_FLOOR",
     "MJ_PER_ARM",
+    "MJ_STAGES",
     "MODEL_TOL",
     "MUJOCO_HINT",
     "MUJOCO_TOL",
@@ -150,9 +165,12 @@ __all__ = [
     "NAIVE_TOL",
     "NATIVE_FLOOR",
     "NOTES",
+    "ONCE_TOL",
     "QUICK_SIZES",
     "SHORT_HORIZON",
+    "STAGES_TOL",
     "TOOLKIT",
+    "TOOLKIT_ONCE",
     "UR5_SIZES",
     "VARIANTS",
     "BenchOptions",

@@ -1,4 +1,5 @@
-"""The MuJoCo peer: the same team in MuJoCo (``mjINT_RK4``), with the law per arm or compiled.
+"""The MuJoCo peer: the same team in MuJoCo, the law per arm, compiled once per step, or
+compiled at every stage of the toolkit's own RK4 around ``mj_forward``.
 
 The model is written on the plant side (:mod:`toolkit.plant.mjcf`) and compiled
 here; MuJoCo is the optional ``bench`` extra, imported only inside the functions
@@ -189,6 +190,67 @@ def run_mujoco_compiled(loop, mj_model, n_steps: int) -> Outcome:
         done += B
     wall = time.perf_counter() - t0
     return Outcome(wall, n_steps, np.array(d.qpos))
+
+
+def run_mujoco_stages(loop, mj_model, n_steps: int) -> Outcome:
+    """MuJoCo's dynamics inside the toolkit's own RK4, the compiled law at every stage.
+
+    The work of the ``toolkit`` row with MuJoCo in place of Pinocchio: each step calls
+    ``mj_forward`` at the four RK4 stages (``qacc`` at the stage's ``q``, ``q'`` and
+    torque) between the toolkit's compiled stage kernels, which evaluate the laws
+    there, combine the stages, integrate the laws' state and record, as the Python
+    ``aba`` path does. Its final ``q`` matches the toolkit's to the two models'
+    round-off.
+    """
+    import mujoco
+
+    from toolkit.interrupts import Interrupts
+    from toolkit.sim import kernels
+    from toolkit.sim.stepping import prepare
+
+    st = prepare(loop, Interrupts())
+    buf = st.buf
+    work, ipar, rec = buf.work, buf.iparams, st.rec
+    Xq, Xqd, Xsq, Xsqd, tau = buf.q, buf.qd, buf.qs, buf.qds, buf.tau_aba
+    d = mujoco.MjData(mj_model)
+    forward = mujoco.mj_forward
+    qpos, qvel, ctrl, qacc = d.qpos, d.qvel, d.ctrl, d.qacc
+
+    def acceleration(q, qd):
+        qpos[:] = q
+        qvel[:] = qd
+        ctrl[:] = tau  # the stage's saturated torque, already scaled
+        forward(mj_model, d)
+        return qacc
+
+    stage, stage_mid = kernels.stage, kernels.stage_mid
+    COMBINE, STAGE2, STAGE3, STAGE4 = (kernels.COMBINE, kernels.STAGE2, kernels.STAGE3,
+                                       kernels.STAGE4)  # fmt: skip
+    every, done = st.every, 0
+    k0, B, RE, _, _ = st.stream.next_block(n_steps)
+    if stage(kernels.START, work, ipar, tau, RE, 0, rec, 0) != kernels.OK:
+        raise RuntimeError("MuJoCo run: the first stage failed")
+    stage_mid(STAGE2, work.copy(), ipar, np.zeros_like(Xq), RE, 1)  # loaded before timing
+    t0 = time.perf_counter()
+    while True:
+        for j in range(B):
+            s, k = 2 * j, k0 + j
+            codes = (
+                stage_mid(STAGE2, work, ipar, acceleration(Xq, Xqd), RE, s + 1),
+                stage_mid(STAGE3, work, ipar, acceleration(Xsq, Xsqd), RE, s + 1),
+                stage_mid(STAGE4, work, ipar, acceleration(Xsq, Xsqd), RE, s + 2),
+            )
+            row = (k + 1) // every if (k + 1) % every == 0 else -1
+            codes += (stage(COMBINE, work, ipar, acceleration(Xsq, Xsqd), RE, s + 2, rec, row),)
+            bad = [c for c in codes if c != kernels.OK]
+            if bad:
+                raise RuntimeError(f"MuJoCo run: step {k} ended with code {bad[0]}")
+        done += B
+        if done >= n_steps or B == 0:
+            break
+        k0, B, RE, _, _ = st.stream.next_block(n_steps)
+    wall = time.perf_counter() - t0
+    return Outcome(wall, done, np.array(Xq))
 
 
 def run_mujoco_floor(loop, mj_model, n_steps: int) -> Outcome:

@@ -31,8 +31,12 @@ NOTES = (
     "sampled at 1 kHz (zero-order hold, weights by Euler) where the toolkit evaluates it at "
     "every RK4 stage: its q differs by the sampling error, hence the larger tolerance.",
     "mujoco + law per arm: observer stepped in numpy, the law's kernel called from Python "
-    "once per arm per step. mujoco + compiled law: the toolkit's block observer and one "
-    "compiled evaluate_at call per step.",
+    "once per arm per step. mujoco + compiled law, once per step: the toolkit's block "
+    "observer and one compiled evaluate_at call per step.",
+    "Equal work: toolkit against mujoco rk4 + compiled law, every stage (mj_forward at "
+    "the four stages of the toolkit's own RK4, between its compiled stage kernels: the "
+    "same q to round-off); toolkit, once per step (controller.rate = 1/step, the law "
+    "held over each step) against mujoco + compiled law, once per step.",
     "toolkit, <law>: simulate() with that law instead of Algorithm 2 on the same team "
     "(e.g. a plug-in: --plugin FILE --law NAME); a different law, so no deviation check.",
 )

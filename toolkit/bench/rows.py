@@ -16,6 +16,8 @@ import numpy as np
 
 TOOLKIT = "toolkit"
 
+TOOLKIT_ONCE = "toolkit, once per step"
+
 FLOOR = "aba floor"
 
 NATIVE_FLOOR = "native aba floor"
@@ -24,12 +26,29 @@ NAIVE = "naive loop"
 
 MJ_PER_ARM = "mujoco + law per arm"
 
-MJ_COMPILED = "mujoco + compiled law"
+MJ_COMPILED = "mujoco + compiled law, once per step"
+
+MJ_STAGES = "mujoco rk4 + compiled law, every stage"
 
 MJ_FLOOR = "mujoco mj_step only"
 
-VARIANTS = (TOOLKIT, FLOOR, NATIVE_FLOOR, NAIVE, MJ_PER_ARM, MJ_COMPILED, MJ_FLOOR)
-"""Variant names, in table order (then one ``toolkit, <law>`` row per extra law)."""
+VARIANTS = (
+    TOOLKIT,
+    TOOLKIT_ONCE,
+    FLOOR,
+    NATIVE_FLOOR,
+    NAIVE,
+    MJ_PER_ARM,
+    MJ_COMPILED,
+    MJ_STAGES,
+    MJ_FLOOR,
+)
+"""Variant names, in table order (then one ``toolkit, <law>`` row per extra law).
+
+Two pairs do equal work: ``toolkit`` (the law at every RK4 stage) against
+``mujoco rk4 + compiled law, every stage``, and ``toolkit, once per step`` (the
+toolkit with ``controller.rate = 1 / step``: the law sampled once per step, its
+torque held over the step) against ``mujoco + compiled law, once per step``."""
 
 
 NAIVE_TOL = 1e-8
@@ -43,6 +62,15 @@ every RK4 stage: the difference is a first-order sampling error (measured: it
 halves with h, 0.047 / 0.023 / 0.011 rad at h = 1, 0.5, 0.25 ms on 16 arms after
 2 s). A wrong model or wiring gives O(1) rad; the model itself is checked
 separately to :data:`MODEL_TOL`."""
+
+STAGES_TOL = 1e-8
+"""Largest accepted final-state deviation [rad] from the toolkit of MuJoCo inside the
+toolkit's RK4 (the same scheme and stages: only the two models' round-off differs;
+measured 1.5e-15 rad on 4 arms after 0.5 s)."""
+
+ONCE_TOL = 1e-6
+"""Largest accepted final-state deviation [rad] of ``mujoco + compiled law, once per
+step`` from ``toolkit, once per step`` (both hold the law's torque over an RK4 step)."""
 
 MODEL_TOL = 1e-8
 """Largest accepted relative difference of MuJoCo's and Pinocchio's accelerations."""
@@ -127,8 +155,9 @@ def checks(result_rows: Sequence[Row], teams: Sequence[dict]) -> list[dict]:
 
     Returns:
         ``{"check", "value", "tolerance", "ok"}`` per row with a tolerance, and per
-        team MuJoCo's model against ``aba`` and MuJoCo's two controller variants
-        against each other (same sampled loop, so round-off only).
+        team MuJoCo's model against ``aba``, MuJoCo's law per arm against its compiled
+        law (same sampled loop, so round-off only), and ``mujoco + compiled law, once
+        per step`` against ``toolkit, once per step`` (the same held-torque RK4).
     """
     out = []
     for r in result_rows:
@@ -159,6 +188,16 @@ def checks(result_rows: Sequence[Row], teams: Sequence[dict]) -> list[dict]:
                     "value": e,
                     "tolerance": NAIVE_TOL,
                     "ok": bool(e <= NAIVE_TOL),
+                }
+            )
+        if "mujoco_once_vs_toolkit_once" in t:
+            e = t["mujoco_once_vs_toolkit_once"]
+            out.append(
+                {
+                    "check": f"{t['team']} x {t['n']}: {MJ_COMPILED} vs {TOOLKIT_ONCE} final q",
+                    "value": e,
+                    "tolerance": ONCE_TOL,
+                    "ok": bool(e <= ONCE_TOL),
                 }
             )
     return out
@@ -201,10 +240,8 @@ def targets(rows: Sequence[Row]) -> list[dict]:
         (f"{t} x {n}: toolkit / native aba floor <= 1.25", t, n, TOOLKIT, NATIVE_FLOOR, 1.25, True)
         for t, n in sizes
     ]
-    targets += [
-        (f"{t} x {n}: toolkit / mujoco + compiled law < 1", t, n, TOOLKIT, MJ_COMPILED, 1.0, True)
-        for t, n in sizes
-    ]
+    for num, den in ((TOOLKIT, MJ_STAGES), (TOOLKIT_ONCE, MJ_COMPILED)):  # equal work
+        targets += [(f"{t} x {n}: {num} / {den} < 1", t, n, num, den, 1.0, True) for t, n in sizes]
     targets += [
         (f"2-link x {n}: naive loop / toolkit >= 10", "2-link", n, NAIVE, TOOLKIT, 10.0, False)
         for n in (16, 64, 256)

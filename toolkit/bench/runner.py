@@ -30,6 +30,7 @@ from toolkit.bench.mujoco_peer import (
     run_mujoco_compiled,
     run_mujoco_floor,
     run_mujoco_per_arm,
+    run_mujoco_stages,
 )
 from toolkit.bench.naive import NAIVE_ARM_STEPS, run_naive
 from toolkit.bench.report import NOTES
@@ -38,11 +39,14 @@ from toolkit.bench.rows import (
     MJ_COMPILED,
     MJ_FLOOR,
     MJ_PER_ARM,
+    MJ_STAGES,
     MUJOCO_TOL,
     NAIVE,
     NAIVE_TOL,
     NATIVE_FLOOR,
+    STAGES_TOL,
     TOOLKIT,
+    TOOLKIT_ONCE,
     VARIANTS,
     Outcome,
     Row,
@@ -151,6 +155,8 @@ class _Team:
         dev: Final-state deviations [rad] per checked variant, one per repeat.
         finals: Final ``q`` of the MuJoCo variants (last repeat).
         others: ``law -> (scenario, closed loop)`` of each extra law.
+        once: ``(scenario, closed loop)`` of the team with the law once per step
+            (``controller.rate = 1 / step``).
         mj: The MuJoCo model, or ``None``.
     """
 
@@ -164,6 +170,7 @@ class _Team:
     dev: dict[str, list[float]] = field(default_factory=lambda: {v: [] for v in VARIANTS})
     finals: dict[str, np.ndarray] = field(default_factory=dict)
     others: dict[str, tuple[Scenario, Any]] = field(default_factory=dict)
+    once: tuple[Scenario, Any] | None = None
     mj: Any = None
 
 
@@ -217,6 +224,16 @@ def run_team(
     return [rows[v] for v in VARIANTS] + [rows[law_variant(law)] for law in extra_laws], run.info
 
 
+def once_per_step(sc: Scenario) -> Scenario:
+    """``sc`` with its law sampled once per integrator step and held over it
+    (``controller.rate = 1 / step``): the work of MuJoCo's ``mj_step`` with the law held."""
+    import dataclasses
+
+    return dataclasses.replace(
+        sc, controller=dataclasses.replace(sc.controller, rate=1.0 / sc.sim.step)
+    )
+
+
 def _first_rows(run: _Team, with_mujoco: bool, extra_laws: Sequence[str]) -> None:
     """After the first toolkit run: the rows, the extra laws' loops and the MuJoCo model."""
     from toolkit.sim.assemble import assemble as build
@@ -231,6 +248,9 @@ def _first_rows(run: _Team, with_mujoco: bool, extra_laws: Sequence[str]) -> Non
         other = sc.with_run(law=law)
         run.others[law] = (other, build(other, team=loop.team))  # same team, another law
         rows[law_variant(law)].note = run.others[law][1].law.origin
+    once = once_per_step(sc)
+    run.once = (once, build(once, team=loop.team))
+    rows[TOOLKIT_ONCE].tolerance = MUJOCO_TOL
     rows[NAIVE].steps = run.naive_steps
     rows[NAIVE].tolerance = NAIVE_TOL
     if with_mujoco:
@@ -239,6 +259,7 @@ def _first_rows(run: _Team, with_mujoco: bool, extra_laws: Sequence[str]) -> Non
         info["mujoco_model_error"] = mujoco_model_error(loop, run.mj)
         for v in (MJ_PER_ARM, MJ_COMPILED):
             rows[v].tolerance = MUJOCO_TOL
+        rows[MJ_STAGES].tolerance = STAGES_TOL
     run.rows = rows
 
 
@@ -254,6 +275,10 @@ def _repeat(run: _Team, first: bool, with_mujoco: bool, extra_laws: Sequence[str
     rows = run.rows
     rows[TOOLKIT].walls.append(out.wall)
     rows[TOOLKIT].totals.append(out.total)
+    out, _, run.info["dynamics_once"] = run_toolkit(*run.once, with_path=True)
+    rows[TOOLKIT_ONCE].walls.append(out.wall)
+    run.dev[TOOLKIT_ONCE].append(float(np.max(np.abs(out.q - q_ref[-1]))))
+    run.finals[TOOLKIT_ONCE] = out.q
     rows[FLOOR].walls.append(run_floor(loop, n_steps).wall)
     native_floor = run_native_floor(loop, n_steps)
     if native_floor is not None:
@@ -262,7 +287,12 @@ def _repeat(run: _Team, first: bool, with_mujoco: bool, extra_laws: Sequence[str
     rows[NAIVE].walls.append(out.wall)
     run.dev[NAIVE].append(float(np.max(np.abs(out.q - q_ref[run.naive_steps // every]))))
     if run.mj is not None:
-        for v, fn in ((MJ_PER_ARM, run_mujoco_per_arm), (MJ_COMPILED, run_mujoco_compiled)):
+        variants = (
+            (MJ_PER_ARM, run_mujoco_per_arm),
+            (MJ_COMPILED, run_mujoco_compiled),
+            (MJ_STAGES, run_mujoco_stages),
+        )
+        for v, fn in variants:
             out = fn(loop, run.mj, n_steps)
             rows[v].walls.append(out.wall)
             run.dev[v].append(float(np.max(np.abs(out.q - q_ref[-1]))))
@@ -282,6 +312,9 @@ def _finish(run: _Team, with_mujoco: bool) -> None:
     rows[
         TOOLKIT
     ].note = f"{info['dynamics']} path; loop = record.meta wall_time; total: 1st run, incl. build"
+    rows[
+        TOOLKIT_ONCE
+    ].note = f"{info['dynamics_once']} path; controller.rate = 1/step, the law held over each step"
     rows[FLOOR].note = "4 aba per step, nothing else"
     rows[NATIVE_FLOOR].note = (
         "4 shim aba per step in a compiled loop"
@@ -293,9 +326,13 @@ def _finish(run: _Team, with_mujoco: bool) -> None:
         info["mujoco_per_arm_vs_compiled"] = float(
             np.max(np.abs(run.finals[MJ_PER_ARM] - run.finals[MJ_COMPILED]))
         )
+        info["mujoco_once_vs_toolkit_once"] = float(
+            np.max(np.abs(run.finals[MJ_COMPILED] - run.finals[TOOLKIT_ONCE]))
+        )
+        rows[MJ_STAGES].note = "mj_forward at the 4 stages of the toolkit's RK4"
         rows[MJ_FLOOR].note = "MuJoCo's own floor"
     else:
-        for v in (MJ_PER_ARM, MJ_COMPILED, MJ_FLOOR):
+        for v in (MJ_PER_ARM, MJ_COMPILED, MJ_STAGES, MJ_FLOOR):
             rows[v].note = MUJOCO_HINT
 
 
