@@ -154,3 +154,47 @@ def test_a_sensor_overflow_is_reported_as_one_not_as_a_barrier(paper_data, senso
     assert fault is not None and fault.kind == "non_finite" and fault.time == 0.0
     assert fault.message.startswith("f1 joint 1: ") and what in fault.message
     assert "sensor overflow" in fault.message and "barrier" not in fault.message
+
+
+def test_the_native_hold_step_gives_the_python_steps_bits():
+    """The compiled RK4 step on the shim's aba against the Python one, over many steps
+    and torques: equal to the last bit (so the sampled path may run on either)."""
+    from toolkit.sim.drive_sampled import ZeroOrderHold
+
+    loop = assemble(parse_scenario(_paper_text_with_rate(200.0)))
+    native = loop.team.plant.native_dynamics()
+    if native is None:
+        pytest.skip("the native shim is not built here (ELTEAM_NATIVE=0 or no compiler)")
+    aba, model, data, scale = loop.team.plant.forward_dynamics_call()
+    holds = []
+    for dyn in (None, native):
+        st = prepare(loop, Interrupts())
+        holds.append(ZeroOrderHold(st.buf, aba, model, data, 5, None, None, dyn))
+    rng = np.random.default_rng(11)
+    for _ in range(20):
+        tau = rng.uniform(-50, 50, loop.team.plant.nv) * scale
+        for zoh in holds:
+            zoh.tau_aba[:] = tau
+        for _ in range(25):
+            for zoh in holds:
+                zoh.step()
+        np.testing.assert_array_equal(holds[1].X, holds[0].X)
+    assert np.any(prepare(loop, Interrupts()).buf.work[: holds[0].X.size] != holds[0].X)
+
+
+def test_a_sampled_run_on_the_native_path_says_so():
+    from toolkit.plant.native import NATIVE, dynamics_path
+
+    rec = run_once(parse_scenario(_paper_text_with_rate(200.0, horizon=0.2)))
+    assert rec.meta.status == "complete"
+    assert rec.meta.dynamics == dynamics_path()
+    if dynamics_path() == NATIVE:
+        assert rec.meta.dynamics == "native"
+
+
+def _paper_text_with_rate(rate: float, horizon: float = 1.0) -> dict:
+    text = resources.files("toolkit.scenarios").joinpath("paper.toml").read_text("utf-8")
+    d = copy.deepcopy(tomllib.loads(text))
+    d["sim"]["horizon"] = horizon
+    d["controller"]["rate"] = rate
+    return d

@@ -198,9 +198,11 @@ def test_a_failing_shim_is_a_plant_fault_where_the_python_path_has_it(paper, at_
     assert np.isfinite(rec["q"]).all()
 
 
-def test_sampled_data_control_runs_on_the_python_path(paper, on_path):
+def test_sampled_data_control_steps_its_plant_on_the_shim(paper, on_path):
     native_or_skip()
     on_path("auto")
     controller = dataclasses.replace(paper.controller, rate=200.0)
     rec = run_once(dataclasses.replace(shortened(paper, 0.05), controller=controller))
-    assert rec.meta.dynamics == PYTHON_ABA  # the native block has no zero-order hold
+    # the sampled-data loop, its plant steps compiled on the shim's aba
+    assert rec.meta.dynamics == NATIVE
+    assert "sampled-data" in (rec.meta.dynamics_note or "")

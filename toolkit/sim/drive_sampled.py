@@ -12,7 +12,10 @@ closed loop is run by this module's :data:`DRIVER` (a row of the driver table,
 * its torque command is saturated and held until the next sample, and its
   adaptive state is advanced with the derivative computed at the sample (the
   forward-Euler update a discrete controller implements);
-* the plant is integrated with RK4 at the step ``h`` under the held torque.
+* the plant is integrated with RK4 at the step ``h`` under the held torque
+  (:func:`toolkit.plant.hold.rk4_hold_step`); where the native shim is built, each
+  step is one compiled call on its ``aba`` (:func:`toolkit.plant.native.kernel.rk4_hold`,
+  the same bits), and the record's ``meta.dynamics`` says ``native``.
 
 The record holds the commanded (held) torque in ``tau_cmd``, the applied one
 in ``tau``, and the measurements the law saw in ``q_meas`` and ``qd_meas``.
@@ -57,7 +60,8 @@ from toolkit.control.laws.layout import (
     R_Z1,
 )
 from toolkit.plant.hold import rk4_hold_step
-from toolkit.plant.native import PYTHON_ABA
+from toolkit.plant.native import NATIVE, PYTHON_ABA
+from toolkit.plant.native.kernel import rk4_hold
 from toolkit.records.meta import Fault, FaultKind
 from toolkit.scenario.sensor import parse_rate
 from toolkit.sim import kernels
@@ -77,11 +81,16 @@ class ZeroOrderHold:
         every_sample: Steps per sample ``r``.
         sensors: Measurement errors, drawn chunk by chunk.
         fill: The nominal model's ``fill(qs, qds, work)`` for a model-based law, or ``None``.
+        native: The plant's :class:`~toolkit.plant.native.NativeDynamics`: the step then
+            runs in compiled code on the shim's ``aba`` (the same bits), or ``None``.
     """
 
-    def __init__(self, buf, aba, model, data, every_sample: int, sensors: Sensors, fill=None):
+    def __init__(
+        self, buf, aba, model, data, every_sample: int, sensors: Sensors, fill=None, native=None
+    ):
         self.buf = buf
         self.aba, self.model, self.data = aba, model, data
+        self.native = native
         self.r = int(every_sample)
         self.sensors = sensors
         self.fill = fill
@@ -103,6 +112,7 @@ class ZeroOrderHold:
         self.state_norm = w[int(ip[H_STATE_NORM]) : int(ip[H_STATE_NORM]) + self.n]
         self.tau_aba = np.zeros(nv)
         self.state_dot = np.zeros(M - 2 * nv)
+        self.scratch = (np.zeros((4, nv)), np.zeros((4, nv)), np.zeros(nv), np.zeros(nv))
         self.q_meas = np.zeros(nv)
         self.qd_meas = np.zeros(nv)
         self.overflow: str | None = None  # set when a measurement is not finite
@@ -152,7 +162,14 @@ class ZeroOrderHold:
         nv, h = self.nv, self.h
         aba, model, data, tau = self.aba, self.model, self.data, self.tau_aba
         q, v = self.X[:nv].copy(), self.X[nv : 2 * nv].copy()
-        self.X[:nv], self.X[nv : 2 * nv] = rk4_hold_step(aba, model, data, q, v, tau, h)
+        if self.native is not None:
+            a, s, q_out, v_out = self.scratch
+            dyn = self.native
+            if rk4_hold(dyn.aba, dyn.handle, q, v, tau, h, a, s, q_out, v_out):
+                raise RuntimeError("Pinocchio's aba failed in the native shim")
+            self.X[:nv], self.X[nv : 2 * nv] = q_out, v_out
+        else:
+            self.X[:nv], self.X[nv : 2 * nv] = rk4_hold_step(aba, model, data, q, v, tau, h)
         self.X[2 * nv :] += h * self.state_dot
         self.buf.work[int(self.ip[H_CLOCK])] += 1.0
         bad = ~np.isfinite(self.X)
@@ -174,7 +191,7 @@ class SampledDriver:
     """The sampled-data loop: the laws sampled at ``controller.rate`` and held."""
 
     name = "sampled-data loop"
-    path = PYTHON_ABA
+    path = PYTHON_ABA  # the fallback's; a run on the shim says native in its outcome
 
     def supports(self, loop: ClosedLoop) -> str | None:
         """``None`` for sampled-data control, else why not."""
@@ -198,6 +215,12 @@ def run_sampled_loop(st: Stepping) -> Outcome:
         How it ended, with ``meas``: what the laws measured ``(q, q')``, each of shape
         (rows, nv) (held between samples). Ctrl-C raised inside gives an empty outcome.
     """
+    native = st.loop.team.plant.native_dynamics()
+    if native is not None:  # load (or compile) the compiled step before the clock starts
+        nv = st.loop.team.plant.nv
+        z = np.zeros(nv)
+        rk4_hold(native.aba, native.handle, z, z, z, 0.0, np.zeros((4, nv)),
+                 np.zeros((4, nv)), np.zeros(nv), np.zeros(nv))  # fmt: skip
     wall_start = time.perf_counter()
     try:
         return _run(st, wall_start)
@@ -222,11 +245,13 @@ def _run(st: Stepping, wall_start: float) -> Outcome:
         loop.nominal.bind(st.buf.nominal)
         fill = loop.nominal.fill
     aba, model, data, _ = plant.forward_dynamics_call()
-    zoh = ZeroOrderHold(st.buf, aba, model, data, r, sensors, fill)
+    native = plant.native_dynamics()  # None on the Python aba path
+    zoh = ZeroOrderHold(st.buf, aba, model, data, r, sensors, fill, native)
     n_rows = st.rec.shape[0]
     meas = (record_buffer((n_rows, plant.nv)), record_buffer((n_rows, plant.nv)))
     fault, k_done, rows_done = run_sampled(zoh, st, meas)
-    return Outcome(fault, k_done, rows_done, wall_start, meas)
+    path = NATIVE if native is not None else PYTHON_ABA
+    return Outcome(fault, k_done, rows_done, wall_start, meas, path)
 
 
 def run_sampled(

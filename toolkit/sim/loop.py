@@ -151,7 +151,8 @@ def _simulate(loop: ClosedLoop, progress, callback, stop) -> Record:
     faults = st.faults
     if outcome.fault is not None:
         faults.append(outcome.fault)
-    meta = run_meta(loop, outcome, faults, stop.requested, wall, driver.path, note)
+    path = outcome.path or driver.path
+    meta = run_meta(loop, outcome, faults, stop.requested, wall, path, note)
     return Record(collect_signals(st, outcome), meta)
 
 

@@ -117,6 +117,8 @@ class Outcome:
         wall_start: ``time.perf_counter()`` when the loop proper started (the run's
             ``wall_time`` is measured from it).
         meas: With sampled-data control, what the laws measured ``(q, q')``, else ``None``.
+        path: The forward-dynamics path that ran, when the driver chose it at run time
+            (else the driver's own ``path``).
     """
 
     fault: Fault | None
@@ -124,6 +126,7 @@ class Outcome:
     rows_done: int
     wall_start: float
     meas: tuple[np.ndarray, np.ndarray] | None = None
+    path: str | None = None
 
 
 class Driver(Protocol):

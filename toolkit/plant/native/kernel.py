@@ -87,3 +87,44 @@ def aba_floor(address, handle, q, qd, tau, qdd, n_steps):
         bad += call_aba(address, handle, q, qd, tau, qdd) != 0
         bad += call_aba(address, handle, q, qd, tau, qdd) != 0
     return bad
+
+
+@njit(cache=True)
+def rk4_hold(address, handle, q, v, tau, h, a, s, q_out, v_out):
+    """One RK4 step of the shim's ``aba`` under a held torque, in place of
+    :func:`toolkit.plant.hold.rk4_hold_step`, term for term in its order (no
+    reassociation, no fused multiply-add): the same bits.
+
+    Args:
+        address, handle: The shim's ``aba`` and the model handle.
+        q, v: State [rad], [rad/s]. Shape (nv,).
+        tau: The held torque as ``aba`` takes it [N·m]. Shape (nv,).
+        h: The step [s].
+        a: Scratch, the four stages' accelerations. Shape (4, nv).
+        s: Scratch, the stage states ``q_s, v2, v3, v4``. Shape (4, nv).
+        q_out, v_out: Out: the state after the step. Shape (nv,).
+
+    Returns:
+        0, or the shim's nonzero code when Pinocchio failed.
+    """
+    nv = q.shape[0]
+    half = 0.5 * h
+    qs, v2, v3, v4 = s[0], s[1], s[2], s[3]
+    code = call_aba(address, handle, q, v, tau, a[0])
+    for c in range(nv):
+        v2[c] = v[c] + half * a[0, c]
+        qs[c] = q[c] + half * v[c]
+    code |= call_aba(address, handle, qs, v2, tau, a[1])
+    for c in range(nv):
+        v3[c] = v[c] + half * a[1, c]
+        qs[c] = q[c] + half * v2[c]
+    code |= call_aba(address, handle, qs, v3, tau, a[2])
+    for c in range(nv):
+        v4[c] = v[c] + h * a[2, c]
+        qs[c] = q[c] + h * v3[c]
+    code |= call_aba(address, handle, qs, v4, tau, a[3])
+    sixth = h / 6.0
+    for c in range(nv):
+        q_out[c] = q[c] + sixth * (((v[c] + 2 * v2[c]) + 2 * v3[c]) + v4[c])
+        v_out[c] = v[c] + sixth * (((a[0, c] + 2 * a[1, c]) + 2 * a[2, c]) + a[3, c])
+    return code
