@@ -30,9 +30,9 @@ reads it:
 
 :class:`FollowerAgent` runs the core on Zenoh at ``controller.rate`` with absolute
 deadlines (:class:`~toolkit.deploy.clock.Pacer`), waits for the plant's state of
-the tick's instant (up to a quarter period), publishes its torque, its observer
-packets through the sender-side link emulation (:mod:`toolkit.deploy.links`) and
-one telemetry message per tick for the recorder.
+the tick's instant (up to 1.5 periods), publishes its torque, its observer
+packets through the sender-side link emulation (:mod:`toolkit.deploy.links`) and,
+every 20 ms, the telemetry of its ticks for the recorder.
 """
 
 from __future__ import annotations
@@ -426,8 +426,12 @@ class FollowerAgent:
         plan: This follower's plan.
         runtime: Its connection to the run (:class:`~toolkit.deploy.runtime.Runtime`).
         raw_network: Send packets at once instead of through the scenario's link models.
-        state_wait: Most of a period [fraction] a tick waits for the plant's state of its
-            instant before it uses the newest it has (counted in ``stale``).
+        state_wait: How long [control periods] a tick waits for the plant's state of
+            its instant before it uses the newest it has (counted in ``stale``). The
+            lockstep plant publishes a state once every command of the period before
+            is in, so a state comes late only after a late command; waiting for it
+            keeps the run the simulator's (a tick on an older state computes another
+            torque), at the price of that tick's deadline.
         start_timeout: Longest wait for the run's start [s].
 
     Attributes:
@@ -441,7 +445,7 @@ class FollowerAgent:
         plan: FollowerPlan,
         runtime: Runtime,
         raw_network: bool = False,
-        state_wait: float = 0.5,
+        state_wait: float = 1.5,
         start_timeout: float = 120.0,
     ) -> None:
         self.sc, self.plan, self.rt = scenario, plan, runtime

@@ -241,7 +241,16 @@ class PlantAgent:
             instant. A state message's torque is the one applied over the period that
             ends at it. ``False``: step every
             plant step and latch the newest command at each (a real arm's timing).
-        command_wait: See ``lockstep`` [fraction of a control period].
+        command_wait: See ``lockstep`` [control periods]. Two: a follower's command
+            that misses it leaves its arm under the previous torque for a period, which
+            the simulator never does (waiting up to 0.75 of a period, 2-core runs of the
+            paper team here drifted up to 0.11 rad from their twin; waiting 2, 5e-14 to
+            1e-4 rad).
+        first_wait: In ``lockstep``, how long the run's first tick waits for its
+            commands [control periods]: every agent's first tick is its slowest (seven
+            processes wake at once, each link draws its first delays), and a command
+            of tick 0 that misses ``command_wait`` leaves the arms unactuated over the
+            whole first period, which the simulator never does.
         transport: How :meth:`run` opens its session (:class:`toolkit.deploy.session.Transport`),
             default loopback.
         session: An open Zenoh session to use instead (not closed by the agent).
@@ -265,7 +274,8 @@ class PlantAgent:
     horizon: float | None = None
     overrun: float = 2.0
     lockstep: bool = True
-    command_wait: float = 0.75
+    command_wait: float = 2.0
+    first_wait: float = 3.0
     transport: object | None = None
     session: object | None = None
     dropped: Counter = field(default_factory=Counter)
@@ -500,7 +510,8 @@ class PlantAgent:
             wait = t - clock.now()
             if wait > 0:
                 time.sleep(wait)
-            left = clock.mono_of(t + self.command_wait * period) - time.monotonic()
+            wait_for = max(self.command_wait, self.first_wait) if t <= 0 else self.command_wait
+            left = clock.mono_of(t + wait_for * period) - time.monotonic()
             if not self.wait_commands(t, max(left, 0.0)):
                 self.late_commands += 1
             tau, flags = self.torques(t, clock.now())
