@@ -28,14 +28,14 @@ interleaved, so that a change of machine load hits every variant alike):
 * ``mujoco rk4 + compiled law, every stage``: MuJoCo's ``mj_forward`` at each of
   the four stages of the toolkit's own RK4, between its compiled stage kernels
   (the laws at every stage, as the ``toolkit`` row): the same ``q`` to round-off.
-
-Two pairs do equal work: ``toolkit`` against ``mujoco rk4 + compiled law, every
-stage``, and ``toolkit, once per step`` against ``mujoco + compiled law, once per
-step``; the targets compare within each pair.
 * ``toolkit, <law>``: ``simulate()`` with another registered law (e.g. a plug-in,
   ``--plugin FILE --law NAME``), on the same team, for its cost per step.
   ``mujoco mj_step only`` is MuJoCo's own floor. Needs the ``bench`` extra
   (``pip install elteam[bench]``); without it those rows are skipped.
+
+Two pairs do equal work: ``toolkit`` against ``mujoco rk4 + compiled law, every
+stage``, and ``toolkit, once per step`` against ``mujoco + compiled law, once per
+step``; the targets compare within each pair.
 
 Every variant's final ``q`` is compared with the toolkit's at the same step, so
 that no fast wrong answer counts. MuJoCo's model is checked separately against
