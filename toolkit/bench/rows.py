@@ -160,46 +160,25 @@ def checks(result_rows: Sequence[Row], teams: Sequence[dict]) -> list[dict]:
         per step`` against ``toolkit, once per step`` (the same held-torque RK4).
     """
     out = []
+
+    def add(check: str, value: float, tolerance: float) -> None:
+        out.append(
+            {"check": check, "value": value, "tolerance": tolerance, "ok": bool(value <= tolerance)}
+        )
+
     for r in result_rows:
         if r.tolerance is not None and r.deviation is not None:
-            out.append(
-                {
-                    "check": f"{r.team} x {r.n}: {r.variant} final q vs toolkit",
-                    "value": r.deviation,
-                    "tolerance": r.tolerance,
-                    "ok": bool(r.ok),
-                }
-            )
+            add(f"{r.team} x {r.n}: {r.variant} final q vs toolkit", r.deviation, r.tolerance)
     for t in teams:
+        team = f"{t['team']} x {t['n']}"
         if "mujoco_model_error" in t:
-            e = t["mujoco_model_error"]
-            out.append(
-                {
-                    "check": f"{t['team']} x {t['n']}: MuJoCo qacc vs pinocchio aba (relative)",
-                    "value": e,
-                    "tolerance": MODEL_TOL,
-                    "ok": bool(e <= MODEL_TOL),
-                }
-            )
-            e = t["mujoco_per_arm_vs_compiled"]
-            out.append(
-                {
-                    "check": f"{t['team']} x {t['n']}: MuJoCo law per arm vs compiled law final q",
-                    "value": e,
-                    "tolerance": NAIVE_TOL,
-                    "ok": bool(e <= NAIVE_TOL),
-                }
-            )
+            add(f"{team}: MuJoCo qacc vs pinocchio aba (relative)", t["mujoco_model_error"],
+                MODEL_TOL)  # fmt: skip
+            add(f"{team}: MuJoCo law per arm vs compiled law final q",
+                t["mujoco_per_arm_vs_compiled"], NAIVE_TOL)  # fmt: skip
         if "mujoco_once_vs_toolkit_once" in t:
-            e = t["mujoco_once_vs_toolkit_once"]
-            out.append(
-                {
-                    "check": f"{t['team']} x {t['n']}: {MJ_COMPILED} vs {TOOLKIT_ONCE} final q",
-                    "value": e,
-                    "tolerance": ONCE_TOL,
-                    "ok": bool(e <= ONCE_TOL),
-                }
-            )
+            add(f"{team}: {MJ_COMPILED} vs {TOOLKIT_ONCE} final q",
+                t["mujoco_once_vs_toolkit_once"], ONCE_TOL)  # fmt: skip
     return out
 
 
