@@ -115,6 +115,14 @@ def test_noise_drawn_a_chunk_at_a_time_is_the_noise_of_every_sample(monkeypatch)
         np.testing.assert_array_equal(qd, whole.noise_qd[k])
 
 
+def test_a_longer_run_begins_with_the_noise_of_a_shorter_one():
+    spec = SensorSpec(q_std=0.01, qd_std=0.02, seed=2)
+    short, long = sensors(spec, samples=40), sensors(spec, samples=10**9)
+    for k in range(40):  # q' has a stream of its own: nothing to skip over the q draws
+        np.testing.assert_array_equal(long.noise(k)[0], short.noise_q[k])
+        np.testing.assert_array_equal(long.noise(k)[1], short.noise_qd[k])
+
+
 def test_a_follower_without_noise_draws_nothing():
     spec = SensorSpec(q_std=[0.0, 0.01], qd_std=0.0, seed=4)
     s = sensors(spec, samples=10**9)  # a long run: nothing is drawn up front

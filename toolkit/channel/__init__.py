@@ -34,7 +34,7 @@ from toolkit.channel.loss import BernoulliLoss, GilbertElliott, LossModel, NoLos
 from toolkit.channel.packets import MODES, LazyEdgeStore, PacketChannel, PacketHistory, edge_store
 from toolkit.channel.spec import DEFAULT_SEED, ChannelSpec, EdgeChannel
 from toolkit.channel.store import ARRIVAL_TOL, ReceiverStore
-from toolkit.channel.streams import DELAY, LOSS, SENSOR, edge_name, name_key, stream
+from toolkit.channel.streams import DELAY, LOSS, SENSOR, SENSOR_RATE, edge_name, name_key, stream
 from toolkit.channel.trace import TraceDelay
 
 __all__ = [
@@ -45,6 +45,7 @@ __all__ = [
     "MODES",
     "RATE_LIMIT",
     "SENSOR",
+    "SENSOR_RATE",
     "BernoulliLoss",
     "ChannelSpec",
     "ConstantDelay",

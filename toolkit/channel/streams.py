@@ -13,8 +13,8 @@ import hashlib
 
 import numpy as np
 
-DELAY, LOSS, SENSOR = 0, 1, 2
-"""Purposes: an edge's delay draws, its loss draws, a follower's sensor noise."""
+DELAY, LOSS, SENSOR, SENSOR_RATE = 0, 1, 2, 3
+"""Purposes: an edge's delay draws, its loss draws, a follower's ``q`` and ``q'`` sensor noise."""
 
 
 def name_key(name: str) -> int:

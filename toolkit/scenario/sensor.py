@@ -16,7 +16,8 @@ adds measurement errors to what the law sees::
 
 This module holds the spec and its parsing; the run applies it
 (:class:`toolkit.sim.sensors.Sensors`). The noise of follower ``f`` comes from its
-own stream (:func:`toolkit.channel.streams.stream` with ``f``'s name and ``SENSOR``),
+own streams (:func:`toolkit.channel.streams.stream` with ``f``'s name and ``SENSOR``
+for ``q``, ``SENSOR_RATE`` for ``q'``),
 drawn a chunk of samples at a time as the run reaches them (nothing for a follower
 without noise), so a record is bit-identical wherever it runs. Sensor errors without
 ``controller.rate`` sample at every step.

@@ -15,21 +15,20 @@ parsed with the sample rate in :mod:`toolkit.scenario.sensor`)::
     q_quantum = 1e-4             # [rad], encoder resolution (0: none)
     seed = 3
 
-The noise of follower ``f`` comes from its own stream
-(:func:`toolkit.channel.streams.stream` with ``f``'s name and ``SENSOR``): all its
-``q`` noise over the run's samples, then all its ``q'`` noise, so a record is
-bit-identical wherever it runs. The noise is drawn as the run reaches it,
-:data:`CHUNK_SAMPLES` samples at a time (the ``q'`` stream skips the ``q`` draws
-first), and not at all for a follower whose standard deviations are zero: a run
-holds one chunk, however long. Sensor errors without ``controller.rate`` sample at
-every step.
+The noise of follower ``f`` comes from two streams of its own
+(:func:`toolkit.channel.streams.stream` with ``f``'s name and ``SENSOR`` for ``q``,
+``SENSOR_RATE`` for ``q'``), so a record is bit-identical wherever it runs. The noise
+is drawn as the run reaches it, :data:`CHUNK_SAMPLES` samples at a time, and not at
+all for a follower whose standard deviations are zero: a run holds one chunk, however
+long, and a sample costs the same whatever the run's length. Sensor errors without
+``controller.rate`` sample at every step.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from toolkit.channel.streams import SENSOR, stream
+from toolkit.channel.streams import SENSOR, SENSOR_RATE, stream
 from toolkit.scenario.budget import NOISE_CHUNK
 from toolkit.scenario.sensor import SensorSpec
 
@@ -40,19 +39,14 @@ CHUNK_SAMPLES = NOISE_CHUNK
 class _Stream:
     """One follower's noise of one kind, ``(samples, p)`` rows drawn chunk by chunk."""
 
-    def __init__(self, seed: int, name: str, skip: int, p: int, std: np.ndarray) -> None:
-        self.seed, self.name, self.skip, self.p, self.std = seed, name, skip, p, std
+    def __init__(self, seed: int, name: str, purpose: int, p: int, std: np.ndarray) -> None:
+        self.seed, self.name, self.purpose, self.p, self.std = seed, name, purpose, p, std
         self.rng: np.random.Generator | None = None
 
     def rows(self, count: int) -> np.ndarray:
         """The next ``count`` rows of noise. Shape (count, p)."""
         if self.rng is None:
-            self.rng = stream(self.seed, self.name, SENSOR)
-            left = self.skip  # the draws this stream's rows follow (q before q')
-            while left:
-                c = min(left, CHUNK_SAMPLES * self.p)
-                self.rng.standard_normal(c)
-                left -= c
+            self.rng = stream(self.seed, self.name, self.purpose)
         return self.rng.standard_normal((count, self.p)) * self.std
 
 
@@ -90,8 +84,8 @@ class Sensors:
             if not (np.any(self.q_std[sl]) or np.any(self.qd_std[sl])):
                 out.append((sl, None, None))  # no noise: nothing drawn
                 continue
-            q = _Stream(self.seed, name, 0, p, self.q_std[sl])
-            qd = _Stream(self.seed, name, self.samples * p, p, self.qd_std[sl])
+            q = _Stream(self.seed, name, SENSOR, p, self.q_std[sl])
+            qd = _Stream(self.seed, name, SENSOR_RATE, p, self.qd_std[sl])
             out.append((sl, q, qd))
         return out
 
