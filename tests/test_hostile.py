@@ -596,15 +596,17 @@ def test_a_huge_scenario_file_is_refused_before_it_is_parsed(tmp_path):
     tracemalloc.stop()
 
 
-@pytest.mark.slow
-def test_a_million_follower_toml_text_is_refused(tmp_path):
-    """The full TOML path: tomllib itself takes ~30 s on 10^6 tables, so this is slow."""
-    import tomllib
-
+def test_a_hundred_thousand_follower_file_under_the_size_cap_is_refused_at_the_count(tmp_path):
+    """The whole file path: a 4 MB scenario passes the size cap, is parsed, and its
+    follower count is refused before any follower is built (10^6 followers would be
+    over the size cap, refused unread above)."""
     rest = TOML_BASE.replace(
         '[[followers]]\nname = "f1"\nrobot = "follower_1"\nq0 = [0.5, 0.1]', ""
     )
-    table = ",".join(f'{{name="f{i}",robot="follower_1",q0=[0,0]}}' for i in range(10**6))
-    data = tomllib.loads(f"followers = [{table}]\n" + rest)
-    assert len(data["followers"]) == 10**6
-    _quick_refusal(data, "followers")
+    table = ",".join(f'{{name="f{i}",robot="follower_1",q0=[0,0]}}' for i in range(10**5))
+    path = tmp_path / "crowd.toml"
+    path.write_text(f"followers = [{table}]\n" + rest)
+    with pytest.raises(ScenarioError) as info:
+        load_scenario(path)
+    assert info.value.field.startswith("followers"), info.value
+    assert "4096" in str(info.value) and len(str(info.value)) < 1000

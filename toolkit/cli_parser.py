@@ -307,7 +307,7 @@ def _add_bench(command: _Command) -> argparse.ArgumentParser:
 
 def _add_deploy(command: _Command) -> argparse.ArgumentParser:
     """The ``deploy`` sub-command: the team as separate processes over Zenoh."""
-    from toolkit.deploy.agent import transport_flags
+    from toolkit.deploy.flags import transport_flags
 
     d = command("deploy", "run one law as separate processes over Zenoh and record the run")
     d.add_argument("scenario", nargs="?", help="scenario TOML (default: the paper scenario)")

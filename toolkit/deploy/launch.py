@@ -34,7 +34,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from toolkit.deploy.agent import ROLES
+from toolkit.deploy.flags import ROLES
 from toolkit.deploy.keys import new_run_id
 from toolkit.deploy.plan import DeployedRun, deploy_scenario
 from toolkit.deploy.planning import make_plans, write_plan
