@@ -150,6 +150,7 @@ def test_a_leader_packet_advanced_by_its_age_is_the_leader_state(paper_data):
 
 
 @pytest.mark.slow
+@pytest.mark.fallback
 def test_age_based_estimates_under_jitter_and_loss_match_constant_delay(paper_data):
     def errors(d):
         rec = run_once(parse_scenario(d))

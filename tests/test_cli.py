@@ -45,6 +45,7 @@ def _scenario(tmp_path, ka=1.0, kb=1.0, amp=2.0):
     return path
 
 
+@pytest.mark.fallback
 def test_run_writes_records_figures_metrics_report(tmp_path, capsys):
     out = tmp_path / "out"
     rc = main(["run", str(_scenario(tmp_path)), "--out", str(out), "--quiet", "--no-replay"])
@@ -383,6 +384,7 @@ def test_bench_install_hint_is_for_a_checkout():
     assert 'pip install -e ".[bench]"' in MUJOCO_HINT
 
 
+@pytest.mark.fallback
 def test_run_compares_laws_and_accepts_a_plugin(tmp_path, capsys):
     out = tmp_path / "out"
     args = ["run", str(_scenario(tmp_path)), "--out", str(out), "--quiet", "--no-replay"]

@@ -14,6 +14,8 @@ from toolkit.sim.assemble import assemble
 from toolkit.sim.drive_native import DRIVER, native_loop, run_native
 from toolkit.sim.stepping import prepare
 
+pytestmark = pytest.mark.fallback  # run again on the Python aba path (.ci/run)
+
 
 def native_or_skip(on_path) -> None:
     """Ask for the native path (conftest's ``on_path``), and skip unless the shim is built."""

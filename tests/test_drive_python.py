@@ -15,6 +15,8 @@ from toolkit.sim.drive_python import run_python, stages
 from toolkit.sim.loop import run_once
 from toolkit.sim.stepping import collect_signals, prepare
 
+pytestmark = pytest.mark.fallback  # run again on the Python aba path (.ci/run)
+
 
 @pytest.fixture
 def python_path(monkeypatch):

@@ -21,6 +21,8 @@ from toolkit.sim.drive_sampled import run_sampled_loop
 from toolkit.sim.loop import run_once
 from toolkit.sim.stepping import collect_signals, prepare
 
+pytestmark = pytest.mark.fallback  # run again on the Python aba path (.ci/run)
+
 
 def test_a_sampled_run_holds_what_the_laws_measured(paper):
     sc = dataclasses.replace(

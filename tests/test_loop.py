@@ -18,6 +18,8 @@ from toolkit.sim import drive_python, drive_sampled
 from toolkit.sim.assemble import assemble
 from toolkit.sim.loop import DRIVERS, choose_driver, run_once, simulate
 
+pytestmark = pytest.mark.fallback  # run again on the Python aba path (.ci/run)
+
 
 def test_short_run_records_every_signal(paper):
     sc = shortened(paper, 0.2)

@@ -24,6 +24,8 @@ from toolkit.plant.native import NATIVE, PYTHON_ABA
 from toolkit.scenario import FollowerSpec
 from toolkit.sim.loop import run_once
 
+pytestmark = pytest.mark.fallback  # run again on the Python aba path (.ci/run)
+
 SIGNALS = ("q", "qd", "tau", "tau_cmd", "Z1", "Z2", "r", "eta", "v", "W_norm", "ka", "kb")
 
 

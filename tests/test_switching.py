@@ -40,6 +40,7 @@ def scheduled(data, horizon, entries, period=None, every=10) -> dict:
     return d
 
 
+@pytest.mark.fallback
 def test_the_graph_switches_and_the_estimates_stay_continuous(paper_data):
     d = scheduled(paper_data, 16.0, [(0.0, PAPER), (1.3, CHAIN)], period=2.6, every=1)
     sc = parse_scenario(d)
