@@ -298,3 +298,14 @@ def test_a_build_is_pending_only_while_undecided_with_native_on_and_no_cached_sh
     assert library.build_pending()
     monkeypatch.setattr(library, "library_problem", lambda _path: "")  # a cached shim
     assert not library.build_pending()
+
+
+@pytest.mark.parametrize(
+    "value, mode", [("", "auto"), ("0", "off"), ("off", "off"), ("1", "on"), ("yes", "on"),
+                    ("maybe", "auto")],
+)  # fmt: skip
+def test_native_mode_reads_the_environment(monkeypatch, value, mode):
+    from toolkit.plant.native import native_mode
+
+    monkeypatch.setenv("ELTEAM_NATIVE", value)
+    assert native_mode() == mode

@@ -74,15 +74,16 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
 
 def _start_native_build() -> None:
-    """When this run will have to build the native shim first, start g++ on it now
-    (:func:`toolkit.plant.native.build.start_build`), so that the build overlaps the
-    imports and the numba compilation; the run then waits for it where it decides its
-    path. Any problem is left to that decision, which reports it as always."""
+    """When this run will have to build the native shim first (``ELTEAM_NATIVE=1``: else
+    a missing shim is built in the background, :mod:`toolkit.sim.prepare`), start g++ on
+    it now (:func:`toolkit.plant.native.build.start_build`), so that the build overlaps
+    the imports and the numba compilation; the run then waits for it where it decides
+    its path. Any problem is left to that decision, which reports it as always."""
     import contextlib
 
-    from toolkit.plant.native import build_pending
+    from toolkit.plant.native import build_pending, native_mode
 
-    if build_pending():
+    if native_mode() == "on" and build_pending():
         from toolkit.plant.native.build import start_build
 
         with contextlib.suppress(Exception):
@@ -110,6 +111,7 @@ def _run(args: argparse.Namespace, jobs) -> int:
         package_dirs=args.package_dir or (),
         figure_format=args.format,
         helper=jobs,
+        build_in_background=True,
     )
     if args.view:  # the team is assembled once: for the view, then for every run
         from toolkit.sim.assemble import assemble_team

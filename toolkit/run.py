@@ -151,6 +151,11 @@ class RunOptions:
         team: The scenario's assembled team (:func:`~toolkit.sim.assemble.assemble_team`,
             e.g. the live view's); default assembled by :func:`run_scenario`. Every
             run reuses it.
+        build_in_background: When the native shim is not built yet (a first run on
+            this machine) and ``ELTEAM_NATIVE`` is unset, build it and the native
+            block's kernels in a low-priority background process
+            (:mod:`toolkit.sim.prepare`) and take the Python ``aba`` path this time,
+            instead of waiting about a minute for the build. ``elteam run`` does.
 
     Raises:
         ScenarioError: for an unknown law (field ``controller.law``), compensation
@@ -169,6 +174,7 @@ class RunOptions:
     figure_format: str = "png"
     helper: bool | OutputJobs | None = None
     team: Team | None = None
+    build_in_background: bool = False
 
     def __post_init__(self) -> None:
         _checked_compensation(self.compensation)
@@ -236,7 +242,9 @@ def run_scenario(scenario: Scenario, options: RunOptions | None = None) -> RunSu
             team = assemble_team(scenario)
             for line in dict.fromkeys(n for robot in team.robots for n in robot.notices):
                 say(f"notice: {line}")
-        _say_if_compiling(runs.phase, [sc for _, _, sc in planned], team)
+        _say_if_compiling(
+            runs.phase, [sc for _, _, sc in planned], team, opts.build_in_background
+        )
         if opts.replay and team is not None:  # a refused mesh skips the replay, not the run
             problem = check_replay_meshes(team, opts.package_dirs)
             if problem:
@@ -365,10 +373,17 @@ def _metrics_json(runs: Sequence[RunOutput]) -> str:
 
 
 def _say_if_compiling(
-    say: Callable[[str], None], runs: Sequence[Scenario] = (), team: Team | None = None
+    say: Callable[[str], None],
+    runs: Sequence[Scenario] = (),
+    team: Team | None = None,
+    background: bool = False,
 ) -> None:
     """Decide the forward-dynamics path (building the native shim first if needed) and
     say it and, once, that the first run compiles the numba kernels.
+
+    With ``background`` (:attr:`RunOptions.build_in_background`), a shim still to be
+    built under ``ELTEAM_NATIVE`` unset is built by :func:`_build_in_background` and
+    this process takes the Python ``aba`` path.
 
     When the shim must be built, the native block's kernels for the runs (``runs``, each
     law's scenario, on ``team``) compile meanwhile in a thread of this process
@@ -380,6 +395,8 @@ def _say_if_compiling(
 
     ahead = None
     pending = bool(runs) and team is not None and build_pending()
+    if pending and background and _build_in_background(say, runs):
+        pending = False
     if pending and not compiled_cache_ready(native=True):
         say("compiling the numba kernels of the native block while the shim builds "
             "(first run only; cached afterwards) ...")  # fmt: skip
@@ -394,6 +411,31 @@ def _say_if_compiling(
     if not compiled_cache_ready(native):
         took = "about a minute" if native else "about 30 s"
         say(f"compiling the numba kernels (first run only, {took}; cached afterwards) ...")
+
+
+def _build_in_background(say: Callable[[str], None], runs: Sequence[Scenario]) -> bool:
+    """Start the background preparation of the native path for ``runs`` and take the
+    Python ``aba`` path in this process; False (nothing done) under ``ELTEAM_NATIVE=1``
+    or when no preparation can start."""
+    from toolkit.plant.native import native_mode, use_python_path
+    from toolkit.plant.native.library import BACKGROUND_BUILD
+    from toolkit.sim.prepare import start_preparing
+
+    if native_mode() != "auto":
+        return False
+    prep = start_preparing(runs)
+    if prep is None:
+        return False
+    use_python_path(BACKGROUND_BUILD)
+    if prep.pid is None:
+        say(f"the native forward dynamics are still being built in the background "
+            f"(log: {prep.log}); this run takes the Python aba path")  # fmt: skip
+    else:
+        say(f"the native forward dynamics are not built yet: building them in the "
+            f"background at low priority (process {prep.pid}, a few minutes; log: "
+            f"{prep.log}); this run takes the Python aba path, later runs the native "
+            "one")  # fmt: skip
+    return True
 
 
 def _compile_ahead(runs: Sequence[Scenario], team: Team):

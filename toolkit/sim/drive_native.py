@@ -14,7 +14,7 @@ import time
 import numpy as np
 
 from toolkit.plant.native import ENV_NATIVE, NATIVE, dynamics_path
-from toolkit.plant.native.library import path_reason
+from toolkit.plant.native.library import BACKGROUND_BUILD, path_reason
 from toolkit.records.meta import Fault, FaultKind
 from toolkit.sim import kernels
 from toolkit.sim.assemble import ClosedLoop
@@ -54,6 +54,8 @@ class NativeBlockDriver:
             reason = path_reason()
             if reason.startswith(ENV_NATIVE):
                 return f"{reason} chose the Python aba path"
+            if reason == BACKGROUND_BUILD:
+                return reason
             return f"the native shim could not be built: {reason}"
         return native_unsupported(loop)
 

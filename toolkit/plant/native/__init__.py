@@ -27,7 +27,9 @@ from toolkit.plant.native.library import (
     NativePathError,
     build_pending,
     dynamics_path,
+    native_mode,
     shim,
+    use_python_path,
 )
 
 
@@ -60,5 +62,7 @@ __all__ = [
     "NativePathError",
     "build_pending",
     "dynamics_path",
+    "native_mode",
     "shim",
+    "use_python_path",
 ]

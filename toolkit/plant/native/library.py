@@ -40,6 +40,10 @@ NATIVE = "native"
 PYTHON_ABA = "python-aba"
 """Path name: the Python loop calling ``pinocchio.aba``."""
 
+BACKGROUND_BUILD = "the native shim was being built in the background"
+"""Why a run took the Python ``aba`` path while its shim was built by another process
+(:func:`use_python_path`; :mod:`toolkit.sim.prepare`)."""
+
 SHIM_VERSION = 1
 """Interface version the shim must report (``elteam_shim_version``)."""
 
@@ -177,6 +181,28 @@ def dynamics_path(say: Callable[[str], None] | None = None) -> str:
     if _STATE is None:
         _STATE = _decide(say or _say)
     return _STATE.path
+
+
+def native_mode() -> str:
+    """What :data:`ENV_NATIVE` asks: ``"off"`` (``0``), ``"on"`` (``1``: the native path
+    or an error) or ``"auto"`` (unset: native if it builds, else the Python ``aba``)."""
+    mode = os.environ.get(ENV_NATIVE, "").strip().lower()
+    if mode in ("0", "off", "no", "false"):
+        return "off"
+    return "on" if mode in ("1", "on", "yes", "true") else "auto"
+
+
+def use_python_path(reason: str) -> None:
+    """Take the Python ``aba`` path in this process, for ``reason`` (one line, recorded
+    as the runs' ``dynamics_note``), without building the shim.
+
+    Raises:
+        NativePathError: under ``ELTEAM_NATIVE=1``, which asks for the native path.
+    """
+    global _STATE
+    if native_mode() == "on":
+        raise NativePathError(f"{ENV_NATIVE}=1 asks for the native forward dynamics ({reason})")
+    _STATE = _State(PYTHON_ABA, None, reason)
 
 
 def build_pending() -> bool:
