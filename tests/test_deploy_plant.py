@@ -79,6 +79,25 @@ def test_the_simulated_plant_steps_like_the_zero_order_hold(paper_team):
     np.testing.assert_array_equal(applied, held[plant.joints("f2")])
 
 
+def test_on_the_native_shim_the_plant_steps_the_python_steps_bits(paper_team):
+    from conftest import native_or_skip
+
+    from toolkit.plant.native import NATIVE, PYTHON_ABA
+
+    native_or_skip()
+    fast, slow = SimulatedPlant(paper_team), SimulatedPlant(paper_team, native=False)
+    assert (fast.path, slow.path) == (NATIVE, PYTHON_ABA)
+    rng = np.random.default_rng(8)
+    for _block in range(10):
+        held = rng.uniform(-30, 30, fast.nv)
+        tau = {n: held[fast.joints(n)] for n in fast.names}
+        fast.advance(tau, 25 * fast.step_time)
+        slow.advance(tau, 25 * slow.step_time)
+        np.testing.assert_array_equal(fast.q, slow.q)
+        np.testing.assert_array_equal(fast.qd, slow.qd)
+    assert fast.steps == slow.steps == 250
+
+
 def test_the_simulated_plant_refuses_bad_steps_and_sizes(paper_team):
     plant = SimulatedPlant(paper_team)
     with pytest.raises(ValueError, match="whole number"):

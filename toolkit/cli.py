@@ -348,6 +348,13 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:
+    if args.from_json is not None:
+        from toolkit.bench.figure import read_results, write_figure
+
+        if args.figure is None:
+            raise ToolkitError("--from-json draws a figure: give --figure FILE as well")
+        print(f"wrote {write_figure(read_results(args.from_json), args.figure)}")
+        return 0
     if args.deploy:
         import json
 
@@ -388,6 +395,10 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     result = bench.run_bench(options, say=lambda line: print(line, file=sys.stderr, flush=True))
     print(bench.format_report(result))
     print(f"\nwrote {bench.save_json(result, args.json)}")
+    if args.figure is not None:
+        from toolkit.bench.figure import read_results, write_figure
+
+        print(f"wrote {write_figure(read_results(args.json), args.figure)}")
     return 0 if all(c["ok"] for c in result["checks"]) else 1
 
 

@@ -280,6 +280,17 @@ def _add_bench(command: _Command) -> argparse.ArgumentParser:
     b = command("bench", "benchmark the step loop (floor, naive loop, MuJoCo)")
     b.add_argument("--quick", action="store_true", help="N = 4 and 16 only, 1 repeat")
     b.add_argument("--json", default="bench.json", help="results file")
+    b.add_argument(
+        "--figure",
+        metavar="FILE",
+        help="also draw µs per step against team size, per pairing of equal work "
+        "(.png, .svg or .pdf)",
+    )
+    b.add_argument(
+        "--from-json",
+        metavar="FILE",
+        help="with --figure: draw from these saved results and run nothing",
+    )
     b.add_argument("--sizes", help="2-link team sizes, e.g. 4,16 (default: 4,16,64,256)")
     b.add_argument("--ur5-sizes", help="UR5 team sizes, e.g. 4,64 ('' for none; default: 4,64)")
     b.add_argument(

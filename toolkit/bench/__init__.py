@@ -60,6 +60,8 @@ The package, one concern per module:
   (:func:`run_deploy_bench`);
 * :mod:`~toolkit.bench.hop`: one wire message's hop between two processes on
   loopback, at the session level (:func:`measure_hop`);
+* :mod:`~toolkit.bench.figure`: µs per step against team size, per pairing of equal
+  work, from the results (:func:`write_figure`, ``elteam bench --figure FILE``);
 * :mod:`~toolkit.bench.runner`: :func:`run_bench` (what it runs: :class:`BenchOptions`),
   behind ``elteam bench``.
 
@@ -78,6 +80,13 @@ from toolkit.bench.deployment import (
     team_toml,
 )
 from toolkit.bench.e2e import end_to_end
+from toolkit.bench.figure import (
+    MAX_RESULTS_BYTES,
+    PAIRINGS,
+    pairing_figure,
+    read_results,
+    write_figure,
+)
 from toolkit.bench.floor import run_floor, run_native_floor, run_toolkit
 from toolkit.bench.hop import HOP_COUNT, HOP_FLOATS, format_hop, hop_percentiles, measure_hop
 from toolkit.bench.memory import (
@@ -150,6 +159,7 @@ __all__ = [
     "HOP_COUNT",
     "HOP_FLOATS",
     "LONG_HORIZON",
+    "MAX_RESULTS_BYTES",
     "MEMORY_ARMS",
     "MEMORY_HORIZON",
     "MEMORY_RECORD_EVERY",
@@ -166,6 +176,7 @@ __all__ = [
     "NATIVE_FLOOR",
     "NOTES",
     "ONCE_TOL",
+    "PAIRINGS",
     "QUICK_SIZES",
     "SHORT_HORIZON",
     "STAGES_TOL",
@@ -194,8 +205,10 @@ __all__ = [
     "mujoco_available",
     "mujoco_model",
     "mujoco_model_error",
+    "pairing_figure",
     "parse_sizes",
     "peak_memory",
+    "read_results",
     "rss_mib",
     "run_bench",
     "run_deploy_bench",
@@ -212,4 +225,5 @@ __all__ = [
     "team_toml",
     "ur5_team",
     "ur5_urdf_path",
+    "write_figure",
 ]

@@ -52,6 +52,8 @@ from toolkit.deploy.telemetry import TELEMETRY_SPAN
 from toolkit.deploy.wire import PLANT, Decoder, Kind, Message, encode, read_start
 from toolkit.errors import DeployError
 from toolkit.plant.hold import rk4_hold_step
+from toolkit.plant.native import NATIVE, PYTHON_ABA, build_pending
+from toolkit.plant.native.kernel import rk4_hold
 
 DEFAULT_CONTROL_RATE = 200.0
 """The followers' rate [Hz] where the scenario sets no ``controller.rate``."""
@@ -110,12 +112,18 @@ class SimulatedPlant(PlantNode):
     Args:
         team: An assembled team (:func:`toolkit.sim.assemble.assemble_team`) or closed
             loop (:func:`toolkit.sim.assemble.assemble`).
+        native: Step on the native shim where it is built; ``False``: always on the
+            Python ``aba``.
 
     Each step is :meth:`toolkit.sim.drive_sampled.ZeroOrderHold.step`: RK4 with the
-    torque held over the step, ``aba(q, qd, tau / (1 - f))``.
+    torque held over the step, ``aba(q, qd, tau / (1 - f))``; where the native shim is
+    built already, one compiled call on its ``aba``
+    (:func:`toolkit.plant.native.kernel.rk4_hold`, the same bits as the Python step).
+    A plant process never builds the shim (a minute of g++ before a real-time run):
+    without it, it steps on the Python ``aba``. :attr:`path` says which.
     """
 
-    def __init__(self, team) -> None:
+    def __init__(self, team, native: bool = True) -> None:
         team = getattr(team, "team", team)
         sc = team.scenario
         self.team = team
@@ -125,6 +133,13 @@ class SimulatedPlant(PlantNode):
         self.step_time = float(sc.sim.step)
         self.nv = int(self.offsets[-1])
         self.aba, self.model, self.data, self.scale = team.plant.forward_dynamics_call()
+        self.native = team.plant.native_dynamics() if native and not build_pending() else None
+        self.path = PYTHON_ABA if self.native is None else NATIVE
+        self._scratch = tuple(np.zeros(shape) for shape in ((4, self.nv), (4, self.nv)))
+        if self.native is not None:  # load the compiled step now, not in the first tick
+            z = np.zeros(self.nv)
+            rk4_hold(self.native.aba, self.native.handle, z, z, z, 0.0, *self._scratch,
+                     np.zeros(self.nv), np.zeros(self.nv))  # fmt: skip
         self._effort = np.asarray(team.plant.effort_limit, dtype=float).copy()
         self.q0 = np.concatenate([f.q0 for f in sc.followers]).astype(float)
         self.qd0 = np.concatenate([f.qd0 for f in sc.followers]).astype(float)
@@ -176,10 +191,20 @@ class SimulatedPlant(PlantNode):
             held[sl] = v
         self.tau[:] = held
         scaled = held * self.scale
+        dyn, h = self.native, self.step_time
         for _ in range(n):
-            self.q, self.qd = rk4_hold_step(
-                self.aba, self.model, self.data, self.q, self.qd, scaled, self.step_time
-            )
+            if dyn is None:
+                self.q, self.qd = rk4_hold_step(
+                    self.aba, self.model, self.data, self.q, self.qd, scaled, h
+                )
+            else:
+                q_out, v_out = np.empty(self.nv), np.empty(self.nv)
+                if rk4_hold(dyn.aba, dyn.handle, self.q, self.qd, scaled, h, *self._scratch,
+                            q_out, v_out):  # fmt: skip
+                    raise FloatingPointError(
+                        f"Pinocchio's aba failed in the native shim at step {self.steps}"
+                    )
+                self.q, self.qd = q_out, v_out
             self.steps += 1
         if not (np.all(np.isfinite(self.q)) and np.all(np.isfinite(self.qd))):
             raise FloatingPointError(f"the plant state became non-finite at step {self.steps}")
