@@ -86,6 +86,7 @@ def test_a_first_run_takes_the_python_path_and_says_why(paper, tmp_path, monkeyp
     started = []
     monkeypatch.delenv(library.ENV_NATIVE, raising=False)
     monkeypatch.setattr(native, "build_pending", lambda: True)
+
     def fake(runs):
         started.append(runs)
         return Preparing(4321, tmp_path / "log")

@@ -242,9 +242,7 @@ def run_scenario(scenario: Scenario, options: RunOptions | None = None) -> RunSu
             team = assemble_team(scenario)
             for line in dict.fromkeys(n for robot in team.robots for n in robot.notices):
                 say(f"notice: {line}")
-        _say_if_compiling(
-            runs.phase, [sc for _, _, sc in planned], team, opts.build_in_background
-        )
+        _say_if_compiling(runs.phase, [sc for _, _, sc in planned], team, opts.build_in_background)
         if opts.replay and team is not None:  # a refused mesh skips the replay, not the run
             problem = check_replay_meshes(team, opts.package_dirs)
             if problem:
