@@ -190,6 +190,31 @@ def test_committed_urdf_has_not_drifted(k: int) -> None:
     )
 
 
+@pytest.mark.parametrize("k", [1, 2, 3, 4])
+def test_the_builtin_robots_shipped_text_is_the_generators(k: int) -> None:
+    from toolkit.plant.robot import builtin_urdf_text
+
+    name = follower_filename(k).removesuffix(".urdf")
+    assert builtin_urdf_text(name) == arm_urdf_text(TABLE2[k - 1]), (
+        f"toolkit/plant/builtin/{name}.urdf differs from toolkit.urdf_gen output: run "
+        "`elteam urdf --out toolkit/plant/builtin` to regenerate"
+    )
+
+
+def test_a_run_of_a_builtin_team_loads_no_urdf_writer() -> None:
+    import subprocess
+    import sys
+
+    probe = (
+        "import sys; from toolkit.scenario import load_scenario; "
+        "from toolkit.sim.assemble import assemble_team; assemble_team(load_scenario()); "
+        "print(sorted({m.split('.')[0] for m in sys.modules} & {'yourdfpy', 'trimesh'}))"
+    )
+    out = subprocess.run([sys.executable, "-P", "-c", probe], capture_output=True, text=True,
+                         timeout=120, check=True)  # fmt: skip
+    assert out.stdout.strip().splitlines()[-1] == "[]"
+
+
 def test_generated_text_has_no_machine_paths() -> None:
     for p in TABLE2:
         text = arm_urdf_text(p)

@@ -27,12 +27,14 @@ import re
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
-import yourdfpy
-from lxml import etree
 
 from toolkit.errors import ScenarioError
+
+if TYPE_CHECKING:
+    import yourdfpy
 
 __all__ = [
     "TABLE2",
@@ -298,6 +300,8 @@ def arm_urdf(params: ArmParameters) -> yourdfpy.URDF:
     Returns:
         The model; no scene graph is built (call ``build_scene_graph`` if needed).
     """
+    import yourdfpy  # imported here: its import (trimesh) costs 0.8 s
+
     color = yourdfpy.Material(name=f"{params.name}_color", color=yourdfpy.Color(params.color))
     grey = yourdfpy.Material(name="grey", color=yourdfpy.Color((0.5, 0.5, 0.5, 1.0)))
     links = [_base_link(params.link_width, grey)]
@@ -316,6 +320,8 @@ def arm_urdf(params: ArmParameters) -> yourdfpy.URDF:
 
 def _base_link(w: float, grey: yourdfpy.Material) -> yourdfpy.Link:
     """The massless root ``base_link``, with a pedestal cube of side 2w [m] below it."""
+    import yourdfpy
+
     return yourdfpy.Link(
         name="base_link",
         visuals=[
@@ -333,6 +339,8 @@ def _arm_link(
     params: ArmParameters, i: int, color: yourdfpy.Material, grey: yourdfpy.Material
 ) -> yourdfpy.Link:
     """``link_{i+1}``: its inertia, a box body along +x and a ball at its joint."""
+    import yourdfpy
+
     k = i + 1
     w = params.link_width
     joint_radius = 0.75 * w
@@ -365,6 +373,8 @@ def _arm_link(
 
 def _arm_joint(params: ArmParameters, i: int, parent: str) -> yourdfpy.Joint:
     """``joint_{i+1}``: revolute about -y, at the end of the previous link, with its limits."""
+    import yourdfpy
+
     k = i + 1
     return yourdfpy.Joint(
         name=f"joint_{k}",
@@ -386,6 +396,8 @@ def _tip(
     params: ArmParameters, parent: str, color: yourdfpy.Material
 ) -> tuple[yourdfpy.Link, yourdfpy.Joint]:
     """The massless ``tip`` frame at the end of the last link, and its fixed joint."""
+    import yourdfpy
+
     tip = yourdfpy.Link(
         name="tip",
         visuals=[
@@ -417,6 +429,8 @@ def arm_urdf_text(params: ArmParameters) -> str:
         Deterministic UTF-8 XML text with an XML declaration, a "generated" comment
         and a trailing newline.
     """
+    from lxml import etree
+
     tree = arm_urdf(params).write_xml()
     tree.getroot().insert(0, etree.Comment(GENERATED_NOTE))
     data = etree.tostring(tree, xml_declaration=True, encoding="UTF-8", pretty_print=True)

@@ -92,6 +92,7 @@ __all__ = [
     "Robot",
     "RobotOptionError",
     "assemble",
+    "builtin_urdf_text",
     "load_robot",
 ]
 
@@ -101,7 +102,29 @@ TEXT_SOURCE = "<text>"
 KINDS = ("robot", "urdf", "urdf_text")
 
 BUILTIN_ROBOTS: dict[str, ArmParameters] = {f"follower_{k + 1}": p for k, p in enumerate(TABLE2)}
-"""Built-in robot names: the four Table-2 arms, generated on demand."""
+"""Built-in robot names: the four Table-2 arms (:func:`builtin_urdf_text`)."""
+
+
+def builtin_urdf_text(name: str) -> str:
+    """The URDF text of the built-in robot ``name`` (a key of :data:`BUILTIN_ROBOTS`).
+
+    It is the file shipped as ``toolkit/plant/builtin/<name>.urdf``, which
+    :func:`toolkit.urdf_gen.arm_urdf_text` wrote and the tests hold equal to its
+    output, so that a run need not import the URDF writer (yourdfpy and trimesh,
+    0.8 s); it is generated when the file is missing.
+
+    Raises:
+        KeyError: ``name`` is no built-in robot.
+    """
+    from importlib import resources
+
+    params = BUILTIN_ROBOTS[name]
+    try:
+        return resources.files("toolkit.plant").joinpath(f"builtin/{name}.urdf").read_text("utf-8")
+    except OSError:
+        from toolkit.urdf_gen import arm_urdf_text
+
+        return arm_urdf_text(params)
 
 
 @dataclass(frozen=True, eq=False)

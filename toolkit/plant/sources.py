@@ -14,9 +14,15 @@ from pathlib import Path
 from toolkit.errors import RobotModelError, RobotOptionError
 from toolkit.plant import validate as _validation
 from toolkit.plant.adapt import Recipe, RobotOverrides
-from toolkit.plant.robot import BUILTIN_ROBOTS, KINDS, TEXT_SOURCE, Robot, assemble
+from toolkit.plant.robot import (
+    BUILTIN_ROBOTS,
+    KINDS,
+    TEXT_SOURCE,
+    Robot,
+    assemble,
+    builtin_urdf_text,
+)
 from toolkit.plant.urdf_checks import read_urdf
-from toolkit.urdf_gen import arm_urdf_text
 
 __all__ = [
     "VALIDATION_SAMPLES",
@@ -242,7 +248,7 @@ def _description(
     notices: list[str] = []
     if kind == "robot":
         if source in BUILTIN_ROBOTS:
-            text, label, default_name = arm_urdf_text(BUILTIN_ROBOTS[source]), TEXT_SOURCE, source
+            text, label, default_name = builtin_urdf_text(source), TEXT_SOURCE, source
         else:
             found = _example_robot_data(source)
             if found is None:
