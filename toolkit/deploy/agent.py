@@ -23,11 +23,14 @@ import json
 import signal
 import sys
 from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
 from toolkit.deploy.flags import ROLES, run_flags, transport_flags
-from toolkit.deploy.plan import DeployedRun, deploy_scenario, read_plan
 from toolkit.deploy.session import TlsFiles, Transport
 from toolkit.errors import DeployError, ToolkitError
+
+if TYPE_CHECKING:  # the scenario, the laws and numba: not for the hub, which starts first
+    from toolkit.deploy.plan import DeployedRun
 
 
 def transport_of(args: argparse.Namespace, role: str = "") -> Transport:
@@ -60,7 +63,9 @@ def default_mode(role: str, args: argparse.Namespace) -> str:
 
 
 def run_of(args: argparse.Namespace) -> DeployedRun:
-    """The :class:`DeployedRun` the flags describe."""
+    """The :class:`~toolkit.deploy.plan.DeployedRun` the flags describe."""
+    from toolkit.deploy.plan import DeployedRun
+
     comp = None
     if args.compensate is not None:
         try:
@@ -143,20 +148,22 @@ ROLE: list[str] = [""]
 
 def run_agent(args: argparse.Namespace) -> int:
     """Run the agent the parsed flags describe; its exit status."""
-    from toolkit.control.laws import load_plugin
     from toolkit.deploy.keys import Keys
+
+    Keys(args.run_id)  # checks the id
+    role = args.role
+    transport = transport_of(args, role)
+    if role == "hub":  # forwards bytes: no scenario, no law (it starts first, and at once)
+        return run_hub(transport)
+    from toolkit.control.laws import load_plugin
+    from toolkit.deploy.plan import deploy_scenario, read_plan
     from toolkit.deploy.runtime import Runtime
     from toolkit.deploy.wire import LEADER
 
     for path in args.plugin:
         load_plugin(path)
-    Keys(args.run_id)  # checks the id
     run = run_of(args)
     sc = deploy_scenario(run)
-    role = args.role
-    transport = transport_of(args, role)
-    if role == "hub":
-        return run_hub(transport)
     if role.startswith("follower:"):
         from toolkit.deploy.follower import FollowerAgent
 
