@@ -141,14 +141,48 @@ def test_helper_is_chosen_by_env_and_by_a_free_core(monkeypatch):
     monkeypatch.setenv("ELTEAM_HELPER", "1")
     assert helper_wanted() is True
     monkeypatch.delenv("ELTEAM_HELPER")
+    import toolkit.outputs
+
     monkeypatch.setattr(os, "sched_getaffinity", lambda pid: {0, 1}, raising=False)
+    monkeypatch.setattr(toolkit.outputs, "idle_cores", lambda: 0.9)
+    monkeypatch.setattr(os, "getloadavg", lambda: (1.8, 0.0, 0.0))
+    assert helper_wanted() is True  # a core idle now, whatever the lagging load average
+    monkeypatch.setattr(toolkit.outputs, "idle_cores", lambda: 0.3)
     monkeypatch.setattr(os, "getloadavg", lambda: (0.3, 0.0, 0.0))
+    assert helper_wanted() is False  # busy now
+    monkeypatch.setattr(toolkit.outputs, "idle_cores", lambda: None)  # no /proc/stat
     assert helper_wanted() is True  # two cores, one free
     monkeypatch.setattr(os, "getloadavg", lambda: (1.5, 0.0, 0.0))
     assert helper_wanted() is False  # both busy: a helper would only cost CPU
     monkeypatch.setattr(os, "sched_getaffinity", lambda pid: {0}, raising=False)
     monkeypatch.setattr(os, "getloadavg", lambda: (0.0, 0.0, 0.0))
     assert helper_wanted() is False  # one core
+
+
+def test_idle_cores_sees_a_busy_core(monkeypatch):
+    import threading
+
+    from toolkit.outputs import idle_cores
+
+    idle = idle_cores(0.2)
+    if idle is None:
+        pytest.skip("no /proc/stat here")
+    cores = os.cpu_count() or 1
+    assert 0.0 <= idle <= cores + 1e-9
+    done = threading.Event()
+
+    def spin() -> None:
+        while not done.is_set():
+            pass
+
+    worker = threading.Thread(target=spin)
+    worker.start()
+    try:
+        busy = idle_cores(0.2)
+    finally:
+        done.set()
+        worker.join()
+    assert busy <= cores - 0.5  # the spinning thread holds most of one core
 
 
 def test_large_records_are_loaded_by_the_helper_not_sent(paper, tmp_path, monkeypatch):

@@ -376,11 +376,48 @@ class OutputJobs:
         self.close()
 
 
+IDLE_WINDOW = 0.05
+"""How long :func:`idle_cores` watches the CPUs [s]."""
+
+
+def _cpu_times() -> tuple[float, float, int] | None:
+    """``(idle, total, cpus)`` jiffies of all CPUs from ``/proc/stat``, or ``None``."""
+    try:
+        with open("/proc/stat", encoding="ascii") as fh:
+            lines = fh.read(65536).splitlines()
+    except OSError:
+        return None
+    cpus = sum(1 for ln in lines if ln.startswith("cpu") and ln[3:4].isdigit())
+    first = lines[0].split() if lines else []
+    if not cpus or len(first) < 6 or first[0] != "cpu":
+        return None
+    values = [float(v) for v in first[1:]]
+    return values[3] + values[4], sum(values[:8]), cpus  # idle + iowait; user..steal
+
+
+def idle_cores(window: float = IDLE_WINDOW) -> float | None:
+    """How many cores were idle over the next ``window`` [s] (``/proc/stat``), or
+    ``None`` where the system does not say."""
+    import time
+
+    before = _cpu_times()
+    if before is None:
+        return None
+    time.sleep(window)
+    after = _cpu_times()
+    if after is None or after[1] <= before[1]:
+        return None
+    return after[2] * (after[0] - before[0]) / (after[1] - before[1])
+
+
 def helper_wanted() -> bool:
     """True when a helper process pays: ``ELTEAM_HELPER=1``, or (unless
     ``ELTEAM_HELPER=0``) two or more cores of which one is free.
 
-    "Free" is judged from the one-minute load average (below ``cores - 1``). On a
+    "Free" is judged from what the CPUs do now: at least three quarters of a core
+    idle over :data:`IDLE_WINDOW` (:func:`idle_cores`); where the system does not
+    say, from the one-minute load average (below ``cores - 1``), which lags: a run
+    started right after another would find its own predecessor's load there. On a
     busy machine the helper only costs CPU: its own start-up (about 1 s) and, with
     both processes drawing, slower drawing per figure, with no core to gain.
     """
@@ -391,8 +428,13 @@ def helper_wanted() -> bool:
         return True
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
     cores = cores or 1
+    if cores < 2:
+        return False
+    idle = idle_cores()
+    if idle is not None:
+        return idle >= 0.75
     try:
         load = os.getloadavg()[0]
     except (AttributeError, OSError):  # no load average (Windows): assume a free core
         load = 0.0
-    return cores >= 2 and load < cores - 1
+    return load < cores - 1
