@@ -211,7 +211,7 @@ def build_pending() -> bool:
     headers are there, and no cached library passes its check."""
     if _STATE is not None:
         return False
-    if os.environ.get(ENV_NATIVE, "").strip().lower() in ("0", "off", "no", "false"):
+    if native_mode() == "off":
         return False
     try:
         return bool(library_problem(library_path()))
@@ -220,13 +220,13 @@ def build_pending() -> bool:
 
 
 def _decide(say: Callable[[str], None]) -> _State:
-    mode = os.environ.get(ENV_NATIVE, "").strip().lower()
-    if mode in ("0", "off", "no", "false"):
+    mode = os.environ.get(ENV_NATIVE, "").strip().lower()  # as given, for the messages
+    if native_mode() == "off":
         return _State(PYTHON_ABA, None, f"{ENV_NATIVE}={mode}")
     try:
         shim = _load(say)
     except (NativeBuildError, OSError) as exc:
-        if mode in ("1", "on", "yes", "true"):
+        if native_mode() == "on":
             raise NativePathError(
                 f"{ENV_NATIVE}={mode} asks for the native forward dynamics, but {exc}; "
                 f"install g++ and cmeel-eigen, or unset {ENV_NATIVE}"
