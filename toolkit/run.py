@@ -430,9 +430,9 @@ def _build_in_background(say: Callable[[str], None], runs: Sequence[Scenario]) -
             f"(log: {prep.log}); this run takes the Python aba path")  # fmt: skip
     else:
         say(f"the native forward dynamics are not built yet: building them in the "
-            f"background at low priority (process {prep.pid}, a few minutes; log: "
-            f"{prep.log}); this run takes the Python aba path, later runs the native "
-            "one")  # fmt: skip
+            f"background at low priority (process {prep.pid}, once this run has ended, "
+            f"about half a minute; log: {prep.log}); this run takes the Python aba "
+            "path, later runs the native one")  # fmt: skip
     return True
 
 
