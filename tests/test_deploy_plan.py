@@ -63,7 +63,16 @@ def test_to_args_round_trips_through_the_agent_flags():
     run = DeployedRun("s.toml", "sign", "age", 500.0, 3.0)
     args = make_parser().parse_args(["leader", "--run-id", "0" * 32, *run.to_args()])
     assert run_of(args) == run
+    fast = DeployedRun(rate=500.0, timing="real-time")
+    assert "--timing" in fast.to_args() and "--timing" not in run.to_args()
+    args = make_parser().parse_args(["plant", "--run-id", "0" * 32, *fast.to_args()])
+    assert run_of(args) == fast and run_of(args).waits.command < run.waits.command
     assert run_of(make_parser().parse_args(["plant", "--run-id", "0" * 32])) == DeployedRun()
+
+
+def test_an_unknown_timing_is_refused_naming_the_choices():
+    with pytest.raises(DeployError, match="agreement, real-time"):
+        DeployedRun(timing="fast")
 
 
 def test_traced_twin_takes_every_edge_from_the_trace(tmp_path):

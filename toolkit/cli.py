@@ -273,7 +273,7 @@ def _cmd_deploy(args: argparse.Namespace) -> int:
     from toolkit.records.compare import format_comparison
 
     comp = {"false": False, "true": True, "age": "age"}.get(args.compensate)
-    run = DeployedRun(args.scenario, args.law, comp, args.rate, args.horizon)
+    run = DeployedRun(args.scenario, args.law, comp, args.rate, args.horizon, args.timing)
     if args.role:
         from toolkit.deploy.keys import new_run_id
 
@@ -367,6 +367,7 @@ def _cmd_bench(args: argparse.Namespace) -> int:
             teams=(4,) if quick else deployment.DEPLOY_TEAMS,
             horizon=args.horizon or deployment.DEPLOY_HORIZON,
             say=_say,
+            timing=args.timing,
         )
         print(deployment.format_deploy_rows(rows))
         write_text(args.json, json.dumps({"deploy": rows}, indent=1))

@@ -313,12 +313,21 @@ def _add_bench(command: _Command) -> argparse.ArgumentParser:
         help="instead: deploy on loopback at 200, 500 and 1000 Hz with 4 and 8 followers and "
         "print hop latency, tick jitter and deadline misses",
     )
+    from toolkit.deploy.timing import DEFAULT_TIMING, TIMINGS
+
+    b.add_argument(
+        "--timing",
+        choices=tuple(TIMINGS),
+        default=DEFAULT_TIMING,
+        help="with --deploy: the deployments' timing (see elteam deploy --timing)",
+    )
     return b
 
 
 def _add_deploy(command: _Command) -> argparse.ArgumentParser:
     """The ``deploy`` sub-command: the team as separate processes over Zenoh."""
     from toolkit.deploy.flags import transport_flags
+    from toolkit.deploy.timing import DEFAULT_TIMING, TIMINGS
 
     d = command("deploy", "run one law as separate processes over Zenoh and record the run")
     d.add_argument("scenario", nargs="?", help="scenario TOML (default: the paper scenario)")
@@ -336,6 +345,13 @@ def _add_deploy(command: _Command) -> argparse.ArgumentParser:
         "--horizon", type=_positive_float, help="run length [s] (default: the scenario's)"
     )
     d.add_argument("--raw-network", action="store_true", help="no link emulation: send at once")
+    d.add_argument(
+        "--timing",
+        choices=tuple(TIMINGS),
+        default=DEFAULT_TIMING,
+        help="agreement (default: the agents wait for each other's messages, so the run "
+        "follows its traced twin) or real-time (short waits: the deadlines first)",
+    )
     d.add_argument(
         "--no-check", action="store_true", help="skip the traced simulation and the comparison"
     )

@@ -73,8 +73,11 @@ def run_deploy_bench(
     teams: Sequence[int] = DEPLOY_TEAMS,
     horizon: float = DEPLOY_HORIZON,
     say: Callable[[str], None] = print,
+    timing: str = "agreement",
 ) -> list[dict]:
     """Deploy each (team size, rate) on loopback and collect its figures.
+
+    ``timing`` is the deployments' :attr:`~toolkit.deploy.plan.DeployedRun.timing`.
 
     Returns:
         One row per configuration: ``followers``, ``rate`` [Hz], ``ticks``, ``late``
@@ -92,7 +95,7 @@ def run_deploy_bench(
             path.write_text(team_toml(n), encoding="utf-8")
             for rate in rates:
                 say(f"deploy bench: {n} followers at {rate:g} Hz, {horizon:g} s")
-                run = DeployedRun(str(path), rate=rate, horizon=horizon)
+                run = DeployedRun(str(path), rate=rate, horizon=horizon, timing=timing)
                 out = Path(tmp) / f"out{n}_{rate:g}"
                 res = deploy(run, DeployOptions(out=str(out), raw_network=True, check=False))
                 rec = Record.load(res.record, signals=("t",))

@@ -74,7 +74,7 @@ def run_of(args: argparse.Namespace) -> DeployedRun:
             raise DeployError(
                 f'--compensate {args.compensate!r}: give false, true or "age" (JSON)'
             ) from exc
-    return DeployedRun(args.scenario, args.law, comp, args.rate, args.horizon)
+    return DeployedRun(args.scenario, args.law, comp, args.rate, args.horizon, args.timing)
 
 
 def make_parser() -> argparse.ArgumentParser:
@@ -176,7 +176,8 @@ def run_agent(args: argparse.Namespace) -> int:
             raise DeployError(f"{role}: the plan {args.plan} is {plan.name!r}'s")
         rt = Runtime(args.run_id, transport, plan.index)
         try:
-            agent = FollowerAgent(sc, plan, rt, args.raw_network, start_timeout=args.ready_timeout)
+            agent = FollowerAgent(sc, plan, rt, args.raw_network, start_timeout=args.ready_timeout,
+                                  state_wait=run.waits.state)  # fmt: skip
             code = agent.run()
         finally:
             rt.close()
@@ -203,6 +204,8 @@ def run_agent(args: argparse.Namespace) -> int:
             control_rate=sc.controller.rate,
             publish_every=steps_per_tick(sc),
             transport=transport,
+            command_wait=run.waits.command,
+            first_wait=run.waits.first,
         )
         agent.run(start_timeout=args.ready_timeout)
         return 0
@@ -218,6 +221,7 @@ def run_agent(args: argparse.Namespace) -> int:
             ready_timeout=args.ready_timeout,
             record_every=steps_per_tick(sc),
             transport=transport,
+            timing=run.timing,
         )
         try:
             record = agent.run()

@@ -2,13 +2,16 @@
 
 :mod:`toolkit.deploy.agent` (one agent process) and ``elteam deploy`` (the launcher
 and ``--role``) take the same flags from here. This module imports only
-:mod:`argparse`, so building the ``elteam`` parser loads no law, no plant and no
-Zenoh: ``elteam --help`` and a refused input answer at once.
+:mod:`argparse` and the timing table (:mod:`toolkit.deploy.timing`), so building the
+``elteam`` parser loads no law, no plant and no Zenoh: ``elteam --help`` and a
+refused input answer at once.
 """
 
 from __future__ import annotations
 
 import argparse
+
+from toolkit.deploy.timing import DEFAULT_TIMING, TIMINGS
 
 __all__ = ["ROLES", "run_flags", "transport_flags"]
 
@@ -45,3 +48,6 @@ def run_flags(parser: argparse.ArgumentParser) -> None:
                         help='observer compensation: false, true or "age"')  # fmt: skip
     parser.add_argument("--rate", type=float, help="control rate [Hz] (default 200)")
     parser.add_argument("--horizon", type=float, help="run length [s]")
+    parser.add_argument("--timing", choices=tuple(TIMINGS), default=DEFAULT_TIMING,
+                        help="how long the agents wait for each other: agreement (with the "
+                        "traced twin) or real-time (the deadlines)")  # fmt: skip

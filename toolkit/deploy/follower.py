@@ -57,6 +57,7 @@ from toolkit.deploy.links import EdgeSender
 from toolkit.deploy.plan import FollowerPlan
 from toolkit.deploy.runtime import Outbox, Runtime
 from toolkit.deploy.telemetry import TELEMETRY_SPAN, TickRecord, pack_tick, pack_ticks
+from toolkit.deploy.timing import DEFAULT_TIMING, TIMINGS
 from toolkit.deploy.wire import Kind
 from toolkit.errors import DeployError
 from toolkit.scenario import Scenario
@@ -445,7 +446,7 @@ class FollowerAgent:
         plan: FollowerPlan,
         runtime: Runtime,
         raw_network: bool = False,
-        state_wait: float = 1.5,
+        state_wait: float = TIMINGS[DEFAULT_TIMING].state,
         start_timeout: float = 120.0,
     ) -> None:
         self.sc, self.plan, self.rt = scenario, plan, runtime

@@ -22,6 +22,7 @@ from typing import Any
 
 import numpy as np
 
+from toolkit.deploy.timing import DEFAULT_TIMING, TIMINGS, Waits
 from toolkit.errors import DeployError, ScenarioError
 from toolkit.files import read_regular_file
 from toolkit.scenario import Scenario, load_scenario, parse_scenario
@@ -46,6 +47,11 @@ class DeployedRun:
         rate: Control rate [Hz]; ``None``: the scenario's ``controller.rate``, else
             :data:`DEFAULT_RATE`.
         horizon: Run length [s]; ``None``: the scenario's horizon.
+        timing: A key of :data:`~toolkit.deploy.timing.TIMINGS`: how long the agents
+            wait for each other (``"agreement"``, ``"real-time"``).
+
+    Raises:
+        DeployError: an unknown ``timing``.
     """
 
     scenario: str | None = None
@@ -53,6 +59,16 @@ class DeployedRun:
     compensate: bool | str | None = None
     rate: float | None = None
     horizon: float | None = None
+    timing: str = DEFAULT_TIMING
+
+    def __post_init__(self) -> None:
+        if self.timing not in TIMINGS:
+            raise DeployError(f"timing {self.timing!r}: give one of {', '.join(TIMINGS)}")
+
+    @property
+    def waits(self) -> Waits:
+        """The waits of :attr:`timing`."""
+        return TIMINGS[self.timing]
 
     def to_args(self) -> list[str]:
         """The command-line flags of :mod:`toolkit.deploy.agent` that give these overrides."""
@@ -67,6 +83,8 @@ class DeployedRun:
             out += ["--rate", repr(float(self.rate))]
         if self.horizon is not None:
             out += ["--horizon", repr(float(self.horizon))]
+        if self.timing != DEFAULT_TIMING:
+            out += ["--timing", self.timing]
         return out
 
 

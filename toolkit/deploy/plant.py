@@ -49,6 +49,7 @@ import numpy as np
 from toolkit.deploy.clock import Pacer, RunClock
 from toolkit.deploy.keys import Keys
 from toolkit.deploy.telemetry import TELEMETRY_SPAN
+from toolkit.deploy.timing import DEFAULT_TIMING, TIMINGS
 from toolkit.deploy.wire import PLANT, Decoder, Kind, Message, encode, read_start
 from toolkit.errors import DeployError
 from toolkit.plant.hold import rk4_hold_step
@@ -299,8 +300,8 @@ class PlantAgent:
     horizon: float | None = None
     overrun: float = 2.0
     lockstep: bool = True
-    command_wait: float = 2.0
-    first_wait: float = 3.0
+    command_wait: float = TIMINGS[DEFAULT_TIMING].command
+    first_wait: float = TIMINGS[DEFAULT_TIMING].first
     transport: object | None = None
     session: object | None = None
     dropped: Counter = field(default_factory=Counter)

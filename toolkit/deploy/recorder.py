@@ -65,6 +65,7 @@ import numpy as np
 from toolkit.deploy.clock import RunClock
 from toolkit.deploy.keys import Keys
 from toolkit.deploy.telemetry import TickRecord, unpack_sent, unpack_ticks
+from toolkit.deploy.timing import DEFAULT_TIMING
 from toolkit.deploy.wire import (
     LEADER,
     PLANT,
@@ -159,6 +160,8 @@ class RecorderAgent:
         transport: How :meth:`run` opens its session; default loopback.
         session: An open Zenoh session to use instead (not closed here).
         transport_name: What the metadata calls the transport.
+        timing: The run's :attr:`~toolkit.deploy.plan.DeployedRun.timing`, for the
+            metadata.
 
     Attributes:
         dropped: Messages refused, by reason (with the decoder's in :attr:`dropped_total`).
@@ -182,8 +185,10 @@ class RecorderAgent:
         session=None,
         transport_name: str = "zenoh",
         plant_wait: float = 5.0,
+        timing: str = DEFAULT_TIMING,
     ) -> None:
         sc = loop.scenario
+        self.timing = timing
         self.loop, self.scenario = loop, sc
         self.keys = Keys(run_id)
         self.decoder = Decoder(self.keys.run)
@@ -632,6 +637,7 @@ class RecorderAgent:
         return {
             "rate": self.rate,
             "transport": self.transport_name,
+            "timing": self.timing,
             "ticks": ticks,
             "deadline_misses": missed,
             "tick_jitter": percentiles(tables["tick_start"] - tables["tick_release"]),
