@@ -397,9 +397,9 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     print(bench.format_report(result))
     print(f"\nwrote {bench.save_json(result, args.json)}")
     if args.figure is not None:
-        from toolkit.bench.figure import read_results, write_figure
+        from toolkit.bench.figure import write_figure
 
-        print(f"wrote {write_figure(read_results(args.json), args.figure)}")
+        print(f"wrote {write_figure(result, args.figure)}")
     return 0 if all(c["ok"] for c in result["checks"]) else 1
 
 

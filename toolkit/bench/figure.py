@@ -80,6 +80,7 @@ def pairing_figure(results: Mapping[str, Any]):
 
     rows = results.get("rows", [])
     teams = [t for t in _STYLES if any(r.get("team") == t for r in rows)]
+    sizes = sorted({int(r["n"]) for r in rows if r.get("team") in _STYLES})
     fig = Figure(figsize=(10.0, 5.0))
     FigureCanvasAgg(fig)
     axes = fig.subplots(1, len(PAIRINGS), sharey=True, squeeze=False)[0]
@@ -100,7 +101,6 @@ def pairing_figure(results: Mapping[str, Any]):
             ax.text(0.5, 0.5, "not in these results", ha="center", va="center",
                     transform=ax.transAxes)  # fmt: skip
         ax.set_xscale("log", base=2)
-        sizes = sorted({int(r["n"]) for r in rows if r.get("team") in _STYLES})
         if sizes:
             ax.set_xticks(sizes, [str(n) for n in sizes])
             ax.minorticks_off()

@@ -54,7 +54,7 @@ from toolkit.deploy.wire import PLANT, Decoder, Kind, Message, encode, read_star
 from toolkit.errors import DeployError
 from toolkit.plant.hold import rk4_hold_step
 from toolkit.plant.native import NATIVE, PYTHON_ABA, build_pending
-from toolkit.plant.native.kernel import rk4_hold
+from toolkit.plant.native.kernel import load_rk4_hold, rk4_hold
 
 DEFAULT_CONTROL_RATE = 200.0
 """The followers' rate [Hz] where the scenario sets no ``controller.rate``."""
@@ -138,9 +138,7 @@ class SimulatedPlant(PlantNode):
         self.path = PYTHON_ABA if self.native is None else NATIVE
         self._scratch = tuple(np.zeros(shape) for shape in ((4, self.nv), (4, self.nv)))
         if self.native is not None:  # load the compiled step now, not in the first tick
-            z = np.zeros(self.nv)
-            rk4_hold(self.native.aba, self.native.handle, z, z, z, 0.0, *self._scratch,
-                     np.zeros(self.nv), np.zeros(self.nv))  # fmt: skip
+            load_rk4_hold(self.native)
         self._effort = np.asarray(team.plant.effort_limit, dtype=float).copy()
         self.q0 = np.concatenate([f.q0 for f in sc.followers]).astype(float)
         self.qd0 = np.concatenate([f.qd0 for f in sc.followers]).astype(float)

@@ -13,8 +13,8 @@ import time
 
 import numpy as np
 
-from toolkit.plant.native import ENV_NATIVE, NATIVE, dynamics_path
-from toolkit.plant.native.library import BACKGROUND_BUILD, path_reason
+from toolkit.plant.native import NATIVE, dynamics_path
+from toolkit.plant.native.library import path_note
 from toolkit.records.meta import Fault, FaultKind
 from toolkit.sim import kernels
 from toolkit.sim.assemble import ClosedLoop
@@ -51,12 +51,7 @@ class NativeBlockDriver:
             NativePathError: under ``ELTEAM_NATIVE=1`` when the shim cannot be built.
         """
         if dynamics_path() != NATIVE:
-            reason = path_reason()
-            if reason.startswith(ENV_NATIVE):
-                return f"{reason} chose the Python aba path"
-            if reason == BACKGROUND_BUILD:
-                return reason
-            return f"the native shim could not be built: {reason}"
+            return path_note()
         return native_unsupported(loop)
 
     def run(self, st: Stepping) -> Outcome:

@@ -61,7 +61,7 @@ from toolkit.control.laws.layout import (
 )
 from toolkit.plant.hold import rk4_hold_step
 from toolkit.plant.native import NATIVE, PYTHON_ABA
-from toolkit.plant.native.kernel import rk4_hold
+from toolkit.plant.native.kernel import load_rk4_hold, rk4_hold
 from toolkit.records.meta import Fault, FaultKind
 from toolkit.scenario.sensor import parse_rate
 from toolkit.sim import kernels
@@ -217,10 +217,7 @@ def run_sampled_loop(st: Stepping) -> Outcome:
     """
     native = st.loop.team.plant.native_dynamics()
     if native is not None:  # load (or compile) the compiled step before the clock starts
-        nv = st.loop.team.plant.nv
-        z = np.zeros(nv)
-        rk4_hold(native.aba, native.handle, z, z, z, 0.0, np.zeros((4, nv)),
-                 np.zeros((4, nv)), np.zeros(nv), np.zeros(nv))  # fmt: skip
+        load_rk4_hold(native)
     wall_start = time.perf_counter()
     try:
         return _run(st, wall_start)

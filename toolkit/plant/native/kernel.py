@@ -9,6 +9,7 @@ handle are plain integers at run time.
 
 from __future__ import annotations
 
+import numpy as np
 from llvmlite import ir
 from numba import njit, types
 from numba.extending import intrinsic
@@ -128,3 +129,13 @@ def rk4_hold(address, handle, q, v, tau, h, a, s, q_out, v_out):
         q_out[c] = q[c] + sixth * (((v[c] + 2 * v2[c]) + 2 * v3[c]) + v4[c])
         v_out[c] = v[c] + sixth * (((a[0, c] + 2 * a[1, c]) + 2 * a[2, c]) + a[3, c])
     return code
+
+
+def load_rk4_hold(native) -> None:
+    """Call :func:`rk4_hold` once on zeros for ``native``'s team
+    (a :class:`~toolkit.plant.native.NativeDynamics`), so that numba loads (or
+    compiles) it now, before a clock starts, and not in the first step."""
+    nv = int(np.asarray(native.effort).size)
+    z = np.zeros(nv)
+    rk4_hold(native.aba, native.handle, z, z, z, 0.0, np.zeros((4, nv)), np.zeros((4, nv)),
+             np.zeros(nv), np.zeros(nv))  # fmt: skip

@@ -263,6 +263,18 @@ def path_reason() -> str:
     return _STATE.reason if _STATE is not None else ""
 
 
+def path_note() -> str:
+    """Why this process runs the Python ``aba`` path, as a record's ``dynamics_note``
+    says it ("" on the native path): ``ELTEAM_NATIVE=0 chose the Python aba path``,
+    :data:`BACKGROUND_BUILD`, or that the shim could not be built and why."""
+    reason = path_reason()
+    if not reason or reason == BACKGROUND_BUILD:
+        return reason
+    if reason.startswith(ENV_NATIVE):
+        return f"{reason} chose the Python aba path"
+    return f"the native shim could not be built: {reason}"
+
+
 def reset() -> None:
     """Decide the path again at the next call (after changing ``ELTEAM_NATIVE``; tests)."""
     global _STATE
