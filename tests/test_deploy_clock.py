@@ -151,3 +151,44 @@ def test_the_real_clocks_agree_roughly():
 
     clock = RunClock(time.time_ns())
     assert abs(clock.now()) < 60.0  # the run started now (a loose sanity bound, not a timing)
+
+
+_PRIORITY_CHILD = """
+import os, threading
+from toolkit.deploy.clock import realtime_priority
+got = realtime_priority({prio})
+seen = []
+t = threading.Thread(target=lambda: seen.append(os.sched_getscheduler(0)))
+t.start(); t.join()
+print(got)
+print(os.sched_getscheduler(0) == os.SCHED_FIFO, seen[0] == os.sched_getscheduler(0))
+"""
+
+
+def _priority_in_child(prio: int) -> list[str]:
+    import subprocess
+
+    from toolkit.interpreter import python_command, safe_env
+
+    out = subprocess.run(
+        python_command("-c", _PRIORITY_CHILD.format(prio=prio)),
+        capture_output=True, text=True, env=safe_env(), timeout=60, check=True,
+    )  # fmt: skip
+    return out.stdout.splitlines()
+
+
+def test_realtime_priority_says_what_the_process_got_and_new_threads_inherit_it():
+    """In a child process (the policy is the whole process's from then on)."""
+    said, state = _priority_in_child(3)
+    fifo, inherited = state.split()
+    if said == "SCHED_FIFO 3":
+        assert fifo == "True"
+    else:  # a system that refuses (no CAP_SYS_NICE, ulimit -r 0): said so, and why
+        assert said.startswith("normal (SCHED_FIFO 3 refused") and fifo == "False"
+    assert inherited == "True"  # a thread started afterwards (the transport's) shares it
+
+
+def test_realtime_priority_out_of_range_is_refused_and_nothing_changes():
+    said, state = _priority_in_child(0)
+    assert said.startswith("normal (SCHED_FIFO 0 refused") and "ulimit -r" in said
+    assert state.split()[0] == "False"

@@ -199,17 +199,24 @@ def test_the_watchdog_zeroes_a_silent_follower_and_records_the_event():
     assert not any(m.data[3] for m in b)
 
 
-def test_missed_deadlines_are_caught_up_and_state_published_at_its_rate():
+def test_missed_deadlines_are_caught_up_every_state_logged_only_the_newest_sent():
     run = new_run_id()
     node = Integrator()
     agent = PlantAgent(node, run, watchdog=1.0, publish_every=2)
+    keys, dec = Keys(run), Decoder(run)
     sent = []
-    agent.catch_up(0, 0.0, lambda k, p: sent.append(p))
-    agent.catch_up(5, 0.05, lambda k, p: sent.append(p))  # steps 1..4 skipped by the pacer
-    agent.catch_up(8, 0.08, lambda k, p: sent.append(p))
+    agent.catch_up(0, 0.0, lambda k, p: sent.append((k, p)))
+    agent.catch_up(5, 0.05, lambda k, p: sent.append((k, p)))  # steps 1..4 skipped by the pacer
+    agent.catch_up(8, 0.08, lambda k, p: sent.append((k, p)))
     assert agent.k == 9 and agent.late_steps == 4 + 2
-    times = sorted({Decoder(run).decode(p).send_time for p in sent})
-    assert times == pytest.approx([0.0, 0.02, 0.04, 0.06, 0.08])  # late ones too, on the grid
+    # the followers get the newest state of each catch-up only (a follower takes the
+    # newest; the stale ones would queue ahead of it)
+    live = sorted({dec.decode(p).send_time for k, p in sent if k == keys.state("a")})
+    assert live == pytest.approx([0.0, 0.04, 0.08])
+    # the plant log has them all, late ones too, on the grid
+    rows = np.concatenate([dec.decode(p).data for k, p in sent if k == keys.plant_log()])
+    times = sorted(set(rows.reshape(-1, 2 + 3 + 1)[:, 1].round(9)))
+    assert times == pytest.approx([0.0, 0.02, 0.04, 0.06, 0.08])
 
 
 def test_the_start_and_stop_messages_are_read():

@@ -313,13 +313,14 @@ def _add_bench(command: _Command) -> argparse.ArgumentParser:
         help="instead: deploy on loopback at 200, 500 and 1000 Hz with 4 and 8 followers and "
         "print hop latency, tick jitter and deadline misses",
     )
-    from toolkit.deploy.timing import DEFAULT_TIMING, TIMINGS
+    from toolkit.deploy.timing import REALTIME_TIMING, TIMINGS
 
     b.add_argument(
         "--timing",
         choices=tuple(TIMINGS),
-        default=DEFAULT_TIMING,
-        help="with --deploy: the deployments' timing (see elteam deploy --timing)",
+        default=REALTIME_TIMING,
+        help=f"with --deploy: the deployments' timing (default {REALTIME_TIMING}: the "
+        "deadlines; see elteam deploy --timing)",
     )
     return b
 
@@ -349,8 +350,10 @@ def _add_deploy(command: _Command) -> argparse.ArgumentParser:
         "--timing",
         choices=tuple(TIMINGS),
         default=DEFAULT_TIMING,
-        help="agreement (default: the agents wait for each other's messages, so the run "
-        "follows its traced twin) or real-time (short waits: the deadlines first)",
+        help="agreement (default: the plant steps in lockstep with the followers, who wait "
+        "for each other's messages, so the run follows its traced twin) or real-time (the "
+        "plant steps freely, nobody waits, the processes run at SCHED_FIFO priority where "
+        "allowed: the deadlines first)",
     )
     d.add_argument(
         "--no-check", action="store_true", help="skip the traced simulation and the comparison"

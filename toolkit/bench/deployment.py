@@ -24,6 +24,7 @@ import tempfile
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
+from toolkit.deploy.timing import REALTIME_TIMING
 from toolkit.scenario import load_scenario
 
 DEPLOY_RATES = (200.0, 500.0, 1000.0)
@@ -32,6 +33,8 @@ DEPLOY_TEAMS = (4, 8)
 """Team sizes of ``elteam bench --deploy``."""
 DEPLOY_HORIZON = 4.0
 """Run length of each configuration [s]."""
+BENCH_TIMING = REALTIME_TIMING
+"""The deployments' timing unless told otherwise: the bench measures the deadlines."""
 
 
 def team_toml(n: int) -> str:
@@ -73,7 +76,7 @@ def run_deploy_bench(
     teams: Sequence[int] = DEPLOY_TEAMS,
     horizon: float = DEPLOY_HORIZON,
     say: Callable[[str], None] = print,
-    timing: str = "agreement",
+    timing: str = BENCH_TIMING,
 ) -> list[dict]:
     """Deploy each (team size, rate) on loopback and collect its figures.
 
@@ -151,6 +154,7 @@ def format_deploy_rows(rows: Sequence[dict]) -> str:
 
 
 __all__ = [
+    "BENCH_TIMING",
     "DEPLOY_HORIZON",
     "DEPLOY_RATES",
     "DEPLOY_TEAMS",

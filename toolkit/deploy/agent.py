@@ -25,8 +25,10 @@ import sys
 from collections.abc import Sequence
 from typing import TYPE_CHECKING
 
+from toolkit.deploy.clock import SPIN, realtime_priority
 from toolkit.deploy.flags import ROLES, run_flags, transport_flags
 from toolkit.deploy.session import TlsFiles, Transport
+from toolkit.deploy.timing import REALTIME_ROLES, TIMINGS, Waits
 from toolkit.errors import DeployError, ToolkitError
 
 if TYPE_CHECKING:  # the scenario, the laws and numba: not for the hub, which starts first
@@ -121,6 +123,13 @@ def run_hub(transport: Transport) -> int:
     return 0
 
 
+def pacing_spin(waits: Waits) -> float:
+    """How long an agent's pacer spins before each release [s]: not at all under a
+    real-time timing (a real-time thread that spins holds a processor the others of the
+    loop need; its sleep already ends on time), else :data:`~toolkit.deploy.clock.SPIN`."""
+    return 0.0 if waits.realtime else SPIN
+
+
 def steps_per_tick(scenario) -> int:
     """Plant steps per control period: the plant publishes its state, and the record has a
     row, at every control tick (the instants the followers sample)."""
@@ -146,13 +155,22 @@ ROLE: list[str] = [""]
 """This process's role (set by :func:`main`)."""
 
 
-def run_agent(args: argparse.Namespace) -> int:
-    """Run the agent the parsed flags describe; its exit status."""
+def run_agent(args: argparse.Namespace, as_program: bool = False) -> int:
+    """Run the agent the parsed flags describe; its exit status.
+
+    ``as_program``: this process is the agent's own program, so it may change the whole
+    process (under a real-time timing, its scheduling: :func:`realtime_priority` with
+    its role's priority, :data:`~toolkit.deploy.timing.REALTIME_ROLES`, before any
+    session opens, so that the transport's threads share it)."""
     from toolkit.deploy.keys import Keys
 
     Keys(args.run_id)  # checks the id
     role = args.role
     transport = transport_of(args, role)
+    waits = TIMINGS[args.timing]
+    base = role.split(":", 1)[0]
+    if as_program and waits.realtime and base in REALTIME_ROLES:
+        print(f"{role}: runs at {realtime_priority(REALTIME_ROLES[base])}", flush=True)
     if role == "hub":  # forwards bytes: no scenario, no law (it starts first, and at once)
         return run_hub(transport)
     from toolkit.control.laws import load_plugin
@@ -177,7 +195,7 @@ def run_agent(args: argparse.Namespace) -> int:
         rt = Runtime(args.run_id, transport, plan.index)
         try:
             agent = FollowerAgent(sc, plan, rt, args.raw_network, start_timeout=args.ready_timeout,
-                                  state_wait=run.waits.state)  # fmt: skip
+                                  state_wait=waits.state, spin=pacing_spin(waits))  # fmt: skip
             code = agent.run()
         finally:
             rt.close()
@@ -190,7 +208,8 @@ def run_agent(args: argparse.Namespace) -> int:
 
         rt = Runtime(args.run_id, transport, LEADER)
         try:
-            return LeaderAgent(sc, rt, args.raw_network, args.ready_timeout).run()
+            leader = LeaderAgent(sc, rt, args.raw_network, args.ready_timeout, pacing_spin(waits))
+            return leader.run()
         finally:
             rt.close()
     if role == "plant":
@@ -204,8 +223,9 @@ def run_agent(args: argparse.Namespace) -> int:
             control_rate=sc.controller.rate,
             publish_every=steps_per_tick(sc),
             transport=transport,
-            command_wait=run.waits.command,
-            first_wait=run.waits.first,
+            command_wait=waits.command,
+            first_wait=waits.first,
+            lockstep=waits.lockstep,
         )
         agent.run(start_timeout=args.ready_timeout)
         return 0
@@ -236,13 +256,13 @@ def run_agent(args: argparse.Namespace) -> int:
     raise DeployError(f"unknown role {role!r}; give one of {', '.join(ROLES)}")
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    """Parse the flags and run the agent."""
+def main(argv: Sequence[str] | None = None, as_program: bool = False) -> int:
+    """Parse the flags and run the agent (``as_program``: see :func:`run_agent`)."""
     args = make_parser().parse_args(argv)
     ROLE[0] = args.role
     old = signal.signal(signal.SIGTERM, _terminate), signal.signal(signal.SIGINT, _terminate)
     try:
-        return run_agent(args)
+        return run_agent(args, as_program)
     except KeyboardInterrupt:
         return 130
     except ToolkitError as exc:
@@ -257,7 +277,7 @@ if __name__ == "__main__":
     from toolkit.deploy.clock import fine_timer_slack
 
     fine_timer_slack()  # a program of its own: its sleeps may be sharp
-    sys.exit(main())
+    sys.exit(main(as_program=True))
 
 
 __all__ = [
@@ -267,6 +287,7 @@ __all__ = [
     "default_mode",
     "main",
     "make_parser",
+    "pacing_spin",
     "plant_modules",
     "run_agent",
     "run_hub",

@@ -28,7 +28,16 @@ from typing import Protocol
 
 from toolkit.errors import DeployError
 
-__all__ = ["MAPPING_TRIES", "SPIN", "Clock", "Pacer", "RunClock", "Tick", "fine_timer_slack"]
+__all__ = [
+    "MAPPING_TRIES",
+    "SPIN",
+    "Clock",
+    "Pacer",
+    "RunClock",
+    "Tick",
+    "fine_timer_slack",
+    "realtime_priority",
+]
 
 SPIN = 8e-5
 """A pacer's default spin before each release [s]: a sleep overshoots by about 30 µs
@@ -215,3 +224,35 @@ def fine_timer_slack() -> bool:
         return ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_TIMERSLACK, 1, 0, 0, 0) == 0
     except (OSError, AttributeError):
         return False
+
+
+def realtime_priority(priority: int) -> str:
+    """Ask the kernel to run this process's threads at ``SCHED_FIFO`` ``priority``.
+
+    Only the calling thread changes, and every thread it starts afterwards inherits
+    the policy: call it before the Zenoh session opens, so that the transport's own
+    threads (and the threads that run the subscribers' callbacks) share it. A
+    real-time thread that blocks gives the processor back at once, so an agent that
+    waits for its next tick costs the rest of the machine nothing; Linux still keeps
+    5 % of each second for ordinary processes (``kernel.sched_rt_runtime_us``).
+
+    Args:
+        priority: 1..99.
+
+    Returns:
+        What this process runs at: ``"SCHED_FIFO <priority>"``, or
+        ``"normal (...)"`` with the reason when the system refused (not Linux, no
+        ``CAP_SYS_NICE``, an ``RLIMIT_RTPRIO`` of 0: ``ulimit -r``).
+    """
+    import os
+
+    if not hasattr(os, "sched_setscheduler"):
+        return "normal (no SCHED_FIFO on this system)"
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(int(priority)))
+    except (OSError, ValueError) as exc:
+        return (
+            f"normal (SCHED_FIFO {priority} refused: {exc}; allow it with CAP_SYS_NICE or a "
+            "real-time limit, ulimit -r)"
+        )
+    return f"SCHED_FIFO {int(priority)}"

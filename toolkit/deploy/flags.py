@@ -49,5 +49,5 @@ def run_flags(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--rate", type=float, help="control rate [Hz] (default 200)")
     parser.add_argument("--horizon", type=float, help="run length [s]")
     parser.add_argument("--timing", choices=tuple(TIMINGS), default=DEFAULT_TIMING,
-                        help="how long the agents wait for each other: agreement (with the "
-                        "traced twin) or real-time (the deadlines)")  # fmt: skip
+                        help="how the agents keep time: agreement (lockstep, with the "
+                        "traced twin) or real-time (no waits, SCHED_FIFO)")  # fmt: skip

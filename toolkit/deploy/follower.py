@@ -52,7 +52,7 @@ from toolkit.control.constraint import ErrorEnvelope, ExpCurve, OutputBounds
 from toolkit.control.laws import get_law
 from toolkit.control.laws.layout import DDKA, DDKB, DKA, DKB, ENV_ROWS, KA, KB, Q_R
 from toolkit.control.observer import LEVELS
-from toolkit.deploy.clock import Pacer
+from toolkit.deploy.clock import SPIN, Pacer
 from toolkit.deploy.links import EdgeSender
 from toolkit.deploy.plan import FollowerPlan
 from toolkit.deploy.runtime import Outbox, Runtime
@@ -434,6 +434,7 @@ class FollowerAgent:
             keeps the run the simulator's (a tick on an older state computes another
             torque), at the price of that tick's deadline.
         start_timeout: Longest wait for the run's start [s].
+        spin: The pacer's spin before each release [s] (:class:`~toolkit.deploy.clock.Pacer`).
 
     Attributes:
         ticks: Ticks run. ``stale``: ticks that used an older state than their instant.
@@ -448,6 +449,7 @@ class FollowerAgent:
         raw_network: bool = False,
         state_wait: float = TIMINGS[DEFAULT_TIMING].state,
         start_timeout: float = 120.0,
+        spin: float = SPIN,
     ) -> None:
         self.sc, self.plan, self.rt = scenario, plan, runtime
         self.core = FollowerCore(scenario, plan)
@@ -456,6 +458,7 @@ class FollowerAgent:
         self.raw_network = bool(raw_network)
         self.state_wait = float(state_wait)
         self.start_timeout = float(start_timeout)
+        self.spin = float(spin)
         self.state = StateInbox()
         self.incoming: collections.deque = collections.deque()  # (recv mono, source, msg)
         self.ticks = self.stale = self.no_state = 0
@@ -507,7 +510,7 @@ class FollowerAgent:
         horizon = float(rt.horizon)
         outbox = Outbox(rt, clock, senders, keys.link_log(me))
         period = core.period
-        pacer = Pacer(clock, period)
+        pacer = Pacer(clock, period, spin=self.spin)
         pacer.k = max(0, math.ceil(clock.now() / period - 1e-9))  # a late (re)join starts now
         last_tick_state = -math.inf
         batch = max(1, round(TELEMETRY_SPAN / period))

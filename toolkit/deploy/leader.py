@@ -15,7 +15,7 @@ import math
 import numpy as np
 
 from toolkit.channel.streams import edge_name
-from toolkit.deploy.clock import Pacer
+from toolkit.deploy.clock import SPIN, Pacer
 from toolkit.deploy.follower import eig_exp, linger
 from toolkit.deploy.links import EdgeSender
 from toolkit.deploy.runtime import Outbox, Runtime
@@ -35,6 +35,7 @@ class LeaderAgent:
         runtime: Its connection to the run.
         raw_network: Send at once instead of through the scenario's link models.
         start_timeout: Longest wait for the run's start [s].
+        spin: The pacer's spin before each release [s] (:class:`~toolkit.deploy.clock.Pacer`).
     """
 
     def __init__(
@@ -43,11 +44,13 @@ class LeaderAgent:
         runtime: Runtime,
         raw_network: bool = False,
         start_timeout: float = 120.0,
+        spin: float = SPIN,
     ) -> None:
         self.sc, self.rt = scenario, runtime
         self.exo = scenario.leader.exosystem()
         self.raw_network = bool(raw_network)
         self.start_timeout = float(start_timeout)
+        self.spin = float(spin)
         self.period = 1.0 / float(scenario.controller.rate)
         self.ticks = 0
         S = np.asarray(self.exo.S, dtype=float)
@@ -81,7 +84,7 @@ class LeaderAgent:
         clock = rt.wait_start(LEADER, self.start_timeout)
         horizon = float(rt.horizon)
         outbox = Outbox(rt, clock, links, keys.link_log(LEADER))
-        pacer = Pacer(clock, self.period)
+        pacer = Pacer(clock, self.period, spin=self.spin)
         beat = max(1, round(TELEMETRY_SPAN / self.period))
         pacer.k = max(0, math.ceil(clock.now() / self.period - 1e-9))
         try:

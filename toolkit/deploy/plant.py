@@ -387,18 +387,24 @@ class PlantAgent:
         return out, flags
 
     def state_messages(
-        self, t: float, tau: Mapping[str, np.ndarray], flags: Mapping[str, bool]
+        self,
+        t: float,
+        tau: Mapping[str, np.ndarray],
+        flags: Mapping[str, bool],
+        live: bool = True,
     ) -> list[tuple[str, bytes]]:
-        """``(key, payload)`` of every follower's state at plant time ``t``, then, every
+        """``(key, payload)`` of every follower's state at plant time ``t`` (unless not
+        ``live``: the state then goes to the plant log only), then, every
         :data:`~toolkit.deploy.telemetry.TELEMETRY_SPAN` of states, the plant log."""
         out = []
         for i, name in enumerate(self.node.names):
             q, qd, _ = self.node.state(name)
             data = np.concatenate([q, qd, tau[name], [1.0 if flags[name] else 0.0]])
-            key = self.keys.state(name)
-            msg = Message(Kind.STATE, PLANT, self.seq[key], float(t), data)
-            self.seq[key] += 1
-            out.append((key, encode(self.run_bytes, msg)))
+            if live:
+                key = self.keys.state(name)
+                msg = Message(Kind.STATE, PLANT, self.seq[key], float(t), data)
+                self.seq[key] += 1
+                out.append((key, encode(self.run_bytes, msg)))
             self.log_rows.append(np.concatenate([[float(i), float(t)], data]))
         self.log_rounds += 1
         if self.log_rounds >= self.log_every:
@@ -415,13 +421,14 @@ class PlantAgent:
         self.log_rows, self.log_rounds = [], 0
         return key, encode(self.run_bytes, msg)
 
-    def step(self, now: float, publish: Callable[[str, bytes], None]) -> None:
+    def step(self, now: float, publish: Callable[[str, bytes], None], live: bool = True) -> None:
         """Plant step ``k``: latch the torques, publish the state of ``t_k = k h`` (every
-        ``publish_every`` steps), advance the node to ``t_{k+1}``."""
+        ``publish_every`` steps; to the plant log only unless ``live``), advance the node
+        to ``t_{k+1}``."""
         t = self.k * self.h
         tau, flags = self.torques(t, now)
         if self.k % self.publish_every == 0:
-            for key, payload in self.state_messages(t, tau, flags):
+            for key, payload in self.state_messages(t, tau, flags, live):
                 publish(key, payload)
         self.node.advance(tau, self.h)
         self.k += 1
@@ -429,11 +436,14 @@ class PlantAgent:
     def catch_up(self, k: int, now: float, publish: Callable[[str, bytes], None]) -> None:
         """Step up to and including step ``k``: the steps a missed deadline skipped first,
         each under the newest command at ``now``, then step ``k``. Every state on the
-        ``publish_every`` grid is published, late ones too, so that the record holds the
-        plant's whole path; :attr:`late_steps` counts the steps taken late."""
+        ``publish_every`` grid goes to the plant log, late ones too, so that the record
+        holds the plant's whole path; the followers are sent only the states of the last
+        ``publish_every`` steps, since a follower takes the newest and a burst of stale
+        ones would only queue on the wire behind it (and, sent at once, make the plant
+        later still). :attr:`late_steps` counts the steps taken late."""
         self.late_steps += max(0, k - self.k)
         while self.k <= k:
-            self.step(now, publish)
+            self.step(now, publish, live=k - self.k < self.publish_every)
 
     def on_control(self, key: str, payload: bytes) -> None:
         """Take a ``ctl/start`` (epoch, horizon) or ``ctl/stop`` (reason) message."""
