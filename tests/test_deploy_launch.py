@@ -93,6 +93,30 @@ def test_paper_team_agrees_with_its_traced_twin(tmp_path):
     assert worst <= AGREEMENT, f"max |q_deploy - q_sim| = {worst:.3g} rad, {late:.1%} ticks late"
 
 
+def test_real_time_timing_keeps_its_deadlines_from_the_first_tick(tmp_path):
+    """The real-time timing: a free-running plant, no waits, SCHED_FIFO by role (or a
+    logged refusal). Nothing timed is asserted, only what must hold on any machine."""
+    res = deploy(
+        DeployedRun(compensate="age", horizon=2.0, timing="real-time"),
+        DeployOptions(out=str(tmp_path), check=False, keep_logs=True),
+    )
+    rec = Record.load(res.record)
+    assert rec.meta.status == "complete", rec.meta.extra["deploy"]["stop_message"]
+    assert set(res.exit_codes.values()) == {0}
+    assert rec.meta.extra["deploy"]["timing"] == "real-time"
+    follower, release = rec["tick_follower"], rec["tick_release"]
+    for i in range(4):  # the first tick waited for the first state: none was skipped
+        assert release[follower == i].min() == 0.0
+    for role, prio in (("follower_f1", 10), ("hub", 10), ("plant", 5), ("recorder", 1)):
+        log = (res.logs / f"{role}.log").read_text()
+        said = re.search(r"runs at (SCHED_FIFO \d+|normal \(.*)", log)
+        assert said is not None, log
+        assert said[1] == f"SCHED_FIFO {prio}" or said[1].startswith("normal (")
+    assert os.sched_getscheduler(0) == os.SCHED_OTHER  # the launcher itself is unchanged
+    # the record has every row of the run's grid, from the plant's log
+    assert np.allclose(np.diff(rec.t), 1.0 / 200.0) and rec.t[-1] == pytest.approx(2.0)
+
+
 class Watcher:
     """A session of the test's own on the run: it learns the run's clock from ``start``
     and can publish what a stranger on the run's keys would."""

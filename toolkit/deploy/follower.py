@@ -408,6 +408,14 @@ class StateInbox:
             return self._states[-1] if self._states else (-math.inf, None, None)
 
 
+FIRST_STATE_WAIT = 1.0
+"""How long a follower's first tick waits for the plant's first state [control periods],
+whatever its timing's ``state`` wait: a follower never commands before its first
+measurement, and a tick skipped for want of one would leave its arm unactuated over a
+period the traced twin actuates (the real-time plant publishes its first state at the
+run's start, as the followers' first tick is released)."""
+
+
 def linger(scenario: Scenario) -> float:
     """How long past the horizon an agent goes on [s] unless the recorder stops it first:
     the packets sent before the horizon are still being delivered (the longest delay
@@ -529,7 +537,8 @@ class FollowerAgent:
                 tick = pacer.next()
                 t = tick.release
                 received = self._take_incoming(clock)
-                got = self.state.wait_for(t, self.state_wait * period)
+                wait = self.state_wait if self.state.time > -math.inf else FIRST_STATE_WAIT
+                got = self.state.wait_for(t, max(wait, self.state_wait) * period)
                 t_state, q, qd = self.state.at(t)
                 if q is None:
                     self.no_state += 1
@@ -588,6 +597,7 @@ class FollowerAgent:
 
 __all__ = [
     "BARRIER",
+    "FIRST_STATE_WAIT",
     "LEADER",
     "NON_FINITE",
     "EdgeInbox",
