@@ -47,8 +47,9 @@ class DeployedRun:
         rate: Control rate [Hz]; ``None``: the scenario's ``controller.rate``, else
             :data:`DEFAULT_RATE`.
         horizon: Run length [s]; ``None``: the scenario's horizon.
-        timing: A key of :data:`~toolkit.deploy.timing.TIMINGS`: how long the agents
-            wait for each other (``"agreement"``, ``"real-time"``).
+        timing: A key of :data:`~toolkit.deploy.timing.TIMINGS`: how the agents keep
+            time with each other (``"agreement"``: lockstep, the traced twin's
+            trajectory; ``"real-time"``: no waits, real-time priority, the deadlines).
 
     Raises:
         DeployError: an unknown ``timing``.
@@ -67,7 +68,7 @@ class DeployedRun:
 
     @property
     def waits(self) -> Waits:
-        """The waits of :attr:`timing`."""
+        """The timing :attr:`timing` names (its waits, lockstep and priority)."""
         return TIMINGS[self.timing]
 
     def to_args(self) -> list[str]:
