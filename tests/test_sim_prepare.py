@@ -62,6 +62,39 @@ def test_a_second_one_does_nothing_while_the_first_works(tmp_path):
     first.stdout.close()
 
 
+def test_two_at_once_share_the_log_without_cutting_it(tmp_path):
+    """Opened for appending, as start_preparing opens it: the lock holder empties the
+    last preparation's log, the second adds its line, nothing is cut or overwritten."""
+    log = tmp_path / "prepare.log"
+    log.write_text("the last preparation's log\n")
+
+    def one():
+        fd = os.open(log, os.O_WRONLY | os.O_APPEND)
+        env = dict(os.environ, XDG_CACHE_HOME=str(tmp_path / "cache"), CXX="no-such-compiler",
+                   ELTEAM_NATIVE="1")  # fmt: skip
+        try:
+            cmd = [sys.executable, "-P", "-m", "toolkit.sim.prepare"]
+            return subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=fd, stderr=fd, env=env)
+        finally:
+            os.close(fd)
+
+    first = one()
+    first.stdin.write(b"[]\n")
+    first.stdin.flush()
+    for _ in range(200):
+        if "waiting for the run" in log.read_text():
+            break
+        time.sleep(0.05)
+    second = one()
+    second.communicate(b"[]\n", timeout=120)
+    first.stdin.close()
+    first.wait(timeout=120)
+    text = log.read_text()
+    assert "the last preparation" not in text and "\x00" not in text
+    assert text.count("another process prepares") == 1
+    assert text.index("waiting for the run") < text.index("the shim could not be built")
+
+
 def test_start_preparing_starts_none_while_one_is_at_work(tmp_path, monkeypatch):
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
     folder = tmp_path / "cache" / "elteam" / "native"

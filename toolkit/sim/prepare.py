@@ -48,7 +48,8 @@ _KEEP_OPEN: list = []  # the write ends of the preparations' standard input, ope
 LOCK_NAME = "prepare.lock"
 """The lock the preparing process holds, in the native cache folder."""
 LOG_NAME = "prepare.log"
-"""Its log, in the native cache folder (replaced by each preparation)."""
+"""Its log, in the native cache folder (emptied by each preparation as it takes the lock;
+one that finds the lock taken adds its line)."""
 MAX_INPUT_BYTES = 8 * MAX_SCENARIO_BYTES
 """Largest standard input the preparing process reads [bytes]."""
 
@@ -99,7 +100,10 @@ def start_preparing(runs: Sequence[Scenario]) -> Preparing | None:
     ).encode()
     env = dict(os.environ, ELTEAM_NATIVE="1")  # a failed build is an error in the log
     try:
-        fd = os.open(log, os.O_WRONLY | os.O_CREAT | os.O_TRUNC | os.O_NOFOLLOW, 0o600)
+        # appended to, never truncated here: a run started while another's preparation
+        # has not yet taken the lock must not cut that one's log (the lock holder
+        # empties it, :func:`main`)
+        fd = os.open(log, os.O_WRONLY | os.O_CREAT | os.O_APPEND | os.O_NOFOLLOW, 0o600)
         with os.fdopen(fd, "wb") as out:
             proc = subprocess.Popen(
                 [sys.executable, "-P", "-m", "toolkit.sim.prepare"],
@@ -149,6 +153,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     except OSError:
         _say("another process prepares the native path; nothing to do")
         return 0
+    with contextlib.suppress(OSError, ValueError):  # the log from the last one (not a pipe)
+        os.ftruncate(sys.stdout.fileno(), 0)
     raw = sys.stdin.buffer.readline(MAX_INPUT_BYTES + 1)
     if len(raw) > MAX_INPUT_BYTES:
         _say(f"input over {MAX_INPUT_BYTES} bytes; only the shim is built")
