@@ -155,6 +155,59 @@ ROLE: list[str] = [""]
 """This process's role (set by :func:`main`)."""
 
 
+def _run_follower(args: argparse.Namespace, sc, transport: Transport, waits: Waits) -> int:
+    """The ``follower:NAME`` role: its plan, its agent, then the plant boundary checked."""
+    from toolkit.deploy.follower import FollowerAgent
+    from toolkit.deploy.plan import read_plan
+    from toolkit.deploy.runtime import Runtime
+
+    role = args.role
+    if not args.plan:
+        raise DeployError(f"{role}: give its plan with --plan FILE (elteam deploy --role makes it)")
+    plan = read_plan(args.plan)
+    if plan.name != role.split(":", 1)[1]:
+        raise DeployError(f"{role}: the plan {args.plan} is {plan.name!r}'s")
+    rt = Runtime(args.run_id, transport, plan.index)
+    try:
+        agent = FollowerAgent(sc, plan, rt, args.raw_network, start_timeout=args.ready_timeout,
+                              state_wait=waits.state, spin=pacing_spin(waits))  # fmt: skip
+        code = agent.run()
+    finally:
+        rt.close()
+    leaked = plant_modules()
+    if leaked:  # the boundary, checked in the running process itself
+        raise DeployError(f"{role} imported plant-side modules: {', '.join(leaked)}")
+    return code
+
+
+def _run_recorder(args: argparse.Namespace, sc, transport: Transport, timing: str) -> int:
+    """The ``recorder`` role: gather the run, then save the record (a partial one after
+    a signal)."""
+    from toolkit.deploy.recorder import RecorderAgent
+    from toolkit.sim.assemble import assemble
+
+    if not args.out:
+        raise DeployError("recorder: give the record's path with --out FILE")
+    agent = RecorderAgent(
+        assemble(sc),
+        args.run_id,
+        ready_timeout=args.ready_timeout,
+        record_every=steps_per_tick(sc),
+        transport=transport,
+        timing=timing,
+    )
+    try:
+        record = agent.run()
+    except KeyboardInterrupt:  # a signal in run()'s own clean-up: keep what it has
+        from toolkit.deploy.wire import Stop
+
+        if agent.stop_reason is None:
+            agent.stop_reason, agent.interrupted_by = Stop.INTERRUPTED, "SIGINT or SIGTERM"
+        record = agent.build_record()
+    record.save(args.out)
+    return 130 if STOPPING else 0
+
+
 def run_agent(args: argparse.Namespace, as_program: bool = False) -> int:
     """Run the agent the parsed flags describe; its exit status.
 
@@ -174,7 +227,7 @@ def run_agent(args: argparse.Namespace, as_program: bool = False) -> int:
     if role == "hub":  # forwards bytes: no scenario, no law (it starts first, and at once)
         return run_hub(transport)
     from toolkit.control.laws import load_plugin
-    from toolkit.deploy.plan import deploy_scenario, read_plan
+    from toolkit.deploy.plan import deploy_scenario
     from toolkit.deploy.runtime import Runtime
     from toolkit.deploy.wire import LEADER
 
@@ -183,26 +236,7 @@ def run_agent(args: argparse.Namespace, as_program: bool = False) -> int:
     run = run_of(args)
     sc = deploy_scenario(run)
     if role.startswith("follower:"):
-        from toolkit.deploy.follower import FollowerAgent
-
-        if not args.plan:
-            raise DeployError(
-                f"{role}: give its plan with --plan FILE (elteam deploy --role makes it)"
-            )
-        plan = read_plan(args.plan)
-        if plan.name != role.split(":", 1)[1]:
-            raise DeployError(f"{role}: the plan {args.plan} is {plan.name!r}'s")
-        rt = Runtime(args.run_id, transport, plan.index)
-        try:
-            agent = FollowerAgent(sc, plan, rt, args.raw_network, start_timeout=args.ready_timeout,
-                                  state_wait=waits.state, spin=pacing_spin(waits))  # fmt: skip
-            code = agent.run()
-        finally:
-            rt.close()
-        leaked = plant_modules()
-        if leaked:  # the boundary, checked in the running process itself
-            raise DeployError(f"{role} imported plant-side modules: {', '.join(leaked)}")
-        return code
+        return _run_follower(args, sc, transport, waits)
     if role == "leader":
         from toolkit.deploy.leader import LeaderAgent
 
@@ -230,29 +264,7 @@ def run_agent(args: argparse.Namespace, as_program: bool = False) -> int:
         agent.run(start_timeout=args.ready_timeout)
         return 0
     if role == "recorder":
-        from toolkit.deploy.recorder import RecorderAgent
-        from toolkit.sim.assemble import assemble
-
-        if not args.out:
-            raise DeployError("recorder: give the record's path with --out FILE")
-        agent = RecorderAgent(
-            assemble(sc),
-            args.run_id,
-            ready_timeout=args.ready_timeout,
-            record_every=steps_per_tick(sc),
-            transport=transport,
-            timing=run.timing,
-        )
-        try:
-            record = agent.run()
-        except KeyboardInterrupt:  # a signal in run()'s own clean-up: keep what it has
-            from toolkit.deploy.wire import Stop
-
-            if agent.stop_reason is None:
-                agent.stop_reason, agent.interrupted_by = Stop.INTERRUPTED, "SIGINT or SIGTERM"
-            record = agent.build_record()
-        record.save(args.out)
-        return 130 if STOPPING else 0
+        return _run_recorder(args, sc, transport, run.timing)
     raise DeployError(f"unknown role {role!r}; give one of {', '.join(ROLES)}")
 
 
