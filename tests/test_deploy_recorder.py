@@ -283,6 +283,34 @@ def test_a_stop_request_and_missing_roles(loop):
     assert record.meta.fault.kind == "lost" and "plant failed" in record.meta.fault.message
 
 
+def test_a_packets_transit_runs_from_its_senders_hand_over_to_its_receipt(loop):
+    """f1 -> f3 is a follower edge (transit known from f1's ``sent``); leader -> f1 is not."""
+    rec = RecorderAgent(loop, new_run_id())
+    edges = rec.packet_edges
+    e13, e_l1 = edges.index(["f1", "f3"]), edges.index(["leader", "f1"])
+
+    def tick(k, sent, received=()):
+        z = np.zeros(2)
+        return TickRecord(k=k, release=k / RATE, start=k / RATE, finish=k / RATE + 3e-4,
+                          state_time=k / RATE, sent=sent, q_meas=z, qd_meas=z, q_r=z, dq_r=z,
+                          Z1=z, Z2=z, r=z, tau_cmd=z, tau=z, eta=np.zeros(3),
+                          received=np.array(received, dtype=float).reshape(-1, 3))  # fmt: skip
+
+    rec.ticks["f1"][4] = tick(4, 4 / RATE + 2e-4, [(e_l1, 4 / RATE, 4 / RATE + 1e-3)])
+    rec.ticks["f1"][5] = tick(5, math.nan)  # sent nothing
+    rec.ticks["f3"][6] = tick(
+        6,
+        math.nan,
+        [
+            (e13, 4 / RATE, 4 / RATE + 9e-4),  # f1's tick 4
+            (e13, 5 / RATE, 5 / RATE + 5e-4),  # no hand-over
+            (e13, 9 / RATE, 9 / RATE + 5e-4),
+        ],
+    )  # not received
+    assert rec.packet_transits() == pytest.approx([7e-4])  # 0.9 ms age, 0.2 ms before the send
+    assert rec.summary(rec.event_tables(), 1.0)["packet_transit"]["p50"] == pytest.approx(7e-4)
+
+
 def test_helpers():
     assert percentiles([]) == {"p50": None, "p99": None, "max": None, "count": 0}
     assert percentiles([1.0, 2.0, 3.0])["max"] == 3.0

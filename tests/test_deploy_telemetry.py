@@ -7,6 +7,7 @@ import pytest
 from isolation import loaded_by
 
 from toolkit.deploy.telemetry import (
+    TICK_HEADER,
     TickRecord,
     pack_sent,
     pack_tick,
@@ -31,6 +32,7 @@ def _tick(p=2, m=3, n_extra=2, R=3, seed=0) -> TickRecord:
         start=0.0851,
         finish=0.0853,
         state_time=0.084,
+        sent=0.0852,
         eta=rng.normal(size=m),
         w_norm=1.5,
         extra=rng.normal(size=(n_extra, p)),
@@ -45,7 +47,7 @@ def test_a_tick_round_trips(p, m, n_extra, R):
     data = pack_tick(tick)
     assert data.dtype == np.float64 and data.shape == (tick_length(p, m, n_extra, R),)
     back = unpack_tick(data, p, m, n_extra)
-    for name in ("k", "release", "start", "finish", "state_time", "w_norm"):
+    for name in ("k", "release", "start", "finish", "state_time", "sent", "w_norm"):
         assert getattr(back, name) == getattr(tick, name)
     for name in ("q_meas", "qd_meas", "q_r", "dq_r", "Z1", "Z2", "r", "tau_cmd", "tau", "eta"):
         np.testing.assert_array_equal(getattr(back, name), getattr(tick, name))
@@ -74,7 +76,7 @@ def test_a_message_of_ticks_cut_short_or_empty_is_refused():
     with pytest.raises(ValueError, match="at float"):
         unpack_ticks(data[: -tick_length(2, 3, 1, 2) + 3], 2, 3, 1)
     bad = data.copy()
-    bad[tick_length(2, 3, 1, 2) + 6] = 1e300  # the second tick's packet count
+    bad[tick_length(2, 3, 1, 2) + TICK_HEADER - 1] = 1e300  # the second tick's packet count
     with pytest.raises(ValueError, match="count"):
         unpack_ticks(bad, 2, 3, 1)
     with pytest.raises(ValueError, match="no tick"):
@@ -87,12 +89,12 @@ def test_a_tick_of_the_wrong_length_names_both_lengths():
         unpack_tick(data[:-1], 2, 3, 2)
     with pytest.raises(ValueError, match=f"needs {data.size} floats, got {data.size + 3}"):
         unpack_tick(np.concatenate([data, [1.0, 2.0, 3.0]]), 2, 3, 2)
-    with pytest.raises(ValueError, match="needs at least 32 floats, got 5"):
+    with pytest.raises(ValueError, match=f"needs at least {tick_length(2, 3, 2)} floats, got 5"):
         unpack_tick(data[:5], 2, 3, 2)
     with pytest.raises(ValueError, match="a tick for p=3"):
         unpack_tick(data, 3, 3, 2)  # another joint count
     bad = data.copy()
-    bad[6] = 0.5
+    bad[TICK_HEADER - 1] = 0.5
     with pytest.raises(ValueError, match="packet count"):
         unpack_tick(bad, 2, 3, 2)
 

@@ -11,6 +11,8 @@ deployment figures it reports:
   receipt, and from a follower's tick to the plant's receipt of its command;
 * **packet hop** p50/p99/max: from a follower's tick to a neighbour's receipt of its
   observer packet (a tick's work before the send included);
+* **transit** p50/p99/max: from the instant a follower handed an observer packet to the
+  transport to its neighbour's receipt (the trip through the hub alone);
 * **tick jitter** p50/p99/max: how late each tick started after its release;
 * **deadline misses**: ticks that finished after the next release, or were
   skipped, as a share of the ticks due.
@@ -84,7 +86,8 @@ def run_deploy_bench(
 
     Returns:
         One row per configuration: ``followers``, ``rate`` [Hz], ``ticks``, ``late``
-        (missed or skipped ticks), ``late_share``, and ``hop``, ``packet``, ``jitter``,
+        (missed or skipped ticks), ``late_share``, and ``hop``, ``packet``, ``transit``,
+        ``jitter``,
         each ``{"p50", "p99", "max"}`` [s], ``status``.
     """
     from toolkit.deploy.launch import DeployOptions, deploy
@@ -121,6 +124,7 @@ def deploy_row(n: int, rate: float, horizon: float, rec) -> dict:
         "late_share": late / max(due, 1),
         "hop": d.get("hop_latency"),
         "packet": d.get("packet_age"),
+        "transit": d.get("packet_transit"),
         "jitter": d.get("tick_jitter"),
         "status": str(rec.meta.status),
     }
@@ -135,7 +139,8 @@ def format_deploy_rows(rows: Sequence[dict]) -> str:
         return "/".join(f"{1e3 * stats[k]:.2f}" for k in ("p50", "p99", "max"))
 
     head = ["followers", "rate [Hz]", "late ticks", "hop p50/p99/max [ms]",
-            "packet p50/p99/max [ms]", "tick jitter p50/p99/max [ms]", "status"]  # fmt: skip
+            "packet p50/p99/max [ms]", "transit p50/p99/max [ms]",
+            "tick jitter p50/p99/max [ms]", "status"]  # fmt: skip
     body = [
         [
             str(r["followers"]),
@@ -143,6 +148,7 @@ def format_deploy_rows(rows: Sequence[dict]) -> str:
             f"{r['late']}/{r['due']} ({r['late_share']:.2%})",
             ms(r["hop"]),
             ms(r["packet"]),
+            ms(r.get("transit")),
             ms(r["jitter"]),
             r["status"],
         ]

@@ -548,6 +548,7 @@ class FollowerAgent:
                 last_tick_state = t_state
                 res = core.tick(t, q, qd)
                 rt.publish(keys.command(me), Kind.COMMAND, t, res.tau)
+                sent = clock.now() if senders else math.nan
                 for sender, key, _ in senders:
                     outbox.send(sender, t, rt.encode(key, Kind.OBSERVER, t, res.eta))
                 if res.fault is not None:
@@ -561,7 +562,7 @@ class FollowerAgent:
                     k=tick.k, release=t, start=tick.start, finish=finish, state_time=t_state,
                     q_meas=q, qd_meas=qd, q_r=res.ref[0], dq_r=res.ref[1],
                     Z1=res.diag[0], Z2=res.diag[1], r=res.diag[2],
-                    tau_cmd=res.tau_cmd, tau=res.tau, eta=res.eta[0], w_norm=res.w_norm,
+                    tau_cmd=res.tau_cmd, tau=res.tau, eta=res.eta[0], w_norm=res.w_norm, sent=sent,
                     extra=res.diag[3:], received=received,
                 )  # fmt: skip
                 gathered.append(pack_tick(rec))

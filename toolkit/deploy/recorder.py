@@ -570,6 +570,31 @@ class RecorderAgent:
         table = table[order]
         return table[:, 0].astype(np.int64), table[:, 1].copy(), table[:, 2].copy()
 
+    def packet_transits(self) -> list[float]:
+        """Each follower-to-follower packet's transit [s]: its receipt, as its receiver
+        reported it, minus the instant its sender handed it to the link (the sender's
+        ``sent`` of the tick released at the packet's stamp). On the raw network that is
+        the trip on the transport alone, without the sender's own tick before the send,
+        which its age includes; with link emulation it adds the drawn delay."""
+        out = []
+        for ticks in self.ticks.values():
+            for tick in ticks.values():
+                for e, send, recv in tick.received:
+                    sent = self.sent_at(int(e), float(send))
+                    if math.isfinite(sent) and recv >= sent:
+                        out.append(float(recv - sent))
+        return out
+
+    def sent_at(self, edge: int, stamp: float) -> float:
+        """When the sender of ``edge`` handed over its packet stamped ``stamp`` [s]
+        (``nan`` when unknown: a leader edge, a tick not received)."""
+        if not 0 <= edge < len(self.packet_edges):
+            return math.nan
+        sender = self.ticks.get(self.packet_edges[edge][0], {}).get(round(stamp * self.rate))
+        if sender is None or abs(sender.release - stamp) > 1e-9:
+            return math.nan
+        return sender.sent
+
     def event_tables(self) -> dict[str, np.ndarray]:
         """The 1-D packet and tick tables (clock skew clamped: ``recv >= send``)."""
         edge, send, recv = self.packet_table()
@@ -645,6 +670,7 @@ class RecorderAgent:
             "hop_latency": percentiles(self.latency),
             "plant_lag": percentiles(self.plant_lag),
             "packet_age": percentiles(tables["packet_age"]),
+            "packet_transit": percentiles(self.packet_transits()),
             "dropped": dict(sorted(self.dropped_total.items())),
             "watchdog_events": self.watchdog_events(),
             "follower_faults": self.faults,

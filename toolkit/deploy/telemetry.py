@@ -12,13 +12,13 @@ emulation reports the packets it dropped on ``links/<name>`` (:func:`pack_sent`)
 
 Layout of a tick (float64, in this order)::
 
-    k, release, start, finish, state_time, w_norm, R        7 values
+    k, release, start, finish, state_time, sent, w_norm, R  8 values
     q_meas, qd_meas, q_r, dq_r, Z1, Z2, r, tau_cmd, tau     9 p values
     eta                                                     m values
     extra                                                   n_extra p values (row-major)
     received                                                3 R values: edge, send, receive
 
-so a tick is ``7 + 9 p + m + n_extra p + 3 R`` floats long. Layout of a
+so a tick is ``8 + 9 p + m + n_extra p + 3 R`` floats long. Layout of a
 sender's drops: ``edge_index, count, send_time_1, ..., send_time_count``.
 
 Every length is checked: a wrong one is a :class:`ValueError` naming the
@@ -35,8 +35,9 @@ import numpy as np
 TELEMETRY_SPAN = 0.02
 """How much run time of ticks a follower gathers into one telemetry message [s]."""
 
-TICK_HEADER = 7
-"""Scalars at the start of a packed tick: k, release, start, finish, state_time, w_norm, R."""
+TICK_HEADER = 8
+"""Scalars at the start of a packed tick: k, release, start, finish, state_time, sent,
+w_norm, R."""
 
 JOINT_FIELDS = ("q_meas", "qd_meas", "q_r", "dq_r", "Z1", "Z2", "r", "tau_cmd", "tau")
 """The per-joint fields of a tick, in packed order (each ``p`` values)."""
@@ -60,6 +61,8 @@ class TickRecord:
         eta: The observer's estimate of the leader state. Shape (m,).
         w_norm: Norm of the law's adaptive state.
         extra: The law's own signals. Shape (n_extra, p).
+        sent: When its observer packets were handed to their links [s] (``nan``: it
+            sent none); a packet's transit is its receipt minus this instant.
         received: Observer/leader packets taken in since the last tick, one row each:
             edge index (into the record's ``packet_edges``), send time, receive time [s].
             Shape (R, 3).
@@ -81,6 +84,7 @@ class TickRecord:
     tau: np.ndarray
     eta: np.ndarray
     w_norm: float = 0.0
+    sent: float = float("nan")
     extra: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
     received: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
 
@@ -121,7 +125,8 @@ def pack_tick(tick: TickRecord) -> np.ndarray:
         received = np.zeros((0, 3))
     if received.ndim != 2 or received.shape[1] != 3:
         raise ValueError(f"tick field received has shape {received.shape}, expected (R, 3)")
-    head = [tick.k, tick.release, tick.start, tick.finish, tick.state_time, tick.w_norm]
+    head = [tick.k, tick.release, tick.start, tick.finish, tick.state_time, tick.sent]
+    head.append(tick.w_norm)
     parts = [np.array([*head, received.shape[0]], dtype=np.float64)]
     parts += [_shaped(getattr(tick, name), (p,), name) for name in JOINT_FIELDS]
     parts += [eta, extra.reshape(-1), received.reshape(-1)]
@@ -138,7 +143,7 @@ def unpack_tick(data: np.ndarray, p: int, m: int, n_extra: int) -> TickRecord:
         n_extra: The law's own signal count.
 
     Raises:
-        ValueError: the length is not ``7 + 9 p + m + n_extra p + 3 R`` for the ``R``
+        ValueError: the length is not ``8 + 9 p + m + n_extra p + 3 R`` for the ``R``
             its header states (the message names both lengths).
     """
     data = np.asarray(data, dtype=np.float64).reshape(-1)
@@ -158,7 +163,7 @@ def unpack_tick(data: np.ndarray, p: int, m: int, n_extra: int) -> TickRecord:
             f"a tick for p={p}, m={m}, n_extra={n_extra} with {R} packets needs {want} "
             f"floats, got {data.size}"
         )
-    k, release, start, finish, state_time, w_norm = data[: TICK_HEADER - 1]
+    k, release, start, finish, state_time, sent, w_norm = data[: TICK_HEADER - 1]
     at = TICK_HEADER
     joints = {}
     for name in JOINT_FIELDS:
@@ -177,6 +182,7 @@ def unpack_tick(data: np.ndarray, p: int, m: int, n_extra: int) -> TickRecord:
         float(state_time),
         eta=eta,
         w_norm=float(w_norm),
+        sent=float(sent),
         extra=extra,
         received=received,
         **joints,
