@@ -334,6 +334,7 @@ class PlantAgent:
         self.log_every = max(1, round(TELEMETRY_SPAN / (int(self.publish_every) * self.h)))
         self.epoch_ns: int | None = None
         self.stop_reason: float | None = None
+        self.published = -1  # the newest step whose state went out
 
     # ------------------------------------------------------------- message handling
 
@@ -427,9 +428,10 @@ class PlantAgent:
         to ``t_{k+1}``."""
         t = self.k * self.h
         tau, flags = self.torques(t, now)
-        if self.k % self.publish_every == 0:
+        if self.k % self.publish_every == 0 and self.k > self.published:
             for key, payload in self.state_messages(t, tau, flags, live):
                 publish(key, payload)
+            self.published = self.k
         self.node.advance(tau, self.h)
         self.k += 1
 
@@ -508,10 +510,7 @@ class PlantAgent:
                 if self.lockstep:
                     self.run_lockstep(clock, publish, end)
                 else:
-                    pacer = Pacer(clock, self.h, spin=self.spin)
-                    while self.stop_reason is None and self.k * self.h <= end:
-                        tick = pacer.next()
-                        self.catch_up(tick.k, clock.now(), publish)
+                    self.run_free(clock, publish, end)
             except Exception:  # the node failed: say so, so the run stops at once
                 publish(self.keys.control("fault/plant"), self._control_payload([self.k * self.h]))
                 raise
@@ -523,6 +522,20 @@ class PlantAgent:
                 s.undeclare()
             if own:
                 session.close()
+
+    def run_free(self, clock: RunClock, publish: Callable[[str, bytes], None], end: float):
+        """The loop without ``lockstep``: a step at every plant step's release, each under
+        the newest commands (:meth:`catch_up`). The initial state is published at once: it
+        is known before the run's first instant, so the followers' first tick finds it
+        instead of waiting for the first step's message."""
+        tau, flags = self.torques(0.0, clock.now())
+        for key, payload in self.state_messages(self.k * self.h, tau, flags):
+            publish(key, payload)
+        self.published = self.k
+        pacer = Pacer(clock, self.h, spin=self.spin)
+        while self.stop_reason is None and self.k * self.h <= end:
+            tick = pacer.next()
+            self.catch_up(tick.k, clock.now(), publish)
 
     def run_lockstep(self, clock: RunClock, publish: Callable[[str, bytes], None], end: float):
         """The ``lockstep`` loop (see the class).
