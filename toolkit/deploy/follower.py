@@ -469,6 +469,7 @@ class FollowerAgent:
         self.spin = float(spin)
         self.state = StateInbox()
         self.incoming: collections.deque = collections.deque()  # (recv mono, source, msg)
+        self.incoming_lock = threading.Lock()
         self.ticks = self.stale = self.no_state = 0
         self.edge_index = {(e.source, e.target): k for k, e in enumerate(scenario.edges)}
         keys, me = runtime.keys, plan.name
@@ -489,7 +490,12 @@ class FollowerAgent:
     def _on_packet(self, source: str, size: int):
         def handler(msg, recv):
             if msg.data.size == size and np.all(np.isfinite(msg.data)):
-                self.incoming.append((recv, source, msg))
+                # stamped where it is queued, under the lock the tick takes its packets
+                # with: a packet stamped by a tick's release is always that tick's (stamped
+                # on arrival, before decoding, one could miss the tick it was received by,
+                # and the traced twin, reading the stamp, would fold it a tick earlier)
+                with self.incoming_lock:
+                    self.incoming.append((time.monotonic(), source, msg))
             else:
                 self.rt.dropped["malformed"] += 1
 
@@ -587,8 +593,10 @@ class FollowerAgent:
         """Hand the packets received so far to their inboxes; ``(edge, send, recv)`` rows."""
         rows = []
         me = self.plan.name
-        while self.incoming:
-            recv_mono, source, msg = self.incoming.popleft()
+        with self.incoming_lock:
+            taken = list(self.incoming)
+            self.incoming.clear()
+        for recv_mono, source, msg in taken:
             recv = clock.run_of(recv_mono)
             value = msg.data if source == LEADER else msg.data.reshape(LEVELS, self.core.m)
             self.core.inboxes[source].offer(msg.send_time, recv, value)

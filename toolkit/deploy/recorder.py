@@ -42,14 +42,20 @@ per follower, tick jitter (start - release) and hop latency (receive time at the
 recorder - the tick's finish, over the last tick of each telemetry message, which a
 follower publishes as that tick finishes) as p50/p99/max [s], the plant's lag (a
 state message's arrival - its plant time: the plant's lateness plus the hop), the
-age of the state each tick used (its release - the state's plant time), the
-messages dropped by reason, the watchdog events (from the state messages' flag)
-and the outages: ``[follower, from, to]`` where a follower's ticks stopped for
-more than :data:`OUTAGE_PERIODS` periods (``to`` is ``None`` when they never came
-back).
+age of the state each tick used (its release - the state's plant time), each
+follower-to-follower packet's transit (its receipt - the instant its sender handed
+it to the link, the sender's tick telemetry's ``sent``), the messages dropped by
+reason, the watchdog events (from the state messages' flag) and the outages:
+``[follower, from, to]`` where a follower's ticks stopped for more than
+:data:`OUTAGE_PERIODS` periods (``to`` is ``None`` when they never came back).
 
 Every handler takes ``(key, payload, now)`` (:meth:`RecorderAgent.on_message`), so the
 recording runs without a transport in the tests.
+
+Length: one concept, the run as it was received, turned into one record. The
+coordination (ready, start, stop), the intake of each stream and the building of
+the rows, event tables and figures read and write the same state under one lock;
+cut apart, each part would reach into the others' tables.
 """
 
 from __future__ import annotations
