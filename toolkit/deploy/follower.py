@@ -543,8 +543,9 @@ class FollowerAgent:
                 tick = pacer.next()
                 t = tick.release
                 received = self._take_incoming(clock)
-                wait = self.state_wait if self.state.time > -math.inf else FIRST_STATE_WAIT
-                got = self.state.wait_for(t, max(wait, self.state_wait) * period)
+                first = self.state.time == -math.inf  # no state yet: wait for the first
+                wait = max(FIRST_STATE_WAIT, self.state_wait) if first else self.state_wait
+                got = self.state.wait_for(t, wait * period)
                 t_state, q, qd = self.state.at(t)
                 if q is None:
                     self.no_state += 1

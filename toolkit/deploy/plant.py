@@ -523,15 +523,20 @@ class PlantAgent:
             if own:
                 session.close()
 
+    def publish_initial(self, clock: RunClock, publish: Callable[[str, bytes], None]) -> None:
+        """Publish the state the run starts from, at once (both loops): it is determined
+        before the first instant, so no follower's first tick waits for it."""
+        tau, flags = self.torques(self.k * self.h, clock.now())
+        for key, payload in self.state_messages(self.k * self.h, tau, flags):
+            publish(key, payload)
+        self.published = self.k
+
     def run_free(self, clock: RunClock, publish: Callable[[str, bytes], None], end: float):
         """The loop without ``lockstep``: a step at every plant step's release, each under
         the newest commands (:meth:`catch_up`). The initial state is published at once: it
         is known before the run's first instant, so the followers' first tick finds it
         instead of waiting for the first step's message."""
-        tau, flags = self.torques(0.0, clock.now())
-        for key, payload in self.state_messages(self.k * self.h, tau, flags):
-            publish(key, payload)
-        self.published = self.k
+        self.publish_initial(clock, publish)
         pacer = Pacer(clock, self.h, spin=self.spin)
         while self.stop_reason is None and self.k * self.h <= end:
             tick = pacer.next()
@@ -549,9 +554,7 @@ class PlantAgent:
         """
         r = int(self.publish_every)
         period = r * self.h
-        tau, flags = self.torques(0.0, clock.now())
-        for key, payload in self.state_messages(self.k * self.h, tau, flags):
-            publish(key, payload)
+        self.publish_initial(clock, publish)
         while self.stop_reason is None and self.k * self.h <= end:
             t = self.k * self.h
             wait = t - clock.now()
