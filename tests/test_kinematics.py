@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import io
 import json
 from pathlib import Path
 
 import numpy as np
+import pinocchio
 import pytest
 
 from toolkit.errors import RobotModelError
@@ -152,3 +154,136 @@ def test_a_frame_tree_with_a_loop_is_refused_not_walked_forever() -> None:
     with pytest.raises(RobotModelError, match="its own ancestor"):
         Kinematics(robot.model)
     assert Kinematics(robot).tree.names[-1] == "panda_hand_tcp"  # rebuilt from the URDF text
+
+
+def _robot_files() -> list[Path]:
+    """Every URDF of the example-robot-data package."""
+    import example_robot_data
+
+    ur5 = Path(example_robot_data.getModelPath("ur_description/urdf/ur5_robot.urdf"))
+    return sorted(ur5.glob("**/*.urdf"))
+
+
+def _yourdfpy_visuals(text: str) -> dict[str, list[tuple]] | None:
+    """The reference reading: what yourdfpy makes of every visual, or None if it cannot."""
+    import yourdfpy
+
+    try:
+        urdf = yourdfpy.URDF.load(
+            io.BytesIO(text.encode()),
+            load_meshes=False,
+            build_scene_graph=False,
+            build_collision_scene_graph=False,
+            load_collision_meshes=False,
+        )
+    except Exception:  # yourdfpy raises assorted errors on files it cannot read
+        return None
+    robot = urdf.robot
+    named = {m.name: m for m in robot.materials or [] if m.name}
+    out = {}
+    for link in robot.links:
+        rows = []
+        for v in link.visuals or []:
+            if v.geometry is None:
+                continue
+            mat, color = v.material, None
+            if mat is not None:
+                color = mat.color or getattr(named.get(mat.name), "color", None)
+            rgba = None if color is None else tuple(float(c) for c in color.rgba[:4])
+            g = v.geometry
+            mesh = None
+            if g.mesh is not None:
+                scale = g.mesh.scale if g.mesh.scale is not None else 1.0
+                mesh = (g.mesh.filename, np.broadcast_to(np.asarray(scale, float), (3,)))
+            origin = v.origin if v.origin is not None else np.eye(4)
+            rows.append((origin, rgba, mesh))
+        out[link.name] = rows
+    return out
+
+
+def test_link_visuals_agree_with_yourdfpy_on_every_example_robot() -> None:
+    files, compared, visuals = _robot_files(), 0, 0
+    assert len(files) > 50  # the package's robots, not an empty folder
+    for path in files:
+        text = path.read_text()
+        ref = _yourdfpy_visuals(text)
+        if ref is None:
+            continue
+        ours = link_visuals(text)
+        assert list(ours) == list(ref), path.name
+        for link, rows in ref.items():
+            assert len(ours[link]) == len(rows), (path.name, link)
+            for (origin, rgba, mesh), vis in zip(rows, ours[link], strict=True):
+                np.testing.assert_allclose(vis.origin, origin, atol=1e-12, err_msg=path.name)
+                assert vis.rgba == rgba, (path.name, link)
+                if mesh is not None:
+                    assert (vis.kind, vis.filename) == ("mesh", mesh[0])
+                    np.testing.assert_allclose(vis.scale, mesh[1])
+                visuals += 1
+        compared += 1
+    assert compared > 50 and visuals > 1000
+
+
+@pytest.mark.parametrize(
+    ("visual", "message"),
+    [
+        ("<geometry><sphere/></geometry>", r"link 'a': <sphere radius=...> is missing"),
+        ('<geometry><box size="1 2"/></geometry>', r"is '1 2'; it needs 3 finite numbers"),
+        ('<origin xyz="0 0 x"/><geometry><sphere radius="1"/></geometry>', r"'0 0 x', not numbers"),
+        ("<geometry><mesh/></geometry>", r"a <mesh> has no filename"),
+        ('<geometry><cylinder length="nan" radius="1"/></geometry>', "1 finite numbers"),
+    ],
+)
+def test_a_malformed_visual_is_refused_naming_link_and_attribute(visual: str, message: str) -> None:
+    text = f'<robot name="v"><link name="a"><visual>{visual}</visual></link></robot>'
+    with pytest.raises(RobotModelError, match=message):
+        link_visuals(text)
+
+
+def test_link_visuals_skip_unknown_shapes_and_read_rpy_as_fixed_axes() -> None:
+    text = (
+        '<robot name="v"><link name="a"><visual><geometry><capsule radius="1" length="2"/>'
+        '</geometry></visual><visual><origin rpy="0.3 -0.4 1.2"/><geometry><!-- a note -->'
+        '<sphere radius="0.5"/></geometry></visual></link></robot>'
+    )
+    (sphere,) = link_visuals(text)["a"]
+    assert sphere.kind == "sphere" and sphere.size == (0.5,)
+    np.testing.assert_allclose(sphere.origin[:3, :3], pinocchio.rpy.rpyToMatrix(0.3, -0.4, 1.2))
+
+
+def _rotation(quat: np.ndarray) -> np.ndarray:
+    x, y, z, w = np.moveaxis(quat, -1, 0)
+    rows = [
+        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+    ]
+    return np.stack([np.stack(r, axis=-1) for r in rows], axis=-2)
+
+
+def test_relative_xyzquat_equals_forward_kinematics_on_every_example_robot() -> None:
+    rng, checked = np.random.default_rng(7), 0
+    for path in _robot_files():
+        try:
+            kin = Kinematics.from_urdf(path.read_text(), path.name)
+        except RobotModelError:  # two of the package's files are not valid URDF
+            continue
+        q = rng.uniform(-4.0, 4.0, (40, kin.nv))
+        ours, ref = kin.relative_xyzquat(q), kin.relative(q)
+        np.testing.assert_allclose(ours[..., :3], ref[..., :3, 3], atol=1e-12, err_msg=path.name)
+        np.testing.assert_allclose(_rotation(ours[..., 3:]), ref[..., :3, :3], atol=1e-12)
+        np.testing.assert_allclose(np.linalg.norm(ours[..., 3:], axis=-1), 1.0, atol=1e-12)
+        checked += 1
+    assert checked > 50
+
+
+def test_relative_xyzquat_keeps_each_quaternion_on_one_side_over_many_turns() -> None:
+    kin = Kinematics(load_robot(arm_urdf_text(TABLE2[0])))
+    fine = np.stack([np.linspace(0.0, 20.0, 400), np.linspace(0.0, -13.0, 400)], axis=1)
+    coarse = np.stack([np.arange(0.0, 40.0, 4.0), np.arange(0.0, -50.0, -5.0)], axis=1)
+    for q in (fine, coarse):  # 4 and 5 rad a row: the half-angle form alone would flip
+        xyzquat = kin.relative_xyzquat(q)
+        dots = np.einsum("flk,flk->fl", xyzquat[1:, :, 3:], xyzquat[:-1, :, 3:])
+        assert (dots >= 0.0).all()
+        ref = kin.relative(q)[..., :3, :3]
+        np.testing.assert_allclose(_rotation(xyzquat[..., 3:]), ref, atol=1e-12)

@@ -24,9 +24,10 @@ import pinocchio
 
 from toolkit.errors import RobotModelError
 
-__all__ = ["Kinematics", "LinkTree", "LinkVisual", "link_visuals"]
+__all__ = ["Kinematics", "LinkMotion", "LinkTree", "LinkVisual", "link_motions", "link_visuals"]
 
 FIXED, REVOLUTE, PRISMATIC = "fixed", "revolute", "prismatic"
+_SHAPES = ("box", "sphere", "cylinder", "mesh")  # the URDF <geometry> shapes
 _PRISMATIC_JOINTS = ("JointModelPX", "JointModelPY", "JointModelPZ", "JointModelPrismaticUnaligned")
 
 
@@ -81,6 +82,7 @@ class Kinematics:
         self.nv = int(model.nv)
         self.tree = _link_tree(model)
         self._data = model.createData()
+        self._motions: list[LinkMotion] | None = None
 
     @classmethod
     def from_urdf(cls, text: str, source: str = "<text>") -> Kinematics:
@@ -145,18 +147,29 @@ class Kinematics:
     def relative_xyzquat(self, q: Any) -> np.ndarray:
         """As :meth:`relative`, as position [m] and unit quaternion (x, y, z, w).
 
+        Each link moves in its parent's frame by one joint between two constant
+        placements, ``A · J(q) · B`` (:class:`LinkMotion`), so every row is
+        computed at once from the joint's column of q; :meth:`relative` walks
+        Pinocchio's forward kinematics row by row and is the reference.
+
         The quaternion's sign is chosen so that it changes continuously over the
         rows of q (the dot product of consecutive ones is ≥ 0).
 
         Returns:
             Shape (F, L, 7): x, y, z, qx, qy, qz, qw.
         """
-        out = np.array(
-            [[pinocchio.SE3ToXYZQUAT(m) for m in self._relative(oMf)] for oMf in self._frames(q)]
-        )
-        for k in range(1, out.shape[0]):
-            flip = np.einsum("lk,lk->l", out[k, :, 3:], out[k - 1, :, 3:]) < 0
-            out[k, flip, 3:] *= -1.0
+        q = np.atleast_2d(np.asarray(q, dtype=float))
+        if q.shape[1] != self.nv:
+            raise ValueError(f"q has {q.shape[1]} columns, the robot has nv = {self.nv}")
+        if self._motions is None:
+            self._motions = link_motions(self.model, self.tree)
+        out = np.empty((q.shape[0], len(self.tree.names), 7))
+        for k, motion in enumerate(self._motions):
+            out[:, k] = motion.xyzquat(q)
+        quat = out[:, :, 3:]
+        same = np.einsum("flk,flk->fl", quat[1:], quat[:-1]) >= 0.0
+        sign = np.cumprod(np.where(same, 1.0, -1.0), axis=0)
+        quat[1:] *= sign[:, :, None]
         return out
 
     def _relative(self, oMf: Any) -> list[Any]:
@@ -170,6 +183,110 @@ class Kinematics:
         """Every link's placement in the base frame by name. q (F, nv) -> {link: (F, 4, 4)}."""
         poses = self.placements(q)
         return {name: poses[:, k] for k, name in enumerate(self.tree.names)}
+
+
+def _quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Hamilton products of (x, y, z, w) quaternions, broadcast over leading axes."""
+    ax, ay, az, aw = np.moveaxis(a, -1, 0)
+    bx, by, bz, bw = np.moveaxis(b, -1, 0)
+    return np.stack(
+        [
+            aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw,
+            aw * bw - ax * bx - ay * by - az * bz,
+        ],
+        axis=-1,
+    )
+
+
+def _rotate(quat: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Vectors v rotated by unit (x, y, z, w) quaternions, broadcast over leading axes."""
+    u, w = quat[..., :3], quat[..., 3:]
+    t = 2.0 * np.cross(u, v)
+    return v + w * t + np.cross(u, t)
+
+
+@dataclass(frozen=True)
+class LinkMotion:
+    """How one link sits in its parent link's frame: ``A · J(q[column]) · B``.
+
+    ``A`` and ``B`` are constant placements, each as position [m] and unit
+    quaternion (x, y, z, w); ``J`` turns by q [rad] about ``axis`` (revolute),
+    moves by q [m] along it (prismatic), or is the identity (fixed).
+    """
+
+    motion: str
+    column: int | None
+    a_xyz: np.ndarray
+    a_quat: np.ndarray
+    b_xyz: np.ndarray
+    b_quat: np.ndarray
+    axis: np.ndarray
+
+    def xyzquat(self, q: np.ndarray) -> np.ndarray:
+        """The link's placement in its parent's frame over the rows of q. (F, nv) -> (F, 7)."""
+        n = q.shape[0]
+        if self.motion == FIXED:
+            one = np.concatenate([self.a_xyz + _rotate(self.a_quat, self.b_xyz), self.a_quat])
+            one[3:] = _quat_mul(self.a_quat, self.b_quat)
+            return np.broadcast_to(one, (n, 7))
+        theta = q[:, self.column][:, None]
+        if self.motion == PRISMATIC:
+            inner = self.b_xyz + self.axis * theta
+            quat = np.broadcast_to(_quat_mul(self.a_quat, self.b_quat), (n, 4))
+        else:
+            turn = np.concatenate([self.axis * np.sin(theta / 2), np.cos(theta / 2)], axis=1)
+            inner = _rotate(turn, self.b_xyz)
+            quat = _quat_mul(_quat_mul(self.a_quat, turn), self.b_quat)
+        return np.concatenate([self.a_xyz + _rotate(self.a_quat, inner), quat], axis=1)
+
+
+def _xyzquat(m: Any) -> tuple[np.ndarray, np.ndarray]:
+    v = np.asarray(pinocchio.SE3ToXYZQUAT(m), dtype=float)
+    return v[:3].copy(), v[3:].copy()
+
+
+def link_motions(model: pinocchio.Model, tree: LinkTree) -> list[LinkMotion]:
+    """Every link's :class:`LinkMotion`, from the model's frame and joint placements.
+
+    Args:
+        model: A model whose joints each have one degree of freedom.
+        tree: Its links (:func:`Kinematics.tree`).
+
+    Raises:
+        RobotModelError: A link is not carried by the joint just below its
+            parent link (the model was not built from a URDF).
+    """
+    frames, out = model.frames, []
+    q0 = pinocchio.neutral(model)
+    links = zip(tree.frames, tree.parents, tree.motions, tree.columns, strict=True)
+    for f, p, motion, column in links:
+        frame = frames[f]
+        parent = pinocchio.SE3.Identity() if p < 0 else frames[tree.frames[p]].placement
+        below = 0 if p < 0 else frames[tree.frames[p]].parentJoint
+        joint, axis = frame.parentJoint, np.zeros(3)
+        carried = joint == below if motion == FIXED else model.parents[joint] == below
+        if motion != FIXED and column != int(model.idx_vs[joint]):
+            carried = False
+        if not carried:
+            raise RobotModelError(
+                str(model.name),
+                f"link {str(frame.name)!r} is not carried by the joint just below its "
+                "parent link; build the model from its URDF (pinocchio.buildModelFromXML)",
+            )
+        if motion == FIXED:
+            a = parent.inverse()
+        else:
+            a = parent.actInv(model.jointPlacements[joint])
+            data = model.joints[joint].createData()
+            model.joints[joint].calc(data, q0)
+            s = np.asarray(data.S, dtype=float).ravel()
+            axis = s[:3] if motion == PRISMATIC else s[3:]
+        a_xyz, a_quat = _xyzquat(a)
+        b_xyz, b_quat = _xyzquat(frame.placement)
+        out.append(LinkMotion(motion, column, a_xyz, a_quat, b_xyz, b_quat, axis))
+    return out
 
 
 def _model_of(robot: Any) -> pinocchio.Model:
@@ -257,6 +374,14 @@ class LinkVisual:
 def link_visuals(text: str) -> dict[str, list[LinkVisual]]:
     """Every link's visuals, in the URDF's link order (links without visuals included).
 
+    The ``<visual>`` elements are read from the hardened parse of
+    :func:`toolkit.xmlsafe.parse`, as the URDF specification defines them: an
+    optional ``<origin xyz rpy>`` (fixed-axis roll, pitch, yaw), one shape of
+    ``<geometry>`` and an optional ``<material>`` whose colour is given inline or
+    by a top-level material of the same name. Reading them directly costs a few
+    milliseconds; a general URDF library would pull in a mesh library on every
+    replay (about 0.9 s).
+
     Args:
         text: URDF XML text, already checked by the caller for DOCTYPE and
             entities (it is parsed without loading any mesh).
@@ -266,57 +391,95 @@ def link_visuals(text: str) -> dict[str, list[LinkVisual]]:
         shapes are left out.
 
     Raises:
-        RobotModelError: The URDF cannot be read.
+        RobotModelError: The URDF cannot be read, or a visual has a missing or
+            malformed number (the message names the link and the attribute).
     """
-    import yourdfpy
+    from toolkit import xmlsafe
 
     try:
-        urdf = yourdfpy.URDF.load(
-            io.BytesIO(text.encode("utf-8")),
-            load_meshes=False,
-            build_scene_graph=False,
-            build_collision_scene_graph=False,
-            load_collision_meshes=False,
-        )
-    except Exception as exc:  # yourdfpy raises assorted errors on bad XML
+        root = xmlsafe.parse(text)
+    except (xmlsafe.XMLSyntaxError, ValueError) as exc:
         raise RobotModelError("<text>", f"cannot read the URDF's visuals ({exc})") from exc
-    robot = urdf.robot
-    materials = {m.name: m for m in robot.materials or [] if m.name}
+    if root.tag != "robot":
+        raise RobotModelError("<text>", f"the URDF's root element is <{root.tag}>, not <robot>")
+    materials = {m.get("name"): m for m in root.findall("material") if m.get("name")}
     out: dict[str, list[LinkVisual]] = {}
-    for link in robot.links:
-        made = (_visual(v, materials) for v in link.visuals or [])
-        out[link.name] = [v for v in made if v is not None]
+    for link in root.findall("link"):
+        name = str(link.get("name"))
+        made = (_visual(v, materials, name) for v in link.findall("visual"))
+        out[name] = [v for v in made if v is not None]
     return out
 
 
-def _rgba(vis: Any, materials: dict[str, Any]) -> tuple[float, float, float, float] | None:
-    mat = vis.material
+def _numbers(element: Any, attr: str, link: str, count: int | None, default: str | None):
+    """An attribute's numbers; ``count`` None accepts 1 or 3 of them (a mesh scale)."""
+    raw = element.get(attr, default)
+    where = f"link {link!r}: <{element.tag} {attr}=...>"
+    if raw is None:
+        raise RobotModelError("<text>", f"{where} is missing; the URDF must give it")
+    try:
+        values = tuple(float(v) for v in raw.split())
+    except ValueError:
+        raise RobotModelError("<text>", f"{where} is {raw!r}, not numbers") from None
+    wanted = (1, 3) if count is None else (count,)
+    if len(values) not in wanted or not all(np.isfinite(values)):
+        need = " or ".join(str(n) for n in wanted)
+        raise RobotModelError("<text>", f"{where} is {raw!r}; it needs {need} finite numbers")
+    return values
+
+
+def _origin(element: Any, link: str) -> np.ndarray:
+    """A URDF ``<origin>`` as a (4, 4) transform: R = Rz(yaw) Ry(pitch) Rx(roll)."""
+    out = np.eye(4)
+    if element is None:
+        return out
+    out[:3, 3] = _numbers(element, "xyz", link, 3, "0 0 0")
+    roll, pitch, yaw = _numbers(element, "rpy", link, 3, "0 0 0")
+    cr, sr, cp, sp, cy, sy = (
+        np.cos(roll),
+        np.sin(roll),
+        np.cos(pitch),
+        np.sin(pitch),
+        np.cos(yaw),
+        np.sin(yaw),
+    )
+    out[:3, :3] = [
+        [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+        [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+        [-sp, cp * sr, cp * cr],
+    ]
+    return out
+
+
+def _rgba(vis: Any, materials: dict[str, Any], link: str):
+    mat = vis.find("material")
     if mat is None:
         return None
-    color = mat.color
-    if color is None and mat.name in materials:
-        color = materials[mat.name].color
-    if color is None or color.rgba is None:
+    color = mat.find("color")
+    if color is None and mat.get("name") in materials:
+        color = materials[mat.get("name")].find("color")
+    if color is None:
         return None
-    return tuple(float(c) for c in np.asarray(color.rgba, dtype=float)[:4])
+    return _numbers(color, "rgba", link, 4, "1 1 1 1")
 
 
-def _visual(vis: Any, materials: dict[str, Any]) -> LinkVisual | None:
-    geo = vis.geometry
-    if geo is None:
+def _visual(vis: Any, materials: dict[str, Any], link: str) -> LinkVisual | None:
+    geo = vis.find("geometry")
+    shapes = [] if geo is None else [e for e in geo if e.tag in _SHAPES]
+    if not shapes:
         return None
-    origin = np.asarray(vis.origin if vis.origin is not None else np.eye(4), dtype=float)
-    rgba, one = _rgba(vis, materials), np.ones(3)
-    if geo.box is not None:
-        return LinkVisual("box", tuple(float(s) for s in geo.box.size), None, one, origin, rgba)
-    if geo.sphere is not None:
-        return LinkVisual("sphere", (float(geo.sphere.radius),), None, one, origin, rgba)
-    if geo.cylinder is not None:
-        size = (float(geo.cylinder.length), float(geo.cylinder.radius))
+    shape, one = shapes[0], np.ones(3)
+    origin, rgba = _origin(vis.find("origin"), link), _rgba(vis, materials, link)
+    if shape.tag == "box":
+        return LinkVisual("box", _numbers(shape, "size", link, 3, None), None, one, origin, rgba)
+    if shape.tag == "sphere":
+        radius = _numbers(shape, "radius", link, 1, None)
+        return LinkVisual("sphere", radius, None, one, origin, rgba)
+    if shape.tag == "cylinder":
+        size = _numbers(shape, "length", link, 1, None) + _numbers(shape, "radius", link, 1, None)
         return LinkVisual("cylinder", size, None, one, origin, rgba)
-    if geo.mesh is not None:
-        scale = one
-        if geo.mesh.scale is not None:
-            scale = np.broadcast_to(np.asarray(geo.mesh.scale, dtype=float), (3,)).copy()
-        return LinkVisual("mesh", (), str(geo.mesh.filename), scale, origin, rgba)
-    return None
+    filename = shape.get("filename")
+    if not filename:
+        raise RobotModelError("<text>", f"link {link!r}: a <mesh> has no filename; give one")
+    scale = np.broadcast_to(np.asarray(_numbers(shape, "scale", link, None, "1 1 1")), (3,))
+    return LinkVisual("mesh", (), str(filename), scale.copy(), origin, rgba)

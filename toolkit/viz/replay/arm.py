@@ -35,7 +35,7 @@ _DOCTYPE_RE = re.compile(r"<!\s*(DOCTYPE|ENTITY)", re.IGNORECASE)
 def _checked_urdf(text: Any, name: str) -> str:
     """The URDF re-serialised from a hardened parse; a DOCTYPE or ENTITY is refused.
 
-    yourdfpy and Pinocchio parse with their own settings, so they are only ever
+    Pinocchio parses with its own settings, so it (and the visual reader) is only ever
     handed this text: parsed without entity expansion, DTD loading or network
     access, with no DOCTYPE (whatever the declared encoding hid), written back
     as plain UTF-8 without any declaration.
