@@ -23,6 +23,7 @@ from toolkit.viz.plotting import (
     log_limits,
     minmax_indices,
     new_figure,
+    running_max,
     save,
     upper_envelope,
 )
@@ -216,3 +217,19 @@ def test_save_refuses_another_format():
     with pytest.raises(ValueError, match="'jpg'") as err:
         save(fig, "jpg", 60)
     assert all(f in str(err.value) for f in FORMATS)
+
+
+@pytest.mark.parametrize("n", [1, 2, 5, 57, 1000])
+@pytest.mark.parametrize("size", [1, 3, 7, 99, 2001])
+def test_running_max_equals_scipy_maximum_filter(n: int, size: int) -> None:
+    from scipy.ndimage import maximum_filter1d
+
+    rng = np.random.default_rng(n * 7919 + size)
+    y = rng.normal(size=n)
+    y[rng.random(n) < 0.1] = -np.inf
+    np.testing.assert_array_equal(running_max(y, size), maximum_filter1d(y, size=size))
+
+
+def test_running_max_refuses_an_even_window() -> None:
+    with pytest.raises(ValueError, match="odd number of samples ≥ 1, not 4"):
+        running_max(np.zeros(5), 4)

@@ -6,25 +6,29 @@ A :class:`Record` holds a run's signals and its typed metadata (:class:`RunMeta`
 knows how the record was made: the simulator (:mod:`toolkit.sim`) writes one, and
 figures, replays, reports and sweeps read it, so a record from another machine
 works everywhere.
+
+The names are imported on first use, so that reading a record (a figure helper
+loading one) does not import the metrics' scenario windows, and through them the
+scenario package and the compiled laws.
 """
 
-from toolkit.records.compare import Comparison, compare_records, format_comparison
-from toolkit.records.meta import PER_JOINT, Fault, FaultKind, RobotEntry, RunMeta, Status
-from toolkit.records.metrics import Metrics, compute_metrics, format_metrics
-from toolkit.records.record import Record
+from toolkit.lazy import lazy_exports
 
-__all__ = [
-    "PER_JOINT",
-    "Comparison",
-    "Fault",
-    "FaultKind",
-    "Metrics",
-    "Record",
-    "RobotEntry",
-    "RunMeta",
-    "Status",
-    "compare_records",
-    "compute_metrics",
-    "format_comparison",
-    "format_metrics",
-]
+_EXPORTS = {
+    "PER_JOINT": "toolkit.records.meta",
+    "Comparison": "toolkit.records.compare",
+    "Fault": "toolkit.records.meta",
+    "FaultKind": "toolkit.records.meta",
+    "Metrics": "toolkit.records.metrics",
+    "Record": "toolkit.records.record",
+    "RobotEntry": "toolkit.records.meta",
+    "RunMeta": "toolkit.records.meta",
+    "Status": "toolkit.records.meta",
+    "compare_records": "toolkit.records.compare",
+    "compute_metrics": "toolkit.records.metrics",
+    "format_comparison": "toolkit.records.compare",
+    "format_metrics": "toolkit.records.metrics",
+}
+
+__all__ = sorted(_EXPORTS)
+__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS, globals())

@@ -28,71 +28,52 @@ plain-data form:
 
 The names in ``__all__`` are importable from :mod:`toolkit.scenario` itself; the
 section parsers and value readers are public in their modules, for the package's own use.
+
+The names are imported on first use: reading a constant (a record's metric windows)
+does not import the laws' compiled kernels the controller section checks against.
 """
 
 from __future__ import annotations
 
-from toolkit.scenario.budget import MemoryEstimate, check_memory, estimate_memory
-from toolkit.scenario.caps import (
-    MAX_EDGES,
-    MAX_FOLLOWERS,
-    MAX_LEADER_STATE,
-    MAX_LIST,
-    MAX_SCENARIO_BYTES,
-    MAX_STEPS,
-    MAX_WEIGHTS,
-)
-from toolkit.scenario.constraint import CONSTRAINT_KEYS, ConstraintSpec, CurveSpec
-from toolkit.scenario.controller import NOMINAL_KEYS, ControllerSpec, NetworkSpec, NominalSpec
-from toolkit.scenario.followers import (
-    FOLLOWER_FIELDS,
-    FOLLOWER_KEYS,
-    FOLLOWER_KINDS,
-    LIMIT_OVERRIDES,
-    Field,
-    FollowerSpec,
-)
-from toolkit.scenario.leader import LeaderSpec, PostureSpec
-from toolkit.scenario.load import load_scenario, parse_scenario, read_toml
-from toolkit.scenario.model import Scenario
-from toolkit.scenario.observer import COMPENSATION_CHOICES, ObserverSpec
-from toolkit.scenario.sensor import SensorSpec
-from toolkit.scenario.sim import WINDOW_FRACTIONS, MetricsSpec, SimSpec
+from toolkit.lazy import lazy_exports
 
-__all__ = [
-    "COMPENSATION_CHOICES",
-    "CONSTRAINT_KEYS",
-    "FOLLOWER_FIELDS",
-    "FOLLOWER_KEYS",
-    "FOLLOWER_KINDS",
-    "LIMIT_OVERRIDES",
-    "MAX_EDGES",
-    "MAX_FOLLOWERS",
-    "MAX_LEADER_STATE",
-    "MAX_LIST",
-    "MAX_SCENARIO_BYTES",
-    "MAX_STEPS",
-    "MAX_WEIGHTS",
-    "NOMINAL_KEYS",
-    "WINDOW_FRACTIONS",
-    "ConstraintSpec",
-    "ControllerSpec",
-    "CurveSpec",
-    "Field",
-    "FollowerSpec",
-    "LeaderSpec",
-    "MemoryEstimate",
-    "MetricsSpec",
-    "NetworkSpec",
-    "NominalSpec",
-    "ObserverSpec",
-    "PostureSpec",
-    "Scenario",
-    "SensorSpec",
-    "SimSpec",
-    "check_memory",
-    "estimate_memory",
-    "load_scenario",
-    "parse_scenario",
-    "read_toml",
-]
+_EXPORTS = {
+    "COMPENSATION_CHOICES": "toolkit.scenario.observer",
+    "CONSTRAINT_KEYS": "toolkit.scenario.constraint",
+    "ConstraintSpec": "toolkit.scenario.constraint",
+    "ControllerSpec": "toolkit.scenario.controller",
+    "CurveSpec": "toolkit.scenario.constraint",
+    "FOLLOWER_FIELDS": "toolkit.scenario.followers",
+    "FOLLOWER_KEYS": "toolkit.scenario.followers",
+    "FOLLOWER_KINDS": "toolkit.scenario.followers",
+    "Field": "toolkit.scenario.followers",
+    "FollowerSpec": "toolkit.scenario.followers",
+    "LIMIT_OVERRIDES": "toolkit.scenario.followers",
+    "LeaderSpec": "toolkit.scenario.leader",
+    "MAX_EDGES": "toolkit.scenario.caps",
+    "MAX_FOLLOWERS": "toolkit.scenario.caps",
+    "MAX_LEADER_STATE": "toolkit.scenario.caps",
+    "MAX_LIST": "toolkit.scenario.caps",
+    "MAX_SCENARIO_BYTES": "toolkit.scenario.caps",
+    "MAX_STEPS": "toolkit.scenario.caps",
+    "MAX_WEIGHTS": "toolkit.scenario.caps",
+    "MemoryEstimate": "toolkit.scenario.budget",
+    "MetricsSpec": "toolkit.scenario.sim",
+    "NOMINAL_KEYS": "toolkit.scenario.controller",
+    "NetworkSpec": "toolkit.scenario.controller",
+    "NominalSpec": "toolkit.scenario.controller",
+    "ObserverSpec": "toolkit.scenario.observer",
+    "PostureSpec": "toolkit.scenario.leader",
+    "Scenario": "toolkit.scenario.model",
+    "SensorSpec": "toolkit.scenario.sensor",
+    "SimSpec": "toolkit.scenario.sim",
+    "WINDOW_FRACTIONS": "toolkit.scenario.sim",
+    "check_memory": "toolkit.scenario.budget",
+    "estimate_memory": "toolkit.scenario.budget",
+    "load_scenario": "toolkit.scenario.load",
+    "parse_scenario": "toolkit.scenario.load",
+    "read_toml": "toolkit.scenario.load",
+}
+
+__all__ = sorted(_EXPORTS)
+__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS, globals())

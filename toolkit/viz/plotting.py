@@ -244,6 +244,36 @@ ENVELOPE_FRACTION = 0.005
 """Window of :func:`upper_envelope`, as a fraction of the record (0.1 s of 20 s)."""
 
 
+def running_max(y: np.ndarray, size: int) -> np.ndarray:
+    """The maximum over a centred window of ``size`` samples, at every sample.
+
+    The ends are mirrored (``d c b a | a b c d | d c b a``), as
+    ``scipy.ndimage.maximum_filter1d`` does by default. Computed with van Herk's
+    and Gil-Werman's block scheme, three passes whatever the window: a prefix
+    maximum and a suffix maximum inside blocks of ``size`` samples, and one
+    comparison per sample.
+
+    Args:
+        y: Samples. Shape (n,).
+        size: Window length [samples], odd and ≥ 1.
+
+    Returns:
+        Shape (n,).
+    """
+    if size < 1 or size % 2 == 0:
+        raise ValueError(f"the window must be an odd number of samples ≥ 1, not {size}")
+    y = np.asarray(y, dtype=float)
+    half = size // 2
+    padded = np.pad(y, (half, half), mode="symmetric") if y.size else y
+    blocks = -(-padded.size // size)
+    buf = np.full(blocks * size, -np.inf)
+    buf[: padded.size] = padded
+    grid = buf.reshape(blocks, size)
+    prefix = np.maximum.accumulate(grid, axis=1).ravel()
+    suffix = np.maximum.accumulate(grid[:, ::-1], axis=1)[:, ::-1].ravel()
+    return np.maximum(suffix[: y.size], prefix[size - 1 : size - 1 + y.size])
+
+
 def upper_envelope(t: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Running maximum of ``y`` over a centred window of :data:`ENVELOPE_FRACTION` of the
     record, thinned to :data:`BUCKETS` points by bucket maxima.
@@ -252,13 +282,11 @@ def upper_envelope(t: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray
     envelope reads as "the error stays below this curve", which is what a bound
     claims. Every sample lies below the curve.
     """
-    from scipy.ndimage import maximum_filter1d
-
     y = np.asarray(y, dtype=float)
     if y.size == 0:
         return np.asarray(t, float), y
     width = max(1, round(ENVELOPE_FRACTION * y.size))
-    env = maximum_filter1d(np.where(np.isnan(y), -np.inf, y), size=2 * (width // 2) + 1)
+    env = running_max(np.where(np.isnan(y), -np.inf, y), 2 * (width // 2) + 1)
     env = np.where(np.isinf(env), np.nan, env)
     tc, _, _, hi = bucket_stats(t, env)
     return tc, hi
