@@ -185,17 +185,22 @@ def test_idle_cores_sees_a_busy_core(monkeypatch):
     assert busy <= cores - 0.5  # the spinning thread holds most of one core
 
 
-def test_large_records_are_loaded_by_the_helper_not_sent(paper, tmp_path, monkeypatch):
+def test_records_reach_the_helper_as_their_results_file(paper, tmp_path):
+    import pickle
+
     from toolkit.sim.loop import run_once
 
     rec = run_once(shortened(paper, 0.2).with_run(law="algorithm1"))
     path = rec.save(tmp_path / "r.npz")
-    assert outputs.sendable(rec, path) is rec
-    monkeypatch.setattr(outputs, "SEND_RECORD_BYTES", 10)
     ref = outputs.sendable(rec, path)
-    assert ref is not rec and ref.path == path
-    written = outputs.figures_job(ref, tmp_path / "figs", "png", ())
-    assert [p.stem for p in written][:2] == ["tracking", "z1"]
+    sent = pickle.loads(pickle.dumps(ref))
+    assert sent.record is None and sent.path == path
+    assert len(pickle.dumps(ref)) < 1000  # the path, not 0.2 s of signals
+    there = outputs.figures_job(sent, tmp_path / "there", "png", ())
+    path.unlink()  # the main process draws from the record it holds
+    here = outputs.figures_job(ref, tmp_path / "here", "png", ())
+    assert [p.stem for p in there][:2] == ["tracking", "z1"]
+    assert [p.read_bytes() for p in here] == [p.read_bytes() for p in there]
 
 
 def test_the_helper_answers_from_a_folder_with_a_planted_struct_py(tmp_path, monkeypatch):

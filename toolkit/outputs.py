@@ -42,21 +42,20 @@ from typing import Any
 
 from toolkit.interpreter import python_command, toolkit_path_code
 
-SEND_RECORD_BYTES = 64 * 2**20
-"""Records up to this size [bytes] are sent to the helper; larger ones it loads
-from their results file (a memory-mapped record is not copied through a pipe)."""
-
 _HEADER = struct.Struct("<Q")
 
 
 # ----------------------------------------------------------------------------- the jobs
 
 
-def figures_job(record: Any, folder: Path, fmt: str, thresholds: Sequence) -> list[Path]:
-    """Write the figures of one run (:func:`toolkit.viz.figures.write_figures`)."""
+def figures_job(
+    record: Any, folder: Path, fmt: str, thresholds: Sequence, stems: Sequence[str] | None = None
+) -> list[Path]:
+    """Write the figures of one run, or those named in ``stems``
+    (:func:`toolkit.viz.figures.write_figures`)."""
     from toolkit.viz.figures import write_figures
 
-    return write_figures(_record(record), folder, fmt=fmt, thresholds=thresholds)
+    return write_figures(_record(record), folder, fmt=fmt, thresholds=thresholds, stems=stems)
 
 
 def replay_job(record: Any, path: Path, package_dirs: Sequence[str]) -> list[Path]:
@@ -87,23 +86,45 @@ JOBS: dict[str, Callable[..., list[Path]]] = {
 
 @dataclass(frozen=True)
 class _SavedRecord:
-    """A record too large to send: the helper loads it from its results file."""
+    """A saved record, sent to the helper as its results file's path.
+
+    The main process keeps the record itself in ``record`` and uses it; a pickle
+    carries the path only, and the helper loads the file (0.05 s for the paper
+    scenario's 18.6 MB). Sent whole instead, the record crossed the pipe in 64 kB
+    pieces, each waiting for the main process's busy thread to hand over the
+    interpreter lock: 0.7-1 s before the helper's first figure.
+    """
 
     path: Path
+    record: Any = field(default=None, compare=False, repr=False)
+
+    def __reduce__(self) -> tuple:
+        return (_SavedRecord, (self.path,))
+
+
+_LOADED: dict[str, Any] = {}
+"""The helper's last loaded record, keyed by its file's path, size and time: a run's
+figures come as several jobs, and each would load the file again."""
 
 
 def _record(record: Any) -> Any:
-    if isinstance(record, _SavedRecord):
-        from toolkit.records.record import Record
+    if not isinstance(record, _SavedRecord):
+        return record
+    if record.record is not None:
+        return record.record
+    from toolkit.records.record import Record
 
-        return Record.load(record.path)
-    return record
+    st = os.stat(record.path)
+    key = f"{record.path}|{st.st_size}|{st.st_mtime_ns}|{st.st_ino}"
+    if key not in _LOADED:
+        _LOADED.clear()
+        _LOADED[key] = Record.load(record.path)
+    return _LOADED[key]
 
 
 def sendable(record: Any, saved_path: Path) -> Any:
-    """``record`` itself, or a reference to its results file when it is large."""
-    size = sum(int(getattr(a, "nbytes", 0)) for a in record.signals.values())
-    return record if size <= SEND_RECORD_BYTES else _SavedRecord(Path(saved_path))
+    """``record`` as a job's argument: itself here, its results file for the helper."""
+    return _SavedRecord(Path(saved_path), record)
 
 
 @dataclass
@@ -115,8 +136,11 @@ class Job:
         args: Arguments of the job function.
         result: The paths written, once done.
         seconds: How long it took [s].
-        where: ``"main"`` or ``"helper"``.
+        where: ``"main"`` or ``"helper"`` (of a merged report: ``"helper and main"``
+            when both drew parts of it).
         local_only: Run it in the main process (it failed in the helper).
+        part: ``(k, n)``: part k of the n jobs of one key (a run's figures come as
+            several, so that both processes share the last run's).
     """
 
     key: tuple[str, str]
@@ -125,6 +149,7 @@ class Job:
     seconds: float = 0.0
     where: str = ""
     local_only: bool = False
+    part: tuple[int, int] = (1, 1)
 
     def run_here(self) -> None:
         t0 = time.perf_counter()
@@ -196,6 +221,7 @@ def _warm_up() -> None:
         import matplotlib.backends.backend_agg
         import matplotlib.figure  # noqa: F401
 
+        import toolkit.records.record  # unpickling a job's record
         import toolkit.viz.compare
         import toolkit.viz.figures  # noqa: F401
 
@@ -243,6 +269,21 @@ class _Helper:
         self.proc.stdout.close()
 
 
+def merged(parts: Sequence[Job]) -> Job:
+    """The parts of one key as one job: their files in part order, their times summed."""
+    parts = sorted(parts, key=lambda j: j.part[0])
+    wheres = sorted({j.where for j in parts})
+    files = [p for j in parts for p in (j.result or ())]
+    first = parts[0]
+    return Job(
+        first.key,
+        (),
+        result=files if any(j.result is not None for j in parts) else None,
+        seconds=sum(j.seconds for j in parts),
+        where=" and ".join(wheres),
+    )
+
+
 @dataclass
 class OutputJobs:
     """A queue of output jobs, served by a helper process and by the main process.
@@ -260,6 +301,7 @@ class OutputJobs:
         self._closed = False
         self._busy = False
         self._reported = 0
+        self._parts: dict[tuple[str, str], list[Job]] = {}
         self._proc: _Helper | None = None
         self._thread: threading.Thread | None = None
         if self.helper is None:
@@ -308,13 +350,16 @@ class OutputJobs:
 
     # -- the main process
 
-    def add(self, key: tuple[str, str], *args: Any, here: bool = False) -> None:
+    def add(
+        self, key: tuple[str, str], *args: Any, here: bool = False, part: tuple[int, int] = (1, 1)
+    ) -> None:
         """Queue a job, ``JOBS[key[1]](*args)``, for the helper.
 
         With ``here``, or without a helper, the job runs at once in this process
         (as it would without any helper: done before the next run starts).
+        ``part`` is ``(k, n)`` for part k of n jobs queued under one key.
         """
-        job = Job(key, args)
+        job = Job(key, args, part=part)
         if here or self._proc is None:
             job.run_here()
             with self._cond:
@@ -330,11 +375,21 @@ class OutputJobs:
             self._queue.clear()
 
     def finished(self) -> list[Job]:
-        """Jobs done since the last call, in the order they finished."""
+        """Jobs done since the last call, in the order they finished; the parts of
+        one key are reported once, merged, when the last of them is done."""
         with self._cond:
             new = self.done[self._reported :]
             self._reported = len(self.done)
-        return new
+        out = []
+        for job in new:
+            if job.part[1] == 1:
+                out.append(job)
+                continue
+            parts = self._parts.setdefault(job.key, [])
+            parts.append(job)
+            if len(parts) == job.part[1]:
+                out.append(merged(self._parts.pop(job.key)))
+        return out
 
     def work(self, stopped: Callable[[], bool] = lambda: False) -> None:
         """Run queued jobs here, side by side with the helper, until none is left.

@@ -36,7 +36,7 @@ from pathlib import Path
 from toolkit.errors import ScenarioError
 from toolkit.files import ensure_folder, write_text
 from toolkit.interrupts import Interrupts
-from toolkit.outputs import OutputJobs, sendable
+from toolkit.outputs import Job, OutputJobs, merged, sendable
 from toolkit.records.meta import Fault, RunMeta, Status
 from toolkit.records.metrics import Metrics, compute_metrics
 from toolkit.records.record import Record
@@ -47,7 +47,12 @@ from toolkit.scenario.values import visible_name
 from toolkit.sim.assemble import Team, assemble, assemble_team
 from toolkit.sim.drive_native import model_based_note
 from toolkit.sim.loop import simulate
+from toolkit.viz.figures import FIGURES
 from toolkit.viz.plotting import FORMATS
+
+FIGURE_PARTS = tuple(FIGURES[k : k + 2] for k in range(0, len(FIGURES), 2))
+"""A run's figures as jobs of two each: the helper starts on the first run's while
+it simulates on, and once the runs are done both processes share the last run's."""
 
 
 @dataclass(frozen=True)
@@ -332,7 +337,9 @@ class _Runs:
         self.phase(f"  saved {record_path.name} in {time.perf_counter() - t0:.1f} s")
         sent = sendable(record, record_path)
         if draw and not held.requested:  # a signal during the save skips the figures
-            jobs.add((label, "figures"), sent, folder, opts.figure_format, self.thresholds)
+            for k, stems in enumerate(FIGURE_PARTS):  # parts: both processes share the last run's
+                jobs.add((label, "figures"), sent, folder, opts.figure_format, self.thresholds,
+                         stems, part=(k + 1, len(FIGURE_PARTS)))  # fmt: skip
         if opts.replay and not held.requested:  # here: the helper draws figures meanwhile
             jobs.add((label, "replay"), record, folder / "replay.html", list(opts.package_dirs),
                      here=True)  # fmt: skip
@@ -348,7 +355,9 @@ class _Runs:
             jobs.add(("", "comparison"), self.traces, Path(opts.out_dir), opts.figure_format)
         jobs.work(stopped=lambda: bool(held.requested))
         _say_jobs(self.phase, jobs)
-        results = {job.key: job.result for job in jobs.done if job.result is not None}
+        results = {
+            job.key: job.result for job in _merged_by_key(jobs.done) if job.result is not None
+        }
         runs = [
             RunOutput(label, path, folder, metrics, fault,
                       (path, *results.get((label, "figures"), ()),
@@ -454,6 +463,14 @@ def _compile_ahead(runs: Sequence[Scenario], team: Team):
     return thread
 
 
+def _merged_by_key(done: Sequence[Job]) -> list[Job]:
+    """The jobs done, the parts of one key merged into one (:func:`~toolkit.outputs.merged`)."""
+    groups: dict[tuple[str, str], list[Job]] = {}
+    for job in done:
+        groups.setdefault(job.key, []).append(job)
+    return [merged(g) if len(g) > 1 else g[0] for g in groups.values()]
+
+
 def _say_jobs(say: Callable[[str], None], jobs: OutputJobs) -> None:
     """A line per output job finished since the last call."""
     for job in jobs.finished():
@@ -462,7 +479,9 @@ def _say_jobs(say: Callable[[str], None], jobs: OutputJobs) -> None:
                 "comparison": "comparison of the runs"}[kind]  # fmt: skip
         if kind == "figures" and job.result:
             what = f"{len(job.result)} {job.result[0].suffix.lstrip('.')} figures"
-        where = " (helper process)" if job.where == "helper" else ""
+        where = {"helper": " (helper process)", "helper and main": " (both processes)"}.get(
+            job.where, ""
+        )
         say(f"  {label + ': ' if label else ''}{what} in {job.seconds:.1f} s{where}")
 
 

@@ -390,6 +390,7 @@ def write_figures(
     fmt: str = "png",
     thresholds: Sequence[Threshold] = (),
     progress=None,
+    stems: Sequence[str] | None = None,
 ) -> list[Path]:
     """Write the figures of a run (see :data:`FIGURES`), one file each.
 
@@ -404,15 +405,19 @@ def write_figures(
         fmt: ``"png"``, ``"svg"`` or ``"pdf"``.
         thresholds: Bounds drawn on the ``z1`` and ``z2`` figures.
         progress: Called with each written path, e.g. for a progress line.
+        stems: Write only these of :data:`FIGURES` (default: all of them).
 
     Returns:
         Paths written, in the order of :data:`FIGURES`.
 
     Raises:
-        ValueError: for an unknown ``fmt``.
+        ValueError: for an unknown ``fmt`` or stem.
     """
     if fmt not in plotting.FORMATS:
         raise ValueError(f"figure format must be one of {plotting.FORMATS}, got {fmt!r}")
+    unknown = sorted(set(stems or ()) - set(FIGURES))
+    if unknown:
+        raise ValueError(f"unknown figures {unknown}; the figures are {list(FIGURES)}")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     have = set(record.signals)
@@ -420,7 +425,7 @@ def write_figures(
     if record.t.size < 2:
         return written
     for stem in FIGURES:
-        if not _NEEDS[stem] <= have:
+        if (stems is not None and stem not in stems) or not _NEEDS[stem] <= have:
             continue
         data = plotting.save(render(record, stem, thresholds), fmt, dpi)
         path = write_bytes(out / f"{prefix}{stem}.{fmt}", data)
