@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import os
+import pickle
 import time
 from pathlib import Path
 
@@ -220,3 +221,41 @@ def test_the_helper_answers_from_a_folder_with_a_planted_struct_py(tmp_path, mon
     finally:
         jobs.close()
     assert not list(markers.iterdir())
+
+
+def test_the_parts_of_a_key_are_reported_once_merged_in_part_order(monkeypatch):
+    monkeypatch.setitem(outputs.JOBS, "_probe", lambda name: [Path(name)])
+    jobs = OutputJobs(helper=False)
+    jobs.add(("run", "_probe"), "b.png", part=(2, 3))
+    jobs.add(("run", "_probe"), "a.png", part=(1, 3))
+    jobs.add(("other", "_probe"), "x.png")
+    assert [(j.key, j.result) for j in jobs.finished()] == [(("other", "_probe"), [Path("x.png")])]
+    jobs.add(("run", "_probe"), "c.png", part=(3, 3))
+    (whole,) = jobs.finished()
+    assert whole.key == ("run", "_probe") and whole.where == "main"
+    assert whole.result == [Path("a.png"), Path("b.png"), Path("c.png")]
+    assert whole.seconds == pytest.approx(sum(j.seconds for j in jobs.done[:2] + jobs.done[3:]))
+
+
+def test_drawing_a_saved_records_figures_imports_no_numba_scipy_or_pinocchio(paper, tmp_path):
+    """What the helper runs: it starts in a second and never pays for the simulator's imports."""
+    import subprocess
+
+    from toolkit.claims import PAPER_THRESHOLDS
+    from toolkit.interpreter import python_command, toolkit_path_code
+    from toolkit.sim.loop import run_once
+
+    rec = run_once(shortened(paper, 0.2).with_run(law="algorithm2"))
+    path = rec.save(tmp_path / "r.npz")
+    sent = pickle.dumps(("figures", (outputs.sendable(rec, path), tmp_path, "png",
+                                     PAPER_THRESHOLDS, None)))  # fmt: skip
+    (tmp_path / "job.pkl").write_bytes(sent)
+    code = toolkit_path_code() + (
+        "import pickle, sys, toolkit.outputs as o\n"
+        f"name, args = pickle.loads(open({str(tmp_path / 'job.pkl')!r}, 'rb').read())\n"
+        "print(len(o.JOBS[name](*args)))\n"
+        "heavy = ('numba', 'scipy', 'pinocchio', 'yourdfpy')\n"
+        "print(sorted(m for m in heavy if m in sys.modules))\n"
+    )
+    out = subprocess.run(python_command("-c", code), capture_output=True, text=True, check=True)
+    assert out.stdout.split("\n")[:2] == ["6", "[]"], out.stderr
