@@ -166,6 +166,7 @@ def new_figure(
     from matplotlib import rc_context
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
+    from matplotlib.ticker import MaxNLocator
 
     cols = columns or (1 if panels <= 3 else 2)
     rows = -(-panels // cols)
@@ -180,6 +181,8 @@ def new_figure(
         ax.set_visible(False)
     for k, ax in enumerate(axes[:panels]):
         ax.ticklabel_format(axis="y", style="plain", useOffset=False)  # no offset text
+        # about five time ticks (0, 5, ... 20 s): each tick is five artists to make and draw
+        ax.xaxis.set_major_locator(MaxNLocator(nbins=5, steps=[1, 2, 2.5, 5, 10]))
         ax.grid(True, which="major", alpha=0.3)
         if k + cols >= panels:  # nothing visible below: this panel carries the time axis
             ax.xaxis.set_tick_params(labelbottom=True)
