@@ -208,3 +208,45 @@ def test_sampled_data_control_steps_its_plant_on_the_shim(paper, on_path):
     # the sampled-data loop, its plant steps compiled on the shim's aba
     assert rec.meta.dynamics == NATIVE
     assert "sampled-data" in (rec.meta.dynamics_note or "")
+
+
+def _switching(law: str, compensate: bool, entries, period=None, horizon: float = 4.0):
+    import tomllib
+    from importlib import resources
+
+    from toolkit.scenario import parse_scenario
+
+    text = resources.files("toolkit.scenarios").joinpath("paper.toml").read_text("utf-8")
+    d = tomllib.loads(text)
+    d["controller"]["law"] = law
+    d["observer"] = {"compensate": compensate}
+    d["sim"]["horizon"] = horizon
+    d["graph"]["schedule"] = [{"at": at, "edges": e} for at, e in entries]
+    if period is not None:
+        d["graph"]["schedule_period"] = period
+    return parse_scenario(d)
+
+
+PAPER_EDGES = [["leader", "f1"], ["leader", "f2"], ["f1", "f3"], ["f2", "f4"], ["f3", "f4"]]
+CHAIN_EDGES = [["leader", "f1"], ["f1", "f2"], ["f2", "f3"], ["f3", "f4"]]
+LONELY_EDGES = [["leader", "f1"], ["f1", "f3"], ["f2", "f4"]]  # f2 hears nobody
+
+
+@pytest.mark.parametrize("compensate", [False, True])
+@pytest.mark.parametrize(
+    ("entries", "period"),
+    [
+        ([(0.0, PAPER_EDGES), (1.3, CHAIN_EDGES)], 2.6),  # switches inside blocks
+        ([(0.7, CHAIN_EDGES), (1.95, LONELY_EDGES), (3.1, PAPER_EDGES)], None),
+    ],
+    ids=["periodic", "one-off"],
+)
+def test_paths_agree_on_a_switching_topology(on_path, entries, period, compensate):
+    native_or_skip()
+    sc = _switching("algorithm2", compensate, entries, period)
+    python, native = records(sc, on_path)
+    assert native.meta.dynamics == NATIVE and native.meta.dynamics_note is None
+    assert_same_run(python, native)
+    # the schedule is really followed: the same team without it differs after 0.7 s
+    plain = run_once(dataclasses.replace(sc, switching=None))
+    assert np.abs(plain["eta"][-1] - native["eta"][-1]).max() > 1e-6

@@ -66,8 +66,6 @@ def native_unsupported(loop: ClosedLoop) -> str | None:
     sc = loop.scenario
     if sc.controller.sampled:
         return "sampled-data control runs on the Python path"
-    if sc.switching is not None and sc.switching.edge_sets:
-        return "a switching topology runs on the Python path"
     if sc.packet_mode:
         return "timestamped packets run on the Python path"
     if loop.nominal is not None:

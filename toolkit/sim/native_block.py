@@ -305,13 +305,42 @@ class NativeLoop:
     """
 
     def __init__(self, stream, work, iparams, dynamics, kind, curves, every) -> None:
-        obs, ch = stream.obs, stream.channel
-        fe, le = obs.follower_edges, obs.leader_edges
         self.stream = stream
         self.work, self.iparams = work, iparams
         self.every = int(every)
+        # one set of observer arrays (and read-out scratch) per link: a switching
+        # topology has one per edge set, and the active one is passed to the kernels
+        self._links = [self._link_arrays(stream, link) for link in stream.links]
+        self.arrays, fpk = self._links[stream.active]
+        nv, n, levels, m = stream.nv, stream.obs.n, self.arrays.pending.shape[1], stream.obs.m
+        # the row, the slopes and the applied torque carry from block to block: shared
+        self.scratch = (
+            np.zeros(INPUT_ROWS * nv),
+            np.zeros(nv),
+            np.zeros(nv),
+            fpk,
+            np.zeros(1),
+            np.zeros((1, n, levels, m)),
+        )
+        self.ref = (
+            stream.F_flat,
+            stream.offsets,
+            stream.input_offsets,
+            int(kind),
+            curves,
+            float(stream.h),
+        )
+        self.dyn = (int(dynamics.aba), int(dynamics.handle), dynamics.effort, float(dynamics.scale))
+        self._dynamics = dynamics  # keeps the model handle alive
+
+    @staticmethod
+    def _link_arrays(stream, link) -> tuple[ObserverArrays, np.ndarray]:
+        """One link's :class:`ObserverArrays` and the packet scratch of its read-outs
+        (one per follower edge of its edge set)."""
+        obs, ch = link.obs, link.channel
+        fe, le = obs.follower_edges, obs.leader_edges
         n, m, E = obs.n, obs.m, len(fe.target)
-        self.arrays = ObserverArrays(
+        arrays = ObserverArrays(
             xi=np.ascontiguousarray(stream.xi, dtype=float),
             v=np.ascontiguousarray(stream.v, dtype=float),
             E_obs=stream.E_obs,
@@ -333,25 +362,7 @@ class NativeLoop:
             ring=ch.buffer,
             pending=np.zeros((n, ch.levels, m)),
         )
-        self.ref = (
-            stream.F_flat,
-            stream.offsets,
-            stream.input_offsets,
-            int(kind),
-            curves,
-            float(stream.h),
-        )
-        self.dyn = (int(dynamics.aba), int(dynamics.handle), dynamics.effort, float(dynamics.scale))
-        self._dynamics = dynamics  # keeps the model handle alive
-        nv = stream.nv
-        self.scratch = (
-            np.zeros(INPUT_ROWS * nv),
-            np.zeros(nv),
-            np.zeros(nv),
-            np.zeros((1, E, ch.levels, m)),
-            np.zeros(1),
-            np.zeros((1, n, ch.levels, m)),
-        )
+        return arrays, np.zeros((1, E, ch.levels, m))
 
     def _obs(self) -> ObserverArrays:
         """The observer arrays with the stream's current state."""
@@ -364,11 +375,20 @@ class NativeLoop:
     def observe(self, n_steps: int, rec_eta: np.ndarray, rec_v: np.ndarray) -> tuple[int, int]:
         """The observers at the next block's step times (into the channel and the record).
 
+        At a switching instant the next link takes over first, from the estimates at
+        the block's first step (as the Python path's stream switches).
+
         Returns:
             ``(k0, B)``: the block's first step and its number of steps.
         """
         st = self.stream
-        B = min(st.block, n_steps - st.k0)
+        if st.next_switch is not None and st.next_switch[0] <= st.k0:
+            ring = self.arrays.ring
+            st.eta = ring[st.k0 % ring.shape[0], :, 0].copy()
+            if st.switch_if_due():
+                self.arrays, fpk = self._links[st.active]
+                self.scratch = (*self.scratch[:3], fpk, *self.scratch[4:])
+        B = st.block_length(n_steps)
         S = 2 * B + 1
         m = st.obs.m
         self._v = (st.E_leader[:S].reshape(S * m, m) @ st.v).reshape(S, m)
@@ -405,6 +425,12 @@ class NativeLoop:
         _, B = self._block
         S = 2 * B + 1
         st.xi, st.v = st.xi @ st.E_obs[S - 1].T, self._v[-1]
-        ch = st.channel
-        ch.buffer[st.k0 % ch.size] = self.arrays.pending  # the packet held back (see observe_steps)
+        ring = self.arrays.ring
+        ring[st.k0 % ring.shape[0]] = self.arrays.pending  # the packet held back (observe_steps)
+        if len(self._links) > 1:  # every link keeps every estimate, ready for a switch
+            steps = st.k0 + np.arange(B + 1)
+            block = ring[steps % ring.shape[0]]
+            for arrays, _ in self._links:
+                if arrays.ring is not ring:
+                    arrays.ring[steps % arrays.ring.shape[0]] = block
         st.k0 += B

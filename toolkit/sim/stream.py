@@ -101,14 +101,30 @@ class ReferenceStream:
         """The active link's interpolating DelayLine (``None`` with timestamped packets)."""
         return self.links[self.active].channel
 
-    def _switch(self) -> None:
-        """At a switching instant: the next observer takes over, its estimates continuous."""
+    def switch_if_due(self) -> bool:
+        """At a switching instant (the next block starts at it): the next observer takes
+        over, its estimates continuous (from :attr:`eta`, those at step :attr:`k0`).
+
+        Returns:
+            True when the active link changed.
+        """
+        if self.next_switch is None or self.next_switch[0] > self.k0:
+            return False
         _, g = self.next_switch
         self.next_switch = next(self._switches, None)
         self.active = g
         link = self.links[g]
         self.obs = link.obs
         self.xi = link.innovation(self.k0, self.eta, self.v)
+        return True
+
+    def block_length(self, n_steps: int) -> int:
+        """Steps in the next block: :attr:`block`, fewer at the end of the horizon or
+        before the next switch."""
+        B = min(self.block, n_steps - self.k0)
+        if self.next_switch is not None:
+            B = min(B, self.next_switch[0] - self.k0)
+        return B
 
     def next_block(self, n_steps: int):
         """Compute the next ``B`` steps (fewer at the end of the horizon or a switch).
@@ -119,11 +135,8 @@ class ReferenceStream:
             of ``q_r`` and three derivatives, then the envelope), estimates ``eta`` and leader
             states ``v`` at the ``B + 1`` step times (shapes (B+1, n, m), (B+1, m)).
         """
-        if self.next_switch is not None and self.next_switch[0] <= self.k0:
-            self._switch()
-        B = min(self.block, n_steps - self.k0)
-        if self.next_switch is not None:
-            B = min(B, self.next_switch[0] - self.k0)
+        self.switch_if_due()
+        B = self.block_length(n_steps)
         S = 2 * B + 1
         m = self.obs.m
         k0 = self.k0
