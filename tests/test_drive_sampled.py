@@ -200,3 +200,92 @@ def _paper_text_with_rate(rate: float, horizon: float = 1.0) -> dict:
     d["sim"]["horizon"] = horizon
     d["controller"]["rate"] = rate
     return d
+
+
+def _paths(sc, on_path):
+    """The run on the Python aba path, then on the shim (compiled block of steps)."""
+    from conftest import native_or_skip
+
+    native_or_skip()
+    out = []
+    for mode in ("0", "auto"):
+        on_path(mode)
+        with np.errstate(over="ignore", invalid="ignore"):
+            out.append(run_once(sc))
+    return out
+
+
+def _assert_same(python, native) -> None:
+    assert python.meta.dynamics == "python-aba" and native.meta.dynamics == "native"
+    assert python.meta.status == native.meta.status
+    assert python.meta.steps_done == native.meta.steps_done
+    assert python.meta.fault == native.meta.fault
+    assert python.meta.faults == native.meta.faults
+    assert set(python.signals) == set(native.signals)
+    for name in python.signals:
+        a, b = np.asarray(python[name]), np.asarray(native[name])
+        if name == "W_norm":  # summed in sequence, not pairwise: the last bits
+            np.testing.assert_allclose(b, a, rtol=1e-14, atol=0, err_msg=name)
+        else:
+            np.testing.assert_array_equal(b, a, err_msg=name)
+
+
+@pytest.mark.parametrize(
+    ("rate", "sensor", "law"),
+    [
+        (200.0, None, "algorithm2"),
+        (1000.0, None, "algorithm1"),
+        (200.0, {"q_std": 1e-3, "qd_std": 0.01, "q_quantum": 1e-4, "seed": 3}, "algorithm2"),
+        (None, {"q_std": [1e-3, 0.0, 2e-3, 0.0], "q_quantum": 2e-4, "seed": 5}, "sign"),
+        (100.0, None, "pd"),
+    ],
+    ids=["200Hz", "1kHz", "sensors", "sensors-every-step", "pd"],
+)
+def test_the_compiled_sampled_steps_give_the_python_loops_bits(
+    paper_data, on_path, rate, sensor, law
+):
+    d = sampled(paper_data, 1.3, rate=rate, sensor=sensor, every=3)
+    d["controller"]["law"] = law
+    _assert_same(*_paths(parse_scenario(d), on_path))
+
+
+def test_compiled_sampled_steps_fault_and_continue_where_python_does(paper_data, on_path):
+    d = sampled(paper_data, 1.2, rate=250.0, every=7)
+    d["sim"]["max_saturation"] = 0.002
+    d["sim"]["on_fault"] = "continue"
+    python, native = _paths(parse_scenario(d), on_path)
+    assert len(native.meta.faults) > 0 and native.meta.status == "complete"
+    _assert_same(python, native)
+    d["sim"]["on_fault"] = "stop"
+    python, native = _paths(parse_scenario(d), on_path)
+    assert native.meta.status == "fault" and native.meta.fault.kind == "saturation"
+    _assert_same(python, native)
+
+
+def test_a_sensor_overflow_in_compiled_steps_is_the_python_loops_fault(paper_data, on_path):
+    from toolkit.scenario.sensor import SensorSpec
+
+    sc = parse_scenario(sampled(paper_data, 0.05, rate=1000.0))
+    for spec in (SensorSpec(qd_std=1.7e308, seed=2), SensorSpec(q_quantum=5e-324)):
+        bad = dataclasses.replace(sc, controller=dataclasses.replace(sc.controller, sensor=spec))
+        python, native = _paths(bad, on_path)
+        assert native.meta.fault.kind == "non_finite"
+        _assert_same(python, native)
+
+
+def test_compiled_sampled_steps_hand_the_callback_the_python_loops_samples(paper_data, on_path):
+    from conftest import native_or_skip
+
+    native_or_skip()
+    sc = parse_scenario(sampled(paper_data, 0.5, rate=200.0, every=2))
+    seen = {}
+    for mode in ("0", "auto"):
+        on_path(mode)
+        calls = []
+        rec = run_once(sc, callback=lambda t, q, calls=calls: calls.append((t, q.copy())))
+        seen[mode] = (rec.meta.dynamics, calls)
+    (p_path, p_calls), (n_path, n_calls) = seen["0"], seen["auto"]
+    assert (p_path, n_path) == ("python-aba", "native") and len(n_calls) > 10
+    assert [t for t, _ in n_calls] == [t for t, _ in p_calls]
+    for (_, a), (_, b) in zip(p_calls, n_calls, strict=True):
+        np.testing.assert_array_equal(b, a)

@@ -65,7 +65,7 @@ def native_unsupported(loop: ClosedLoop) -> str | None:
     stage; the other cases are the Python path's."""
     sc = loop.scenario
     if sc.controller.sampled:
-        return "sampled-data control runs on the Python path"
+        return "sampled-data control runs the sampled-data loop"
     if sc.packet_mode:
         return "timestamped packets run on the Python path"
     if loop.nominal is not None:

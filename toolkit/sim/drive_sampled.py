@@ -13,9 +13,12 @@ closed loop is run by this module's :data:`DRIVER` (a row of the driver table,
   adaptive state is advanced with the derivative computed at the sample (the
   forward-Euler update a discrete controller implements);
 * the plant is integrated with RK4 at the step ``h`` under the held torque
-  (:func:`toolkit.plant.hold.rk4_hold_step`); where the native shim is built, each
-  step is one compiled call on its ``aba`` (:func:`toolkit.plant.native.kernel.rk4_hold`,
-  the same bits), and the record's ``meta.dynamics`` says ``native``.
+  (:func:`toolkit.plant.hold.rk4_hold_step`); where the native shim is built, the
+  steps of a whole block (measurement, sample, hold, record, RK4 on the shim's
+  ``aba``) are one compiled call (:func:`toolkit.sim.sampled_block.sampled_steps`,
+  the same bits), or for a model-based law, whose nominal terms are Python's, each
+  step is (:func:`toolkit.plant.native.kernel.rk4_hold`); the record's
+  ``meta.dynamics`` then says ``native``.
 
 The record holds the commanded (held) torque in ``tau_cmd``, the applied one
 in ``tau``, and the measurements the law saw in ``q_meas`` and ``qd_meas``.
@@ -68,6 +71,14 @@ from toolkit.sim import kernels
 from toolkit.sim.assemble import ClosedLoop, per_joint
 from toolkit.sim.sensors import Sensors
 from toolkit.sim.stepping import Outcome, Stepping, joint_fault, record_buffer
+
+
+def overflow_message(what: str) -> str:
+    """The fault message of a measured ``what`` (``"q"`` or ``"q'"``) that is not finite."""
+    return (
+        f"the measured {what} is not finite while the state is: a sensor overflow "
+        "(controller.sensor noise or quantum out of range)"
+    )
 
 
 class ZeroOrderHold:
@@ -126,6 +137,23 @@ class ZeroOrderHold:
             s0 = 2 * nv + int(ip[row + F_STATE])
             self.states.append(slice(s0, s0 + int(ip[row + F_NSTATE])))
 
+    @property
+    def compiled(self) -> bool:
+        """The steps run in one compiled call per block (:mod:`toolkit.sim.sampled_block`):
+        on the shim, for laws without a nominal model (whose terms are Python's)."""
+        return self.native is not None and self.fill is None
+
+    def compiled_args(self) -> tuple[tuple, tuple, tuple]:
+        """``(hold, dyn, step)`` as :func:`~toolkit.sim.sampled_block.sampled_steps` takes
+        them."""
+        lo = np.array([sl.start for sl in self.states], dtype=np.int64)
+        hi = np.array([sl.stop for sl in self.states], dtype=np.int64)
+        hold = (self.X, self.Xs, self.K0, self.cmd, self.sat, self.tv, self.tau_aba,
+                self.state_dot, self.effort, self.scale, self.qr_index, lo, hi,
+                self.state_norm)  # fmt: skip
+        dyn = (int(self.native.aba), int(self.native.handle))
+        return hold, dyn, (self.h, *self.scratch)
+
     def sample(self, k: int, inputs: np.ndarray) -> int:
         """Measure, evaluate every law at step ``k`` and hold the torque; a stage code."""
         nv = self.nv
@@ -135,10 +163,7 @@ class ZeroOrderHold:
         if bad.any():  # the state itself is finite (checked after every step)
             j = int(np.flatnonzero(bad)[0])
             what = "q" if not np.isfinite(qm[j]) else "q'"
-            self.overflow = (
-                f"the measured {what} is not finite while the state is: a sensor overflow "
-                "(controller.sensor noise or quantum out of range)"
-            )
+            self.overflow = overflow_message(what)
             return -2 - j
         self.Xs[:] = self.X
         self.Xs[:nv], self.Xs[nv : 2 * nv] = qm, qdm
@@ -218,12 +243,29 @@ def run_sampled_loop(st: Stepping) -> Outcome:
     native = st.loop.team.plant.native_dynamics()
     if native is not None:  # load (or compile) the compiled step before the clock starts
         load_rk4_hold(native)
+        if st.loop.nominal is None:
+            _say_compiling(st)
     wall_start = time.perf_counter()
     try:
         return _run(st, wall_start)
     except KeyboardInterrupt:
         st.stop.requested = st.stop.requested or "SIGINT"
         return Outcome(None, 0, 0, wall_start)
+
+
+def _say_compiling(st: Stepping) -> None:
+    """On the progress line: the compiled steps load from numba's cache, or compile."""
+    from toolkit.sim.sampled_block import sampled_steps
+
+    if st.bar is None or sampled_steps.overloads:
+        return
+    from toolkit.sim.progress import CompileStep
+
+    try:
+        cached = kernels.kernel_cached(sampled_steps)
+    except Exception:  # numba's cache layout changed: say nothing
+        return
+    st.bar.phase(CompileStep("the sampled-data loop", "the steps", 1, 1, cached))
 
 
 def _run(st: Stepping, wall_start: float) -> Outcome:
@@ -287,6 +329,11 @@ def run_sampled(
         st.rec_v[ks[sel] // every] = v_b[sel]
         if B == 0:
             break
+        if zoh.compiled:
+            fault, k_done, rows_done = compiled_block(zoh, st, meas, k0, B, RE, rows_done)
+            if fault is not None:
+                return fault, k_done, rows_done
+            continue
         for j in range(B):  # step k: from t_k to t_{k+1}; RE[2 j] holds the inputs of t_k
             k = k0 + j
             if k % zoh.r == 0:
@@ -321,4 +368,62 @@ def run_sampled(
     return None, k_done, rows_done
 
 
-__all__ = ["DRIVER", "SampledDriver", "ZeroOrderHold", "run_sampled", "run_sampled_loop"]
+def compiled_block(
+    zoh: ZeroOrderHold, st: Stepping, meas: tuple, k0: int, B: int, RE: np.ndarray, rows_done: int
+) -> tuple[Fault | None, int, int]:
+    """The block's steps in compiled calls (:func:`~toolkit.sim.sampled_block.sampled_steps`),
+    with a callback in pieces of one callback period; faults as :func:`run_sampled` has them.
+
+    Returns:
+        ``(fault, steps_done, rows_done)``.
+    """
+    from toolkit.sim import sampled_block as sb
+
+    h, r, every = zoh.h, zoh.r, st.every
+    first = -(-k0 // r)  # the first sample at or after k0
+    nq, nqd = zoh.sensors.rows(first, max(0, (k0 + B - 1) // r - first + 1))
+    sense = (zoh.q_meas, zoh.qd_meas, nq, nqd, zoh.sensors.quantum)
+    hold, dyn, step = zoh.compiled_args()
+    piece = st.cb_every * every if st.cb_every else None
+    j0, k_done = 0, k0
+    while j0 < B and not st.stop.requested:
+        j1 = B if piece is None else min(B, (k0 + j0) // piece * piece + piece - k0)
+        code, j, what = sb.sampled_steps(k0, j0, j1, r, every, RE, zoh.buf.work, zoh.ip, hold,
+                                         sense, first, dyn, step, st.rec, meas)  # fmt: skip
+        k = k0 + j
+        done = code == OK and what == sb.SAMPLE
+        sampled = what in (sb.SAMPLE, sb.OVERFLOW_Q, sb.OVERFLOW_QD)
+        last = k - 1 if done or sampled else k  # the last step whose record row is written
+        rows_new = max(rows_done, last // every + 1) if last >= 0 else rows_done
+        for row in range(rows_done, rows_new):
+            st.on_row(row)
+        rows_done = rows_new
+        if done:
+            k_done, j0 = k, j1
+            continue
+        if what in (sb.OVERFLOW_Q, sb.OVERFLOW_QD):
+            message = overflow_message("q" if what == sb.OVERFLOW_Q else "q'")
+            fault = joint_fault(st.loop, FaultKind.NON_FINITE, k * h, -2 - code, message)
+            return fault, k, rows_done
+        if what == sb.SAMPLE:
+            return st.fault(code, k * h), k, rows_done
+        if what == sb.PLANT_FAILED:
+            msg = "the plant raised RuntimeError: Pinocchio's aba failed in the native shim"
+            return Fault(FaultKind.PLANT, k * h, msg), k, rows_done
+        entry = st.fault(code, (k + 1) * h)  # a step's fault: the step is complete
+        if not (entry.kind == FaultKind.SATURATION and st.continue_saturation):
+            return entry, k + 1, rows_done
+        st.faults.append(entry)
+        k_done, j0 = k + 1, j + 1
+    return None, k_done, rows_done
+
+
+__all__ = [
+    "DRIVER",
+    "SampledDriver",
+    "ZeroOrderHold",
+    "compiled_block",
+    "overflow_message",
+    "run_sampled",
+    "run_sampled_loop",
+]

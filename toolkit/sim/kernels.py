@@ -27,6 +27,8 @@ region.
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 from numba import njit
 
@@ -492,6 +494,13 @@ def compiled_cache_ready(native: bool | None = None) -> bool:
             ]
         if native:
             kernels += [getattr(importlib.import_module(m), f) for m, f in NATIVE_ENTRY_POINTS]
-        return all(bool(k._cache._cache_file._load_index()) for k in kernels)
+        return all(kernel_cached(k) for k in kernels)
     except Exception:  # numba internals changed: nothing to announce
         return True
+
+
+def kernel_cached(kernel: Any) -> bool:
+    """True when numba's on-disk cache holds code of ``kernel`` (a ``cache=True``
+    dispatcher) for this source: reads its cache index only. Raises when numba's cache
+    layout is not what this expects (a caller answers for itself)."""
+    return bool(kernel._cache._cache_file._load_index())

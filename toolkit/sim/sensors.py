@@ -117,6 +117,21 @@ class Sensors:
         r = sample - self.start
         return self.block_q[r], self.block_qd[r]
 
+    def rows(self, first: int, count: int) -> tuple[np.ndarray, np.ndarray]:
+        """The ``q`` and ``q'`` noise of samples ``first .. first + count - 1``, as
+        :meth:`noise` gives them one by one. Shapes (count, nv)."""
+        out_q, out_qd = np.zeros((count, self.nv)), np.zeros((count, self.nv))
+        i = 0
+        while i < count:
+            sample = first + i
+            self.noise(sample)  # the chunk holding it
+            r0 = sample - self.start
+            take = min(count - i, self.chunk - r0)
+            out_q[i : i + take] = self.block_q[r0 : r0 + take]
+            out_qd[i : i + take] = self.block_qd[r0 : r0 + take]
+            i += take
+        return out_q, out_qd
+
     @property
     def noise_q(self) -> np.ndarray:
         """Every sample's ``q`` noise, drawn afresh (for inspection). Shape (samples, nv)."""
