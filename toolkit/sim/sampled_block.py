@@ -150,3 +150,14 @@ def sampled_steps(k0, j0, j1, r, every, RE, work, ip, hold, sense, first, dyn, s
         if code != OK:
             return code, j, STEP
     return OK, j1, SAMPLE
+
+
+__all__ = [
+    "OVERFLOW_Q",
+    "OVERFLOW_QD",
+    "PLANT_FAILED",
+    "SAMPLE",
+    "STEP",
+    "measure",
+    "sampled_steps",
+]
