@@ -132,7 +132,7 @@ def test_the_first_driver_that_supports_the_loop_runs_and_the_fallback_is_noted(
     rec = simulate(loop)
     assert rec.meta.dynamics == "python-aba"
     assert rec.meta.dynamics_note == "ELTEAM_NATIVE=0 chose the Python aba path"
-    assert [d.path for d in DRIVERS] == ["native", "python-aba", "python-aba"]
+    assert [d.path for d in DRIVERS] == ["native", "native", "python-aba", "python-aba"]
 
 
 def test_no_driver_for_the_loop_is_an_error_naming_every_refusal(paper, monkeypatch):

@@ -250,3 +250,87 @@ def test_paths_agree_on_a_switching_topology(on_path, entries, period, compensat
     # the schedule is really followed: the same team without it differs after 0.7 s
     plain = run_once(dataclasses.replace(sc, switching=None))
     assert np.abs(plain["eta"][-1] - native["eta"][-1]).max() > 1e-6
+
+
+def _networked(law: str, compensate, graph: dict, horizon: float = 2.0):
+    import tomllib
+    from importlib import resources
+
+    from toolkit.scenario import parse_scenario
+
+    text = resources.files("toolkit.scenarios").joinpath("paper.toml").read_text("utf-8")
+    d = tomllib.loads(text)
+    d["controller"]["law"] = law
+    d["observer"] = {"compensate": compensate}
+    d["sim"]["horizon"] = horizon
+    d["graph"].update(graph)
+    return parse_scenario(d)
+
+
+@pytest.mark.parametrize(
+    ("law", "compensate", "graph"),
+    [
+        (
+            "algorithm2",
+            "age",
+            {
+                "delay": {"kind": "normal", "mean": 0.5, "std": 0.05, "low": 0.4, "high": 0.6},
+                "loss": {"kind": "gilbert", "p_gb": 0.05, "p_bg": 0.3},
+                "send_rate": 50.0,
+            },
+        ),
+        (
+            "algorithm1",
+            True,
+            {
+                "delay": {"kind": "uniform", "low": 0.3, "high": 0.7},
+                "loss": {"kind": "bernoulli", "p": 0.2},
+            },
+        ),
+        (
+            "sign",
+            False,
+            {
+                "delay": {"kind": "sine", "mean": 0.5, "amplitude": 0.1, "period": 1.0},
+                "send_every": 3,
+            },
+        ),
+    ],
+    ids=["normal-gilbert-age", "uniform-bernoulli", "sine-every-3"],
+)
+def test_paths_agree_with_timestamped_packets(on_path, law, compensate, graph):
+    native_or_skip()
+    sc = _networked(law, compensate, graph)
+    assert sc.packet_mode
+    python, native = records(sc, on_path)
+    assert native.meta.dynamics == NATIVE
+    assert "timestamped packets" in (native.meta.dynamics_note or "")
+    assert_same_run(python, native)
+
+
+def test_timestamped_packets_fault_and_continue_alike_on_the_native_stages(on_path):
+    native_or_skip()
+    graph = {"delay": {"kind": "uniform", "low": 0.3, "high": 0.7}}
+    sc = _networked("algorithm2", "age", graph, horizon=1.2)
+    sim = dataclasses.replace(sc.sim, max_saturation=0.002, on_fault="continue", record_every=7)
+    python, native = records(dataclasses.replace(sc, sim=sim), on_path)
+    assert len(native.meta.faults) > 0 and native.meta.status == "complete"
+    assert_same_run(python, native)
+    sim = dataclasses.replace(sim, on_fault="stop")
+    python, native = records(dataclasses.replace(sc, sim=sim), on_path)
+    assert native.meta.status == "fault"
+    assert_same_run(python, native)
+
+
+@pytest.mark.parametrize("at_call", [1, 4 * 10 + 3, 4 * 700 + 1])
+def test_a_failing_shim_under_timestamped_packets_is_a_plant_fault(at_call, monkeypatch):
+    native_or_skip()
+    failing_shim(monkeypatch, at_call)
+    sc = _networked("algorithm2", "age", {"delay": {"kind": "uniform", "low": 0.3, "high": 0.7}})
+    rec = run_once(sc)
+    fault = rec.meta.fault
+    assert rec.meta.dynamics == NATIVE and fault.kind == "plant"
+    step = (at_call - 1) // 4
+    assert fault.time == pytest.approx(step * sc.sim.step)
+    assert rec.meta.steps_done == step and len(rec.t) == step + 1
+    assert np.isfinite(rec["q"]).all()

@@ -18,7 +18,13 @@ from toolkit.plant.native.library import path_note
 from toolkit.records.meta import Fault, FaultKind
 from toolkit.sim import kernels
 from toolkit.sim.assemble import ClosedLoop
-from toolkit.sim.stepping import Outcome, Stepping, prepare, show_compile_step
+from toolkit.sim.stepping import (
+    Outcome,
+    Stepping,
+    prepare,
+    record_observer_side,
+    show_compile_step,
+)
 
 # toolkit.sim.native_block (the compiled block) is imported when a run takes it
 
@@ -67,7 +73,7 @@ def native_unsupported(loop: ClosedLoop) -> str | None:
     if sc.controller.sampled:
         return "sampled-data control runs the sampled-data loop"
     if sc.packet_mode:
-        return "timestamped packets run on the Python path"
+        return "timestamped packets are read by the stream's receivers (the native stages run them)"
     if loop.nominal is not None:
         return model_based_note(sc.controller.law)
     return None
@@ -75,6 +81,105 @@ def native_unsupported(loop: ClosedLoop) -> str | None:
 
 DRIVER = NativeBlockDriver()
 """The native block's row of :data:`toolkit.sim.loop.DRIVERS`."""
+
+
+class NativeRowsDriver:
+    """The stages from the stream's input rows, compiled with the shim's ``aba``
+    (:func:`~toolkit.sim.native_block.row_steps`): the native path of a run whose
+    observer side only the stream computes (timestamped packets)."""
+
+    name = "native stages over the stream's rows"
+    path = NATIVE
+
+    def supports(self, loop: ClosedLoop) -> str | None:
+        """``None`` for a continuous, model-free run in a process whose shim is built."""
+        if dynamics_path() != NATIVE:
+            return path_note()
+        if loop.scenario.controller.sampled:
+            return "sampled-data control holds its torque between samples"
+        if loop.nominal is not None:
+            return model_based_note(loop.scenario.controller.law)
+        return None
+
+    def run(self, st: Stepping) -> Outcome:
+        """The run, block after block (see :func:`run_rows`)."""
+        return run_rows(st)
+
+
+ROWS_DRIVER = NativeRowsDriver()
+"""The native stages' row of :data:`toolkit.sim.loop.DRIVERS`, after the native block."""
+
+
+def run_rows(st: Stepping) -> Outcome:
+    """The run on the native stages, block after block, from the stream's input rows.
+
+    Returns:
+        How it ended; ``wall_start`` is when the loop proper started.
+    """
+    from toolkit.sim.native_block import row_steps
+
+    out = Outcome(None, 0, 0, time.perf_counter())
+    dyn = st.loop.team.plant.native_dynamics()  # one handle for the run
+    try:
+        show_compile_step(st, row_steps, "the native stages", "the steps", 1, 1, True)
+        k0, B, RE, eta_b, v_b = st.stream.next_block(st.n_steps)
+        buf = st.buf
+        code = kernels.stage(kernels.START, buf.work, buf.iparams, buf.tau_aba, RE, 0, st.rec, 0)
+        if code != kernels.OK:
+            out.fault = st.fault(code, 0.0)
+        else:
+            out.rows_done = 1
+        out.wall_start = time.perf_counter()
+        if st.bar is not None:
+            st.bar.started()
+        while out.fault is None and not st.stop.requested:
+            record_observer_side(st, k0, B, eta_b, v_b)
+            if B == 0:
+                break
+            _rows_block(st, dyn, k0, B, RE, out)
+            if st.bar is not None:
+                st.bar.update(out.k_done)
+            if out.fault is not None or st.stop.requested or out.k_done >= st.n_steps:
+                break
+            k0, B, RE, eta_b, v_b = st.stream.next_block(st.n_steps)
+    except KeyboardInterrupt:
+        st.stop.requested = st.stop.requested or "SIGINT"
+    return out
+
+
+def _rows_block(st: Stepping, dyn, k0: int, B: int, RE: np.ndarray, out: Outcome) -> None:
+    """One block from its input rows, in pieces of one callback period with a callback;
+    faults where the Python ``aba`` loop has them."""
+    from toolkit.sim.native_block import PLANT, row_steps
+
+    buf = st.buf
+    views = (buf.q, buf.qd, buf.qs, buf.qds, buf.tau_aba, np.zeros(st.nv))
+    address = (int(dyn.aba), int(dyn.handle))
+    piece = st.cb_every * st.every if st.cb_every else None
+    j0, h = 0, st.h
+    while out.fault is None and j0 < B and not st.stop.requested:
+        j1 = B if piece is None else min(B, (k0 + j0) // piece * piece + piece - k0)
+        code, j, which = row_steps(j0, j1, k0, buf.work, buf.iparams, RE, address, st.every,
+                                   st.rec, views)  # fmt: skip
+        k = k0 + j
+        done = k  # steps complete before the one that stopped (as the Python loop counts)
+        if which == PLANT:
+            out.fault = Fault(FaultKind.PLANT, k * h, _PLANT_FAILED)
+        elif which != kernels.COMBINE:
+            out.fault = st.fault(code, (k + _STAGE_TIME[which]) * h)
+        elif code != kernels.OK:
+            entry = st.fault(code, (k + 1) * h)
+            if entry.kind == FaultKind.SATURATION and st.continue_saturation:
+                st.faults.append(entry)
+                done = k + 1  # recorded and continued: the step is complete
+            else:
+                out.fault = entry
+        out.k_done = max(out.k_done, done)
+        rows_new = out.k_done // st.every + 1
+        for row in range(out.rows_done, rows_new):
+            st.on_row(row)
+        out.rows_done = max(out.rows_done, rows_new)
+        j0 = j1 if code == kernels.OK and which == kernels.COMBINE else j + 1
 
 
 def native_loop(st: Stepping):
@@ -208,10 +313,13 @@ def _piece_fault(st: Stepping, code: int, which: int, out: Outcome) -> bool:
 
 __all__ = [
     "DRIVER",
+    "ROWS_DRIVER",
     "NativeBlockDriver",
+    "NativeRowsDriver",
     "compile_ahead",
     "model_based_note",
     "native_loop",
     "native_unsupported",
     "run_native",
+    "run_rows",
 ]

@@ -12,8 +12,6 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 
-import numpy as np
-
 from toolkit.control.laws.layout import START
 from toolkit.control.observer import estimate_block_kernel
 from toolkit.plant.native import PYTHON_ABA
@@ -21,7 +19,7 @@ from toolkit.plant.nominal import NominalModel
 from toolkit.records.meta import Fault, FaultKind
 from toolkit.sim import kernels
 from toolkit.sim.assemble import ClosedLoop
-from toolkit.sim.stepping import Outcome, Stepping, show_compile_step
+from toolkit.sim.stepping import Outcome, Stepping, record_observer_side, show_compile_step
 
 
 def nominal_stages(nominal: NominalModel, buf: kernels.StageBuffers) -> tuple[Callable, Callable]:
@@ -80,7 +78,7 @@ def run_python(st: Stepping, stage: Callable, stage_mid: Callable) -> Outcome:
         if st.bar is not None:
             st.bar.started()
         while out.fault is None and not st.stop.requested:
-            _record_observer_side(st, k0, B, eta_b, v_b)
+            record_observer_side(st, k0, B, eta_b, v_b)
             if B == 0:
                 break
             _run_block(st, stage, stage_mid, k0, B, RE, out)
@@ -114,16 +112,6 @@ class PythonAbaDriver:
 
 DRIVER = PythonAbaDriver()
 """The Python ``aba`` path's row of :data:`toolkit.sim.loop.DRIVERS`."""
-
-
-def _record_observer_side(st: Stepping, k0: int, B: int, eta_b, v_b) -> None:
-    """Record the estimates and leader states of a block's step times that are record rows."""
-    every = st.every
-    ks = np.arange(k0, k0 + B + 1)
-    sel = ks % every == 0
-    rows = ks[sel] // every
-    st.rec_eta[rows] = eta_b[sel]
-    st.rec_v[rows] = v_b[sel]
 
 
 def _run_block(st: Stepping, stage, stage_mid, k0: int, B: int, RE, out: Outcome) -> None:

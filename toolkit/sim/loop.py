@@ -56,9 +56,15 @@ from toolkit.sim.stepping import Driver, collect_signals, prepare
 build = assemble
 """Another name of :func:`~toolkit.sim.assemble.assemble` (kept for existing callers)."""
 
-DRIVERS: tuple[Driver, ...] = (drive_native.DRIVER, drive_sampled.DRIVER, drive_python.DRIVER)
-"""How a run can be stepped, fastest first: the native block, the sampled-data loop,
-the Python ``aba`` loop. The first whose ``supports(loop)`` is ``None`` runs it."""
+DRIVERS: tuple[Driver, ...] = (
+    drive_native.DRIVER,
+    drive_native.ROWS_DRIVER,
+    drive_sampled.DRIVER,
+    drive_python.DRIVER,
+)
+"""How a run can be stepped, fastest first: the native block, the native stages over
+the stream's input rows (timestamped packets), the sampled-data loop, the Python
+``aba`` loop. The first whose ``supports(loop)`` is ``None`` runs it."""
 
 
 def choose_driver(loop: ClosedLoop) -> tuple[Driver, str | None]:

@@ -41,10 +41,18 @@ from toolkit.control.laws.layout import (
 )
 from toolkit.control.laws.native import vector
 from toolkit.control.observer import estimate_block_kernel
-from toolkit.plant.native.kernel import accelerate
+from toolkit.plant.native.kernel import accelerate, call_aba
 from toolkit.sim.delay_line import read_many
 from toolkit.sim.inputs import envelope_row, reference_row
-from toolkit.sim.kernels import advance, after_first_stage, laws_checked, stage_slot
+from toolkit.sim.kernels import (
+    STAGE3,
+    advance,
+    after_first_stage,
+    laws_checked,
+    stage,
+    stage_mid,
+    stage_slot,
+)
 
 PLANT = 5
 """``which`` of :func:`run_steps`'s result when the plant (the shim) failed."""
@@ -286,6 +294,58 @@ def run_steps(j0, j1, k0, work, iparams, obs, ref, dyn, every, rec, scratch):
         code = after_first_stage(COMBINE, work, iparams, row, rec, r)
         if bad:  # the next step's first aba failed: this step is complete, as in Python
             return OK, j + 1, PLANT
+        if code != OK:
+            return code, j, COMBINE
+    return OK, j1, COMBINE
+
+
+@njit(cache=True)
+def row_steps(j0, j1, k0, work, iparams, RE, dyn, every, rec, views):
+    """Steps ``k0 + j0 .. k0 + j1 - 1`` from the stream's input rows, on the shim's ``aba``.
+
+    For runs whose observer side only the stream computes (timestamped packets): the
+    Python ``aba`` loop (:mod:`toolkit.sim.drive_python`) stage for stage, its
+    ``pinocchio.aba`` calls replaced by the shim's (the same bits), in one call.
+
+    Args:
+        j0, j1, k0: The range of the block's steps, and its first step.
+        work, iparams: The stage's work array and integer parameters.
+        RE: The block's input rows. Shape (2B + 1, 10 nv).
+        dyn: ``(aba, handle)``: the shim's ``aba`` and the model handle.
+        every: Steps per record row.
+        rec: The record.
+        views: ``(q, q', stage q, stage q', tau_aba, qdd)``: the stage buffers' views of
+            ``work`` and the acceleration's scratch. Each (nv,).
+
+    Returns:
+        ``(code, j, which)``: ``OK`` and ``j1`` when every step ran; else a stage's code
+        at block step ``j`` and the stage (``COMBINE``: the step is complete), or
+        ``(OK, j, PLANT)`` when the shim failed.
+    """
+    address, handle = dyn
+    q, qd, qs, qds, tau, qdd = views
+    for j in range(j0, j1):
+        s = 2 * j
+        k = k0 + j
+        if call_aba(address, handle, q, qd, tau, qdd):
+            return OK, j, PLANT
+        code = stage_mid(STAGE2, work, iparams, qdd, RE, s + 1)
+        if code != OK:
+            return code, j, STAGE2
+        if call_aba(address, handle, qs, qds, tau, qdd):
+            return OK, j, PLANT
+        code = stage_mid(STAGE3, work, iparams, qdd, RE, s + 1)
+        if code != OK:
+            return code, j, STAGE3
+        if call_aba(address, handle, qs, qds, tau, qdd):
+            return OK, j, PLANT
+        code = stage_mid(STAGE4, work, iparams, qdd, RE, s + 2)
+        if code != OK:
+            return code, j, STAGE4
+        if call_aba(address, handle, qs, qds, tau, qdd):
+            return OK, j, PLANT
+        row = (k + 1) // every if (k + 1) % every == 0 else -1
+        code = stage(COMBINE, work, iparams, qdd, RE, s + 2, rec, row)
         if code != OK:
             return code, j, COMBINE
     return OK, j1, COMBINE

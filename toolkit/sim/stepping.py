@@ -214,6 +214,22 @@ def show_compile_step(
     st.bar.phase(CompileStep(what, part, index, count, _CACHE_READY[native]))
 
 
+def record_observer_side(st: Stepping, k0: int, B: int, eta_b, v_b) -> None:
+    """Record the estimates and leader states of a block's step times that are record rows.
+
+    Args:
+        st: The prepared run.
+        k0, B: The block's first step and its number of steps.
+        eta_b, v_b: The estimates and leader states at its ``B + 1`` step times.
+    """
+    every = st.every
+    ks = np.arange(k0, k0 + B + 1)
+    sel = ks % every == 0
+    rows = ks[sel] // every
+    st.rec_eta[rows] = eta_b[sel]
+    st.rec_v[rows] = v_b[sel]
+
+
 def collect_signals(st: Stepping, outcome: Outcome) -> dict[str, np.ndarray]:
     """The record's signals: the buffers' first ``rows_done`` rows, by name.
 
@@ -273,4 +289,6 @@ __all__ = [
     "collect_signals",
     "prepare",
     "record_buffer",
+    "record_observer_side",
+    "show_compile_step",
 ]
