@@ -4,7 +4,9 @@
 (:data:`toolkit.sim.loop.DRIVERS`): :meth:`NativeBlockDriver.supports` says whether a
 run can take this path (and if not, why), :func:`run_native` steps it block after
 block, handing the live view its samples in time (a block runs in pieces of one
-callback period).
+callback period). :data:`ROWS_DRIVER`, the next row, takes the runs the native block
+declines for their observer side (timestamped packets): :func:`run_rows` steps the
+stream's input rows in compiled stages on the shim's ``aba``.
 """
 
 from __future__ import annotations

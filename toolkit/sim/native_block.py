@@ -12,8 +12,11 @@ scaling and Pinocchio's C++ ``aba`` through the shim — which belongs to the pl
 kernel handle (:func:`toolkit.plant.native.kernel.accelerate`), and the record rows.
 
 Nothing of size ``(2B + 1) x 10 nv`` is made: a stage's input row is computed when the
-stage needs it. The arithmetic is that of the Python ``aba`` path, operation for
-operation (the two paths agree bit for bit on teams without zero-delay edges).
+stage needs it. A run whose observer side only the stream can compute (timestamped
+packets, read by the channel's receivers) takes :func:`row_steps` instead: the Python
+``aba`` loop's stages over the stream's input rows, with the shim's ``aba``. The
+arithmetic is that of the Python ``aba`` path, operation for operation (the two paths
+agree bit for bit on teams without zero-delay edges).
 """
 
 from __future__ import annotations
@@ -368,7 +371,7 @@ class NativeLoop:
         self.stream = stream
         self.work, self.iparams = work, iparams
         self.every = int(every)
-        # one set of observer arrays (and read-out scratch) per link: a switching
+        # one set of observer arrays (and packet scratch) per link: a switching
         # topology has one per edge set, and the active one is passed to the kernels
         self._links = [self._link_arrays(stream, link) for link in stream.links]
         self.arrays, fpk = self._links[stream.active]
