@@ -24,7 +24,7 @@ from toolkit.sim.stepping import (
     Outcome,
     Stepping,
     prepare,
-    record_observer_side,
+    run_stream_blocks,
     show_compile_step,
 )
 
@@ -120,33 +120,13 @@ def run_rows(st: Stepping) -> Outcome:
     """
     from toolkit.sim.native_block import row_steps
 
-    out = Outcome(None, 0, 0, time.perf_counter())
     dyn = st.loop.team.plant.native_dynamics()  # one handle for the run
-    try:
-        show_compile_step(st, row_steps, "the native stages", "the steps", 1, 1, True)
-        k0, B, RE, eta_b, v_b = st.stream.next_block(st.n_steps)
-        buf = st.buf
-        code = kernels.stage(kernels.START, buf.work, buf.iparams, buf.tau_aba, RE, 0, st.rec, 0)
-        if code != kernels.OK:
-            out.fault = st.fault(code, 0.0)
-        else:
-            out.rows_done = 1
-        out.wall_start = time.perf_counter()
-        if st.bar is not None:
-            st.bar.started()
-        while out.fault is None and not st.stop.requested:
-            record_observer_side(st, k0, B, eta_b, v_b)
-            if B == 0:
-                break
-            _rows_block(st, dyn, k0, B, RE, out)
-            if st.bar is not None:
-                st.bar.update(out.k_done)
-            if out.fault is not None or st.stop.requested or out.k_done >= st.n_steps:
-                break
-            k0, B, RE, eta_b, v_b = st.stream.next_block(st.n_steps)
-    except KeyboardInterrupt:
-        st.stop.requested = st.stop.requested or "SIGINT"
-    return out
+    show_compile_step(st, row_steps, "the native stages", "the steps", 1, 1, True)
+
+    def block(k0: int, B: int, RE: np.ndarray, out: Outcome) -> None:
+        _rows_block(st, dyn, k0, B, RE, out)
+
+    return run_stream_blocks(st, kernels.stage, block)
 
 
 def _rows_block(st: Stepping, dyn, k0: int, B: int, RE: np.ndarray, out: Outcome) -> None:

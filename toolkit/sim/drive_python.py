@@ -9,17 +9,17 @@ A model-based law evaluates its nominal terms between the two halves of each sta
 
 from __future__ import annotations
 
-import time
 from collections.abc import Callable
 
-from toolkit.control.laws.layout import START
+import numpy as np
+
 from toolkit.control.observer import estimate_block_kernel
 from toolkit.plant.native import PYTHON_ABA
 from toolkit.plant.nominal import NominalModel
 from toolkit.records.meta import Fault, FaultKind
 from toolkit.sim import kernels
 from toolkit.sim.assemble import ClosedLoop
-from toolkit.sim.stepping import Outcome, Stepping, record_observer_side, show_compile_step
+from toolkit.sim.stepping import Outcome, Stepping, run_stream_blocks, show_compile_step
 
 
 def nominal_stages(nominal: NominalModel, buf: kernels.StageBuffers) -> tuple[Callable, Callable]:
@@ -62,34 +62,16 @@ def run_python(st: Stepping, stage: Callable, stage_mid: Callable) -> Outcome:
         How it ended; ``wall_start`` is when the loop proper started (compiled code
         loaded).
     """
-    out = Outcome(None, 0, 0, time.perf_counter())
-    try:
-        show_compile_step(st, estimate_block_kernel, "the step kernels", "the observers", 1, 2,
-                          False)  # fmt: skip
-        k0, B, RE, eta_b, v_b = st.stream.next_block(st.n_steps)
-        buf = st.buf
+    show_compile_step(st, estimate_block_kernel, "the step kernels", "the observers", 1, 2,
+                      False)  # fmt: skip
+
+    def stages_load() -> None:
         show_compile_step(st, kernels.stage, "the step kernels", "the RK4 stages", 2, 2, False)
-        code = stage(START, buf.work, buf.iparams, buf.tau_aba, RE, 0, st.rec, 0)
-        if code != -1:
-            out.fault = st.fault(code, 0.0)
-        else:
-            out.rows_done = 1
-        out.wall_start = time.perf_counter()  # the loop proper: compiled code is loaded by now
-        if st.bar is not None:
-            st.bar.started()
-        while out.fault is None and not st.stop.requested:
-            record_observer_side(st, k0, B, eta_b, v_b)
-            if B == 0:
-                break
-            _run_block(st, stage, stage_mid, k0, B, RE, out)
-            if st.bar is not None:
-                st.bar.update(out.k_done)
-            if out.fault is not None or st.stop.requested or out.k_done >= st.n_steps:
-                break
-            k0, B, RE, eta_b, v_b = st.stream.next_block(st.n_steps)
-    except KeyboardInterrupt:
-        st.stop.requested = st.stop.requested or "SIGINT"
-    return out
+
+    def block(k0: int, B: int, RE: np.ndarray, out: Outcome) -> None:
+        _run_block(st, stage, stage_mid, k0, B, RE, out)
+
+    return run_stream_blocks(st, stage, block, stages_load)
 
 
 class PythonAbaDriver:

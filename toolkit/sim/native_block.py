@@ -330,23 +330,14 @@ def row_steps(j0, j1, k0, work, iparams, RE, dyn, every, rec, views):
     for j in range(j0, j1):
         s = 2 * j
         k = k0 + j
-        if call_aba(address, handle, q, qd, tau, qdd):
+        if call_aba(address, handle, q, qd, tau, qdd):  # the step's first slope
             return OK, j, PLANT
-        code = stage_mid(STAGE2, work, iparams, qdd, RE, s + 1)
-        if code != OK:
-            return code, j, STAGE2
-        if call_aba(address, handle, qs, qds, tau, qdd):
-            return OK, j, PLANT
-        code = stage_mid(STAGE3, work, iparams, qdd, RE, s + 1)
-        if code != OK:
-            return code, j, STAGE3
-        if call_aba(address, handle, qs, qds, tau, qdd):
-            return OK, j, PLANT
-        code = stage_mid(STAGE4, work, iparams, qdd, RE, s + 2)
-        if code != OK:
-            return code, j, STAGE4
-        if call_aba(address, handle, qs, qds, tau, qdd):
-            return OK, j, PLANT
+        for which in (STAGE2, STAGE3, STAGE4):  # each mid stage, then the slope it sets up
+            code = stage_mid(which, work, iparams, qdd, RE, s + (2 if which == STAGE4 else 1))
+            if code != OK:
+                return code, j, which
+            if call_aba(address, handle, qs, qds, tau, qdd):
+                return OK, j, PLANT
         row = (k + 1) // every if (k + 1) % every == 0 else -1
         code = stage(COMBINE, work, iparams, qdd, RE, s + 2, rec, row)
         if code != OK:

@@ -214,6 +214,57 @@ def show_compile_step(
     st.bar.phase(CompileStep(what, part, index, count, _CACHE_READY[native]))
 
 
+def run_stream_blocks(
+    st: Stepping,
+    stage: Callable,
+    run_block: Callable,
+    first_block_ready: Callable[[], None] = lambda: None,
+) -> Outcome:
+    """The run block after block of the observer stream, to the horizon, a fault or a
+    stop: the loop of the drivers that step the stream's input rows (the Python ``aba``
+    loop, the native stages).
+
+    Args:
+        st: The prepared run.
+        stage: The compiled stage that starts the run (``START``) and records row 0.
+        run_block: ``run_block(k0, B, RE, out)`` steps one block (``out`` follows it).
+        first_block_ready: Called once the first block's rows are computed, before the
+            first stage (e.g. to say that the stage kernels load now).
+
+    Returns:
+        How it ended; ``wall_start`` is when the loop proper started (compiled code
+        loaded).
+    """
+    import time
+
+    out = Outcome(None, 0, 0, time.perf_counter())
+    try:
+        k0, B, RE, eta_b, v_b = st.stream.next_block(st.n_steps)
+        buf = st.buf
+        first_block_ready()
+        code = stage(kernels.START, buf.work, buf.iparams, buf.tau_aba, RE, 0, st.rec, 0)
+        if code != kernels.OK:
+            out.fault = st.fault(code, 0.0)
+        else:
+            out.rows_done = 1
+        out.wall_start = time.perf_counter()  # the loop proper: compiled code is loaded by now
+        if st.bar is not None:
+            st.bar.started()
+        while out.fault is None and not st.stop.requested:
+            record_observer_side(st, k0, B, eta_b, v_b)
+            if B == 0:
+                break
+            run_block(k0, B, RE, out)
+            if st.bar is not None:
+                st.bar.update(out.k_done)
+            if out.fault is not None or st.stop.requested or out.k_done >= st.n_steps:
+                break
+            k0, B, RE, eta_b, v_b = st.stream.next_block(st.n_steps)
+    except KeyboardInterrupt:
+        st.stop.requested = st.stop.requested or "SIGINT"
+    return out
+
+
 def record_observer_side(st: Stepping, k0: int, B: int, eta_b, v_b) -> None:
     """Record the estimates and leader states of a block's step times that are record rows.
 
@@ -290,5 +341,6 @@ __all__ = [
     "prepare",
     "record_buffer",
     "record_observer_side",
+    "run_stream_blocks",
     "show_compile_step",
 ]
