@@ -235,6 +235,10 @@ def test_the_parts_of_a_key_are_reported_once_merged_in_part_order(monkeypatch):
     assert whole.key == ("run", "_probe") and whole.where == "main"
     assert whole.result == [Path("a.png"), Path("b.png"), Path("c.png")]
     assert whole.seconds == pytest.approx(sum(j.seconds for j in jobs.done[:2] + jobs.done[3:]))
+    assert jobs.results() == {
+        ("run", "_probe"): [Path("a.png"), Path("b.png"), Path("c.png")],
+        ("other", "_probe"): [Path("x.png")],
+    }
 
 
 def test_drawing_a_saved_records_figures_imports_no_numba_scipy_or_pinocchio(paper, tmp_path):

@@ -391,6 +391,16 @@ class OutputJobs:
                 out.append(merged(self._parts.pop(job.key)))
         return out
 
+    def results(self) -> dict[tuple[str, str], list[Path]]:
+        """The files each key's jobs wrote, its parts' in part order (jobs that wrote
+        nothing, e.g. failed, are left out)."""
+        groups: dict[tuple[str, str], list[Job]] = {}
+        with self._cond:
+            for job in self.done:
+                groups.setdefault(job.key, []).append(job)
+        whole = (merged(g) if len(g) > 1 else g[0] for g in groups.values())
+        return {job.key: job.result for job in whole if job.result is not None}
+
     def work(self, stopped: Callable[[], bool] = lambda: False) -> None:
         """Run queued jobs here, side by side with the helper, until none is left.
 

@@ -36,7 +36,7 @@ from pathlib import Path
 from toolkit.errors import ScenarioError
 from toolkit.files import ensure_folder, write_text
 from toolkit.interrupts import Interrupts
-from toolkit.outputs import Job, OutputJobs, merged, sendable
+from toolkit.outputs import OutputJobs, sendable
 from toolkit.records.meta import Fault, RunMeta, Status
 from toolkit.records.metrics import Metrics, compute_metrics
 from toolkit.records.record import Record
@@ -355,9 +355,7 @@ class _Runs:
             jobs.add(("", "comparison"), self.traces, Path(opts.out_dir), opts.figure_format)
         jobs.work(stopped=lambda: bool(held.requested))
         _say_jobs(self.phase, jobs)
-        results = {
-            job.key: job.result for job in _merged_by_key(jobs.done) if job.result is not None
-        }
+        results = jobs.results()
         runs = [
             RunOutput(label, path, folder, metrics, fault,
                       (path, *results.get((label, "figures"), ()),
@@ -461,14 +459,6 @@ def _compile_ahead(runs: Sequence[Scenario], team: Team):
     thread = threading.Thread(target=work, name="elteam-compile-ahead", daemon=True)
     thread.start()
     return thread
-
-
-def _merged_by_key(done: Sequence[Job]) -> list[Job]:
-    """The jobs done, the parts of one key merged into one (:func:`~toolkit.outputs.merged`)."""
-    groups: dict[tuple[str, str], list[Job]] = {}
-    for job in done:
-        groups.setdefault(job.key, []).append(job)
-    return [merged(g) if len(g) > 1 else g[0] for g in groups.values()]
 
 
 def _say_jobs(say: Callable[[str], None], jobs: OutputJobs) -> None:
