@@ -35,7 +35,7 @@ def test_native_runs_the_plain_loop(paper, on_path):
     assert DRIVER.supports(assemble(shortened(paper, 0.05))) is None
 
 
-def test_sampled_packets_and_model_based_runs_take_the_python_path(paper, on_path, capsys):
+def test_sampled_and_packet_runs_take_the_other_drivers(paper, on_path, capsys):
     native_or_skip(on_path)
     sampled = dataclasses.replace(
         shortened(paper, 0.05), controller=dataclasses.replace(paper.controller, rate=100.0)
@@ -46,7 +46,7 @@ def test_sampled_packets_and_model_based_runs_take_the_python_path(paper, on_pat
     data["graph"]["loss"] = {"kind": "bernoulli", "p": 0.1}
     assert "packets" in DRIVER.supports(assemble(parse_scenario(data)))
     model_based = shortened(paper, 0.05).with_run(law="computed_torque")
-    assert DRIVER.supports(assemble(model_based)).count("computed_torque is model-based") == 1
+    assert DRIVER.supports(assemble(model_based)) is None  # its nominal terms are compiled too
     assert capsys.readouterr().err == ""  # the simulator never prints
 
 

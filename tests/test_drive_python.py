@@ -9,11 +9,10 @@ from conftest import shortened
 from toolkit.interrupts import Interrupts
 from toolkit.plant.native import library
 from toolkit.records.meta import FaultKind
-from toolkit.sim import kernels
 from toolkit.sim.assemble import assemble
-from toolkit.sim.drive_python import run_python, stages
+from toolkit.sim.drive_python import run_python
 from toolkit.sim.loop import run_once
-from toolkit.sim.stepping import collect_signals, prepare
+from toolkit.sim.stepping import collect_signals, prepare, stages
 
 pytestmark = pytest.mark.fallback  # run again on the Python aba path (.ci/run)
 
@@ -24,15 +23,6 @@ def python_path(monkeypatch):
     library.reset()
     yield
     library.reset()
-
-
-def test_the_compiled_stages_unless_the_law_is_model_based(paper):
-    sc = shortened(paper, 0.05)
-    st = prepare(assemble(sc.with_run(law="algorithm2")), Interrupts())
-    assert stages(st) == (kernels.stage, kernels.stage_mid)
-    st = prepare(assemble(sc.with_run(law="computed_torque")), Interrupts())
-    stage, stage_mid = stages(st)
-    assert stage is not kernels.stage and stage_mid is not kernels.stage_mid
 
 
 def test_a_run_reaches_its_horizon_and_equals_simulate(paper, python_path):

@@ -238,8 +238,9 @@ def _assert_same(python, native) -> None:
         (200.0, {"q_std": 1e-3, "qd_std": 0.01, "q_quantum": 1e-4, "seed": 3}, "algorithm2"),
         (None, {"q_std": [1e-3, 0.0, 2e-3, 0.0], "q_quantum": 2e-4, "seed": 5}, "sign"),
         (100.0, None, "pd"),
+        (200.0, {"q_std": 1e-3, "qd_std": 0.01, "seed": 4}, "computed_torque"),
     ],
-    ids=["200Hz", "1kHz", "sensors", "sensors-every-step", "pd"],
+    ids=["200Hz", "1kHz", "sensors", "sensors-every-step", "pd", "model-based"],
 )
 def test_the_compiled_sampled_steps_give_the_python_loops_bits(
     paper_data, on_path, rate, sensor, law

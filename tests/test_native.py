@@ -86,8 +86,7 @@ def test_paths_agree_on_the_paper_team(paper, on_path, law, compensate):
     native_or_skip()
     sc = shortened(paper, 1.6).with_run(law=law, compensate=compensate)  # four blocks
     python, native = records(sc, on_path)
-    model_based = law == "computed_torque"
-    assert native.meta.dynamics == (PYTHON_ABA if model_based else NATIVE)
+    assert native.meta.dynamics == NATIVE  # a model-based law's nominal terms included
     assert_same_run(python, native)
 
 
@@ -200,6 +199,49 @@ def test_a_failing_shim_is_a_plant_fault_where_the_python_path_has_it(paper, at_
     assert np.isfinite(rec["q"]).all()
 
 
+@pytest.mark.parametrize("case", ["ideal", "packets", "sampled"])
+def test_a_failing_nominal_model_is_a_plant_fault(paper, case, monkeypatch):
+    """The nominal terms' call returns an error code at its 42nd call: the run stops there
+    with a plant fault and a finite record, whichever native driver runs it."""
+    import ctypes
+
+    from toolkit.plant.nominal import NominalModel
+
+    native_or_skip()
+    original = NominalModel.native
+    dp = ctypes.POINTER(ctypes.c_double)
+    prototype = ctypes.CFUNCTYPE(ctypes.c_int, ctypes.c_void_p, dp, dp, dp, dp)
+    keep, calls = [], [0]
+
+    def patched(self, spans):
+        nom = original(self, spans)
+        real = prototype(nom.address)
+
+        def nominal(handle, q, v, m, h):
+            calls[0] += 1
+            return 1 if calls[0] == 42 else real(handle, q, v, m, h)
+
+        keep.append(prototype(nominal))
+        return nom._replace(address=ctypes.cast(keep[-1], ctypes.c_void_p).value)
+
+    monkeypatch.setattr(NominalModel, "native", patched)
+    sc = _model_based("scaled-packets" if case == "packets" else "printed-eq61")
+    data = sc.to_dict()
+    data["controller"]["nominal"] = {"mass_scale": 1.1}  # on the shim, not eq. (61)
+    if case == "sampled":
+        data["controller"]["rate"] = 500.0
+    from toolkit.scenario import parse_scenario
+
+    rec = run_once(parse_scenario(data))
+    fault = rec.meta.fault
+    assert calls[0] == 42 and rec.meta.dynamics == NATIVE and fault.kind == "plant"
+    if case == "sampled":  # one call per sample: the 42nd sample's step is not run
+        assert rec.meta.steps_done == 41 * round(1 / (500.0 * sc.sim.step))
+    else:  # four per step: in step 10 (after the first stage's call on the native block)
+        assert rec.meta.steps_done == 10
+    assert np.isfinite(rec["q"]).all() and np.isfinite(rec["tau"]).all()
+
+
 def test_sampled_data_control_steps_its_plant_on_the_shim(paper, on_path):
     native_or_skip()
     on_path("auto")
@@ -250,6 +292,35 @@ def test_paths_agree_on_a_switching_topology(on_path, entries, period, compensat
     # the schedule is really followed: the same team without it differs after 0.7 s
     plain = run_once(dataclasses.replace(sc, switching=None))
     assert np.abs(plain["eta"][-1] - native["eta"][-1]).max() > 1e-6
+
+
+def _model_based(case: str):
+    """The paper team on computed torque: a printed-(61) nominal model, a scaled one
+    over a jittery, lossy channel, or a switching topology."""
+    from toolkit.scenario import parse_scenario
+
+    if case == "switching":
+        return _switching("computed_torque", True, [(0.0, PAPER_EDGES), (1.3, CHAIN_EDGES)], 2.6)
+    graph = {}
+    nominal = {"printed": True}
+    if case == "scaled-packets":
+        graph = {
+            "delay": {"kind": "normal", "mean": 0.5, "std": 0.05, "low": 0.4, "high": 0.6},
+            "loss": {"kind": "gilbert", "p_gb": 0.05, "p_bg": 0.3},
+            "send_rate": 50.0,
+        }
+        nominal = {"mass_scale": 1.2}
+    data = _networked("computed_torque", "age" if graph else True, graph).to_dict()
+    data["controller"]["nominal"] = nominal
+    return parse_scenario(data)
+
+
+@pytest.mark.parametrize("case", ["printed-eq61", "scaled-packets", "switching"])
+def test_paths_agree_on_a_model_based_law_in_every_mode(on_path, case):
+    native_or_skip()
+    python, native = records(_model_based(case), on_path)
+    assert native.meta.dynamics == NATIVE
+    assert_same_run(python, native)
 
 
 def _networked(law: str, compensate, graph: dict, horizon: float = 2.0):

@@ -38,26 +38,6 @@ def barrier_fault(paper):
     return dataclasses.replace(shortened(paper, SHORT), constraint=c, followers=followers)
 
 
-def test_a_model_based_fallback_is_said_once_from_the_record(capsys, monkeypatch):
-    import toolkit.run
-    from toolkit.records.meta import RunMeta
-    from toolkit.sim.drive_native import model_based_note
-
-    monkeypatch.setattr(toolkit.run, "_NOTES_SAID", set())
-    base = {"followers": ["a"], "joint_offsets": [0, 2], "dynamics": "python-aba"}
-    said = RunMeta.from_dict(
-        {**base, "law": "computed_torque", "dynamics_note": model_based_note("computed_torque")}
-    )
-    documented = RunMeta.from_dict(
-        {**base, "law": "pd", "dynamics_note": "sampled-data control runs on the Python path"}
-    )
-    for meta in (said, said, documented, RunMeta.from_dict(base)):
-        toolkit.run._say_dynamics_note(meta)
-    err = capsys.readouterr().err
-    assert err.count("computed_torque is model-based") == 1  # said once
-    assert err.startswith("elteam: computed_torque is model-based") and "sampled" not in err
-
-
 # ----------------------------------------------------------------------------- variants
 
 

@@ -9,7 +9,7 @@ from conftest import shortened
 from toolkit.control.laws.layout import record_width
 from toolkit.interrupts import Interrupts
 from toolkit.records.meta import FaultKind
-from toolkit.sim import stepping
+from toolkit.sim import kernels, stepping
 from toolkit.sim.assemble import assemble
 from toolkit.sim.stepping import Outcome, collect_signals, joint_fault, prepare, record_buffer
 
@@ -61,3 +61,19 @@ def test_collected_signals_are_the_rows_done(paper):
     np.testing.assert_array_equal(signals["q_leader"], signals["v"] @ st.stream.F_flat.T)
     with pytest.raises(KeyError):
         signals["nothing"]
+
+
+def test_the_compiled_stages_unless_the_law_is_model_based(paper):
+    sc = shortened(paper, 0.05)
+    st = prepare(assemble(sc.with_run(law="algorithm2")), Interrupts())
+    assert stepping.stages(st) == (kernels.stage, kernels.stage_mid)
+    st = prepare(assemble(sc.with_run(law="computed_torque")), Interrupts())
+    stage, stage_mid = stepping.stages(st)
+    assert stage is not kernels.stage and stage_mid is not kernels.stage_mid
+    _, _, RE, _, _ = st.stream.next_block(st.n_steps)
+    buf = st.buf
+    assert stage(kernels.START, buf.work, buf.iparams, buf.tau_aba, RE, 0, st.rec, 0) == kernels.OK
+    M, h = st.loop.nominal.terms(buf.qs.copy(), buf.qds.copy())  # at the stage state
+    start, p = buf.nominal[0]
+    np.testing.assert_array_equal(buf.work[start : start + p * p].reshape(p, p), M[:p, :p])
+    np.testing.assert_array_equal(buf.work[start + p * p : start + p * p + p], h[:p])

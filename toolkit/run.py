@@ -45,7 +45,6 @@ from toolkit.scenario import COMPENSATION_CHOICES, Scenario
 from toolkit.scenario.controller import law_named
 from toolkit.scenario.values import visible_name
 from toolkit.sim.assemble import Team, assemble, assemble_team
-from toolkit.sim.drive_native import model_based_note
 from toolkit.sim.loop import simulate
 from toolkit.viz.figures import FIGURES
 from toolkit.viz.plotting import FORMATS
@@ -309,7 +308,6 @@ class _Runs:
         _say_design(loop)
         record = simulate(loop, progress=self.opts.progress, callback=step_callback)
         meta = record.meta
-        _say_dynamics_note(meta)
         record_path = out / f"{label}.npz"
         took = f"{meta.wall_time:.1f} s ({meta.dynamics})"
         say(f"{label}: {meta.status} in {took} -> {record_path}")
@@ -476,18 +474,6 @@ def _say_jobs(say: Callable[[str], None], jobs: OutputJobs) -> None:
 
 
 _NOTES_SAID: set[str] = set()
-
-
-def _say_dynamics_note(meta: RunMeta) -> None:
-    """Say once per process, on stderr, that a model-based law falls back to the Python
-    ``aba`` path (the record's ``meta.dynamics_note``, set by the simulator's driver
-    table); the other fallbacks are documented (sampled-data, switching, packets) or
-    were said when the path was decided (the native shim)."""
-    note = meta.dynamics_note
-    if not note or note in _NOTES_SAID or meta.law is None or note != model_based_note(meta.law):
-        return
-    _NOTES_SAID.add(note)
-    print(f"elteam: {note}", file=sys.stderr, flush=True)
 
 
 def _say_design(loop) -> None:

@@ -22,6 +22,7 @@ import pinocchio
 
 from toolkit.errors import ScenarioError
 from toolkit.plant.adapt import RobotOverrides
+from toolkit.plant.merge import check_placement, merge_models
 from toolkit.plant.robot import BUILTIN_ROBOTS, Robot, RobotOptionError
 from toolkit.plant.sources import resolve_robot
 from toolkit.plant.team import TeamPlant
@@ -132,6 +133,8 @@ class NominalModel:
             if not isinstance(params, Robot)
         ]
         robots = [(i, r) for i, r in enumerate(loaded) if isinstance(r, Robot)]
+        self._robots = [(i, r, placements[i]) for i, r in robots]
+        self._native: tuple[Any, Any] | None = None  # (the shim's handle, its address)
         self._chunks: list[tuple[Any, Any, np.ndarray | slice]] = []
         if robots:
             team = TeamPlant(
@@ -185,6 +188,76 @@ class NominalModel:
         dst_m, src_m, dst_h, src_h = self._targets
         work[dst_m] = M.ravel()[src_m]
         work[dst_h] = h[src_h]
+
+    def native(self, spans: Sequence[tuple[int, int]]):
+        """The terms for compiled code (``nominal_fill``), written where ``spans`` say.
+
+        The followers with a Pinocchio model get one model each in a handle of the
+        shim's (made on the first call, kept with this object); the others are on
+        eq. (61).
+
+        Args:
+            spans: ``(start, p)`` of each follower's nominal block in the work array.
+
+        Returns:
+            A :class:`~toolkit.plant.native.nominal_kernel.NativeNominal`, or ``None``
+            on the Python ``aba`` path (no shim).
+        """
+        from toolkit.plant.native import shim
+        from toolkit.plant.native.nominal_kernel import NativeNominal
+
+        lib = shim()
+        if lib is None:
+            return None
+        if self._native is None:
+            handle = None
+            if self._robots:
+                texts = [
+                    merge_models([r], [check_placement(i, T)], self.gravity)[0]
+                    .saveToString()
+                    .encode()
+                    for i, r, T in self._robots
+                ]
+                handle = lib.models(texts)
+            self._native = (handle, lib.nominal_address)
+        handle, address = self._native
+        gather, dst_m, src_m, dst_h, src_h = [], [], [], [], []
+        flat = packed = 0
+        for i, _, _ in self._robots:
+            start, p = spans[i]
+            j0 = int(self.offsets[i])
+            for r in range(p):
+                gather.append(j0 + r)
+                for c in range(p):
+                    a, b = sorted((r, c))  # the upper triangle
+                    dst_m.append(start + r * p + c)
+                    src_m.append(packed + a * p + b)
+                dst_h.append(start + p * p + r)
+                src_h.append(flat + r)
+            flat, packed = flat + p, packed + p * p
+        printed = np.array(
+            [_printed_row(params) for _, params, _ in self.printed], dtype=float
+        ).reshape(-1, 6)
+        ints = [np.array(x, dtype=np.int64) for x in (gather, dst_m, src_m, dst_h, src_h)]
+        return NativeNominal(
+            address if handle is not None else 0,
+            handle.address if handle is not None else 0,
+            ints[0],
+            np.zeros(flat),
+            np.zeros(flat),
+            np.zeros(packed),
+            np.zeros(flat),
+            *ints[1:],
+            printed,
+            np.array([j0 for _, _, j0 in self.printed], dtype=np.int64),
+            np.array([spans[i][0] for i, _, _ in self.printed], dtype=np.int64),
+            self.gravity,
+        )
+
+
+def _printed_row(params: ArmParameters) -> list[float]:
+    """``m1, m2, l1, l2, J1, J2`` of a 2-link arm, as eq. (61) takes them."""
+    return [*params.masses, *params.lengths, *params.inertias]
 
 
 def _describe(f: NominalFollower) -> dict[str, Any]:

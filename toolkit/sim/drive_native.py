@@ -26,6 +26,7 @@ from toolkit.sim.stepping import (
     prepare,
     run_stream_blocks,
     show_compile_step,
+    stages,
 )
 
 # toolkit.sim.native_block (the compiled block) is imported when a run takes it
@@ -36,14 +37,6 @@ _STAGE_TIME = {kernels.STAGE2: 0.5, kernels.STAGE3: 0.5, kernels.STAGE4: 1.0}
 """When each mid-step stage is evaluated, in steps after the step's start."""
 
 
-def model_based_note(law: str) -> str:
-    """The fallback note of a model-based law on a process that runs the native path."""
-    return (
-        f"{law} is model-based; its nominal model is evaluated from Python, "
-        "so it runs on the Python aba path"
-    )
-
-
 class NativeBlockDriver:
     """The native block: the laws, the observers and Pinocchio's C++ ``aba`` compiled
     together (:mod:`toolkit.sim.native_block`)."""
@@ -52,8 +45,8 @@ class NativeBlockDriver:
     path = NATIVE
 
     def supports(self, loop: ClosedLoop) -> str | None:
-        """``None`` for a continuous, model-free run on one ideal delay line in a process
-        whose native shim is built; else why not.
+        """``None`` for a continuous run on ideal delay lines in a process whose native
+        shim is built; else why not.
 
         Raises:
             NativePathError: under ``ELTEAM_NATIVE=1`` when the shim cannot be built.
@@ -69,15 +62,13 @@ class NativeBlockDriver:
 
 def native_unsupported(loop: ClosedLoop) -> str | None:
     """Why the native block cannot run ``loop`` whatever the shim (``None`` when it can):
-    the native block reads one interpolating delay line and evaluates the laws at every
-    stage; the other cases are the Python path's."""
+    the native block reads interpolating delay lines and evaluates the laws at every
+    stage; the other cases are the other drivers'."""
     sc = loop.scenario
     if sc.controller.sampled:
         return "sampled-data control runs the sampled-data loop"
     if sc.packet_mode:
         return "timestamped packets are read by the stream's receivers (the native stages run them)"
-    if loop.nominal is not None:
-        return model_based_note(sc.controller.law)
     return None
 
 
@@ -94,13 +85,11 @@ class NativeRowsDriver:
     path = NATIVE
 
     def supports(self, loop: ClosedLoop) -> str | None:
-        """``None`` for a continuous, model-free run in a process whose shim is built."""
+        """``None`` for a continuous run in a process whose shim is built."""
         if dynamics_path() != NATIVE:
             return path_note()
         if loop.scenario.controller.sampled:
             return "sampled-data control holds its torque between samples"
-        if loop.nominal is not None:
-            return model_based_note(loop.scenario.controller.law)
         return None
 
     def run(self, st: Stepping) -> Outcome:
@@ -121,15 +110,24 @@ def run_rows(st: Stepping) -> Outcome:
     from toolkit.sim.native_block import row_steps
 
     dyn = st.loop.team.plant.native_dynamics()  # one handle for the run
+    nom = _nominal(st)
     show_compile_step(st, row_steps, "the native stages", "the steps", 1, 1, True)
 
     def block(k0: int, B: int, RE: np.ndarray, out: Outcome) -> None:
-        _rows_block(st, dyn, k0, B, RE, out)
+        _rows_block(st, dyn, nom, k0, B, RE, out)
 
-    return run_stream_blocks(st, kernels.stage, block)
+    return run_stream_blocks(st, stages(st)[0], block)  # the first stage: as in Python
 
 
-def _rows_block(st: Stepping, dyn, k0: int, B: int, RE: np.ndarray, out: Outcome) -> None:
+def _nominal(st: Stepping):
+    """The run's nominal terms for compiled code (``no_nominal()`` for a model-free law)."""
+    from toolkit.plant.native.nominal_kernel import no_nominal
+
+    nominal = st.loop.nominal
+    return no_nominal() if nominal is None else nominal.native(st.buf.nominal)
+
+
+def _rows_block(st: Stepping, dyn, nom, k0: int, B: int, RE: np.ndarray, out: Outcome) -> None:
     """One block from its input rows, in pieces of one callback period with a callback;
     faults where the Python ``aba`` loop has them."""
     from toolkit.sim.native_block import PLANT, row_steps
@@ -142,7 +140,7 @@ def _rows_block(st: Stepping, dyn, k0: int, B: int, RE: np.ndarray, out: Outcome
     while out.fault is None and j0 < B and not st.stop.requested:
         j1 = B if piece is None else min(B, (k0 + j0) // piece * piece + piece - k0)
         code, j, which = row_steps(j0, j1, k0, buf.work, buf.iparams, RE, address, st.every,
-                                   st.rec, views)  # fmt: skip
+                                   st.rec, views, nom)  # fmt: skip
         k = k0 + j
         done = k  # steps complete before the one that stopped (as the Python loop counts)
         if which == PLANT:
@@ -172,7 +170,8 @@ def native_loop(st: Stepping):
     dynamics = st.loop.team.plant.native_dynamics()
     kind, curves = st.stream.envelope
     buf = st.buf
-    return NativeLoop(st.stream, buf.work, buf.iparams, dynamics, kind, curves, st.every)
+    nom = None if st.loop.nominal is None else _nominal(st)
+    return NativeLoop(st.stream, buf.work, buf.iparams, dynamics, kind, curves, st.every, nom)
 
 
 def compile_ahead(loop: ClosedLoop) -> bool:
@@ -204,7 +203,7 @@ def compile_ahead(loop: ClosedLoop) -> bool:
     native = NativeLoop(st.stream, st.buf.work, st.buf.iparams, stand_in, kind, curves, st.every)
     k0, _ = native.observe(st.n_steps, st.rec_eta, st.rec_v)
     args = (-1, 0, k0, native.work, native.iparams, native.arrays, native.ref, native.dyn,
-            native.every, st.rec, native.scratch)  # fmt: skip
+            native.every, st.rec, native.scratch, native.nom)  # fmt: skip
     run_steps.compile(tuple(typeof(a) for a in args))
     return True
 
@@ -299,7 +298,6 @@ __all__ = [
     "NativeBlockDriver",
     "NativeRowsDriver",
     "compile_ahead",
-    "model_based_note",
     "native_loop",
     "native_unsupported",
     "run_native",

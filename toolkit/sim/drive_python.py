@@ -15,39 +15,10 @@ import numpy as np
 
 from toolkit.control.observer import estimate_block_kernel
 from toolkit.plant.native import PYTHON_ABA
-from toolkit.plant.nominal import NominalModel
 from toolkit.records.meta import Fault, FaultKind
 from toolkit.sim import kernels
 from toolkit.sim.assemble import ClosedLoop
-from toolkit.sim.stepping import Outcome, Stepping, run_stream_blocks, show_compile_step
-
-
-def nominal_stages(nominal: NominalModel, buf: kernels.StageBuffers) -> tuple[Callable, Callable]:
-    """``(stage, stage_mid)`` of a model-based law: the nominal terms are evaluated at the
-    stage state between :func:`kernels.advance` and :func:`kernels.finish`."""
-    advance, finish, ok = kernels.advance, kernels.finish, kernels.OK
-    qs, qds, work = buf.qs, buf.qds, buf.work
-    nominal.bind(buf.nominal)
-    fill = nominal.fill
-
-    def stage(which, work_, ipar, qdd, RE, s, rec, row):
-        code = advance(which, work_, ipar, qdd)
-        if code != ok:
-            return code
-        fill(qs, qds, work)
-        return finish(which, work_, ipar, RE, s, rec, row)
-
-    def stage_mid(which, work_, ipar, qdd, RE, s):
-        return stage(which, work_, ipar, qdd, RE, s, RE, -1)
-
-    return stage, stage_mid
-
-
-def stages(st: Stepping) -> tuple[Callable, Callable]:
-    """``(stage, stage_mid)`` of the run: the compiled kernels, or with the nominal model."""
-    if st.loop.nominal is not None:
-        return nominal_stages(st.loop.nominal, st.buf)
-    return kernels.stage, kernels.stage_mid
+from toolkit.sim.stepping import Outcome, Stepping, run_stream_blocks, show_compile_step, stages
 
 
 def run_python(st: Stepping, stage: Callable, stage_mid: Callable) -> Outcome:
@@ -55,7 +26,8 @@ def run_python(st: Stepping, stage: Callable, stage_mid: Callable) -> Outcome:
 
     Args:
         st: The prepared run.
-        stage: The compiled stage that ends a step and records (see :func:`stages`).
+        stage: The compiled stage that ends a step and records
+            (see :func:`toolkit.sim.stepping.stages`).
         stage_mid: The compiled mid-step stage.
 
     Returns:
@@ -149,4 +121,4 @@ def _run_block(st: Stepping, stage, stage_mid, k0: int, B: int, RE, out: Outcome
             return
 
 
-__all__ = ["DRIVER", "PythonAbaDriver", "nominal_stages", "run_python", "stages"]
+__all__ = ["DRIVER", "PythonAbaDriver", "run_python"]

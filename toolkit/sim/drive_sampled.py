@@ -14,10 +14,9 @@ closed loop is run by this module's :data:`DRIVER` (a row of the driver table,
   forward-Euler update a discrete controller implements);
 * the plant is integrated with RK4 at the step ``h`` under the held torque
   (:func:`toolkit.plant.hold.rk4_hold_step`); where the native shim is built, the
-  steps of a whole block (measurement, sample, hold, record, RK4 on the shim's
-  ``aba``) are one compiled call (:func:`toolkit.sim.sampled_block.sampled_steps`,
-  the same bits), or for a model-based law, whose nominal terms are Python's, each
-  step is (:func:`toolkit.plant.native.kernel.rk4_hold`); the record's
+  steps of a whole block (measurement, a model-based law's nominal terms, sample,
+  hold, record, RK4 on the shim's ``aba``) are one compiled call
+  (:func:`toolkit.sim.sampled_block.sampled_steps`, the same bits); the record's
   ``meta.dynamics`` then says ``native``.
 
 The record holds the commanded (held) torque in ``tau_cmd``, the applied one
@@ -94,14 +93,26 @@ class ZeroOrderHold:
         fill: The nominal model's ``fill(qs, qds, work)`` for a model-based law, or ``None``.
         native: The plant's :class:`~toolkit.plant.native.NativeDynamics`: the step then
             runs in compiled code on the shim's ``aba`` (the same bits), or ``None``.
+        nominal: With ``native``, the nominal terms for compiled code
+            (:meth:`toolkit.plant.nominal.NominalModel.native`) of a model-based law.
     """
 
     def __init__(
-        self, buf, aba, model, data, every_sample: int, sensors: Sensors, fill=None, native=None
+        self,
+        buf,
+        aba,
+        model,
+        data,
+        every_sample: int,
+        sensors: Sensors,
+        fill=None,
+        native=None,
+        nominal=None,
     ):
         self.buf = buf
         self.aba, self.model, self.data = aba, model, data
         self.native = native
+        self.nominal = nominal
         self.r = int(every_sample)
         self.sensors = sensors
         self.fill = fill
@@ -140,19 +151,22 @@ class ZeroOrderHold:
     @property
     def compiled(self) -> bool:
         """The steps run in one compiled call per block (:mod:`toolkit.sim.sampled_block`):
-        on the shim, for laws without a nominal model (whose terms are Python's)."""
-        return self.native is not None and self.fill is None
+        on the shim, with a model-based law's nominal terms compiled too."""
+        return self.native is not None and (self.fill is None or self.nominal is not None)
 
-    def compiled_args(self) -> tuple[tuple, tuple, tuple]:
-        """``(hold, dyn, step)`` as :func:`~toolkit.sim.sampled_block.sampled_steps` takes
-        them."""
+    def compiled_args(self) -> tuple[tuple, tuple, tuple, object]:
+        """``(hold, dyn, step, nom)`` as :func:`~toolkit.sim.sampled_block.sampled_steps`
+        takes them."""
+        from toolkit.plant.native.nominal_kernel import no_nominal
+
         lo = np.array([sl.start for sl in self.states], dtype=np.int64)
         hi = np.array([sl.stop for sl in self.states], dtype=np.int64)
         hold = (self.X, self.Xs, self.K0, self.cmd, self.sat, self.tv, self.tau_aba,
                 self.state_dot, self.effort, self.scale, self.qr_index, lo, hi,
                 self.state_norm)  # fmt: skip
         dyn = (int(self.native.aba), int(self.native.handle))
-        return hold, dyn, (self.h, *self.scratch)
+        nom = self.nominal if self.nominal is not None else no_nominal()
+        return hold, dyn, (self.h, *self.scratch), nom
 
     def sample(self, k: int, inputs: np.ndarray) -> int:
         """Measure, evaluate every law at step ``k`` and hold the torque; a stage code."""
@@ -243,8 +257,7 @@ def run_sampled_loop(st: Stepping) -> Outcome:
     native = st.loop.team.plant.native_dynamics()
     if native is not None:  # load (or compile) the compiled step before the clock starts
         load_rk4_hold(native)
-        if st.loop.nominal is None:
-            _say_compiling(st)
+        _say_compiling(st)
     wall_start = time.perf_counter()
     try:
         return _run(st, wall_start)
@@ -285,7 +298,10 @@ def _run(st: Stepping, wall_start: float) -> Outcome:
         fill = loop.nominal.fill
     aba, model, data, _ = plant.forward_dynamics_call()
     native = plant.native_dynamics()  # None on the Python aba path
-    zoh = ZeroOrderHold(st.buf, aba, model, data, r, sensors, fill, native)
+    nominal = None
+    if native is not None and loop.nominal is not None:
+        nominal = loop.nominal.native(st.buf.nominal)
+    zoh = ZeroOrderHold(st.buf, aba, model, data, r, sensors, fill, native, nominal)
     n_rows = st.rec.shape[0]
     meas = (record_buffer((n_rows, plant.nv)), record_buffer((n_rows, plant.nv)))
     fault, k_done, rows_done = run_sampled(zoh, st, meas)
@@ -383,13 +399,13 @@ def compiled_block(
     first = -(-k0 // r)  # the first sample at or after k0
     nq, nqd = zoh.sensors.rows(first, max(0, (k0 + B - 1) // r - first + 1))
     sense = (zoh.q_meas, zoh.qd_meas, nq, nqd, zoh.sensors.quantum)
-    hold, dyn, step = zoh.compiled_args()
+    hold, dyn, step, nom = zoh.compiled_args()
     piece = st.cb_every * every if st.cb_every else None
     j0, k_done = 0, k0
     while j0 < B and not st.stop.requested:
         j1 = B if piece is None else min(B, (k0 + j0) // piece * piece + piece - k0)
         code, j, what = sb.sampled_steps(k0, j0, j1, r, every, RE, zoh.buf.work, zoh.ip, hold,
-                                         sense, first, dyn, step, st.rec, meas)  # fmt: skip
+                                         sense, first, dyn, step, st.rec, meas, nom)  # fmt: skip
         k = k0 + j
         done = code == OK and what == sb.SAMPLE
         sampled = what in (sb.SAMPLE, sb.OVERFLOW_Q, sb.OVERFLOW_QD)

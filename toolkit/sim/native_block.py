@@ -45,15 +45,14 @@ from toolkit.control.laws.layout import (
 from toolkit.control.laws.native import vector
 from toolkit.control.observer import estimate_block_kernel
 from toolkit.plant.native.kernel import accelerate, call_aba
+from toolkit.plant.native.nominal_kernel import no_nominal, nominal_fill
 from toolkit.sim.delay_line import read_many
 from toolkit.sim.inputs import envelope_row, reference_row
 from toolkit.sim.kernels import (
-    STAGE3,
     advance,
     after_first_stage,
+    finish,
     laws_checked,
-    stage,
-    stage_mid,
     stage_slot,
 )
 
@@ -233,11 +232,16 @@ def _physics(which, work, iparams, dyn, qdd, applied):
 
 
 @njit(cache=True)
-def _stage(which, work, iparams, dyn, qdd, applied, row):
-    """Advance to stage ``which``, evaluate the laws there, apply the plant."""
+def _stage(which, work, iparams, dyn, qdd, applied, row, nom):
+    """Advance to stage ``which``, evaluate the laws there (a model-based law's nominal
+    terms first), apply the plant. Returns ``(code, the shim failed)``."""
     code = advance(which, work, iparams, qdd)
     if code != OK:
         return code, False
+    if nom.handle != 0 or nom.printed.shape[0] > 0:
+        nv, xs = iparams[H_NV], iparams[H_XS]
+        if nominal_fill(nom, vector(work, xs, nv), vector(work, xs + nv, nv), work):
+            return OK, True
     code = laws_checked(which, work, iparams, row)
     if code != OK:
         return code, False
@@ -245,7 +249,7 @@ def _stage(which, work, iparams, dyn, qdd, applied, row):
 
 
 @njit(cache=True)
-def run_steps(j0, j1, k0, work, iparams, obs, ref, dyn, every, rec, scratch):
+def run_steps(j0, j1, k0, work, iparams, obs, ref, dyn, every, rec, scratch, nom):
     """Steps ``j0 .. j1 - 1`` of the block starting at step ``k0`` (or, with ``j0 = -1``,
     the first stage of step 0 first).
 
@@ -260,6 +264,9 @@ def run_steps(j0, j1, k0, work, iparams, obs, ref, dyn, every, rec, scratch):
         every: Steps per record row.
         rec: Record rows. Shape (rows, record width).
         scratch: ``(row, qdd, applied, fpk, u1, est1)``.
+        nom: A model-based law's nominal terms
+            (:class:`~toolkit.plant.native.nominal_kernel.NativeNominal`; ``no_nominal()``
+            for the other laws).
 
     Returns:
         ``(code, j, which)``: ``code`` as :func:`toolkit.sim.kernels.stage` (``OK`` when
@@ -270,7 +277,7 @@ def run_steps(j0, j1, k0, work, iparams, obs, ref, dyn, every, rec, scratch):
     row, qdd, applied, fpk, u1, est1 = scratch
     if j0 < 0:
         _inputs(0, k0, obs, ref, row, fpk, u1, est1)
-        code, bad = _stage(START, work, iparams, dyn, qdd, applied, row)
+        code, bad = _stage(START, work, iparams, dyn, qdd, applied, row, nom)
         if code != OK:
             return code, 0, START
         code = after_first_stage(START, work, iparams, row, rec, 0 if k0 % every == 0 else -1)
@@ -288,7 +295,7 @@ def run_steps(j0, j1, k0, work, iparams, obs, ref, dyn, every, rec, scratch):
                 _inputs(s + 1, k0, obs, ref, row, fpk, u1, est1)
             elif which == STAGE4:
                 _inputs(s + 2, k0, obs, ref, row, fpk, u1, est1)
-            code, bad = _stage(which, work, iparams, dyn, qdd, applied, row)
+            code, bad = _stage(which, work, iparams, dyn, qdd, applied, row, nom)
             if code != OK:
                 return code, j, which
             if bad and which != COMBINE:
@@ -303,7 +310,7 @@ def run_steps(j0, j1, k0, work, iparams, obs, ref, dyn, every, rec, scratch):
 
 
 @njit(cache=True)
-def row_steps(j0, j1, k0, work, iparams, RE, dyn, every, rec, views):
+def row_steps(j0, j1, k0, work, iparams, RE, dyn, every, rec, views, nom):
     """Steps ``k0 + j0 .. k0 + j1 - 1`` from the stream's input rows, on the shim's ``aba``.
 
     For runs whose observer side only the stream computes (timestamped packets): the
@@ -319,29 +326,42 @@ def row_steps(j0, j1, k0, work, iparams, RE, dyn, every, rec, views):
         rec: The record.
         views: ``(q, q', stage q, stage q', tau_aba, qdd)``: the stage buffers' views of
             ``work`` and the acceleration's scratch. Each (nv,).
+        nom: A model-based law's nominal terms, evaluated at each stage state before
+            the laws (a :class:`~toolkit.plant.native.nominal_kernel.NativeNominal`;
+            ``no_nominal()`` for the other laws).
 
     Returns:
         ``(code, j, which)``: ``OK`` and ``j1`` when every step ran; else a stage's code
         at block step ``j`` and the stage (``COMBINE``: the step is complete), or
-        ``(OK, j, PLANT)`` when the shim failed.
+        ``(OK, j, PLANT)`` when the shim failed (its ``aba`` or the nominal terms).
     """
     address, handle = dyn
     q, qd, qs, qds, tau, qdd = views
+    nominal = nom.handle != 0 or nom.printed.shape[0] > 0
     for j in range(j0, j1):
         s = 2 * j
         k = k0 + j
         if call_aba(address, handle, q, qd, tau, qdd):  # the step's first slope
             return OK, j, PLANT
-        for which in (STAGE2, STAGE3, STAGE4):  # each mid stage, then the slope it sets up
-            code = stage_mid(which, work, iparams, qdd, RE, s + (2 if which == STAGE4 else 1))
+        for w in range(1, 5):  # STAGE2, STAGE3, STAGE4, each followed by the slope it
+            which = w % 4  # sets up, then COMBINE
+            code = advance(which, work, iparams, qdd)
             if code != OK:
                 return code, j, which
-            if call_aba(address, handle, qs, qds, tau, qdd):
+            if nominal and nominal_fill(nom, qs, qds, work):
                 return OK, j, PLANT
-        row = (k + 1) // every if (k + 1) % every == 0 else -1
-        code = stage(COMBINE, work, iparams, qdd, RE, s + 2, rec, row)
-        if code != OK:
-            return code, j, COMBINE
+            if which == COMBINE:
+                row = (k + 1) // every if (k + 1) % every == 0 else -1
+                code = finish(COMBINE, work, iparams, RE, s + 2, rec, row)
+                if code != OK:
+                    return code, j, COMBINE
+            else:
+                code = finish(which, work, iparams, RE, s + (2 if which == STAGE4 else 1),
+                              rec, -1)  # fmt: skip
+                if code != OK:
+                    return code, j, which
+                if call_aba(address, handle, qs, qds, tau, qdd):
+                    return OK, j, PLANT
     return OK, j1, COMBINE
 
 
@@ -356,10 +376,13 @@ class NativeLoop:
         dynamics: The plant's kernel handle (``TeamPlant.native_dynamics()``).
         kind, curves: The envelope as :func:`toolkit.sim.inputs.envelope_table` gives it.
         every: Steps per record row.
+        nominal: A model-based law's nominal terms
+            (:meth:`toolkit.plant.nominal.NominalModel.native`), or ``None``.
     """
 
-    def __init__(self, stream, work, iparams, dynamics, kind, curves, every) -> None:
+    def __init__(self, stream, work, iparams, dynamics, kind, curves, every, nominal=None):
         self.stream = stream
+        self.nom = no_nominal() if nominal is None else nominal
         self.work, self.iparams = work, iparams
         self.every = int(every)
         # one set of observer arrays (and packet scratch) per link: a switching
@@ -467,6 +490,7 @@ class NativeLoop:
             self.every,
             rec,
             self.scratch,
+            self.nom,
         )
 
     def start(self, rec: np.ndarray) -> tuple[int, int, int]:

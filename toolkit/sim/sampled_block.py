@@ -6,8 +6,9 @@ holds the torque (:class:`~toolkit.sim.drive_sampled.ZeroOrderHold`), and betwee
 samples it steps the plant under the held torque. Where the shim is built, each
 plant step is already compiled; :func:`sampled_steps` runs the whole loop over a
 range of a block's steps in one call instead — the measurement (noise, encoder
-quantisation), the laws' sample, the hold, the record rows and the RK4 step on the
-shim's ``aba`` — so that Python runs once per block, not several times per step.
+quantisation), a model-based law's nominal terms, the laws' sample, the hold, the
+record rows and the RK4 step on the shim's ``aba`` — so that Python runs once per
+block, not several times per step.
 
 The arithmetic is :class:`~toolkit.sim.drive_sampled.ZeroOrderHold`'s, operation for
 operation, with one exception: a follower's weight norm in the record sums its
@@ -24,6 +25,7 @@ from numba import njit
 
 from toolkit.control.laws.layout import H_CLOCK, OK, R_Z1
 from toolkit.plant.native.kernel import rk4_hold
+from toolkit.plant.native.nominal_kernel import nominal_fill
 from toolkit.sim.kernels import count_saturation, evaluate_at, record_row
 
 SAMPLE, OVERFLOW_Q, OVERFLOW_QD, STEP, PLANT_FAILED = 0, 1, 2, 3, 4
@@ -40,6 +42,29 @@ def _after_step(work, ip, X, nv):
         if not np.isfinite(X[c]):
             return -2 - (c % nv) if c < 2 * nv else -2
     return count_saturation(work, ip)
+
+
+@njit(cache=True)
+def _sample_and_hold(k, h, work, ip, inputs, hold):
+    """Every law at step ``k`` on the measured state in ``Xs``, its torque saturated and
+    held (as :meth:`~toolkit.sim.drive_sampled.ZeroOrderHold.sample`); a stage code."""
+    K0, cmd, sat, tv, tau_aba, state_dot, effort, scale = hold[2:10]
+    code = evaluate_at(k * h, work, ip, inputs)
+    if code != OK:
+        return code
+    nv = cmd.shape[0]
+    for c in range(nv):
+        if not np.isfinite(cmd[c]):
+            return -2 - c
+    for c in range(nv):
+        held = min(max(cmd[c], -effort[c]), effort[c])
+        if k > 0:
+            tv[c] += abs(held - sat[c])
+        sat[c] = held
+        tau_aba[c] = held * scale
+    for c in range(state_dot.shape[0]):
+        state_dot[c] = K0[2 * nv + c]
+    return OK
 
 
 @njit(cache=True)
@@ -63,7 +88,8 @@ def measure(sample, X, noise_q, noise_qd, quantum, q_meas, qd_meas):
 
 
 @njit(cache=True)
-def sampled_steps(k0, j0, j1, r, every, RE, work, ip, hold, sense, first, dyn, step, rec, meas):
+def sampled_steps(k0, j0, j1, r, every, RE, work, ip, hold, sense, first, dyn, step, rec, meas,
+                  nom):  # fmt: skip
     """Steps ``k0 + j0 .. k0 + j1 - 1`` of the sampled-data loop.
 
     Args:
@@ -85,19 +111,23 @@ def sampled_steps(k0, j0, j1, r, every, RE, work, ip, hold, sense, first, dyn, s
         step: ``(h, a, s, q_out, v_out)``: the step [s] and :func:`rk4_hold`'s scratch.
         rec: The record. Shape (rows, columns).
         meas: The record of the measurements ``(q, q')``, each (rows, nv).
+        nom: A model-based law's nominal terms, evaluated at each measured state
+            (:class:`~toolkit.plant.native.nominal_kernel.NativeNominal`;
+            ``no_nominal()`` for the other laws).
 
     Returns:
         ``(code, j, what)``: ``OK`` and ``j1`` when every step ran; else the code, the
         block step ``j`` it came at and what it was (:data:`SAMPLE`, ...): a sample's
         fault leaves step ``j`` not run; a step's (:data:`STEP`) has run it.
     """
-    X, Xs, K0, cmd, sat, tv, tau_aba, state_dot, effort, scale = hold[:10]
+    X, Xs, tau_aba, state_dot = hold[0], hold[1], hold[6], hold[7]
     qr_index, state_lo, state_hi, state_norm = hold[10], hold[11], hold[12], hold[13]
     q_meas, qd_meas, noise_q, noise_qd, quantum = sense
     h, a, s, q_out, v_out = step
     address, handle = dyn
     nv = q_meas.shape[0]
     M = X.shape[0]
+    nominal = nom.handle != 0 or nom.printed.shape[0] > 0
     for j in range(j0, j1):
         k = k0 + j
         inputs = RE[2 * j]
@@ -110,20 +140,11 @@ def sampled_steps(k0, j0, j1, r, every, RE, work, ip, hold, sense, first, dyn, s
             for c in range(nv):
                 Xs[c] = q_meas[c]
                 Xs[nv + c] = qd_meas[c]
-            code = evaluate_at(k * h, work, ip, inputs)
+            if nominal and nominal_fill(nom, q_meas, qd_meas, work):
+                return OK, j, PLANT_FAILED
+            code = _sample_and_hold(k, h, work, ip, inputs, hold)
             if code != OK:
                 return code, j, SAMPLE
-            for c in range(nv):
-                if not np.isfinite(cmd[c]):
-                    return -2 - c, j, SAMPLE
-            for c in range(nv):
-                held = min(max(cmd[c], -effort[c]), effort[c])
-                if k > 0:
-                    tv[c] += abs(held - sat[c])
-                sat[c] = held
-                tau_aba[c] = held * scale
-            for c in range(M - 2 * nv):
-                state_dot[c] = K0[2 * nv + c]
         if k % every == 0:
             row = k // every
             for c in range(M):

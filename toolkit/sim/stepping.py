@@ -20,6 +20,7 @@ import numpy as np
 
 from toolkit.control.laws.layout import PER_JOINT_SIGNALS, decode_fault, record_width
 from toolkit.interrupts import Interrupts
+from toolkit.plant.nominal import NominalModel
 from toolkit.records.meta import Fault, FaultKind
 from toolkit.sim import controllers, kernels
 from toolkit.sim.assemble import ClosedLoop
@@ -214,6 +215,34 @@ def show_compile_step(
     st.bar.phase(CompileStep(what, part, index, count, _CACHE_READY[native]))
 
 
+def nominal_stages(nominal: NominalModel, buf: kernels.StageBuffers) -> tuple[Callable, Callable]:
+    """``(stage, stage_mid)`` of a model-based law: the nominal terms are evaluated at the
+    stage state between :func:`kernels.advance` and :func:`kernels.finish`."""
+    advance, finish, ok = kernels.advance, kernels.finish, kernels.OK
+    qs, qds, work = buf.qs, buf.qds, buf.work
+    nominal.bind(buf.nominal)
+    fill = nominal.fill
+
+    def stage(which, work_, ipar, qdd, RE, s, rec, row):
+        code = advance(which, work_, ipar, qdd)
+        if code != ok:
+            return code
+        fill(qs, qds, work)
+        return finish(which, work_, ipar, RE, s, rec, row)
+
+    def stage_mid(which, work_, ipar, qdd, RE, s):
+        return stage(which, work_, ipar, qdd, RE, s, RE, -1)
+
+    return stage, stage_mid
+
+
+def stages(st: Stepping) -> tuple[Callable, Callable]:
+    """``(stage, stage_mid)`` of the run: the compiled kernels, or with the nominal model."""
+    if st.loop.nominal is not None:
+        return nominal_stages(st.loop.nominal, st.buf)
+    return kernels.stage, kernels.stage_mid
+
+
 def run_stream_blocks(
     st: Stepping,
     stage: Callable,
@@ -338,9 +367,11 @@ __all__ = [
     "Outcome",
     "Stepping",
     "collect_signals",
+    "nominal_stages",
     "prepare",
     "record_buffer",
     "record_observer_side",
     "run_stream_blocks",
     "show_compile_step",
+    "stages",
 ]

@@ -1,10 +1,11 @@
-"""The built shim, loaded with ctypes: model handles and the address of its ``aba``.
+"""The built shim, loaded with ctypes: model handles and the addresses of its functions.
 
 Which forward-dynamics path a run takes is decided here, once per process
 (:func:`dynamics_path`):
 
 * ``"native"``: the shim is built (or found in the cache) and loaded; compiled code
-  calls Pinocchio's C++ ``aba`` directly;
+  calls Pinocchio's C++ ``aba`` (and a nominal model's ``crba``, ``nonLinearEffects``)
+  directly;
 * ``"python-aba"``: the Python binding ``pinocchio.aba``, called from the Python loop,
   when the environment variable ``ELTEAM_NATIVE=0`` asks for it, or, with one notice,
   when the shim cannot be built (no compiler, no headers) or what was built cannot be
@@ -44,7 +45,7 @@ BACKGROUND_BUILD = "the native shim was being built in the background"
 """Why a run took the Python ``aba`` path while its shim was built by another process
 (:func:`use_python_path`; :mod:`toolkit.sim.prepare`)."""
 
-SHIM_VERSION = 1
+SHIM_VERSION = 2
 """Interface version the shim must report (``elteam_shim_version``)."""
 
 
@@ -58,6 +59,8 @@ class Shim:
     Attributes:
         path: The library file.
         aba_address: Address of ``elteam_aba(handle, q, v, tau, out) -> int``.
+        nominal_address: Address of ``elteam_nominal(handle, q, v, m, h) -> int`` (a
+            nominal model's ``M`` and ``h``, see :meth:`ModelHandle.nominal`).
         build_seconds: How long building it took in this process (0 if cached).
         load_seconds: How long loading it took [s].
     """
@@ -76,6 +79,7 @@ class Shim:
         self.lib = lib
         self.path = path
         self.aba_address = int(ctypes.cast(lib.elteam_aba, ctypes.c_void_p).value)
+        self.nominal_address = int(ctypes.cast(lib.elteam_nominal, ctypes.c_void_p).value)
         self.build_seconds = build_seconds
         self.load_seconds = time.perf_counter() - t0
 
@@ -98,6 +102,8 @@ class Shim:
         dp = ctypes.POINTER(ctypes.c_double)
         lib.elteam_aba.argtypes = [ctypes.c_void_p, dp, dp, dp, dp]
         lib.elteam_aba.restype = ctypes.c_int
+        lib.elteam_nominal.argtypes = [ctypes.c_void_p, dp, dp, dp, dp]
+        lib.elteam_nominal.restype = ctypes.c_int
 
     def models(self, texts: Sequence[bytes]) -> ModelHandle:
         """A handle on the models (``Model.saveToString()`` texts), chunk after chunk."""
@@ -130,13 +136,16 @@ class ModelHandle:
         if not handle:
             raise NativeBuildError("the shim could not allocate a handle")
         self.address = int(handle)
-        nv = 0
+        nv, sizes = 0, []
         for k, text in enumerate(texts):
-            nv = shim.lib.elteam_add(self.address, text, len(text))
-            if nv < 0:
+            total = shim.lib.elteam_add(self.address, text, len(text))
+            if total < 0:
                 self.close()
                 raise NativeBuildError(f"the shim could not load model chunk {k}")
+            sizes.append(int(total - nv))
+            nv = total
         self.nv = int(nv)
+        self._chunk_nv = tuple(sizes)
 
     def aba(self, q, v, tau, out) -> int:
         """``out = aba(q, v, tau)`` through ctypes (tests and checks; compiled code calls
@@ -144,6 +153,20 @@ class ModelHandle:
         dp = ctypes.POINTER(ctypes.c_double)
         args = [a.ctypes.data_as(dp) for a in (q, v, tau, out)]
         return int(self._lib.elteam_aba(self.address, *args))
+
+    def nominal(self, q, v, m, h) -> int:
+        """``M(q)`` and ``h(q, v) = C v + g`` through ctypes (tests; compiled code calls
+        the address): chunk k's ``M`` (upper triangle) as a row-major block of
+        ``nv_k²`` entries of ``m`` after the chunks before it, ``h`` of shape (nv,).
+        C-contiguous float64 arrays. Returns 0 on success."""
+        dp = ctypes.POINTER(ctypes.c_double)
+        args = [a.ctypes.data_as(dp) for a in (q, v, m, h)]
+        return int(self._lib.elteam_nominal(self.address, *args))
+
+    @property
+    def chunk_nv(self) -> tuple[int, ...]:
+        """Joints of each chunk, in order."""
+        return self._chunk_nv
 
     def close(self) -> None:
         """Free the models (idempotent)."""

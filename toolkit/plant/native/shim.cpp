@@ -1,15 +1,21 @@
-// elteam's native forward dynamics: Pinocchio's own C++ aba behind a C interface.
+// elteam's native dynamics: Pinocchio's own C++ aba, crba and nonLinearEffects behind a
+// C interface.
 //
 // A handle holds one or more Pinocchio models ("chunks", each with its Data), loaded
 // from the strings pinocchio.Model.saveToString() gives in Python. Chunk k covers the
 // next model.nv entries of the flat q, v, tau vectors, in the order the chunks were
 // added. Every function catches C++ exceptions: none crosses the C interface.
 //
+// The plant's models run aba; a model-based law's nominal models (a handle of their
+// own) run elteam_nominal.
+//
 // Built on first use by toolkit/plant/native/build.py (see that module for the flags).
 
 #include <pinocchio/multibody.hpp>
 #include <pinocchio/serialization.hpp>
 #include <pinocchio/algorithm/aba.hpp>
+#include <pinocchio/algorithm/crba.hpp>
+#include <pinocchio/algorithm/rnea.hpp>
 
 #include <exception>
 #include <string>
@@ -44,7 +50,7 @@ extern "C" {
 // Version of this interface; build.py checks it after loading the library.
 int elteam_shim_version()
 {
-  return 1;
+  return 2;
 }
 
 // A new, empty handle (no chunk), or null.
@@ -114,6 +120,37 @@ int elteam_aba(void * handle, const double * q, const double * v, const double *
       const ConstRef qr(qm), vr(vm), tr(tm);
       const Vector & a = pinocchio::aba(c->model, c->data, qr, vr, tr, pinocchio::Convention::LOCAL);
       Eigen::Map<Vector>(out + s, n) = a;
+    }
+    return 0;
+  }
+  catch (...)
+  {
+    return 1;
+  }
+}
+
+// The nominal terms chunk by chunk: M(q) (crba, its upper triangle) and
+// h(q, v) = C(q, v) v + g(q) (nonLinearEffects). Chunk k's M goes to m as a row-major
+// nv_k x nv_k block after those of the chunks before it (its lower triangle is left
+// as it was); h holds the handle's nv doubles, as q and v do. Returns 0, or 1 if
+// Pinocchio threw.
+int elteam_nominal(void * handle, const double * q, const double * v, double * m, double * h)
+{
+  try
+  {
+    Team * team = static_cast<Team *>(handle);
+    long base = 0;
+    for (Chunk * c : team->chunks)
+    {
+      const long n = c->model.nv, s = c->start;
+      const Eigen::Map<const Vector> qm(q + s, n), vm(v + s, n);
+      const ConstRef qr(qm), vr(vm);
+      const Eigen::MatrixXd & M = pinocchio::crba(c->model, c->data, qr, pinocchio::Convention::LOCAL);
+      for (long r = 0; r < n; ++r)
+        for (long k = r; k < n; ++k)
+          m[base + r * n + k] = M(r, k);
+      Eigen::Map<Vector>(h + s, n) = pinocchio::nonLinearEffects(c->model, c->data, qr, vr);
+      base += n * n;
     }
     return 0;
   }
