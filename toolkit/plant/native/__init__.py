@@ -1,11 +1,14 @@
 """Pinocchio's C++ ``aba`` for compiled code: a small shim, built on first use.
 
-* ``shim.cpp``: the C interface (a handle on serialized models, ``aba``);
+* ``shim.cpp``: the C interface (a handle on serialized models, ``aba``, and a nominal
+  model's ``crba`` and ``nonLinearEffects``);
 * :mod:`~toolkit.plant.native.build`: compiles it into a private per-user cache;
 * :mod:`~toolkit.plant.native.library`: loads it, decides the run's path
   (``"native"`` or ``"python-aba"``);
 * :mod:`~toolkit.plant.native.kernel`: the compiled physics (saturation, disturbance,
-  ``aba`` through the shim's address).
+  ``aba`` through the shim's address);
+* :mod:`~toolkit.plant.native.nominal_kernel`: a model-based law's nominal terms in
+  compiled code.
 
 A :class:`NativeDynamics` (from :meth:`toolkit.plant.TeamPlant.native_dynamics`) is the
 plant's kernel handle: everything compiled code needs to apply a torque command to the
