@@ -90,6 +90,17 @@ def test_paths_agree_on_the_paper_team(paper, on_path, law, compensate):
     assert_same_run(python, native)
 
 
+@pytest.mark.parametrize("law", ["algorithm2", "computed_torque"])
+def test_paths_agree_with_the_plant_on_two_threads(paper, on_path, law, monkeypatch):
+    native_or_skip()
+    monkeypatch.setenv("ELTEAM_THREADS", "2")
+    sc = shortened(paper, 1.6).with_run(law=law, compensate=True)
+    python, native = records(sc, on_path)
+    assert native.meta.dynamics == NATIVE and native.meta.extra["dynamics_threads"] == 2
+    assert python.meta.extra["dynamics_threads"] == 1
+    assert_same_run(python, native)
+
+
 def mixed_team(law: str, compensate: bool):
     """Two UR5 and two 2-link arms: a 2-link follower fed by a UR5, and the reverse."""
     ur5 = ur5_team(2, 0.6, law=law)

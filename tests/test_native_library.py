@@ -53,6 +53,73 @@ def test_shim_aba_equals_pinocchio_aba_bit_for_bit(robots):
         np.testing.assert_array_equal(out, want)
 
 
+@pytest.mark.parametrize("robots", [("follower_1",) * 3, ("ur5", "panda", "follower_2", "ur5")])
+def test_two_threads_give_pinocchios_bits(robots, monkeypatch):
+    native_or_skip()
+    monkeypatch.setenv(library.ENV_THREADS, "2")
+    team = TeamPlant([resolve_robot(r, name=f"{r}_{k}") for k, r in enumerate(robots)])
+    dyn = team.native_dynamics()
+    assert dyn.threads == 2 and dyn.models.threads == 2
+    data = team.model.createData()
+    out = np.empty(team.nv)
+    for q, v, tau in random_states(team.model, 100, seed=7):
+        assert dyn.models.aba(q, v, tau, out) == 0
+        np.testing.assert_array_equal(out, pinocchio.aba(team.model, data, q, v, tau))
+
+
+def test_callers_on_several_threads_and_a_forked_child_share_the_helper_safely(monkeypatch):
+    """The helper takes one caller's half at a time (the others run on their own thread),
+    and a forked child, which has no helper thread, starts its own. (One handle is
+    never called from two threads at once: its models' Data are its own.)"""
+    import os
+    from concurrent.futures import ThreadPoolExecutor
+
+    native_or_skip()
+    monkeypatch.setenv(library.ENV_THREADS, "2")
+    teams = [
+        TeamPlant([resolve_robot("ur5", name=f"u{k}") for k in range(n)]) for n in (2, 3, 4, 5)
+    ]
+    states = [list(random_states(t.model, 200, seed=n)) for n, t in enumerate(teams)]
+    want = [
+        [pinocchio.aba(t.model, t.model.createData(), *x) for x in xs]
+        for t, xs in zip(teams, states, strict=True)
+    ]
+
+    def run(k: int) -> bool:
+        team, out = teams[k], np.empty(teams[k].nv)
+        dyn = team.native_dynamics()
+        ok = True
+        for x, w in zip(states[k], want[k], strict=True):
+            ok &= dyn.models.aba(*x, out) == 0 and np.array_equal(out, w)
+        return bool(ok)
+
+    with ThreadPoolExecutor(4) as pool:
+        assert all(pool.map(run, range(4)))
+    pid = os.fork()
+    if pid == 0:  # the child: no pytest machinery, only the exit code
+        os._exit(0 if run(2) and run(0) else 1)
+    _, status = os.waitpid(pid, 0)
+    assert os.waitstatus_to_exitcode(status) == 0
+
+
+@pytest.mark.parametrize(
+    ("value", "nv", "cpus", "threads"),
+    [("", 128, 2, 1), ("", 192, 2, 2), ("", 512, 1, 1), ("1", 512, 4, 1), ("2", 2, 1, 2)],
+)
+def test_the_native_threads_follow_the_environment_the_team_and_the_cpus(
+    monkeypatch, value, nv, cpus, threads
+):
+    monkeypatch.setenv(library.ENV_THREADS, value)
+    monkeypatch.setattr(library.os, "sched_getaffinity", lambda _pid: set(range(cpus)))
+    assert library.native_threads(nv) == threads
+
+
+def test_an_unknown_thread_count_is_an_error_that_says_what_to_give(monkeypatch):
+    monkeypatch.setenv(library.ENV_THREADS, "4")
+    with pytest.raises(NativePathError, match=r"ELTEAM_THREADS='4': use 1 or 2"):
+        library.native_threads(64)
+
+
 def test_forcing_the_fallback_skips_the_build(on_path, monkeypatch):
     monkeypatch.setenv("CXX", "no-such-compiler-anywhere")
     on_path("0")
@@ -122,6 +189,13 @@ def test_a_model_text_the_shim_cannot_read_is_refused_naming_its_chunk():
     good = pinocchio.buildSampleModelManipulator().saveToString().encode()
     with pytest.raises(NativeBuildError, match="model chunk 1"):
         library.shim().models([good, b"22 serialization::archive garbage"])
+
+
+def test_a_split_outside_the_handle_is_refused():
+    native_or_skip()
+    good = pinocchio.buildSampleModelManipulator().saveToString().encode()
+    with pytest.raises(NativeBuildError, match="chunk 2 does not split a handle of 2 chunks"):
+        library.shim().models([good, good], split=2)
 
 
 def test_a_handle_counts_its_joints_and_closes_once():

@@ -43,14 +43,21 @@ def _safe_path() -> int:
     return sys.flags.safe_path
 
 
-def test_dask_local_workers_start_without_the_working_folder_on_their_path():
-    """``PYTHONSAFEPATH=1`` when the worker processes are spawned (``python -c ...``)."""
+def _threads() -> str | None:
+    return os.environ.get("ELTEAM_THREADS")
+
+
+def test_dask_local_workers_start_without_the_working_folder_on_their_path(monkeypatch):
+    """``PYTHONSAFEPATH=1`` when the worker processes are spawned (``python -c ...``), and
+    one native thread each (the workers fill the CPUs)."""
     from distributed import Client
 
+    monkeypatch.delenv("ELTEAM_THREADS", raising=False)
     cluster = local_dask_cluster(1)
     try:
         with Client(cluster) as client:
             assert set(client.run(_safe_path).values()) == {1}
+            assert set(client.run(_threads).values()) == {"1"}
     finally:
         cluster.close()
 

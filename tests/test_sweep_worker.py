@@ -71,3 +71,23 @@ def test_a_urdf_planted_in_the_old_shared_temp_folder_is_not_used(tmp_path, monk
     assert path.parent.stat().st_mode & 0o077 == 0  # private folder
     mass = load_follower(scenario, 0).model.inertias[1].mass
     assert mass == pytest.approx(2 * load_robot(arm_urdf_text(TABLE2[0])).model.inertias[1].mass)
+
+
+@pytest.mark.parametrize(("given", "seen"), [(None, "1"), ("2", "2")])
+def test_pool_workers_run_the_native_aba_on_one_thread_unless_told(monkeypatch, given, seen):
+    import signal
+
+    from toolkit.sweep.worker import worker_init
+
+    if given is None:
+        monkeypatch.delenv("ELTEAM_THREADS", raising=False)
+    else:
+        monkeypatch.setenv("ELTEAM_THREADS", given)
+    handler = signal.getsignal(signal.SIGINT)
+    try:
+        worker_init()
+        assert os.environ["ELTEAM_THREADS"] == seen
+    finally:
+        signal.signal(signal.SIGINT, handler)
+        if given is None:
+            os.environ.pop("ELTEAM_THREADS", None)

@@ -216,3 +216,22 @@ def test_invalid_robots(followers: list[Robot]) -> None:
         TeamPlant([followers[0], followers[0]])
     with pytest.raises(ScenarioError, match="must be a Robot"):
         TeamPlant(["follower_1.urdf"])  # type: ignore[list-item]
+
+
+@pytest.mark.parametrize(
+    ("sizes", "threads", "groups", "split"),
+    [
+        ((2, 2, 2, 2), 1, [(0, 4)], 0),
+        ((2, 2, 2, 2), 2, [(0, 2), (2, 4)], 1),
+        ((6, 2, 2, 2), 2, [(0, 1), (1, 4)], 1),  # the first half: at least half the joints
+        ((2,), 2, [(0, 1)], 0),  # one robot: one thread
+        ((20, 20, 20, 20), 2, [(0, 1), (1, 2), (2, 3), (3, 4)], 2),  # chunks of <= 32
+    ],
+)
+def test_native_groups_cut_the_team_in_two_halves_of_chunks(sizes, threads, groups, split):
+    from types import SimpleNamespace
+
+    from toolkit.plant.team import native_groups
+
+    robots = [SimpleNamespace(nv=n) for n in sizes]
+    assert native_groups(robots, threads) == (groups, split)

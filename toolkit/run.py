@@ -309,7 +309,8 @@ class _Runs:
         record = simulate(loop, progress=self.opts.progress, callback=step_callback)
         meta = record.meta
         record_path = out / f"{label}.npz"
-        took = f"{meta.wall_time:.1f} s ({meta.dynamics})"
+        threads = meta.extra.get("dynamics_threads", 1)
+        took = f"{meta.wall_time:.1f} s ({meta.dynamics}{', 2 threads' if threads == 2 else ''})"
         say(f"{label}: {meta.status} in {took} -> {record_path}")
         folder = ensure_folder(out / label)
         self._save_and_queue(record, record_path, label, folder)

@@ -309,15 +309,22 @@ def _finish(run: _Team, with_mujoco: bool) -> None:
         if run.dev[v]:
             rows[v].deviation = max(run.dev[v])
     rows[TOOLKIT].deviation = 0.0
+    native = run.loop.team.plant.native_dynamics() if rows[NATIVE_FLOOR].walls else None
+    info["threads"] = native.threads if native is not None else 1
+    on = ", aba on 2 threads" if info["threads"] == 2 else ""
     rows[
         TOOLKIT
-    ].note = f"{info['dynamics']} path; loop = record.meta wall_time; total: 1st run, incl. build"
+    ].note = (
+        f"{info['dynamics']} path{on}; loop = record.meta wall_time; total: 1st run, incl. build"
+    )
     rows[
         TOOLKIT_ONCE
-    ].note = f"{info['dynamics_once']} path; controller.rate = 1/step, the law held over each step"
+    ].note = (
+        f"{info['dynamics_once']} path{on}; controller.rate = 1/step, the law held over each step"
+    )
     rows[FLOOR].note = "4 aba per step, nothing else"
     rows[NATIVE_FLOOR].note = (
-        "4 shim aba per step in a compiled loop"
+        f"4 shim aba per step in a compiled loop{on}"
         if rows[NATIVE_FLOOR].walls
         else f"python-aba path: {_path_reason()}"
     )

@@ -34,10 +34,27 @@ from toolkit.plant.merge import (
 )
 from toolkit.plant.robot import Robot
 
-__all__ = ["TeamPlant", "line_placements"]
+__all__ = ["TeamPlant", "line_placements", "native_groups"]
 
 #: Largest joint count of one model in the native shim (its Data is the shim's own).
 NATIVE_CHUNK_NV = 32
+
+
+def native_groups(robots: Sequence[Robot], threads: int) -> tuple[list[tuple[int, int]], int]:
+    """The shim's chunks of a team, ``[start, stop)`` robots each (at most
+    :data:`NATIVE_CHUNK_NV` joints, or one robot), and the first chunk of the second
+    thread (0: one thread). On two threads the team is cut where the first half holds
+    at least half of the joints, and each half is chunked on its own."""
+    if threads < 2 or len(robots) < 2:
+        return group_robots(robots, NATIVE_CHUNK_NV), 0
+    total, acc, cut = sum(r.nv for r in robots), 0, 0
+    while cut < len(robots) - 1 and 2 * acc < total:
+        acc += robots[cut].nv
+        cut += 1
+    cut = max(cut, 1)
+    first = group_robots(robots[:cut], NATIVE_CHUNK_NV)
+    second = [(a + cut, b + cut) for a, b in group_robots(robots[cut:], NATIVE_CHUNK_NV)]
+    return first + second, len(first)
 
 
 class TeamPlant:
@@ -284,26 +301,34 @@ class TeamPlant:
         The shim runs ``aba`` on merged models of at most :data:`NATIVE_CHUNK_NV` joints
         (its own ``Data`` per model stays small: 32 c³ bytes and about 48 kB per joint);
         each crosses as ``Model.saveToString()``. The robots stay independent, so the
-        result equals ``pinocchio.aba`` on the whole team bit for bit. Made once per plant.
+        result equals ``pinocchio.aba`` on the whole team bit for bit. A team of
+        :func:`~toolkit.plant.native.library.native_threads` 2 is cut into two halves of
+        about as many joints, whose chunks run on two threads. Made once per plant.
 
         Returns:
             A :class:`~toolkit.plant.native.NativeDynamics`, or ``None`` when
             :func:`~toolkit.plant.native.dynamics_path` is ``"python-aba"``.
         """
-        from toolkit.plant.native import NativeDynamics, shim
+        from toolkit.plant.native import NativeDynamics, native_threads, shim
 
         if self._native is None:
             lib = shim()
             if lib is None:
                 return None
             robots, gravity = self._robots, self._gravity
+            groups, split = native_groups(robots, native_threads(self.nv))
             texts = [
                 merge_models(robots[a:b], self._se3[a:b], gravity)[0].saveToString().encode()
-                for a, b in group_robots(robots, NATIVE_CHUNK_NV)
+                for a, b in groups
             ]
-            models = lib.models(texts)
+            models = lib.models(texts, split)
             self._native = NativeDynamics(
-                lib.aba_address, models.address, self._effort.copy(), self._tau_scale, models
+                lib.aba_address,
+                models.address,
+                self._effort.copy(),
+                self._tau_scale,
+                models,
+                models.threads,
             )
         return self._native
 

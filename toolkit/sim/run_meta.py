@@ -113,6 +113,7 @@ def run_meta(
         "wall_time": wall,
         "dynamics": path,
         "dynamics_note": dynamics_note,
+        "dynamics_threads": _threads(loop, path),
         "step": sc.sim.step,
         "record_every": sc.sim.record_every,
         "scenario": sc.to_dict(),
@@ -120,6 +121,16 @@ def run_meta(
         **({"auto_gains": loop.auto_gains.to_dict()} if loop.auto_gains is not None else {}),
         **({"checks": [f.to_dict() for f in loop.checks]} if loop.checks else {}),
     }
+
+
+def _threads(loop: ClosedLoop, path: str) -> int:
+    """Threads the plant's forward dynamics ran on (the native handle's; else 1)."""
+    from toolkit.plant.native import NATIVE
+
+    if path != NATIVE:
+        return 1
+    native = loop.team.plant.native_dynamics()
+    return int(native.threads) if native is not None else 1
 
 
 def versions() -> dict[str, str]:

@@ -10,9 +10,11 @@ listens on 8787) stays open.
 from __future__ import annotations
 
 import contextlib
+import os
 from typing import Any
 
 from toolkit.interpreter import SAFE_PATH_VARIABLE, safe_path_environ
+from toolkit.plant.native import ENV_THREADS
 
 __all__ = ["close_worker_http", "local_dask_cluster"]
 
@@ -37,6 +39,9 @@ def local_dask_cluster(n_workers: int) -> Any:
     # the worker processes are `python -c ...` interpreters: PYTHONSAFEPATH keeps the
     # working folder off their sys.path (set before each spawn, restarts included)
     safe = {f"distributed.nanny.pre-spawn-environ.{SAFE_PATH_VARIABLE}": "1"}
+    # one native thread per worker (the workers fill the CPUs), unless the user says
+    threads = os.environ.get(ENV_THREADS, "1")
+    safe[f"distributed.nanny.pre-spawn-environ.{ENV_THREADS}"] = threads
     with dask.config.set({**no_http, **safe}), safe_path_environ():
         cluster = LocalCluster(
             n_workers=n_workers,

@@ -175,5 +175,12 @@ def _cached_urdf(text: str) -> str:
 
 
 def worker_init() -> None:
-    """Pool workers ignore Ctrl-C between runs (the parent stops the sweep)."""
+    """Pool workers ignore Ctrl-C between runs (the parent stops the sweep), and run
+    the native ``aba`` on one thread unless ``ELTEAM_THREADS`` says otherwise (the pool
+    already fills the CPUs)."""
+    import os
+
+    from toolkit.plant.native import ENV_THREADS
+
     ignore_interrupts()
+    os.environ.setdefault(ENV_THREADS, "1")

@@ -24,6 +24,7 @@ import numpy as np
 from toolkit.plant.native.build import NativeBuildError
 from toolkit.plant.native.library import (
     ENV_NATIVE,
+    ENV_THREADS,
     NATIVE,
     PYTHON_ABA,
     ModelHandle,
@@ -31,6 +32,7 @@ from toolkit.plant.native.library import (
     build_pending,
     dynamics_path,
     native_mode,
+    native_threads,
     shim,
     use_python_path,
 )
@@ -46,6 +48,7 @@ class NativeDynamics:
         effort: Effort limits [N·m]. Shape (nv,).
         scale: Torque scale ``1 / (1 - f)`` of the disturbed plant.
         models: The shim's handle object (keeps ``handle`` valid while this lives).
+        threads: Threads the shim's ``aba`` runs on for this handle (1 or 2).
     """
 
     aba: int
@@ -53,10 +56,12 @@ class NativeDynamics:
     effort: np.ndarray
     scale: float
     models: ModelHandle = field(repr=False, compare=False)
+    threads: int = 1
 
 
 __all__ = [
     "ENV_NATIVE",
+    "ENV_THREADS",
     "NATIVE",
     "PYTHON_ABA",
     "ModelHandle",
@@ -66,6 +71,7 @@ __all__ = [
     "build_pending",
     "dynamics_path",
     "native_mode",
+    "native_threads",
     "shim",
     "use_python_path",
 ]

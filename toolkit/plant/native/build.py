@@ -52,8 +52,9 @@ DEFINES = (
 )
 """Preprocessor definitions Pinocchio's own build uses (its CMake config exports them)."""
 
-FLAGS = ("-O2", "-std=c++17", "-fPIC", "-shared", "-w")
-"""Compiler flags (``-w``: Pinocchio's headers warn about their own deprecations)."""
+FLAGS = ("-O2", "-std=c++17", "-fPIC", "-shared", "-pthread", "-w")
+"""Compiler flags (``-w``: Pinocchio's headers warn about their own deprecations;
+``-pthread``: a split handle's helper thread)."""
 
 LIBS = ("-lpinocchio_default", "-lboost_serialization")
 """Libraries: Pinocchio's explicit instantiations (``aba`` among them) and Boost's archives."""

@@ -45,8 +45,45 @@ BACKGROUND_BUILD = "the native shim was being built in the background"
 """Why a run took the Python ``aba`` path while its shim was built by another process
 (:func:`use_python_path`; :mod:`toolkit.sim.prepare`)."""
 
-SHIM_VERSION = 2
+SHIM_VERSION = 3
 """Interface version the shim must report (``elteam_shim_version``)."""
+
+
+ENV_THREADS = "ELTEAM_THREADS"
+"""``1`` or ``2``: threads the plant's native ``aba`` runs on; unset: see
+:func:`native_threads`."""
+
+THREADS_MIN_NV = 192
+"""Smallest team (joints) whose native ``aba`` runs on two threads by default. Where
+the second thread starts a call's half late (about 5 µs on the 2-core machine this was
+measured on), only calls of about 60 µs and more gain: 2-link × 64 (128 joints) and
+UR5 × 16 (96) broke even there, 2-link × 128 and UR5 × 64 took 0.63-0.75 of the time.
+``ELTEAM_THREADS=2`` asks for two threads whatever the team."""
+
+
+def native_threads(nv: int) -> int:
+    """Threads the native ``aba`` of a team of ``nv`` joints runs on.
+
+    ``ELTEAM_THREADS`` when set; else 2 for a team of at least :data:`THREADS_MIN_NV`
+    joints in a process that may use two CPUs or more, else 1. (Sweep workers run
+    one thread each: a pool already fills the CPUs.)
+
+    Raises:
+        NativePathError: ``ELTEAM_THREADS`` is set to something else than 1 or 2.
+    """
+    value = os.environ.get(ENV_THREADS, "").strip()
+    if value:
+        if value not in ("1", "2"):
+            raise NativePathError(
+                f"{ENV_THREADS}={value!r}: use 1 or 2, or leave it unset (2 threads for "
+                f"teams of {THREADS_MIN_NV} joints or more when two CPUs are free)"
+            )
+        return int(value)
+    try:
+        cpus = len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        cpus = os.cpu_count() or 1
+    return 2 if cpus >= 2 and nv >= THREADS_MIN_NV else 1
 
 
 class NativePathError(ToolkitError):
@@ -104,10 +141,13 @@ class Shim:
         lib.elteam_aba.restype = ctypes.c_int
         lib.elteam_nominal.argtypes = [ctypes.c_void_p, dp, dp, dp, dp]
         lib.elteam_nominal.restype = ctypes.c_int
+        lib.elteam_split.argtypes = [ctypes.c_void_p, ctypes.c_long]
+        lib.elteam_split.restype = ctypes.c_int
 
-    def models(self, texts: Sequence[bytes]) -> ModelHandle:
-        """A handle on the models (``Model.saveToString()`` texts), chunk after chunk."""
-        return ModelHandle(self, texts)
+    def models(self, texts: Sequence[bytes], split: int = 0) -> ModelHandle:
+        """A handle on the models (``Model.saveToString()`` texts), chunk after chunk;
+        with ``split > 0`` its ``aba`` runs chunks ``split..`` on a second thread."""
+        return ModelHandle(self, texts, split)
 
 
 def _close(lib: ctypes.CDLL) -> None:
@@ -124,13 +164,16 @@ class ModelHandle:
     Args:
         shim: The loaded shim.
         texts: Each chunk's ``pinocchio.Model.saveToString()``, encoded.
+        split: ``0``: ``aba`` on the calling thread; else the first chunk the process's
+            helper thread takes (the caller takes those before it), each call.
 
     Attributes:
         address: The handle, as an integer for compiled code.
         nv: Joints of all chunks.
+        threads: Threads its ``aba`` runs on (1 or 2).
     """
 
-    def __init__(self, shim: Shim, texts: Sequence[bytes]) -> None:
+    def __init__(self, shim: Shim, texts: Sequence[bytes], split: int = 0) -> None:
         self._lib = shim.lib
         handle = shim.lib.elteam_new()
         if not handle:
@@ -146,6 +189,10 @@ class ModelHandle:
             nv = total
         self.nv = int(nv)
         self._chunk_nv = tuple(sizes)
+        if split and shim.lib.elteam_split(self.address, int(split)) != 0:
+            self.close()
+            raise NativeBuildError(f"chunk {split} does not split a handle of {len(texts)} chunks")
+        self.threads = 2 if split else 1
 
     def aba(self, q, v, tau, out) -> int:
         """``out = aba(q, v, tau)`` through ctypes (tests and checks; compiled code calls
