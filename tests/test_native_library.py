@@ -191,11 +191,14 @@ def test_a_model_text_the_shim_cannot_read_is_refused_naming_its_chunk():
         library.shim().models([good, b"22 serialization::archive garbage"])
 
 
-def test_a_split_outside_the_handle_is_refused():
+def test_two_threads_need_two_chunks():
     native_or_skip()
     good = pinocchio.buildSampleModelManipulator().saveToString().encode()
-    with pytest.raises(NativeBuildError, match="chunk 2 does not split a handle of 2 chunks"):
-        library.shim().models([good, good], split=2)
+    with pytest.raises(NativeBuildError, match="a handle of 1 chunks cannot run on 2 threads"):
+        library.shim().models([good], threads=2)
+    with pytest.raises(NativeBuildError, match="cannot run on 3 threads"):
+        library.shim().models([good, good], threads=3)
+    assert library.shim().models([good, good], threads=2).threads == 2
 
 
 def test_a_handle_counts_its_joints_and_closes_once():

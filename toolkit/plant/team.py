@@ -43,8 +43,9 @@ NATIVE_CHUNK_NV = 32
 def native_groups(robots: Sequence[Robot], threads: int) -> tuple[list[tuple[int, int]], int]:
     """The shim's chunks of a team, ``[start, stop)`` robots each (at most
     :data:`NATIVE_CHUNK_NV` joints, or one robot), and the first chunk of the second
-    thread (0: one thread). On two threads the team is cut where the first half holds
-    at least half of the joints, and each half is chunked on its own."""
+    half (0: one thread). On two threads the team is cut where the first half holds
+    at least half of the joints, and each half is chunked on its own: two chunks at
+    least, and when both threads keep pace each takes one half."""
     if threads < 2 or len(robots) < 2:
         return group_robots(robots, NATIVE_CHUNK_NV), 0
     total, acc, cut = sum(r.nv for r in robots), 0, 0
@@ -302,8 +303,9 @@ class TeamPlant:
         (its own ``Data`` per model stays small: 32 c³ bytes and about 48 kB per joint);
         each crosses as ``Model.saveToString()``. The robots stay independent, so the
         result equals ``pinocchio.aba`` on the whole team bit for bit. A team of
-        :func:`~toolkit.plant.native.library.native_threads` 2 is cut into two halves of
-        about as many joints, whose chunks run on two threads. Made once per plant.
+        :func:`~toolkit.plant.native.library.native_threads` 2 is chunked as two halves
+        of about as many joints, and each call's chunks are shared between two threads.
+        Made once per plant.
 
         Returns:
             A :class:`~toolkit.plant.native.NativeDynamics`, or ``None`` when
@@ -321,7 +323,7 @@ class TeamPlant:
                 merge_models(robots[a:b], self._se3[a:b], gravity)[0].saveToString().encode()
                 for a, b in groups
             ]
-            models = lib.models(texts, split)
+            models = lib.models(texts, 2 if split else 1)
             self._native = NativeDynamics(
                 lib.aba_address,
                 models.address,

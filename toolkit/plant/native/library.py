@@ -141,13 +141,13 @@ class Shim:
         lib.elteam_aba.restype = ctypes.c_int
         lib.elteam_nominal.argtypes = [ctypes.c_void_p, dp, dp, dp, dp]
         lib.elteam_nominal.restype = ctypes.c_int
-        lib.elteam_split.argtypes = [ctypes.c_void_p, ctypes.c_long]
-        lib.elteam_split.restype = ctypes.c_int
+        lib.elteam_threads.argtypes = [ctypes.c_void_p, ctypes.c_long]
+        lib.elteam_threads.restype = ctypes.c_int
 
-    def models(self, texts: Sequence[bytes], split: int = 0) -> ModelHandle:
+    def models(self, texts: Sequence[bytes], threads: int = 1) -> ModelHandle:
         """A handle on the models (``Model.saveToString()`` texts), chunk after chunk;
-        with ``split > 0`` its ``aba`` runs chunks ``split..`` on a second thread."""
-        return ModelHandle(self, texts, split)
+        its ``aba`` runs on ``threads`` threads (1 or 2)."""
+        return ModelHandle(self, texts, threads)
 
 
 def _close(lib: ctypes.CDLL) -> None:
@@ -164,8 +164,9 @@ class ModelHandle:
     Args:
         shim: The loaded shim.
         texts: Each chunk's ``pinocchio.Model.saveToString()``, encoded.
-        split: ``0``: ``aba`` on the calling thread; else the first chunk the process's
-            helper thread takes (the caller takes those before it), each call.
+        threads: 1: ``aba`` on the calling thread; 2: each call's chunks shared with the
+            process's helper thread (the caller takes them from the front, the helper
+            from the back). Two threads need two chunks or more.
 
     Attributes:
         address: The handle, as an integer for compiled code.
@@ -173,7 +174,7 @@ class ModelHandle:
         threads: Threads its ``aba`` runs on (1 or 2).
     """
 
-    def __init__(self, shim: Shim, texts: Sequence[bytes], split: int = 0) -> None:
+    def __init__(self, shim: Shim, texts: Sequence[bytes], threads: int = 1) -> None:
         self._lib = shim.lib
         handle = shim.lib.elteam_new()
         if not handle:
@@ -189,10 +190,13 @@ class ModelHandle:
             nv = total
         self.nv = int(nv)
         self._chunk_nv = tuple(sizes)
-        if split and shim.lib.elteam_split(self.address, int(split)) != 0:
+        if threads != 1 and shim.lib.elteam_threads(self.address, int(threads)) != 0:
             self.close()
-            raise NativeBuildError(f"chunk {split} does not split a handle of {len(texts)} chunks")
-        self.threads = 2 if split else 1
+            raise NativeBuildError(
+                f"a handle of {len(texts)} chunks cannot run on {threads} threads "
+                "(1, or 2 with two chunks or more)"
+            )
+        self.threads = int(threads)
 
     def aba(self, q, v, tau, out) -> int:
         """``out = aba(q, v, tau)`` through ctypes (tests and checks; compiled code calls

@@ -9,11 +9,11 @@
 // The plant's models run aba; a model-based law's nominal models (a handle of their
 // own) run elteam_nominal.
 //
-// A handle split in two (elteam_split) runs aba on two threads: the caller takes the
-// chunks before the split, the process's one helper thread the others. The helper
-// spins between calls (a stage comes every few microseconds) and sleeps once none
-// has come for SPIN; a forked child starts its own. Each chunk has its own Data, and
-// each half writes its own part of out, so the result is the same bits either way.
+// A handle on two threads (elteam_threads) shares each aba call's chunks between the
+// caller and the process's one helper thread (see Helper). The helper spins between
+// calls (a stage comes every few microseconds) and sleeps once none has come for
+// SPIN; a forked child starts its own. Each chunk has its own Data and its own part
+// of out, so the result is the same bits whoever runs it.
 //
 // Built on first use by toolkit/plant/native/build.py (see that module for the flags).
 
@@ -50,7 +50,7 @@ namespace
   {
     std::vector<Chunk *> chunks;
     long nv = 0;
-    size_t split = 0; // 0: one thread; else the helper takes chunks split..end
+    bool shared = false; // aba calls share their chunks with the helper thread
     ~Team()
     {
       for (Chunk * c : chunks)
@@ -92,21 +92,51 @@ namespace
 
   const auto SPIN = std::chrono::milliseconds(2);
 
-  // The process's helper thread and the one job it is given at a time. What each side
-  // writes has a cache line of its own: the line the helper spins on is written once
-  // per call, never by the caller's other work.
+  // The chunks of one aba call, shared by the caller and the helper: the caller takes
+  // them from the front, the helper from the back, until they meet, so a helper that
+  // starts late (or runs slower) takes fewer, and each thread keeps its own chunks
+  // (their Data stay in its cache) when both keep pace. The claim word holds the
+  // call's number (bits 32-63), the next chunk from the front (16-31) and one past
+  // the next from the back (0-15). The call's arrays are written only while no call
+  // is open (front == back), before the word that opens the next.
+  const unsigned long long FRONT = 1ull << 16;
+
   struct alignas(64) Helper
   {
-    alignas(64) std::atomic<long> posted{0}; // jobs posted (the caller writes)
-    alignas(64) std::atomic<long> done{0}; // jobs finished (the helper writes)
-    int code = 0;
+    alignas(64) std::atomic<unsigned long long> claim{0};
+    alignas(64) std::atomic<long> finished{0}; // chunks the helper finished, this call
+    std::atomic<int> errors{0}; // their codes, or-ed
+    alignas(64) std::atomic<long> posted{0}; // calls opened (wakes a sleeping helper)
     alignas(64) std::atomic_flag owned = ATOMIC_FLAG_INIT; // a caller is using the helper
-    Team * team = nullptr;
-    const double *q = nullptr, *v = nullptr, *tau = nullptr;
-    double * out = nullptr;
-    size_t first = 0, last = 0;
+    std::atomic<Team *> team{nullptr};
+    std::atomic<const double *> q{nullptr}, v{nullptr}, tau{nullptr};
+    std::atomic<double *> out{nullptr};
     alignas(64) std::mutex mu;
     std::condition_variable cv;
+
+    // Take chunks from the back of the open call while there are any.
+    void take()
+    {
+      unsigned long long w = claim.load(std::memory_order_acquire);
+      for (;;)
+      {
+        const unsigned long long front = (w >> 16) & 0xffff, back = w & 0xffff;
+        if (front >= back)
+          return;
+        Team * t = team.load(std::memory_order_relaxed);
+        const double *qq = q.load(std::memory_order_relaxed), *vv = v.load(std::memory_order_relaxed),
+                     *tt = tau.load(std::memory_order_relaxed);
+        double * oo = out.load(std::memory_order_relaxed);
+        if (!claim.compare_exchange_weak(w, w - 1, std::memory_order_acq_rel, std::memory_order_acquire))
+          continue; // w is reloaded
+        // the word did not change since it was read: the call, and its arrays, are still open
+        const int code = aba_range(t, back - 1, back, qq, vv, tt, oo);
+        if (code)
+          errors.fetch_or(code, std::memory_order_relaxed);
+        finished.fetch_add(1, std::memory_order_release);
+        w = claim.load(std::memory_order_acquire);
+      }
+    }
 
     void loop()
     {
@@ -114,22 +144,60 @@ namespace
       for (;;)
       {
         auto since = std::chrono::steady_clock::now();
-        long job;
         unsigned spins = 0;
-        while ((job = posted.load(std::memory_order_acquire)) == seen)
+        for (;;)
         {
+          const unsigned long long w = claim.load(std::memory_order_acquire);
+          if (((w >> 16) & 0xffff) < (w & 0xffff))
+            break; // an open call with chunks left
           if (++spins % 1024 == 0 && std::chrono::steady_clock::now() - since > SPIN)
           {
             std::unique_lock<std::mutex> lock(mu);
             cv.wait(lock, [&] { return posted.load(std::memory_order_acquire) != seen; });
+            seen = posted.load(std::memory_order_acquire);
             since = std::chrono::steady_clock::now();
           }
           relax();
         }
-        seen = job;
-        code = aba_range(team, first, last, q, v, tau, out);
-        done.store(seen, std::memory_order_release);
+        take();
       }
+    }
+
+    // One aba call on both threads: the caller's part, then the wait for the helper's.
+    int run(Team * t, const double * q_, const double * v_, const double * tau_, double * out_)
+    {
+      const unsigned long long n = t->chunks.size();
+      team.store(t, std::memory_order_relaxed);
+      q.store(q_, std::memory_order_relaxed);
+      v.store(v_, std::memory_order_relaxed);
+      tau.store(tau_, std::memory_order_relaxed);
+      out.store(out_, std::memory_order_relaxed);
+      finished.store(0, std::memory_order_relaxed);
+      errors.store(0, std::memory_order_relaxed);
+      const unsigned long long call = (claim.load(std::memory_order_relaxed) >> 32) + 1;
+      claim.store((call << 32) | n, std::memory_order_release); // opened: front 0, back n
+      {
+        std::lock_guard<std::mutex> lock(mu);
+        posted.fetch_add(1, std::memory_order_release);
+      }
+      cv.notify_one();
+      int code = 0;
+      long mine = 0;
+      unsigned long long w = claim.load(std::memory_order_acquire);
+      for (;;)
+      {
+        const unsigned long long front = (w >> 16) & 0xffff, back = w & 0xffff;
+        if (front >= back)
+          break;
+        if (!claim.compare_exchange_weak(w, w + FRONT, std::memory_order_acq_rel, std::memory_order_acquire))
+          continue;
+        code |= aba_range(t, front, front + 1, q_, v_, tau_, out_);
+        ++mine;
+        w = claim.load(std::memory_order_acquire);
+      }
+      while (mine + finished.load(std::memory_order_acquire) < static_cast<long>(n))
+        relax();
+      return code | errors.load(std::memory_order_relaxed);
     }
   };
 
@@ -232,34 +300,18 @@ long elteam_nv(void * handle)
 }
 
 // q'' = aba(q, v, tau) chunk by chunk, into out. All arrays hold the handle's nv
-// doubles. Returns 0, or 1 if Pinocchio threw. A split handle runs its two halves on
-// two threads (one thread when another caller has the helper).
+// doubles. Returns 0, or 1 if Pinocchio threw. A handle on two threads shares the
+// chunks with the helper (it runs them all when another caller has the helper).
 int elteam_aba(void * handle, const double * q, const double * v, const double * tau, double * out)
 {
   Team * team = static_cast<Team *>(handle);
   const size_t n = team->chunks.size();
-  if (team->split > 0 && team->split < n)
+  if (team->shared)
   {
     Helper * h = helper();
     if (h != nullptr && !h->owned.test_and_set(std::memory_order_acquire))
     {
-      h->team = team;
-      h->q = q;
-      h->v = v;
-      h->tau = tau;
-      h->out = out;
-      h->first = team->split;
-      h->last = n;
-      const long job = h->posted.load(std::memory_order_relaxed) + 1;
-      {
-        std::lock_guard<std::mutex> lock(h->mu);
-        h->posted.store(job, std::memory_order_release);
-      }
-      h->cv.notify_one();
-      int code = aba_range(team, 0, team->split, q, v, tau, out);
-      while (h->done.load(std::memory_order_acquire) != job)
-        relax();
-      code |= h->code;
+      const int code = h->run(team, q, v, tau, out);
       h->owned.clear(std::memory_order_release);
       return code;
     }
@@ -267,14 +319,14 @@ int elteam_aba(void * handle, const double * q, const double * v, const double *
   return aba_range(team, 0, n, q, v, tau, out);
 }
 
-// Run aba on two threads from chunk `chunk` on (0: on one). Returns 0, or -1 when
-// `chunk` is not a chunk boundary inside the handle.
-int elteam_split(void * handle, long chunk)
+// Run aba on 1 or 2 threads. Returns 0, or -1 for another count, or 2 threads for a
+// handle of fewer than 2 chunks.
+int elteam_threads(void * handle, long threads)
 {
   Team * team = static_cast<Team *>(handle);
-  if (chunk < 0 || static_cast<size_t>(chunk) >= team->chunks.size())
+  if (threads != 1 && (threads != 2 || team->chunks.size() < 2 || team->chunks.size() > 0xffff))
     return -1;
-  team->split = static_cast<size_t>(chunk);
+  team->shared = threads == 2;
   return 0;
 }
 
