@@ -14,7 +14,6 @@ import os
 from typing import Any
 
 from toolkit.interpreter import SAFE_PATH_VARIABLE, safe_path_environ
-from toolkit.plant.native import ENV_THREADS
 
 __all__ = ["close_worker_http", "local_dask_cluster"]
 
@@ -34,6 +33,8 @@ def local_dask_cluster(n_workers: int) -> Any:
     import dask
     from distributed import LocalCluster
     from distributed.security import Security
+
+    from toolkit.plant.native.library import ENV_THREADS
 
     no_http = {"distributed.scheduler.http.routes": [], "distributed.worker.http.routes": []}
     # the worker processes are `python -c ...` interpreters: PYTHONSAFEPATH keeps the
