@@ -6,6 +6,7 @@ call of :func:`observe_steps` computes the observers at the block's step times
 (straight into the channel's ring buffer, where the next blocks read them), then one
 call of :func:`run_steps` runs the steps: at every RK4 stage the observer read-out at
 that time, the laws' input row (references and envelope, :mod:`toolkit.sim.inputs`),
+a model-based law's nominal terms (:mod:`toolkit.plant.native.nominal_kernel`),
 the laws (their team evaluators through their addresses, as in
 :mod:`toolkit.sim.kernels`), then the plant's physics — saturation, the disturbance
 scaling and Pinocchio's C++ ``aba`` through the shim — which belongs to the plant's
