@@ -11,6 +11,7 @@ from test_nominal import paper_with, states
 from toolkit.plant.closed_form import paper_eq61
 from toolkit.plant.native.nominal_kernel import (
     NativeNominal,
+    has_terms,
     no_nominal,
     nominal_fill,
     printed_eq61,
@@ -64,7 +65,7 @@ def test_the_compiled_fill_writes_what_the_python_fill_writes(nominal):
     model = loop.nominal
     model.bind(spans)
     nom = model.native(spans)
-    assert isinstance(nom, NativeNominal)
+    assert isinstance(nom, NativeNominal) and has_terms(nom)
     assert (nom.handle != 0) == (nominal != {"printed": True})
     assert len(nom.printed) == (4 if nominal == {"printed": True} else int(nominal is None))
     for q, qd in states(loop.team.plant.nv, n=8, seed=5):
@@ -94,6 +95,7 @@ def test_a_mixed_team_fills_each_followers_block_from_its_own_model():
 
 
 def test_no_nominal_writes_nothing():
+    assert not has_terms(no_nominal())
     work = np.arange(5.0)
     assert nominal_fill(no_nominal(), np.zeros(2), np.zeros(2), work) == 0
     np.testing.assert_array_equal(work, np.arange(5.0))

@@ -46,7 +46,7 @@ from toolkit.control.laws.layout import (
 from toolkit.control.laws.native import vector
 from toolkit.control.observer import estimate_block_kernel
 from toolkit.plant.native.kernel import accelerate, call_aba
-from toolkit.plant.native.nominal_kernel import no_nominal, nominal_fill
+from toolkit.plant.native.nominal_kernel import has_terms, no_nominal, nominal_fill
 from toolkit.sim.delay_line import read_many
 from toolkit.sim.inputs import envelope_row, reference_row
 from toolkit.sim.kernels import (
@@ -239,7 +239,7 @@ def _stage(which, work, iparams, dyn, qdd, applied, row, nom):
     code = advance(which, work, iparams, qdd)
     if code != OK:
         return code, False
-    if nom.handle != 0 or nom.printed.shape[0] > 0:
+    if has_terms(nom):
         nv, xs = iparams[H_NV], iparams[H_XS]
         if nominal_fill(nom, vector(work, xs, nv), vector(work, xs + nv, nv), work):
             return OK, True
@@ -338,7 +338,7 @@ def row_steps(j0, j1, k0, work, iparams, RE, dyn, every, rec, views, nom):
     """
     address, handle = dyn
     q, qd, qs, qds, tau, qdd = views
-    nominal = nom.handle != 0 or nom.printed.shape[0] > 0
+    nominal = has_terms(nom)
     for j in range(j0, j1):
         s = 2 * j
         k = k0 + j

@@ -25,7 +25,7 @@ from numba import njit
 
 from toolkit.control.laws.layout import H_CLOCK, OK, R_Z1
 from toolkit.plant.native.kernel import rk4_hold
-from toolkit.plant.native.nominal_kernel import nominal_fill
+from toolkit.plant.native.nominal_kernel import has_terms, nominal_fill
 from toolkit.sim.kernels import count_saturation, evaluate_at, record_row
 
 SAMPLE, OVERFLOW_Q, OVERFLOW_QD, STEP, PLANT_FAILED = 0, 1, 2, 3, 4
@@ -127,7 +127,7 @@ def sampled_steps(k0, j0, j1, r, every, RE, work, ip, hold, sense, first, dyn, s
     address, handle = dyn
     nv = q_meas.shape[0]
     M = X.shape[0]
-    nominal = nom.handle != 0 or nom.printed.shape[0] > 0
+    nominal = has_terms(nom)
     for j in range(j0, j1):
         k = k0 + j
         inputs = RE[2 * j]

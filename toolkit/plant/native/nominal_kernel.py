@@ -83,6 +83,12 @@ def no_nominal() -> NativeNominal:
 
 
 @njit(cache=True)
+def has_terms(nom):
+    """True when ``nom`` has terms to fill (not :func:`no_nominal`)."""
+    return nom.handle != 0 or nom.printed.shape[0] > 0
+
+
+@njit(cache=True)
 def printed_eq61(params, gravity, q1, q2, qd1, qd2, out):
     """The paper's eq. (61) as printed, into ``out``: ``M`` row-major, then ``h``.
 
@@ -155,4 +161,11 @@ def nominal_fill(nom, q, qd, work):
     return 0
 
 
-__all__ = ["PRINTED_COLUMNS", "NativeNominal", "no_nominal", "nominal_fill", "printed_eq61"]
+__all__ = [
+    "PRINTED_COLUMNS",
+    "NativeNominal",
+    "has_terms",
+    "no_nominal",
+    "nominal_fill",
+    "printed_eq61",
+]
