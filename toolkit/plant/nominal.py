@@ -204,7 +204,7 @@ class NominalModel:
             on the Python ``aba`` path (no shim).
         """
         from toolkit.plant.native import shim
-        from toolkit.plant.native.nominal_kernel import NativeNominal
+        from toolkit.plant.native.nominal_kernel import PRINTED_COLUMNS, NativeNominal
 
         lib = shim()
         if lib is None:
@@ -237,7 +237,7 @@ class NominalModel:
             flat, packed = flat + p, packed + p * p
         printed = np.array(
             [_printed_row(params) for _, params, _ in self.printed], dtype=float
-        ).reshape(-1, 6)
+        ).reshape(-1, PRINTED_COLUMNS)
         ints = [np.array(x, dtype=np.int64) for x in (gather, dst_m, src_m, dst_h, src_h)]
         return NativeNominal(
             address if handle is not None else 0,
