@@ -47,7 +47,7 @@ def view_direction(clouds: Sequence[np.ndarray], aspect: float = 4.0 / 3.0) -> n
 CELLS = 48
 """Cells of the scoring grid along the page height (four times as many across)."""
 
-SCORED_POINTS = 500_000
+SCORED_POINTS = 100_000
 """Most projected points :func:`view_direction` scores at once (candidates × points)."""
 
 
