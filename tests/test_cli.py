@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import filecmp
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -103,6 +104,24 @@ def test_console_script_entry_point():
     )
     for cmd in ("run", "validate", "urdf", "replay"):
         assert cmd in out.stdout
+
+
+@pytest.mark.parametrize(("given", "expected"), [(None, "1"), ("3", "3")])
+def test_the_command_gives_openblas_one_thread_unless_told(given, expected, tmp_path):
+    # run in a child: the variable only counts before numpy loads OpenBLAS
+    code = (
+        "import os, sys; from toolkit.cli import main; "
+        "assert 'numpy' not in sys.modules; main(['laws']); "
+        "import numpy; print(os.environ['OPENBLAS_NUM_THREADS'])"
+    )
+    env = {k: v for k, v in os.environ.items() if k != "OPENBLAS_NUM_THREADS"}
+    if given is not None:
+        env["OPENBLAS_NUM_THREADS"] = given
+    out = subprocess.run(
+        [sys.executable, "-P", "-c", code], capture_output=True, text=True, env=env, cwd=tmp_path
+    )
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.splitlines()[-1] == expected
 
 
 @pytest.mark.parametrize("argv", [["run", "missing.toml"]])

@@ -25,7 +25,6 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from toolkit.cli_parser import build_parser
 from toolkit.errors import ToolkitError
 
 EXIT_CODES = {
@@ -450,6 +449,8 @@ def _epilog() -> str:
 
 def make_parser() -> argparse.ArgumentParser:
     """The argument parser of ``elteam`` (built by :func:`toolkit.cli_parser.build_parser`)."""
+    from toolkit.cli_parser import build_parser
+
     handlers = {
         "run": _cmd_run,
         "laws": _cmd_laws,
@@ -484,12 +485,31 @@ def main(argv: Sequence[str] | None = None) -> int:
         The exit code (see :data:`EXIT_CODES`). Errors are printed as one line on
         stderr; set ``ELTEAM_DEBUG=1`` to see the traceback of an internal error.
     """
+    one_blas_thread()
     args = make_parser().parse_args(argv)
     code = _main(args)
     profiled = sys.getprofile() is not None or sys.gettrace() is not None  # they write at exit
     if argv is None and args.func is _cmd_run and not profiled:
         exit_without_teardown(code)
     return code
+
+
+BLAS_THREADS = "OPENBLAS_NUM_THREADS"
+"""The variable that sets the number of OpenBLAS threads (numpy's and scipy's)."""
+
+
+def one_blas_thread() -> None:
+    """Give OpenBLAS one thread in this command and its child processes, unless
+    :data:`BLAS_THREADS` is already set.
+
+    The toolkit's matrix products are small (one arm, one camera), so more BLAS
+    threads never pay; but OpenBLAS's pool threads, once woken, wait for work by
+    spinning. On two cores they took the core the figure helper draws on: a warm
+    ``elteam run`` spent 0.6 s more CPU and 0.15-0.25 s more time with them. The
+    variable is read when numpy and scipy load OpenBLAS, so this runs before
+    anything imports numpy (importing :mod:`toolkit.cli` does not).
+    """
+    os.environ.setdefault(BLAS_THREADS, "1")
 
 
 def exit_without_teardown(code: int) -> None:
