@@ -79,14 +79,16 @@ def test_the_simulated_plant_steps_like_the_zero_order_hold(paper_team):
     np.testing.assert_array_equal(applied, held[plant.joints("f2")])
 
 
-def test_on_the_native_shim_the_plant_steps_the_python_steps_bits(paper_team):
+def test_on_the_native_shim_the_plant_steps_the_python_steps_bits(paper_team, monkeypatch):
     from conftest import native_or_skip
 
-    from toolkit.plant.native import NATIVE, PYTHON_ABA
+    from toolkit.plant.native import ENV_THREADS, NATIVE, PYTHON_ABA
 
     native_or_skip()
+    monkeypatch.setenv(ENV_THREADS, "2")  # what a run of this team would get
     fast, slow = SimulatedPlant(paper_team), SimulatedPlant(paper_team, native=False)
     assert (fast.path, slow.path) == (NATIVE, PYTHON_ABA)
+    assert fast.native.threads == 1  # paced to the clock: no second thread spinning
     rng = np.random.default_rng(8)
     for _block in range(10):
         held = rng.uniform(-30, 30, fast.nv)

@@ -67,6 +67,21 @@ def test_two_threads_give_pinocchios_bits(robots, monkeypatch):
         np.testing.assert_array_equal(out, pinocchio.aba(team.model, data, q, v, tau))
 
 
+def test_a_paced_loop_asks_for_one_thread_and_each_count_is_made_once(monkeypatch):
+    native_or_skip()
+    monkeypatch.setenv(library.ENV_THREADS, "2")
+    team = TeamPlant([resolve_robot("ur5", name=f"u{k}") for k in range(4)])
+    two = team.native_dynamics()
+    assert two.threads == 2 and team.native_dynamics() is two
+    one = team.native_dynamics(threads=1)
+    assert one.threads == 1 and one.models.threads == 1
+    assert team.native_dynamics(threads=1) is one
+    out, data = np.empty(team.nv), team.model.createData()
+    for q, v, tau in random_states(team.model, 20, seed=3):
+        assert one.models.aba(q, v, tau, out) == 0
+        np.testing.assert_array_equal(out, pinocchio.aba(team.model, data, q, v, tau))
+
+
 def test_callers_on_several_threads_and_a_forked_child_share_the_helper_safely(monkeypatch):
     """The helper takes one caller's half at a time (the others run on their own thread),
     and a forked child, which has no helper thread, starts its own. (One handle is
@@ -104,7 +119,7 @@ def test_callers_on_several_threads_and_a_forked_child_share_the_helper_safely(m
 
 @pytest.mark.parametrize(
     ("value", "nv", "cpus", "threads"),
-    [("", 128, 2, 1), ("", 192, 2, 2), ("", 512, 1, 1), ("1", 512, 4, 1), ("2", 2, 1, 2)],
+    [("", 23, 2, 1), ("", 24, 2, 2), ("", 512, 1, 1), ("1", 512, 4, 1), ("2", 2, 1, 2)],
 )
 def test_the_native_threads_follow_the_environment_the_team_and_the_cpus(
     monkeypatch, value, nv, cpus, threads

@@ -134,7 +134,11 @@ class SimulatedPlant(PlantNode):
         self.step_time = float(sc.sim.step)
         self.nv = int(self.offsets[-1])
         self.aba, self.model, self.data, self.scale = team.plant.forward_dynamics_call()
-        self.native = team.plant.native_dynamics() if native and not build_pending() else None
+        # one thread: the tick is paced to the clock, and a second thread would spin
+        # between ticks on a core the followers' processes need
+        self.native = (
+            team.plant.native_dynamics(threads=1) if native and not build_pending() else None
+        )
         self.path = PYTHON_ABA if self.native is None else NATIVE
         self._scratch = tuple(np.zeros(shape) for shape in ((4, self.nv), (4, self.nv)))
         if self.native is not None:  # load the compiled step now, not in the first tick

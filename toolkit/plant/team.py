@@ -122,6 +122,7 @@ class TeamPlant:
         self._joint_names = tuple(str(n) for n in m.names[1:])
         self._zero_v = np.zeros(m.nv)
         self._native = None
+        self._native_asked = 0  # the thread count self._native was made for
 
     def _make_chunks(self) -> list[tuple[pinocchio.Model, pinocchio.Data, slice]]:
         """The merged models forward dynamics runs on, with their Data and slice.
@@ -296,7 +297,7 @@ class TeamPlant:
 
         return chunked, None, None, self._tau_scale
 
-    def native_dynamics(self):
+    def native_dynamics(self, threads: int | None = None):
         """The plant's physics for compiled code, or ``None`` on the Python ``aba`` path.
 
         The shim runs ``aba`` on merged models of at most :data:`NATIVE_CHUNK_NV` joints
@@ -305,7 +306,12 @@ class TeamPlant:
         result equals ``pinocchio.aba`` on the whole team bit for bit. A team of
         :func:`~toolkit.plant.native.library.native_threads` 2 is chunked as two halves
         of about as many joints, and each call's chunks are shared between two threads.
-        Made once per plant.
+        Made once per plant and thread count.
+
+        Args:
+            threads: 1 or 2; default :func:`~toolkit.plant.native.library.native_threads`.
+                A loop paced to the clock asks for 1: the second thread spins between
+                calls, on a core the other processes need.
 
         Returns:
             A :class:`~toolkit.plant.native.NativeDynamics`, or ``None`` when
@@ -313,12 +319,13 @@ class TeamPlant:
         """
         from toolkit.plant.native import NativeDynamics, native_threads, shim
 
-        if self._native is None:
+        threads = native_threads(self.nv) if threads is None else threads
+        if self._native is None or self._native_asked != threads:
             lib = shim()
             if lib is None:
                 return None
             robots, gravity = self._robots, self._gravity
-            groups, split = native_groups(robots, native_threads(self.nv))
+            groups, split = native_groups(robots, threads)
             texts = [
                 merge_models(robots[a:b], self._se3[a:b], gravity)[0].saveToString().encode()
                 for a, b in groups
@@ -332,6 +339,7 @@ class TeamPlant:
                 models,
                 models.threads,
             )
+            self._native_asked = threads
         return self._native
 
     @property

@@ -53,12 +53,14 @@ ENV_THREADS = "ELTEAM_THREADS"
 """``1`` or ``2``: threads the plant's native ``aba`` runs on; unset: see
 :func:`native_threads`."""
 
-THREADS_MIN_NV = 192
-"""Smallest team (joints) whose native ``aba`` runs on two threads by default. Where
-the second thread starts a call's half late (about 5 µs on the 2-core machine this was
-measured on), only calls of about 60 µs and more gain: 2-link × 64 (128 joints) and
-UR5 × 16 (96) broke even there, 2-link × 128 and UR5 × 64 took 0.63-0.75 of the time.
-``ELTEAM_THREADS=2`` asks for two threads whatever the team."""
+THREADS_MIN_NV = 24
+"""Smallest team (joints) whose native ``aba`` runs on two threads by default. The
+second thread starts each call a few µs late and spins while it waits for the next, so
+it doubles the CPU a run takes; on the 2-core machine this was measured on (OpenBLAS
+on one thread, see :func:`toolkit.cli.one_blas_thread`) it took 0.88 of the time at
+2-link × 4 (8 joints), 0.75 at UR5 × 4 (24), 0.65-0.80 from 32 to 384 joints. Below
+24 joints the gain does not pay for the second core. ``ELTEAM_THREADS=2`` asks for two
+threads whatever the team."""
 
 
 def native_threads(nv: int) -> int:
