@@ -84,9 +84,7 @@ def view_scores(
     n, n_frames, d = len(clouds), min(c.shape[0] for c in clouds), len(fwds)
     side = 4 * CELLS
     area = side * side
-    right = np.stack([fwds[:, 1], -fwds[:, 0], np.zeros(d)], axis=1)  # fwd × z, level
-    right /= np.sqrt((right * right).sum(axis=1))[:, None]
-    up = np.cross(right, fwds)
+    right, up = camera_axes(fwds)
     every = np.concatenate([c.reshape(-1, 3) for c in clouds]).T  # (3, K), every frame
     across, along = right @ every, up @ every  # (D, K)
     lo = np.stack([across.min(axis=1), along.min(axis=1)], axis=1)  # (D, 2)
@@ -148,13 +146,13 @@ def camera_axes(fwd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The page's right and up directions for a camera looking along ``fwd``.
 
     Args:
-        fwd: Unit viewing direction, shape (3,), not vertical.
+        fwd: Unit viewing direction, shape (3,), not vertical; or several, shape (D, 3).
 
     Returns:
-        ``(right, up)``, unit vectors of shape (3,), with ``up`` towards +z.
+        ``(right, up)``, unit vectors shaped like ``fwd``, with ``up`` towards +z.
     """
     right = np.cross(fwd, [0.0, 0.0, 1.0])
-    right /= np.linalg.norm(right)
+    right /= np.sqrt((right * right).sum(axis=-1, keepdims=True))
     return right, np.cross(right, fwd)
 
 
